@@ -1,0 +1,9 @@
+//! `chameleon`: the controller of a chameleon-inspired active-vision head.
+//!
+//! Two cameras, each on its own PTU-D46 pan-tilt unit, scan the surroundings
+//! independently and track a target once found. Every algorithm is a pure core
+//! (no I/O, no clock, no tokio) in the folder of the part it belongs to; the
+//! `daemon` wires the cores into a tokio task graph.
+
+pub mod mpc;
+pub mod planner;

@@ -1,0 +1,1 @@
+//! Explicit MPC: the multi-parametric generator (offline) and table evaluation (online).

@@ -1,0 +1,1 @@
+//! Scanning planner: regions, the Markov target model, Bayesian updates and the DP of chapter 5.
