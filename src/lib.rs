@@ -5,5 +5,6 @@
 //! (no I/O, no clock, no tokio) in the folder of the part it belongs to; the
 //! `daemon` wires the cores into a tokio task graph.
 
+pub mod config;
 pub mod mpc;
 pub mod planner;

@@ -1,0 +1,296 @@
+//! The configuration: a TOML file read into a validated [`Config`].
+//!
+//! Reading happens in two steps: [`reader`] walks toml's spanned tree and
+//! collects every problem with its line and column; [`schema`] says which keys
+//! exist, their units and ranges, and checks the values against each other.
+//! Only a [`Config`] with no problem at all reaches the program.
+//!
+//! Every physical quantity carries its unit in its name, in the file and here
+//! (`frame_rate_hz`, `mount_yaw_deg`, `accel_pos_s2`: positions per second
+//! squared, a "position" being one step of the PTU).
+
+pub mod reader;
+mod schema;
+
+use std::fmt;
+use std::path::Path;
+
+pub use reader::Problem;
+
+/// The configuration compiled into the binary (also shipped as `config/default.toml`).
+pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
+
+/// Name used for the embedded default in messages.
+pub const DEFAULT_ORIGIN: &str = "<embedded config/default.toml>";
+
+/// A validated configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    pub head: HeadConfig,
+    pub sim: SimConfig,
+    pub regions: RingRegions,
+    pub planner: PlannerConfig,
+    /// The head's sides (one camera on one PTU each), in file order.
+    pub sides: Vec<SideConfig>,
+    pub vision: VisionConfig,
+    pub record: RecordConfig,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// Simulated PTUs, cameras and target in virtual time.
+    Sim,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeadConfig {
+    pub backend: Backend,
+    pub frame_rate_hz: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub seed: u64,
+    pub realtime: bool,
+    pub camera: SimCameraConfig,
+    pub world: WorldConfig,
+    pub target: TargetConfig,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimCameraConfig {
+    pub latency_frames: u32,
+    pub noise_std_grey: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldConfig {
+    pub texture_cell_deg: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TargetConfig {
+    pub radius_deg: f64,
+    pub grey: u8,
+    pub motion: TargetMotion,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum TargetMotion {
+    /// Hops between the ring regions (and region 0, absent) as a Markov chain.
+    Markov(MarkovTargetConfig),
+    /// Each axis follows its own script, in head-frame azimuth and elevation.
+    Scripted { pan: AxisScript, tilt: AxisScript },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkovTargetConfig {
+    pub step_s: f64,
+    pub appear_prob: f64,
+    pub stay_prob: f64,
+    pub exit_prob: f64,
+}
+
+/// The motion of the target along one axis.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AxisScript {
+    Constant {
+        deg: f64,
+    },
+    Sinusoid {
+        centre_deg: f64,
+        amplitude_deg: f64,
+        frequency_hz: f64,
+    },
+    /// Base speed for `base_duration_s`, then constant acceleration (thesis 7.3, Fig. 7.6).
+    ConstantAccel {
+        start_deg: f64,
+        base_speed_deg_s: f64,
+        base_duration_s: f64,
+        accel_deg_s2: f64,
+    },
+    /// Piecewise-linear through `(time_s, deg)` points, held after the last.
+    Waypoints {
+        points_s_deg: Vec<(f64, f64)>,
+    },
+}
+
+/// A ring of scanning regions at one elevation (thesis Fig. 7.1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RingRegions {
+    pub count: usize,
+    pub elevation_deg: f64,
+}
+
+impl RingRegions {
+    /// Head-frame azimuth of region `i` (1-based): region 1 forward, the
+    /// numbering going clockwise seen from above, azimuth positive to the left.
+    pub fn azimuth_deg(&self, region: usize) -> f64 {
+        let step = 360.0 / self.count as f64;
+        wrap_deg(-(region as f64 - 1.0) * step)
+    }
+}
+
+/// An angle in degrees wrapped into (-180, 180].
+pub fn wrap_deg(angle: f64) -> f64 {
+    let wrapped = angle.rem_euclid(360.0);
+    if wrapped > 180.0 {
+        wrapped - 360.0
+    } else {
+        wrapped
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannerConfig {
+    pub step_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SideConfig {
+    pub name: String,
+    pub mount_yaw_deg: f64,
+    pub regions: Vec<usize>,
+    pub start_region: usize,
+    pub camera: CameraConfig,
+    pub ptu: PtuConfig,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraConfig {
+    pub width_px: u32,
+    pub height_px: u32,
+    pub fx_px: f64,
+    pub fy_px: f64,
+    pub cx_px: f64,
+    pub cy_px: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum PtuPort {
+    Sim,
+    Serial(String),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PtuConfig {
+    pub port: PtuPort,
+    pub baud: u32,
+    pub resolution_arcsec: f64,
+    pub pan_min_pos: i32,
+    pub pan_max_pos: i32,
+    pub tilt_min_pos: i32,
+    pub tilt_max_pos: i32,
+    pub max_speed_pos_s: u32,
+    pub min_speed_pos_s: u32,
+    pub base_speed_pos_s: u32,
+    pub accel_pos_s2: u32,
+    pub command_budget_per_s: f64,
+}
+
+impl PtuConfig {
+    /// Degrees per PTU position.
+    pub fn deg_per_pos(&self) -> f64 {
+        self.resolution_arcsec / 3600.0
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionConfig {
+    pub dark_threshold_grey: u8,
+    pub min_target_px: u32,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordConfig {
+    pub flush_every_lines: u32,
+}
+
+/// Why a configuration could not be had.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read configuration {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{}", ProblemList(.0))]
+    Invalid(Vec<Problem>),
+}
+
+struct ProblemList<'a>(&'a [Problem]);
+
+impl fmt::Display for ProblemList<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let count = self.0.len();
+        write!(
+            f,
+            "{count} problem{} in the configuration:",
+            if count == 1 { "" } else { "s" }
+        )?;
+        for problem in self.0 {
+            write!(f, "\n  {problem}")?;
+        }
+        Ok(())
+    }
+}
+
+impl Config {
+    /// The embedded default configuration (the simulated head).
+    pub fn embedded_default() -> Result<Config, ConfigError> {
+        Config::from_toml(DEFAULT_TOML, DEFAULT_ORIGIN)
+    }
+
+    /// Reads and validates a file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Config::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Validates a document; `origin` names it in messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        schema::read(text, origin).map_err(ConfigError::Invalid)
+    }
+
+    /// The side named `name`.
+    pub fn side(&self, name: &str) -> Option<&SideConfig> {
+        self.sides.iter().find(|s| s.name == name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_is_valid() {
+        let config = Config::embedded_default();
+        assert!(
+            config.is_ok(),
+            "{}",
+            config.err().map(|e| e.to_string()).unwrap_or_default()
+        );
+    }
+
+    #[test]
+    fn ring_regions_go_clockwise_from_forward() {
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        assert_eq!(ring.azimuth_deg(1), 0.0);
+        assert!((ring.azimuth_deg(2) + 36.0).abs() < 1e-12);
+        assert_eq!(ring.azimuth_deg(6), 180.0);
+        assert!((ring.azimuth_deg(10) - 36.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrap_stays_in_half_open_interval() {
+        assert_eq!(wrap_deg(-180.0), 180.0);
+        assert_eq!(wrap_deg(540.0), 180.0);
+        assert!((wrap_deg(-190.0) - 170.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,485 @@
+//! Which keys a configuration has, their units, ranges and cross-checks.
+//!
+//! Each `read_*` function takes one section, returns `None` when anything in
+//! it is wrong (the problems are recorded), and always finishes the section so
+//! that unknown keys are reported even when known ones are wrong.
+
+use super::reader::{Problems, Section, parse_document};
+use super::*;
+
+/// Reads a whole document into a validated configuration, or every problem.
+pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
+    let mut problems = Problems::new(origin, text);
+    let document = parse_document(text, &mut problems);
+    if !problems.is_empty() {
+        // A document with syntax errors is not walked: its tree is partial and
+        // would add a "missing key" for everything after the error.
+        return Err(problems.into_vec());
+    }
+    let mut root = Section::root(&document);
+    let head = root
+        .table("head", &mut problems)
+        .and_then(|s| read_head(s, &mut problems));
+    let regions = root
+        .table("regions", &mut problems)
+        .and_then(|s| read_regions(s, &mut problems));
+    let sim = root
+        .table("sim", &mut problems)
+        .and_then(|s| read_sim(s, &mut problems));
+    let planner = root
+        .table("planner", &mut problems)
+        .and_then(|s| read_planner(s, &mut problems));
+    let sides = root
+        .table("side", &mut problems)
+        .and_then(|s| read_sides(s, regions.as_ref(), &mut problems));
+    let vision = root
+        .table("vision", &mut problems)
+        .and_then(|s| read_vision(s, &mut problems));
+    let record = root
+        .table("record", &mut problems)
+        .and_then(|s| read_record(s, &mut problems));
+    root.finish(&mut problems);
+    match (head, sim, regions, planner, sides, vision, record) {
+        (
+            Some(head),
+            Some(sim),
+            Some(regions),
+            Some(planner),
+            Some(sides),
+            Some(vision),
+            Some(record),
+        ) if problems.is_empty() => Ok(Config {
+            head,
+            sim,
+            regions,
+            planner,
+            sides,
+            vision,
+            record,
+        }),
+        _ => Err(problems.into_vec()),
+    }
+}
+
+fn read_head(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<HeadConfig> {
+    let backend = s.choice("backend", &["sim"], p).map(|_| Backend::Sim);
+    let frame_rate_hz = s.number("frame_rate_hz", 1.0, 240.0, p);
+    s.finish(p);
+    Some(HeadConfig {
+        backend: backend?,
+        frame_rate_hz: frame_rate_hz?,
+    })
+}
+
+fn read_sim(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SimConfig> {
+    let seed = s.integer("seed", 0, i64::MAX, p).map(|v| v as u64);
+    let realtime = s.boolean("realtime", p);
+    let camera = s.table("camera", p).and_then(|c| read_sim_camera(c, p));
+    let world = s.table("world", p).and_then(|w| read_world(w, p));
+    let target = s.table("target", p).and_then(|t| read_target(t, p));
+    s.finish(p);
+    Some(SimConfig {
+        seed: seed?,
+        realtime: realtime?,
+        camera: camera?,
+        world: world?,
+        target: target?,
+    })
+}
+
+fn read_sim_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SimCameraConfig> {
+    let latency_frames = s.integer("latency_frames", 0, 10, p).map(|v| v as u32);
+    let noise_std_grey = s.number("noise_std_grey", 0.0, 64.0, p);
+    s.finish(p);
+    Some(SimCameraConfig {
+        latency_frames: latency_frames?,
+        noise_std_grey: noise_std_grey?,
+    })
+}
+
+fn read_world(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<WorldConfig> {
+    let texture_cell_deg = s.number("texture_cell_deg", 0.05, 45.0, p);
+    s.finish(p);
+    Some(WorldConfig {
+        texture_cell_deg: texture_cell_deg?,
+    })
+}
+
+fn read_target(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<TargetConfig> {
+    let radius_deg = s.number("radius_deg", 0.05, 30.0, p);
+    let grey = s.integer("grey", 0, 255, p).map(|v| v as u8);
+    let motion_kind = s.choice("motion", &["markov", "scripted"], p);
+    let motion = match motion_kind.as_deref() {
+        Some("markov") => s.table("markov", p).and_then(|m| read_markov(m, p)),
+        Some("scripted") => {
+            let pan = s.table("pan", p).and_then(|a| read_axis_script(a, p));
+            let tilt = s.table("tilt", p).and_then(|a| read_axis_script(a, p));
+            match (pan, tilt) {
+                (Some(pan), Some(tilt)) => Some(TargetMotion::Scripted { pan, tilt }),
+                _ => None,
+            }
+        }
+        _ => None,
+    };
+    s.finish(p);
+    Some(TargetConfig {
+        radius_deg: radius_deg?,
+        grey: grey?,
+        motion: motion?,
+    })
+}
+
+fn read_markov(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<TargetMotion> {
+    let step_s = s.number("step_s", 0.01, 3600.0, p);
+    let appear_prob = s.number("appear_prob", 0.0, 1.0, p);
+    let stay_prob = s.number("stay_prob", 0.0, 1.0, p);
+    let exit_prob = s.number("exit_prob", 0.0, 1.0, p);
+    if let (Some(stay), Some(exit)) = (stay_prob, exit_prob) {
+        if stay + exit > 1.0 + 1e-12 {
+            p.push(
+                s.span_of("exit_prob"),
+                &s.key_path("exit_prob"),
+                "stay_prob + exit_prob <= 1 (the rest goes to the neighbours)",
+                format!("stay_prob + exit_prob = {}", stay + exit),
+            );
+        }
+    }
+    s.finish(p);
+    Some(TargetMotion::Markov(MarkovTargetConfig {
+        step_s: step_s?,
+        appear_prob: appear_prob?,
+        stay_prob: stay_prob?,
+        exit_prob: exit_prob?,
+    }))
+}
+
+fn read_axis_script(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
+    let kind = s.choice(
+        "kind",
+        &["constant", "sinusoid", "constant_accel", "waypoints"],
+        p,
+    );
+    let script = match kind.as_deref() {
+        Some("constant") => s
+            .number("deg", -360.0, 360.0, p)
+            .map(|deg| AxisScript::Constant { deg }),
+        Some("sinusoid") => {
+            let centre_deg = s.number("centre_deg", -360.0, 360.0, p);
+            let amplitude_deg = s.number("amplitude_deg", 0.0, 180.0, p);
+            let frequency_hz = s.number("frequency_hz", 0.0, 50.0, p);
+            Some(AxisScript::Sinusoid {
+                centre_deg: centre_deg?,
+                amplitude_deg: amplitude_deg?,
+                frequency_hz: frequency_hz?,
+            })
+        }
+        Some("constant_accel") => {
+            let start_deg = s.number("start_deg", -360.0, 360.0, p);
+            let base_speed_deg_s = s.number("base_speed_deg_s", -1000.0, 1000.0, p);
+            let base_duration_s = s.number("base_duration_s", 0.0, 3600.0, p);
+            let accel_deg_s2 = s.number("accel_deg_s2", -10000.0, 10000.0, p);
+            Some(AxisScript::ConstantAccel {
+                start_deg: start_deg?,
+                base_speed_deg_s: base_speed_deg_s?,
+                base_duration_s: base_duration_s?,
+                accel_deg_s2: accel_deg_s2?,
+            })
+        }
+        Some("waypoints") => read_waypoints(&mut s, p),
+        _ => None,
+    };
+    s.finish(p);
+    script
+}
+
+fn read_waypoints(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
+    use toml::de::DeValue;
+    let number = |v: &DeValue<'_>| match v {
+        DeValue::Float(x) => x.as_str().parse::<f64>().ok().filter(|x| x.is_finite()),
+        DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix())
+            .ok()
+            .map(|v| v as f64),
+        _ => None,
+    };
+    let expected = "a non-empty array of [time_s, deg] pairs with increasing times";
+    s.required("points_s_deg", expected, p, |v| {
+        let DeValue::Array(items) = v else {
+            return None;
+        };
+        let mut points = Vec::with_capacity(items.len());
+        for item in items.iter() {
+            let DeValue::Array(pair) = item.get_ref() else {
+                return None;
+            };
+            if pair.len() != 2 {
+                return None;
+            }
+            let time_s = number(pair.get(0)?.get_ref())?;
+            let deg = number(pair.get(1)?.get_ref())?;
+            if points.last().is_some_and(|&(t, _)| time_s <= t) || time_s < 0.0 {
+                return None;
+            }
+            points.push((time_s, deg));
+        }
+        (!points.is_empty()).then_some(AxisScript::Waypoints {
+            points_s_deg: points,
+        })
+    })
+}
+
+fn read_regions(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RingRegions> {
+    let count = s.integer("ring_count", 2, 360, p).map(|v| v as usize);
+    let elevation_deg = s.number("elevation_deg", -90.0, 90.0, p);
+    s.finish(p);
+    Some(RingRegions {
+        count: count?,
+        elevation_deg: elevation_deg?,
+    })
+}
+
+fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerConfig> {
+    let step_s = s.number("step_s", 0.05, 3600.0, p);
+    s.finish(p);
+    Some(PlannerConfig { step_s: step_s? })
+}
+
+fn read_sides(
+    mut s: Section<'_, '_>,
+    regions: Option<&RingRegions>,
+    p: &mut Problems<'_>,
+) -> Option<Vec<SideConfig>> {
+    let span = s.span();
+    let path = s.path().to_string();
+    let named = s.named_tables(p);
+    if named.is_empty() {
+        p.push(
+            span,
+            &path,
+            "at least one [side.NAME] table",
+            "none".to_string(),
+        );
+    }
+    let mut sides = Vec::new();
+    let mut all_ok = true;
+    for (name, section) in named {
+        match read_side(name, section, regions, p) {
+            Some(side) => sides.push(side),
+            None => all_ok = false,
+        }
+    }
+    s.finish(p);
+    (all_ok && !sides.is_empty()).then_some(sides)
+}
+
+fn read_side(
+    name: String,
+    mut s: Section<'_, '_>,
+    ring: Option<&RingRegions>,
+    p: &mut Problems<'_>,
+) -> Option<SideConfig> {
+    let max_region = ring.map_or(360, |r| r.count as i64);
+    let mount_yaw_deg = s.number("mount_yaw_deg", -180.0, 180.0, p);
+    let regions = s
+        .integer_list("regions", 1, max_region, p)
+        .map(|v| v.into_iter().map(|r| r as usize).collect::<Vec<_>>());
+    let start_region = s
+        .integer("start_region", 1, max_region, p)
+        .map(|v| v as usize);
+    let camera = s.table("camera", p).and_then(|c| read_camera(c, p));
+    let ptu = s.table("ptu", p).and_then(|t| read_ptu(t, p));
+    if let (Some(regions), Some(start)) = (&regions, start_region) {
+        if !regions.contains(&start) {
+            p.push(
+                s.span_of("start_region"),
+                &s.key_path("start_region"),
+                &format!("one of this side's regions {regions:?}"),
+                format!("region {start}"),
+            );
+        }
+    }
+    if let (Some(ring), Some(yaw), Some(regions), Some(ptu)) = (ring, mount_yaw_deg, &regions, &ptu)
+    {
+        check_reachable(&s, ring, yaw, regions, ptu, p);
+    }
+    s.finish(p);
+    Some(SideConfig {
+        name,
+        mount_yaw_deg: mount_yaw_deg?,
+        regions: regions?,
+        start_region: start_region?,
+        camera: camera?,
+        ptu: ptu?,
+    })
+}
+
+/// Every region a side scans must lie inside its unit's pan and tilt limits
+/// (pan against the pan limits, tilt against the tilt limits).
+fn check_reachable(
+    s: &Section<'_, '_>,
+    ring: &RingRegions,
+    mount_yaw_deg: f64,
+    regions: &[usize],
+    ptu: &PtuConfig,
+    p: &mut Problems<'_>,
+) {
+    let deg = ptu.deg_per_pos();
+    let pan_range = (ptu.pan_min_pos as f64 * deg, ptu.pan_max_pos as f64 * deg);
+    let tilt_range = (ptu.tilt_min_pos as f64 * deg, ptu.tilt_max_pos as f64 * deg);
+    for &region in regions {
+        let pan = wrap_deg(ring.azimuth_deg(region) - mount_yaw_deg);
+        let tilt = ring.elevation_deg;
+        let pan_ok = pan >= pan_range.0 && pan <= pan_range.1;
+        let tilt_ok = tilt >= tilt_range.0 && tilt <= tilt_range.1;
+        if !(pan_ok && tilt_ok) {
+            p.push(
+                s.span_of("regions"),
+                &s.key_path("regions"),
+                &format!(
+                    "regions inside the unit's range (pan {:.1}..{:.1} deg, tilt {:.1}..{:.1} deg)",
+                    pan_range.0, pan_range.1, tilt_range.0, tilt_range.1
+                ),
+                format!("region {region} at pan {pan:.1} deg, tilt {tilt:.1} deg"),
+            );
+        }
+    }
+}
+
+fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraConfig> {
+    s.choice("source", &["sim"], p);
+    let width_px = s.integer("width_px", 16, 8192, p).map(|v| v as u32);
+    let height_px = s.integer("height_px", 16, 8192, p).map(|v| v as u32);
+    let fx_px = s.number("fx_px", 1.0, 1e6, p);
+    let fy_px = s.number("fy_px", 1.0, 1e6, p);
+    let cx_px = s.number("cx_px", 0.0, 8192.0, p);
+    let cy_px = s.number("cy_px", 0.0, 8192.0, p);
+    for (key, centre, size) in [("cx_px", cx_px, width_px), ("cy_px", cy_px, height_px)] {
+        if let (Some(c), Some(n)) = (centre, size) {
+            if c > f64::from(n) {
+                p.push(
+                    s.span_of(key),
+                    &s.key_path(key),
+                    &format!("a principal point inside the image (0..{n})"),
+                    format!("{c}"),
+                );
+            }
+        }
+    }
+    s.finish(p);
+    Some(CameraConfig {
+        width_px: width_px?,
+        height_px: height_px?,
+        fx_px: fx_px?,
+        fy_px: fy_px?,
+        cx_px: cx_px?,
+        cy_px: cy_px?,
+    })
+}
+
+/// Baud rates the PTU-D46 is known to speak; a list, not a range, because a
+/// typo such as 960 must not pass.
+const BAUD_RATES: [i64; 7] = [600, 1200, 2400, 4800, 9600, 19200, 38400];
+
+fn read_ptu(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PtuConfig> {
+    let port = s.string("port", p).map(|port| match port.as_str() {
+        "sim" => PtuPort::Sim,
+        _ => PtuPort::Serial(port),
+    });
+    if matches!(port, Some(PtuPort::Serial(_))) {
+        p.push(
+            s.span_of("port"),
+            &s.key_path("port"),
+            "\"sim\" (the serial driver is not part of this build yet)",
+            "a serial device path".to_string(),
+        );
+    }
+    let baud = s.required(
+        "baud",
+        "one of 600, 1200, 2400, 4800, 9600, 19200, 38400",
+        p,
+        |v| match v {
+            toml::de::DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix())
+                .ok()
+                .filter(|b| BAUD_RATES.contains(b))
+                .map(|b| b as u32),
+            _ => None,
+        },
+    );
+    let resolution_arcsec = s.number("resolution_arcsec", 1.0, 3600.0, p);
+    let pos = |s: &mut Section<'_, '_>, key: &str, p: &mut Problems<'_>| {
+        s.integer(key, -32768, 32767, p).map(|v| v as i32)
+    };
+    let pan_min_pos = pos(&mut s, "pan_min_pos", p);
+    let pan_max_pos = pos(&mut s, "pan_max_pos", p);
+    let tilt_min_pos = pos(&mut s, "tilt_min_pos", p);
+    let tilt_max_pos = pos(&mut s, "tilt_max_pos", p);
+    let speed = |s: &mut Section<'_, '_>, key: &str, p: &mut Problems<'_>| {
+        s.integer(key, 1, 65535, p).map(|v| v as u32)
+    };
+    let max_speed_pos_s = speed(&mut s, "max_speed_pos_s", p);
+    let min_speed_pos_s = speed(&mut s, "min_speed_pos_s", p);
+    let base_speed_pos_s = speed(&mut s, "base_speed_pos_s", p);
+    let accel_pos_s2 = s
+        .integer("accel_pos_s2", 1, i64::from(u32::MAX), p)
+        .map(|v| v as u32);
+    let command_budget_per_s = s.number("command_budget_per_s", 0.1, 1000.0, p);
+    for (min_key, min, max_key, max) in [
+        ("pan_min_pos", pan_min_pos, "pan_max_pos", pan_max_pos),
+        ("tilt_min_pos", tilt_min_pos, "tilt_max_pos", tilt_max_pos),
+    ] {
+        if let (Some(lo), Some(hi)) = (min, max) {
+            if !(lo <= 0 && 0 <= hi && lo < hi) {
+                p.push(
+                    s.span_of(min_key),
+                    &s.key_path(min_key),
+                    &format!("{min_key} <= 0 <= {max_key} and {min_key} < {max_key}"),
+                    format!("{min_key} = {lo}, {max_key} = {hi}"),
+                );
+            }
+        }
+    }
+    if let (Some(lo), Some(base), Some(hi)) = (min_speed_pos_s, base_speed_pos_s, max_speed_pos_s) {
+        if !(lo <= base && base <= hi) {
+            p.push(
+                s.span_of("base_speed_pos_s"),
+                &s.key_path("base_speed_pos_s"),
+                "min_speed_pos_s <= base_speed_pos_s <= max_speed_pos_s",
+                format!("{lo} <= {base} <= {hi} does not hold"),
+            );
+        }
+    }
+    s.finish(p);
+    Some(PtuConfig {
+        port: port?,
+        baud: baud?,
+        resolution_arcsec: resolution_arcsec?,
+        pan_min_pos: pan_min_pos?,
+        pan_max_pos: pan_max_pos?,
+        tilt_min_pos: tilt_min_pos?,
+        tilt_max_pos: tilt_max_pos?,
+        max_speed_pos_s: max_speed_pos_s?,
+        min_speed_pos_s: min_speed_pos_s?,
+        base_speed_pos_s: base_speed_pos_s?,
+        accel_pos_s2: accel_pos_s2?,
+        command_budget_per_s: command_budget_per_s?,
+    })
+}
+
+fn read_vision(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<VisionConfig> {
+    let dark_threshold_grey = s.integer("dark_threshold_grey", 1, 255, p).map(|v| v as u8);
+    let min_target_px = s.integer("min_target_px", 1, 1 << 24, p).map(|v| v as u32);
+    s.finish(p);
+    Some(VisionConfig {
+        dark_threshold_grey: dark_threshold_grey?,
+        min_target_px: min_target_px?,
+    })
+}
+
+fn read_record(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RecordConfig> {
+    let flush_every_lines = s
+        .integer("flush_every_lines", 1, 1 << 20, p)
+        .map(|v| v as u32);
+    s.finish(p);
+    Some(RecordConfig {
+        flush_every_lines: flush_every_lines?,
+    })
+}
