@@ -5,6 +5,13 @@
 //! (no I/O, no clock, no tokio) in the folder of the part it belongs to; the
 //! `daemon` wires the cores into a tokio task graph.
 
+pub mod clock;
 pub mod config;
+pub mod control;
+pub mod messages;
 pub mod mpc;
 pub mod planner;
+pub mod ptu;
+pub mod recorder;
+pub mod sim;
+pub mod vision;

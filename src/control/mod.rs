@@ -1,0 +1,6 @@
+//! Low-level control of one side: where its PTU goes, cycle by cycle.
+//!
+//! `scan` is the pure core; `task` is the shell (measurement in, commands out).
+
+pub mod scan;
+pub mod task;

@@ -1,0 +1,135 @@
+//! The control task of one side: one cycle per measurement.
+//!
+//! Channel policy: measurements arrive on a bounded `mpsc` (one per frame
+//! vision processed); the planner's request and the driver's feedback are
+//! `watch`es read at the start of the cycle (the newest is what counts).
+//! Commands go to the PTU driver on a bounded `mpsc` with `send().await`:
+//! never dropped; if the driver is behind, the cycle waits for room. The send
+//! is made after `select!` has returned, never inside it, where cancelling a
+//! branch could lose the message.
+
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+use crate::clock::{Clock, seconds};
+use crate::control::scan::{Mode, ScanController};
+use crate::messages::{
+    Measurement, PtuCommand, PtuFeedback, ScanRequest, SideIndex, SideReport, SideReportKind,
+};
+use crate::recorder::format::{Cycle, HeadState, Record};
+use crate::recorder::task::RecordSink;
+
+pub struct ControlTask {
+    pub side: SideIndex,
+    pub side_name: String,
+    pub clock: Clock,
+    pub controller: ScanController,
+    pub measurements: mpsc::Receiver<Measurement>,
+    pub requests: watch::Receiver<Option<ScanRequest>>,
+    pub feedback: watch::Receiver<PtuFeedback>,
+    pub commands: mpsc::Sender<PtuCommand>,
+    pub reports: mpsc::Sender<SideReport>,
+    pub records: RecordSink,
+    pub cancel: CancellationToken,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControlStats {
+    pub cycles: u64,
+    pub commands_sent: u64,
+    pub saccades: u64,
+    pub cycles_target_in_view: u64,
+    /// Cycles whose frame truly showed the target (simulation only).
+    pub cycles_target_truly_in_frame: u64,
+    pub frames_dropped: u64,
+}
+
+impl ControlTask {
+    pub async fn run(mut self) -> ControlStats {
+        let mut stats = ControlStats::default();
+        loop {
+            let measurement = tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => break,
+                m = self.measurements.recv() => match m {
+                    Some(m) => m,
+                    None => break,
+                },
+            };
+            if !self.cycle(measurement, &mut stats).await {
+                break;
+            }
+        }
+        stats
+    }
+
+    /// One cycle; false when a downstream task has gone.
+    async fn cycle(&mut self, measurement: Measurement, stats: &mut ControlStats) -> bool {
+        let request = *self.requests.borrow();
+        let feedback = *self.feedback.borrow();
+        let was = self.controller.mode();
+        let out = self
+            .controller
+            .step(request, &feedback, measurement.detection.as_ref());
+        stats.cycles += 1;
+        stats.frames_dropped = measurement.frames_dropped;
+        if self.controller.mode() == Mode::ScanSaccade && was != Mode::ScanSaccade {
+            stats.saccades += 1;
+        }
+        if self.controller.mode() == Mode::TargetInView {
+            stats.cycles_target_in_view += 1;
+        }
+        let truly_in_frame = measurement
+            .truth
+            .and_then(|t| t.target)
+            .is_some_and(|t| t.pixel.is_some());
+        stats.cycles_target_truly_in_frame += u64::from(truly_in_frame);
+        if self.controller.mode() != was {
+            tracing::debug!(side = %self.side_name, from = ?was, to = ?self.controller.mode(), "mode change");
+        }
+        self.record(&measurement, &feedback, &out.commands);
+        for command in out.commands {
+            if self.commands.send(command).await.is_err() {
+                return false;
+            }
+            stats.commands_sent += 1;
+        }
+        if let Some(kind) = out.report {
+            if matches!(kind, SideReportKind::TargetInView) {
+                tracing::info!(side = %self.side_name, "target in view");
+            }
+            let report = SideReport {
+                side: self.side,
+                at: self.clock.now(),
+                kind,
+            };
+            if self.reports.send(report).await.is_err() {
+                return false;
+            }
+        }
+        true
+    }
+
+    fn record(&self, m: &Measurement, feedback: &PtuFeedback, commands: &[PtuCommand]) {
+        if !self.records.is_enabled() {
+            return;
+        }
+        self.records.record(Record::Cycle(Cycle {
+            t_s: seconds(self.clock.now()),
+            side: self.side_name.clone(),
+            frame: m.frame_index,
+            captured_s: seconds(m.captured),
+            mode: self.controller.mode(),
+            region: self.controller.region(),
+            head: HeadState {
+                pan_pos: feedback.pan_pos,
+                tilt_pos: feedback.tilt_pos,
+                read_at_s: feedback.read_at_s,
+            },
+            commands: commands.to_vec(),
+            measurement: m.detection,
+            frames_dropped: m.frames_dropped,
+            truth: m.truth,
+        }));
+    }
+}

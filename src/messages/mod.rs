@@ -1,0 +1,139 @@
+//! The messages that flow between the tasks of the graph.
+//!
+//! Producers and consumers depend on these types, never on each other. Every
+//! message carries the time it refers to (time since the start of the run, on
+//! the run's [`Clock`](crate::clock::Clock)).
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde::Serialize;
+
+/// Index of a head side in `Config::sides`.
+pub type SideIndex = usize;
+
+/// A grey-scale frame from a camera.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub side: SideIndex,
+    /// Counts frames captured by this camera from 0; gaps seen downstream are
+    /// frames that were overwritten before anyone took them.
+    pub index: u64,
+    /// Exposure time.
+    pub captured: Duration,
+    pub width: u32,
+    pub height: u32,
+    /// Row-major, one byte per pixel.
+    pub pixels: Arc<[u8]>,
+    /// What the simulator knows to be true at exposure; `None` on real cameras.
+    pub truth: Option<FrameTruth>,
+}
+
+/// Ground truth attached to a simulated frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FrameTruth {
+    /// The head's true pan and tilt at exposure, degrees.
+    pub pan_deg: f64,
+    pub tilt_deg: f64,
+    /// The target's head-frame direction, if it is in the world at all.
+    pub target: Option<TargetTruth>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TargetTruth {
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+    /// Where its centre projects in the image, if in front of the camera and inside the frame.
+    pub pixel: Option<[f64; 2]>,
+}
+
+/// What vision made of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    pub side: SideIndex,
+    pub frame_index: u64,
+    pub captured: Duration,
+    pub detection: Option<Detection>,
+    /// Frames this camera produced that vision never saw, up to this one.
+    pub frames_dropped: u64,
+    pub truth: Option<FrameTruth>,
+}
+
+/// A target seen in a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Detection {
+    /// Sub-pixel image position of the target's centre.
+    pub x_px: f64,
+    pub y_px: f64,
+    /// How much of the image the detector attributed to the target.
+    pub area_px: u32,
+    /// The measured errors in the camera frame (thesis Fig. 6.1b), degrees.
+    pub delta_psi_deg: f64,
+    pub delta_theta_deg: f64,
+}
+
+/// One axis of a pan-tilt unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    Pan,
+    Tilt,
+}
+
+/// A command for a PTU, in the unit's own positions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PtuCommand {
+    /// Absolute position target (`PP<n>` / `TP<n>`), trapezoidal motion.
+    Position { axis: Axis, position_pos: i32 },
+    /// Decelerate and stop both axes (`H`).
+    Halt,
+}
+
+/// What the PTU driver knows of its unit, published after every exchange.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PtuFeedback {
+    /// False while the unit is unreachable (never on the simulated head).
+    pub available: bool,
+    /// Last read positions and when they were read.
+    pub pan_pos: i32,
+    pub tilt_pos: i32,
+    pub read_at_s: f64,
+    /// The last command the unit accepted, and when.
+    pub last_applied: Option<AppliedCommand>,
+    pub commands_applied: u64,
+    pub commands_refused: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AppliedCommand {
+    pub command: PtuCommand,
+    pub at_s: f64,
+}
+
+/// The planner's order to one side: inspect this region.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScanRequest {
+    /// Counts the planner's steps from 0.
+    pub step: u64,
+    pub region: usize,
+    /// Head-frame direction of the region's centre.
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+}
+
+/// What a side tells the planner after looking.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SideReport {
+    pub side: SideIndex,
+    pub at: Duration,
+    pub kind: SideReportKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SideReportKind {
+    /// The camera is on `region` and the target is not in view.
+    Inspected { region: usize },
+    /// The target is in view.
+    TargetInView,
+}

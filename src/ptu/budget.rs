@@ -1,0 +1,68 @@
+//! The command budget of a PTU link: at most `per_s` commands per second.
+//!
+//! The D-series processes about 10 ASCII commands per second (vendor FAQ,
+//! ptu-d46.md) and has no flow control: the reply to one command must arrive
+//! before the next is sent. The budget spaces commands by `1 / per_s`; a
+//! command (or query) may go at [`CommandBudget::next_slot`] and not before.
+
+use std::time::Duration;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandBudget {
+    interval: Duration,
+    last: Option<Duration>,
+    used: u64,
+}
+
+impl CommandBudget {
+    /// `per_s` must be positive and finite (the configuration guarantees it).
+    pub fn new(per_s: f64) -> CommandBudget {
+        CommandBudget {
+            interval: Duration::from_secs_f64(1.0 / per_s),
+            last: None,
+            used: 0,
+        }
+    }
+
+    pub fn interval(&self) -> Duration {
+        self.interval
+    }
+
+    /// The earliest time, not before `now`, at which the next command may go.
+    pub fn next_slot(&self, now: Duration) -> Duration {
+        match self.last {
+            Some(last) => now.max(last + self.interval),
+            None => now,
+        }
+    }
+
+    /// Records that a command went at `at` (which must be a slot).
+    pub fn use_slot(&mut self, at: Duration) {
+        self.last = Some(at);
+        self.used += 1;
+    }
+
+    pub fn used(&self) -> u64 {
+        self.used
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spaces_commands_by_the_interval() {
+        let mut budget = CommandBudget::new(10.0);
+        let t0 = Duration::from_millis(5);
+        assert_eq!(budget.next_slot(t0), t0);
+        budget.use_slot(t0);
+        assert_eq!(budget.next_slot(t0), Duration::from_millis(105));
+        assert_eq!(
+            budget.next_slot(Duration::from_millis(300)),
+            Duration::from_millis(300)
+        );
+        budget.use_slot(Duration::from_millis(105));
+        assert_eq!(budget.used(), 2);
+    }
+}

@@ -1,0 +1,131 @@
+//! The recording format, version 1: JSON lines.
+//!
+//! A recording is a text file with one JSON object per line; `"kind"` says
+//! what the line is:
+//! - `header` (first line): `format` = `"chameleon-record"`, `version` = 1,
+//!   the seed, the configuration's origin, the sides, the frame rate and the
+//!   time mode (`"virtual"` or `"wall"`).
+//! - `cycle`: one control cycle of one side: `t_s` (when the cycle ran),
+//!   `side`, `frame`, `captured_s` (exposure of the frame it used), `mode`,
+//!   `region`, `head` (what the PTU driver last read: `pan_pos`, `tilt_pos`,
+//!   `read_at_s`), `commands` (sent this cycle), `measurement` (or null),
+//!   `frames_dropped` (so far), and in simulation `truth` (`pan_deg`,
+//!   `tilt_deg`, `target` with `azimuth_deg`, `elevation_deg`, `pixel`).
+//! - `plan`: the planner sent `side` to `region` (`step`, direction).
+//! - `end` (last line): `t_s` and why the run stopped.
+//!
+//! Times are seconds since the start of the run. Angles in degrees, PTU
+//! quantities in the unit's positions. Fields are only ever added within a
+//! version; a change of meaning bumps `version`.
+
+use serde::Serialize;
+
+use crate::control::scan::Mode;
+use crate::messages::{Detection, FrameTruth, PtuCommand};
+
+pub const FORMAT: &str = "chameleon-record";
+pub const VERSION: u32 = 1;
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Record {
+    Header(Header),
+    Cycle(Cycle),
+    Plan(Plan),
+    End(End),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Header {
+    pub format: &'static str,
+    pub version: u32,
+    pub seed: u64,
+    pub config: String,
+    pub sides: Vec<String>,
+    pub frame_rate_hz: f64,
+    pub time: &'static str,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Cycle {
+    pub t_s: f64,
+    pub side: String,
+    pub frame: u64,
+    pub captured_s: f64,
+    pub mode: Mode,
+    pub region: Option<usize>,
+    pub head: HeadState,
+    pub commands: Vec<PtuCommand>,
+    pub measurement: Option<Detection>,
+    pub frames_dropped: u64,
+    pub truth: Option<FrameTruth>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HeadState {
+    pub pan_pos: i32,
+    pub tilt_pos: i32,
+    pub read_at_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Plan {
+    pub t_s: f64,
+    pub side: String,
+    pub step: u64,
+    pub region: usize,
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct End {
+    pub t_s: f64,
+    pub reason: String,
+    pub records_lost: u64,
+}
+
+/// One line of the file, newline included.
+pub fn to_line(record: &Record) -> Result<String, serde_json::Error> {
+    let mut line = serde_json::to_string(record)?;
+    line.push('\n');
+    Ok(line)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::Axis;
+
+    #[test]
+    fn a_cycle_line_names_every_field() {
+        let record = Record::Cycle(Cycle {
+            t_s: 0.5,
+            side: "left".into(),
+            frame: 15,
+            captured_s: 0.467,
+            mode: Mode::ScanSaccade,
+            region: Some(7),
+            head: HeadState {
+                pan_pos: 10,
+                tilt_pos: -2,
+                read_at_s: 0.4,
+            },
+            commands: vec![PtuCommand::Position {
+                axis: Axis::Pan,
+                position_pos: 1050,
+            }],
+            measurement: None,
+            frames_dropped: 0,
+            truth: None,
+        });
+        let line = to_line(&record).unwrap();
+        assert_eq!(
+            line,
+            "{\"kind\":\"cycle\",\"t_s\":0.5,\"side\":\"left\",\"frame\":15,\"captured_s\":0.467,\
+             \"mode\":\"scan_saccade\",\"region\":7,\"head\":{\"pan_pos\":10,\"tilt_pos\":-2,\
+             \"read_at_s\":0.4},\"commands\":[{\"kind\":\"position\",\"axis\":\"pan\",\
+             \"position_pos\":1050}],\"measurement\":null,\"frames_dropped\":0,\"truth\":null}\n"
+        );
+    }
+}

@@ -1,0 +1,151 @@
+//! The simulated camera: renders grey-scale frames from the head's pose.
+//!
+//! Each pixel's ray (fixed by the intrinsics, computed once) is turned into
+//! the head frame with the camera's pose; it sees the target if it lies within
+//! the target's angular radius of the target direction (a dark disc, thesis
+//! 7.3), the background otherwise. Gaussian sensor noise is added from a table
+//! of normal samples drawn once from the seed, indexed by the frame's own
+//! random stream, which is much cheaper than a Box-Muller per pixel.
+
+use nalgebra::Vector3;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::sim::world::Background;
+use crate::vision::geometry::{CameraPose, Intrinsics};
+
+const NOISE_TABLE_LEN: usize = 1 << 14;
+
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    pub width: u32,
+    pub height: u32,
+    pub intrinsics: Intrinsics,
+    rays: Vec<Vector3<f64>>,
+    target_cos_radius: f64,
+    target_grey: f64,
+    noise: Vec<f64>,
+}
+
+/// The target as the renderer needs it: a head-frame unit direction.
+pub type TargetDirection = Option<Vector3<f64>>;
+
+impl Renderer {
+    pub fn new(
+        width: u32,
+        height: u32,
+        intrinsics: Intrinsics,
+        target_radius_deg: f64,
+        target_grey: u8,
+        noise_std_grey: f64,
+        seed: u64,
+    ) -> Renderer {
+        let rays = (0..height)
+            .flat_map(|v| (0..width).map(move |u| (u, v)))
+            .map(|(u, v)| intrinsics.ray(f64::from(u), f64::from(v)).normalize())
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_6500_0001);
+        let noise = (0..NOISE_TABLE_LEN)
+            .map(|_| {
+                // Box-Muller, once per table entry.
+                let u1: f64 = 1.0 - rng.random::<f64>();
+                let u2: f64 = rng.random();
+                noise_std_grey * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+            })
+            .collect();
+        Renderer {
+            width,
+            height,
+            intrinsics,
+            rays,
+            target_cos_radius: target_radius_deg.to_radians().cos(),
+            target_grey: f64::from(target_grey),
+            noise,
+        }
+    }
+
+    /// Renders one frame into `out` (resized to width * height).
+    pub fn render(
+        &self,
+        pose: &CameraPose,
+        target: TargetDirection,
+        background: &Background,
+        rng: &mut ChaCha8Rng,
+        out: &mut Vec<u8>,
+    ) {
+        let rotation = pose.head_from_camera();
+        out.clear();
+        out.reserve(self.rays.len());
+        for ray in &self.rays {
+            let d = rotation * ray;
+            let clean = match target {
+                Some(t) if d.dot(&t) >= self.target_cos_radius => self.target_grey,
+                _ => background.grey(&d),
+            };
+            let noise = self.noise[rng.next_u32() as usize % NOISE_TABLE_LEN];
+            out.push((clean + noise).round().clamp(0.0, 255.0) as u8);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::RingRegions;
+    use crate::vision::geometry::direction;
+
+    fn renderer(noise: f64) -> Renderer {
+        let intrinsics = Intrinsics {
+            fx_px: 439.6,
+            fy_px: 439.6,
+            cx_px: 159.5,
+            cy_px: 119.5,
+        };
+        Renderer::new(320, 240, intrinsics, 1.5, 15, noise, 1)
+    }
+
+    #[test]
+    fn the_target_appears_where_geometry_projects_it() {
+        let r = renderer(0.0);
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        let bg = Background::new(1, 1.5, &ring);
+        let pose = CameraPose {
+            mount_yaw_deg: -90.0,
+            pan_deg: 20.0,
+            tilt_deg: 5.0,
+        };
+        let target = direction(-75.0, 8.0);
+        let mut frame = Vec::new();
+        r.render(
+            &pose,
+            Some(target),
+            &bg,
+            &mut ChaCha8Rng::seed_from_u64(0),
+            &mut frame,
+        );
+        let expected = r.intrinsics.project(&pose.to_camera(&target)).unwrap();
+        let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
+        for (i, &g) in frame.iter().enumerate() {
+            if g < 40 {
+                n += 1.0;
+                su += (i % 320) as f64;
+                sv += (i / 320) as f64;
+            }
+        }
+        assert!(n > 100.0);
+        assert!((su / n - expected[0]).abs() < 0.5 && (sv / n - expected[1]).abs() < 0.5);
+        // The disc's area matches its angular radius: pi (f * tan r)^2.
+        let area = std::f64::consts::PI * (439.6 * 1.5f64.to_radians().tan()).powi(2);
+        assert!((n - area).abs() / area < 0.1, "{n} vs {area}");
+    }
+
+    #[test]
+    fn noise_has_the_configured_spread() {
+        let r = renderer(3.0);
+        let spread: f64 = r.noise.iter().map(|x| x * x).sum::<f64>() / r.noise.len() as f64;
+        assert!((spread.sqrt() - 3.0).abs() < 0.1);
+    }
+}

@@ -1,0 +1,112 @@
+//! The simulated camera task: one frame every `1 / frame_rate_hz`.
+//!
+//! Channel policy: frames go out on a `watch` channel, which keeps only the
+//! newest. A vision task that falls behind skips frames instead of working on
+//! stale ones; the frame index tells it how many it missed.
+//!
+//! The frame exposed at time t is delivered `latency_frames` frames later, as
+//! on the seed's head (thesis 7.3: "the image arrives with a delay of almost
+//! one time step").
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Duration;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
+
+use crate::clock::Clock;
+use crate::messages::{Frame, FrameTruth, SideIndex, TargetTruth};
+use crate::sim::camera::Renderer;
+use crate::sim::scene::SharedScene;
+
+pub struct SimCameraTask {
+    pub side: SideIndex,
+    pub clock: Clock,
+    pub period: Duration,
+    pub latency_frames: u32,
+    pub renderer: Renderer,
+    pub scene: SharedScene,
+    pub seed: u64,
+    pub frames: watch::Sender<Option<Frame>>,
+    pub cancel: CancellationToken,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CameraStats {
+    pub frames_captured: u64,
+    pub frames_delivered: u64,
+}
+
+impl SimCameraTask {
+    pub async fn run(self) -> CameraStats {
+        let mut stats = CameraStats::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ (0x6361_6d00 + self.side as u64));
+        let mut in_flight: VecDeque<Frame> = VecDeque::new();
+        for index in 0u64.. {
+            let exposure = self.period * u32::try_from(index).unwrap_or(u32::MAX);
+            tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => break,
+                _ = self.clock.sleep_until(exposure) => {}
+            }
+            in_flight.push_back(self.capture(index, &mut rng));
+            stats.frames_captured += 1;
+            if in_flight.len() > self.latency_frames as usize {
+                if let Some(frame) = in_flight.pop_front() {
+                    self.frames.send_replace(Some(frame));
+                    stats.frames_delivered += 1;
+                }
+            }
+        }
+        stats
+    }
+
+    fn capture(&self, index: u64, rng: &mut ChaCha8Rng) -> Frame {
+        let captured = self.clock.now();
+        let mut pixels = Vec::new();
+        let truth = {
+            let mut scene = self.scene.lock();
+            let truth = scene.truth(self.side, captured);
+            self.renderer.render(
+                &truth.pose,
+                truth.target_direction(),
+                scene.background(),
+                rng,
+                &mut pixels,
+            );
+            truth
+        };
+        let target = truth.target_deg.map(|(azimuth_deg, elevation_deg)| {
+            let pixel = truth
+                .target_direction()
+                .and_then(|d| self.renderer.intrinsics.project(&truth.pose.to_camera(&d)))
+                .filter(|p| {
+                    p[0] >= 0.0
+                        && p[1] >= 0.0
+                        && p[0] < f64::from(self.renderer.width)
+                        && p[1] < f64::from(self.renderer.height)
+                });
+            TargetTruth {
+                azimuth_deg,
+                elevation_deg,
+                pixel,
+            }
+        });
+        Frame {
+            side: self.side,
+            index,
+            captured,
+            width: self.renderer.width,
+            height: self.renderer.height,
+            pixels: Arc::from(pixels),
+            truth: Some(FrameTruth {
+                pan_deg: truth.pose.pan_deg,
+                tilt_deg: truth.pose.tilt_deg,
+                target,
+            }),
+        }
+    }
+}

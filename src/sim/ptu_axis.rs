@@ -1,0 +1,360 @@
+//! One axis of a simulated PTU-D46, in the unit's own positions.
+//!
+//! The unit drives stepper motors: positions are integer steps of
+//! `resolution_arcsec` each (185.1428 arc-seconds on the seed's unit, half-step
+//! mode; ptu-d46.md). In independent mode (`CI`) an axis moves to its position
+//! target with a trapezoidal speed profile: it starts at the base speed at
+//! once (a stepper can), accelerates at `accel` up to the desired speed, and
+//! decelerates so as to stop on the target. Commands outside the soft limits
+//! are refused with the unit's message, as `LE` (limits enforced) does.
+//!
+//! In pure velocity mode (`CV`) the signed desired speed drives the axis: it
+//! accelerates towards that speed and stops at a limit instead of crossing it.
+//!
+//! Integration is a fixed 1 ms step, so the state at a time depends only on
+//! the commands and their times, never on how often somebody looked.
+
+/// Fixed integration step, seconds.
+pub const STEP_S: f64 = 0.001;
+
+/// The limits and speed figures of one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisLimits {
+    pub min_pos: i32,
+    pub max_pos: i32,
+    /// Desired (upper) speed, base speed and acceleration.
+    pub max_speed_pos_s: f64,
+    pub base_speed_pos_s: f64,
+    pub accel_pos_s2: f64,
+}
+
+/// Why the unit refused a command (its own words, ptu-d46.md).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AxisRefusal {
+    #[error("Maximum allowable {axis} position is {limit}")]
+    AboveMaximum { axis: &'static str, limit: i32 },
+    #[error("Minimum allowable {axis} position is {limit}")]
+    BelowMinimum { axis: &'static str, limit: i32 },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimAxis {
+    name: &'static str,
+    limits: AxisLimits,
+    /// Continuous position and signed speed; the unit reports `position()`.
+    pos: f64,
+    speed: f64,
+    mode: Mode,
+}
+
+/// What drives the axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    /// Independent mode: a position target.
+    Position { target: f64 },
+    /// Pure velocity mode: a signed speed, positions per second.
+    Velocity { speed: f64 },
+}
+
+impl SimAxis {
+    pub fn new(name: &'static str, limits: AxisLimits, start_pos: i32) -> SimAxis {
+        let start = f64::from(start_pos.clamp(limits.min_pos, limits.max_pos));
+        SimAxis {
+            name,
+            limits,
+            pos: start,
+            speed: 0.0,
+            mode: Mode::Position { target: start },
+        }
+    }
+
+    pub fn limits(&self) -> &AxisLimits {
+        &self.limits
+    }
+
+    /// The integer position the unit reports (`PP`).
+    pub fn position(&self) -> i32 {
+        self.pos.round() as i32
+    }
+
+    /// The exact simulated position, for ground truth.
+    pub fn exact_position(&self) -> f64 {
+        self.pos
+    }
+
+    /// Current signed speed (`PD`, signed), positions per second.
+    pub fn speed(&self) -> f64 {
+        self.speed
+    }
+
+    /// `PP<n>`: a new absolute position target, checked against the limits of
+    /// *this* axis.
+    pub fn set_target(&mut self, position: i32) -> Result<(), AxisRefusal> {
+        if position > self.limits.max_pos {
+            return Err(AxisRefusal::AboveMaximum {
+                axis: self.name,
+                limit: self.limits.max_pos,
+            });
+        }
+        if position < self.limits.min_pos {
+            return Err(AxisRefusal::BelowMinimum {
+                axis: self.name,
+                limit: self.limits.min_pos,
+            });
+        }
+        self.mode = Mode::Position {
+            target: f64::from(position),
+        };
+        Ok(())
+    }
+
+    /// `PS<n>` in pure velocity mode: a signed speed, bounded by the upper
+    /// speed; zero is a valid command (it stops the axis).
+    pub fn set_velocity(&mut self, speed_pos_s: f64) {
+        let vmax = self.limits.max_speed_pos_s;
+        self.mode = Mode::Velocity {
+            speed: speed_pos_s.clamp(-vmax, vmax),
+        };
+    }
+
+    /// `H`: decelerate and stop where the deceleration ends.
+    pub fn halt(&mut self) {
+        let a = self.limits.accel_pos_s2;
+        let v = self.speed.abs();
+        let base = self.limits.base_speed_pos_s;
+        let stop = if v > base {
+            (v * v - base * base) / (2.0 * a)
+        } else {
+            0.0
+        };
+        let stop_at = self.pos + self.speed.signum() * stop;
+        self.mode = Mode::Position {
+            target: stop_at.round().clamp(
+                f64::from(self.limits.min_pos),
+                f64::from(self.limits.max_pos),
+            ),
+        };
+    }
+
+    /// Advances by `steps` integration steps.
+    pub fn advance(&mut self, steps: u64) {
+        for _ in 0..steps {
+            self.step();
+        }
+    }
+
+    fn step(&mut self) {
+        match self.mode {
+            Mode::Position { target } => self.step_to(target),
+            Mode::Velocity { speed } => self.step_velocity(speed),
+        }
+        let (lo, hi) = (
+            f64::from(self.limits.min_pos),
+            f64::from(self.limits.max_pos),
+        );
+        if self.pos <= lo || self.pos >= hi {
+            self.pos = self.pos.clamp(lo, hi);
+            // At a limit only motion back into the range goes on.
+            if (self.pos == lo && self.speed < 0.0) || (self.pos == hi && self.speed > 0.0) {
+                self.speed = 0.0;
+            }
+        }
+    }
+
+    fn step_velocity(&mut self, wanted: f64) {
+        let (base, a) = (self.limits.base_speed_pos_s, self.limits.accel_pos_s2);
+        let v = self.speed;
+        let dv = a * STEP_S;
+        self.speed = if (wanted - v).abs() <= dv {
+            wanted
+        } else if v.abs() <= base && wanted.abs() <= base {
+            // Below the base speed a stepper starts and stops at once.
+            wanted
+        } else if v.abs() < base && wanted.signum() != v.signum() && v != 0.0 {
+            0.0
+        } else if v == 0.0 {
+            wanted.signum() * base.min(wanted.abs())
+        } else {
+            v + dv * (wanted - v).signum()
+        };
+        self.pos += self.speed * STEP_S;
+    }
+
+    fn step_to(&mut self, target: f64) {
+        let AxisLimits {
+            max_speed_pos_s: vmax,
+            base_speed_pos_s: base,
+            accel_pos_s2: a,
+            ..
+        } = self.limits;
+        let remaining = target - self.pos;
+        if remaining.abs() < 0.5 && self.speed.abs() <= base {
+            self.pos = target;
+            self.speed = 0.0;
+            return;
+        }
+        let direction = remaining.signum();
+        let v = self.speed * direction; // speed towards the target (may be negative)
+        let stopping = if v > base {
+            (v * v - base * base) / (2.0 * a)
+        } else {
+            0.0
+        };
+        let new_v = if v < 0.0 {
+            // Moving away (the target changed): brake; below base speed the
+            // stepper stops at once.
+            if -v <= base {
+                base.min(vmax)
+            } else {
+                v + a * STEP_S
+            }
+        } else if remaining.abs() <= stopping + v * STEP_S {
+            (v - a * STEP_S).max(base.min(vmax))
+        } else {
+            (v.max(base) + a * STEP_S).min(vmax)
+        };
+        let travel = new_v * STEP_S;
+        if new_v > 0.0 && travel >= remaining.abs() {
+            self.pos = target;
+            self.speed = 0.0;
+        } else {
+            self.pos += direction * travel;
+            self.speed = direction * new_v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PAN: AxisLimits = AxisLimits {
+        min_pos: -3090,
+        max_pos: 3090,
+        max_speed_pos_s: 2902.0,
+        base_speed_pos_s: 1000.0,
+        accel_pos_s2: 2000.0,
+    };
+
+    fn steps(seconds: f64) -> u64 {
+        (seconds / STEP_S).round() as u64
+    }
+
+    #[test]
+    fn reaches_a_target_and_stops_on_it() {
+        let mut axis = SimAxis::new("Pan", PAN, 0);
+        axis.set_target(2000).unwrap();
+        axis.advance(steps(3.0));
+        assert_eq!(axis.position(), 2000);
+        assert_eq!(axis.speed(), 0.0);
+    }
+
+    #[test]
+    fn trapezoid_respects_speed_and_acceleration_bounds() {
+        let mut axis = SimAxis::new("Pan", PAN, -3000);
+        axis.set_target(3000).unwrap();
+        let mut previous = axis.speed();
+        for _ in 0..steps(5.0) {
+            axis.advance(1);
+            assert!(axis.speed().abs() <= PAN.max_speed_pos_s + 1e-9);
+            let dv = (axis.speed() - previous).abs();
+            // Either at most accel * dt, or a stepper's start or stop at about
+            // the base speed (never from a higher speed: it decelerated first).
+            let ramp = PAN.accel_pos_s2 * STEP_S + 1e-6;
+            assert!(
+                dv <= ramp || dv <= PAN.base_speed_pos_s + 2.0 * ramp,
+                "dv = {dv}"
+            );
+            previous = axis.speed();
+        }
+        assert_eq!(axis.position(), 3000);
+    }
+
+    #[test]
+    fn travel_time_matches_the_trapezoid() {
+        // 6000 positions: base 1000 -> 2902 at 2000/s^2 takes 0.951 s and
+        // 1855 positions each way; the remaining 2289 at full speed take
+        // 0.789 s: 2.69 s in all.
+        let mut axis = SimAxis::new("Pan", PAN, -3000);
+        axis.set_target(3000).unwrap();
+        let mut t = 0;
+        while axis.position() != 3000 || axis.speed() != 0.0 {
+            axis.advance(1);
+            t += 1;
+        }
+        let seconds = t as f64 * STEP_S;
+        assert!((seconds - 2.69).abs() < 0.02, "{seconds}");
+    }
+
+    #[test]
+    fn limits_are_those_of_the_axis_itself() {
+        let tilt = AxisLimits {
+            min_pos: -907,
+            max_pos: 604,
+            ..PAN
+        };
+        let mut axis = SimAxis::new("Tilt", tilt, 0);
+        assert_eq!(
+            axis.set_target(700),
+            Err(AxisRefusal::AboveMaximum {
+                axis: "Tilt",
+                limit: 604
+            })
+        );
+        assert!(axis.set_target(-907).is_ok());
+        assert_eq!(
+            axis.set_target(-908).map_err(|e| e.to_string()),
+            Err("Minimum allowable Tilt position is -907".to_string())
+        );
+    }
+
+    #[test]
+    fn reversing_mid_move_brakes_then_returns() {
+        let mut axis = SimAxis::new("Pan", PAN, 0);
+        axis.set_target(3000).unwrap();
+        axis.advance(steps(0.5));
+        let reached = axis.position();
+        axis.set_target(0).unwrap();
+        axis.advance(steps(0.05));
+        assert!(axis.position() >= reached, "it cannot reverse instantly");
+        axis.advance(steps(4.0));
+        assert_eq!(axis.position(), 0);
+    }
+
+    #[test]
+    fn velocity_mode_ramps_to_the_speed_and_stops_at_the_limit() {
+        let mut axis = SimAxis::new("Pan", PAN, 0);
+        axis.set_velocity(2500.0);
+        axis.advance(steps(0.5));
+        assert!(
+            axis.speed() > 1000.0 && axis.speed() < 2500.0,
+            "{}",
+            axis.speed()
+        );
+        axis.advance(steps(0.5));
+        assert_eq!(axis.speed(), 2500.0);
+        axis.advance(steps(3.0));
+        assert_eq!(axis.position(), 3090);
+        assert_eq!(axis.speed(), 0.0);
+        axis.set_velocity(0.0);
+        axis.advance(1);
+        assert_eq!(axis.position(), 3090);
+        axis.set_velocity(-500.0);
+        axis.advance(steps(1.0));
+        assert!((axis.exact_position() - 2590.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn halt_stops_within_the_braking_distance() {
+        let mut axis = SimAxis::new("Pan", PAN, -3000);
+        axis.set_target(3000).unwrap();
+        axis.advance(steps(1.0));
+        let v = axis.speed();
+        let at = axis.exact_position();
+        axis.halt();
+        axis.advance(steps(2.0));
+        let braking = (v * v - 1000.0 * 1000.0) / (2.0 * 2000.0);
+        assert!((axis.exact_position() - (at + braking)).abs() < 30.0);
+        assert_eq!(axis.speed(), 0.0);
+    }
+}

@@ -1,0 +1,114 @@
+//! The simulated world shared by the simulated cameras and PTU links.
+//!
+//! One [`SimScene`] holds both units, the target and the background. Tasks
+//! reach it through a [`SharedScene`] (a mutex never held across an await);
+//! every access names the time it happens at, and the motion is advanced to
+//! that time first, so the state seen at time t does not depend on which task
+//! looked first.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use nalgebra::Vector3;
+
+use crate::config::Config;
+use crate::messages::{PtuCommand, SideIndex};
+use crate::sim::ptu_axis::AxisRefusal;
+use crate::sim::ptu_unit::SimPtu;
+use crate::sim::target::SimTarget;
+use crate::sim::world::Background;
+use crate::vision::geometry::{CameraPose, direction};
+
+#[derive(Debug, Clone)]
+pub struct SimScene {
+    ptus: Vec<SimPtu>,
+    mounts_deg: Vec<f64>,
+    target: SimTarget,
+    background: Background,
+}
+
+/// A snapshot of what is true at one time for one side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SideTruth {
+    pub pose: CameraPose,
+    /// Head-frame (azimuth, elevation) of the target, degrees.
+    pub target_deg: Option<(f64, f64)>,
+}
+
+impl SideTruth {
+    pub fn target_direction(&self) -> Option<Vector3<f64>> {
+        self.target_deg.map(|(az, el)| direction(az, el))
+    }
+}
+
+impl SimScene {
+    pub fn new(config: &Config) -> SimScene {
+        SimScene {
+            ptus: config.sides.iter().map(|s| SimPtu::new(&s.ptu)).collect(),
+            mounts_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),
+            target: SimTarget::new(&config.sim.target.motion, &config.regions, config.sim.seed),
+            background: Background::new(
+                config.sim.seed,
+                config.sim.world.texture_cell_deg,
+                &config.regions,
+            ),
+        }
+    }
+
+    pub fn background(&self) -> &Background {
+        &self.background
+    }
+
+    /// The pose of a side's camera and the target at time `t`.
+    pub fn truth(&mut self, side: SideIndex, t: Duration) -> SideTruth {
+        let ptu = &mut self.ptus[side];
+        ptu.advance_to(t);
+        let (pan_deg, tilt_deg) = ptu.angles_deg();
+        SideTruth {
+            pose: CameraPose {
+                mount_yaw_deg: self.mounts_deg[side],
+                pan_deg,
+                tilt_deg,
+            },
+            target_deg: self.target.direction_at(t),
+        }
+    }
+
+    pub fn apply(
+        &mut self,
+        side: SideIndex,
+        t: Duration,
+        command: &PtuCommand,
+    ) -> Result<(), AxisRefusal> {
+        self.ptus[side].apply(t, command)
+    }
+
+    /// The unit's reported (integer) positions at time `t`.
+    pub fn positions(&mut self, side: SideIndex, t: Duration) -> (i32, i32) {
+        let ptu = &mut self.ptus[side];
+        ptu.advance_to(t);
+        (
+            ptu.axis(crate::messages::Axis::Pan).position(),
+            ptu.axis(crate::messages::Axis::Tilt).position(),
+        )
+    }
+}
+
+/// The scene as the tasks share it.
+#[derive(Debug, Clone)]
+pub struct SharedScene(Arc<Mutex<SimScene>>);
+
+impl SharedScene {
+    pub fn new(scene: SimScene) -> SharedScene {
+        SharedScene(Arc::new(Mutex::new(scene)))
+    }
+
+    /// Locks the scene. A task that panicked while holding it cannot leave it
+    /// half-updated (every update is a plain assignment of finished values),
+    /// so a poisoned lock is simply taken over.
+    pub fn lock(&self) -> MutexGuard<'_, SimScene> {
+        self.0
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+}

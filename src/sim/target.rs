@@ -1,0 +1,232 @@
+//! Simulated targets: scripted per axis, or a Markov chain over the regions.
+//!
+//! Directions are head-frame azimuth and elevation in degrees. The Markov
+//! target is the planner's model made real: region 0 means "not in the
+//! scene"; from region j >= 1 it leaves with `exit_prob`, stays with
+//! `stay_prob`, and otherwise moves to one of the two ring neighbours (thesis
+//! 7.2, case 1); from region 0 it appears with `appear_prob`, in a region drawn
+//! uniformly. Inside a region it sits at a random offset from the centre, so
+//! that it is seldom exactly where a camera looks.
+
+use std::time::Duration;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{AxisScript, MarkovTargetConfig, RingRegions, TargetMotion};
+
+/// Position of one scripted axis at time `t_s`, degrees.
+pub fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
+    match script {
+        AxisScript::Constant { deg } => *deg,
+        AxisScript::Sinusoid {
+            centre_deg,
+            amplitude_deg,
+            frequency_hz,
+        } => centre_deg + amplitude_deg * (std::f64::consts::TAU * frequency_hz * t_s).sin(),
+        AxisScript::ConstantAccel {
+            start_deg,
+            base_speed_deg_s,
+            base_duration_s,
+            accel_deg_s2,
+        } => {
+            let accelerating = (t_s - base_duration_s).max(0.0);
+            start_deg + base_speed_deg_s * t_s + 0.5 * accel_deg_s2 * accelerating * accelerating
+        }
+        AxisScript::Waypoints { points_s_deg } => waypoint_position(points_s_deg, t_s),
+    }
+}
+
+fn waypoint_position(points: &[(f64, f64)], t_s: f64) -> f64 {
+    let Some(&(t0, first)) = points.first() else {
+        return 0.0;
+    };
+    if t_s <= t0 {
+        return first;
+    }
+    for pair in points.windows(2) {
+        let ((ta, a), (tb, b)) = (pair[0], pair[1]);
+        if t_s <= tb {
+            return a + (b - a) * (t_s - ta) / (tb - ta);
+        }
+    }
+    points.last().map_or(first, |&(_, last)| last)
+}
+
+#[derive(Debug, Clone)]
+pub struct MarkovTarget {
+    params: MarkovTargetConfig,
+    ring: RingRegions,
+    rng: ChaCha8Rng,
+    /// 0 = absent.
+    region: usize,
+    offset_deg: (f64, f64),
+    hops: u64,
+}
+
+impl MarkovTarget {
+    pub fn new(params: MarkovTargetConfig, ring: RingRegions, seed: u64) -> MarkovTarget {
+        // Its own stream, so that adding noise elsewhere never moves the target.
+        let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7a29_6e74_5f6d_6b76);
+        MarkovTarget {
+            params,
+            ring,
+            rng,
+            region: 0,
+            offset_deg: (0.0, 0.0),
+            hops: 0,
+        }
+    }
+
+    /// The region the target is in (0: absent).
+    pub fn region(&self) -> usize {
+        self.region
+    }
+
+    fn advance_to(&mut self, t: Duration) {
+        let due = (t.as_secs_f64() / self.params.step_s).floor() as u64;
+        while self.hops < due {
+            self.hop();
+            self.hops += 1;
+        }
+    }
+
+    fn hop(&mut self) {
+        let m = self.ring.count;
+        let u: f64 = self.rng.random();
+        self.region = if self.region == 0 {
+            if u < self.params.appear_prob {
+                1 + self.rng.random_range(0..m)
+            } else {
+                0
+            }
+        } else if u < self.params.exit_prob {
+            0
+        } else if u < self.params.exit_prob + self.params.stay_prob {
+            self.region
+        } else if self.rng.random_bool(0.5) {
+            self.region % m + 1
+        } else {
+            (self.region + m - 2) % m + 1
+        };
+        let width = 360.0 / m as f64;
+        self.offset_deg = (
+            self.rng.random_range(-0.3..0.3) * width,
+            self.rng.random_range(-3.0..3.0),
+        );
+    }
+
+    fn direction(&self) -> Option<(f64, f64)> {
+        (self.region != 0).then(|| {
+            (
+                crate::config::wrap_deg(self.ring.azimuth_deg(self.region) + self.offset_deg.0),
+                self.ring.elevation_deg + self.offset_deg.1,
+            )
+        })
+    }
+}
+
+/// The simulated target.
+#[derive(Debug, Clone)]
+pub enum SimTarget {
+    Scripted { pan: AxisScript, tilt: AxisScript },
+    Markov(MarkovTarget),
+}
+
+impl SimTarget {
+    pub fn new(motion: &TargetMotion, ring: &RingRegions, seed: u64) -> SimTarget {
+        match motion {
+            TargetMotion::Markov(params) => {
+                SimTarget::Markov(MarkovTarget::new(params.clone(), ring.clone(), seed))
+            }
+            TargetMotion::Scripted { pan, tilt } => SimTarget::Scripted {
+                pan: pan.clone(),
+                tilt: tilt.clone(),
+            },
+        }
+    }
+
+    /// Head-frame (azimuth, elevation) at `t`, or `None` when absent. Times
+    /// must not go backwards for a Markov target (it is advanced, not replayed).
+    pub fn direction_at(&mut self, t: Duration) -> Option<(f64, f64)> {
+        match self {
+            SimTarget::Scripted { pan, tilt } => {
+                let t_s = t.as_secs_f64();
+                Some((axis_position_deg(pan, t_s), axis_position_deg(tilt, t_s)))
+            }
+            SimTarget::Markov(markov) => {
+                markov.advance_to(t);
+                markov.direction()
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_accel_holds_base_speed_then_accelerates() {
+        let script = AxisScript::ConstantAccel {
+            start_deg: 30.0,
+            base_speed_deg_s: 10.0,
+            base_duration_s: 0.25,
+            accel_deg_s2: 60.0,
+        };
+        assert!((axis_position_deg(&script, 0.25) - 32.5).abs() < 1e-12);
+        assert!((axis_position_deg(&script, 1.25) - (30.0 + 12.5 + 30.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn waypoints_interpolate_and_hold() {
+        let points = vec![(0.0, 10.0), (1.0, 20.0), (3.0, 0.0)];
+        assert_eq!(waypoint_position(&points, 0.5), 15.0);
+        assert_eq!(waypoint_position(&points, 2.0), 10.0);
+        assert_eq!(waypoint_position(&points, 9.0), 0.0);
+    }
+
+    #[test]
+    fn markov_target_visits_regions_with_the_model_frequencies() {
+        let params = MarkovTargetConfig {
+            step_s: 1.0,
+            appear_prob: 0.3,
+            stay_prob: 0.63,
+            exit_prob: 0.3,
+        };
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        let mut target = MarkovTarget::new(params, ring, 42);
+        let mut absent = 0;
+        let n = 20_000;
+        for k in 1..=n {
+            target.advance_to(Duration::from_secs(k));
+            absent += usize::from(target.region() == 0);
+        }
+        // Stationary probability of region 0: p0 = 0.7 p0 + 0.3 (1 - p0), so 1/2.
+        let fraction = absent as f64 / n as f64;
+        assert!((fraction - 0.5).abs() < 0.03, "{fraction}");
+    }
+
+    #[test]
+    fn same_seed_same_path() {
+        let params = MarkovTargetConfig {
+            step_s: 0.5,
+            appear_prob: 0.3,
+            stay_prob: 0.63,
+            exit_prob: 0.3,
+        };
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 5.0,
+        };
+        let mut a = SimTarget::Markov(MarkovTarget::new(params.clone(), ring.clone(), 7));
+        let mut b = SimTarget::Markov(MarkovTarget::new(params, ring, 7));
+        for k in 0..200 {
+            let t = Duration::from_millis(k * 97);
+            assert_eq!(a.direction_at(t), b.direction_at(t));
+        }
+    }
+}

@@ -1,0 +1,63 @@
+//! The vision task of one side: detector over every frame it gets.
+//!
+//! Channel policy: frames come from a `watch` (newest only; skipped frames are
+//! counted from the frame indices); measurements go to the controller on a
+//! bounded `mpsc` and are never dropped: if the controller is slow, vision
+//! waits, and the camera's watch absorbs the delay by skipping frames.
+
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+use crate::messages::{Frame, Measurement, SideIndex};
+use crate::vision::detector::DarkDiscDetector;
+
+pub struct VisionTask {
+    pub side: SideIndex,
+    pub detector: DarkDiscDetector,
+    pub frames: watch::Receiver<Option<Frame>>,
+    pub measurements: mpsc::Sender<Measurement>,
+    pub cancel: CancellationToken,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct VisionStats {
+    pub frames_processed: u64,
+    pub frames_dropped: u64,
+    pub detections: u64,
+}
+
+impl VisionTask {
+    pub async fn run(mut self) -> VisionStats {
+        let mut stats = VisionStats::default();
+        let mut next_index = 0u64;
+        loop {
+            tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => break,
+                changed = self.frames.changed() => if changed.is_err() { break },
+            }
+            let Some(frame) = self.frames.borrow_and_update().clone() else {
+                continue;
+            };
+            stats.frames_dropped += frame.index.saturating_sub(next_index);
+            next_index = frame.index + 1;
+            let detection = self
+                .detector
+                .detect(frame.width, frame.height, &frame.pixels);
+            stats.frames_processed += 1;
+            stats.detections += u64::from(detection.is_some());
+            let measurement = Measurement {
+                side: self.side,
+                frame_index: frame.index,
+                captured: frame.captured,
+                detection,
+                frames_dropped: stats.frames_dropped,
+                truth: frame.truth,
+            };
+            if self.measurements.send(measurement).await.is_err() {
+                break;
+            }
+        }
+        stats
+    }
+}
