@@ -1,1 +1,144 @@
-fn main() {}
+//! `chameleon`: the command line. It parses arguments, calls the library and
+//! maps outcomes to exit codes: 0 success, 1 a run that failed, 2 bad input
+//! (arguments, configuration).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand};
+
+use chameleon::config::{Config, ConfigError, DEFAULT_ORIGIN};
+use chameleon::daemon::{self, RunOptions};
+
+#[derive(Parser)]
+#[command(
+    name = "chameleon",
+    version,
+    about = "Controller of a chameleon-inspired active-vision head"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the head (without --config: the embedded simulated head).
+    Run {
+        /// Configuration file; without it the embedded default is used.
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Stop after this many seconds of run time (virtual on the simulated head).
+        #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
+        duration: Option<Duration>,
+        /// Record every control cycle as JSON lines.
+        #[arg(long, value_name = "FILE")]
+        record: Option<PathBuf>,
+        /// Run the simulated head at wall-clock speed instead of as fast as possible.
+        #[arg(long)]
+        realtime: bool,
+    },
+    /// Validate a configuration file: exit 0, or 2 with every problem listed.
+    CheckConfig {
+        #[arg(value_name = "FILE")]
+        file: PathBuf,
+    },
+}
+
+fn parse_seconds(text: &str) -> Result<Duration, String> {
+    let seconds: f64 = text
+        .parse()
+        .map_err(|_| format!("expected a number of seconds, found {text:?}"))?;
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 1e9) {
+        return Err(format!(
+            "expected a positive number of seconds, found {text:?}"
+        ));
+    }
+    Ok(Duration::from_secs_f64(seconds))
+}
+
+fn main() -> ExitCode {
+    init_logging();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            config,
+            duration,
+            record,
+            realtime,
+        } => run(config, duration, record, realtime),
+        Command::CheckConfig { file } => check_config(&file),
+    }
+}
+
+/// Plain lines on stderr, filtered by RUST_LOG (default: info). Under
+/// systemd (JOURNAL_STREAM is set) the timestamp is left to journald.
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(false);
+    if std::env::var_os("JOURNAL_STREAM").is_some() {
+        builder.without_time().init();
+    } else {
+        builder.init();
+    }
+}
+
+fn load(config: Option<&PathBuf>) -> Result<(Config, String), ConfigError> {
+    match config {
+        Some(path) => Config::load(path).map(|c| (c, path.display().to_string())),
+        None => Config::embedded_default().map(|c| (c, DEFAULT_ORIGIN.to_string())),
+    }
+}
+
+fn run(
+    config: Option<PathBuf>,
+    duration: Option<Duration>,
+    record: Option<PathBuf>,
+    realtime: bool,
+) -> ExitCode {
+    let (config, origin) = match load(config.as_ref()) {
+        Ok(loaded) => loaded,
+        Err(e) => {
+            eprintln!("chameleon: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let options = RunOptions {
+        duration,
+        record,
+        realtime,
+        config_origin: origin,
+    };
+    match daemon::run(&config, &options) {
+        Ok(summary) => {
+            print!("{summary}");
+            if summary.is_clean() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+        Err(e) => {
+            eprintln!("chameleon: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn check_config(file: &Path) -> ExitCode {
+    match Config::load(file) {
+        Ok(config) => {
+            println!("{}: ok ({} sides)", file.display(), config.sides.len());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            ExitCode::from(2)
+        }
+    }
+}

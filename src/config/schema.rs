@@ -214,7 +214,7 @@ fn read_waypoints(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisS
             if pair.len() != 2 {
                 return None;
             }
-            let time_s = number(pair.get(0)?.get_ref())?;
+            let time_s = number(pair.first()?.get_ref())?;
             let deg = number(pair.get(1)?.get_ref())?;
             if points.last().is_some_and(|&(t, _)| time_s <= t) || time_s < 0.0 {
                 return None;

@@ -130,15 +130,17 @@ impl MarkovTarget {
 #[derive(Debug, Clone)]
 pub enum SimTarget {
     Scripted { pan: AxisScript, tilt: AxisScript },
-    Markov(MarkovTarget),
+    Markov(Box<MarkovTarget>),
 }
 
 impl SimTarget {
     pub fn new(motion: &TargetMotion, ring: &RingRegions, seed: u64) -> SimTarget {
         match motion {
-            TargetMotion::Markov(params) => {
-                SimTarget::Markov(MarkovTarget::new(params.clone(), ring.clone(), seed))
-            }
+            TargetMotion::Markov(params) => SimTarget::Markov(Box::new(MarkovTarget::new(
+                params.clone(),
+                ring.clone(),
+                seed,
+            ))),
             TargetMotion::Scripted { pan, tilt } => SimTarget::Scripted {
                 pan: pan.clone(),
                 tilt: tilt.clone(),
@@ -222,8 +224,8 @@ mod tests {
             count: 10,
             elevation_deg: 5.0,
         };
-        let mut a = SimTarget::Markov(MarkovTarget::new(params.clone(), ring.clone(), 7));
-        let mut b = SimTarget::Markov(MarkovTarget::new(params, ring, 7));
+        let mut a = SimTarget::Markov(Box::new(MarkovTarget::new(params.clone(), ring.clone(), 7)));
+        let mut b = SimTarget::Markov(Box::new(MarkovTarget::new(params, ring, 7)));
         for k in 0..200 {
             let t = Duration::from_millis(k * 97);
             assert_eq!(a.direction_at(t), b.direction_at(t));

@@ -1,0 +1,200 @@
+//! Building the task graph of the head.
+//!
+//! ```text
+//!                   +-------------------- planner --------------------+
+//!                   | requests (watch)          ^ reports (mpsc)      |
+//!                   v                           |                     v
+//!  camera --frames (watch)--> vision --measurements (mpsc)--> control --commands (mpsc)--> PTU link
+//!    ^                                                          ^   feedback (watch)        |
+//!    |                                                          +---------------------------+
+//!    +---- simulated scene (pose, target) <------------------------ applied to the unit ----+
+//!  (one such chain per side)                  every task --records (mpsc, try_send)--> recorder
+//! ```
+//!
+//! Every task is spawned on the current runtime and returns its statistics;
+//! the supervisor (`daemon::supervisor`) owns the handles.
+
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::clock::Clock;
+use crate::config::Config;
+use crate::control::scan::ScanController;
+use crate::control::task::{ControlStats, ControlTask};
+use crate::messages::{PtuFeedback, SideReport};
+use crate::planner::region_sweep::RegionSweep;
+use crate::planner::task::{PlannerStats, PlannerTask};
+use crate::ptu::budget::CommandBudget;
+use crate::recorder::task::RecordSink;
+use crate::sim::camera::Renderer;
+use crate::sim::camera_task::{CameraStats, SimCameraTask};
+use crate::sim::link::{LinkStats, SimLinkTask};
+use crate::sim::scene::{SharedScene, SimScene};
+use crate::vision::detector::DarkDiscDetector;
+use crate::vision::geometry::Intrinsics;
+use crate::vision::task::{VisionStats, VisionTask};
+
+/// Capacities of the bounded channels. Small: a queue that grows hides a
+/// task that cannot keep up.
+const MEASUREMENT_QUEUE: usize = 4;
+const COMMAND_QUEUE: usize = 8;
+const REPORT_QUEUE: usize = 16;
+
+/// The handles of one side's tasks.
+pub struct SideTasks {
+    pub name: String,
+    pub camera: JoinHandle<CameraStats>,
+    pub vision: JoinHandle<VisionStats>,
+    pub control: JoinHandle<ControlStats>,
+    pub link: JoinHandle<LinkStats>,
+}
+
+pub struct Graph {
+    pub sides: Vec<SideTasks>,
+    pub planner: JoinHandle<PlannerStats>,
+}
+
+/// Tells the supervisor that a task has ended, however it ended: it sends
+/// on drop, so a panicking task is noticed too.
+struct EndGuard {
+    name: String,
+    ended: mpsc::UnboundedSender<String>,
+}
+
+impl Drop for EndGuard {
+    fn drop(&mut self) {
+        // The supervisor may already be gone at shutdown; nothing to tell then.
+        let _ = self.ended.send(std::mem::take(&mut self.name));
+    }
+}
+
+fn spawn_named<T: Send + 'static>(
+    name: String,
+    ended: &mpsc::UnboundedSender<String>,
+    task: impl Future<Output = T> + Send + 'static,
+) -> JoinHandle<T> {
+    let guard = EndGuard {
+        name,
+        ended: ended.clone(),
+    };
+    tokio::spawn(async move {
+        let _guard = guard;
+        task.await
+    })
+}
+
+/// Spawns the whole graph for the simulated head. Every task that ends sends
+/// its name on `ended`.
+pub fn spawn_sim(
+    config: &Config,
+    clock: Clock,
+    records: &RecordSink,
+    cancel: &CancellationToken,
+    ended: &mpsc::UnboundedSender<String>,
+) -> Graph {
+    let scene = SharedScene::new(SimScene::new(config));
+    let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
+    let (report_tx, report_rx) = mpsc::channel::<SideReport>(REPORT_QUEUE);
+    let mut request_txs = Vec::new();
+    let mut sides = Vec::new();
+    for (index, side) in config.sides.iter().enumerate() {
+        let intrinsics = Intrinsics {
+            fx_px: side.camera.fx_px,
+            fy_px: side.camera.fy_px,
+            cx_px: side.camera.cx_px,
+            cy_px: side.camera.cy_px,
+        };
+        let (frame_tx, frame_rx) = watch::channel(None);
+        let (measurement_tx, measurement_rx) = mpsc::channel(MEASUREMENT_QUEUE);
+        let (command_tx, command_rx) = mpsc::channel(COMMAND_QUEUE);
+        let (request_tx, request_rx) = watch::channel(None);
+        let initial = PtuFeedback {
+            available: true,
+            pan_pos: 0,
+            tilt_pos: 0,
+            read_at_s: 0.0,
+            last_applied: None,
+            commands_applied: 0,
+            commands_refused: 0,
+        };
+        let (feedback_tx, feedback_rx) = watch::channel(initial);
+        request_txs.push(request_tx);
+        let camera = SimCameraTask {
+            side: index,
+            clock,
+            period,
+            latency_frames: config.sim.camera.latency_frames,
+            renderer: Renderer::new(
+                side.camera.width_px,
+                side.camera.height_px,
+                intrinsics,
+                config.sim.target.radius_deg,
+                config.sim.target.grey,
+                config.sim.camera.noise_std_grey,
+                config.sim.seed,
+            ),
+            scene: scene.clone(),
+            seed: config.sim.seed,
+            frames: frame_tx,
+            cancel: cancel.clone(),
+        };
+        let vision = VisionTask {
+            side: index,
+            detector: DarkDiscDetector {
+                dark_threshold_grey: config.vision.dark_threshold_grey,
+                min_target_px: config.vision.min_target_px,
+                intrinsics,
+            },
+            frames: frame_rx,
+            measurements: measurement_tx,
+            cancel: cancel.clone(),
+        };
+        let control = ControlTask {
+            side: index,
+            side_name: side.name.clone(),
+            clock,
+            controller: ScanController::new(side.mount_yaw_deg, side.ptu.clone()),
+            measurements: measurement_rx,
+            requests: request_rx,
+            feedback: feedback_rx,
+            commands: command_tx,
+            reports: report_tx.clone(),
+            records: records.clone(),
+            cancel: cancel.clone(),
+        };
+        let link = SimLinkTask {
+            side: index,
+            clock,
+            budget: CommandBudget::new(side.ptu.command_budget_per_s),
+            scene: scene.clone(),
+            commands: command_rx,
+            feedback: feedback_tx,
+            cancel: cancel.clone(),
+        };
+        let name = |task: &str| format!("{task}[{}]", side.name);
+        sides.push(SideTasks {
+            name: side.name.clone(),
+            camera: spawn_named(name("camera"), ended, camera.run()),
+            vision: spawn_named(name("vision"), ended, vision.run()),
+            control: spawn_named(name("control"), ended, control.run()),
+            link: spawn_named(name("ptu-link"), ended, link.run()),
+        });
+    }
+    drop(report_tx);
+    let planner = PlannerTask {
+        clock,
+        sweep: RegionSweep::new(config),
+        side_names: config.sides.iter().map(|s| s.name.clone()).collect(),
+        requests: request_txs,
+        reports: report_rx,
+        records: records.clone(),
+        cancel: cancel.clone(),
+    };
+    Graph {
+        sides,
+        planner: spawn_named("planner".to_string(), ended, planner.run()),
+    }
+}

@@ -1,0 +1,134 @@
+//! What a run reports when it ends.
+
+use std::fmt;
+use std::path::PathBuf;
+
+use crate::control::task::ControlStats;
+use crate::planner::task::PlannerStats;
+use crate::recorder::task::RecorderStats;
+use crate::sim::camera_task::CameraStats;
+use crate::sim::link::LinkStats;
+use crate::vision::task::VisionStats;
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum StopReason {
+    /// `--duration` elapsed.
+    Duration,
+    /// SIGTERM or SIGINT.
+    Signal(&'static str),
+    /// A task ended on its own, which only happens when something failed.
+    TaskEnded(String),
+}
+
+impl fmt::Display for StopReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StopReason::Duration => write!(f, "duration reached"),
+            StopReason::Signal(name) => write!(f, "{name} received"),
+            StopReason::TaskEnded(name) => write!(f, "task {name} ended unexpectedly"),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SideSummary {
+    pub name: String,
+    pub camera: CameraStats,
+    pub vision: VisionStats,
+    pub control: ControlStats,
+    pub link: LinkStats,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingSummary {
+    pub path: PathBuf,
+    pub stats: RecorderStats,
+    pub lost: u64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    pub stop: StopReason,
+    /// Time on the run's clock (virtual on the simulated head).
+    pub run_s: f64,
+    pub wall_s: f64,
+    pub sides: Vec<SideSummary>,
+    pub planner: PlannerStats,
+    pub recording: Option<RecordingSummary>,
+    /// Tasks that panicked, with their message.
+    pub failures: Vec<String>,
+}
+
+impl Summary {
+    /// A run is clean when it stopped as asked and nothing failed.
+    pub fn is_clean(&self) -> bool {
+        !matches!(self.stop, StopReason::TaskEnded(_))
+            && self.failures.is_empty()
+            && self
+                .recording
+                .as_ref()
+                .is_none_or(|r| r.stats.error.is_none() && r.lost == 0)
+    }
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let speed = if self.wall_s > 0.0 {
+            self.run_s / self.wall_s
+        } else {
+            0.0
+        };
+        writeln!(
+            f,
+            "ran {:.3} s in {:.3} s of wall time ({speed:.1}x); stopped: {}",
+            self.run_s, self.wall_s, self.stop
+        )?;
+        for side in &self.sides {
+            let c = &side.control;
+            writeln!(
+                f,
+                "side {}: {} frames ({} dropped), {} cycles, {} saccades, target in view {} cycles \
+                 (truly in frame {}), {} commands applied ({} refused), {} position polls, {}",
+                side.name,
+                side.camera.frames_captured,
+                side.vision.frames_dropped,
+                c.cycles,
+                c.saccades,
+                c.cycles_target_in_view,
+                c.cycles_target_truly_in_frame,
+                side.link.commands_applied,
+                side.link.commands_refused,
+                side.link.polls,
+                if side.link.halted_on_stop {
+                    "halted on stop"
+                } else {
+                    "NOT halted on stop"
+                },
+            )?;
+        }
+        writeln!(
+            f,
+            "planner: {} requests, {} reports",
+            self.planner.requests, self.planner.reports
+        )?;
+        if let Some(r) = &self.recording {
+            write!(
+                f,
+                "recording: {} ({} lines",
+                r.path.display(),
+                r.stats.lines
+            )?;
+            if r.lost > 0 {
+                write!(f, ", {} records LOST", r.lost)?;
+            }
+            if let Some(e) = &r.stats.error {
+                write!(f, ", error: {e}")?;
+            }
+            writeln!(f, ")")?;
+        }
+        for failure in &self.failures {
+            writeln!(f, "failure: {failure}")?;
+        }
+        Ok(())
+    }
+}
