@@ -4,8 +4,9 @@
 //! the head frame with the camera's pose; it sees the target if it lies within
 //! the target's angular radius of the target direction (a dark disc, thesis
 //! 7.3), the background otherwise. Gaussian sensor noise is added from a table
-//! of normal samples drawn once from the seed, indexed by the frame's own
-//! random stream, which is much cheaper than a Box-Muller per pixel.
+//! of normal samples drawn once from the seed, indexed by a hash of the
+//! pixel and a per-frame key drawn from the camera's random stream: much
+//! cheaper than a Box-Muller per pixel, and as reproducible.
 
 use nalgebra::Vector3;
 use rand::{Rng, RngExt, SeedableRng};
@@ -25,6 +26,9 @@ pub struct Renderer {
     target_cos_radius: f64,
     target_grey: f64,
     noise: Vec<f64>,
+    /// The noise-free background of the last pose rendered: a head holding
+    /// still (most frames) costs a copy instead of a texture lookup per pixel.
+    background_cache: Option<(CameraPose, Vec<f64>)>,
 }
 
 /// The target as the renderer needs it: a head-frame unit direction.
@@ -61,12 +65,13 @@ impl Renderer {
             target_cos_radius: target_radius_deg.to_radians().cos(),
             target_grey: f64::from(target_grey),
             noise,
+            background_cache: None,
         }
     }
 
     /// Renders one frame into `out` (resized to width * height).
     pub fn render(
-        &self,
+        &mut self,
         pose: &CameraPose,
         target: TargetDirection,
         background: &Background,
@@ -74,18 +79,55 @@ impl Renderer {
         out: &mut Vec<u8>,
     ) {
         let rotation = pose.head_from_camera();
+        let frame_key = rng.next_u64();
+        self.refresh_background(pose, background);
+        let clean_background = self
+            .background_cache
+            .as_ref()
+            .map_or(&[][..], |(_, g)| g.as_slice());
         out.clear();
         out.reserve(self.rays.len());
-        for ray in &self.rays {
-            let d = rotation * ray;
+        for (index, (ray, &behind)) in self.rays.iter().zip(clean_background).enumerate() {
             let clean = match target {
-                Some(t) if d.dot(&t) >= self.target_cos_radius => self.target_grey,
-                _ => background.grey(&d),
+                Some(t) if (rotation * ray).dot(&t) >= self.target_cos_radius => self.target_grey,
+                _ => behind,
             };
-            let noise = self.noise[rng.next_u32() as usize % NOISE_TABLE_LEN];
-            out.push((clean + noise).round().clamp(0.0, 255.0) as u8);
+            let noise = self.noise[noise_index(frame_key, index)];
+            // +0.5 and truncation rounds without the libm call `round` is here.
+            out.push((clean + noise + 0.5).clamp(0.0, 255.0) as u8);
         }
     }
+}
+
+impl Renderer {
+    /// Makes the cache hold the noise-free background seen from `pose`. It is
+    /// reused only for exactly the same pose: the cache never changes a frame.
+    fn refresh_background(&mut self, pose: &CameraPose, background: &Background) {
+        let cached = matches!(&self.background_cache, Some((p, _)) if p == pose);
+        if !cached {
+            let rotation = pose.head_from_camera();
+            let mut greys = self
+                .background_cache
+                .take()
+                .map(|(_, v)| v)
+                .unwrap_or_default();
+            greys.clear();
+            greys.extend(
+                self.rays
+                    .iter()
+                    .map(|ray| background.grey(&(rotation * ray))),
+            );
+            self.background_cache = Some((*pose, greys));
+        }
+    }
+}
+
+/// Index into the noise table for one pixel of one frame (a multiply-xorshift
+/// hash: cheap, and without visible structure at this table size).
+fn noise_index(frame_key: u64, pixel: usize) -> usize {
+    let mut z = frame_key ^ (pixel as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 32)).wrapping_mul(0xd6e8_feb8_6659_fd93);
+    (z >> 50) as usize % NOISE_TABLE_LEN
 }
 
 #[cfg(test)]
@@ -106,7 +148,7 @@ mod tests {
 
     #[test]
     fn the_target_appears_where_geometry_projects_it() {
-        let r = renderer(0.0);
+        let mut r = renderer(0.0);
         let ring = RingRegions {
             count: 10,
             elevation_deg: 0.0,

@@ -41,7 +41,7 @@ pub struct CameraStats {
 }
 
 impl SimCameraTask {
-    pub async fn run(self) -> CameraStats {
+    pub async fn run(mut self) -> CameraStats {
         let mut stats = CameraStats::default();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ (0x6361_6d00 + self.side as u64));
         let mut in_flight: VecDeque<Frame> = VecDeque::new();
@@ -64,7 +64,7 @@ impl SimCameraTask {
         stats
     }
 
-    fn capture(&self, index: u64, rng: &mut ChaCha8Rng) -> Frame {
+    fn capture(&mut self, index: u64, rng: &mut ChaCha8Rng) -> Frame {
         let captured = self.clock.now();
         let mut pixels = Vec::new();
         let truth = {

@@ -1,7 +1,9 @@
 //! The simulated surroundings: a textured background fixed in the head frame.
 //!
-//! The background is a patchwork of cells of `texture_cell_deg` in azimuth
-//! and elevation, each with its own grey level. Its statistics (mean and
+//! The background is a patchwork of cells about `texture_cell_deg` across,
+//! each with its own grey level: the cells are those of a cubic grid of that
+//! pitch cut by the unit sphere, which needs no trigonometry per pixel (the
+//! renderer asks for every pixel of every frame). Its statistics (mean and
 //! contrast) change from scanning region to scanning region, so that what a
 //! camera sees tells the regions apart. Grey levels stay in 60..=230, clear of
 //! the dark target. Every value is a hash of the seed and the cell: nothing is
@@ -14,7 +16,7 @@ use crate::config::RingRegions;
 #[derive(Debug, Clone)]
 pub struct Background {
     seed: u64,
-    cell_rad: f64,
+    inv_cell: f64,
     region_count: usize,
     /// Mean and contrast of each region, index 0 unused.
     region_stats: Vec<(f64, f64)>,
@@ -44,29 +46,45 @@ impl Background {
             .collect();
         Background {
             seed,
-            cell_rad: texture_cell_deg.to_radians(),
+            inv_cell: 1.0 / texture_cell_deg.to_radians(),
             region_count: ring.count,
             region_stats,
         }
     }
 
-    /// Grey level of the background in head-frame direction `d` (any length).
+    /// Grey level of the background in head-frame unit direction `d`.
     pub fn grey(&self, d: &Vector3<f64>) -> f64 {
-        let azimuth = d.y.atan2(d.x);
-        let elevation = d.z.atan2(d.x.hypot(d.y));
-        let (mean, contrast) = self.region_stats[self.region_of(azimuth)];
-        let i = (azimuth / self.cell_rad).floor() as i64;
-        let j = (elevation / self.cell_rad).floor() as i64;
-        let h = mix(self.seed ^ mix((i as u64) << 32 ^ (j as u64 & 0xffff_ffff)));
+        let (mean, contrast) = self.region_stats[self.region_of(d.y.atan2(d.x))];
+        let cell = |c: f64| (floor_i64(c * self.inv_cell) as u64) & 0x1f_ffff;
+        let key = cell(d.x) << 42 | cell(d.y) << 21 | cell(d.z);
+        let h = mix(self.seed ^ mix(key));
         (mean + contrast * (2.0 * unit_interval(h) - 1.0)).clamp(60.0, 230.0)
     }
 
     /// The ring region (1-based) whose sector holds an azimuth in radians.
     fn region_of(&self, azimuth: f64) -> usize {
+        use std::f64::consts::TAU;
         // Region 1 is centred forward and the numbering runs clockwise.
-        let sector = std::f64::consts::TAU / self.region_count as f64;
-        let clockwise = (-azimuth + sector / 2.0).rem_euclid(std::f64::consts::TAU);
+        // (No rem_euclid: it is a libm fmod call, and this runs per pixel.)
+        let sector = TAU / self.region_count as f64;
+        let mut clockwise = -azimuth + sector / 2.0;
+        if clockwise < 0.0 {
+            clockwise += TAU;
+        } else if clockwise >= TAU {
+            clockwise -= TAU;
+        }
         1 + ((clockwise / sector) as usize).min(self.region_count - 1)
+    }
+}
+
+/// floor as an integer without the libm call (baseline x86-64 has no
+/// rounding instruction, and `f64::floor` is not inlined there).
+fn floor_i64(v: f64) -> i64 {
+    let truncated = v as i64;
+    if (truncated as f64) > v {
+        truncated - 1
+    } else {
+        truncated
     }
 }
 
