@@ -123,6 +123,10 @@ fn run(
                 ExitCode::FAILURE
             }
         }
+        Err(e @ daemon::RunError::Record { .. }) => {
+            eprintln!("chameleon: {e}");
+            ExitCode::from(2)
+        }
         Err(e) => {
             eprintln!("chameleon: {e}");
             ExitCode::FAILURE

@@ -1,0 +1,228 @@
+//! `chameleon check-config`: each kind of mistake gives its message and exit code 2.
+
+use crate::support::{DEFAULT, binary, default_with, line_of, text, write};
+
+/// Runs check-config on `config`; returns the exit code and stderr.
+fn check(config: &str) -> (i32, String) {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let path = write(dir.path(), "head.toml", config);
+    let output = binary()
+        .arg("check-config")
+        .arg(&path)
+        .output()
+        .expect("the binary runs");
+    let (_, stderr) = text(&output);
+    (
+        output.status.code().unwrap_or(-1),
+        stderr.replace(path.to_str().unwrap_or(""), "FILE"),
+    )
+}
+
+#[test]
+fn the_shipped_default_is_valid() {
+    let output = binary()
+        .args([
+            "check-config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"),
+        ])
+        .output()
+        .expect("the binary runs");
+    assert_eq!(output.status.code(), Some(0), "{:?}", text(&output));
+    assert!(text(&output).0.contains("ok (2 sides)"));
+}
+
+#[test]
+fn a_misspelt_key_is_an_error_with_a_suggestion() {
+    let config = default_with("frame_rate_hz = 30.0", "frame_rate_h = 30.0");
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2);
+    let line = line_of(&config, "frame_rate_h =");
+    assert!(
+        stderr.contains(&format!("FILE:{line}:1: `head.frame_rate_h`: expected a known key (did you mean `frame_rate_hz`?), found the unknown key `frame_rate_h` = the number 30.0")),
+        "{stderr}"
+    );
+    // The real key is then missing, and that is said too.
+    assert!(stderr.contains("`head.frame_rate_hz`: expected a number from 1 to 240, found nothing: the key is missing from [head]"), "{stderr}");
+    assert!(
+        stderr.contains("2 problems in the configuration"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_key_without_its_unit_is_unknown() {
+    let config = default_with("[vision]\n", "[vision]\nexposure = 5\n");
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains(
+            "`vision.exposure`: expected one of the keys \"dark_threshold_grey\", \"min_target_px\""
+        ),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_value_of_the_wrong_type_names_what_was_found() {
+    let config = default_with("baud = 9600", "baud = \"fast\"");
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2);
+    let line = line_of(&config, "baud = \"fast\"");
+    assert!(stderr.contains(&format!("FILE:{line}:8: `side.right.ptu.baud`: expected one of 600, 1200, 2400, 4800, 9600, 19200, 38400, found the string \"fast\"")), "{stderr}");
+}
+
+#[test]
+fn a_value_out_of_range_gives_the_range() {
+    let (code, stderr) = check(&default_with("frame_rate_hz = 30.0", "frame_rate_hz = 0"));
+    assert_eq!(code, 2);
+    assert!(
+        stderr
+            .contains("`head.frame_rate_hz`: expected a number from 1 to 240, found the integer 0"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_word_outside_the_choices_lists_them() {
+    let (code, stderr) = check(&default_with("backend = \"sim\"", "backend = \"real\""));
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("`head.backend`: expected one of \"sim\", found the string \"real\""),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_missing_section_is_named() {
+    let start = DEFAULT.find("[record]").expect("the default has [record]");
+    let (code, stderr) = check(&DEFAULT[..start]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("`record`: expected a table [record], found nothing: the key is missing"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_syntax_error_has_its_line_and_column() {
+    let config = default_with("[planner]", "[planner");
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2);
+    let line = line_of(&config, "[planner");
+    assert!(stderr.contains(&format!("FILE:{line}:")), "{stderr}");
+    assert!(stderr.contains("expected valid TOML"), "{stderr}");
+}
+
+#[test]
+fn values_that_contradict_each_other_are_errors() {
+    let config = default_with("start_region = 1", "start_region = 7").replacen(
+        "tilt_min_pos = -907",
+        "tilt_min_pos = 700",
+        1,
+    );
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("`side.right.start_region`: expected one of this side's regions [1, 2, 3, 4, 5, 6], found region 7"), "{stderr}");
+    assert!(stderr.contains("`side.right.ptu.tilt_min_pos`: expected tilt_min_pos <= 0 <= tilt_max_pos and tilt_min_pos < tilt_max_pos, found tilt_min_pos = 700, tilt_max_pos = 604"), "{stderr}");
+}
+
+#[test]
+fn a_region_outside_the_pan_limits_is_refused() {
+    // With the right unit mounted forward, region 6 (behind) needs pan 180 deg
+    // and the unit stops at 158.9 deg.
+    let (code, stderr) = check(&default_with(
+        "mount_yaw_deg = -90.0",
+        "mount_yaw_deg = 0.0",
+    ));
+    assert_eq!(code, 2);
+    assert!(stderr.contains("`side.right.regions`: expected regions inside the unit's range (pan -158.9..158.9 deg, tilt -46.6..31.1 deg), found region 6 at pan 180.0 deg"), "{stderr}");
+}
+
+#[test]
+fn every_problem_is_listed_at_once() {
+    let config = default_with("seed = 1", "seed = -1")
+        .replacen("noise_std_grey = 3.0", "noise_std_grey = true", 1)
+        .replacen("fx_px = 439.6", "fx_px = 0.0", 1);
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("3 problems in the configuration"),
+        "{stderr}"
+    );
+    for key in [
+        "sim.seed",
+        "sim.camera.noise_std_grey",
+        "side.right.camera.fx_px",
+    ] {
+        assert!(stderr.contains(&format!("`{key}`")), "{key}: {stderr}");
+    }
+}
+
+#[test]
+fn a_missing_file_is_bad_input() {
+    let output = binary()
+        .args(["check-config", "/nonexistent/head.toml"])
+        .output()
+        .expect("the binary runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        text(&output)
+            .1
+            .contains("cannot read configuration /nonexistent/head.toml")
+    );
+}
+
+#[test]
+fn run_refuses_an_invalid_configuration_with_the_same_messages() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let path = write(
+        dir.path(),
+        "bad.toml",
+        &default_with("ring_count = 10", "ring_count = 1"),
+    );
+    let output = binary()
+        .args(["run", "--duration", "1", "--config"])
+        .arg(&path)
+        .output()
+        .expect("the binary runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        text(&output).1.contains(
+            "`regions.ring_count`: expected an integer from 2 to 360, found the integer 1"
+        )
+    );
+}
+
+#[test]
+fn bad_command_line_arguments_exit_2() {
+    let output = binary()
+        .args(["run", "--duration", "soon"])
+        .output()
+        .expect("the binary runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        text(&output)
+            .1
+            .contains("expected a number of seconds, found \"soon\"")
+    );
+}
+
+#[test]
+fn an_unwritable_recording_is_refused_before_the_head_moves() {
+    let output = binary()
+        .args([
+            "run",
+            "--duration",
+            "1",
+            "--record",
+            "/nonexistent/dir/run.jsonl",
+        ])
+        .output()
+        .expect("the binary runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        text(&output)
+            .1
+            .contains("cannot create the recording /nonexistent/dir/run.jsonl")
+    );
+}

@@ -1,0 +1,6 @@
+//! Integration tests of the daemon, one binary with a module per topic.
+
+mod config_errors;
+mod determinism;
+mod run;
+mod support;

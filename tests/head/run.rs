@@ -1,0 +1,173 @@
+//! The default configuration through the whole graph.
+
+use std::time::Duration;
+
+use chameleon::config::Config;
+use chameleon::daemon::{RunOptions, StopReason, run};
+
+use crate::support::{binary, text};
+
+#[test]
+fn default_config_runs_60_virtual_seconds_through_the_whole_graph() {
+    let config = Config::embedded_default().expect("valid default");
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let path = dir.path().join("run.jsonl");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(60)),
+        record: Some(path.clone()),
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    assert!(summary.is_clean(), "{summary}");
+    assert_eq!(summary.stop, StopReason::Duration);
+    assert!((summary.run_s - 60.0).abs() < 0.01);
+    for side in &summary.sides {
+        // 30 Hz for 60 s, every frame delivered and processed.
+        assert!(side.camera.frames_captured >= 1800, "{summary}");
+        assert_eq!(side.vision.frames_dropped, 0, "{summary}");
+        assert!(side.control.cycles >= 1798, "{summary}");
+        // The planner's sweep moved the head, within the unit's limits.
+        assert!(side.control.saccades >= 10, "{summary}");
+        assert!(side.link.commands_applied >= 10, "{summary}");
+        assert_eq!(side.link.commands_refused, 0, "{summary}");
+        // The link spends its budget: 10 commands/s, polls every other slot.
+        let used = side.link.commands_applied + side.link.polls;
+        assert!(used as f64 <= 60.0 * 10.0 + 2.0, "over budget: {summary}");
+        assert!(side.link.halted_on_stop, "{summary}");
+    }
+    check_recording(
+        &std::fs::read_to_string(&path).expect("recording"),
+        &summary,
+    );
+}
+
+/// The recording against what the simulator knew: every detection is where
+/// the target truly was, and targets truly in the middle of the frame while
+/// the camera inspects are detected.
+fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
+    let lines: Vec<serde_json::Value> = recording
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("every line is JSON"))
+        .collect();
+    assert_eq!(
+        lines.first().map(|l| l["kind"].clone()),
+        Some("header".into())
+    );
+    assert_eq!(lines.first().map(|l| l["version"].clone()), Some(1.into()));
+    assert_eq!(lines.last().map(|l| l["kind"].clone()), Some("end".into()));
+    let cycles: Vec<&serde_json::Value> = lines.iter().filter(|l| l["kind"] == "cycle").collect();
+    let expected: u64 = summary.sides.iter().map(|s| s.control.cycles).sum();
+    assert_eq!(cycles.len() as u64, expected);
+    // The disc's radius in pixels (fx tan 1.5 deg = 11.5) plus a margin: a
+    // disc whose centre is this far inside the frame is wholly visible.
+    const WHOLE: f64 = 14.0;
+    let inside = |x: f64, y: f64, margin: f64| {
+        (margin..320.0 - margin).contains(&x) && (margin..240.0 - margin).contains(&y)
+    };
+    let (mut detections, mut missed_centre) = (0, 0);
+    for cycle in &cycles {
+        let truth = &cycle["truth"]["target"]["pixel"];
+        let truth = truth[0].as_f64().zip(truth[1].as_f64());
+        let measured = &cycle["measurement"];
+        let measured = measured["x_px"].as_f64().zip(measured["y_px"].as_f64());
+        match (measured, truth) {
+            (Some((x, y)), Some((tx, ty))) if inside(tx, ty, WHOLE) => {
+                detections += 1;
+                let off = (x - tx).hypot(y - ty);
+                assert!(off < 1.0, "detection {off} px off the truth: {cycle}");
+            }
+            // A disc cut by the border: its visible part must be at the border.
+            (Some((x, y)), _) => assert!(!inside(x, y, WHOLE), "detection of nothing: {cycle}"),
+            (None, Some((tx, ty))) if cycle["mode"] == "inspect" && inside(tx, ty, WHOLE) => {
+                missed_centre += 1
+            }
+            (None, _) => {}
+        }
+    }
+    assert!(detections > 30, "the Markov target was seen: {detections}");
+    assert_eq!(
+        missed_centre, 0,
+        "a target well inside the frame was missed"
+    );
+}
+
+#[test]
+fn sigterm_stops_the_head_halts_both_units_and_exits_0() {
+    let child = binary()
+        .arg("run")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+    let output = child.wait_with_output().expect("the binary ends");
+    let (stdout, stderr) = text(&output);
+    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
+    assert_eq!(stdout.matches("halted on stop").count(), 2, "{stdout}");
+    assert!(!stdout.contains("NOT halted"), "{stdout}");
+}
+
+#[test]
+fn a_scripted_target_is_rendered_where_its_script_puts_it() {
+    // A sinusoid in pan about the forward region, constant in tilt: both
+    // cameras start on region 1 (forward) and must see it there.
+    let text = crate::support::default_with(
+        "motion = \"markov\"",
+        "motion = \"scripted\"\n\n[sim.target.pan]\nkind = \"sinusoid\"\ncentre_deg = 0.0\n\
+         amplitude_deg = 4.0\nfrequency_hz = 0.7\n\n[sim.target.tilt]\nkind = \"constant\"\ndeg = 3.0\n",
+    );
+    let start = text.find("[sim.target.markov]").expect("markov section");
+    let end = text.find("[regions]").expect("regions section");
+    let text = format!("{}{}", &text[..start], &text[end..]);
+    let config = Config::from_toml(&text, "scripted.toml").expect("valid scripted configuration");
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let path = dir.path().join("run.jsonl");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(5)),
+        record: Some(path.clone()),
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    assert!(summary.is_clean(), "{summary}");
+    let recording = std::fs::read_to_string(&path).expect("recording");
+    let mut checked = 0;
+    for line in recording.lines() {
+        let cycle: serde_json::Value = serde_json::from_str(line).expect("JSON line");
+        let target = &cycle["truth"]["target"];
+        if cycle["kind"] != "cycle" || target.is_null() {
+            continue;
+        }
+        // The truth follows the script at the frame's exposure time.
+        let t = cycle["captured_s"].as_f64().unwrap_or(f64::NAN);
+        let script = 4.0 * (std::f64::consts::TAU * 0.7 * t).sin();
+        assert!((target["azimuth_deg"].as_f64().unwrap_or(f64::NAN) - script).abs() < 1e-9);
+        assert!((target["elevation_deg"].as_f64().unwrap_or(f64::NAN) - 3.0).abs() < 1e-9);
+        if cycle["mode"] == "target_in_view" {
+            assert!(!cycle["measurement"].is_null() || checked > 0);
+            checked += 1;
+        }
+    }
+    // Both cameras arrive on region 1 and hold on the target from then on.
+    assert!(checked > 150, "{checked} cycles with the target in view");
+}
+
+#[test]
+fn realtime_runs_at_wall_speed() {
+    let config = Config::embedded_default().expect("valid default");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(1)),
+        realtime: true,
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    // Virtual time would take a small fraction of a second; wall time cannot
+    // be shorter than the run.
+    assert!(summary.wall_s >= 0.99, "{summary}");
+    assert!(summary.sides.iter().all(|s| s.camera.frames_captured >= 30));
+}

@@ -1,0 +1,37 @@
+//! Shared helpers: the binary, temporary files, the default configuration.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub const DEFAULT: &str = include_str!("../../config/default.toml");
+
+pub fn binary() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_chameleon"))
+}
+
+/// The default configuration with `from` replaced by `to` (which must occur).
+pub fn default_with(from: &str, to: &str) -> String {
+    assert!(DEFAULT.contains(from), "the default has no {from:?}");
+    DEFAULT.replacen(from, to, 1)
+}
+
+pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("the temporary directory is writable");
+    path
+}
+
+pub fn text(output: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+/// 1-based line of the first occurrence of `needle` in `text`.
+pub fn line_of(text: &str, needle: &str) -> usize {
+    text.lines()
+        .position(|l| l.contains(needle))
+        .map(|i| i + 1)
+        .unwrap_or_else(|| panic!("{needle:?} not found"))
+}
