@@ -73,7 +73,7 @@ pub struct Detection {
 }
 
 /// One axis of a pan-tilt unit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Axis {
     Pan,

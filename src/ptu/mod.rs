@@ -3,4 +3,5 @@
 //! The serial drivers (ASCII and binary protocols) arrive with their own
 //! issues; the simulated head's link lives in `sim::link`.
 
+pub mod ascii;
 pub mod budget;

@@ -1,0 +1,304 @@
+//! PTU-D46 ASCII commands and their encoding.
+//!
+//! A command is a few letters, an optional signed decimal argument, and a
+//! delimiter: the unit accepts a space or a CR. We send a space, which also
+//! terminates a half-parsed command left by someone else (ptu-d46.md).
+//! Units: positions (steps of the unit's resolution) and positions per second.
+
+use std::fmt;
+
+use crate::messages::Axis;
+
+/// A query or setting of one axis, by its second letter(s) after `P`/`T`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AxisItem {
+    /// `PP`: absolute position (set: target; query: current position).
+    Position,
+    /// `PO`: offset from the current position (query: desired position).
+    Offset,
+    /// `PS`: desired speed (signed in pure velocity mode).
+    Speed,
+    /// `PD`: current speed (query only).
+    CurrentSpeed,
+    /// `PA`: acceleration, positions/s^2.
+    Acceleration,
+    /// `PB`: base (start) speed.
+    BaseSpeed,
+    /// `PU`: upper speed bound.
+    UpperSpeed,
+    /// `PL`: lower speed bound.
+    LowerSpeed,
+    /// `PN`: minimum position (query only).
+    MinPosition,
+    /// `PX`: maximum position (query only).
+    MaxPosition,
+    /// `PR`: resolution, arc-seconds per position (query only).
+    Resolution,
+}
+
+impl AxisItem {
+    pub const ALL: [AxisItem; 11] = [
+        AxisItem::Position,
+        AxisItem::Offset,
+        AxisItem::Speed,
+        AxisItem::CurrentSpeed,
+        AxisItem::Acceleration,
+        AxisItem::BaseSpeed,
+        AxisItem::UpperSpeed,
+        AxisItem::LowerSpeed,
+        AxisItem::MinPosition,
+        AxisItem::MaxPosition,
+        AxisItem::Resolution,
+    ];
+
+    pub fn letter(self) -> char {
+        match self {
+            AxisItem::Position => 'P',
+            AxisItem::Offset => 'O',
+            AxisItem::Speed => 'S',
+            AxisItem::CurrentSpeed => 'D',
+            AxisItem::Acceleration => 'A',
+            AxisItem::BaseSpeed => 'B',
+            AxisItem::UpperSpeed => 'U',
+            AxisItem::LowerSpeed => 'L',
+            AxisItem::MinPosition => 'N',
+            AxisItem::MaxPosition => 'X',
+            AxisItem::Resolution => 'R',
+        }
+    }
+
+    pub fn from_letter(letter: char) -> Option<AxisItem> {
+        AxisItem::ALL
+            .into_iter()
+            .find(|item| item.letter() == letter.to_ascii_uppercase())
+    }
+
+    /// Whether the unit accepts a value for this item.
+    pub fn settable(self) -> bool {
+        !matches!(
+            self,
+            AxisItem::CurrentSpeed
+                | AxisItem::MinPosition
+                | AxisItem::MaxPosition
+                | AxisItem::Resolution
+        )
+    }
+}
+
+/// Unit-wide modes and actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum UnitCommand {
+    EchoDisable,
+    EchoEnable,
+    EchoQuery,
+    FeedbackTerse,
+    FeedbackVerbose,
+    FeedbackQuery,
+    /// `CI`: independent control (unsigned speed, position targets).
+    ControlIndependent,
+    /// `CV`: pure velocity control (signed speed drives the axis).
+    ControlVelocity,
+    ControlQuery,
+    /// `I`: execute commands immediately.
+    Immediate,
+    /// `S`: hold position commands until `A`.
+    Slaved,
+    /// `A`: await the completion of the motion (the reply comes after it).
+    Await,
+    LimitsEnable,
+    LimitsDisable,
+    LimitsQuery,
+    /// `H`: halt both axes.
+    Halt,
+    HaltPan,
+    HaltTilt,
+    /// `R`: reset and recalibrate; the reply comes after the homing.
+    Reset,
+    /// `V`: firmware version.
+    Version,
+    /// `O`: supply voltage and temperature.
+    Health,
+}
+
+impl UnitCommand {
+    pub const ALL: [UnitCommand; 21] = [
+        UnitCommand::EchoDisable,
+        UnitCommand::EchoEnable,
+        UnitCommand::EchoQuery,
+        UnitCommand::FeedbackTerse,
+        UnitCommand::FeedbackVerbose,
+        UnitCommand::FeedbackQuery,
+        UnitCommand::ControlIndependent,
+        UnitCommand::ControlVelocity,
+        UnitCommand::ControlQuery,
+        UnitCommand::Immediate,
+        UnitCommand::Slaved,
+        UnitCommand::Await,
+        UnitCommand::LimitsEnable,
+        UnitCommand::LimitsDisable,
+        UnitCommand::LimitsQuery,
+        UnitCommand::Halt,
+        UnitCommand::HaltPan,
+        UnitCommand::HaltTilt,
+        UnitCommand::Reset,
+        UnitCommand::Version,
+        UnitCommand::Health,
+    ];
+
+    pub fn text(self) -> &'static str {
+        match self {
+            UnitCommand::EchoDisable => "ED",
+            UnitCommand::EchoEnable => "EE",
+            UnitCommand::EchoQuery => "E",
+            UnitCommand::FeedbackTerse => "FT",
+            UnitCommand::FeedbackVerbose => "FV",
+            UnitCommand::FeedbackQuery => "F",
+            UnitCommand::ControlIndependent => "CI",
+            UnitCommand::ControlVelocity => "CV",
+            UnitCommand::ControlQuery => "C",
+            UnitCommand::Immediate => "I",
+            UnitCommand::Slaved => "S",
+            UnitCommand::Await => "A",
+            UnitCommand::LimitsEnable => "LE",
+            UnitCommand::LimitsDisable => "LD",
+            UnitCommand::LimitsQuery => "L",
+            UnitCommand::Halt => "H",
+            UnitCommand::HaltPan => "HP",
+            UnitCommand::HaltTilt => "HT",
+            UnitCommand::Reset => "R",
+            UnitCommand::Version => "V",
+            UnitCommand::Health => "O",
+        }
+    }
+
+    pub fn from_text(text: &str) -> Option<UnitCommand> {
+        UnitCommand::ALL
+            .into_iter()
+            .find(|c| c.text().eq_ignore_ascii_case(text))
+    }
+}
+
+/// One ASCII command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Command {
+    Unit(UnitCommand),
+    /// `PP`, `TS`, ...: read an axis item.
+    Query(Axis, AxisItem),
+    /// `PP1234`, `TS-500`, ...: set an axis item.
+    Set(Axis, AxisItem, i32),
+}
+
+fn axis_letter(axis: Axis) -> char {
+    match axis {
+        Axis::Pan => 'P',
+        Axis::Tilt => 'T',
+    }
+}
+
+impl fmt::Display for Command {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Command::Unit(c) => f.write_str(c.text()),
+            Command::Query(axis, item) => write!(f, "{}{}", axis_letter(axis), item.letter()),
+            Command::Set(axis, item, value) => {
+                write!(f, "{}{}{}", axis_letter(axis), item.letter(), value)
+            }
+        }
+    }
+}
+
+impl Command {
+    /// The bytes on the wire, delimiter included.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut bytes = self.to_string().into_bytes();
+        bytes.push(b' ');
+        bytes
+    }
+
+    /// Parses one command as the unit does (case-insensitive, no delimiter);
+    /// `None` for anything it would call an illegal command.
+    pub fn parse(text: &str) -> Option<Command> {
+        let upper = text.trim().to_ascii_uppercase();
+        if let Some(unit) = UnitCommand::from_text(&upper) {
+            return Some(Command::Unit(unit));
+        }
+        let mut chars = upper.chars();
+        let axis = match chars.next()? {
+            'P' => Axis::Pan,
+            'T' => Axis::Tilt,
+            _ => return None,
+        };
+        let item = AxisItem::from_letter(chars.next()?)?;
+        let rest = chars.as_str();
+        if rest.is_empty() {
+            return Some(Command::Query(axis, item));
+        }
+        let value: i32 = rest.parse().ok()?;
+        item.settable().then_some(Command::Set(axis, item, value))
+    }
+
+    /// Commands whose reply comes only after the motion or homing ends.
+    pub fn is_long(&self) -> bool {
+        matches!(self, Command::Unit(UnitCommand::Reset | UnitCommand::Await))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn encodes_as_the_manual_writes_them() {
+        assert_eq!(
+            Command::Set(Axis::Pan, AxisItem::Position, -1234).encode(),
+            b"PP-1234 "
+        );
+        assert_eq!(
+            Command::Query(Axis::Tilt, AxisItem::Resolution).encode(),
+            b"TR "
+        );
+        assert_eq!(Command::Unit(UnitCommand::Halt).encode(), b"H ");
+        assert_eq!(Command::Unit(UnitCommand::FeedbackTerse).encode(), b"FT ");
+    }
+
+    #[test]
+    fn parses_case_insensitively_and_refuses_the_rest() {
+        assert_eq!(
+            Command::parse("pp500"),
+            Some(Command::Set(Axis::Pan, AxisItem::Position, 500))
+        );
+        assert_eq!(
+            Command::parse("ts"),
+            Some(Command::Query(Axis::Tilt, AxisItem::Speed))
+        );
+        assert_eq!(
+            Command::parse("le"),
+            Some(Command::Unit(UnitCommand::LimitsEnable))
+        );
+        assert_eq!(Command::parse("PR100"), None, "resolution is read-only");
+        assert_eq!(Command::parse("PPx"), None);
+        assert_eq!(Command::parse("Q"), None);
+    }
+
+    fn any_command() -> impl Strategy<Value = Command> {
+        let axis = prop_oneof![Just(Axis::Pan), Just(Axis::Tilt)];
+        let item = (0..AxisItem::ALL.len()).prop_map(|i| AxisItem::ALL[i]);
+        prop_oneof![
+            (0..UnitCommand::ALL.len()).prop_map(|i| Command::Unit(UnitCommand::ALL[i])),
+            (axis.clone(), item.clone()).prop_map(|(a, i)| Command::Query(a, i)),
+            (axis, item, any::<i32>())
+                .prop_filter("settable", |(_, i, _)| i.settable())
+                .prop_map(|(a, i, v)| Command::Set(a, i, v)),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn encode_parse_round_trip(command in any_command()) {
+            let bytes = command.encode();
+            let text = std::str::from_utf8(&bytes).unwrap();
+            prop_assert_eq!(Command::parse(text), Some(command));
+        }
+    }
+}
