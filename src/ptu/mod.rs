@@ -5,3 +5,4 @@
 
 pub mod ascii;
 pub mod budget;
+pub mod emulator;

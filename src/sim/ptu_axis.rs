@@ -87,6 +87,51 @@ impl SimAxis {
         self.speed
     }
 
+    /// The position target in independent mode (`PO` query), or where the
+    /// axis is when it is driven by a speed.
+    pub fn target_position(&self) -> i32 {
+        match self.mode {
+            Mode::Position { target } => target.round() as i32,
+            Mode::Velocity { .. } => self.position(),
+        }
+    }
+
+    /// The signed desired speed in pure velocity mode, if in that mode.
+    pub fn commanded_velocity(&self) -> Option<f64> {
+        match self.mode {
+            Mode::Velocity { speed } => Some(speed),
+            Mode::Position { .. } => None,
+        }
+    }
+
+    /// Whether the axis is at rest and will stay so (what `A` waits for).
+    pub fn is_settled(&self) -> bool {
+        match self.mode {
+            Mode::Position { target } => self.speed == 0.0 && self.pos == target,
+            Mode::Velocity { speed } => self.speed == 0.0 && (speed == 0.0 || self.at_limit(speed)),
+        }
+    }
+
+    fn at_limit(&self, direction: f64) -> bool {
+        (direction > 0.0 && self.pos >= f64::from(self.limits.max_pos))
+            || (direction < 0.0 && self.pos <= f64::from(self.limits.min_pos))
+    }
+
+    /// `PS<n>` in independent mode: the speed moves are made at.
+    pub fn set_max_speed(&mut self, speed_pos_s: f64) {
+        self.limits.max_speed_pos_s = speed_pos_s;
+    }
+
+    /// `PA<n>`.
+    pub fn set_accel(&mut self, accel_pos_s2: f64) {
+        self.limits.accel_pos_s2 = accel_pos_s2;
+    }
+
+    /// `PB<n>`.
+    pub fn set_base_speed(&mut self, speed_pos_s: f64) {
+        self.limits.base_speed_pos_s = speed_pos_s;
+    }
+
     /// `PP<n>`: a new absolute position target, checked against the limits of
     /// *this* axis.
     pub fn set_target(&mut self, position: i32) -> Result<(), AxisRefusal> {

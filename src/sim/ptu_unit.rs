@@ -76,7 +76,7 @@ impl SimPtu {
         }
     }
 
-    fn axis_mut(&mut self, axis: Axis) -> &mut SimAxis {
+    pub fn axis_mut(&mut self, axis: Axis) -> &mut SimAxis {
         match axis {
             Axis::Pan => &mut self.pan,
             Axis::Tilt => &mut self.tilt,
@@ -91,7 +91,13 @@ impl SimPtu {
         )
     }
 
+    /// Time the motion has been advanced to.
+    pub fn time(&self) -> Duration {
+        Duration::from_micros(self.steps * (STEP_S * 1e6) as u64)
+    }
+
+    /// Whether either axis is moving or about to.
     pub fn is_moving(&self) -> bool {
-        self.pan.speed() != 0.0 || self.tilt.speed() != 0.0
+        !(self.pan.is_settled() && self.tilt.is_settled())
     }
 }

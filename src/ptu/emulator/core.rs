@@ -1,0 +1,763 @@
+//! The emulated unit: the PTU-D46 ASCII protocol over a [`SimPtu`].
+//!
+//! What it does, per the manual (ptu-d46.md):
+//! - power-up: prints a banner and homes for `homing_s`, ignoring input;
+//! - every command of [`Command`], terse and verbose replies, echo,
+//!   immediate and slaved execution, await (`A`: the reply comes when the
+//!   motion ends), reset (`R`: the reply comes after the homing),
+//!   independent and pure velocity control, limits enforced or not, with the
+//!   manual's messages;
+//! - takes its time: commands are processed no faster than
+//!   `commands_per_s` (about 10 ASCII commands per second on the D-series)
+//!   and every byte out takes 10 bit times at the baud;
+//! - faults on demand ([`Fault`]): lost or garbled reply bytes, an
+//!   unsolicited `!P`, a late reply, a power cycle.
+//!
+//! Time is given by the caller (`Duration` since the emulator was made);
+//! nothing here reads a clock.
+//!
+//! [`SimPtu`]: crate::sim::ptu_unit::SimPtu
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use crate::config::PtuConfig;
+use crate::messages::Axis;
+use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
+use crate::ptu::ascii::error::{UnitError, axis_word};
+use crate::sim::ptu_unit::SimPtu;
+
+/// How the emulated unit behaves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmulatorSettings {
+    /// Limits, resolution and speeds of the unit (what it answers to queries).
+    pub unit: PtuConfig,
+    pub baud: u32,
+    /// Commands processed per second.
+    pub commands_per_s: f64,
+    /// Homing time at power-up and on `R`, seconds.
+    pub homing_s: f64,
+    pub version: String,
+    pub supply_v: f64,
+    pub temperature_f: f64,
+    /// Echo and verbose feedback at power-up (the driver must turn them off).
+    pub echo_at_power_up: bool,
+    pub verbose_at_power_up: bool,
+}
+
+impl EmulatorSettings {
+    /// The example unit of ptu-d46.md at 9600 baud.
+    pub fn d46(unit: PtuConfig) -> EmulatorSettings {
+        EmulatorSettings {
+            unit,
+            baud: 9600,
+            commands_per_s: 10.0,
+            homing_s: 8.0,
+            version: "Pan-Tilt Controller v2.12.1d1(C14/E), (C)1988-2006 DPerception, All Rights Reserved"
+                .to_string(),
+            supply_v: 30.0,
+            temperature_f: 86.0,
+            echo_at_power_up: true,
+            verbose_at_power_up: true,
+        }
+    }
+
+    /// Time one byte takes on the wire (8N1: 10 bits).
+    pub fn byte_time(&self) -> Duration {
+        Duration::from_secs_f64(10.0 / f64::from(self.baud))
+    }
+}
+
+/// A fault to inject.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fault {
+    /// Lose the next `n` bytes of output.
+    DropBytes(usize),
+    /// Flip bits in the next reply's first byte.
+    GarbleNextReply,
+    /// An unsolicited limit event, now.
+    LimitEvent(Axis),
+    /// Hold the next reply back this long.
+    DelayNextReply(Duration),
+    /// Power off and on: all state lost, banner, homing.
+    PowerCycle,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Modes {
+    echo: bool,
+    verbose: bool,
+    velocity_control: bool,
+    slaved: bool,
+    limits_enforced: bool,
+}
+
+/// Something the unit is doing that holds back the next command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Busy {
+    /// Homing until the given time; `reply` if an `R` asked for it.
+    Homing { until: Duration, reply: bool },
+    /// `A`: waiting for the motion to end.
+    Awaiting,
+}
+
+#[derive(Debug, Clone)]
+pub struct EmulatorCore {
+    settings: EmulatorSettings,
+    ptu: SimPtu,
+    modes: Modes,
+    /// Bytes of the command being typed.
+    typed: Vec<u8>,
+    /// Complete commands and the time they arrived.
+    pending: VecDeque<(Duration, String)>,
+    /// Output bytes and the time each leaves the unit, in order.
+    out: VecDeque<(Duration, u8)>,
+    /// The next command may be processed from this time.
+    ready_at: Duration,
+    busy: Option<Busy>,
+    /// Slaved mode: position commands held until `A`.
+    held: Vec<(Axis, i32)>,
+    drop_bytes: usize,
+    garble_next: bool,
+    delay_next: Duration,
+    now: Duration,
+    /// Commands processed since power-up.
+    processed: u64,
+}
+
+impl EmulatorCore {
+    /// A unit powered up at time `at`.
+    pub fn new(settings: EmulatorSettings, at: Duration) -> EmulatorCore {
+        let ptu = SimPtu::new(&settings.unit);
+        let mut core = EmulatorCore {
+            modes: Modes {
+                echo: settings.echo_at_power_up,
+                verbose: settings.verbose_at_power_up,
+                velocity_control: false,
+                slaved: false,
+                limits_enforced: true,
+            },
+            settings,
+            ptu,
+            typed: Vec::new(),
+            pending: VecDeque::new(),
+            out: VecDeque::new(),
+            ready_at: at,
+            busy: None,
+            held: Vec::new(),
+            drop_bytes: 0,
+            garble_next: false,
+            delay_next: Duration::ZERO,
+            now: at,
+            processed: 0,
+        };
+        core.power_up(at);
+        core
+    }
+
+    pub fn settings(&self) -> &EmulatorSettings {
+        &self.settings
+    }
+
+    /// The motion model (for ground truth and tests).
+    pub fn ptu(&self) -> &SimPtu {
+        &self.ptu
+    }
+
+    pub fn commands_processed(&self) -> u64 {
+        self.processed
+    }
+
+    fn power_up(&mut self, at: Duration) {
+        self.ptu = SimPtu::new(&self.settings.unit);
+        self.modes = Modes {
+            echo: self.settings.echo_at_power_up,
+            verbose: self.settings.verbose_at_power_up,
+            velocity_control: false,
+            slaved: false,
+            limits_enforced: true,
+        };
+        self.typed.clear();
+        self.pending.clear();
+        self.held.clear();
+        self.out.clear();
+        let banner = format!("\r\n{}\r\n", self.settings.version);
+        self.emit(at, banner.as_bytes());
+        let until = at + Duration::from_secs_f64(self.settings.homing_s);
+        self.busy = Some(Busy::Homing {
+            until,
+            reply: false,
+        });
+        self.ready_at = until;
+    }
+
+    /// Bytes arriving from the host at time `t`.
+    pub fn receive(&mut self, t: Duration, bytes: &[u8]) {
+        self.advance(t);
+        if matches!(self.busy, Some(Busy::Homing { .. })) {
+            return; // the unit does not listen while it homes
+        }
+        for &byte in bytes {
+            if self.modes.echo {
+                self.emit(t, &[byte]);
+            }
+            match byte {
+                b' ' | b'\r' | b'\n' => {
+                    if !self.typed.is_empty() {
+                        let text = String::from_utf8_lossy(&self.typed).into_owned();
+                        self.typed.clear();
+                        self.pending.push_back((t, text));
+                    }
+                }
+                _ if self.typed.len() < 64 => self.typed.push(byte),
+                _ => {} // an overlong command is cut off, as a real buffer would
+            }
+        }
+        self.advance(t);
+    }
+
+    pub fn inject(&mut self, t: Duration, fault: Fault) {
+        self.advance(t);
+        match fault {
+            Fault::DropBytes(n) => self.drop_bytes += n,
+            Fault::GarbleNextReply => self.garble_next = true,
+            Fault::LimitEvent(axis) => {
+                let text = if axis == Axis::Pan {
+                    "!P\r\n"
+                } else {
+                    "!T\r\n"
+                };
+                self.emit(t, text.as_bytes());
+            }
+            Fault::DelayNextReply(delay) => self.delay_next += delay,
+            Fault::PowerCycle => self.power_up(t),
+        }
+    }
+
+    /// Output bytes that have left the unit by time `t`.
+    pub fn take_output(&mut self, t: Duration) -> Vec<u8> {
+        self.advance(t);
+        let mut bytes = Vec::new();
+        while self.out.front().is_some_and(|&(at, _)| at <= t) {
+            if let Some((_, byte)) = self.out.pop_front() {
+                bytes.push(byte);
+            }
+        }
+        bytes
+    }
+
+    /// When something next happens without new input: a byte leaves, or a
+    /// pending command or wait ends. `None` when idle.
+    pub fn next_event(&self) -> Option<Duration> {
+        let output = self.out.front().map(|&(at, _)| at);
+        let work = match self.busy {
+            Some(Busy::Homing { until, .. }) => Some(until),
+            Some(Busy::Awaiting) => Some(self.now + Duration::from_millis(1)),
+            None => self.pending.front().map(|&(at, _)| at.max(self.ready_at)),
+        };
+        match (output, work) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// Runs the unit up to time `t`.
+    pub fn advance(&mut self, t: Duration) {
+        loop {
+            match self.busy {
+                Some(Busy::Homing { until, reply }) if until <= t => {
+                    self.ptu.advance_to(until);
+                    self.ptu = SimPtu::new(&self.settings.unit);
+                    self.busy = None;
+                    self.ready_at = self.ready_at.max(until);
+                    // Homing runs into both limits of both axes.
+                    let text = if reply {
+                        "!T!T!P!P*\r\n"
+                    } else {
+                        "!T!T!P!P\r\n"
+                    };
+                    self.reply(until, text);
+                }
+                Some(Busy::Homing { .. }) => break,
+                Some(Busy::Awaiting) => {
+                    if !self.finish_await(t) {
+                        break;
+                    }
+                }
+                None => {
+                    let Some(&(arrived, _)) = self.pending.front() else {
+                        break;
+                    };
+                    let start = arrived.max(self.ready_at);
+                    if start > t {
+                        break;
+                    }
+                    let Some((_, text)) = self.pending.pop_front() else {
+                        break;
+                    };
+                    self.ptu.advance_to(start);
+                    self.ready_at =
+                        start + Duration::from_secs_f64(1.0 / self.settings.commands_per_s);
+                    self.processed += 1;
+                    self.execute(start, &text);
+                }
+            }
+        }
+        self.ptu.advance_to(t);
+        self.now = self.now.max(t);
+    }
+
+    /// Ends an await once the motion has stopped; true if it ended by `t`.
+    fn finish_await(&mut self, t: Duration) -> bool {
+        let mut at = self.ptu.time();
+        while at <= t {
+            self.ptu.advance_to(at);
+            if !self.ptu.is_moving() {
+                self.busy = None;
+                self.ready_at = self.ready_at.max(at);
+                self.reply(at, "*\r\n");
+                return true;
+            }
+            at += Duration::from_millis(1);
+        }
+        false
+    }
+
+    fn execute(&mut self, at: Duration, text: &str) {
+        let Some(command) = Command::parse(text) else {
+            self.error(at, &UnitError::IllegalCommand);
+            return;
+        };
+        match command {
+            Command::Unit(unit) => self.unit_command(at, unit),
+            Command::Query(axis, item) => self.query(at, axis, item),
+            Command::Set(axis, item, value) => self.set(at, axis, item, value),
+        }
+    }
+
+    fn unit_command(&mut self, at: Duration, command: UnitCommand) {
+        let modes = &mut self.modes;
+        let answer: Option<String> = match command {
+            UnitCommand::EchoDisable => {
+                modes.echo = false;
+                None
+            }
+            UnitCommand::EchoEnable => {
+                modes.echo = true;
+                None
+            }
+            UnitCommand::FeedbackTerse => {
+                modes.verbose = false;
+                None
+            }
+            UnitCommand::FeedbackVerbose => {
+                modes.verbose = true;
+                None
+            }
+            UnitCommand::ControlIndependent => {
+                modes.velocity_control = false;
+                None
+            }
+            UnitCommand::ControlVelocity => {
+                modes.velocity_control = true;
+                None
+            }
+            UnitCommand::Immediate => {
+                modes.slaved = false;
+                None
+            }
+            UnitCommand::Slaved => {
+                modes.slaved = true;
+                None
+            }
+            UnitCommand::LimitsEnable => {
+                modes.limits_enforced = true;
+                None
+            }
+            UnitCommand::LimitsDisable => {
+                modes.limits_enforced = false;
+                None
+            }
+            UnitCommand::EchoQuery => Some(flag(self.modes.echo, "ECHOING", "NOT ECHOING").into()),
+            UnitCommand::FeedbackQuery => Some(flag(self.modes.verbose, "VERBOSE", "TERSE").into()),
+            UnitCommand::ControlQuery => {
+                Some(flag(self.modes.velocity_control, "PURE VELOCITY", "INDEPENDENT").into())
+            }
+            UnitCommand::LimitsQuery => {
+                Some(flag(self.modes.limits_enforced, "ENABLED", "DISABLED").into())
+            }
+            UnitCommand::Version => Some(self.settings.version.clone()),
+            UnitCommand::Health => Some(format!(
+                "Input {:.0} VDC @ {:.0} degF",
+                self.settings.supply_v, self.settings.temperature_f
+            )),
+            UnitCommand::Halt => {
+                self.ptu.axis_mut(Axis::Pan).halt();
+                self.ptu.axis_mut(Axis::Tilt).halt();
+                None
+            }
+            UnitCommand::HaltPan => {
+                self.ptu.axis_mut(Axis::Pan).halt();
+                None
+            }
+            UnitCommand::HaltTilt => {
+                self.ptu.axis_mut(Axis::Tilt).halt();
+                None
+            }
+            UnitCommand::Await => {
+                for (axis, position) in std::mem::take(&mut self.held) {
+                    // Held commands were checked when they arrived.
+                    let _ = self.ptu.axis_mut(axis).set_target(position);
+                }
+                self.busy = Some(Busy::Awaiting);
+                return;
+            }
+            UnitCommand::Reset => {
+                let until = at + Duration::from_secs_f64(self.settings.homing_s);
+                self.busy = Some(Busy::Homing { until, reply: true });
+                self.ready_at = until;
+                return;
+            }
+        };
+        match answer {
+            Some(value) => self.reply(at, &format!("* {value}\r\n")),
+            None => self.reply(at, "*\r\n"),
+        }
+    }
+
+    fn query(&mut self, at: Duration, axis: Axis, item: AxisItem) {
+        let unit = &self.settings.unit;
+        let simulated = self.ptu.axis(axis);
+        let limits = simulated.limits();
+        let (min, max) = match axis {
+            Axis::Pan => (unit.pan_min_pos, unit.pan_max_pos),
+            Axis::Tilt => (unit.tilt_min_pos, unit.tilt_max_pos),
+        };
+        let value = match item {
+            AxisItem::Position => simulated.position().to_string(),
+            AxisItem::Offset => simulated.target_position().to_string(),
+            AxisItem::Speed => match simulated.commanded_velocity() {
+                Some(v) => (v.round() as i64).to_string(),
+                None => (limits.max_speed_pos_s.round() as i64).to_string(),
+            },
+            AxisItem::CurrentSpeed => (simulated.speed().round() as i64).to_string(),
+            AxisItem::Acceleration => (limits.accel_pos_s2.round() as i64).to_string(),
+            AxisItem::BaseSpeed => (limits.base_speed_pos_s.round() as i64).to_string(),
+            AxisItem::UpperSpeed => unit.max_speed_pos_s.to_string(),
+            AxisItem::LowerSpeed => unit.min_speed_pos_s.to_string(),
+            AxisItem::MinPosition => min.to_string(),
+            AxisItem::MaxPosition => max.to_string(),
+            AxisItem::Resolution => format!("{:.4}", unit.resolution_arcsec),
+        };
+        let text = if self.modes.verbose {
+            format!("* {} is {value}\r\n", describe(item, axis))
+        } else {
+            format!("* {value}\r\n")
+        };
+        self.reply(at, &text);
+    }
+
+    fn set(&mut self, at: Duration, axis: Axis, item: AxisItem, value: i32) {
+        match self.check_set(axis, item, value) {
+            Err(error) => self.error(at, &error),
+            Ok(()) => {
+                self.apply_set(axis, item, value);
+                self.reply(at, "*\r\n");
+            }
+        }
+    }
+
+    fn check_set(&self, axis: Axis, item: AxisItem, value: i32) -> Result<(), UnitError> {
+        let unit = &self.settings.unit;
+        let (min, max) = match axis {
+            Axis::Pan => (unit.pan_min_pos, unit.pan_max_pos),
+            Axis::Tilt => (unit.tilt_min_pos, unit.tilt_max_pos),
+        };
+        let position = match item {
+            AxisItem::Position => Some(value),
+            AxisItem::Offset => Some(self.ptu.axis(axis).target_position().saturating_add(value)),
+            _ => None,
+        };
+        if let Some(p) = position {
+            if self.modes.limits_enforced && p > max {
+                return Err(UnitError::PositionAboveMax { axis, limit: max });
+            }
+            if self.modes.limits_enforced && p < min {
+                return Err(UnitError::PositionBelowMin { axis, limit: min });
+            }
+        }
+        if item == AxisItem::Speed {
+            let upper = unit.max_speed_pos_s as i32;
+            let lower = unit.min_speed_pos_s as i32;
+            if value.unsigned_abs() > upper as u32 {
+                return Err(UnitError::SpeedAboveMax { axis, limit: upper });
+            }
+            // Speed 0 is valid in pure velocity mode: it stops the axis.
+            let zero_ok = self.modes.velocity_control && value == 0;
+            if !zero_ok && (value.unsigned_abs() as i32) < lower {
+                return Err(UnitError::SpeedBelowMin { limit: lower });
+            }
+            if !self.modes.velocity_control && value < 0 {
+                return Err(UnitError::Other(
+                    "Negative speed is only allowed in pure velocity mode".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn apply_set(&mut self, axis: Axis, item: AxisItem, value: i32) {
+        let velocity_control = self.modes.velocity_control;
+        let slaved = self.modes.slaved;
+        let target = self.ptu.axis(axis).target_position().saturating_add(value);
+        let simulated = self.ptu.axis_mut(axis);
+        let v = f64::from(value);
+        match item {
+            AxisItem::Position | AxisItem::Offset => {
+                let goal = if item == AxisItem::Position {
+                    value
+                } else {
+                    target
+                };
+                if slaved {
+                    self.held.push((axis, goal));
+                } else {
+                    // Checked against this axis' limits in check_set.
+                    let _ = simulated.set_target(goal);
+                }
+            }
+            AxisItem::Speed if velocity_control => simulated.set_velocity(v),
+            AxisItem::Speed => simulated.set_max_speed(v),
+            AxisItem::Acceleration => simulated.set_accel(v.max(1.0)),
+            AxisItem::BaseSpeed => simulated.set_base_speed(v.max(0.0)),
+            // Speed bounds are accepted and kept as they are configured.
+            AxisItem::UpperSpeed | AxisItem::LowerSpeed => {}
+            AxisItem::CurrentSpeed
+            | AxisItem::MinPosition
+            | AxisItem::MaxPosition
+            | AxisItem::Resolution => {}
+        }
+    }
+
+    fn error(&mut self, at: Duration, error: &UnitError) {
+        self.reply(at, &format!("! {error}\r\n"));
+    }
+
+    /// A reply: subject to the injected delay and garbling.
+    fn reply(&mut self, at: Duration, text: &str) {
+        let at = at + std::mem::take(&mut self.delay_next);
+        let mut bytes = text.as_bytes().to_vec();
+        if std::mem::take(&mut self.garble_next) {
+            if let Some(first) = bytes.first_mut() {
+                *first ^= 0x55;
+            }
+        }
+        self.emit(at, &bytes);
+    }
+
+    /// Queues bytes on the wire from `at`, one byte time each.
+    fn emit(&mut self, at: Duration, bytes: &[u8]) {
+        let byte_time = self.settings.byte_time();
+        let mut t = self.out.back().map_or(at, |&(last, _)| last.max(at));
+        for &byte in bytes {
+            t += byte_time;
+            if self.drop_bytes > 0 {
+                self.drop_bytes -= 1;
+                continue;
+            }
+            self.out.push_back((t, byte));
+        }
+    }
+}
+
+fn flag(on: bool, yes: &'static str, no: &'static str) -> &'static str {
+    if on { yes } else { no }
+}
+
+/// The verbose wording of a query reply ("Current pan position is 1234").
+fn describe(item: AxisItem, axis: Axis) -> String {
+    let axis = axis_word(axis).to_lowercase();
+    match item {
+        AxisItem::Position => format!("Current {axis} position"),
+        AxisItem::Offset => format!("Target {axis} position"),
+        AxisItem::Speed => format!("Desired {axis} speed"),
+        AxisItem::CurrentSpeed => format!("Current {axis} speed"),
+        AxisItem::Acceleration => format!("{axis} acceleration"),
+        AxisItem::BaseSpeed => format!("{axis} base speed"),
+        AxisItem::UpperSpeed => format!("{axis} upper speed limit"),
+        AxisItem::LowerSpeed => format!("{axis} lower speed limit"),
+        AxisItem::MinPosition => format!("Minimum {axis} position"),
+        AxisItem::MaxPosition => format!("Maximum {axis} position"),
+        AxisItem::Resolution => format!("{axis} resolution"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn settings() -> EmulatorSettings {
+        let unit = Config::embedded_default().unwrap().sides[0].ptu.clone();
+        EmulatorSettings {
+            homing_s: 1.0,
+            ..EmulatorSettings::d46(unit)
+        }
+    }
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    /// Sends `text` at `at` and returns everything output until `until`.
+    fn exchange(core: &mut EmulatorCore, at: Duration, text: &str, until: Duration) -> String {
+        core.receive(at, text.as_bytes());
+        String::from_utf8_lossy(&core.take_output(until)).into_owned()
+    }
+
+    fn ready() -> EmulatorCore {
+        let mut core = EmulatorCore::new(settings(), Duration::ZERO);
+        let boot = String::from_utf8_lossy(&core.take_output(ms(1100))).into_owned();
+        assert!(boot.contains("Pan-Tilt Controller"), "{boot}");
+        assert!(boot.ends_with("!T!T!P!P\r\n"), "{boot}");
+        core
+    }
+
+    #[test]
+    fn input_during_homing_is_ignored() {
+        let mut core = EmulatorCore::new(settings(), Duration::ZERO);
+        let out = exchange(&mut core, ms(100), "PP ", ms(900));
+        assert!(!out.contains('*'));
+        assert_eq!(core.commands_processed(), 0);
+    }
+
+    #[test]
+    fn echo_then_terse_and_verbose_replies() {
+        let mut core = ready();
+        // Echo is on at power-up: the command comes back before the reply.
+        let out = exchange(&mut core, ms(1200), "PP ", ms(1300));
+        assert_eq!(out, "PP * Current pan position is 0\r\n");
+        let out = exchange(&mut core, ms(1400), "ED ", ms(1500));
+        assert_eq!(out, "ED *\r\n");
+        let out = exchange(&mut core, ms(1600), "FT ", ms(1700));
+        assert_eq!(out, "*\r\n");
+        let out = exchange(&mut core, ms(1800), "PR ", ms(1900));
+        assert_eq!(out, "* 185.1428\r\n");
+    }
+
+    #[test]
+    fn limits_are_enforced_with_the_manuals_messages() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        assert_eq!(
+            exchange(&mut core, ms(1600), "PP3200 ", ms(1700)),
+            "! Maximum allowable Pan position is 3090\r\n"
+        );
+        assert_eq!(
+            exchange(&mut core, ms(1800), "TP-908 ", ms(1900)),
+            "! Minimum allowable Tilt position is -907\r\n"
+        );
+        assert_eq!(
+            exchange(&mut core, ms(2000), "PS3300 ", ms(2100)),
+            "! Pan speed cannot exceed 2902 positions/sec\r\n"
+        );
+        assert_eq!(
+            exchange(&mut core, ms(2200), "PS20 ", ms(2300)),
+            "! Motor speed cannot be less than 31 pos/sec\r\n"
+        );
+        assert_eq!(
+            exchange(&mut core, ms(2400), "XYZ ", ms(2500)),
+            "! Illegal command\r\n"
+        );
+        // With limits disabled the same target is accepted.
+        exchange(&mut core, ms(2600), "LD ", ms(2700));
+        assert_eq!(exchange(&mut core, ms(2800), "PP3200 ", ms(2900)), "*\r\n");
+    }
+
+    #[test]
+    fn commands_are_rate_limited_and_bytes_take_their_time() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        // Ten queries at once: processed at 10 per second.
+        core.receive(ms(2000), "PP ".repeat(10).as_bytes());
+        let early = core.take_output(ms(2400));
+        let replies = early.iter().filter(|&&b| b == b'*').count();
+        assert!((4..=5).contains(&replies), "{replies} replies in 400 ms");
+        // "* 0\r\n" is 5 bytes at 9600 baud, 1.04 ms each.
+        let mut single = ready();
+        exchange(&mut single, ms(1200), "ED FT ", ms(1500));
+        single.receive(ms(2000), b"PP ");
+        assert_eq!(single.take_output(ms(2003)), b"* ");
+        assert_eq!(single.take_output(ms(2006)), b"0\r\n");
+    }
+
+    #[test]
+    fn await_replies_when_the_motion_ends() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        exchange(&mut core, ms(1600), "PP2000 ", ms(1700));
+        core.receive(ms(1800), b"A ");
+        assert!(!String::from_utf8_lossy(&core.take_output(ms(2000))).contains('*'));
+        let out = String::from_utf8_lossy(&core.take_output(ms(5000))).into_owned();
+        assert_eq!(out, "*\r\n");
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 2000);
+    }
+
+    #[test]
+    fn slaved_commands_wait_for_await() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT S ", ms(1500));
+        exchange(&mut core, ms(1600), "PP1000 ", ms(1700));
+        core.advance(ms(2500));
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 0);
+        exchange(&mut core, ms(2600), "A ", ms(5000));
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 1000);
+    }
+
+    #[test]
+    fn velocity_mode_takes_signed_speeds_and_zero() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT CV ", ms(1500));
+        assert_eq!(exchange(&mut core, ms(1600), "PS-500 ", ms(1700)), "*\r\n");
+        core.advance(ms(2700));
+        let position = core.ptu().axis(Axis::Pan).position();
+        assert!((-560..=-440).contains(&position), "{position}");
+        assert_eq!(exchange(&mut core, ms(2800), "PS0 ", ms(2900)), "*\r\n");
+    }
+
+    #[test]
+    fn reset_replies_after_homing() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        core.receive(ms(1600), b"R ");
+        assert!(core.take_output(ms(2500)).is_empty());
+        assert_eq!(
+            String::from_utf8_lossy(&core.take_output(ms(2700))),
+            "!T!T!P!P*\r\n"
+        );
+    }
+
+    #[test]
+    fn faults_do_what_they_say() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        core.inject(ms(1600), Fault::LimitEvent(Axis::Pan));
+        assert_eq!(core.take_output(ms(1700)), b"!P\r\n");
+        core.inject(ms(1800), Fault::DropBytes(2));
+        assert_eq!(exchange(&mut core, ms(1800), "PP ", ms(1900)), "0\r\n");
+        core.inject(ms(2000), Fault::DelayNextReply(ms(500)));
+        assert_eq!(exchange(&mut core, ms(2000), "PP ", ms(2400)), "");
+        assert_eq!(
+            String::from_utf8_lossy(&core.take_output(ms(2600))),
+            "* 0\r\n"
+        );
+        core.inject(ms(2700), Fault::PowerCycle);
+        let out = String::from_utf8_lossy(&core.take_output(ms(3900))).into_owned();
+        assert!(out.contains("Pan-Tilt Controller") && out.ends_with("!T!T!P!P\r\n"));
+        // Echo and verbose are back at their power-up settings after homing.
+        assert_eq!(
+            exchange(&mut core, ms(4000), "PP ", ms(4100)),
+            "PP * Current pan position is 0\r\n"
+        );
+    }
+}
