@@ -202,13 +202,12 @@ impl EmulatorCore {
                 self.emit(t, &[byte]);
             }
             match byte {
-                b' ' | b'\r' | b'\n' => {
-                    if !self.typed.is_empty() {
-                        let text = String::from_utf8_lossy(&self.typed).into_owned();
-                        self.typed.clear();
-                        self.pending.push_back((t, text));
-                    }
+                b' ' | b'\r' | b'\n' if !self.typed.is_empty() => {
+                    let text = String::from_utf8_lossy(&self.typed).into_owned();
+                    self.typed.clear();
+                    self.pending.push_back((t, text));
                 }
+                b' ' | b'\r' | b'\n' => {}
                 _ if self.typed.len() < 64 => self.typed.push(byte),
                 _ => {} // an overlong command is cut off, as a real buffer would
             }
