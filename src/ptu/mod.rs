@@ -5,4 +5,5 @@
 
 pub mod ascii;
 pub mod budget;
+pub mod driver;
 pub mod emulator;

@@ -2,5 +2,6 @@
 
 mod config_errors;
 mod determinism;
+mod ptu_driver;
 mod run;
 mod support;

@@ -1,0 +1,390 @@
+//! One session with a PTU-D46 over the ASCII protocol.
+//!
+//! Frame layout: commands are ASCII words ended by a space; replies are lines
+//! ended by CR LF (`*`, `* <value>`, `! <message>`), with asynchronous `!P` /
+//! `!T` limit events anywhere (see `ptu::ascii`). Units: the unit's positions
+//! and positions per second; the session reads the resolution from the unit.
+//!
+//! What the session guarantees:
+//! - one command in flight; a reply is taken as the reply to the command in
+//!   flight only if it is a `*` or `!` line; banners and noise are skipped and
+//!   limit events are kept as events, never mistaken for a reply;
+//! - a timeout per command (long ones for `R` and `A`); after a timeout or
+//!   anything unexpected the link is resynchronised, so that a late or lost
+//!   reply cannot shift every later request/reply pair. Waiting for quiet is
+//!   not enough (a reply can be later than any quiet period), so the
+//!   resynchronisation is a barrier: spaces end any half-parsed command, then
+//!   `V` is sent and every line is discarded until the version string comes
+//!   back. The unit answers in order, so whatever was late has arrived by
+//!   then; a stale version string arriving later is recognised and skipped;
+//! - at start-up it waits out the banner and homing instead of failing,
+//!   sets echo, feedback, control, execution and limit modes explicitly
+//!   (each reply read), reads what the unit is (resolution, limits, speed
+//!   bounds, acceleration, version) and refuses configured soft limits that
+//!   lie outside the unit's;
+//! - it never sends a position outside the soft limits ([`Session::move_to`]).
+//!
+//! On stop the owner halts the unit (`Session::halt`).
+
+use std::time::Duration;
+
+use crate::config::PtuConfig;
+use crate::messages::Axis;
+use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
+use crate::ptu::ascii::error::UnitError;
+use crate::ptu::ascii::reply::{LineReply, ReplyParser, decimal_value, integer_value};
+use crate::ptu::driver::link::{Link, LinkError};
+
+/// Timing of a session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionSettings {
+    /// Wait for a reply to an ordinary command.
+    pub command_timeout: Duration,
+    /// Wait for `R` (homing) and `A` (end of motion).
+    pub long_timeout: Duration,
+    /// How long start-up waits for a unit that is booting or homing.
+    pub ready_timeout: Duration,
+    /// Input quiet for this long ends a resynchronisation.
+    pub quiet: Duration,
+}
+
+impl Default for SessionSettings {
+    fn default() -> SessionSettings {
+        SessionSettings {
+            // At 10 commands/s and 9600 baud a reply takes at most ~140 ms.
+            command_timeout: Duration::from_millis(600),
+            // Homing takes "several seconds"; the manual's advice is 30 s or more.
+            long_timeout: Duration::from_secs(40),
+            ready_timeout: Duration::from_secs(60),
+            quiet: Duration::from_millis(60),
+        }
+    }
+}
+
+/// What the unit says it is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnitInfo {
+    pub version: String,
+    pub pan: AxisInfo,
+    pub tilt: AxisInfo,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisInfo {
+    pub resolution_arcsec: f64,
+    pub min_pos: i32,
+    pub max_pos: i32,
+    pub upper_speed_pos_s: i32,
+    pub lower_speed_pos_s: i32,
+    pub base_speed_pos_s: i32,
+    pub accel_pos_s2: i32,
+}
+
+impl UnitInfo {
+    pub fn axis(&self, axis: Axis) -> &AxisInfo {
+        match axis {
+            Axis::Pan => &self.pan,
+            Axis::Tilt => &self.tilt,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DriverError {
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error("no reply to `{command}` within {waited:?}")]
+    Timeout { command: String, waited: Duration },
+    #[error("the unit refused `{command}`: {error}")]
+    Unit { command: String, error: UnitError },
+    #[error("unexpected reply to `{command}`: {reply:?}")]
+    BadReply { command: String, reply: String },
+    #[error("the unit did not become ready within {0:?} (still booting or homing, or not a PTU)")]
+    NotReady(Duration),
+    #[error(
+        "configured {axis:?} soft limits {configured:?} lie outside the unit's {unit:?}: fix side.*.ptu.{{pan,tilt}}_{{min,max}}_pos"
+    )]
+    LimitsOutsideUnit {
+        axis: Axis,
+        configured: (i32, i32),
+        unit: (i32, i32),
+    },
+    #[error("{axis:?} position {position} is outside the soft limits {limits:?}; not sent")]
+    OutsideSoftLimits {
+        axis: Axis,
+        position: i32,
+        limits: (i32, i32),
+    },
+}
+
+impl DriverError {
+    /// Whether the link itself failed (reconnect) rather than one exchange.
+    pub fn is_link_lost(&self) -> bool {
+        matches!(self, DriverError::Link(_))
+    }
+}
+
+pub struct Session<L: Link> {
+    link: L,
+    parser: ReplyParser,
+    settings: SessionSettings,
+    soft: PtuConfig,
+    info: Option<UnitInfo>,
+    events: Vec<Axis>,
+    /// Set when a power-up banner went by: the unit lost its modes.
+    rebooted: bool,
+    exchanges: u64,
+    resyncs: u64,
+}
+
+impl<L: Link> Session<L> {
+    /// A session over `link`, not yet initialised. `soft` holds the
+    /// configured soft limits the session enforces.
+    pub fn new(link: L, soft: PtuConfig, settings: SessionSettings) -> Session<L> {
+        Session {
+            link,
+            parser: ReplyParser::new(),
+            settings,
+            soft,
+            info: None,
+            events: Vec::new(),
+            rebooted: false,
+            exchanges: 0,
+            resyncs: 0,
+        }
+    }
+
+    pub fn link(&self) -> &L {
+        &self.link
+    }
+
+    pub fn link_mut(&mut self) -> &mut L {
+        &mut self.link
+    }
+
+    pub fn info(&self) -> Option<&UnitInfo> {
+        self.info.as_ref()
+    }
+
+    pub fn exchanges(&self) -> u64 {
+        self.exchanges
+    }
+
+    pub fn resyncs(&self) -> u64 {
+        self.resyncs
+    }
+
+    /// Limit events seen since the last call.
+    pub fn take_events(&mut self) -> Vec<Axis> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Whether the unit rebooted (a banner went by) since the last initialisation.
+    pub fn rebooted(&self) -> bool {
+        self.rebooted
+    }
+
+    /// Waits for the unit, sets its modes, reads what it is, checks the soft limits.
+    pub fn initialise(&mut self) -> Result<&UnitInfo, DriverError> {
+        self.wait_ready()?;
+        self.rebooted = false;
+        for mode in [
+            UnitCommand::EchoDisable,
+            UnitCommand::FeedbackTerse,
+            UnitCommand::ControlIndependent,
+            UnitCommand::Immediate,
+            UnitCommand::LimitsEnable,
+        ] {
+            self.execute(Command::Unit(mode))?;
+        }
+        let version = self.execute(Command::Unit(UnitCommand::Version))?;
+        let pan = self.read_axis(Axis::Pan)?;
+        let tilt = self.read_axis(Axis::Tilt)?;
+        let info = UnitInfo { version, pan, tilt };
+        self.check_soft_limits(&info)?;
+        Ok(self.info.insert(info))
+    }
+
+    /// Waits until the unit answers the resynchronisation barrier: a unit
+    /// that is booting or homing ignores input, so this is also the wait.
+    fn wait_ready(&mut self) -> Result<(), DriverError> {
+        let start = self.link.now();
+        loop {
+            match self.resync() {
+                Ok(()) => return Ok(()),
+                Err(DriverError::Link(e)) => return Err(DriverError::Link(e)),
+                Err(e) => tracing::debug!("unit not ready yet: {e}"),
+            }
+            if self.link.now().saturating_sub(start) >= self.settings.ready_timeout {
+                return Err(DriverError::NotReady(self.settings.ready_timeout));
+            }
+        }
+    }
+
+    fn read_axis(&mut self, axis: Axis) -> Result<AxisInfo, DriverError> {
+        let resolution = self.execute(Command::Query(axis, AxisItem::Resolution))?;
+        let resolution_arcsec =
+            decimal_value(&resolution)
+                .filter(|r| *r > 0.0)
+                .ok_or_else(|| DriverError::BadReply {
+                    command: Command::Query(axis, AxisItem::Resolution).to_string(),
+                    reply: resolution.clone(),
+                })?;
+        Ok(AxisInfo {
+            resolution_arcsec,
+            min_pos: self.query(axis, AxisItem::MinPosition)?,
+            max_pos: self.query(axis, AxisItem::MaxPosition)?,
+            upper_speed_pos_s: self.query(axis, AxisItem::UpperSpeed)?,
+            lower_speed_pos_s: self.query(axis, AxisItem::LowerSpeed)?,
+            base_speed_pos_s: self.query(axis, AxisItem::BaseSpeed)?,
+            accel_pos_s2: self.query(axis, AxisItem::Acceleration)?,
+        })
+    }
+
+    fn check_soft_limits(&self, info: &UnitInfo) -> Result<(), DriverError> {
+        let soft = &self.soft;
+        for (axis, configured) in [
+            (Axis::Pan, (soft.pan_min_pos, soft.pan_max_pos)),
+            (Axis::Tilt, (soft.tilt_min_pos, soft.tilt_max_pos)),
+        ] {
+            let unit = info.axis(axis);
+            if configured.0 < unit.min_pos || configured.1 > unit.max_pos {
+                return Err(DriverError::LimitsOutsideUnit {
+                    axis,
+                    configured,
+                    unit: (unit.min_pos, unit.max_pos),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The soft limits of an axis.
+    pub fn soft_limits(&self, axis: Axis) -> (i32, i32) {
+        match axis {
+            Axis::Pan => (self.soft.pan_min_pos, self.soft.pan_max_pos),
+            Axis::Tilt => (self.soft.tilt_min_pos, self.soft.tilt_max_pos),
+        }
+    }
+
+    /// Sends an absolute position target, refusing one outside the soft limits.
+    pub fn move_to(&mut self, axis: Axis, position: i32) -> Result<(), DriverError> {
+        let limits = self.soft_limits(axis);
+        if position < limits.0 || position > limits.1 {
+            return Err(DriverError::OutsideSoftLimits {
+                axis,
+                position,
+                limits,
+            });
+        }
+        self.execute(Command::Set(axis, AxisItem::Position, position))
+            .map(|_| ())
+    }
+
+    /// Reads an integer item of an axis.
+    pub fn query(&mut self, axis: Axis, item: AxisItem) -> Result<i32, DriverError> {
+        let command = Command::Query(axis, item);
+        let text = self.execute(command)?;
+        integer_value(&text)
+            .and_then(|v| i32::try_from(v).ok())
+            .ok_or_else(|| DriverError::BadReply {
+                command: command.to_string(),
+                reply: text,
+            })
+    }
+
+    /// `H`: halt both axes.
+    pub fn halt(&mut self) -> Result<(), DriverError> {
+        self.execute(Command::Unit(UnitCommand::Halt)).map(|_| ())
+    }
+
+    /// Sends one command and returns the text of its `*` reply.
+    pub fn execute(&mut self, command: Command) -> Result<String, DriverError> {
+        let timeout = if command.is_long() {
+            self.settings.long_timeout
+        } else {
+            self.settings.command_timeout
+        };
+        self.exchanges += 1;
+        self.link.send(&command.encode())?;
+        let deadline = self.link.now() + timeout;
+        let mut buf = [0u8; 256];
+        loop {
+            let left = deadline.saturating_sub(self.link.now());
+            if left.is_zero() {
+                self.resync()?;
+                return Err(DriverError::Timeout {
+                    command: command.to_string(),
+                    waited: timeout,
+                });
+            }
+            let n = self.link.receive(&mut buf, left)?;
+            for &byte in &buf[..n] {
+                let Some(line) = self.parser.push(byte) else {
+                    continue;
+                };
+                self.events.extend(&line.events);
+                match line.reply {
+                    LineReply::Ok(text) if command != VERSION && is_version(&text) => {
+                        tracing::debug!("stale version reply from a resynchronisation skipped");
+                    }
+                    LineReply::Ok(text) => return Ok(text),
+                    LineReply::Error(error) => {
+                        return Err(DriverError::Unit {
+                            command: command.to_string(),
+                            error,
+                        });
+                    }
+                    LineReply::Other(text) => self.unsolicited(&text),
+                }
+            }
+        }
+    }
+
+    fn unsolicited(&mut self, text: &str) {
+        if text.contains("Pan-Tilt Controller") {
+            tracing::warn!("the unit printed its power-up banner: it rebooted");
+            self.rebooted = true;
+        } else if !text.is_empty() {
+            tracing::debug!(line = text, "unsolicited line from the unit");
+        }
+    }
+
+    /// The barrier: ends any half-parsed command, then sends `V` and
+    /// discards every line until the version string comes back.
+    pub fn resync(&mut self) -> Result<(), DriverError> {
+        self.resyncs += 1;
+        self.link.send(b"   ")?;
+        self.parser.clear();
+        self.link.send(&VERSION.encode())?;
+        let deadline = self.link.now() + self.settings.command_timeout * 4;
+        let mut buf = [0u8; 256];
+        while self.link.now() < deadline {
+            let left = deadline.saturating_sub(self.link.now());
+            let n = self.link.receive(&mut buf, left)?;
+            for &byte in &buf[..n] {
+                let Some(line) = self.parser.push(byte) else {
+                    continue;
+                };
+                self.events.extend(&line.events);
+                match &line.reply {
+                    LineReply::Ok(text) if is_version(text) => return Ok(()),
+                    LineReply::Other(text) => self.unsolicited(text),
+                    _ => {} // a late reply to an abandoned command
+                }
+            }
+        }
+        Err(DriverError::Timeout {
+            command: "V (resynchronisation)".to_string(),
+            waited: self.settings.command_timeout * 4,
+        })
+    }
+}
+
+const VERSION: Command = Command::Unit(UnitCommand::Version);
+
+/// Whether a reply is the firmware version string (the barrier's answer).
+fn is_version(text: &str) -> bool {
+    text.contains("Pan-Tilt Controller")
+}
