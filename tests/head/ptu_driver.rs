@@ -271,3 +271,53 @@ proptest! {
         recovers(&mut s, "a random sequence");
     }
 }
+
+mod over_a_pseudo_terminal {
+    //! The same driver through the kernel's tty layer, in wall-clock time.
+    use super::*;
+    use chameleon::ptu::driver::link::SerialLink;
+    use chameleon::ptu::emulator::pty::PtyEmulator;
+
+    fn fast_unit() -> EmulatorSettings {
+        EmulatorSettings {
+            baud: 38400,
+            commands_per_s: 50.0,
+            homing_s: 0.5,
+            ..EmulatorSettings::d46(unit())
+        }
+    }
+
+    #[test]
+    fn the_serial_driver_initialises_moves_and_sees_the_link_vanish() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let link = dir.path().join("ttyPTU");
+        let mut emulator = PtyEmulator::spawn(fast_unit(), Some(&link)).expect("a pty");
+        let port =
+            SerialLink::open(link.to_str().expect("utf-8 path"), 38400).expect("the pty opens");
+        let mut s = Session::new(port, unit(), SessionSettings::default());
+        let info = s.initialise().expect("initialised over the pty").clone();
+        assert_eq!(info.tilt.max_pos, 604);
+        // The homing at power-up ran into both limits of both axes.
+        assert_eq!(
+            s.take_events(),
+            vec![Axis::Tilt, Axis::Tilt, Axis::Pan, Axis::Pan]
+        );
+        s.move_to(Axis::Pan, -1500).expect("moved");
+        s.move_to(Axis::Tilt, 300).expect("moved");
+        s.execute(Command::Unit(UnitCommand::Await))
+            .expect("awaited");
+        assert_eq!(s.query(Axis::Pan, AxisItem::Position).ok(), Some(-1500));
+        assert_eq!(
+            emulator.with_core(|c| c.ptu().axis(Axis::Tilt).position()),
+            300
+        );
+        // A limit event in the middle of things is an event, not a reply.
+        emulator.inject(Fault::LimitEvent(Axis::Tilt));
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!(s.query(Axis::Tilt, AxisItem::Position).ok(), Some(300));
+        assert_eq!(s.take_events(), vec![Axis::Tilt]);
+        emulator.close();
+        let gone = s.query(Axis::Pan, AxisItem::Position);
+        assert!(gone.is_err(), "{gone:?}");
+    }
+}
