@@ -44,6 +44,10 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
+    /// Talk to a PTU-D46 on a serial port (the bench tool).
+    Ptu(chameleon::ptu::cli::PtuArgs),
+    /// Serve an emulated PTU-D46 on a pseudo-terminal until Ctrl-C.
+    PtuEmulator(chameleon::ptu::cli::EmulatorArgs),
 }
 
 fn parse_seconds(text: &str) -> Result<Duration, String> {
@@ -69,6 +73,19 @@ fn main() -> ExitCode {
             realtime,
         } => run(config, duration, record, realtime),
         Command::CheckConfig { file } => check_config(&file),
+        Command::Ptu(args) => report(chameleon::ptu::cli::run(&args)),
+        Command::PtuEmulator(args) => report(chameleon::ptu::cli::run_emulator(&args)),
+    }
+}
+
+/// Exit code of a tool command; its error, with causes, on stderr.
+fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
+    match outcome {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("chameleon: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }
 

@@ -5,5 +5,6 @@
 
 pub mod ascii;
 pub mod budget;
+pub mod cli;
 pub mod driver;
 pub mod emulator;

@@ -260,6 +260,11 @@ impl<L: Link> Session<L> {
         Ok(())
     }
 
+    /// Replaces the soft limits (checked against the unit at the next initialisation).
+    pub fn set_soft_limits(&mut self, soft: PtuConfig) {
+        self.soft = soft;
+    }
+
     /// The soft limits of an axis.
     pub fn soft_limits(&self, axis: Axis) -> (i32, i32) {
         match axis {
