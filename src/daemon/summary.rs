@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use crate::control::task::ControlStats;
 use crate::planner::task::PlannerStats;
+use crate::ptu::LinkStats;
 use crate::recorder::task::RecorderStats;
 use crate::sim::camera_task::CameraStats;
-use crate::sim::link::LinkStats;
 use crate::vision::task::VisionStats;
 
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -1,10 +1,26 @@
 //! PTU-D46 pan-tilt units: what every driver shares.
 //!
-//! The serial drivers (ASCII and binary protocols) arrive with their own
-//! issues; the simulated head's link lives in `sim::link`.
+//! `ascii` is the protocol (pure), `emulator` a byte-level emulated unit,
+//! `driver` the serial driver; the simulated head's model link lives in
+//! `sim::link`. Both links report [`LinkStats`].
 
 pub mod ascii;
 pub mod budget;
 pub mod cli;
 pub mod driver;
 pub mod emulator;
+
+/// What a PTU link did during a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    pub commands_applied: u64,
+    pub commands_refused: u64,
+    pub polls: u64,
+    /// Limit events (`!P`, `!T`) the unit reported.
+    pub limit_events: u64,
+    /// Times the link was lost and the driver reconnected.
+    pub reconnects: u64,
+    /// Failed attempts to open the port or initialise the unit.
+    pub connect_failures: u64,
+    pub halted_on_stop: bool,
+}

@@ -20,6 +20,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::messages::{AppliedCommand, PtuCommand, PtuFeedback, SideIndex};
+use crate::ptu::LinkStats;
 use crate::ptu::budget::CommandBudget;
 use crate::sim::scene::SharedScene;
 
@@ -31,14 +32,6 @@ pub struct SimLinkTask {
     pub commands: mpsc::Receiver<PtuCommand>,
     pub feedback: watch::Sender<PtuFeedback>,
     pub cancel: CancellationToken,
-}
-
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LinkStats {
-    pub commands_applied: u64,
-    pub commands_refused: u64,
-    pub polls: u64,
-    pub halted_on_stop: bool,
 }
 
 /// Which axis the next poll reads.

@@ -2,4 +2,6 @@
 //! inside the command budget, and the task that runs them.
 
 pub mod link;
+pub mod scheduler;
 pub mod session;
+pub mod task;

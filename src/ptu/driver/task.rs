@@ -1,0 +1,279 @@
+//! The PTU driver task: a [`Session`] on its own thread, fed by the controller.
+//!
+//! Serial I/O blocks, so the session lives on a dedicated thread; the async
+//! side forwards commands to it and receives its feedback. The thread:
+//! - opens the port and initialises the unit, retrying with a backoff
+//!   (250 ms doubling to 5 s) when the port is missing or the unit does not
+//!   answer, and says `available = false` meanwhile;
+//! - spends the budget as the [`Scheduler`] decides (halt, then the axis that
+//!   changed most, then position polls) and publishes, after every exchange,
+//!   what the unit actually accepted and when, and the positions it read;
+//! - on a lost link (unplugged cable, vanished device, power cycle) reports
+//!   the head unavailable, reconnects, re-initialises and sends the wanted
+//!   targets again; on a reboot seen on the line it re-initialises;
+//! - never sends a target outside the soft limits (the session refuses it);
+//! - on stop halts the unit.
+//!
+//! Channel policy: commands cross to the thread on an unbounded std channel
+//! and are coalesced by the scheduler (counted, never silently lost);
+//! feedback is a `watch` (newest only).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc as std_mpsc};
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+use crate::clock::{Clock, seconds};
+use crate::config::PtuConfig;
+use crate::messages::{AppliedCommand, Axis, PtuCommand, PtuFeedback, SideIndex};
+use crate::ptu::LinkStats;
+use crate::ptu::ascii::command::AxisItem;
+use crate::ptu::budget::CommandBudget;
+use crate::ptu::driver::link::SerialLink;
+use crate::ptu::driver::scheduler::{Exchange, Scheduler};
+use crate::ptu::driver::session::{DriverError, Session, SessionSettings};
+
+/// Positions a target must change by to be sent again.
+pub const DEADBAND_POS: i32 = 2;
+
+pub struct DriverTask {
+    pub side: SideIndex,
+    pub side_name: String,
+    pub clock: Clock,
+    pub port: String,
+    pub unit: PtuConfig,
+    pub settings: SessionSettings,
+    pub commands: mpsc::Receiver<PtuCommand>,
+    pub feedback: watch::Sender<PtuFeedback>,
+    pub cancel: CancellationToken,
+}
+
+impl DriverTask {
+    pub async fn run(mut self) -> LinkStats {
+        let (to_thread, from_task) = std_mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let worker = Worker {
+            side_name: self.side_name.clone(),
+            clock: self.clock,
+            port: self.port.clone(),
+            unit: self.unit.clone(),
+            settings: self.settings.clone(),
+            commands: from_task,
+            feedback: self.feedback.clone(),
+            stop: stop.clone(),
+        };
+        let thread = tokio::task::spawn_blocking(move || worker.drive());
+        loop {
+            tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => break,
+                command = self.commands.recv() => match command {
+                    // The thread only goes away when told to stop.
+                    Some(command) => { let _ = to_thread.send(command); }
+                    None => break,
+                },
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        drop(to_thread);
+        thread.await.unwrap_or_default()
+    }
+}
+
+struct Worker {
+    side_name: String,
+    clock: Clock,
+    port: String,
+    unit: PtuConfig,
+    settings: SessionSettings,
+    commands: std_mpsc::Receiver<PtuCommand>,
+    feedback: watch::Sender<PtuFeedback>,
+    stop: Arc<AtomicBool>,
+}
+
+const BACKOFF_START: Duration = Duration::from_millis(250);
+const BACKOFF_MAX: Duration = Duration::from_secs(5);
+
+impl Worker {
+    fn drive(self) -> LinkStats {
+        let mut stats = LinkStats::default();
+        let mut state = PtuFeedback {
+            available: false,
+            pan_pos: 0,
+            tilt_pos: 0,
+            read_at_s: 0.0,
+            last_applied: None,
+            commands_applied: 0,
+            commands_refused: 0,
+        };
+        let mut scheduler = Scheduler::new(
+            CommandBudget::new(self.unit.command_budget_per_s),
+            DEADBAND_POS,
+            // Polls take at most every other slot, so commands wait for one poll at most.
+            Duration::from_secs_f64(2.0 / self.unit.command_budget_per_s),
+        );
+        let mut backoff = BACKOFF_START;
+        while !self.stopping() {
+            let Some(mut session) = self.connect(&mut backoff, &mut stats) else {
+                continue;
+            };
+            backoff = BACKOFF_START;
+            scheduler.forget_sent();
+            state.available = true;
+            self.feedback.send_replace(state);
+            tracing::info!(side = %self.side_name, port = %self.port, "PTU ready");
+            if self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats) {
+                // Stopping: halt the unit.
+                stats.halted_on_stop = session.halt().is_ok();
+                break;
+            }
+            state.available = false;
+            self.feedback.send_replace(state);
+            stats.reconnects += 1;
+        }
+        stats
+    }
+
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Sleeps, waking early to stop.
+    fn pause(&self, duration: Duration) {
+        let mut left = duration;
+        while !left.is_zero() && !self.stopping() {
+            let step = left.min(Duration::from_millis(50));
+            std::thread::sleep(step);
+            left -= step;
+        }
+    }
+
+    fn connect(
+        &self,
+        backoff: &mut Duration,
+        stats: &mut LinkStats,
+    ) -> Option<Session<SerialLink>> {
+        let outcome = SerialLink::open(&self.port, self.unit.baud)
+            .map_err(DriverError::from)
+            .and_then(|link| {
+                let mut session = Session::new(link, self.unit.clone(), self.settings.clone());
+                session.initialise()?;
+                Ok(session)
+            });
+        match outcome {
+            Ok(session) => Some(session),
+            Err(e) => {
+                stats.connect_failures += 1;
+                tracing::warn!(side = %self.side_name, port = %self.port, retry_in = ?*backoff, "PTU unavailable: {e}");
+                self.pause(*backoff);
+                *backoff = (*backoff * 2).min(BACKOFF_MAX);
+                None
+            }
+        }
+    }
+
+    /// Runs exchanges until the link is lost (false) or a stop is asked (true).
+    fn exchange_until_lost(
+        &self,
+        session: &mut Session<SerialLink>,
+        scheduler: &mut Scheduler,
+        state: &mut PtuFeedback,
+        stats: &mut LinkStats,
+    ) -> bool {
+        loop {
+            if self.stopping() {
+                return true;
+            }
+            while let Ok(command) = self.commands.try_recv() {
+                scheduler.want(command);
+            }
+            let now = self.clock.now();
+            let Some((at, exchange)) = scheduler.next(now) else {
+                self.wait_for_wish(scheduler, Duration::from_millis(20));
+                continue;
+            };
+            if at > now {
+                self.wait_for_wish(scheduler, at - now);
+                continue;
+            }
+            let result = match exchange {
+                Exchange::Halt => session.halt(),
+                Exchange::Move(axis, position) => session.move_to(axis, position),
+                Exchange::Poll(axis) => session.query(axis, AxisItem::Position).map(|position| {
+                    match axis {
+                        Axis::Pan => state.pan_pos = position,
+                        Axis::Tilt => state.tilt_pos = position,
+                    }
+                    state.read_at_s = seconds(self.clock.now());
+                    stats.polls += 1;
+                }),
+            };
+            let at = self.clock.now();
+            scheduler.done(exchange, at, result.is_ok());
+            self.account(exchange, at, &result, state, stats);
+            for axis in session.take_events() {
+                stats.limit_events += 1;
+                tracing::warn!(side = %self.side_name, ?axis, "PTU limit hit");
+            }
+            self.feedback.send_replace(*state);
+            match result {
+                Err(e) if e.is_link_lost() => {
+                    tracing::warn!(side = %self.side_name, "PTU link lost: {e}");
+                    return false;
+                }
+                Err(e) => tracing::warn!(side = %self.side_name, "PTU exchange failed: {e}"),
+                Ok(()) => {}
+            }
+            if session.rebooted() {
+                tracing::warn!(side = %self.side_name, "PTU rebooted: initialising again");
+                if let Err(e) = session.initialise() {
+                    tracing::warn!(side = %self.side_name, "PTU initialisation failed: {e}");
+                    return false;
+                }
+                scheduler.forget_sent();
+            }
+        }
+    }
+
+    fn wait_for_wish(&self, scheduler: &mut Scheduler, timeout: Duration) {
+        match self.commands.recv_timeout(timeout) {
+            Ok(command) => scheduler.want(command),
+            Err(std_mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std_mpsc::RecvTimeoutError::Disconnected) => {
+                self.stop.store(true, Ordering::Relaxed)
+            }
+        }
+    }
+
+    fn account(
+        &self,
+        exchange: Exchange,
+        at: Duration,
+        result: &Result<(), DriverError>,
+        state: &mut PtuFeedback,
+        stats: &mut LinkStats,
+    ) {
+        let command = match exchange {
+            Exchange::Halt => PtuCommand::Halt,
+            Exchange::Move(axis, position_pos) => PtuCommand::Position { axis, position_pos },
+            Exchange::Poll(_) => return,
+        };
+        match result {
+            Ok(()) => {
+                stats.commands_applied += 1;
+                state.commands_applied += 1;
+                state.last_applied = Some(AppliedCommand {
+                    command,
+                    at_s: seconds(at),
+                });
+            }
+            Err(DriverError::Unit { .. } | DriverError::OutsideSoftLimits { .. }) => {
+                stats.commands_refused += 1;
+                state.commands_refused += 1;
+            }
+            Err(_) => {}
+        }
+    }
+}
