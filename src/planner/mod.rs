@@ -1,1 +1,122 @@
-//! Scanning planner: regions, the Markov target model, Bayesian updates and the DP of chapter 5.
+//! Scanning planner: regions, the Markov target model, Bayesian updates and the dynamic
+//! programming of chapter 5 (environment visual scanning), for any number of cameras.
+//!
+//! # The model, in the thesis' notation
+//! M regions plus region 0, "outside the detection range". The target moves by a Markov chain,
+//! `a_ij = p(x_{k+1} = i | x_k = j)` (columns sum to 1), and the belief P_k is predicted by
+//! `P <- A P` (5.1). Inspecting region i detects a target there with probability d_i, never one
+//! elsewhere (5.2, 5.3). A no-detection applies T_i (after 5.5), a detection collapses P onto i
+//! (5.7). With C cameras inspecting (j_1..j_C), `P_{k+1} = A T_j1(...T_jC(P_k))` (5.9), and P_f,
+//! the probability that all fail, is the product of the normalisers. Camera l pays
+//! `c_l(i, j)` (infinite where it cannot go) to move from i to j and scan j; every failed step
+//! costs R. The value over the horizon N is (5.10):
+//!
+//! `V_n(P, i_1..i_C) = min_{j_1..j_C} [ sum_l c_l(i_l, j_l) + P_f R + P_f V_{n+1}(A T(P), j) ]`,
+//! `V_{n+N} = 0`, solved afresh at every step (receding horizon); (5.8) is the case C = 1.
+//! Joint actions whose values differ by less than 1e-12 are ties, broken to the
+//! lexicographically smallest (j_1, ..., j_C).
+//!
+//! # Modules
+//! - [`regions`]: ring and pan/tilt grid, centre directions.
+//! - [`transition`]: A, explicit or from parameters, validated.
+//! - [`model`]: detection rates, cameras and their costs, R, N.
+//! - [`belief`]: the updates (5.1)-(5.7), (5.9).
+//! - [`exhaustive`]: the plain recursion, the oracle; [`search`]: the fast exact solver.
+//! - [`scenario`]: TOML scenario files; [`simulate`]: the scanning loop; [`summary`]: the
+//!   figures of section 7.2; [`baselines`]: sweep and random scanners; [`plot`]: SVG;
+//!   [`cli`]: `chameleon plan`.
+//!
+//! # For the daemon's planner task
+//! ```no_run
+//! use chameleon::planner::{Planner, Scenario};
+//! # fn main() -> anyhow::Result<()> {
+//! let scenario = Scenario::from_file("config/scan_1d_two_cameras.toml".as_ref())?;
+//! let planner = Planner::new(scenario.model);
+//! let mut belief = planner.initial_belief(&scenario.initial_belief)?;
+//! let mut positions = planner.model().start_positions();
+//! let plan = planner.plan(&belief, &positions)?; // send plan.action.0[l] to camera l
+//! // Each camera answers; on no detection anywhere:
+//! for &region in &plan.action.0 {
+//!     belief.observe(region, planner.model().detection[region], false)?;
+//! }
+//! belief.predict(&planner.model().transition); // next step's prior (5.1)
+//! positions = plan.action.0.clone();
+//! # let _ = positions; Ok(()) }
+//! ```
+
+pub mod baselines;
+pub mod belief;
+pub mod cli;
+pub mod exhaustive;
+pub mod joint;
+pub mod model;
+pub mod plot;
+pub mod quality;
+pub mod regions;
+pub mod scenario;
+pub mod search;
+pub mod simulate;
+pub mod summary;
+pub mod transition;
+
+pub use belief::{Belief, BeliefError};
+pub use joint::{JointAction, Plan, PlanError};
+pub use model::{Camera, CostKind, ModelError, ScanModel};
+pub use regions::{Direction, Regions};
+pub use scenario::{InitialBelief, Scenario, ScenarioError};
+pub use search::SearchSettings;
+pub use transition::{TransitionError, TransitionMatrix, TransitionParams};
+
+/// The planner the daemon holds: a validated model and the fast solver's settings.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    model: ScanModel,
+    settings: SearchSettings,
+}
+
+impl Planner {
+    pub fn new(model: ScanModel) -> Self {
+        Planner {
+            model,
+            settings: SearchSettings::default(),
+        }
+    }
+
+    pub fn with_settings(model: ScanModel, settings: SearchSettings) -> Self {
+        Planner { model, settings }
+    }
+
+    pub fn model(&self) -> &ScanModel {
+        &self.model
+    }
+
+    /// The belief to start from.
+    pub fn initial_belief(&self, initial: &InitialBelief) -> Result<Belief, BeliefError> {
+        initial.belief(&self.model)
+    }
+
+    /// The best joint action for this step (fast exact solver).
+    pub fn plan(&self, belief: &Belief, positions: &[usize]) -> Result<Plan, PlanError> {
+        search::plan(&self.model, belief.as_slice(), positions, &self.settings)
+    }
+
+    /// The same answer by plain exhaustive recursion (slow; the oracle).
+    pub fn plan_exhaustive(&self, belief: &Belief, positions: &[usize]) -> Result<Plan, PlanError> {
+        exhaustive::plan(&self.model, belief.as_slice(), positions)
+    }
+
+    /// After a step in which no camera detected the target: (5.9) then (5.1).
+    pub fn advance_without_detection(
+        &self,
+        belief: &mut Belief,
+        action: &JointAction,
+    ) -> Result<(), BeliefError> {
+        let mut sorted = action.0.clone();
+        sorted.sort_unstable();
+        for &region in &sorted {
+            belief.observe(region, self.model.detection[region], false)?;
+        }
+        belief.predict(&self.model.transition);
+        Ok(())
+    }
+}

@@ -1,0 +1,352 @@
+//! The fast exact solver of (5.8) / (5.10). Same answer as [`super::exhaustive`] (tested), far
+//! fewer nodes. What it exploits, and why each is exact:
+//!
+//! - **Commuting updates.** The T's of one step commute (conditionings on observations
+//!   independent given x), so the posterior of a joint action depends only on the multiset of
+//!   inspected regions: with `delta_j = (1 - (1 - d_j)^k_j) P_j` for a region inspected by k_j
+//!   cameras, `P_f = 1 - sum_j delta_j` and `A T(P) = (A P - sum_j delta_j a_(:,j)) / P_f`.
+//!   A P is computed once per node; each joint action then costs O(C * column) instead of
+//!   O(M^2), and joint actions that are permutations of one multiset share the same numbers.
+//! - **Separable last step.** With one step left, `c(j) + P_f R` is
+//!   `R + sum_l [c_l(i_l, j_l) - R d_(j_l) P_(j_l)]` when the j_l are distinct, and at least that
+//!   otherwise (a region looked at twice yields less than twice its mass). A depth-first search
+//!   over cameras, each list sorted by its own term, stops as soon as the separable sum exceeds
+//!   the best joint value found: the exact minimum in far fewer than `prod_l |moves_l|` leaves.
+//! - **Branch and bound.** Each joint action gets the admissible bound
+//!   `c + P_f (R + R' + sum_l min_j [c_l(j_l, j) - R' d_j P'_j])` with `R' = R + L` and L a
+//!   state-free lower bound of the value beyond the next step (the cheapest moves), because
+//!   `V_s >= min_b [c(b) + P_f'(b) (R + V_(s-1))] >= min_b [c(b) + P_f'(b) R']`. Actions are
+//!   expanded by increasing bound and the scan stops when the bound exceeds the best value.
+//! - **Memoisation** of interior values by (steps left, positions, bits of the belief).
+//! - **Both cores.** First actions are handed out in bound order to worker threads sharing the
+//!   incumbent; pruning is exact, so the answer does not depend on the schedule.
+//!
+//! Ties: the root keeps every action whose bound is within [`TIE_TOLERANCE`] of the incumbent
+//! and applies [`choose`], the same rule as the oracle.
+
+use super::joint::{
+    JointAction, Plan, PlanError, TIE_TOLERANCE, check_inputs, choose, for_each_joint_action,
+};
+use super::model::ScanModel;
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+/// Settings of the fast solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SearchSettings {
+    /// Worker threads for the first level (1 = no threads). Default: 2, the machine's cores.
+    pub threads: usize,
+    /// Memoise interior values. Default: true.
+    pub memoise: bool,
+}
+
+impl Default for SearchSettings {
+    fn default() -> Self {
+        SearchSettings {
+            threads: 2,
+            memoise: true,
+        }
+    }
+}
+
+/// The inspected multiset of a joint action: distinct regions with `delta_j` (the mass caught).
+struct Caught {
+    regions: Vec<(usize, f64)>,
+    pf: f64,
+}
+
+fn caught(model: &ScanModel, p: &[f64], action: &[usize]) -> Caught {
+    let mut sorted = action.to_vec();
+    sorted.sort_unstable();
+    let mut regions: Vec<(usize, f64)> = Vec::with_capacity(sorted.len());
+    let mut k = 0;
+    while k < sorted.len() {
+        let j = sorted[k];
+        let mut times = 0;
+        while k < sorted.len() && sorted[k] == j {
+            times += 1;
+            k += 1;
+        }
+        let survive = (1.0 - model.detection[j]).powi(times);
+        regions.push((j, (1.0 - survive) * p[j]));
+    }
+    let pf = (1.0 - regions.iter().map(|&(_, d)| d).sum::<f64>()).max(0.0);
+    Caught { regions, pf }
+}
+
+/// `(A T(P))_j` from `q = A P`, without building the vector.
+fn posterior_at(model: &ScanModel, q: &[f64], c: &Caught, j: usize) -> f64 {
+    let mut v = q[j];
+    for &(i, delta) in &c.regions {
+        v -= delta * model.transition.get(j, i);
+    }
+    (v / c.pf).max(0.0)
+}
+
+/// The whole `A T(P)`.
+fn posterior(model: &ScanModel, q: &[f64], c: &Caught) -> Vec<f64> {
+    let mut out = q.to_vec();
+    for &(i, delta) in &c.regions {
+        for &(j, a) in model.transition.column(i) {
+            out[j] -= delta * a;
+        }
+    }
+    let inv = 1.0 / c.pf;
+    out.iter_mut().for_each(|x| *x = (*x * inv).max(0.0));
+    out
+}
+
+/// Memo key: steps left, positions, the belief's bits.
+type MemoKey = (usize, Vec<usize>, Vec<u64>);
+
+/// A joint action with its admissible bound and its immediate cost.
+type Bounded = (f64, f64, Vec<usize>);
+
+struct Worker<'m> {
+    model: &'m ScanModel,
+    /// L: lower bound of V_s for s >= 1, the cheapest move of every camera.
+    cheapest_step: f64,
+    memo: Option<HashMap<MemoKey, f64>>,
+    /// Scratch for the last-step search: per camera (term, region, cost), sorted by term.
+    lists: Vec<Vec<(f64, usize, f64)>>,
+}
+
+impl<'m> Worker<'m> {
+    fn new(model: &'m ScanModel, settings: &SearchSettings) -> Self {
+        Worker {
+            model,
+            cheapest_step: model.cameras.iter().map(|c| c.cheapest_move()).sum(),
+            memo: settings.memoise.then(HashMap::new),
+            lists: vec![Vec::new(); model.cameras.len()],
+        }
+    }
+
+    /// Lower bound of the value beyond the next step when `s` steps are left after it.
+    fn beyond(&self, s: usize) -> f64 {
+        if s == 0 { 0.0 } else { self.cheapest_step }
+    }
+
+    /// Separable lower bound of `min_b [c(b) + P_f'(b) reward]` from `positions`, reading the
+    /// belief through `at`.
+    fn separable_bound(&self, positions: &[usize], reward: f64, at: impl Fn(usize) -> f64) -> f64 {
+        let mut total = reward;
+        for (cam, &i) in self.model.cameras.iter().zip(positions) {
+            let mut best = f64::INFINITY;
+            for &(j, c) in cam.moves_from(i) {
+                best = best.min(c - reward * self.model.detection[j] * at(j));
+            }
+            total += best;
+        }
+        total
+    }
+
+    /// Exact `min_b [sum_l c_l(i_l, b_l) + P_f(b) reward]` (the last step of the horizon).
+    fn last_step(&mut self, p: &[f64], positions: &[usize], reward: f64) -> f64 {
+        let cameras = self.model.cameras.len();
+        let mut lists = std::mem::take(&mut self.lists);
+        for (l, (cam, &i)) in self.model.cameras.iter().zip(positions).enumerate() {
+            let list = &mut lists[l];
+            list.clear();
+            for &(j, c) in cam.moves_from(i) {
+                list.push((c - reward * self.model.detection[j] * p[j], j, c));
+            }
+            list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        }
+        let mut rest = vec![0.0; cameras + 1];
+        for l in (0..cameras).rev() {
+            rest[l] = rest[l + 1] + lists[l][0].0;
+        }
+        let mut chosen = vec![0usize; cameras];
+        let mut best = f64::INFINITY;
+        self.last_step_dfs(
+            &lists,
+            &rest,
+            p,
+            reward,
+            0,
+            0.0,
+            0.0,
+            &mut chosen,
+            &mut best,
+        );
+        self.lists = lists;
+        best
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn last_step_dfs(
+        &self,
+        lists: &[Vec<(f64, usize, f64)>],
+        rest: &[f64],
+        p: &[f64],
+        reward: f64,
+        l: usize,
+        terms: f64,
+        cost: f64,
+        chosen: &mut [usize],
+        best: &mut f64,
+    ) {
+        if l == lists.len() {
+            let c = caught(self.model, p, chosen);
+            *best = best.min(cost + c.pf * reward);
+            return;
+        }
+        for &(term, j, c) in &lists[l] {
+            if reward + terms + term + rest[l + 1] >= *best {
+                break;
+            }
+            chosen[l] = j;
+            self.last_step_dfs(
+                lists,
+                rest,
+                p,
+                reward,
+                l + 1,
+                terms + term,
+                cost + c,
+                chosen,
+                best,
+            );
+        }
+    }
+
+    /// V with `s` steps left.
+    fn value(&mut self, p: &[f64], positions: &[usize], s: usize) -> f64 {
+        match s {
+            0 => 0.0,
+            1 => self.last_step(p, positions, self.model.reward),
+            _ => self.interior(p, positions, s),
+        }
+    }
+
+    /// Bounds of every joint action from `(p, positions)` with `s` steps left: (bound, cost,
+    /// action). Also returns A P.
+    fn bounded_actions(
+        &self,
+        p: &[f64],
+        positions: &[usize],
+        s: usize,
+    ) -> (Vec<Bounded>, Vec<f64>) {
+        let model = self.model;
+        let mut q = vec![0.0; p.len()];
+        model.transition.predict_into(p, &mut q);
+        let reward_next = model.reward + self.beyond(s - 2);
+        let mut out = Vec::new();
+        for_each_joint_action(model, positions, |action, cost| {
+            let c = caught(model, p, action);
+            let bound = if c.pf == 0.0 {
+                cost
+            } else {
+                let next =
+                    self.separable_bound(action, reward_next, |j| posterior_at(model, &q, &c, j));
+                cost + c.pf * (model.reward + next.max(0.0))
+            };
+            out.push((bound, cost, action.to_vec()));
+        });
+        (out, q)
+    }
+
+    /// The exact bracket of (5.10) for one action.
+    fn action_value(&mut self, p: &[f64], q: &[f64], action: &[usize], cost: f64, s: usize) -> f64 {
+        let c = caught(self.model, p, action);
+        if c.pf == 0.0 {
+            return cost;
+        }
+        let next = posterior(self.model, q, &c);
+        cost + c.pf * self.model.reward + c.pf * self.value(&next, action, s - 1)
+    }
+
+    fn interior(&mut self, p: &[f64], positions: &[usize], s: usize) -> f64 {
+        let key = self.memo.as_ref().map(|_| {
+            (
+                s,
+                positions.to_vec(),
+                p.iter().map(|x| x.to_bits()).collect::<Vec<u64>>(),
+            )
+        });
+        if let (Some(memo), Some(k)) = (&self.memo, &key) {
+            if let Some(&v) = memo.get(k) {
+                return v;
+            }
+        }
+        let (mut actions, q) = self.bounded_actions(p, positions, s);
+        actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut best = f64::INFINITY;
+        for (bound, cost, action) in &actions {
+            if *bound >= best {
+                break;
+            }
+            let v = self.action_value(p, &q, action, *cost, s);
+            best = best.min(v);
+        }
+        if let (Some(memo), Some(k)) = (&mut self.memo, key) {
+            memo.insert(k, best);
+        }
+        best
+    }
+}
+
+/// One receding-horizon step with the fast solver.
+pub fn plan(
+    model: &ScanModel,
+    p: &[f64],
+    positions: &[usize],
+    settings: &SearchSettings,
+) -> Result<Plan, PlanError> {
+    check_inputs(model, p, positions)?;
+    let no_move = PlanError::NoMove {
+        camera: 0,
+        region: positions.first().copied().unwrap_or(0),
+    };
+    let n = model.horizon;
+    if n == 1 {
+        let mut candidates = Vec::new();
+        for_each_joint_action(model, positions, |action, cost| {
+            let c = caught(model, p, action);
+            candidates.push((JointAction(action.to_vec()), cost + c.pf * model.reward));
+        });
+        return choose(&candidates).ok_or(no_move);
+    }
+    let probe = Worker::new(model, settings);
+    let (mut actions, q) = probe.bounded_actions(p, positions, n);
+    // Bound order, then lexicographic, so the serial schedule is fixed.
+    actions.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+    // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
+    let incumbent = AtomicU64::new(f64::INFINITY.to_bits());
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<(JointAction, f64)>> = Mutex::new(Vec::new());
+    let work = || {
+        let mut worker = Worker::new(model, settings);
+        let mut mine = Vec::new();
+        loop {
+            let k = next.fetch_add(1, Ordering::Relaxed);
+            let Some((bound, cost, action)) = actions.get(k) else {
+                break;
+            };
+            if *bound > f64::from_bits(incumbent.load(Ordering::Relaxed)) + TIE_TOLERANCE {
+                break;
+            }
+            let v = worker.action_value(p, &q, action, *cost, n).max(0.0);
+            incumbent.fetch_min(v.to_bits(), Ordering::Relaxed);
+            mine.push((JointAction(action.clone()), v));
+        }
+        if let Ok(mut all) = results.lock() {
+            all.extend(mine);
+        }
+    };
+    let threads = settings.threads.max(1);
+    if threads == 1 {
+        work();
+    } else {
+        std::thread::scope(|scope| {
+            for _ in 0..threads {
+                scope.spawn(work);
+            }
+        });
+    }
+    let candidates = results
+        .into_inner()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    choose(&candidates).ok_or(no_move)
+}

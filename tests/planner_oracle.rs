@@ -1,0 +1,140 @@
+//! The fast solver against the plain exhaustive recursion, on small random instances.
+
+use chameleon::planner::joint::TIE_TOLERANCE;
+use chameleon::planner::{
+    Camera, CostKind, Regions, ScanModel, SearchSettings, TransitionMatrix, exhaustive, search,
+};
+use proptest::prelude::*;
+
+/// A random instance: M regions on a ring, C cameras, horizon N.
+#[derive(Debug, Clone)]
+struct Instance {
+    model: ScanModel,
+    belief: Vec<f64>,
+    positions: Vec<usize>,
+}
+
+fn normalise(v: &mut [f64]) {
+    let s: f64 = v.iter().sum();
+    v.iter_mut().for_each(|x| *x /= s);
+}
+
+prop_compose! {
+    fn instance()(m in 2usize..=5, c in 1usize..=3, n in 1usize..=3)
+        (raw_a in prop::collection::vec(prop::collection::vec(0.0f64..1.0, m + 1), m + 1),
+         zeros in prop::collection::vec(prop::bool::weighted(0.3), (m + 1) * (m + 1)),
+         d in prop::collection::vec(prop_oneof![Just(1.0), Just(0.0), 0.0f64..1.0], m),
+         reach in prop::collection::vec(prop::collection::vec(prop::bool::ANY, m), c),
+         starts in prop::collection::vec(0usize..100, c),
+         kinds in prop::collection::vec(0usize..3, c),
+         costs in prop::collection::vec(prop::collection::vec(prop_oneof![0.0f64..10.0, Just(f64::INFINITY)], m + 1), (m + 1) * c),
+         reward in prop_oneof![0.0f64..60.0, Just(30.0)],
+         mut belief in prop::collection::vec(prop_oneof![Just(0.0), 0.0f64..1.0], m + 1),
+         m in Just(m), c in Just(c), n in Just(n))
+        -> Instance
+    {
+        // A: random columns with some zeros, each normalised; a zero column gets its diagonal.
+        let mut rows = vec![vec![0.0; m + 1]; m + 1];
+        for j in 0..=m {
+            let mut col: Vec<f64> = (0..=m)
+                .map(|i| if zeros[i * (m + 1) + j] { 0.0 } else { raw_a[i][j] })
+                .collect();
+            if col.iter().sum::<f64>() <= 1e-9 {
+                col[j] = 1.0;
+            }
+            normalise(&mut col);
+            for i in 0..=m {
+                rows[i][j] = col[i];
+            }
+        }
+        let regions = Regions::ring(m).unwrap();
+        let a = TransitionMatrix::try_new(m, rows).unwrap();
+        let mut cameras = Vec::new();
+        let mut positions = Vec::new();
+        for l in 0..c {
+            let mut r: Vec<usize> = (1..=m).filter(|&i| reach[l][i - 1]).collect();
+            if r.is_empty() {
+                r.push(1 + l % m);
+            }
+            let start = r[starts[l] % r.len()];
+            let kind = match kinds[l] {
+                0 => CostKind::QuadraticSteps,
+                1 => CostKind::Angular { scan: 1.0, per_degree: 0.05 },
+                // A random matrix whose diagonal is finite, so nobody is stuck.
+                _ => CostKind::Matrix((0..=m).map(|i| {
+                    (0..=m).map(|j| if i == j { costs[l * (m + 1) + i][j].min(5.0) } else { costs[l * (m + 1) + i][j] }).collect()
+                }).collect()),
+            };
+            cameras.push(Camera::try_new(&format!("c{l}"), &regions, &r, start, &kind).unwrap());
+            positions.push(start);
+        }
+        if belief.iter().sum::<f64>() <= 1e-9 {
+            belief[0] = 1.0;
+        }
+        normalise(&mut belief);
+        let model = ScanModel::try_new(regions, a, &d, cameras, reward, n).unwrap();
+        Instance { model, belief, positions }
+    }
+}
+
+/// True when some first action's value sits so close to the tie threshold that rounding could
+/// put it on either side: then the tie rule itself is ill-conditioned and only values compare.
+fn tie_threshold_is_ambiguous(values: &[f64]) -> bool {
+    let best = values.iter().copied().fold(f64::INFINITY, f64::min);
+    values
+        .iter()
+        .any(|&v| ((v - best) - TIE_TOLERANCE).abs() < 1e-9 * (1.0 + best.abs()))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, .. ProptestConfig::default() })]
+
+    #[test]
+    fn fast_solver_equals_exhaustive_recursion(inst in instance()) {
+        let oracle = exhaustive::plan(&inst.model, &inst.belief, &inst.positions).unwrap();
+        let values: Vec<f64> = exhaustive::first_action_values(&inst.model, &inst.belief, &inst.positions)
+            .unwrap().into_iter().map(|(_, v)| v).collect();
+        for settings in [
+            SearchSettings { threads: 1, memoise: false },
+            SearchSettings { threads: 2, memoise: true },
+        ] {
+            let fast = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
+            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
+                "value {} vs oracle {}", fast.value, oracle.value);
+            if !tie_threshold_is_ambiguous(&values) {
+                prop_assert_eq!(&fast.action, &oracle.action);
+            }
+        }
+    }
+}
+
+#[test]
+fn ties_go_to_the_lexicographically_smallest_joint_action() {
+    // Two symmetric regions, one camera that reaches both from region 1 at equal cost: the
+    // values are equal and the answer must be region 1 (smallest), by both solvers.
+    let regions = Regions::ring(2).unwrap();
+    let a = TransitionMatrix::try_new(
+        2,
+        vec![
+            vec![1.0, 0.0, 0.0],
+            vec![0.0, 1.0, 0.0],
+            vec![0.0, 0.0, 1.0],
+        ],
+    )
+    .unwrap();
+    let cost = CostKind::Matrix(vec![
+        vec![f64::INFINITY; 3],
+        vec![f64::INFINITY, 1.0, 1.0],
+        vec![f64::INFINITY, 1.0, 1.0],
+    ]);
+    let cam = Camera::try_new("only", &regions, &[1, 2], 2, &cost).unwrap();
+    let model = ScanModel::try_new(regions, a, &[1.0], vec![cam], 10.0, 2).unwrap();
+    let belief = [0.0, 0.5, 0.5];
+    let oracle = exhaustive::plan(&model, &belief, &[2]).unwrap();
+    let fast = search::plan(&model, &belief, &[2], &SearchSettings::default()).unwrap();
+    assert_eq!(oracle.action.0, vec![1]);
+    assert_eq!(fast.action.0, vec![1]);
+    // Value: 1 + 0.5 * 10 + 0.5 * (1 + 0 * 10) = 6.5 (look at 1, then at 2 for sure).
+    assert!((oracle.value - 6.5).abs() < 1e-12);
+    assert!((fast.value - 6.5).abs() < 1e-12);
+}
