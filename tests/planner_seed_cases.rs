@@ -1,40 +1,139 @@
 //! The seed's observations (section 7.2) as numbers, from `--no-target` runs of the four
-//! scenario files.
+//! scenario files in `config/`. The thresholds sit well inside what the runs give (in the
+//! comments) and well on the seed's side of "no effect".
 
 use chameleon::planner::cli::{PlanArgs, render, simulate};
 use chameleon::planner::summary::{Summary, summarise};
 use std::path::PathBuf;
 
-fn args(file: &str, steps: usize) -> PlanArgs {
+fn args(file: &str, steps: usize, no_target: bool, seed: u64) -> PlanArgs {
     PlanArgs {
         scenario: PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("config")
             .join(file),
         steps,
-        seed: 0,
-        no_target: true,
+        seed,
+        no_target,
         json: true,
         plot: None,
     }
 }
 
 fn summary(file: &str, steps: usize) -> Summary {
-    let a = args(file, steps);
-    let (scenario, trace) = simulate(&a).unwrap();
-    let s = summarise(&scenario, &trace);
-    eprintln!("{file}: {}", serde_json::to_string(&s).unwrap());
-    for st in trace.steps.iter().take(40) {
-        eprint!("{:?} ", st.action);
-    }
-    eprintln!();
-    s
+    let (scenario, trace) = simulate(&args(file, steps, true, 0)).unwrap();
+    summarise(&scenario, &trace)
 }
 
 #[test]
-fn explore() {
-    summary("scan_1d_two_cameras.toml", 100);
-    summary("scan_1d_front_weighted.toml", 100);
-    summary("scan_1d_four_cameras.toml", 100);
-    summary("scan_2d_hemisphere.toml", 100);
-    let _ = render;
+fn one_d_two_cameras_start_forward_and_become_negatively_correlated() {
+    let a = args("scan_1d_two_cameras.toml", 100, true, 0);
+    let (scenario, trace) = simulate(&a).unwrap();
+    // Both start on region 1, forward.
+    assert_eq!(scenario.model.start_positions(), vec![1, 1]);
+    let s = summarise(&scenario, &trace);
+    let pair = &s.pairs[0];
+    // Observed: -0.796 over 100 steps; the lines of sight more than 90 degrees apart 97%.
+    let corr = pair.forward_correlation.unwrap();
+    assert!(corr < -0.5, "forward correlation {corr}");
+    assert!(pair.angle_above_90_fraction > 0.8, "{pair:?}");
+    // "Quickly": already over the first 40 steps (the first ten are a mirror-image sweep).
+    let early = summary("scan_1d_two_cameras.toml", 40);
+    let early_corr = early.pairs[0].forward_correlation.unwrap(); // observed -0.515
+    assert!(early_corr < -0.3, "first 40 steps: {early_corr}");
+}
+
+#[test]
+fn front_weighted_keeps_a_camera_on_the_front_and_the_cameras_take_turns() {
+    let s = summary("scan_1d_front_weighted.toml", 100);
+    // Observed: front covered 100% of steps, shares 0.76 and 0.75, 48 hand-overs.
+    assert!(s.front_fraction.unwrap() >= 0.9, "{s:?}");
+    for c in &s.cameras {
+        assert!(
+            c.front_share >= 0.3,
+            "{} on the front {}",
+            c.name,
+            c.front_share
+        );
+    }
+    assert!(s.front_handovers.unwrap() >= 10, "{s:?}");
+}
+
+#[test]
+fn four_cameras_front_ones_guard_the_entries_rear_ones_cover_three_to_nine() {
+    let s = summary("scan_1d_four_cameras.toml", 100);
+    let by_name = |n: &str| s.cameras.iter().find(|c| c.name == n).unwrap();
+    let (fl, fr) = (by_name("front-left"), by_name("front-right"));
+    let (rl, rr) = (by_name("rear-left"), by_name("rear-right"));
+    // Observed: front-left on 10 for 86% of steps, front-right on 2 for 83%.
+    assert!(
+        fl.visit_fraction[10] > 0.6,
+        "front-left on 10: {}",
+        fl.visit_fraction[10]
+    );
+    assert!(
+        fr.visit_fraction[2] > 0.6,
+        "front-right on 2: {}",
+        fr.visit_fraction[2]
+    );
+    // Now and then the front cameras visit the rest of the path (1, 11, 12): observed 26%.
+    let rest_of_path: f64 = [1, 11, 12]
+        .iter()
+        .map(|&r| fl.visit_fraction[r] + fr.visit_fraction[r])
+        .sum();
+    assert!(rest_of_path > 0.05, "rest of the path {rest_of_path}");
+    // The rear cameras look at every region from 3 to 9, and only there.
+    for r in 3..=9 {
+        assert!(
+            rl.visit_fraction[r] + rr.visit_fraction[r] > 0.0,
+            "region {r} never seen"
+        );
+    }
+    let rear_elsewhere: f64 = (0..=12)
+        .filter(|r| !(3..=9).contains(r))
+        .map(|r| rl.visit_fraction[r] + rr.visit_fraction[r])
+        .sum();
+    assert_eq!(rear_elsewhere, 0.0);
+}
+
+#[test]
+fn two_d_cameras_sweep_their_halves() {
+    // What this model gives on the 12 x 4 grid (see the report): the two cameras sweep their
+    // halves in mirror image, so their lines of sight are more than 90 degrees apart only
+    // 15% of the time (mean angle 54 degrees): the seed's Fig. 7.4c claim is *not* reproduced,
+    // see `two_d_angle_between_cameras_above_90_most_of_the_time` (ignored).
+    let s = summary("scan_2d_hemisphere.toml", 40);
+    for c in &s.cameras {
+        let seen = c.visit_fraction.iter().filter(|&&f| f > 0.0).count();
+        assert!(seen >= 15, "{} saw only {seen} regions", c.name);
+    }
+}
+
+#[test]
+#[ignore = "not reproduced: the planner sweeps the two halves in mirror image (15% above 90 deg)"]
+fn two_d_angle_between_cameras_above_90_most_of_the_time() {
+    let s = summary("scan_2d_hemisphere.toml", 100);
+    assert!(s.pairs[0].angle_above_90_fraction > 0.5, "{:?}", s.pairs[0]);
+}
+
+#[test]
+fn same_scenario_and_seed_give_the_same_output_byte_for_byte() {
+    for no_target in [true, false] {
+        let a = args("scan_1d_two_cameras.toml", 40, no_target, 7);
+        let (s1, t1) = simulate(&a).unwrap();
+        let (s2, t2) = simulate(&a).unwrap();
+        assert_eq!(render(&a, &s1, &t1).unwrap(), render(&a, &s2, &t2).unwrap());
+    }
+}
+
+#[test]
+fn with_a_target_the_run_reports_when_it_was_found() {
+    let a = args("scan_1d_two_cameras.toml", 200, false, 3);
+    let (scenario, trace) = simulate(&a).unwrap();
+    let (step, camera) = trace.found.expect("found within 200 steps");
+    assert_eq!(trace.steps.len(), step);
+    let last = trace.steps.last().unwrap();
+    // Found where the camera looked, and the target was there.
+    assert_eq!(last.target, Some(last.action[camera]));
+    let out = render(&a, &scenario, &trace).unwrap();
+    assert!(out.contains(&format!("\"found_at_step\": {step}")), "{out}");
 }

@@ -15,8 +15,11 @@
 //! - **Branch and bound.** Each joint action gets the admissible bound
 //!   `c + P_f (R + R' + sum_l min_j [c_l(j_l, j) - R' d_j P'_j])` with `R' = R + L` and L a
 //!   state-free lower bound of the value beyond the next step (the cheapest moves), because
-//!   `V_s >= min_b [c(b) + P_f'(b) (R + V_(s-1))] >= min_b [c(b) + P_f'(b) R']`. Actions are
-//!   expanded by increasing bound and the scan stops when the bound exceeds the best value.
+//!   `V_s >= min_b [c(b) + P_f'(b) (R + V_(s-1))] >= min_b [c(b) + P_f'(b) R']`; with two or
+//!   more steps left after the action it adds `R sum_(t>=2) max(0, 1 - m_1 - ... - m_t)`, the
+//!   failures no policy can avoid: step t catches at most m_t, the C largest `d_j (A^(t-1) P')_j`.
+//!   Actions are expanded by increasing bound and the scan stops when the bound exceeds the best
+//!   value.
 //! - **Memoisation** of interior values by (steps left, positions, bits of the belief).
 //! - **Both cores.** First actions are handed out in bound order to worker threads sharing the
 //!   incumbent; pruning is exact, so the answer does not depend on the schedule.
@@ -108,6 +111,8 @@ struct Worker<'m> {
     /// L: lower bound of V_s for s >= 1, the cheapest move of every camera.
     cheapest_step: f64,
     memo: Option<HashMap<MemoKey, f64>>,
+    /// Regions some camera can inspect, ascending.
+    inspectable: Vec<usize>,
     /// Scratch for the last-step search: per camera (term, region, cost), sorted by term.
     lists: Vec<Vec<(f64, usize, f64)>>,
 }
@@ -118,6 +123,16 @@ impl<'m> Worker<'m> {
             model,
             cheapest_step: model.cameras.iter().map(|c| c.cheapest_move()).sum(),
             memo: settings.memoise.then(HashMap::new),
+            inspectable: {
+                let mut all: Vec<usize> = model
+                    .cameras
+                    .iter()
+                    .flat_map(|c| c.reachable.iter().copied())
+                    .collect();
+                all.sort_unstable();
+                all.dedup();
+                all
+            },
             lists: vec![Vec::new(); model.cameras.len()],
         }
     }
@@ -139,6 +154,53 @@ impl<'m> Worker<'m> {
             total += best;
         }
         total
+    }
+
+    /// Lower bound of `R * sum_(t=2..s) Pr(not found by step t)` from belief `p` with `s` steps
+    /// left, whatever the policy: step t can catch at most `m_t`, the C largest `d_j` times the
+    /// unconditional prediction `(A^(t-1) p)_j` over the inspectable regions, so
+    /// `Pr(not found by t) >= 1 - m_1 - ... - m_t`.
+    fn later_failures(&self, p: &[f64], s: usize) -> f64 {
+        let model = self.model;
+        let mut current = p.to_vec();
+        let mut next = vec![0.0; p.len()];
+        let mut caught_so_far = 0.0;
+        let mut total = 0.0;
+        for t in 1..=s {
+            if t > 1 {
+                model.transition.predict_into(&current, &mut next);
+                std::mem::swap(&mut current, &mut next);
+            }
+            caught_so_far += self.best_catch(&current);
+            if t >= 2 {
+                let survive = 1.0 - caught_so_far;
+                if survive <= 0.0 {
+                    break;
+                }
+                total += model.reward * survive;
+            }
+        }
+        total
+    }
+
+    /// Sum of the C largest `d_j p_j` over the regions some camera can inspect.
+    fn best_catch(&self, p: &[f64]) -> f64 {
+        let mut top = [0.0f64; 8];
+        let c = self.model.cameras.len().min(top.len());
+        let top = &mut top[..c];
+        for &j in &self.inspectable {
+            let v = self.model.detection[j] * p[j];
+            if v > top[c - 1] {
+                let mut k = c - 1;
+                while k > 0 && top[k - 1] < v {
+                    top[k] = top[k - 1];
+                    k -= 1;
+                }
+                top[k] = v;
+            }
+        }
+        // More than 8 cameras: the 8 largest, scaled up, still bound the catch from above.
+        top.iter().sum::<f64>() * (self.model.cameras.len() as f64 / c as f64)
     }
 
     /// Exact `min_b [sum_l c_l(i_l, b_l) + P_f(b) reward]` (the last step of the horizon).
@@ -240,7 +302,12 @@ impl<'m> Worker<'m> {
             } else {
                 let next =
                     self.separable_bound(action, reward_next, |j| posterior_at(model, &q, &c, j));
-                cost + c.pf * (model.reward + next.max(0.0))
+                let later = if s >= 3 {
+                    self.later_failures(&posterior(model, &q, &c), s - 1)
+                } else {
+                    0.0
+                };
+                cost + c.pf * (model.reward + next.max(0.0) + later)
             };
             out.push((bound, cost, action.to_vec()));
         });
