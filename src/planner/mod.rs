@@ -24,7 +24,9 @@
 //! - [`exhaustive`]: the plain recursion, the oracle; [`search`]: the fast exact solver.
 //! - [`scenario`]: TOML scenario files; [`simulate`]: the scanning loop; [`summary`]: the
 //!   figures of section 7.2; [`baselines`]: sweep and random scanners; [`plot`]: SVG;
-//!   [`cli`]: `chameleon plan`.
+//!   [`cli`]: `chameleon plan`; [`quality`]: mean steps to detection against the baselines.
+//! - Off by default (chapter 8): [`score`], a likelihood from the tracker's score instead of
+//!   yes/no; [`learning`], A learned online from the filtered beliefs.
 //!
 //! # For the daemon's planner task
 //! ```no_run
@@ -49,11 +51,13 @@ pub mod belief;
 pub mod cli;
 pub mod exhaustive;
 pub mod joint;
+pub mod learning;
 pub mod model;
 pub mod plot;
 pub mod quality;
 pub mod regions;
 pub mod scenario;
+pub mod score;
 pub mod search;
 pub mod simulate;
 pub mod summary;

@@ -35,6 +35,9 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
+/// Below this many first actions the solver stays on one thread.
+pub const PARALLEL_MIN_ACTIONS: usize = 128;
+
 /// Settings of the fast solver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SearchSettings {
@@ -402,7 +405,13 @@ pub fn plan(
             all.extend(mine);
         }
     };
-    let threads = settings.threads.max(1);
+    // Spawning costs more than it saves on small roots (the 36 first actions of the 1-D case
+    // plan in well under 0.1 ms serially).
+    let threads = if actions.len() < PARALLEL_MIN_ACTIONS {
+        1
+    } else {
+        settings.threads.max(1)
+    };
     if threads == 1 {
         work();
     } else {
