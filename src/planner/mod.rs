@@ -30,19 +30,21 @@
 //!
 //! # For the daemon's planner task
 //! ```no_run
-//! use chameleon::planner::{Planner, Scenario};
+//! use chameleon::planner::{Observation, Planner, Scenario};
 //! # fn main() -> anyhow::Result<()> {
 //! let scenario = Scenario::from_file("config/scan_1d_two_cameras.toml".as_ref())?;
 //! let planner = Planner::new(scenario.model);
 //! let mut belief = planner.initial_belief(&scenario.initial_belief)?;
 //! let mut positions = planner.model().start_positions();
 //! let plan = planner.plan(&belief, &positions)?; // send plan.action.0[l] to camera l
-//! // Each camera answers; on no detection anywhere:
+//! // Each camera answers detected or not (or a score); apply every answer, then predict:
 //! for &region in &plan.action.0 {
-//!     belief.observe(region, planner.model().detection[region], false)?;
+//!     planner.observe(&mut belief, region, Observation::NotDetected)?;
 //! }
-//! belief.predict(&planner.model().transition); // next step's prior (5.1)
+//! planner.predict(&mut belief); // next step's prior (5.1)
 //! positions = plan.action.0.clone();
+//! // When tracking loses a target last seen in region r, restart from
+//! // `Belief::certain(r, planner.model().size())` followed by `planner.predict`.
 //! # let _ = positions; Ok(()) }
 //! ```
 
@@ -71,23 +73,66 @@ pub use scenario::{InitialBelief, Scenario, ScenarioError};
 pub use search::SearchSettings;
 pub use transition::{TransitionError, TransitionMatrix, TransitionParams};
 
+/// What a camera side reports after inspecting its region.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Observation {
+    Detected,
+    NotDetected,
+    /// The tracker's score, turned into a likelihood by the planner's [`score::ScoreModel`]
+    /// (needs [`Planner::with_score_model`]).
+    Score(f64),
+}
+
 /// The planner the daemon holds: a validated model and the fast solver's settings.
 #[derive(Debug, Clone)]
 pub struct Planner {
     model: ScanModel,
     settings: SearchSettings,
+    score: Option<score::ScoreModel>,
 }
 
 impl Planner {
     pub fn new(model: ScanModel) -> Self {
-        Planner {
-            model,
-            settings: SearchSettings::default(),
-        }
+        Self::with_settings(model, SearchSettings::default())
     }
 
     pub fn with_settings(model: ScanModel, settings: SearchSettings) -> Self {
-        Planner { model, settings }
+        Planner {
+            model,
+            settings,
+            score: None,
+        }
+    }
+
+    /// Turns on the score likelihood for [`Observation::Score`] (off by default).
+    pub fn with_score_model(mut self, score: score::ScoreModel) -> Self {
+        self.score = Some(score);
+        self
+    }
+
+    /// Bayes update for one camera's report on `region`: (5.7), T_i (after 5.5), or the score
+    /// likelihood. Apply every camera's report, then [`Planner::predict`].
+    pub fn observe(
+        &self,
+        belief: &mut Belief,
+        region: usize,
+        observation: Observation,
+    ) -> Result<(), BeliefError> {
+        let d = self.model.detection.get(region).copied().unwrap_or(0.0);
+        match observation {
+            Observation::Detected => belief.observe(region, d, true),
+            Observation::NotDetected => belief.observe(region, d, false),
+            Observation::Score(s) => match &self.score {
+                Some(m) => belief.observe_score(region, s, d, m),
+                // No score model configured: a score is no information beyond "not detected".
+                None => belief.observe(region, d, false),
+            },
+        }
+    }
+
+    /// (5.1): the prior of the next step.
+    pub fn predict(&self, belief: &mut Belief) {
+        belief.predict(&self.model.transition);
     }
 
     pub fn model(&self) -> &ScanModel {
