@@ -138,3 +138,54 @@ fn ties_go_to_the_lexicographically_smallest_joint_action() {
     assert!((oracle.value - 6.5).abs() < 1e-12);
     assert!((fast.value - 6.5).abs() < 1e-12);
 }
+
+prop_compose! {
+    /// Seed-like instances: a ring with the parametric A, arcs of reach, the seed's cost. Their
+    /// symmetry makes many exact ties, which both solvers must break the same way.
+    fn seed_like()(m in 6usize..=8, appearance in 0.05f64..0.5, staying in 0.2f64..0.7,
+                   exit in 0.0f64..0.3, reward in 5.0f64..300.0, c in 1usize..=3,
+                   arcs in prop::collection::vec((0usize..8, 2usize..=4), 3),
+                   steps_before in 0usize..4)
+        -> (Instance, usize)
+    {
+        let regions = Regions::ring(m).unwrap();
+        let a = chameleon::planner::TransitionParams {
+            appearance, appearance_weights: None, staying, exit: exit.min(1.0 - staying), paths: vec![],
+        }.build(&regions).unwrap();
+        let mut cameras = Vec::new();
+        let mut positions = Vec::new();
+        for (l, &(from, len)) in arcs.iter().take(c).enumerate() {
+            let reach: Vec<usize> = (0..len).map(|k| (from + k) % m + 1).collect();
+            let start = reach[0];
+            cameras.push(Camera::try_new(&format!("c{l}"), &regions, &reach, start, &CostKind::QuadraticSteps).unwrap());
+            positions.push(start);
+        }
+        let belief = a.stationary();
+        let model = ScanModel::try_new(regions, a, &[1.0], cameras, reward, 3).unwrap();
+        (Instance { model, belief, positions }, steps_before)
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 60, .. ProptestConfig::default() })]
+
+    #[test]
+    fn fast_solver_equals_exhaustive_on_seed_like_runs((inst, steps_before) in seed_like()) {
+        // Walk a few receding-horizon steps with the oracle, comparing at every step.
+        let mut belief = chameleon::planner::Belief::try_new(inst.belief.clone(), inst.model.size()).unwrap();
+        let mut positions = inst.positions.clone();
+        let planner = chameleon::planner::Planner::new(inst.model.clone());
+        for _ in 0..=steps_before {
+            let oracle = planner.plan_exhaustive(&belief, &positions).unwrap();
+            let fast = planner.plan(&belief, &positions).unwrap();
+            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()));
+            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
+                .unwrap().into_iter().map(|(_, v)| v).collect();
+            if !tie_threshold_is_ambiguous(&values) {
+                prop_assert_eq!(&fast.action, &oracle.action);
+            }
+            planner.advance_without_detection(&mut belief, &oracle.action).unwrap();
+            positions = oracle.action.0.clone();
+        }
+    }
+}

@@ -130,6 +130,13 @@ impl Planner {
         }
     }
 
+    /// Plans with another A from now on (online learning); ignored if its size differs.
+    pub fn set_transition(&mut self, transition: &TransitionMatrix) {
+        if transition.size() == self.model.transition.size() {
+            self.model.transition = transition.clone();
+        }
+    }
+
     /// (5.1): the prior of the next step.
     pub fn predict(&self, belief: &mut Belief) {
         belief.predict(&self.model.transition);

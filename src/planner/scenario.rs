@@ -27,11 +27,23 @@
 //!
 //! [summary]
 //! front = [10, 1, 2]       # regions counted as "the front" in the summary figures
+//!
+//! [score]                  # optional, off when absent: belief updated with the tracker's score
+//! present_mean = 0.8       # score of a detected target ~ N(0.8, 0.1)
+//! present_sd = 0.1
+//! absent_mean = 0.2        # score of an empty region (or a missed target) ~ N(0.2, 0.1)
+//! absent_sd = 0.1
+//! found_above = 0.6        # a score at or above this is a detection
+//!
+//! [learning]               # optional, off when absent: A learned online
+//! prior_strength = 50.0    # pseudo-transitions per column from the configured A
+//! refresh_every = 10       # steps between refreshes of the A the planner uses
 //! ```
 
 use super::belief::{Belief, BeliefError};
 use super::model::{Camera, CostKind, ModelError, ScanModel};
 use super::regions::{Regions, RegionsError};
+use super::score::ScoreModel;
 use super::transition::{PreferredPath, TransitionError, TransitionMatrix, TransitionParams};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -62,6 +74,8 @@ pub enum ScenarioError {
     Camera { camera: String, problem: String },
     #[error("initial_belief: {0}")]
     InitialBelief(String),
+    #[error("{0}")]
+    Options(String),
     #[error("[summary]: front region {region} is not in 1..={regions}")]
     SummaryRegion { region: usize, regions: usize },
 }
@@ -157,6 +171,29 @@ pub struct RawScenario {
     pub camera: Vec<RawCamera>,
     #[serde(default)]
     pub summary: RawSummary,
+    pub score: Option<RawScore>,
+    pub learning: Option<RawLearning>,
+}
+
+/// `[score]`: update with the tracker's score instead of yes/no (off when absent).
+#[derive(Debug, Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct RawScore {
+    pub present_mean: f64,
+    pub present_sd: f64,
+    pub absent_mean: f64,
+    pub absent_sd: f64,
+    /// A score at or above this is a detection.
+    pub found_above: f64,
+}
+
+/// `[learning]`: learn A online (off when absent).
+#[derive(Debug, Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct RawLearning {
+    pub prior_strength: f64,
+    /// Steps between two refreshes of the A the planner uses.
+    pub refresh_every: usize,
 }
 
 /// Where the belief starts.
@@ -198,6 +235,10 @@ pub struct Scenario {
     pub initial_belief: InitialBelief,
     /// Regions counted as "the front" by the summary.
     pub front: Vec<usize>,
+    /// Score likelihood and the detection threshold; None: yes/no (the default).
+    pub score: Option<(ScoreModel, f64)>,
+    /// Online learning of A: prior strength and refresh period; None: fixed A (the default).
+    pub learning: Option<(f64, usize)>,
 }
 
 /// Regions whose centre pan lies on the clockwise arc from `from` to `to` (degrees).
@@ -352,11 +393,39 @@ impl Scenario {
                 return Err(ScenarioError::SummaryRegion { region, regions: m });
             }
         }
+        let score = match raw.score {
+            None => None,
+            Some(r) => {
+                let m =
+                    ScoreModel::try_new(r.present_mean, r.present_sd, r.absent_mean, r.absent_sd)
+                        .map_err(|e| ScenarioError::Options(format!("[score]: {e}")))?;
+                if !r.found_above.is_finite() {
+                    return Err(ScenarioError::Options(
+                        "[score]: found_above must be finite".into(),
+                    ));
+                }
+                Some((m, r.found_above))
+            }
+        };
+        let learning = match raw.learning {
+            None => None,
+            Some(l) => {
+                if !(l.prior_strength.is_finite() && l.prior_strength > 0.0) || l.refresh_every == 0
+                {
+                    return Err(ScenarioError::Options(
+                        "[learning]: prior_strength must be > 0 and refresh_every >= 1".into(),
+                    ));
+                }
+                Some((l.prior_strength, l.refresh_every))
+            }
+        };
         Ok(Scenario {
             name: raw.name,
             model,
             initial_belief,
             front: raw.summary.front,
+            score,
+            learning,
         })
     }
 }

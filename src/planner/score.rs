@@ -55,6 +55,15 @@ impl ScoreModel {
         })
     }
 
+    /// `(mean, sd)` of the score of a detected target (`true`) or of an empty region.
+    pub fn distribution(&self, detected: bool) -> (f64, f64) {
+        if detected {
+            (self.present_mean, self.present_sd)
+        } else {
+            (self.absent_mean, self.absent_sd)
+        }
+    }
+
     /// `(p(s | target here), p(s | target elsewhere))` for detection rate `d`.
     pub fn likelihoods(&self, score: f64, d: f64) -> (f64, f64) {
         let absent = normal(score, self.absent_mean, self.absent_sd);
