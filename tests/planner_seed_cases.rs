@@ -96,23 +96,17 @@ fn four_cameras_front_ones_guard_the_entries_rear_ones_cover_three_to_nine() {
 }
 
 #[test]
-fn two_d_cameras_sweep_their_halves() {
-    // What this model gives on the 12 x 4 grid (see the report): the two cameras sweep their
-    // halves in mirror image, so their lines of sight are more than 90 degrees apart only
-    // 15% of the time (mean angle 54 degrees): the seed's Fig. 7.4c claim is *not* reproduced,
-    // see `two_d_angle_between_cameras_above_90_most_of_the_time` (ignored).
-    let s = summary("scan_2d_hemisphere.toml", 40);
+fn two_d_lines_of_sight_more_than_90_degrees_apart_most_of_the_time() {
+    // Observed: 68.5% of 200 steps above 90 degrees, mean angle 86 degrees, forward
+    // correlation -0.51 (R = 60; see the scenario file for how this depends on R).
+    let s = summary("scan_2d_hemisphere.toml", 200);
+    let pair = &s.pairs[0];
+    assert!(pair.angle_above_90_fraction > 0.6, "{pair:?}");
+    assert!(pair.forward_correlation.unwrap() < -0.3, "{pair:?}");
     for c in &s.cameras {
         let seen = c.visit_fraction.iter().filter(|&&f| f > 0.0).count();
-        assert!(seen >= 15, "{} saw only {seen} regions", c.name);
+        assert!(seen >= 20, "{} saw only {seen} regions", c.name);
     }
-}
-
-#[test]
-#[ignore = "not reproduced: the planner sweeps the two halves in mirror image (15% above 90 deg)"]
-fn two_d_angle_between_cameras_above_90_most_of_the_time() {
-    let s = summary("scan_2d_hemisphere.toml", 100);
-    assert!(s.pairs[0].angle_above_90_fraction > 0.5, "{:?}", s.pairs[0]);
 }
 
 #[test]
