@@ -189,3 +189,33 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn near_certain_capture_matches_the_oracle() {
+    // P_1 = 1 - 1e-15 and d = 1: P_f is rounding noise; the fast solver must not divide by it.
+    let regions = Regions::ring(3).unwrap();
+    let a = chameleon::planner::TransitionParams {
+        appearance: 0.3,
+        appearance_weights: None,
+        staying: 0.6,
+        exit: 0.2,
+        paths: vec![],
+    }
+    .build(&regions)
+    .unwrap();
+    let cams = vec![
+        Camera::try_new("a", &regions, &[1, 2], 1, &CostKind::QuadraticSteps).unwrap(),
+        Camera::try_new("b", &regions, &[2, 3], 3, &CostKind::QuadraticSteps).unwrap(),
+    ];
+    let model = ScanModel::try_new(regions, a, &[1.0], cams, 50.0, 3).unwrap();
+    let belief = [0.5e-15, 1.0 - 1e-15, 0.25e-15, 0.25e-15];
+    let oracle = exhaustive::plan(&model, &belief, &[1, 3]).unwrap();
+    let fast = search::plan(&model, &belief, &[1, 3], &SearchSettings::default()).unwrap();
+    assert_eq!(fast.action, oracle.action);
+    assert!(
+        (fast.value - oracle.value).abs() < 1e-9,
+        "{} vs {}",
+        fast.value,
+        oracle.value
+    );
+}

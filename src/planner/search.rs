@@ -35,8 +35,14 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
+/// Failure probabilities below this count as a certain capture (changes values by < 1e-12 R).
+const CERTAIN_CAPTURE: f64 = 1e-12;
+
 /// Below this many first actions the solver stays on one thread.
 pub const PARALLEL_MIN_ACTIONS: usize = 128;
+
+/// Threads only when at least this many first actions remain to be expanded.
+pub const PARALLEL_MIN_OPEN: usize = 8;
 
 /// Settings of the fast solver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,7 +83,10 @@ fn caught(model: &ScanModel, p: &[f64], action: &[usize]) -> Caught {
         let survive = (1.0 - model.detection[j]).powi(times);
         regions.push((j, (1.0 - survive) * p[j]));
     }
-    let pf = (1.0 - regions.iter().map(|&(_, d)| d).sum::<f64>()).max(0.0);
+    let pf = 1.0 - regions.iter().map(|&(_, d)| d).sum::<f64>();
+    // Below this a capture is certain up to rounding: the posterior `(A P - ...) / P_f` would
+    // be rounding noise blown up by 1 / P_f, and its weight in the value is P_f anyway.
+    let pf = if pf < CERTAIN_CAPTURE { 0.0 } else { pf };
     Caught { regions, pf }
 }
 
@@ -383,11 +392,19 @@ pub fn plan(
     // Bound order, then lexicographic, so the serial schedule is fixed.
     actions.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
     // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
-    let incumbent = AtomicU64::new(f64::INFINITY.to_bits());
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<(JointAction, f64)>> = Mutex::new(Vec::new());
-    let work = || {
-        let mut worker = Worker::new(model, settings);
+    // The first action (best bound) serially: its value is the incumbent every worker starts
+    // from, so no thread wastes time on actions it would prune.
+    let mut first = Worker::new(model, settings);
+    let Some((_, cost0, action0)) = actions.first() else {
+        return Err(no_move);
+    };
+    let v0 = first.action_value(p, &q, action0, *cost0, n).max(0.0);
+    // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
+    let incumbent = AtomicU64::new(v0.to_bits());
+    let next = AtomicUsize::new(1);
+    let results: Mutex<Vec<(JointAction, f64)>> =
+        Mutex::new(vec![(JointAction(action0.clone()), v0)]);
+    let work = |mut worker: Worker| {
         let mut mine = Vec::new();
         loop {
             let k = next.fetch_add(1, Ordering::Relaxed);
@@ -405,19 +422,21 @@ pub fn plan(
             all.extend(mine);
         }
     };
-    // Spawning costs more than it saves on small roots (the 36 first actions of the 1-D case
-    // plan in well under 0.1 ms serially).
-    let threads = if actions.len() < PARALLEL_MIN_ACTIONS {
+    // Threads only when enough first actions are still open: spawning costs more than it
+    // saves on small roots (the 36 first actions of the 1-D case plan in about 50 us).
+    let open = actions[1..].partition_point(|a| a.0 <= v0 + TIE_TOLERANCE);
+    let threads = if actions.len() < PARALLEL_MIN_ACTIONS || open < PARALLEL_MIN_OPEN {
         1
     } else {
         settings.threads.max(1)
     };
     if threads == 1 {
-        work();
+        work(first);
     } else {
         std::thread::scope(|scope| {
-            for _ in 0..threads {
-                scope.spawn(work);
+            scope.spawn(|| work(first));
+            for _ in 1..threads {
+                scope.spawn(|| work(Worker::new(model, settings)));
             }
         });
     }
