@@ -22,8 +22,10 @@ fn main() -> anyhow::Result<()> {
         ScannerKind::Random,
     ];
     // FILES=a.toml,b.toml to compare other scenarios (relative to config/, or absolute).
-    let files = std::env::var("FILES")
-        .unwrap_or_else(|_| "scan_1d_two_cameras.toml,scan_1d_four_cameras.toml".to_owned());
+    let files = std::env::var("FILES").unwrap_or_else(|_| {
+        "scan_1d_two_cameras.toml,scan_1d_two_cameras_search.toml,scan_1d_four_cameras.toml"
+            .to_owned()
+    });
     for file in files.split(',') {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("config")
@@ -31,8 +33,8 @@ fn main() -> anyhow::Result<()> {
         let scenario = Scenario::from_file(&path)?;
         let rows = compare(&scenario, &scanners, runs, 1, 100)?;
         println!("\n{} ({runs} runs, cap 100 steps)\n", scenario.name);
-        println!("| scanner | mean steps to detection | found within 100 |");
-        println!("| --- | --- | --- |");
+        println!("| scanner | mean steps to detection | standard error | found within 100 |");
+        println!("| --- | --- | --- | --- |");
         for r in rows {
             let name = match r.scanner {
                 ScannerKind::Planner { horizon } => format!("planner, horizon {horizon}"),
@@ -40,8 +42,9 @@ fn main() -> anyhow::Result<()> {
                 ScannerKind::Random => "random".to_owned(),
             };
             println!(
-                "| {name} | {:.2} | {:.1}% |",
+                "| {name} | {:.2} | {:.2} | {:.1}% |",
                 r.mean_steps,
+                r.std_error,
                 100.0 * r.found_fraction
             );
         }

@@ -21,6 +21,8 @@ pub struct QualityRow {
     pub scanner: ScannerKind,
     /// Mean steps to detection, runs not found by `max_steps` counted as `max_steps`.
     pub mean_steps: f64,
+    /// Standard error of that mean (over runs).
+    pub std_error: f64,
     /// Fraction of runs found within `max_steps`.
     pub found_fraction: f64,
 }
@@ -35,7 +37,7 @@ pub fn compare(
 ) -> Result<Vec<QualityRow>, SimError> {
     let mut rows = Vec::new();
     for &kind in scanners {
-        let mut total = 0usize;
+        let mut per_run = Vec::with_capacity(runs);
         let mut found = 0usize;
         for r in 0..runs {
             let run_seed = seed.wrapping_add(r as u64);
@@ -68,15 +70,19 @@ pub fn compare(
             )?;
             match trace.found {
                 Some((step, _)) => {
-                    total += step;
+                    per_run.push(step as f64);
                     found += 1;
                 }
-                None => total += max_steps,
+                None => per_run.push(max_steps as f64),
             }
         }
+        let n = per_run.len().max(1) as f64;
+        let mean = per_run.iter().sum::<f64>() / n;
+        let var = per_run.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
         rows.push(QualityRow {
             scanner: kind,
-            mean_steps: total as f64 / runs.max(1) as f64,
+            mean_steps: mean,
+            std_error: (var / n).sqrt(),
             found_fraction: found as f64 / runs.max(1) as f64,
         });
     }
