@@ -33,6 +33,27 @@ pub fn draw(scenario: &Scenario, trace: &Trace, path: &Path) -> Result<(), PlotE
     let steps = trace.steps.len().max(1) as f64;
     let cams = scenario.model.cameras.len();
     let dirs: Vec<_> = (0..cams).map(|l| directions(scenario, trace, l)).collect();
+    // As in Fig. 7.2: a camera on the left side draws the backward direction as -180, not 180.
+    let left_side: Vec<bool> = scenario
+        .model
+        .cameras
+        .iter()
+        .map(|c| {
+            c.reachable
+                .iter()
+                .filter_map(|&r| scenario.model.regions.centre(r))
+                .map(|d| d.pan_deg.to_radians().sin())
+                .sum::<f64>()
+                < 0.0
+        })
+        .collect();
+    let shown_pan = |l: usize, pan: f64| {
+        if left_side[l] && pan >= 180.0 - 1e-9 {
+            pan - 360.0
+        } else {
+            pan
+        }
+    };
     type Series = Vec<(String, Vec<(f64, f64)>)>;
     let mut charts: Vec<(&str, (f64, f64), Series)> = Vec::new();
     charts.push((
@@ -43,7 +64,7 @@ pub fn draw(scenario: &Scenario, trace: &Trace, path: &Path) -> Result<(), PlotE
                 let pts = dirs[l]
                     .iter()
                     .enumerate()
-                    .map(|(k, d)| (k as f64 + 1.0, d.pan_deg))
+                    .map(|(k, d)| (k as f64 + 1.0, shown_pan(l, d.pan_deg)))
                     .collect();
                 (scenario.model.cameras[l].name.clone(), pts)
             })
