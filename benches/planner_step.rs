@@ -37,13 +37,7 @@ fn state_after_ten_steps(file: &str, horizon: usize) -> (Planner, Belief, Vec<us
 fn bench_case(c: &mut Criterion, label: &str, file: &str, horizon: usize, exhaustive: bool) {
     let (planner, belief, positions) = state_after_ten_steps(file, horizon);
     let fast = planner.plan(&belief, &positions).expect("plan");
-    let serial = Planner::with_settings(
-        planner.model().clone(),
-        SearchSettings {
-            threads: 1,
-            memoise: true,
-        },
-    );
+    let serial = Planner::with_settings(planner.model().clone(), SearchSettings::serial());
     let mut group = c.benchmark_group(label);
     group.sample_size(10);
     group.warm_up_time(Duration::from_millis(500));

@@ -87,7 +87,7 @@ fn tie_threshold_is_ambiguous(values: &[f64]) -> bool {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, .. ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 400, failure_persistence: None, .. ProptestConfig::default() })]
 
     #[test]
     fn fast_solver_equals_exhaustive_recursion(inst in instance()) {
@@ -95,8 +95,9 @@ proptest! {
         let values: Vec<f64> = exhaustive::first_action_values(&inst.model, &inst.belief, &inst.positions)
             .unwrap().into_iter().map(|(_, v)| v).collect();
         for settings in [
-            SearchSettings { threads: 1, memoise: false },
-            SearchSettings { threads: 2, memoise: true },
+            SearchSettings { memoise: false, ..SearchSettings::serial() },
+            // Threads forced on, whatever the size of the root.
+            SearchSettings { threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default() },
         ] {
             let fast = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
             prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
@@ -167,7 +168,7 @@ prop_compose! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 60, .. ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 60, failure_persistence: None, .. ProptestConfig::default() })]
 
     #[test]
     fn fast_solver_equals_exhaustive_on_seed_like_runs((inst, steps_before) in seed_like()) {
@@ -175,9 +176,14 @@ proptest! {
         let mut belief = chameleon::planner::Belief::try_new(inst.belief.clone(), inst.model.size()).unwrap();
         let mut positions = inst.positions.clone();
         let planner = chameleon::planner::Planner::new(inst.model.clone());
+        let threaded = chameleon::planner::Planner::with_settings(inst.model.clone(), SearchSettings {
+            threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default()
+        });
         for _ in 0..=steps_before {
             let oracle = planner.plan_exhaustive(&belief, &positions).unwrap();
             let fast = planner.plan(&belief, &positions).unwrap();
+            let fast_threaded = threaded.plan(&belief, &positions).unwrap();
+            prop_assert_eq!(&fast_threaded, &fast);
             prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()));
             let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
                 .unwrap().into_iter().map(|(_, v)| v).collect();
@@ -217,5 +223,38 @@ fn near_certain_capture_matches_the_oracle() {
         "{} vs {}",
         fast.value,
         oracle.value
+    );
+}
+
+#[test]
+fn branch_and_bound_searches_a_small_part_of_the_tree() {
+    // The four-camera case from its start: 256 joint actions per level, horizon 3, so the
+    // exhaustive recursion evaluates 256 + 256^2 + 256^3 = 16.8 million joint actions.
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config/scan_1d_four_cameras.toml");
+    let scenario = chameleon::planner::Scenario::from_file(&path).unwrap();
+    let model = &scenario.model;
+    let belief = scenario.initial_belief.belief(model).unwrap();
+    let positions = model.start_positions();
+    let (plan, stats) = search::plan_with_stats(
+        model,
+        belief.as_slice(),
+        &positions,
+        &SearchSettings::serial(),
+    )
+    .unwrap();
+    eprintln!("{stats:?}");
+    let exhaustive_nodes = 256u64 + 256 * 256 + 256 * 256 * 256;
+    let searched = stats.bounds + stats.last_steps;
+    assert!(searched * 100 < exhaustive_nodes, "{stats:?}");
+    assert_eq!(
+        plan,
+        search::plan(
+            model,
+            belief.as_slice(),
+            &positions,
+            &SearchSettings::serial()
+        )
+        .unwrap()
     );
 }

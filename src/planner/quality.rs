@@ -43,15 +43,8 @@ pub fn compare(
             let run_seed = seed.wrapping_add(r as u64);
             let mut scanner: Box<dyn Scanner> = match kind {
                 ScannerKind::Planner { horizon } => Box::new(
-                    planner_scanner(
-                        scenario,
-                        Some(horizon),
-                        SearchSettings {
-                            threads: 1,
-                            memoise: true,
-                        },
-                    )
-                    .map_err(SimError::Model)?,
+                    planner_scanner(scenario, Some(horizon), SearchSettings::serial())
+                        .map_err(SimError::Model)?,
                 ),
                 ScannerKind::Sweep => Box::new(SweepScanner::new(&scenario.model)),
                 ScannerKind::Random => Box::new(RandomScanner::new(

@@ -38,12 +38,6 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 /// Failure probabilities below this count as a certain capture (changes values by < 1e-12 R).
 const CERTAIN_CAPTURE: f64 = 1e-12;
 
-/// Below this many first actions the solver stays on one thread.
-pub const PARALLEL_MIN_ACTIONS: usize = 128;
-
-/// Threads only when at least this many first actions remain to be expanded.
-pub const PARALLEL_MIN_OPEN: usize = 8;
-
 /// Settings of the fast solver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SearchSettings {
@@ -51,6 +45,12 @@ pub struct SearchSettings {
     pub threads: usize,
     /// Memoise interior values. Default: true.
     pub memoise: bool,
+    /// Stay on one thread below this many first actions. Default: 128 (spawning costs more
+    /// than it saves on small roots: the 36 first actions of the 1-D case plan in ~50 us).
+    pub parallel_min_actions: usize,
+    /// Stay on one thread when fewer first actions than this are still open after the first
+    /// one is evaluated. Default: 8.
+    pub parallel_min_open: usize,
 }
 
 impl Default for SearchSettings {
@@ -58,7 +58,45 @@ impl Default for SearchSettings {
         SearchSettings {
             threads: 2,
             memoise: true,
+            parallel_min_actions: 128,
+            parallel_min_open: 8,
         }
+    }
+}
+
+impl SearchSettings {
+    /// One thread, memoisation on.
+    pub fn serial() -> Self {
+        SearchSettings {
+            threads: 1,
+            ..SearchSettings::default()
+        }
+    }
+}
+
+/// What a search did. With more than one thread the counts depend on the schedule (the answer
+/// does not).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SearchStats {
+    /// Interior nodes expanded (bounds computed for all their joint actions).
+    pub interior_nodes: u64,
+    /// Joint actions bounded.
+    pub bounds: u64,
+    /// Joint actions whose subtree was searched (the rest were pruned).
+    pub expanded: u64,
+    /// Last-step searches (each exact over all joint actions).
+    pub last_steps: u64,
+    /// Interior values found in the memo.
+    pub memo_hits: u64,
+}
+
+impl SearchStats {
+    fn add(&mut self, o: &SearchStats) {
+        self.interior_nodes += o.interior_nodes;
+        self.bounds += o.bounds;
+        self.expanded += o.expanded;
+        self.last_steps += o.last_steps;
+        self.memo_hits += o.memo_hits;
     }
 }
 
@@ -127,6 +165,7 @@ struct Worker<'m> {
     inspectable: Vec<usize>,
     /// Scratch for the last-step search: per camera (term, region, cost), sorted by term.
     lists: Vec<Vec<(f64, usize, f64)>>,
+    stats: SearchStats,
 }
 
 impl<'m> Worker<'m> {
@@ -146,6 +185,7 @@ impl<'m> Worker<'m> {
                 all
             },
             lists: vec![Vec::new(); model.cameras.len()],
+            stats: SearchStats::default(),
         }
     }
 
@@ -217,6 +257,7 @@ impl<'m> Worker<'m> {
 
     /// Exact `min_b [sum_l c_l(i_l, b_l) + P_f(b) reward]` (the last step of the horizon).
     fn last_step(&mut self, p: &[f64], positions: &[usize], reward: f64) -> f64 {
+        self.stats.last_steps += 1;
         let cameras = self.model.cameras.len();
         let mut lists = std::mem::take(&mut self.lists);
         for (l, (cam, &i)) in self.model.cameras.iter().zip(positions).enumerate() {
@@ -346,16 +387,20 @@ impl<'m> Worker<'m> {
         });
         if let (Some(memo), Some(k)) = (&self.memo, &key) {
             if let Some(&v) = memo.get(k) {
+                self.stats.memo_hits += 1;
                 return v;
             }
         }
         let (mut actions, q) = self.bounded_actions(p, positions, s);
+        self.stats.interior_nodes += 1;
+        self.stats.bounds += actions.len() as u64;
         actions.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut best = f64::INFINITY;
         for (bound, cost, action) in &actions {
             if *bound >= best {
                 break;
             }
+            self.stats.expanded += 1;
             let v = self.action_value(p, &q, action, *cost, s);
             best = best.min(v);
         }
@@ -373,6 +418,16 @@ pub fn plan(
     positions: &[usize],
     settings: &SearchSettings,
 ) -> Result<Plan, PlanError> {
+    plan_with_stats(model, p, positions, settings).map(|(plan, _)| plan)
+}
+
+/// [`plan`], with what the search did.
+pub fn plan_with_stats(
+    model: &ScanModel,
+    p: &[f64],
+    positions: &[usize],
+    settings: &SearchSettings,
+) -> Result<(Plan, SearchStats), PlanError> {
     check_inputs(model, p, positions)?;
     let no_move = PlanError::NoMove {
         camera: 0,
@@ -385,7 +440,11 @@ pub fn plan(
             let c = caught(model, p, action);
             candidates.push((JointAction(action.to_vec()), cost + c.pf * model.reward));
         });
-        return choose(&candidates).ok_or(no_move);
+        let stats = SearchStats {
+            bounds: candidates.len() as u64,
+            ..SearchStats::default()
+        };
+        return choose(&candidates).map(|p| (p, stats)).ok_or(no_move);
     }
     let probe = Worker::new(model, settings);
     let (mut actions, q) = probe.bounded_actions(p, positions, n);
@@ -402,8 +461,15 @@ pub fn plan(
     // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
     let incumbent = AtomicU64::new(v0.to_bits());
     let next = AtomicUsize::new(1);
-    let results: Mutex<Vec<(JointAction, f64)>> =
-        Mutex::new(vec![(JointAction(action0.clone()), v0)]);
+    let mut root_stats = SearchStats {
+        bounds: actions.len() as u64,
+        expanded: 1,
+        ..SearchStats::default()
+    };
+    let results: Mutex<(Vec<(JointAction, f64)>, SearchStats)> = Mutex::new((
+        vec![(JointAction(action0.clone()), v0)],
+        SearchStats::default(),
+    ));
     let work = |mut worker: Worker| {
         let mut mine = Vec::new();
         loop {
@@ -419,17 +485,19 @@ pub fn plan(
             mine.push((JointAction(action.clone()), v));
         }
         if let Ok(mut all) = results.lock() {
-            all.extend(mine);
+            all.1.expanded += mine.len() as u64;
+            all.0.extend(mine);
+            all.1.add(&worker.stats);
         }
     };
-    // Threads only when enough first actions are still open: spawning costs more than it
-    // saves on small roots (the 36 first actions of the 1-D case plan in about 50 us).
+    // Threads only when the root is big and enough first actions are still open.
     let open = actions[1..].partition_point(|a| a.0 <= v0 + TIE_TOLERANCE);
-    let threads = if actions.len() < PARALLEL_MIN_ACTIONS || open < PARALLEL_MIN_OPEN {
-        1
-    } else {
-        settings.threads.max(1)
-    };
+    let threads =
+        if actions.len() < settings.parallel_min_actions || open < settings.parallel_min_open {
+            1
+        } else {
+            settings.threads.max(1)
+        };
     if threads == 1 {
         work(first);
     } else {
@@ -440,8 +508,9 @@ pub fn plan(
             }
         });
     }
-    let candidates = results
+    let (candidates, stats) = results
         .into_inner()
         .unwrap_or_else(|poisoned| poisoned.into_inner());
-    choose(&candidates).ok_or(no_move)
+    root_stats.add(&stats);
+    choose(&candidates).map(|p| (p, root_stats)).ok_or(no_move)
 }
