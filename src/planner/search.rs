@@ -1,12 +1,15 @@
-//! The fast exact solver of (5.8) / (5.10). Same answer as [`super::exhaustive`] (tested), far
-//! fewer nodes. What it exploits, and why each is exact:
+//! The fast exact solver of (5.8) / (5.10). Same answer as [`super::exhaustive`] (property
+//! tests), far fewer nodes: on the four-camera case from its start, 28,160 joint actions bounded
+//! and 115 last steps solved, against 16.8 million joint actions for the plain recursion.
+//! What it exploits, and why each is exact:
 //!
 //! - **Commuting updates.** The T's of one step commute (conditionings on observations
 //!   independent given x), so the posterior of a joint action depends only on the multiset of
 //!   inspected regions: with `delta_j = (1 - (1 - d_j)^k_j) P_j` for a region inspected by k_j
 //!   cameras, `P_f = 1 - sum_j delta_j` and `A T(P) = (A P - sum_j delta_j a_(:,j)) / P_f`.
 //!   A P is computed once per node; each joint action then costs O(C * column) instead of
-//!   O(M^2), and joint actions that are permutations of one multiset share the same numbers.
+//!   O(M^2); joint actions that are permutations of one multiset (two cameras swapping
+//!   regions) get the same posterior and P_f, and differ only by their costs.
 //! - **Separable last step.** With one step left, `c(j) + P_f R` is
 //!   `R + sum_l [c_l(i_l, j_l) - R d_(j_l) P_(j_l)]` when the j_l are distinct, and at least that
 //!   otherwise (a region looked at twice yields less than twice its mass). A depth-first search
@@ -20,9 +23,13 @@
 //!   failures no policy can avoid: step t catches at most m_t, the C largest `d_j (A^(t-1) P')_j`.
 //!   Actions are expanded by increasing bound and the scan stops when the bound exceeds the best
 //!   value.
-//! - **Memoisation** of interior values by (steps left, positions, bits of the belief).
-//! - **Both cores.** First actions are handed out in bound order to worker threads sharing the
-//!   incumbent; pruning is exact, so the answer does not depend on the schedule.
+//! - **Memoisation** of interior values by (steps left, positions, bits of the belief). It is
+//!   exact but, on the seed's cases, finds nothing: equal states come only from equal
+//!   histories there (see [`SearchStats::memo_hits`]).
+//! - **Both cores.** The first action (best bound) is solved serially to seed the incumbent,
+//!   then the others are handed out in bound order to worker threads sharing it; pruning is
+//!   exact, so the answer does not depend on the schedule. The stage after the first is usually
+//!   small, so the gain is small (`benches/planner_step.rs`, 1 against 2 threads).
 //!
 //! Ties: the root keeps every action whose bound is within [`TIE_TOLERANCE`] of the incumbent
 //! and applies [`choose`], the same rule as the oracle.
