@@ -117,3 +117,35 @@ fn daemon_api_step_matches_the_simulation() {
     assert_eq!(trace.steps[0].action, plan.action.0);
     assert_eq!(trace.steps[1].belief, belief.as_slice());
 }
+
+#[test]
+fn the_arguments_parse_as_the_issue_writes_them() {
+    use clap::Parser;
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        plan: PlanArgs,
+    }
+    let cli = Cli::try_parse_from([
+        "plan",
+        "--scenario",
+        "config/scan_2d_hemisphere.toml",
+        "--steps",
+        "7",
+        "--seed",
+        "3",
+        "--no-target",
+        "--json",
+        "--plot",
+        "out.svg",
+    ])
+    .unwrap();
+    assert_eq!(cli.plan.steps, 7);
+    assert_eq!(cli.plan.seed, 3);
+    assert!(cli.plan.no_target && cli.plan.json);
+    assert_eq!(cli.plan.plot, Some(PathBuf::from("out.svg")));
+    assert!(
+        Cli::try_parse_from(["plan", "--steps", "7"]).is_err(),
+        "--scenario is required"
+    );
+}
