@@ -149,3 +149,20 @@ fn the_arguments_parse_as_the_issue_writes_them() {
         "--scenario is required"
     );
 }
+
+#[test]
+fn planning_for_the_cameras_still_scanning() {
+    let scenario = Scenario::from_file(&config("scan_1d_four_cameras.toml")).unwrap();
+    let planner = Planner::from_scenario(&scenario);
+    let belief = planner.initial_belief(&scenario.initial_belief).unwrap();
+    let positions = planner.model().start_positions();
+    // Cameras 0 and 2 keep scanning while 1 and 3 track: the same as a model of only 0 and 2.
+    let plan = planner.plan_for(&belief, &positions, &[0, 2]).unwrap();
+    let alone = Planner::new(planner.model().with_cameras(&[0, 2]).unwrap());
+    let expected = alone.plan(&belief, &[positions[0], positions[2]]).unwrap();
+    assert_eq!(plan, expected);
+    assert_eq!(plan.action.0.len(), 2);
+    assert!(planner.plan_for(&belief, &positions, &[7]).is_err());
+    assert!(planner.plan_for(&belief, &positions, &[]).is_err());
+    assert!(planner.plan_for(&belief, &positions, &[1, 1]).is_err());
+}

@@ -28,6 +28,8 @@ pub enum PlanError {
     PositionCount { expected: usize, found: usize },
     #[error("camera {camera} is on region {region}, from which it has no possible move")]
     NoMove { camera: usize, region: usize },
+    #[error("active cameras {active:?}: expected distinct indices below {cameras}, at least one")]
+    BadActiveCameras { active: Vec<usize>, cameras: usize },
     #[error("belief has {found} entries, the model has {expected} regions with region 0")]
     BeliefSize { expected: usize, found: usize },
 }

@@ -33,7 +33,7 @@
 //! use chameleon::planner::{Observation, Planner, Scenario};
 //! # fn main() -> anyhow::Result<()> {
 //! let scenario = Scenario::from_file("config/scan_1d_two_cameras.toml".as_ref())?;
-//! let planner = Planner::new(scenario.model);
+//! let planner = Planner::from_scenario(&scenario);
 //! let mut belief = planner.initial_belief(&scenario.initial_belief)?;
 //! let mut positions = planner.model().start_positions();
 //! let plan = planner.plan(&belief, &positions)?; // send plan.action.0[l] to camera l
@@ -43,6 +43,7 @@
 //! }
 //! planner.predict(&mut belief); // next step's prior (5.1)
 //! positions = plan.action.0.clone();
+//! // While camera 0 tracks, keep camera 1 scanning: `planner.plan_for(&belief, &positions, &[1])`.
 //! // When tracking loses a target last seen in region r, restart from
 //! // `Belief::certain(r, planner.model().size())` followed by `planner.predict`.
 //! # let _ = positions; Ok(()) }
@@ -94,6 +95,11 @@ pub struct Planner {
 impl Planner {
     pub fn new(model: ScanModel) -> Self {
         Self::with_settings(model, SearchSettings::default())
+    }
+
+    /// The planner of a loaded scenario.
+    pub fn from_scenario(scenario: &Scenario) -> Self {
+        Self::new(scenario.model.clone())
     }
 
     pub fn with_settings(model: ScanModel, settings: SearchSettings) -> Self {
@@ -154,6 +160,37 @@ impl Planner {
     /// The best joint action for this step (fast exact solver).
     pub fn plan(&self, belief: &Belief, positions: &[usize]) -> Result<Plan, PlanError> {
         search::plan(&self.model, belief.as_slice(), positions, &self.settings)
+    }
+
+    /// Plans for the cameras `active` only (indices into the model's cameras), the others being
+    /// busy tracking: `positions` holds every camera's region, the action one region per
+    /// active camera, in the order of `active`. The belief update after the step takes only
+    /// the active cameras' reports (plus the tracker's, if it reports one).
+    pub fn plan_for(
+        &self,
+        belief: &Belief,
+        positions: &[usize],
+        active: &[usize],
+    ) -> Result<Plan, PlanError> {
+        if positions.len() != self.model.cameras.len() {
+            return Err(PlanError::PositionCount {
+                expected: self.model.cameras.len(),
+                found: positions.len(),
+            });
+        }
+        let mut distinct = active.to_vec();
+        distinct.sort_unstable();
+        distinct.dedup();
+        let model = self
+            .model
+            .with_cameras(active)
+            .filter(|_| distinct.len() == active.len())
+            .ok_or_else(|| PlanError::BadActiveCameras {
+                active: active.to_vec(),
+                cameras: self.model.cameras.len(),
+            })?;
+        let sub_positions: Vec<usize> = active.iter().map(|&l| positions[l]).collect();
+        search::plan(&model, belief.as_slice(), &sub_positions, &self.settings)
     }
 
     /// The same answer by plain exhaustive recursion (slow; the oracle).

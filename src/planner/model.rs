@@ -295,6 +295,19 @@ impl ScanModel {
         self.cameras.iter().map(|c| c.start).collect()
     }
 
+    /// Same model with only the cameras `keep` (indices, in that order): the planner of the
+    /// cameras still scanning while another tracks. `None` if an index is out of range or
+    /// `keep` is empty.
+    pub fn with_cameras(&self, keep: &[usize]) -> Option<Self> {
+        if keep.is_empty() || keep.iter().any(|&l| l >= self.cameras.len()) {
+            return None;
+        }
+        Some(ScanModel {
+            cameras: keep.iter().map(|&l| self.cameras[l].clone()).collect(),
+            ..self.clone()
+        })
+    }
+
     /// Same model, another horizon (for the search-quality comparison).
     pub fn with_horizon(&self, horizon: usize) -> Result<Self, ModelError> {
         if horizon == 0 {
