@@ -44,6 +44,8 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
+    /// Run the scanning planner of chapter 5 on a scenario file.
+    Plan(chameleon::planner::cli::PlanArgs),
     /// Talk to a PTU-D46 on a serial port (the bench tool).
     Ptu(chameleon::ptu::cli::PtuArgs),
     /// Serve an emulated PTU-D46 on a pseudo-terminal until Ctrl-C.
@@ -73,18 +75,35 @@ fn main() -> ExitCode {
             realtime,
         } => run(config, duration, record, realtime),
         Command::CheckConfig { file } => check_config(&file),
+        Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
         Command::Ptu(args) => report(chameleon::ptu::cli::run(&args)),
         Command::PtuEmulator(args) => report(chameleon::ptu::cli::run_emulator(&args)),
     }
 }
 
-/// Exit code of a tool command; its error, with causes, on stderr.
+/// Exit code of a tool command; its error, with causes, on stderr. Bad
+/// input (a scenario or configuration file) exits 2, anything else 1.
 fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
     match outcome {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("chameleon: {e:#}");
-            ExitCode::FAILURE
+            let mut message = e.to_string();
+            for cause in e.chain().skip(1) {
+                let cause = cause.to_string();
+                // thiserror messages often embed their source already.
+                if !message.contains(&cause) {
+                    message = format!("{message}: {cause}");
+                }
+            }
+            eprintln!("chameleon: {message}");
+            let bad_input = e
+                .chain()
+                .any(|c| c.is::<chameleon::planner::ScenarioError>() || c.is::<ConfigError>());
+            if bad_input {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

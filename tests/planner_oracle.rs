@@ -1,0 +1,260 @@
+//! The fast solver against the plain exhaustive recursion, on small random instances.
+
+use chameleon::planner::joint::TIE_TOLERANCE;
+use chameleon::planner::{
+    Camera, CostKind, Regions, ScanModel, SearchSettings, TransitionMatrix, exhaustive, search,
+};
+use proptest::prelude::*;
+
+/// A random instance: M regions on a ring, C cameras, horizon N.
+#[derive(Debug, Clone)]
+struct Instance {
+    model: ScanModel,
+    belief: Vec<f64>,
+    positions: Vec<usize>,
+}
+
+fn normalise(v: &mut [f64]) {
+    let s: f64 = v.iter().sum();
+    v.iter_mut().for_each(|x| *x /= s);
+}
+
+prop_compose! {
+    fn instance()(m in 2usize..=5, c in 1usize..=3, n in 1usize..=3)
+        (raw_a in prop::collection::vec(prop::collection::vec(0.0f64..1.0, m + 1), m + 1),
+         zeros in prop::collection::vec(prop::bool::weighted(0.3), (m + 1) * (m + 1)),
+         d in prop::collection::vec(prop_oneof![Just(1.0), Just(0.0), 0.0f64..1.0], m),
+         reach in prop::collection::vec(prop::collection::vec(prop::bool::ANY, m), c),
+         starts in prop::collection::vec(0usize..100, c),
+         kinds in prop::collection::vec(0usize..3, c),
+         costs in prop::collection::vec(prop::collection::vec(prop_oneof![0.0f64..10.0, Just(f64::INFINITY)], m + 1), (m + 1) * c),
+         reward in prop_oneof![0.0f64..60.0, Just(30.0)],
+         mut belief in prop::collection::vec(prop_oneof![Just(0.0), 0.0f64..1.0], m + 1),
+         m in Just(m), c in Just(c), n in Just(n))
+        -> Instance
+    {
+        // A: random columns with some zeros, each normalised; a zero column gets its diagonal.
+        let mut rows = vec![vec![0.0; m + 1]; m + 1];
+        for j in 0..=m {
+            let mut col: Vec<f64> = (0..=m)
+                .map(|i| if zeros[i * (m + 1) + j] { 0.0 } else { raw_a[i][j] })
+                .collect();
+            if col.iter().sum::<f64>() <= 1e-9 {
+                col[j] = 1.0;
+            }
+            normalise(&mut col);
+            for i in 0..=m {
+                rows[i][j] = col[i];
+            }
+        }
+        let regions = Regions::ring(m).unwrap();
+        let a = TransitionMatrix::try_new(m, rows).unwrap();
+        let mut cameras = Vec::new();
+        let mut positions = Vec::new();
+        for l in 0..c {
+            let mut r: Vec<usize> = (1..=m).filter(|&i| reach[l][i - 1]).collect();
+            if r.is_empty() {
+                r.push(1 + l % m);
+            }
+            let start = r[starts[l] % r.len()];
+            let kind = match kinds[l] {
+                0 => CostKind::QuadraticSteps,
+                1 => CostKind::Angular { scan: 1.0, per_degree: 0.05 },
+                // A random matrix whose diagonal is finite, so nobody is stuck.
+                _ => CostKind::Matrix((0..=m).map(|i| {
+                    (0..=m).map(|j| if i == j { costs[l * (m + 1) + i][j].min(5.0) } else { costs[l * (m + 1) + i][j] }).collect()
+                }).collect()),
+            };
+            cameras.push(Camera::try_new(&format!("c{l}"), &regions, &r, start, &kind).unwrap());
+            positions.push(start);
+        }
+        if belief.iter().sum::<f64>() <= 1e-9 {
+            belief[0] = 1.0;
+        }
+        normalise(&mut belief);
+        let model = ScanModel::try_new(regions, a, &d, cameras, reward, n).unwrap();
+        Instance { model, belief, positions }
+    }
+}
+
+/// True when some first action's value sits so close to the tie threshold that rounding could
+/// put it on either side: then the tie rule itself is ill-conditioned and only values compare.
+fn tie_threshold_is_ambiguous(values: &[f64]) -> bool {
+    let best = values.iter().copied().fold(f64::INFINITY, f64::min);
+    values
+        .iter()
+        .any(|&v| ((v - best) - TIE_TOLERANCE).abs() < 1e-9 * (1.0 + best.abs()))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, failure_persistence: None, .. ProptestConfig::default() })]
+
+    #[test]
+    fn fast_solver_equals_exhaustive_recursion(inst in instance()) {
+        let oracle = exhaustive::plan(&inst.model, &inst.belief, &inst.positions).unwrap();
+        let values: Vec<f64> = exhaustive::first_action_values(&inst.model, &inst.belief, &inst.positions)
+            .unwrap().into_iter().map(|(_, v)| v).collect();
+        for settings in [
+            SearchSettings { memoise: false, ..SearchSettings::serial() },
+            // Threads forced on, whatever the size of the root.
+            SearchSettings { threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default() },
+        ] {
+            let fast = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
+            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
+                "value {} vs oracle {}", fast.value, oracle.value);
+            if !tie_threshold_is_ambiguous(&values) {
+                prop_assert_eq!(&fast.action, &oracle.action);
+            }
+        }
+    }
+}
+
+#[test]
+fn ties_go_to_the_lexicographically_smallest_joint_action() {
+    // Two symmetric regions, one camera that reaches both from region 1 at equal cost: the
+    // values are equal and the answer must be region 1 (smallest), by both solvers.
+    let regions = Regions::ring(2).unwrap();
+    let a = TransitionMatrix::try_new(
+        2,
+        vec![
+            vec![1.0, 0.0, 0.0],
+            vec![0.0, 1.0, 0.0],
+            vec![0.0, 0.0, 1.0],
+        ],
+    )
+    .unwrap();
+    let cost = CostKind::Matrix(vec![
+        vec![f64::INFINITY; 3],
+        vec![f64::INFINITY, 1.0, 1.0],
+        vec![f64::INFINITY, 1.0, 1.0],
+    ]);
+    let cam = Camera::try_new("only", &regions, &[1, 2], 2, &cost).unwrap();
+    let model = ScanModel::try_new(regions, a, &[1.0], vec![cam], 10.0, 2).unwrap();
+    let belief = [0.0, 0.5, 0.5];
+    let oracle = exhaustive::plan(&model, &belief, &[2]).unwrap();
+    let fast = search::plan(&model, &belief, &[2], &SearchSettings::default()).unwrap();
+    assert_eq!(oracle.action.0, vec![1]);
+    assert_eq!(fast.action.0, vec![1]);
+    // Value: 1 + 0.5 * 10 + 0.5 * (1 + 0 * 10) = 6.5 (look at 1, then at 2 for sure).
+    assert!((oracle.value - 6.5).abs() < 1e-12);
+    assert!((fast.value - 6.5).abs() < 1e-12);
+}
+
+prop_compose! {
+    /// Seed-like instances: a ring with the parametric A, arcs of reach, the seed's cost. Their
+    /// symmetry makes many exact ties, which both solvers must break the same way.
+    fn seed_like()(m in 6usize..=8, appearance in 0.05f64..0.5, staying in 0.2f64..0.7,
+                   exit in 0.0f64..0.3, reward in 5.0f64..300.0, c in 1usize..=3,
+                   arcs in prop::collection::vec((0usize..8, 2usize..=4), 3),
+                   steps_before in 0usize..4)
+        -> (Instance, usize)
+    {
+        let regions = Regions::ring(m).unwrap();
+        let a = chameleon::planner::TransitionParams {
+            appearance, appearance_weights: None, staying, exit: exit.min(1.0 - staying), paths: vec![],
+        }.build(&regions).unwrap();
+        let mut cameras = Vec::new();
+        let mut positions = Vec::new();
+        for (l, &(from, len)) in arcs.iter().take(c).enumerate() {
+            let reach: Vec<usize> = (0..len).map(|k| (from + k) % m + 1).collect();
+            let start = reach[0];
+            cameras.push(Camera::try_new(&format!("c{l}"), &regions, &reach, start, &CostKind::QuadraticSteps).unwrap());
+            positions.push(start);
+        }
+        let belief = a.stationary();
+        let model = ScanModel::try_new(regions, a, &[1.0], cameras, reward, 3).unwrap();
+        (Instance { model, belief, positions }, steps_before)
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 60, failure_persistence: None, .. ProptestConfig::default() })]
+
+    #[test]
+    fn fast_solver_equals_exhaustive_on_seed_like_runs((inst, steps_before) in seed_like()) {
+        // Walk a few receding-horizon steps with the oracle, comparing at every step.
+        let mut belief = chameleon::planner::Belief::try_new(inst.belief.clone(), inst.model.size()).unwrap();
+        let mut positions = inst.positions.clone();
+        let planner = chameleon::planner::Planner::new(inst.model.clone());
+        let threaded = chameleon::planner::Planner::with_settings(inst.model.clone(), SearchSettings {
+            threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default()
+        });
+        for _ in 0..=steps_before {
+            let oracle = planner.plan_exhaustive(&belief, &positions).unwrap();
+            let fast = planner.plan(&belief, &positions).unwrap();
+            let fast_threaded = threaded.plan(&belief, &positions).unwrap();
+            prop_assert_eq!(&fast_threaded, &fast);
+            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()));
+            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
+                .unwrap().into_iter().map(|(_, v)| v).collect();
+            if !tie_threshold_is_ambiguous(&values) {
+                prop_assert_eq!(&fast.action, &oracle.action);
+            }
+            planner.advance_without_detection(&mut belief, &oracle.action).unwrap();
+            positions = oracle.action.0.clone();
+        }
+    }
+}
+
+#[test]
+fn near_certain_capture_matches_the_oracle() {
+    // P_1 = 1 - 1e-15 and d = 1: P_f is rounding noise; the fast solver must not divide by it.
+    let regions = Regions::ring(3).unwrap();
+    let a = chameleon::planner::TransitionParams {
+        appearance: 0.3,
+        appearance_weights: None,
+        staying: 0.6,
+        exit: 0.2,
+        paths: vec![],
+    }
+    .build(&regions)
+    .unwrap();
+    let cams = vec![
+        Camera::try_new("a", &regions, &[1, 2], 1, &CostKind::QuadraticSteps).unwrap(),
+        Camera::try_new("b", &regions, &[2, 3], 3, &CostKind::QuadraticSteps).unwrap(),
+    ];
+    let model = ScanModel::try_new(regions, a, &[1.0], cams, 50.0, 3).unwrap();
+    let belief = [0.5e-15, 1.0 - 1e-15, 0.25e-15, 0.25e-15];
+    let oracle = exhaustive::plan(&model, &belief, &[1, 3]).unwrap();
+    let fast = search::plan(&model, &belief, &[1, 3], &SearchSettings::default()).unwrap();
+    assert_eq!(fast.action, oracle.action);
+    assert!(
+        (fast.value - oracle.value).abs() < 1e-9,
+        "{} vs {}",
+        fast.value,
+        oracle.value
+    );
+}
+
+#[test]
+fn branch_and_bound_searches_a_small_part_of_the_tree() {
+    // The four-camera case from its start: 256 joint actions per level, horizon 3, so the
+    // exhaustive recursion evaluates 256 + 256^2 + 256^3 = 16.8 million joint actions.
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config/scan_1d_four_cameras.toml");
+    let scenario = chameleon::planner::Scenario::from_file(&path).unwrap();
+    let model = &scenario.model;
+    let belief = scenario.initial_belief.belief(model).unwrap();
+    let positions = model.start_positions();
+    let (plan, stats) = search::plan_with_stats(
+        model,
+        belief.as_slice(),
+        &positions,
+        &SearchSettings::serial(),
+    )
+    .unwrap();
+    eprintln!("{stats:?}");
+    let exhaustive_nodes = 256u64 + 256 * 256 + 256 * 256 * 256;
+    let searched = stats.bounds + stats.last_steps;
+    assert!(searched * 100 < exhaustive_nodes, "{stats:?}");
+    assert_eq!(
+        plan,
+        search::plan(
+            model,
+            belief.as_slice(),
+            &positions,
+            &SearchSettings::serial()
+        )
+        .unwrap()
+    );
+}
