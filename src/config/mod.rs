@@ -168,7 +168,12 @@ pub struct CameraConfig {
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum PtuPort {
+    /// The simulated unit's model, reached without a protocol.
     Sim,
+    /// An emulated PTU-D46 on a pseudo-terminal, started by the daemon and
+    /// driven by the real serial driver (the driver's end-to-end test).
+    Emulator,
+    /// A serial device.
     Serial(String),
 }
 

@@ -14,6 +14,7 @@
 //! Every task is spawned on the current runtime and returns its statistics;
 //! the supervisor (`daemon::supervisor`) owns the handles.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::sync::{mpsc, watch};
@@ -21,7 +22,7 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::config::Config;
+use crate::config::{Config, PtuPort};
 use crate::control::scan::ScanController;
 use crate::control::task::{ControlStats, ControlTask};
 use crate::messages::{PtuFeedback, SideReport};
@@ -29,6 +30,10 @@ use crate::planner::region_sweep::RegionSweep;
 use crate::planner::task::{PlannerStats, PlannerTask};
 use crate::ptu::LinkStats;
 use crate::ptu::budget::CommandBudget;
+use crate::ptu::driver::session::SessionSettings;
+use crate::ptu::driver::task::DriverTask;
+use crate::ptu::emulator::core::EmulatorSettings;
+use crate::ptu::emulator::pty::{PtyEmulator, PtyError};
 use crate::recorder::task::RecordSink;
 use crate::sim::camera::Renderer;
 use crate::sim::camera_task::{CameraStats, SimCameraTask};
@@ -56,7 +61,19 @@ pub struct SideTasks {
 pub struct Graph {
     pub sides: Vec<SideTasks>,
     pub planner: JoinHandle<PlannerStats>,
+    /// Emulated units (sides with `port = "emulator"`), alive until the graph is dropped.
+    pub emulators: Vec<Arc<PtyEmulator>>,
 }
+
+/// Whether any side is driven through the serial driver, which runs on the
+/// wall clock (real bytes on a real tty), so the whole run must too.
+pub fn needs_wall_clock(config: &Config) -> bool {
+    config.sides.iter().any(|s| s.ptu.port != PtuPort::Sim)
+}
+
+/// How long the daemon's emulated units home at power-up (a real D46 takes
+/// several seconds; this keeps test runs short while still exercising the wait).
+pub const EMULATOR_HOMING_S: f64 = 2.0;
 
 /// Tells the supervisor that a task has ended, however it ended: it sends
 /// on drop, so a panicking task is noticed too.
@@ -95,8 +112,24 @@ pub fn spawn_sim(
     records: &RecordSink,
     cancel: &CancellationToken,
     ended: &mpsc::UnboundedSender<String>,
-) -> Graph {
-    let scene = SharedScene::new(SimScene::new(config));
+) -> Result<Graph, PtyError> {
+    let mut scene = SimScene::new(config);
+    let mut emulators = Vec::new();
+    for (index, side) in config.sides.iter().enumerate() {
+        if side.ptu.port == PtuPort::Emulator {
+            let settings = EmulatorSettings {
+                baud: side.ptu.baud,
+                commands_per_s: side.ptu.command_budget_per_s,
+                homing_s: EMULATOR_HOMING_S,
+                ..EmulatorSettings::d46(side.ptu.clone())
+            };
+            let emulator = Arc::new(PtyEmulator::spawn(settings, None)?);
+            tracing::info!(side = %side.name, port = %emulator.path().display(), "emulated PTU-D46");
+            scene.emulate(index, emulator.clone());
+            emulators.push((index, emulator));
+        }
+    }
+    let scene = SharedScene::new(scene);
     let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
     let (report_tx, report_rx) = mpsc::channel::<SideReport>(REPORT_QUEUE);
     let mut request_txs = Vec::new();
@@ -166,22 +199,42 @@ pub fn spawn_sim(
             records: records.clone(),
             cancel: cancel.clone(),
         };
-        let link = SimLinkTask {
-            side: index,
-            clock,
-            budget: CommandBudget::new(side.ptu.command_budget_per_s),
-            scene: scene.clone(),
-            commands: command_rx,
-            feedback: feedback_tx,
-            cancel: cancel.clone(),
-        };
+        let link: std::pin::Pin<Box<dyn Future<Output = LinkStats> + Send>> =
+            match emulators.iter().find(|(i, _)| *i == index) {
+                Some((_, emulator)) => Box::pin(
+                    DriverTask {
+                        side: index,
+                        side_name: side.name.clone(),
+                        clock,
+                        port: emulator.path().display().to_string(),
+                        unit: side.ptu.clone(),
+                        settings: SessionSettings::default(),
+                        commands: command_rx,
+                        feedback: feedback_tx,
+                        cancel: cancel.clone(),
+                    }
+                    .run(),
+                ),
+                None => Box::pin(
+                    SimLinkTask {
+                        side: index,
+                        clock,
+                        budget: CommandBudget::new(side.ptu.command_budget_per_s),
+                        scene: scene.clone(),
+                        commands: command_rx,
+                        feedback: feedback_tx,
+                        cancel: cancel.clone(),
+                    }
+                    .run(),
+                ),
+            };
         let name = |task: &str| format!("{task}[{}]", side.name);
         sides.push(SideTasks {
             name: side.name.clone(),
             camera: spawn_named(name("camera"), ended, camera.run()),
             vision: spawn_named(name("vision"), ended, vision.run()),
             control: spawn_named(name("control"), ended, control.run()),
-            link: spawn_named(name("ptu-link"), ended, link.run()),
+            link: spawn_named(name("ptu-link"), ended, link),
         });
     }
     drop(report_tx);
@@ -194,8 +247,9 @@ pub fn spawn_sim(
         records: records.clone(),
         cancel: cancel.clone(),
     };
-    Graph {
+    Ok(Graph {
         sides,
         planner: spawn_named("planner".to_string(), ended, planner.run()),
-    }
+        emulators: emulators.into_iter().map(|(_, e)| e).collect(),
+    })
 }

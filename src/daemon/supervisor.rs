@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, TimeMode, seconds};
 use crate::config::Config;
-use crate::daemon::graph::{Graph, spawn_sim};
+use crate::daemon::graph::{Graph, needs_wall_clock, spawn_sim};
 use crate::daemon::summary::{RecordingSummary, SideSummary, StopReason, Summary};
 use crate::recorder::format::{End, FORMAT, Header, Record, VERSION};
 use crate::recorder::task::{RecordSink, RecorderStats, recorder};
@@ -38,11 +38,17 @@ pub enum RunError {
     },
     #[error("cannot start the async runtime: {0}")]
     Runtime(std::io::Error),
+    #[error(transparent)]
+    Emulator(#[from] crate::ptu::emulator::pty::PtyError),
 }
 
 /// Runs the head described by `config` until it should stop.
 pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
-    let mode = if options.realtime || config.sim.realtime {
+    let wall = needs_wall_clock(config);
+    if wall && !(options.realtime || config.sim.realtime) {
+        tracing::info!("a side uses the serial driver: the run goes at wall-clock speed");
+    }
+    let mode = if wall || options.realtime || config.sim.realtime {
         TimeMode::Wall
     } else {
         TimeMode::Virtual
@@ -63,7 +69,7 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
         .build()
         .map_err(RunError::Runtime)?;
     let wall_start = Instant::now();
-    let mut summary = runtime.block_on(supervise(config, options, mode, record_file));
+    let mut summary = runtime.block_on(supervise(config, options, mode, record_file))?;
     summary.wall_s = wall_start.elapsed().as_secs_f64();
     Ok(summary)
 }
@@ -73,7 +79,7 @@ async fn supervise(
     options: &RunOptions,
     mode: TimeMode,
     record_file: Option<File>,
-) -> Summary {
+) -> Result<Summary, RunError> {
     let clock = Clock::start(mode);
     let cancel = CancellationToken::new();
     let (records, recorder_task) = match record_file {
@@ -96,7 +102,7 @@ async fn supervise(
         },
     }));
     let (ended_tx, mut ended_rx) = mpsc::unbounded_channel();
-    let graph = spawn_sim(config, clock, &records, &cancel, &ended_tx);
+    let graph = spawn_sim(config, clock, &records, &cancel, &ended_tx)?;
     drop(ended_tx);
     tracing::info!(sides = config.sides.len(), ?mode, "head running");
 
@@ -132,7 +138,7 @@ async fn supervise(
         }),
         _ => None,
     };
-    Summary {
+    Ok(Summary {
         stop,
         run_s,
         wall_s: 0.0,
@@ -140,7 +146,7 @@ async fn supervise(
         planner,
         recording,
         failures,
-    }
+    })
 }
 
 async fn sleep_for(clock: Clock, duration: Option<Duration>) {
@@ -205,6 +211,7 @@ async fn collect(
         });
     }
     let planner = join("head", "planner", graph.planner, &mut failures).await;
+    drop(graph.emulators);
     (sides, planner, failures)
 }
 

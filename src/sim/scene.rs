@@ -13,15 +13,23 @@ use nalgebra::Vector3;
 
 use crate::config::Config;
 use crate::messages::{PtuCommand, SideIndex};
+use crate::ptu::emulator::pty::PtyEmulator;
 use crate::sim::ptu_axis::AxisRefusal;
 use crate::sim::ptu_unit::SimPtu;
 use crate::sim::target::SimTarget;
 use crate::sim::world::Background;
 use crate::vision::geometry::{CameraPose, direction};
 
-#[derive(Debug, Clone)]
+/// Where a side's true pose comes from.
+pub enum ScenePtu {
+    /// The model, commanded through the simulated link.
+    Model(SimPtu),
+    /// An emulated unit on a pty, commanded by the serial driver.
+    Emulated(Arc<PtyEmulator>),
+}
+
 pub struct SimScene {
-    ptus: Vec<SimPtu>,
+    ptus: Vec<ScenePtu>,
     mounts_deg: Vec<f64>,
     target: SimTarget,
     background: Background,
@@ -42,9 +50,15 @@ impl SideTruth {
 }
 
 impl SimScene {
+    /// The scene with model units for every side; [`SimScene::emulate`]
+    /// replaces one by an emulator.
     pub fn new(config: &Config) -> SimScene {
         SimScene {
-            ptus: config.sides.iter().map(|s| SimPtu::new(&s.ptu)).collect(),
+            ptus: config
+                .sides
+                .iter()
+                .map(|s| ScenePtu::Model(SimPtu::new(&s.ptu)))
+                .collect(),
             mounts_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),
             target: SimTarget::new(&config.sim.target.motion, &config.regions, config.sim.seed),
             background: Background::new(
@@ -59,11 +73,23 @@ impl SimScene {
         &self.background
     }
 
+    /// Makes `side` an emulated unit.
+    pub fn emulate(&mut self, side: SideIndex, emulator: Arc<PtyEmulator>) {
+        if let Some(slot) = self.ptus.get_mut(side) {
+            *slot = ScenePtu::Emulated(emulator);
+        }
+    }
+
     /// The pose of a side's camera and the target at time `t`.
     pub fn truth(&mut self, side: SideIndex, t: Duration) -> SideTruth {
-        let ptu = &mut self.ptus[side];
-        ptu.advance_to(t);
-        let (pan_deg, tilt_deg) = ptu.angles_deg();
+        let (pan_deg, tilt_deg) = match &mut self.ptus[side] {
+            ScenePtu::Model(ptu) => {
+                ptu.advance_to(t);
+                ptu.angles_deg()
+            }
+            // The emulator runs on the wall clock, as does a run that uses it.
+            ScenePtu::Emulated(emulator) => emulator.with_core(|core| core.ptu().angles_deg()),
+        };
         SideTruth {
             pose: CameraPose {
                 mount_yaw_deg: self.mounts_deg[side],
@@ -80,22 +106,34 @@ impl SimScene {
         t: Duration,
         command: &PtuCommand,
     ) -> Result<(), AxisRefusal> {
-        self.ptus[side].apply(t, command)
+        match &mut self.ptus[side] {
+            ScenePtu::Model(ptu) => ptu.apply(t, command),
+            // Only the serial driver commands an emulated unit.
+            ScenePtu::Emulated(_) => Ok(()),
+        }
     }
 
     /// The unit's reported (integer) positions at time `t`.
     pub fn positions(&mut self, side: SideIndex, t: Duration) -> (i32, i32) {
-        let ptu = &mut self.ptus[side];
-        ptu.advance_to(t);
-        (
-            ptu.axis(crate::messages::Axis::Pan).position(),
-            ptu.axis(crate::messages::Axis::Tilt).position(),
-        )
+        use crate::messages::Axis;
+        let read = |ptu: &SimPtu| {
+            (
+                ptu.axis(Axis::Pan).position(),
+                ptu.axis(Axis::Tilt).position(),
+            )
+        };
+        match &mut self.ptus[side] {
+            ScenePtu::Model(ptu) => {
+                ptu.advance_to(t);
+                read(ptu)
+            }
+            ScenePtu::Emulated(emulator) => emulator.with_core(|core| read(core.ptu())),
+        }
     }
 }
 
 /// The scene as the tasks share it.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct SharedScene(Arc<Mutex<SimScene>>);
 
 impl SharedScene {

@@ -321,3 +321,103 @@ mod over_a_pseudo_terminal {
         assert!(gone.is_err(), "{gone:?}");
     }
 }
+
+mod driver_task {
+    //! The driver task (thread, scheduler, reconnection) against the pty emulator.
+    use super::*;
+    use chameleon::clock::{Clock, TimeMode};
+    use chameleon::messages::{PtuCommand, PtuFeedback};
+    use chameleon::ptu::driver::task::DriverTask;
+    use chameleon::ptu::emulator::pty::PtyEmulator;
+    use tokio::sync::{mpsc, watch};
+    use tokio_util::sync::CancellationToken;
+
+    fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
+        let start = std::time::Instant::now();
+        while !done() {
+            assert!(start.elapsed() < limit, "timed out waiting for {what}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    #[test]
+    fn a_power_cycle_mid_motion_is_recovered_and_a_vanished_port_reported() {
+        let settings = EmulatorSettings {
+            baud: 38400,
+            commands_per_s: 30.0,
+            homing_s: 0.5,
+            ..EmulatorSettings::d46(unit())
+        };
+        let mut emulator = PtyEmulator::spawn(settings, None).expect("a pty");
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .expect("a runtime");
+        let (command_tx, command_rx) = mpsc::channel(8);
+        let (feedback_tx, feedback_rx) = watch::channel(PtuFeedback {
+            available: false,
+            pan_pos: 0,
+            tilt_pos: 0,
+            read_at_s: 0.0,
+            last_applied: None,
+            commands_applied: 0,
+            commands_refused: 0,
+        });
+        let cancel = CancellationToken::new();
+        let mut unit = unit();
+        unit.command_budget_per_s = 30.0;
+        let task = runtime.block_on(async { Clock::start(TimeMode::Wall) });
+        let driver = DriverTask {
+            side: 0,
+            side_name: "test".into(),
+            clock: task,
+            port: emulator.path().display().to_string(),
+            unit,
+            settings: SessionSettings::default(),
+            commands: command_rx,
+            feedback: feedback_tx,
+            cancel: cancel.clone(),
+        };
+        let handle = runtime.spawn(driver.run());
+        let pan_target = 1200;
+        command_tx
+            .blocking_send(PtuCommand::Position {
+                axis: Axis::Pan,
+                position_pos: pan_target,
+            })
+            .expect("the driver takes commands");
+        // The target goes out once the unit is initialised, mid-motion we cut the power.
+        wait_until("the move to start", Duration::from_secs(10), || {
+            emulator.with_core(|c| c.ptu().axis(Axis::Pan).position()) > 200
+        });
+        emulator.inject(Fault::PowerCycle);
+        // The unit homes to 0 and forgets its target; the driver sees the
+        // reboot, initialises again and sends the wanted target again.
+        wait_until(
+            "the target reached after the power cycle",
+            Duration::from_secs(15),
+            || emulator.with_core(|c| c.ptu().axis(Axis::Pan).position()) == pan_target,
+        );
+        wait_until(
+            "feedback of the new position",
+            Duration::from_secs(5),
+            || {
+                let f = *feedback_rx.borrow();
+                f.available && f.pan_pos == pan_target
+            },
+        );
+        // Pull the plug: the driver reports the head unavailable and keeps trying.
+        emulator.close();
+        wait_until(
+            "the head reported unavailable",
+            Duration::from_secs(5),
+            || !feedback_rx.borrow().available,
+        );
+        cancel.cancel();
+        let stats = runtime.block_on(handle).expect("the task ends");
+        assert!(stats.reconnects >= 1, "{stats:?}");
+        assert!(stats.connect_failures >= 1, "{stats:?}");
+        assert_eq!(stats.commands_refused, 0, "{stats:?}");
+    }
+}

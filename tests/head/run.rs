@@ -171,3 +171,27 @@ fn realtime_runs_at_wall_speed() {
     assert!(summary.wall_s >= 0.99, "{summary}");
     assert!(summary.sides.iter().all(|s| s.camera.frames_captured >= 30));
 }
+
+#[test]
+fn the_real_serial_driver_runs_the_head_end_to_end_through_emulated_units() {
+    let text = crate::support::DEFAULT.replace("port = \"sim\"", "port = \"emulator\"");
+    let config = Config::from_toml(&text, "emulated.toml").expect("valid configuration");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(8)),
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    assert!(summary.is_clean(), "{summary}");
+    // The serial driver runs on the wall clock.
+    assert!(summary.wall_s >= 7.9, "{summary}");
+    for side in &summary.sides {
+        // Initialisation (2 s of homing, then ~25 exchanges at 10/s) leaves
+        // time for the first saccades, all inside the budget.
+        assert!(side.link.commands_applied >= 2, "{summary}");
+        assert_eq!(side.link.commands_refused, 0, "{summary}");
+        assert!(side.link.polls >= 5, "{summary}");
+        assert!(side.link.halted_on_stop, "{summary}");
+        assert!(side.control.saccades >= 1, "{summary}");
+        assert!(side.camera.frames_captured >= 230, "{summary}");
+    }
+}

@@ -120,6 +120,9 @@ impl Worker {
                 continue;
             };
             backoff = BACKOFF_START;
+            // The homing runs into every limit: expected, not worth a warning.
+            let homing = session.take_events();
+            tracing::debug!(side = %self.side_name, ?homing, "limit events during initialisation");
             scheduler.forget_sent();
             state.available = true;
             self.feedback.send_replace(state);
@@ -232,6 +235,7 @@ impl Worker {
                     tracing::warn!(side = %self.side_name, "PTU initialisation failed: {e}");
                     return false;
                 }
+                let _ = session.take_events();
                 scheduler.forget_sent();
             }
         }
