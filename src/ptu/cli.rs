@@ -10,7 +10,7 @@ use crate::config::{Config, PtuConfig};
 use crate::messages::Axis;
 use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::driver::link::SerialLink;
-use crate::ptu::driver::session::{Session, SessionSettings, UnitInfo};
+use crate::ptu::driver::session::{DriverError, Session, SessionSettings, UnitInfo};
 use crate::ptu::emulator::core::EmulatorSettings;
 use crate::ptu::emulator::pty::PtyEmulator;
 
@@ -63,18 +63,28 @@ pub struct EmulatorArgs {
 /// wherever the unit allows, and nowhere else.
 fn open(args: &PtuArgs) -> anyhow::Result<(Session<SerialLink>, UnitInfo)> {
     let link = SerialLink::open(&args.port, args.baud)?;
+    // Until the unit has said what it is, nothing may move: soft limits 0..0
+    // and the lowest speed pass any unit's check; resolution is taken from
+    // a first reading.
     let mut inside = PtuConfig {
         pan_min_pos: 0,
         pan_max_pos: 0,
         tilt_min_pos: 0,
         tilt_max_pos: 0,
+        max_speed_pos_s: 1,
         ..default_unit()?
     };
     let mut session = Session::new(link, inside.clone(), SessionSettings::default());
-    let info = session
-        .initialise()
-        .with_context(|| format!("initialising the unit on {}", args.port))?
-        .clone();
+    let info = match session.initialise() {
+        Err(DriverError::ResolutionMismatch { unit, .. }) => {
+            inside.resolution_arcsec = unit;
+            session.set_soft_limits(inside.clone());
+            session.initialise()
+        }
+        other => other,
+    }
+    .with_context(|| format!("initialising the unit on {}", args.port))?
+    .clone();
     inside.pan_min_pos = info.pan.min_pos;
     inside.pan_max_pos = info.pan.max_pos;
     inside.tilt_min_pos = info.tilt.min_pos;

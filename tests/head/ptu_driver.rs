@@ -421,3 +421,21 @@ mod driver_task {
         assert_eq!(stats.commands_refused, 0, "{stats:?}");
     }
 }
+
+#[test]
+fn a_configuration_that_does_not_describe_the_unit_is_refused() {
+    let mut wrong = unit();
+    wrong.resolution_arcsec = 92.5714; // eighth-step figures on a half-step unit
+    match session(emulator(), wrong).initialise() {
+        Err(DriverError::ResolutionMismatch { configured, unit }) => {
+            assert_eq!((configured, unit), (92.5714, 185.1428));
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut fast = unit();
+    fast.max_speed_pos_s = 4000;
+    assert!(matches!(
+        session(emulator(), fast).initialise(),
+        Err(DriverError::SpeedAboveUnit { unit: 2902, .. })
+    ));
+}

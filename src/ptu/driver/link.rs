@@ -148,12 +148,11 @@ impl EmulatorLink {
 impl Link for EmulatorLink {
     fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.check_plugged()?;
-        for &byte in bytes {
-            // Each byte reaches the unit one byte time after the previous.
-            self.now += self.byte_time;
-            self.fire_faults(self.now);
-            self.core.receive(self.now, &[byte]);
-        }
+        self.fire_faults(self.now);
+        // The core spaces the bytes by the byte time; the host's UART is
+        // busy for as long.
+        self.core.receive(self.now, bytes);
+        self.now += self.byte_time * u32::try_from(bytes.len()).unwrap_or(u32::MAX);
         Ok(())
     }
 

@@ -110,6 +110,18 @@ pub enum DriverError {
         configured: (i32, i32),
         unit: (i32, i32),
     },
+    #[error(
+        "configured resolution_arcsec {configured} differs from the unit's {unit} (another step mode?): fix side.*.ptu.resolution_arcsec"
+    )]
+    ResolutionMismatch { configured: f64, unit: f64 },
+    #[error(
+        "configured max_speed_pos_s {configured} exceeds the unit's upper speed bound {unit} on {axis:?}"
+    )]
+    SpeedAboveUnit {
+        axis: Axis,
+        configured: u32,
+        unit: i32,
+    },
     #[error("{axis:?} position {position} is outside the soft limits {limits:?}; not sent")]
     OutsideSoftLimits {
         axis: Axis,
@@ -202,7 +214,7 @@ impl<L: Link> Session<L> {
         let pan = self.read_axis(Axis::Pan)?;
         let tilt = self.read_axis(Axis::Tilt)?;
         let info = UnitInfo { version, pan, tilt };
-        self.check_soft_limits(&info)?;
+        self.check_against_unit(&info)?;
         Ok(self.info.insert(info))
     }
 
@@ -242,8 +254,29 @@ impl<L: Link> Session<L> {
         })
     }
 
-    fn check_soft_limits(&self, info: &UnitInfo) -> Result<(), DriverError> {
+    /// The configuration must describe this unit: soft limits inside its
+    /// limits, the same resolution (the controller converts angles with the
+    /// configured one), speeds within its bounds. Nothing is assumed.
+    fn check_against_unit(&self, info: &UnitInfo) -> Result<(), DriverError> {
         let soft = &self.soft;
+        for axis in [Axis::Pan, Axis::Tilt] {
+            let unit = info.axis(axis);
+            let relative =
+                (unit.resolution_arcsec - soft.resolution_arcsec).abs() / soft.resolution_arcsec;
+            if relative > 1e-4 {
+                return Err(DriverError::ResolutionMismatch {
+                    configured: soft.resolution_arcsec,
+                    unit: unit.resolution_arcsec,
+                });
+            }
+            if i64::from(soft.max_speed_pos_s) > i64::from(unit.upper_speed_pos_s) {
+                return Err(DriverError::SpeedAboveUnit {
+                    axis,
+                    configured: soft.max_speed_pos_s,
+                    unit: unit.upper_speed_pos_s,
+                });
+            }
+        }
         for (axis, configured) in [
             (Axis::Pan, (soft.pan_min_pos, soft.pan_max_pos)),
             (Axis::Tilt, (soft.tilt_min_pos, soft.tilt_max_pos)),

@@ -121,6 +121,9 @@ pub struct EmulatorCore {
     garble_next: bool,
     delay_next: Duration,
     now: Duration,
+    /// The time the last input byte finished arriving: bytes from the host
+    /// take their time on the wire too.
+    input_free: Duration,
     /// Commands processed since power-up.
     processed: u64,
 }
@@ -149,6 +152,7 @@ impl EmulatorCore {
             garble_next: false,
             delay_next: Duration::ZERO,
             now: at,
+            input_free: at,
             processed: 0,
         };
         core.power_up(at);
@@ -191,13 +195,17 @@ impl EmulatorCore {
         self.ready_at = until;
     }
 
-    /// Bytes arriving from the host at time `t`.
+    /// Bytes the host starts sending at time `t`; each takes one byte time
+    /// on the wire, so the last arrives `bytes.len()` byte times later.
     pub fn receive(&mut self, t: Duration, bytes: &[u8]) {
         self.advance(t);
         if matches!(self.busy, Some(Busy::Homing { .. })) {
             return; // the unit does not listen while it homes
         }
+        let byte_time = self.settings.byte_time();
         for &byte in bytes {
+            let t = self.input_free.max(t) + byte_time;
+            self.input_free = t;
             if self.modes.echo {
                 self.emit(t, &[byte]);
             }
@@ -682,12 +690,14 @@ mod tests {
         let early = core.take_output(ms(2400));
         let replies = early.iter().filter(|&&b| b == b'*').count();
         assert!((4..=5).contains(&replies), "{replies} replies in 400 ms");
-        // "* 0\r\n" is 5 bytes at 9600 baud, 1.04 ms each.
+        // At 9600 baud a byte takes 1.04 ms: "PP " arrives at 3.1 ms, then
+        // "* 0\r\n" leaves at 4.2, 5.2, 6.2, 7.3 and 8.3 ms.
         let mut single = ready();
         exchange(&mut single, ms(1200), "ED FT ", ms(1500));
         single.receive(ms(2000), b"PP ");
-        assert_eq!(single.take_output(ms(2003)), b"* ");
-        assert_eq!(single.take_output(ms(2006)), b"0\r\n");
+        assert_eq!(single.take_output(ms(2004)), b"");
+        assert_eq!(single.take_output(ms(2006)), b"* ");
+        assert_eq!(single.take_output(ms(2009)), b"0\r\n");
     }
 
     #[test]
