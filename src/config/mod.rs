@@ -144,6 +144,27 @@ pub fn wrap_deg(angle: f64) -> f64 {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlannerConfig {
     pub step_s: f64,
+    pub kind: PlannerKind,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlannerKind {
+    /// Each side sweeps its regions in order (a raster scan, the baseline).
+    Sweep,
+    /// The Markov / dynamic-programming planner of chapter 5 over all sides.
+    MarkovDp(DpPlannerConfig),
+}
+
+/// The chapter-5 planner's model: a ring target model as in thesis 7.2
+/// (case 1), the reward R for a capture and the horizon N of (5.10).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DpPlannerConfig {
+    pub horizon: usize,
+    pub reward: f64,
+    pub detection: f64,
+    pub appear_prob: f64,
+    pub stay_prob: f64,
+    pub exit_prob: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]

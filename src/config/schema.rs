@@ -239,8 +239,43 @@ fn read_regions(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RingRegi
 
 fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerConfig> {
     let step_s = s.number("step_s", 0.05, 3600.0, p);
+    let kind = match s.choice("kind", &["sweep", "markov_dp"], p).as_deref() {
+        Some("sweep") => Some(PlannerKind::Sweep),
+        Some("markov_dp") => read_dp_planner(&mut s, p).map(PlannerKind::MarkovDp),
+        _ => None,
+    };
     s.finish(p);
-    Some(PlannerConfig { step_s: step_s? })
+    Some(PlannerConfig {
+        step_s: step_s?,
+        kind: kind?,
+    })
+}
+
+fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPlannerConfig> {
+    let horizon = s.integer("horizon", 1, 6, p).map(|v| v as usize);
+    let reward = s.number("reward", 0.0, 1e9, p);
+    let detection = s.number("detection", 0.0, 1.0, p);
+    let appear_prob = s.number("appear_prob", 0.0, 1.0, p);
+    let stay_prob = s.number("stay_prob", 0.0, 1.0, p);
+    let exit_prob = s.number("exit_prob", 0.0, 1.0, p);
+    if let (Some(stay), Some(exit)) = (stay_prob, exit_prob) {
+        if stay + exit > 1.0 + 1e-12 {
+            p.push(
+                s.span_of("exit_prob"),
+                &s.key_path("exit_prob"),
+                "stay_prob + exit_prob <= 1 (the rest goes to the neighbours)",
+                format!("stay_prob + exit_prob = {}", stay + exit),
+            );
+        }
+    }
+    Some(DpPlannerConfig {
+        horizon: horizon?,
+        reward: reward?,
+        detection: detection?,
+        appear_prob: appear_prob?,
+        stay_prob: stay_prob?,
+        exit_prob: exit_prob?,
+    })
 }
 
 fn read_sides(

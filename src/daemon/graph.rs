@@ -22,12 +22,13 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::config::{Config, PtuPort};
+use crate::config::{Config, PlannerKind, PtuPort};
 use crate::control::scan::ScanController;
 use crate::control::task::{ControlStats, ControlTask};
 use crate::messages::{PtuFeedback, SideReport};
+use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
-use crate::planner::task::{PlannerStats, PlannerTask};
+use crate::planner::task::{PlannerStats, PlannerTask, ScanPolicy};
 use crate::ptu::LinkStats;
 use crate::ptu::budget::CommandBudget;
 use crate::ptu::driver::session::SessionSettings;
@@ -75,6 +76,15 @@ pub fn needs_wall_clock(config: &Config) -> bool {
 /// several seconds; this keeps test runs short while still exercising the wait).
 pub const EMULATOR_HOMING_S: f64 = 2.0;
 
+/// Why the graph could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum GraphError {
+    #[error(transparent)]
+    Emulator(PtyError),
+    #[error(transparent)]
+    Planner(#[from] DpScanError),
+}
+
 /// Tells the supervisor that a task has ended, however it ended: it sends
 /// on drop, so a panicking task is noticed too.
 struct EndGuard {
@@ -112,7 +122,7 @@ pub fn spawn_sim(
     records: &RecordSink,
     cancel: &CancellationToken,
     ended: &mpsc::UnboundedSender<String>,
-) -> Result<Graph, PtyError> {
+) -> Result<Graph, GraphError> {
     let mut scene = SimScene::new(config);
     let mut emulators = Vec::new();
     for (index, side) in config.sides.iter().enumerate() {
@@ -123,7 +133,8 @@ pub fn spawn_sim(
                 homing_s: EMULATOR_HOMING_S,
                 ..EmulatorSettings::d46(side.ptu.clone())
             };
-            let emulator = Arc::new(PtyEmulator::spawn(settings, None)?);
+            let emulator =
+                Arc::new(PtyEmulator::spawn(settings, None).map_err(GraphError::Emulator)?);
             tracing::info!(side = %side.name, port = %emulator.path().display(), "emulated PTU-D46");
             scene.emulate(index, emulator.clone());
             emulators.push((index, emulator));
@@ -238,9 +249,13 @@ pub fn spawn_sim(
         });
     }
     drop(report_tx);
+    let policy = match &config.planner.kind {
+        PlannerKind::Sweep => ScanPolicy::Sweep(RegionSweep::new(config)),
+        PlannerKind::MarkovDp(dp) => ScanPolicy::MarkovDp(Box::new(DpScan::new(config, dp)?)),
+    };
     let planner = PlannerTask {
         clock,
-        sweep: RegionSweep::new(config),
+        policy,
         side_names: config.sides.iter().map(|s| s.name.clone()).collect(),
         requests: request_txs,
         reports: report_rx,

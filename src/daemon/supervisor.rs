@@ -39,7 +39,7 @@ pub enum RunError {
     #[error("cannot start the async runtime: {0}")]
     Runtime(std::io::Error),
     #[error(transparent)]
-    Emulator(#[from] crate::ptu::emulator::pty::PtyError),
+    Graph(#[from] crate::daemon::graph::GraphError),
 }
 
 /// Runs the head described by `config` until it should stop.

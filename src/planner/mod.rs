@@ -25,8 +25,8 @@
 //! - [`scenario`]: TOML scenario files; [`simulate`]: the scanning loop; [`summary`]: the
 //!   figures of section 7.2; [`baselines`]: sweep and random scanners; [`plot`]: SVG;
 //!   [`cli`]: `chameleon plan`; [`quality`]: mean steps to detection against the baselines.
-//! - [`region_sweep`] and [`task`]: the daemon's raster scan and the planner's task shell
-//!   (the chapter-5 planner is not yet wired into the daemon).
+//! - [`dp_scan`]: this planner driving the head's sides; [`region_sweep`]: the raster scan
+//!   baseline; [`task`]: the planner's task shell in the daemon.
 //! - Off by default (chapter 8): [`score`], a likelihood from the tracker's score instead of
 //!   yes/no; [`learning`], A learned online from the filtered beliefs.
 //!
@@ -54,6 +54,7 @@
 pub mod baselines;
 pub mod belief;
 pub mod cli;
+pub mod dp_scan;
 pub mod exhaustive;
 pub mod joint;
 pub mod learning;

@@ -11,6 +11,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::messages::{ScanRequest, SideReport};
+use crate::planner::dp_scan::DpScan;
 use crate::planner::region_sweep::RegionSweep;
 use crate::recorder::format::{Plan, Record};
 use crate::recorder::task::RecordSink;
@@ -18,9 +19,39 @@ use crate::recorder::task::RecordSink;
 /// How often the planner looks at the clock between reports.
 pub const TICK: Duration = Duration::from_millis(50);
 
+/// How the sides are told where to look.
+#[derive(Debug, Clone)]
+pub enum ScanPolicy {
+    Sweep(RegionSweep),
+    MarkovDp(Box<DpScan>),
+}
+
+impl ScanPolicy {
+    fn start(&mut self) -> Vec<(usize, ScanRequest)> {
+        match self {
+            ScanPolicy::Sweep(s) => s.start(),
+            ScanPolicy::MarkovDp(d) => d.start(),
+        }
+    }
+
+    fn report(&mut self, report: &SideReport) {
+        match self {
+            ScanPolicy::Sweep(s) => s.report(report.side, report.at, report.kind),
+            ScanPolicy::MarkovDp(d) => d.report(report.side, report.at, report.kind),
+        }
+    }
+
+    fn tick(&mut self, now: Duration) -> Vec<(usize, ScanRequest)> {
+        match self {
+            ScanPolicy::Sweep(s) => s.tick(now),
+            ScanPolicy::MarkovDp(d) => d.tick(now),
+        }
+    }
+}
+
 pub struct PlannerTask {
     pub clock: Clock,
-    pub sweep: RegionSweep,
+    pub policy: ScanPolicy,
     pub side_names: Vec<String>,
     pub requests: Vec<watch::Sender<Option<ScanRequest>>>,
     pub reports: mpsc::Receiver<SideReport>,
@@ -37,7 +68,7 @@ pub struct PlannerStats {
 impl PlannerTask {
     pub async fn run(mut self) -> PlannerStats {
         let mut stats = PlannerStats::default();
-        let first = self.sweep.start();
+        let first = self.policy.start();
         self.send(first, &mut stats);
         let mut next_tick = TICK;
         loop {
@@ -47,7 +78,7 @@ impl PlannerTask {
                 report = self.reports.recv() => match report {
                     Some(report) => {
                         stats.reports += 1;
-                        self.sweep.report(report.side, report.at, report.kind);
+                        self.policy.report(&report);
                     }
                     None => break,
                 },
@@ -55,7 +86,7 @@ impl PlannerTask {
                     next_tick += TICK;
                 }
             }
-            let due = self.sweep.tick(self.clock.now());
+            let due = self.policy.tick(self.clock.now());
             self.send(due, &mut stats);
         }
         stats

@@ -195,3 +195,63 @@ fn the_real_serial_driver_runs_the_head_end_to_end_through_emulated_units() {
         assert!(side.camera.frames_captured >= 230, "{summary}");
     }
 }
+
+#[test]
+fn the_sweep_baseline_still_drives_the_head() {
+    let start = crate::support::DEFAULT
+        .find("kind = \"markov_dp\"")
+        .expect("planner kind");
+    let end = crate::support::DEFAULT
+        .find("# One [side.NAME]")
+        .expect("sides");
+    let text = format!(
+        "{}kind = \"sweep\"\n\n{}",
+        &crate::support::DEFAULT[..start],
+        &crate::support::DEFAULT[end..]
+    );
+    let config = Config::from_toml(&text, "sweep.toml").expect("valid sweep configuration");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(20)),
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    assert!(summary.is_clean(), "{summary}");
+    // One step per region: arrive, dwell 1 s, move on.
+    assert!(summary.planner.requests >= 10, "{summary}");
+}
+
+#[test]
+fn the_chapter_5_planner_sends_both_sides_its_joint_actions() {
+    let config = Config::embedded_default().expect("valid default");
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let path = dir.path().join("run.jsonl");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(30)),
+        record: Some(path.clone()),
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    assert!(summary.is_clean(), "{summary}");
+    let recording = std::fs::read_to_string(&path).expect("recording");
+    let plans: Vec<serde_json::Value> = recording
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|l| l["kind"] == "plan")
+        .collect();
+    assert!(plans.len() >= 20, "{} plans", plans.len());
+    for plan in &plans {
+        let region = plan["region"].as_u64().unwrap_or(0) as usize;
+        let side = config
+            .side(plan["side"].as_str().unwrap_or(""))
+            .expect("a side");
+        assert!(side.regions.contains(&region), "{plan}");
+    }
+    // Thesis 7.2: the cameras become negatively correlated; with both
+    // starting forward, the first joint actions already split them.
+    let first: Vec<u64> = plans
+        .iter()
+        .take(2)
+        .filter_map(|p| p["region"].as_u64())
+        .collect();
+    assert_ne!(first[0], first[1]);
+}

@@ -1,0 +1,314 @@
+//! The chapter-5 planner driving the head's sides (pure core of the planner task).
+//!
+//! One search step is: every scanning side goes to the region the planner
+//! chose (5.10), looks, and dwells `step_s` there. When every scanning side
+//! has reported, the belief takes each side's "not detected" (T_i after
+//! 5.5, chained as in 5.9), is predicted (5.1), and the next joint action is
+//! planned. A side that has the target in view stops scanning (the belief
+//! collapses onto its region, 5.7) and the planner keeps the other sides
+//! scanning (`plan_for`); when that side loses the target, scanning restarts
+//! from the belief centred where the target was and predicted one step.
+//!
+//! Sides are the model's cameras, in configuration order. The planner's own
+//! ring regions carry the same indices as the head's (`config::RingRegions`),
+//! which supplies the directions.
+
+use std::time::Duration;
+
+use crate::config::{Config, DpPlannerConfig, RingRegions};
+use crate::messages::{ScanRequest, SideIndex, SideReportKind};
+use crate::planner::{
+    Belief, Camera, CostKind, InitialBelief, ModelError, Observation, Planner, Regions, ScanModel,
+    TransitionError, TransitionParams,
+};
+
+#[derive(Debug, thiserror::Error)]
+pub enum DpScanError {
+    #[error("the planner's regions: {0}")]
+    Regions(String),
+    #[error("the planner's target model: {0}")]
+    Transition(#[from] TransitionError),
+    #[error("the planner's model: {0}")]
+    Model(#[from] ModelError),
+    #[error("the planner's initial belief: {0}")]
+    Belief(String),
+}
+
+#[derive(Debug, Clone)]
+pub struct DpScan {
+    planner: Planner,
+    belief: Belief,
+    /// Each side's current region (the last one requested).
+    positions: Vec<usize>,
+    /// When each side finished looking at its region, this step.
+    looked_at: Vec<Option<Duration>>,
+    tracking: Vec<bool>,
+    step: Duration,
+    ring: RingRegions,
+    steps: u64,
+    /// Value of the last plan, for the record.
+    last_value: Option<f64>,
+}
+
+/// The planner's model built from the head's configuration.
+pub fn model_from_config(config: &Config, dp: &DpPlannerConfig) -> Result<ScanModel, DpScanError> {
+    let regions =
+        Regions::ring(config.regions.count).map_err(|e| DpScanError::Regions(e.to_string()))?;
+    let transition = TransitionParams {
+        appearance: dp.appear_prob,
+        appearance_weights: None,
+        staying: dp.stay_prob,
+        exit: dp.exit_prob,
+        paths: Vec::new(),
+    }
+    .build(&regions)?;
+    let cameras = config
+        .sides
+        .iter()
+        .map(|side| {
+            // The seed's (i - j)^2 + 1 read around the ring, where region 1
+            // and region M are neighbours.
+            Camera::try_new(
+                &side.name,
+                &regions,
+                &side.regions,
+                side.start_region,
+                &CostKind::QuadraticSteps,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(ScanModel::try_new(
+        regions,
+        transition,
+        &[dp.detection],
+        cameras,
+        dp.reward,
+        dp.horizon,
+    )?)
+}
+
+impl DpScan {
+    pub fn new(config: &Config, dp: &DpPlannerConfig) -> Result<DpScan, DpScanError> {
+        let model = model_from_config(config, dp)?;
+        let positions = model.start_positions();
+        let planner = Planner::new(model);
+        let belief = planner
+            .initial_belief(&InitialBelief::Stationary)
+            .map_err(|e| DpScanError::Belief(e.to_string()))?;
+        let sides = config.sides.len();
+        Ok(DpScan {
+            planner,
+            belief,
+            positions,
+            looked_at: vec![None; sides],
+            tracking: vec![false; sides],
+            step: Duration::from_secs_f64(config.planner.step_s),
+            ring: config.regions.clone(),
+            steps: 0,
+            last_value: None,
+        })
+    }
+
+    pub fn belief(&self) -> &[f64] {
+        self.belief.as_slice()
+    }
+
+    pub fn last_value(&self) -> Option<f64> {
+        self.last_value
+    }
+
+    fn scanning(&self) -> Vec<usize> {
+        (0..self.tracking.len())
+            .filter(|&s| !self.tracking[s])
+            .collect()
+    }
+
+    /// Plans for the scanning sides and returns their requests.
+    fn plan(&mut self) -> Vec<(SideIndex, ScanRequest)> {
+        let active = self.scanning();
+        if active.is_empty() {
+            return Vec::new();
+        }
+        let plan = match self
+            .planner
+            .plan_for(&self.belief, &self.positions, &active)
+        {
+            Ok(plan) => plan,
+            Err(e) => {
+                // Cannot happen with a validated model; holding still is safe.
+                tracing::error!("the planner failed: {e}; the sides hold");
+                return Vec::new();
+            }
+        };
+        self.last_value = Some(plan.value);
+        let mut requests = Vec::new();
+        for (&side, &region) in active.iter().zip(&plan.action.0) {
+            self.positions[side] = region;
+            self.looked_at[side] = None;
+            requests.push((
+                side,
+                ScanRequest {
+                    step: self.steps,
+                    region,
+                    azimuth_deg: self.ring.azimuth_deg(region),
+                    elevation_deg: self.ring.elevation_deg,
+                },
+            ));
+            self.steps += 1;
+        }
+        requests
+    }
+
+    /// The first joint action.
+    pub fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
+        self.plan()
+    }
+
+    pub fn report(&mut self, side: SideIndex, at: Duration, kind: SideReportKind) {
+        if side >= self.tracking.len() {
+            return;
+        }
+        match kind {
+            SideReportKind::TargetInView => {
+                // (5.7): the target is where this side looks.
+                self.belief = Belief::certain(self.positions[side], self.planner.model().size());
+                self.tracking[side] = true;
+                self.looked_at[side] = None;
+            }
+            SideReportKind::Inspected { region } if region == self.positions[side] => {
+                if self.tracking[side] {
+                    // Lost: it was last seen here; look around from there.
+                    self.tracking[side] = false;
+                    self.belief = Belief::certain(region, self.planner.model().size());
+                    self.planner.predict(&mut self.belief);
+                }
+                self.looked_at[side].get_or_insert(at);
+            }
+            SideReportKind::Inspected { .. } => {} // about an old request
+        }
+    }
+
+    /// The requests due at `now`: a new step once every scanning side has
+    /// looked and dwelt `step_s`.
+    pub fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
+        let active = self.scanning();
+        let all_done = !active.is_empty()
+            && active
+                .iter()
+                .all(|&s| self.looked_at[s].is_some_and(|at| now >= at + self.step));
+        if !all_done {
+            return Vec::new();
+        }
+        for &side in &active {
+            let region = self.positions[side];
+            if let Err(e) = self
+                .planner
+                .observe(&mut self.belief, region, Observation::NotDetected)
+            {
+                tracing::warn!("belief update failed ({e}); starting from the stationary belief");
+                if let Ok(b) = self.planner.initial_belief(&InitialBelief::Stationary) {
+                    self.belief = b;
+                }
+            }
+        }
+        self.planner.predict(&mut self.belief);
+        self.plan()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dp() -> (Config, DpScan) {
+        let config = Config::embedded_default().unwrap();
+        let crate::config::PlannerKind::MarkovDp(dp) = &config.planner.kind else {
+            panic!("the default uses the DP planner");
+        };
+        let scan = DpScan::new(&config, dp).unwrap();
+        (config, scan)
+    }
+
+    #[test]
+    fn the_first_action_is_the_planners_and_inside_each_sides_regions() {
+        let (config, mut scan) = dp();
+        let first = scan.start();
+        assert_eq!(first.len(), 2);
+        for (side, request) in &first {
+            assert!(config.sides[*side].regions.contains(&request.region));
+        }
+        // Same as asking the planner directly from the stationary belief.
+        let model = model_from_config(
+            &config,
+            match &config.planner.kind {
+                crate::config::PlannerKind::MarkovDp(dp) => dp,
+                _ => unreachable!(),
+            },
+        )
+        .unwrap();
+        let planner = Planner::new(model);
+        let belief = planner.initial_belief(&InitialBelief::Stationary).unwrap();
+        let plan = planner
+            .plan(&belief, &planner.model().start_positions())
+            .unwrap();
+        assert_eq!(
+            first.iter().map(|(_, r)| r.region).collect::<Vec<_>>(),
+            plan.action.0
+        );
+    }
+
+    #[test]
+    fn a_step_waits_for_every_scanning_side_and_updates_the_belief() {
+        let (_, mut scan) = dp();
+        let first = scan.start();
+        let before = scan.belief().to_vec();
+        let (r0, r1) = (first[0].1.region, first[1].1.region);
+        scan.report(
+            0,
+            Duration::from_secs(1),
+            SideReportKind::Inspected { region: r0 },
+        );
+        assert!(
+            scan.tick(Duration::from_secs(5)).is_empty(),
+            "side 1 has not looked yet"
+        );
+        scan.report(
+            1,
+            Duration::from_secs(2),
+            SideReportKind::Inspected { region: r1 },
+        );
+        assert!(
+            scan.tick(Duration::from_millis(2500)).is_empty(),
+            "side 1 still dwells"
+        );
+        let next = scan.tick(Duration::from_secs(3));
+        assert_eq!(next.len(), 2);
+        // The inspected regions lost probability (T_i, then A).
+        assert!(scan.belief()[r0] < before[r0]);
+    }
+
+    #[test]
+    fn a_side_with_the_target_stops_scanning_and_the_other_goes_on() {
+        let (_, mut scan) = dp();
+        let first = scan.start();
+        let r0 = first[0].1.region;
+        scan.report(0, Duration::from_secs(1), SideReportKind::TargetInView);
+        assert_eq!(scan.belief()[r0], 1.0);
+        scan.report(
+            1,
+            Duration::from_secs(1),
+            SideReportKind::Inspected {
+                region: first[1].1.region,
+            },
+        );
+        let next = scan.tick(Duration::from_secs(3));
+        assert_eq!(next.iter().map(|(s, _)| *s).collect::<Vec<_>>(), vec![1]);
+        // Side 0 loses the target: it scans again from a belief around r0.
+        scan.report(
+            0,
+            Duration::from_secs(4),
+            SideReportKind::Inspected { region: r0 },
+        );
+        assert!(scan.belief()[r0] > 0.5);
+    }
+}
