@@ -159,6 +159,9 @@ pub enum PlannerKind {
 /// (case 1), the reward R for a capture and the horizon N of (5.10).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DpPlannerConfig {
+    /// When one side has the target in view: the others keep scanning, or
+    /// those that can reach its region go and look at it too.
+    pub others_look_at_target: bool,
     pub horizon: usize,
     pub reward: f64,
     pub detection: f64,

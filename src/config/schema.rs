@@ -252,6 +252,9 @@ fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerC
 }
 
 fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPlannerConfig> {
+    let others_look_at_target = s
+        .choice("on_detection", &["others_keep_scanning", "others_look"], p)
+        .map(|c| c == "others_look");
     let horizon = s.integer("horizon", 1, 6, p).map(|v| v as usize);
     let reward = s.number("reward", 0.0, 1e9, p);
     let detection = s.number("detection", 0.0, 1.0, p);
@@ -269,6 +272,7 @@ fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPl
         }
     }
     Some(DpPlannerConfig {
+        others_look_at_target: others_look_at_target?,
         horizon: horizon?,
         reward: reward?,
         detection: detection?,

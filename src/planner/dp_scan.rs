@@ -48,6 +48,10 @@ pub struct DpScan {
     steps: u64,
     /// Value of the last plan, for the record.
     last_value: Option<f64>,
+    others_look: bool,
+    reachable: Vec<Vec<usize>>,
+    /// Sides sent to look at a target another side has in view.
+    looks: Vec<(SideIndex, usize)>,
 }
 
 /// The planner's model built from the head's configuration.
@@ -106,6 +110,9 @@ impl DpScan {
             ring: config.regions.clone(),
             steps: 0,
             last_value: None,
+            others_look: dp.others_look_at_target,
+            reachable: config.sides.iter().map(|s| s.regions.clone()).collect(),
+            looks: Vec::new(),
         })
     }
 
@@ -159,6 +166,28 @@ impl DpScan {
         requests
     }
 
+    /// Sends the sides asked to look at the target there; they count as
+    /// tracking until they report (found: in view; not found: scanning again).
+    fn send_looks(&mut self) -> Vec<(SideIndex, ScanRequest)> {
+        let mut requests = Vec::new();
+        for (side, region) in std::mem::take(&mut self.looks) {
+            self.positions[side] = region;
+            self.tracking[side] = true;
+            self.looked_at[side] = None;
+            requests.push((
+                side,
+                ScanRequest {
+                    step: self.steps,
+                    region,
+                    azimuth_deg: self.ring.azimuth_deg(region),
+                    elevation_deg: self.ring.elevation_deg,
+                },
+            ));
+            self.steps += 1;
+        }
+        requests
+    }
+
     /// The first joint action.
     pub fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
         self.plan()
@@ -171,9 +200,17 @@ impl DpScan {
         match kind {
             SideReportKind::TargetInView => {
                 // (5.7): the target is where this side looks.
-                self.belief = Belief::certain(self.positions[side], self.planner.model().size());
+                let region = self.positions[side];
+                self.belief = Belief::certain(region, self.planner.model().size());
                 self.tracking[side] = true;
                 self.looked_at[side] = None;
+                if self.others_look {
+                    for other in 0..self.tracking.len() {
+                        if !self.tracking[other] && self.reachable[other].contains(&region) {
+                            self.looks.push((other, region));
+                        }
+                    }
+                }
             }
             SideReportKind::Inspected { region } if region == self.positions[side] => {
                 if self.tracking[side] {
@@ -191,6 +228,9 @@ impl DpScan {
     /// The requests due at `now`: a new step once every scanning side has
     /// looked and dwelt `step_s`.
     pub fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
+        if !self.looks.is_empty() {
+            return self.send_looks();
+        }
         let active = self.scanning();
         let all_done = !active.is_empty()
             && active
@@ -285,6 +325,36 @@ mod tests {
         assert_eq!(next.len(), 2);
         // The inspected regions lost probability (T_i, then A).
         assert!(scan.belief()[r0] < before[r0]);
+    }
+
+    #[test]
+    fn with_others_look_a_side_that_can_reach_the_target_goes_there() {
+        let mut config = Config::embedded_default().unwrap();
+        let crate::config::PlannerKind::MarkovDp(dp) = &mut config.planner.kind else {
+            panic!("the default uses the DP planner");
+        };
+        dp.others_look_at_target = true;
+        let dp = dp.clone();
+        let mut scan = DpScan::new(&config, &dp).unwrap();
+        scan.start();
+        // Side 0 (right) sees the target on region 1, which the left side reaches too.
+        scan.positions[0] = 1;
+        scan.report(0, Duration::from_secs(1), SideReportKind::TargetInView);
+        let looks = scan.tick(Duration::from_secs(1));
+        assert_eq!(
+            looks
+                .iter()
+                .map(|(s, r)| (*s, r.region))
+                .collect::<Vec<_>>(),
+            vec![(1, 1)]
+        );
+        // Not found there: the left side scans again.
+        scan.report(
+            1,
+            Duration::from_secs(2),
+            SideReportKind::Inspected { region: 1 },
+        );
+        assert!(!scan.tracking[1]);
     }
 
     #[test]
