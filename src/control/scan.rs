@@ -143,11 +143,14 @@ impl ScanController {
         self.mode = Mode::ScanSaccade;
     }
 
+    /// On the goal by what the driver last read; never while the head is
+    /// unavailable (its positions are then only the last ones known).
     fn arrived(&self, feedback: &PtuFeedback) -> bool {
-        self.goal_pos.is_some_and(|(pan, tilt)| {
-            (feedback.pan_pos - pan).abs() <= ARRIVED_TOLERANCE_POS
-                && (feedback.tilt_pos - tilt).abs() <= ARRIVED_TOLERANCE_POS
-        })
+        feedback.available
+            && self.goal_pos.is_some_and(|(pan, tilt)| {
+                (feedback.pan_pos - pan).abs() <= ARRIVED_TOLERANCE_POS
+                    && (feedback.tilt_pos - tilt).abs() <= ARRIVED_TOLERANCE_POS
+            })
     }
 
     fn look(&mut self, detection: Option<&Detection>, out: &mut CycleOutput, just_arrived: bool) {
@@ -267,6 +270,18 @@ mod tests {
         }
         let lost = c.step(None, &feedback(1050, 0), None);
         assert_eq!(lost.report, Some(SideReportKind::Inspected { region: 1 }));
+    }
+
+    #[test]
+    fn an_unavailable_head_never_counts_as_arrived() {
+        let mut c = ScanController::new(-90.0, ptu());
+        c.step(Some(request(0, -36.0)), &feedback(0, 0), None);
+        let gone = PtuFeedback {
+            available: false,
+            ..feedback(1050, 0)
+        };
+        assert_eq!(c.step(None, &gone, None).report, None);
+        assert_eq!(c.mode(), Mode::ScanSaccade);
     }
 
     #[test]

@@ -122,6 +122,7 @@ impl ControlTask {
             mode: self.controller.mode(),
             region: self.controller.region(),
             head: HeadState {
+                available: feedback.available,
                 pan_pos: feedback.pan_pos,
                 tilt_pos: feedback.tilt_pos,
                 read_at_s: feedback.read_at_s,

@@ -7,8 +7,8 @@
 //!   time mode (`"virtual"` or `"wall"`).
 //! - `cycle`: one control cycle of one side: `t_s` (when the cycle ran),
 //!   `side`, `frame`, `captured_s` (exposure of the frame it used), `mode`,
-//!   `region`, `head` (what the PTU driver last read: `pan_pos`, `tilt_pos`,
-//!   `read_at_s`), `commands` (sent this cycle), `measurement` (or null),
+//!   `region`, `head` (what the PTU driver last read: `available`, `pan_pos`,
+//!   `tilt_pos`, `read_at_s`), `commands` (sent this cycle), `measurement` (or null),
 //!   `frames_dropped` (so far), and in simulation `truth` (`pan_deg`,
 //!   `tilt_deg`, `target` with `azimuth_deg`, `elevation_deg`, `pixel`).
 //! - `plan`: the planner sent `side` to `region` (`step`, direction).
@@ -63,6 +63,8 @@ pub struct Cycle {
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct HeadState {
+    /// False while the PTU link is down (positions are then the last known).
+    pub available: bool,
     pub pan_pos: i32,
     pub tilt_pos: i32,
     pub read_at_s: f64,
@@ -107,6 +109,7 @@ mod tests {
             mode: Mode::ScanSaccade,
             region: Some(7),
             head: HeadState {
+                available: true,
                 pan_pos: 10,
                 tilt_pos: -2,
                 read_at_s: 0.4,
@@ -123,7 +126,7 @@ mod tests {
         assert_eq!(
             line,
             "{\"kind\":\"cycle\",\"t_s\":0.5,\"side\":\"left\",\"frame\":15,\"captured_s\":0.467,\
-             \"mode\":\"scan_saccade\",\"region\":7,\"head\":{\"pan_pos\":10,\"tilt_pos\":-2,\
+             \"mode\":\"scan_saccade\",\"region\":7,\"head\":{\"available\":true,\"pan_pos\":10,\"tilt_pos\":-2,\
              \"read_at_s\":0.4},\"commands\":[{\"kind\":\"position\",\"axis\":\"pan\",\
              \"position_pos\":1050}],\"measurement\":null,\"frames_dropped\":0,\"truth\":null}\n"
         );
