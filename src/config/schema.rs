@@ -424,17 +424,6 @@ fn read_ptu(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PtuConfig> {
         "emulator" => PtuPort::Emulator,
         _ => PtuPort::Serial(port),
     });
-    if matches!(port, Some(PtuPort::Serial(_))) {
-        // The simulated head renders frames from the unit's true pose, which
-        // only the model and the in-process emulator can give.
-        p.push(
-            s.span_of("port"),
-            &s.key_path("port"),
-            "\"sim\" or \"emulator\" on the simulated head (a real unit needs real cameras, \
-             which this build does not drive yet; try it with `chameleon ptu --port PATH info`)",
-            "a serial device path".to_string(),
-        );
-    }
     let baud = s.required(
         "baud",
         "one of 600, 1200, 2400, 4800, 9600, 19200, 38400",

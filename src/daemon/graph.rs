@@ -140,6 +140,29 @@ pub fn spawn_sim(
             emulators.push((index, emulator));
         }
     }
+    // Feedback channels first: a side on a serial port is rendered from them.
+    let mut feedback_channels: Vec<_> = config
+        .sides
+        .iter()
+        .map(|side| {
+            watch::channel(PtuFeedback {
+                // The model link is there at once; a serial driver says when.
+                available: side.ptu.port == PtuPort::Sim,
+                pan_pos: 0,
+                tilt_pos: 0,
+                read_at_s: 0.0,
+                last_applied: None,
+                commands_applied: 0,
+                commands_refused: 0,
+            })
+        })
+        .map(Some)
+        .collect();
+    for (index, side) in config.sides.iter().enumerate() {
+        if let (PtuPort::Serial(_), Some((_, rx))) = (&side.ptu.port, &feedback_channels[index]) {
+            scene.report(index, rx.clone(), side.ptu.deg_per_pos());
+        }
+    }
     let scene = SharedScene::new(scene);
     let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
     let (report_tx, report_rx) = mpsc::channel::<SideReport>(REPORT_QUEUE);
@@ -156,16 +179,9 @@ pub fn spawn_sim(
         let (measurement_tx, measurement_rx) = mpsc::channel(MEASUREMENT_QUEUE);
         let (command_tx, command_rx) = mpsc::channel(COMMAND_QUEUE);
         let (request_tx, request_rx) = watch::channel(None);
-        let initial = PtuFeedback {
-            available: true,
-            pan_pos: 0,
-            tilt_pos: 0,
-            read_at_s: 0.0,
-            last_applied: None,
-            commands_applied: 0,
-            commands_refused: 0,
+        let Some((feedback_tx, feedback_rx)) = feedback_channels[index].take() else {
+            continue; // one channel per side, taken once
         };
-        let (feedback_tx, feedback_rx) = watch::channel(initial);
         request_txs.push(request_tx);
         let camera = SimCameraTask {
             side: index,
@@ -210,35 +226,42 @@ pub fn spawn_sim(
             records: records.clone(),
             cancel: cancel.clone(),
         };
-        let link: std::pin::Pin<Box<dyn Future<Output = LinkStats> + Send>> =
-            match emulators.iter().find(|(i, _)| *i == index) {
-                Some((_, emulator)) => Box::pin(
-                    DriverTask {
-                        side: index,
-                        side_name: side.name.clone(),
-                        clock,
-                        port: emulator.path().display().to_string(),
-                        unit: side.ptu.clone(),
-                        settings: SessionSettings::default(),
-                        commands: command_rx,
-                        feedback: feedback_tx,
-                        cancel: cancel.clone(),
-                    }
-                    .run(),
-                ),
-                None => Box::pin(
-                    SimLinkTask {
-                        side: index,
-                        clock,
-                        budget: CommandBudget::new(side.ptu.command_budget_per_s),
-                        scene: scene.clone(),
-                        commands: command_rx,
-                        feedback: feedback_tx,
-                        cancel: cancel.clone(),
-                    }
-                    .run(),
-                ),
-            };
+        let serial_port = match &side.ptu.port {
+            PtuPort::Sim => None,
+            PtuPort::Emulator => emulators
+                .iter()
+                .find(|(i, _)| *i == index)
+                .map(|(_, e)| e.path().display().to_string()),
+            PtuPort::Serial(path) => Some(path.clone()),
+        };
+        let link: std::pin::Pin<Box<dyn Future<Output = LinkStats> + Send>> = match serial_port {
+            Some(port) => Box::pin(
+                DriverTask {
+                    side: index,
+                    side_name: side.name.clone(),
+                    clock,
+                    port,
+                    unit: side.ptu.clone(),
+                    settings: SessionSettings::default(),
+                    commands: command_rx,
+                    feedback: feedback_tx,
+                    cancel: cancel.clone(),
+                }
+                .run(),
+            ),
+            None => Box::pin(
+                SimLinkTask {
+                    side: index,
+                    clock,
+                    budget: CommandBudget::new(side.ptu.command_budget_per_s),
+                    scene: scene.clone(),
+                    commands: command_rx,
+                    feedback: feedback_tx,
+                    cancel: cancel.clone(),
+                }
+                .run(),
+            ),
+        };
         let name = |task: &str| format!("{task}[{}]", side.name);
         sides.push(SideTasks {
             name: side.name.clone(),

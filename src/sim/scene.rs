@@ -10,9 +10,10 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use nalgebra::Vector3;
+use tokio::sync::watch;
 
 use crate::config::Config;
-use crate::messages::{PtuCommand, SideIndex};
+use crate::messages::{PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::emulator::pty::PtyEmulator;
 use crate::sim::ptu_axis::AxisRefusal;
 use crate::sim::ptu_unit::SimPtu;
@@ -26,6 +27,12 @@ pub enum ScenePtu {
     Model(SimPtu),
     /// An emulated unit on a pty, commanded by the serial driver.
     Emulated(Arc<PtyEmulator>),
+    /// A unit on a serial port (an external emulator or a real unit): the
+    /// only pose there is, is the one the driver last read.
+    Reported {
+        feedback: watch::Receiver<PtuFeedback>,
+        deg_per_pos: f64,
+    },
 }
 
 pub struct SimScene {
@@ -80,6 +87,21 @@ impl SimScene {
         }
     }
 
+    /// Makes `side` a unit known only by what its driver reports.
+    pub fn report(
+        &mut self,
+        side: SideIndex,
+        feedback: watch::Receiver<PtuFeedback>,
+        deg_per_pos: f64,
+    ) {
+        if let Some(slot) = self.ptus.get_mut(side) {
+            *slot = ScenePtu::Reported {
+                feedback,
+                deg_per_pos,
+            };
+        }
+    }
+
     /// The pose of a side's camera and the target at time `t`.
     pub fn truth(&mut self, side: SideIndex, t: Duration) -> SideTruth {
         let (pan_deg, tilt_deg) = match &mut self.ptus[side] {
@@ -89,6 +111,16 @@ impl SimScene {
             }
             // The emulator runs on the wall clock, as does a run that uses it.
             ScenePtu::Emulated(emulator) => emulator.with_core(|core| core.ptu().angles_deg()),
+            ScenePtu::Reported {
+                feedback,
+                deg_per_pos,
+            } => {
+                let f = *feedback.borrow();
+                (
+                    f64::from(f.pan_pos) * *deg_per_pos,
+                    f64::from(f.tilt_pos) * *deg_per_pos,
+                )
+            }
         };
         SideTruth {
             pose: CameraPose {
@@ -108,8 +140,8 @@ impl SimScene {
     ) -> Result<(), AxisRefusal> {
         match &mut self.ptus[side] {
             ScenePtu::Model(ptu) => ptu.apply(t, command),
-            // Only the serial driver commands an emulated unit.
-            ScenePtu::Emulated(_) => Ok(()),
+            // Only the serial driver commands these.
+            ScenePtu::Emulated(_) | ScenePtu::Reported { .. } => Ok(()),
         }
     }
 
@@ -128,6 +160,10 @@ impl SimScene {
                 read(ptu)
             }
             ScenePtu::Emulated(emulator) => emulator.with_core(|core| read(core.ptu())),
+            ScenePtu::Reported { feedback, .. } => {
+                let f = *feedback.borrow();
+                (f.pan_pos, f.tilt_pos)
+            }
         }
     }
 }

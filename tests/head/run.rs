@@ -255,3 +255,40 @@ fn the_chapter_5_planner_sends_both_sides_its_joint_actions() {
         .collect();
     assert_ne!(first[0], first[1]);
 }
+
+#[test]
+fn the_head_runs_on_units_behind_serial_ports() {
+    use chameleon::ptu::emulator::core::EmulatorSettings;
+    use chameleon::ptu::emulator::pty::PtyEmulator;
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let default = Config::embedded_default().expect("valid default");
+    let mut emulators = Vec::new();
+    let mut text = crate::support::DEFAULT.to_string();
+    for name in ["right", "left"] {
+        let link = dir.path().join(format!("tty{name}"));
+        let settings = EmulatorSettings {
+            homing_s: 0.5,
+            ..EmulatorSettings::d46(default.sides[0].ptu.clone())
+        };
+        emulators.push(PtyEmulator::spawn(settings, Some(&link)).expect("a pty"));
+        text = text.replacen(
+            "port = \"sim\"",
+            &format!("port = {:?}", link.display().to_string()),
+            1,
+        );
+    }
+    let config = Config::from_toml(&text, "serial.toml").expect("valid configuration");
+    let options = RunOptions {
+        duration: Some(Duration::from_secs(6)),
+        ..RunOptions::default()
+    };
+    let summary = run(&config, &options).expect("the run starts");
+    assert!(summary.is_clean(), "{summary}");
+    for (side, emulator) in summary.sides.iter().zip(&emulators) {
+        assert!(side.link.commands_applied >= 2, "{summary}");
+        assert!(side.link.halted_on_stop, "{summary}");
+        // The unit moved where the driver sent it.
+        let moved = emulator.with_core(|c| c.ptu().axis(chameleon::messages::Axis::Pan).position());
+        assert_ne!(moved, 0, "{summary}");
+    }
+}
