@@ -118,10 +118,17 @@ pub enum UnitCommand {
     Version,
     /// `O`: supply voltage and temperature.
     Health,
+    /// `DS`: save the current settings as power-up defaults (EEPROM: limited
+    /// write life, never in a loop).
+    SaveDefaults,
+    /// `DR`: restore the saved defaults.
+    RestoreDefaults,
+    /// `DF`: restore the factory defaults.
+    FactoryDefaults,
 }
 
 impl UnitCommand {
-    pub const ALL: [UnitCommand; 21] = [
+    pub const ALL: [UnitCommand; 24] = [
         UnitCommand::EchoDisable,
         UnitCommand::EchoEnable,
         UnitCommand::EchoQuery,
@@ -143,6 +150,9 @@ impl UnitCommand {
         UnitCommand::Reset,
         UnitCommand::Version,
         UnitCommand::Health,
+        UnitCommand::SaveDefaults,
+        UnitCommand::RestoreDefaults,
+        UnitCommand::FactoryDefaults,
     ];
 
     pub fn text(self) -> &'static str {
@@ -168,6 +178,9 @@ impl UnitCommand {
             UnitCommand::Reset => "R",
             UnitCommand::Version => "V",
             UnitCommand::Health => "O",
+            UnitCommand::SaveDefaults => "DS",
+            UnitCommand::RestoreDefaults => "DR",
+            UnitCommand::FactoryDefaults => "DF",
         }
     }
 
@@ -175,6 +188,47 @@ impl UnitCommand {
         UnitCommand::ALL
             .into_iter()
             .find(|c| c.text().eq_ignore_ascii_case(text))
+    }
+}
+
+/// Step modes (`W<P/T><F/H/Q/E/A>`); the resolution depends on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StepMode {
+    Full,
+    Half,
+    Quarter,
+    Eighth,
+    /// Newer firmware: chosen by the unit.
+    Auto,
+}
+
+impl StepMode {
+    pub const ALL: [StepMode; 5] = [
+        StepMode::Full,
+        StepMode::Half,
+        StepMode::Quarter,
+        StepMode::Eighth,
+        StepMode::Auto,
+    ];
+
+    pub fn letter(self) -> char {
+        match self {
+            StepMode::Full => 'F',
+            StepMode::Half => 'H',
+            StepMode::Quarter => 'Q',
+            StepMode::Eighth => 'E',
+            StepMode::Auto => 'A',
+        }
+    }
+
+    /// Resolution relative to half-step mode (the seed's unit's mode).
+    pub fn relative_to_half(self) -> f64 {
+        match self {
+            StepMode::Full => 2.0,
+            StepMode::Half | StepMode::Auto => 1.0,
+            StepMode::Quarter => 0.5,
+            StepMode::Eighth => 0.25,
+        }
     }
 }
 
@@ -186,6 +240,14 @@ pub enum Command {
     Query(Axis, AxisItem),
     /// `PP1234`, `TS-500`, ...: set an axis item.
     Set(Axis, AxisItem, i32),
+    /// `WPH`, `WTE`, ...: the step mode of an axis.
+    StepMode(Axis, StepMode),
+    /// `@(38400,0,F)`: baud rate, inter-byte delay in ms, keep at power-up.
+    Baud {
+        rate: u32,
+        delay_ms: u32,
+        persist: bool,
+    },
 }
 
 fn axis_letter(axis: Axis) -> char {
@@ -203,6 +265,16 @@ impl fmt::Display for Command {
             Command::Set(axis, item, value) => {
                 write!(f, "{}{}{}", axis_letter(axis), item.letter(), value)
             }
+            Command::StepMode(axis, mode) => write!(f, "W{}{}", axis_letter(axis), mode.letter()),
+            Command::Baud {
+                rate,
+                delay_ms,
+                persist,
+            } => write!(
+                f,
+                "@({rate},{delay_ms},{})",
+                if persist { 'T' } else { 'F' }
+            ),
         }
     }
 }
@@ -221,6 +293,35 @@ impl Command {
         let upper = text.trim().to_ascii_uppercase();
         if let Some(unit) = UnitCommand::from_text(&upper) {
             return Some(Command::Unit(unit));
+        }
+        if let Some(baud) = upper.strip_prefix("@(").and_then(|r| r.strip_suffix(')')) {
+            let mut fields = baud.split(',');
+            let rate = fields.next()?.trim().parse().ok()?;
+            let delay_ms = fields.next()?.trim().parse().ok()?;
+            let persist = match fields.next()?.trim() {
+                "T" => true,
+                "F" => false,
+                _ => return None,
+            };
+            return fields.next().is_none().then_some(Command::Baud {
+                rate,
+                delay_ms,
+                persist,
+            });
+        }
+        if let Some(step) = upper.strip_prefix('W') {
+            let mut chars = step.chars();
+            let axis = match chars.next()? {
+                'P' => Axis::Pan,
+                'T' => Axis::Tilt,
+                _ => return None,
+            };
+            let letter = chars.next()?;
+            let mode = StepMode::ALL.into_iter().find(|m| m.letter() == letter)?;
+            return chars
+                .as_str()
+                .is_empty()
+                .then_some(Command::StepMode(axis, mode));
         }
         let mut chars = upper.chars();
         let axis = match chars.next()? {
@@ -279,13 +380,34 @@ mod tests {
         assert_eq!(Command::parse("PR100"), None, "resolution is read-only");
         assert_eq!(Command::parse("PPx"), None);
         assert_eq!(Command::parse("Q"), None);
+        assert_eq!(
+            Command::parse("wte"),
+            Some(Command::StepMode(Axis::Tilt, StepMode::Eighth))
+        );
+        assert_eq!(
+            Command::parse("@(38400,0,F)"),
+            Some(Command::Baud {
+                rate: 38400,
+                delay_ms: 0,
+                persist: false
+            })
+        );
     }
 
     fn any_command() -> impl Strategy<Value = Command> {
         let axis = prop_oneof![Just(Axis::Pan), Just(Axis::Tilt)];
         let item = (0..AxisItem::ALL.len()).prop_map(|i| AxisItem::ALL[i]);
+        let mode = (0..StepMode::ALL.len()).prop_map(|i| StepMode::ALL[i]);
         prop_oneof![
             (0..UnitCommand::ALL.len()).prop_map(|i| Command::Unit(UnitCommand::ALL[i])),
+            (axis.clone(), mode).prop_map(|(a, m)| Command::StepMode(a, m)),
+            (any::<u32>(), any::<u32>(), any::<bool>()).prop_map(|(rate, delay_ms, persist)| {
+                Command::Baud {
+                    rate,
+                    delay_ms,
+                    persist,
+                }
+            }),
             (axis.clone(), item.clone()).prop_map(|(a, i)| Command::Query(a, i)),
             (axis, item, any::<i32>())
                 .prop_filter("settable", |(_, i, _)| i.settable())

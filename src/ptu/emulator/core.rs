@@ -126,6 +126,10 @@ pub struct EmulatorCore {
     input_free: Duration,
     /// Commands processed since power-up.
     processed: u64,
+    /// Half-step resolution scaled by each axis' step mode (pan, tilt).
+    step_scale: [f64; 2],
+    /// Times `DS` wrote the EEPROM (it wears out: a driver must not loop on it).
+    pub eeprom_writes: u64,
 }
 
 impl EmulatorCore {
@@ -154,6 +158,8 @@ impl EmulatorCore {
             now: at,
             input_free: at,
             processed: 0,
+            step_scale: [1.0, 1.0],
+            eeprom_writes: 0,
         };
         core.power_up(at);
         core
@@ -339,6 +345,19 @@ impl EmulatorCore {
             Command::Unit(unit) => self.unit_command(at, unit),
             Command::Query(axis, item) => self.query(at, axis, item),
             Command::Set(axis, item, value) => self.set(at, axis, item, value),
+            Command::StepMode(axis, mode) => {
+                // The resolution it reports changes; the motion model keeps
+                // the configured scale (the daemon never changes step modes).
+                self.step_scale[usize::from(axis == Axis::Tilt)] = mode.relative_to_half();
+                self.reply(at, "*\r\n");
+            }
+            Command::Baud { rate, .. } => {
+                // Answered at the old rate, then the line switches.
+                self.reply(at, "*\r\n");
+                if rate > 0 {
+                    self.settings.baud = rate;
+                }
+            }
         }
     }
 
@@ -419,6 +438,20 @@ impl EmulatorCore {
                 self.busy = Some(Busy::Awaiting);
                 return;
             }
+            UnitCommand::SaveDefaults => {
+                self.eeprom_writes += 1;
+                None
+            }
+            UnitCommand::RestoreDefaults | UnitCommand::FactoryDefaults => {
+                let unit = self.settings.unit.clone();
+                for axis in [Axis::Pan, Axis::Tilt] {
+                    let simulated = self.ptu.axis_mut(axis);
+                    simulated.set_max_speed(f64::from(unit.max_speed_pos_s));
+                    simulated.set_base_speed(f64::from(unit.base_speed_pos_s));
+                    simulated.set_accel(f64::from(unit.accel_pos_s2));
+                }
+                None
+            }
             UnitCommand::Reset => {
                 let until = at + Duration::from_secs_f64(self.settings.homing_s);
                 self.busy = Some(Busy::Homing { until, reply: true });
@@ -454,7 +487,10 @@ impl EmulatorCore {
             AxisItem::LowerSpeed => unit.min_speed_pos_s.to_string(),
             AxisItem::MinPosition => min.to_string(),
             AxisItem::MaxPosition => max.to_string(),
-            AxisItem::Resolution => format!("{:.4}", unit.resolution_arcsec),
+            AxisItem::Resolution => format!(
+                "{:.4}",
+                unit.resolution_arcsec * self.step_scale[usize::from(axis == Axis::Tilt)]
+            ),
         };
         let text = if self.modes.verbose {
             format!("* {} is {value}\r\n", describe(item, axis))
@@ -744,6 +780,37 @@ mod tests {
             String::from_utf8_lossy(&core.take_output(ms(2700))),
             "!T!T!P!P*\r\n"
         );
+    }
+
+    #[test]
+    fn step_modes_change_the_resolution_and_defaults_count_eeprom_writes() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        assert_eq!(exchange(&mut core, ms(1600), "WPE ", ms(1700)), "*\r\n");
+        assert_eq!(
+            exchange(&mut core, ms(1800), "PR ", ms(1900)),
+            "* 46.2857\r\n"
+        );
+        assert_eq!(
+            exchange(&mut core, ms(2000), "TR ", ms(2100)),
+            "* 185.1428\r\n"
+        );
+        assert_eq!(exchange(&mut core, ms(2200), "DS ", ms(2300)), "*\r\n");
+        assert_eq!(core.eeprom_writes, 1);
+        assert_eq!(exchange(&mut core, ms(2400), "DR ", ms(2500)), "*\r\n");
+    }
+
+    #[test]
+    fn a_baud_change_answers_at_the_old_rate_then_switches() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        assert_eq!(
+            exchange(&mut core, ms(1600), "@(38400,0,F) ", ms(1700)),
+            "*\r\n"
+        );
+        core.receive(ms(2000), b"PP ");
+        // 3 + 5 bytes at 38400 baud: 2.1 ms.
+        assert_eq!(core.take_output(ms(2003)), b"* 0\r\n");
     }
 
     #[test]
