@@ -338,6 +338,24 @@ impl Command {
         item.settable().then_some(Command::Set(axis, item, value))
     }
 
+    /// Whether the reply carries a value (`* <value>`); the others answer a
+    /// bare `*`. A reply of the wrong kind is a stale reply.
+    pub fn expects_value(&self) -> bool {
+        match self {
+            Command::Query(..) => true,
+            Command::Unit(unit) => matches!(
+                unit,
+                UnitCommand::EchoQuery
+                    | UnitCommand::FeedbackQuery
+                    | UnitCommand::ControlQuery
+                    | UnitCommand::LimitsQuery
+                    | UnitCommand::Version
+                    | UnitCommand::Health
+            ),
+            Command::Set(..) | Command::StepMode(..) | Command::Baud { .. } => false,
+        }
+    }
+
     /// Commands whose reply comes only after the motion or homing ends.
     pub fn is_long(&self) -> bool {
         matches!(self, Command::Unit(UnitCommand::Reset | UnitCommand::Await))

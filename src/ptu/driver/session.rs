@@ -324,12 +324,17 @@ impl<L: Link> Session<L> {
     pub fn query(&mut self, axis: Axis, item: AxisItem) -> Result<i32, DriverError> {
         let command = Command::Query(axis, item);
         let text = self.execute(command)?;
-        integer_value(&text)
-            .and_then(|v| i32::try_from(v).ok())
-            .ok_or_else(|| DriverError::BadReply {
-                command: command.to_string(),
-                reply: text,
-            })
+        match integer_value(&text).and_then(|v| i32::try_from(v).ok()) {
+            Some(value) => Ok(value),
+            None => {
+                // Something unexpected: resynchronise before anything else.
+                self.resync()?;
+                Err(DriverError::BadReply {
+                    command: command.to_string(),
+                    reply: text,
+                })
+            }
+        }
     }
 
     /// `H`: halt both axes.
@@ -366,6 +371,20 @@ impl<L: Link> Session<L> {
                 match line.reply {
                     LineReply::Ok(text) if command != VERSION && is_version(&text) => {
                         tracing::debug!("stale version reply from a resynchronisation skipped");
+                    }
+                    // A value where a bare `*` is due: the late reply to an
+                    // earlier query. Skipping it realigns the pairs at once.
+                    LineReply::Ok(text) if !command.expects_value() && !text.is_empty() => {
+                        tracing::debug!(%command, stale = %text, "stale reply skipped");
+                    }
+                    // A bare `*` where a value is due: cannot tell which
+                    // reply is whose, so resynchronise.
+                    LineReply::Ok(text) if command.expects_value() && text.is_empty() => {
+                        self.resync()?;
+                        return Err(DriverError::BadReply {
+                            command: command.to_string(),
+                            reply: text,
+                        });
                     }
                     LineReply::Ok(text) => return Ok(text),
                     LineReply::Error(error) => {
