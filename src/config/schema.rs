@@ -134,7 +134,24 @@ fn read_markov(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<TargetMot
     let appear_prob = s.number("appear_prob", 0.0, 1.0, p);
     let stay_prob = s.number("stay_prob", 0.0, 1.0, p);
     let exit_prob = s.number("exit_prob", 0.0, 1.0, p);
-    if let (Some(stay), Some(exit)) = (stay_prob, exit_prob) {
+    check_stay_and_exit(&s, stay_prob, exit_prob, p);
+    s.finish(p);
+    Some(TargetMotion::Markov(MarkovTargetConfig {
+        step_s: step_s?,
+        appear_prob: appear_prob?,
+        stay_prob: stay_prob?,
+        exit_prob: exit_prob?,
+    }))
+}
+
+/// A ring target model leaves `1 - stay - exit` to the neighbours.
+fn check_stay_and_exit(
+    s: &Section<'_, '_>,
+    stay: Option<f64>,
+    exit: Option<f64>,
+    p: &mut Problems<'_>,
+) {
+    if let (Some(stay), Some(exit)) = (stay, exit) {
         if stay + exit > 1.0 + 1e-12 {
             p.push(
                 s.span_of("exit_prob"),
@@ -144,13 +161,6 @@ fn read_markov(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<TargetMot
             );
         }
     }
-    s.finish(p);
-    Some(TargetMotion::Markov(MarkovTargetConfig {
-        step_s: step_s?,
-        appear_prob: appear_prob?,
-        stay_prob: stay_prob?,
-        exit_prob: exit_prob?,
-    }))
 }
 
 fn read_axis_script(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
@@ -261,16 +271,7 @@ fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPl
     let appear_prob = s.number("appear_prob", 0.0, 1.0, p);
     let stay_prob = s.number("stay_prob", 0.0, 1.0, p);
     let exit_prob = s.number("exit_prob", 0.0, 1.0, p);
-    if let (Some(stay), Some(exit)) = (stay_prob, exit_prob) {
-        if stay + exit > 1.0 + 1e-12 {
-            p.push(
-                s.span_of("exit_prob"),
-                &s.key_path("exit_prob"),
-                "stay_prob + exit_prob <= 1 (the rest goes to the neighbours)",
-                format!("stay_prob + exit_prob = {}", stay + exit),
-            );
-        }
-    }
+    check_stay_and_exit(s, stay_prob, exit_prob, p);
     Some(DpPlannerConfig {
         others_look_at_target: others_look_at_target?,
         horizon: horizon?,

@@ -193,13 +193,9 @@ mod tests {
 
     fn feedback(pan_pos: i32, tilt_pos: i32) -> PtuFeedback {
         PtuFeedback {
-            available: true,
             pan_pos,
             tilt_pos,
-            read_at_s: 0.0,
-            last_applied: None,
-            commands_applied: 0,
-            commands_refused: 0,
+            ..PtuFeedback::initial(true)
         }
     }
 

@@ -145,16 +145,8 @@ pub fn spawn_sim(
         .sides
         .iter()
         .map(|side| {
-            watch::channel(PtuFeedback {
-                // The model link is there at once; a serial driver says when.
-                available: side.ptu.port == PtuPort::Sim,
-                pan_pos: 0,
-                tilt_pos: 0,
-                read_at_s: 0.0,
-                last_applied: None,
-                commands_applied: 0,
-                commands_refused: 0,
-            })
+            // The model link is there at once; a serial driver says when.
+            watch::channel(PtuFeedback::initial(side.ptu.port == PtuPort::Sim))
         })
         .map(Some)
         .collect();

@@ -105,6 +105,21 @@ pub struct PtuFeedback {
     pub commands_refused: u64,
 }
 
+impl PtuFeedback {
+    /// What is known before the first exchange: positions 0, nothing applied.
+    pub fn initial(available: bool) -> PtuFeedback {
+        PtuFeedback {
+            available,
+            pan_pos: 0,
+            tilt_pos: 0,
+            read_at_s: 0.0,
+            last_applied: None,
+            commands_applied: 0,
+            commands_refused: 0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AppliedCommand {
     pub command: PtuCommand,

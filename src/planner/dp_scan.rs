@@ -150,20 +150,23 @@ impl DpScan {
         self.last_value = Some(plan.value);
         let mut requests = Vec::new();
         for (&side, &region) in active.iter().zip(&plan.action.0) {
-            self.positions[side] = region;
-            self.looked_at[side] = None;
-            requests.push((
-                side,
-                ScanRequest {
-                    step: self.steps,
-                    region,
-                    azimuth_deg: self.ring.azimuth_deg(region),
-                    elevation_deg: self.ring.elevation_deg,
-                },
-            ));
-            self.steps += 1;
+            requests.push(self.send(side, region));
         }
         requests
+    }
+
+    /// Moves `side` to `region`: the request for it, a new step number.
+    fn send(&mut self, side: SideIndex, region: usize) -> (SideIndex, ScanRequest) {
+        self.positions[side] = region;
+        self.looked_at[side] = None;
+        let request = ScanRequest {
+            step: self.steps,
+            region,
+            azimuth_deg: self.ring.azimuth_deg(region),
+            elevation_deg: self.ring.elevation_deg,
+        };
+        self.steps += 1;
+        (side, request)
     }
 
     /// Sends the sides asked to look at the target there; they count as
@@ -171,19 +174,8 @@ impl DpScan {
     fn send_looks(&mut self) -> Vec<(SideIndex, ScanRequest)> {
         let mut requests = Vec::new();
         for (side, region) in std::mem::take(&mut self.looks) {
-            self.positions[side] = region;
             self.tracking[side] = true;
-            self.looked_at[side] = None;
-            requests.push((
-                side,
-                ScanRequest {
-                    step: self.steps,
-                    region,
-                    azimuth_deg: self.ring.azimuth_deg(region),
-                    elevation_deg: self.ring.elevation_deg,
-                },
-            ));
-            self.steps += 1;
+            requests.push(self.send(side, region));
         }
         requests
     }

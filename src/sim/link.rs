@@ -74,13 +74,9 @@ impl SimLinkTask {
     fn initial_feedback(&self) -> PtuFeedback {
         let (pan_pos, tilt_pos) = self.scene.lock().positions(self.side, Duration::ZERO);
         PtuFeedback {
-            available: true,
             pan_pos,
             tilt_pos,
-            read_at_s: 0.0,
-            last_applied: None,
-            commands_applied: 0,
-            commands_refused: 0,
+            ..PtuFeedback::initial(true)
         }
     }
 

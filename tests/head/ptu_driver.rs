@@ -355,15 +355,7 @@ mod driver_task {
             .build()
             .expect("a runtime");
         let (command_tx, command_rx) = mpsc::channel(8);
-        let (feedback_tx, feedback_rx) = watch::channel(PtuFeedback {
-            available: false,
-            pan_pos: 0,
-            tilt_pos: 0,
-            read_at_s: 0.0,
-            last_applied: None,
-            commands_applied: 0,
-            commands_refused: 0,
-        });
+        let (feedback_tx, feedback_rx) = watch::channel(PtuFeedback::initial(false));
         let cancel = CancellationToken::new();
         let mut unit = unit();
         unit.command_budget_per_s = 30.0;

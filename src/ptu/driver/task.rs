@@ -99,15 +99,7 @@ const BACKOFF_MAX: Duration = Duration::from_secs(5);
 impl Worker {
     fn drive(self) -> LinkStats {
         let mut stats = LinkStats::default();
-        let mut state = PtuFeedback {
-            available: false,
-            pan_pos: 0,
-            tilt_pos: 0,
-            read_at_s: 0.0,
-            last_applied: None,
-            commands_applied: 0,
-            commands_refused: 0,
-        };
+        let mut state = PtuFeedback::initial(false);
         let mut scheduler = Scheduler::new(
             CommandBudget::new(self.unit.command_budget_per_s),
             DEADBAND_POS,
