@@ -1,1 +1,15 @@
 //! Explicit MPC: the multi-parametric generator (offline) and table evaluation (online).
+//!
+//! - [`solve`]: the one place that calls clarabel (dense LPs and QPs).
+//! - [`polytope`]: H-polytopes and the set operations of explicit MPC.
+// Names follow the mathematics (A, B, Q, R, P, H, F, G, S), as in the papers cited in each module.
+#![allow(non_snake_case)]
+// Dense linear algebra reads as in the papers with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
+pub mod error;
+pub mod polytope;
+pub mod solve;
+
+pub use error::MpcError;
+pub use polytope::Polytope;
