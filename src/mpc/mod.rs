@@ -2,13 +2,19 @@
 //!
 //! - [`solve`]: the one place that calls clarabel (dense LPs and QPs).
 //! - [`polytope`]: H-polytopes and the set operations of explicit MPC.
+//! - [`mpqp`]: the exact mpQP solver (and mpLP through a regulariser).
+//! - [`lqr`]: Riccati penalty and LQR invariant set (terminal ingredients).
+//! - [`problem`]: the generic LTI MPC problem (TOML) and its condensed mp-program.
 // Names follow the mathematics (A, B, Q, R, P, H, F, G, S), as in the papers cited in each module.
 #![allow(non_snake_case)]
 // Dense linear algebra reads as in the papers with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
 pub mod error;
+pub mod lqr;
+pub mod mpqp;
 pub mod polytope;
+pub mod problem;
 pub mod solve;
 
 pub use error::MpcError;
