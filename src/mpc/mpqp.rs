@@ -33,6 +33,24 @@
 //! single-valued anyway. A region found twice with the same law is kept once.
 //! Rows that can never be active (redundant in the joint `(z, θ)` space) are removed first.
 //!
+//! # Method: geometric exploration with exact facet crossing ([`Method::Geometric`], default)
+//!
+//! Enumeration is exhaustive but visits far more active sets than there are regions (over a
+//! million for a 1-norm MPC with N = 3). The default explores region by region instead, like
+//! Tøndel, Johansen, Bemporad (2003), but without stepping an ε across facets:
+//! - a facet `F` of a region is covered piece by piece: take the Chebyshev centre `θ_f` of an
+//!   uncovered piece (ball inside the facet's hyperplane), solve the QP at `θ_f`, and let `T`
+//!   be the rows tight there and `𝒮 ⊆ T` those with a positive multiplier. Every region
+//!   containing `θ_f` has its active set between `𝒮` and `T` (continuity of the optimiser,
+//!   and of the multipliers where LICQ holds), so the neighbours at `θ_f` are found by
+//!   computing the critical regions of the independent sets `𝒮 ⊆ 𝒜 ⊆ T` (all subsets of `T`
+//!   if that finds nothing new); each neighbour is subtracted from the piece, and the
+//!   remaining pieces are treated the same way;
+//! - a piece with no neighbour is on the boundary of the feasible parameter set, which is
+//!   checked exactly: the LP `max t s.t. G z <= w + S (θ_f + t a), θ_f + t a ∈ Θ, t <= 1`
+//!   (`a` the facet's outward normal) must have `t* = 0`, otherwise a region was missed and
+//!   the generator reports it as an error rather than leaving a hole.
+//!
 //! It is an invariant of [`MpqpSolution`] that every region is full-dimensional, in minimal
 //! H-representation, and carries `z(θ) = Z θ + ζ` valid (optimal) on all of it.
 
@@ -85,6 +103,16 @@ pub struct Stats {
     pub candidates: usize,
     /// Of those, the feasible ones.
     pub feasible: usize,
+}
+
+/// How the critical regions are found (both exact; see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Every independent feasible active set, by size: simple, exhaustive, exponential in the
+    /// number of variables (minutes for the small 1-norm MPC problems).
+    Combinatorial,
+    /// Region to region across facets, with the neighbours found exactly at facet points.
+    Geometric,
 }
 
 /// The explicit solution.
@@ -175,10 +203,18 @@ impl Mpqp {
         0.5 * z.dot(&(&self.H * z)) + (&self.f + self.F.transpose() * theta).dot(z)
     }
 
-    /// The explicit solution (module doc).
+    /// The explicit solution by [`Method::Geometric`] (module doc).
     pub fn solve(&self) -> Result<MpqpSolution> {
+        self.solve_with(Method::Geometric)
+    }
+
+    /// The explicit solution by the chosen method.
+    pub fn solve_with(&self, method: Method) -> Result<MpqpSolution> {
         let prepared = Prepared::new(self)?;
-        prepared.enumerate()
+        match method {
+            Method::Combinatorial => prepared.enumerate(),
+            Method::Geometric => prepared.explore(),
+        }
     }
 }
 
@@ -193,6 +229,8 @@ struct Prepared<'a> {
     /// Index of each kept row in the caller's `G`.
     origin: Vec<usize>,
     Theta: Polytope,
+    /// Bounding box of `Θ`, for the exact interval screen of candidate regions.
+    theta_box: (Vec<f64>, Vec<f64>),
 }
 
 impl<'a> Prepared<'a> {
@@ -228,6 +266,7 @@ impl<'a> Prepared<'a> {
             Theta = Theta.intersect(&Polytope::new(A, b)?)?;
         }
         let Theta = Theta.minimal()?;
+        let theta_box = Theta.bounding_box()?;
         let m = rows.len();
         let mut G = DMatrix::zeros(m, nz);
         let mut S = DMatrix::zeros(m, nt);
@@ -245,6 +284,7 @@ impl<'a> Prepared<'a> {
             S,
             origin: rows.iter().map(|r| r.0).collect(),
             Theta,
+            theta_box,
         };
         me.drop_never_active()?;
         Ok(me)
@@ -346,6 +386,11 @@ impl<'a> Prepared<'a> {
 
     /// The critical region of an independent active set (module doc), if full-dimensional.
     fn region(&self, set: &[usize]) -> Result<Option<Region>> {
+        self.region_holding(set, None)
+    }
+
+    /// [`Self::region`], but `None` at once (before any LP) if the region misses `at`.
+    fn region_holding(&self, set: &[usize], at: Option<&DVector<f64>>) -> Result<Option<Region>> {
         let (nz, nt) = (self.G.ncols(), self.S.ncols());
         let Ft = self.p.F.transpose(); // n_z x n_θ
         let (Z, zeta, lam) = if set.is_empty() {
@@ -387,7 +432,20 @@ impl<'a> Prepared<'a> {
             .copy_from(self.Theta.A());
         b.rows_mut(off, self.Theta.n_rows())
             .copy_from(self.Theta.b());
-        let cr = Polytope::new(A, b)?;
+        if let Some(theta) = at {
+            // Cheap exact screen: the row-normalised violation at the point.
+            for i in 0..A.nrows() {
+                let v = A.row(i).transpose().dot(theta) - b[i];
+                if v > HOLDS * A.row(i).norm().max(1e-300) && v > 0.0 {
+                    return Ok(None);
+                }
+            }
+        }
+        // The Θ rows are kept by the screen unless implied by the box, so `cr ⊆ Θ` still.
+        let Some(cr) = Polytope::new(A, b)?.screen_with_box(&self.theta_box.0, &self.theta_box.1)
+        else {
+            return Ok(None);
+        };
         match cr.chebyshev()? {
             Chebyshev::Ball { radius, .. } if radius > tol::FULL_DIM => {}
             Chebyshev::Unbounded => {
@@ -480,6 +538,12 @@ fn push_unless_duplicate(regions: &mut Vec<Region>, r: Region) -> Result<()> {
 /// Mangasarian and Meyer 1979; Friedlander and Tseng 2007); above it the LP cost is still
 /// within `ρ/2 max ||z||²` of optimal. Either way the law is single-valued and continuous,
 /// so regions do not overlap, unlike the dual-degenerate partitions of plain mpLP solvers.
+///
+/// This holds for parameters in the right-hand side only (`C = 0`), which is the MPC case
+/// (the 1-/∞-norm epigraph form has a constant cost). With `C ≠ 0` the LP optimiser must jump
+/// between vertices; the regularised law then crosses over in bands of width `O(ρ)`, which
+/// are lower-dimensional to [`tol::FULL_DIM`] and discarded, so points inside such a band
+/// are located only within that tolerance.
 #[derive(Debug, Clone)]
 pub struct Mplp {
     pub c: DVector<f64>,
@@ -522,4 +586,374 @@ impl Mplp {
     pub fn cost(&self, z: &DVector<f64>, theta: &DVector<f64>) -> f64 {
         (&self.c + self.C.transpose() * theta).dot(z)
     }
+}
+
+/// Rows within this slack of equality are tight at a facet point.
+const TIGHT: f64 = 1e-7;
+/// Facet pieces thinner than this (ball radius inside the hyperplane) are covered.
+const PIECE_RADIUS: f64 = 1e-6;
+/// A region holds a facet point if no row is violated by more than this.
+const HOLDS: f64 = 1e-6;
+/// At most this many candidate active sets are tried at one facet point.
+const MAX_LOCAL: usize = 200_000;
+
+/// A piece of a facet: the points of `piece` on the hyperplane `a'θ = c`.
+struct Piece {
+    piece: Polytope,
+}
+
+impl<'a> Prepared<'a> {
+    /// The QP at `θ` on the prepared rows.
+    fn qp_at(&self, theta: &DVector<f64>) -> Result<Outcome> {
+        let q = &self.p.f + self.p.F.transpose() * theta;
+        let b = &self.w + &self.S * theta;
+        solve(Problem {
+            P: Some(&self.p.H),
+            q: &q,
+            A_in: &self.G,
+            b_in: &b,
+            eq: None,
+        })
+    }
+
+    /// The multipliers of an independent active set at `θ` (BMDP 2002, eq. (14)).
+    fn lambda_at(&self, set: &[usize], theta: &DVector<f64>) -> Result<DVector<f64>> {
+        if set.is_empty() {
+            return Ok(DVector::zeros(0));
+        }
+        let GA = self.G.select_rows(set.iter());
+        let rhs = self.w.select_rows(set.iter())
+            + self.S.select_rows(set.iter()) * theta
+            + &GA * &self.Hinv * (&self.p.f + self.p.F.transpose() * theta);
+        let K = &GA * &self.Hinv * GA.transpose();
+        let Kinv = K.try_inverse().ok_or(MpcError::NotPositiveDefinite {
+            what: "G_A H^-1 G_A'",
+        })?;
+        Ok(-Kinv * rhs)
+    }
+
+    /// The regions holding `θ` whose active sets lie between the strongly active and the
+    /// tight rows at `θ` (module doc), skipping active sets already in `seen`.
+    ///
+    /// `known` is the optimiser at `θ` and the rows with a positive multiplier there, when a
+    /// region's law gives them exactly. At facet points strict complementarity fails and an
+    /// interior-point solver is only accurate to about the square root of its tolerance
+    /// (1e-5 seen here), too coarse to tell which rows are tight; the law is exact.
+    fn regions_at(
+        &self,
+        theta: &DVector<f64>,
+        known: Option<(DVector<f64>, Vec<usize>)>,
+        seen: &HashSet<Vec<usize>>,
+        all_subsets: bool,
+    ) -> Result<Vec<(Vec<usize>, Region)>> {
+        let (z, strong) = match known {
+            Some(k) => k,
+            None => match self.qp_at(theta)? {
+                Outcome::Optimal { x, z_in, .. } => {
+                    let scale = z_in.amax().max(1.0);
+                    let strong = (0..z_in.len())
+                        .filter(|&i| z_in[i] > TIGHT * scale)
+                        .collect();
+                    (x, strong)
+                }
+                _ => return Ok(Vec::new()),
+            },
+        };
+        let slack = &self.w + &self.S * theta - &self.G * &z;
+        let tight: Vec<usize> = (0..self.G.nrows())
+            .filter(|&i| slack[i] <= TIGHT * (1.0 + self.w[i].abs()))
+            .collect();
+        let strong: Vec<usize> = if all_subsets {
+            Vec::new()
+        } else {
+            strong.into_iter().filter(|i| tight.contains(i)).collect()
+        };
+        let free: Vec<usize> = tight
+            .iter()
+            .copied()
+            .filter(|i| !strong.contains(i))
+            .collect();
+        let nz = self.G.ncols();
+        if !strong.is_empty() && !self.licq(&strong) {
+            // The law's own active set is independent, so this only happens with the
+            // solver's multipliers: let the caller retry without them.
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::new();
+        let mut budget = MAX_LOCAL;
+        // Depth-first over subsets D of the free rows with |strong ∪ D| <= n_z; an
+        // independent set is needed at every step, and dependence is inherited by supersets.
+        let mut stack: Vec<(Vec<usize>, usize)> = vec![(strong.clone(), 0)];
+        while let Some((set, next)) = stack.pop() {
+            budget = budget
+                .checked_sub(1)
+                .ok_or_else(|| MpcError::SolverFailed {
+                    what: "mpQP exploration (too many degenerate rows at a facet point)",
+                    status: format!(
+                        "{} tight rows, {} with positive multipliers",
+                        tight.len(),
+                        strong.len()
+                    ),
+                })?;
+            let mut key = set.clone();
+            key.sort_unstable();
+            if !seen.contains(&key) {
+                if let Some(r) = self.region_holding(&key, Some(theta))? {
+                    if r.polytope.max_violation(theta) <= HOLDS {
+                        out.push((key, r));
+                    }
+                }
+            }
+            if set.len() == nz {
+                continue;
+            }
+            for k in next..free.len() {
+                let mut child = set.clone();
+                child.push(free[k]);
+                if self.licq(&child) {
+                    stack.push((child, k + 1));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Start points inside the feasible parameter set: around the centre `θ*` of the
+    /// largest ball in `(z, θ)` space (radius `r`; its projection holds the ball of radius `r`
+    /// around `θ*` in `θ`), at `θ* + r/2 d` for a few fixed directions `d`. The centre itself is
+    /// a poor start for MPC: it sits at the origin, where every epigraph row of a 1-/∞-norm
+    /// cost is tight.
+    fn start_points(&self) -> Result<Vec<DVector<f64>>> {
+        let keep = vec![true; self.G.nrows()];
+        let (A, b) = self.joint(None, &keep);
+        let nz = self.G.ncols();
+        let nt = self.S.ncols();
+        let (center, r) = match Polytope::new(A, b)?.chebyshev()? {
+            Chebyshev::Ball { center, radius } if radius > tol::FULL_DIM => (center, radius),
+            _ => return Ok(Vec::new()),
+        };
+        let theta = center.rows(nz, nt).into_owned();
+        let mut out = Vec::new();
+        for k in 0..8 {
+            // Fixed, "generic" directions (no symmetry with the axes).
+            let d = DVector::from_fn(nt, |i, _| {
+                ((i + 1) as f64 * 1.618_033_988_75 + k as f64 * 2.414_213_562).sin()
+            });
+            let d = d.normalize();
+            out.push(&theta + d * (0.5 * r));
+        }
+        out.push(theta);
+        Ok(out)
+    }
+
+    /// Largest ball of a facet piece inside the hyperplane `a'θ = c` (`a` unit).
+    fn piece_center(
+        piece: &Polytope,
+        a: &DVector<f64>,
+        c: f64,
+    ) -> Result<Option<(DVector<f64>, f64)>> {
+        let (m, n) = (piece.n_rows(), piece.dim());
+        let mut A = DMatrix::zeros(m + 1, n + 1);
+        for i in 0..m {
+            let row = piece.A().row(i).transpose();
+            // Norm of the row's component inside the hyperplane.
+            let inplane = (&row - a * a.dot(&row)).norm();
+            A.view_mut((i, 0), (1, n)).copy_from(&row.transpose());
+            A[(i, n)] = inplane;
+        }
+        A[(m, n)] = 1.0;
+        let b = DVector::from_iterator(m + 1, piece.b().iter().copied().chain([1.0]));
+        let Aeq = DMatrix::from_fn(1, n + 1, |_, j| if j < n { a[j] } else { 0.0 });
+        let beq = DVector::from_element(1, c);
+        let mut q = DVector::zeros(n + 1);
+        q[n] = -1.0;
+        Ok(
+            match solve(Problem {
+                P: None,
+                q: &q,
+                A_in: &A,
+                b_in: &b,
+                eq: Some((&Aeq, &beq)),
+            })? {
+                Outcome::Optimal { x, .. } => Some((x.rows(0, n).into_owned(), x[n])),
+                _ => None,
+            },
+        )
+    }
+
+    /// How far the feasible parameter set extends beyond `θ` along `a`:
+    /// `max t s.t. G z <= w + S (θ + t a), A_Θ (θ + t a) <= b_Θ, t <= 1`.
+    fn extent_beyond(&self, theta: &DVector<f64>, a: &DVector<f64>) -> Result<f64> {
+        let (m, nz) = self.G.shape();
+        let mt = self.Theta.n_rows();
+        let mut A = DMatrix::zeros(m + mt + 1, nz + 1);
+        A.view_mut((0, 0), (m, nz)).copy_from(&self.G);
+        A.view_mut((0, nz), (m, 1)).copy_from(&(-(&self.S * a)));
+        A.view_mut((m, nz), (mt, 1))
+            .copy_from(&(self.Theta.A() * a));
+        A[(m + mt, nz)] = 1.0;
+        let mut b = DVector::zeros(m + mt + 1);
+        b.rows_mut(0, m).copy_from(&(&self.w + &self.S * theta));
+        b.rows_mut(m, mt)
+            .copy_from(&(self.Theta.b() - self.Theta.A() * theta));
+        b[m + mt] = 1.0;
+        let mut q = DVector::zeros(nz + 1);
+        q[nz] = -1.0;
+        Ok(match super::solve::lp(&q, &A, &b)? {
+            Outcome::Optimal { x, .. } => x[nz],
+            _ => 0.0,
+        })
+    }
+
+    fn explore(&self) -> Result<MpqpSolution> {
+        let mut stats = Stats {
+            rows_kept: self.G.nrows(),
+            ..Stats::default()
+        };
+        let starts = self.start_points()?;
+        if starts.is_empty() {
+            // Empty or lower-dimensional feasible set: nothing full-dimensional to find, but
+            // let the exhaustive method decide rather than trust one LP.
+            return self.enumerate();
+        }
+        let mut seen: HashSet<Vec<usize>> = HashSet::new();
+        let mut regions: Vec<Region> = Vec::new();
+        let mut queue: Vec<usize> = Vec::new();
+        let mut first = Vec::new();
+        for theta0 in &starts {
+            // A degenerate start (too many undecided rows) is skipped for the next one.
+            first = match self.regions_at(theta0, None, &seen, false) {
+                Ok(f) => f,
+                Err(MpcError::SolverFailed { .. }) => continue,
+                Err(e) => return Err(e),
+            };
+            if !first.is_empty() {
+                break;
+            }
+        }
+        if first.is_empty() {
+            return Err(MpcError::SolverFailed {
+                what: "mpQP exploration (no region at any start point)",
+                status: "none".into(),
+            });
+        }
+        // Prepared-row active set of each region, for its multipliers at facet points.
+        let mut local: Vec<Vec<usize>> = Vec::new();
+        for (key, r) in first {
+            seen.insert(key.clone());
+            queue.push(regions.len());
+            regions.push(r);
+            local.push(key);
+        }
+        while let Some(ri) = queue.pop() {
+            let facets = regions[ri].polytope.clone();
+            for fi in 0..facets.n_rows() {
+                let a = facets.A().row(fi).transpose();
+                let c = facets.b()[fi];
+                let mut pieces = vec![Piece {
+                    piece: facets.clone(),
+                }];
+                let mut guard = 0usize;
+                while let Some(Piece { piece }) = pieces.pop() {
+                    guard += 1;
+                    if guard > 2_000 {
+                        return Err(MpcError::NoConvergence {
+                            what: "facet covering",
+                            iterations: guard,
+                        });
+                    }
+                    let Some((theta_f, radius)) = Self::piece_center(&piece, &a, c)? else {
+                        continue;
+                    };
+                    if radius <= PIECE_RADIUS {
+                        continue;
+                    }
+                    stats.candidates += 1;
+                    let lam = self.lambda_at(&local[ri], &theta_f)?;
+                    let scale = lam.amax().max(1.0);
+                    let strong: Vec<usize> = local[ri]
+                        .iter()
+                        .zip(lam.iter())
+                        .filter(|(_, l)| **l > TIGHT * scale)
+                        .map(|(i, _)| *i)
+                        .collect();
+                    let z_f = regions[ri].z(&theta_f);
+                    // Regions on the far side of the facet that hold θ_f cover a piece of it:
+                    // first the known ones, then new ones between 𝒮 and T, then (degenerate
+                    // points only) any independent subset of T.
+                    let beyond = Polytope::halfspace(&(-&a), -c)?;
+                    let mut covering: Vec<Polytope> = Vec::new();
+                    for (k, r) in regions.iter().enumerate() {
+                        if k != ri
+                            && r.polytope.max_violation(&theta_f) <= HOLDS
+                            && r.polytope.intersect(&beyond)?.is_full_dimensional()?
+                        {
+                            covering.push(r.polytope.clone());
+                        }
+                    }
+                    let mut found =
+                        self.regions_at(&theta_f, Some((z_f.clone(), strong)), &seen, false)?;
+                    if found.is_empty()
+                        && covering.is_empty()
+                        && self.extent_beyond(&theta_f, &a)? > TIGHT
+                    {
+                        found = self.regions_at(&theta_f, Some((z_f, Vec::new())), &seen, true)?;
+                    }
+                    for (key, r) in found {
+                        stats.feasible += 1;
+                        seen.insert(key.clone());
+                        if r.polytope.intersect(&beyond)?.is_full_dimensional()? {
+                            covering.push(r.polytope.clone());
+                        }
+                        let before = regions.len();
+                        push_unless_duplicate(&mut regions, r)?;
+                        if regions.len() > before {
+                            queue.push(before);
+                            local.push(key);
+                        }
+                    }
+                    if covering.is_empty() {
+                        if self.extent_beyond(&theta_f, &a)? > TIGHT {
+                            return Err(MpcError::SolverFailed {
+                                what: "mpQP exploration (a facet point with the feasible set beyond it but no neighbouring region)",
+                                status: format!("theta = {:?}", theta_f.as_slice()),
+                            });
+                        }
+                        continue;
+                    }
+                    let mut rest = vec![piece];
+                    for p in &covering {
+                        rest = rest
+                            .into_iter()
+                            .map(|q| difference(&q, p, &a))
+                            .collect::<Result<Vec<_>>>()?
+                            .into_iter()
+                            .flatten()
+                            .collect();
+                    }
+                    pieces.extend(rest.into_iter().map(|piece| Piece { piece }));
+                }
+            }
+        }
+        Ok(MpqpSolution { regions, stats })
+    }
+}
+
+/// `P \ Q` inside the hyperplane with unit normal `a` (which `Q` touches from the far side),
+/// as a list of polytopes: for each row `k` of `Q`, `P ∩ {rows < k of Q} ∩ {row k reversed}`.
+/// Rows of `Q` parallel to `a` hold on the whole hyperplane near the facet (`Q` holds the
+/// facet point), so they are skipped: reversing them would give the facet back unchanged.
+/// Pieces without relative interior are dropped by the caller.
+fn difference(P: &Polytope, Q: &Polytope, a: &DVector<f64>) -> Result<Vec<Polytope>> {
+    let mut out = Vec::new();
+    let mut acc = P.clone();
+    for k in 0..Q.n_rows() {
+        let row = Q.A().row(k).transpose();
+        if (row.dot(a).abs() - row.norm()).abs() <= 1e-9 * row.norm() {
+            continue;
+        }
+        out.push(acc.intersect(&Polytope::halfspace(&(-&row), -Q.b()[k])?)?);
+        acc = acc.intersect(&Polytope::halfspace(&row, Q.b()[k])?)?;
+    }
+    Ok(out)
 }

@@ -70,6 +70,14 @@ impl Polytope {
         }
     }
 
+    /// The half-space `a'x <= c`.
+    pub fn halfspace(a: &DVector<f64>, c: f64) -> Result<Self> {
+        Self::new(
+            DMatrix::from_row_slice(1, a.len(), a.as_slice()),
+            DVector::from_element(1, c),
+        )
+    }
+
     /// The box `lo <= x <= hi`.
     pub fn from_box(lo: &[f64], hi: &[f64]) -> Result<Self> {
         check_dim("box bounds", lo.len(), hi.len())?;
@@ -158,19 +166,29 @@ impl Polytope {
     /// Chebyshev ball: `max r s.t. a_i'x + ||a_i|| r <= b_i` (r free, so the LP is feasible
     /// whenever the rows are consistent... and `r < 0` says there is no interior).
     pub fn chebyshev(&self) -> Result<Chebyshev> {
-        let (m, n) = (self.n_rows(), self.dim());
+        // Unit rows keep the LP well scaled (regions of regularised mpLPs mix rows of very
+        // different norms).
+        let this = self.normalized();
+        let (m, n) = (this.n_rows(), this.dim());
         if m == 0 {
             return Ok(Chebyshev::Unbounded);
         }
-        let mut A = DMatrix::zeros(m, n + 1);
+        // r <= R_CAP keeps the LP bounded, so its dual is compact and clarabel converges even
+        // on the nearly degenerate regions of regularised mpLPs (without the cap it reached its
+        // iteration limit there); a radius at the cap means unbounded for every use here.
+        const R_CAP: f64 = 1e6;
+        let mut A = DMatrix::zeros(m + 1, n + 1);
         for i in 0..m {
-            let a = self.A.row(i);
+            let a = this.A.row(i);
             A.view_mut((i, 0), (1, n)).copy_from(&a);
             A[(i, n)] = a.norm();
         }
+        A[(m, n)] = 1.0;
+        let b = DVector::from_iterator(m + 1, this.b.iter().copied().chain([R_CAP]));
         let mut c = DVector::zeros(n + 1);
         c[n] = -1.0;
-        match lp(&c, &A, &self.b)? {
+        match lp(&c, &A, &b)? {
+            Outcome::Optimal { x, .. } if x[n] >= 0.5 * R_CAP => Ok(Chebyshev::Unbounded),
             Outcome::Optimal { x, .. } => Ok(Chebyshev::Ball {
                 center: x.rows(0, n).into_owned(),
                 radius: x[n],
@@ -221,6 +239,58 @@ impl Polytope {
                 status: format!("{s:?}"),
             }),
         }
+    }
+
+    /// The bounding box `[lo, hi]` (2n support LPs); `Err(Unbounded)` if there is none.
+    pub fn bounding_box(&self) -> Result<(Vec<f64>, Vec<f64>)> {
+        let n = self.dim();
+        let (mut lo, mut hi) = (vec![0.0; n], vec![0.0; n]);
+        for i in 0..n {
+            let mut e = DVector::zeros(n);
+            e[i] = 1.0;
+            let up = self.support(&e)?;
+            let down = self.support(&(-e))?;
+            match (up, down) {
+                (Some(u), Some(d)) => {
+                    hi[i] = u;
+                    lo[i] = -d;
+                }
+                _ => {
+                    return Err(MpcError::Unbounded {
+                        what: "polytope (bounding box)",
+                    });
+                }
+            }
+        }
+        Ok((lo, hi))
+    }
+
+    /// Interval-arithmetic screen against a box known to contain the set of interest:
+    /// `None` if some row fails everywhere on the box (so `self ∩ box` is empty), otherwise
+    /// `self` without the rows that hold everywhere on the box. Exact, and it removes the
+    /// badly scaled rows (huge `b`) that otherwise stall the LPs.
+    pub fn screen_with_box(&self, lo: &[f64], hi: &[f64]) -> Option<Polytope> {
+        let mut keep = Vec::with_capacity(self.n_rows());
+        for i in 0..self.n_rows() {
+            let (mut min, mut max) = (0.0, 0.0);
+            for j in 0..self.dim() {
+                let a = self.A[(i, j)];
+                let (p, q) = (a * lo[j], a * hi[j]);
+                min += p.min(q);
+                max += p.max(q);
+            }
+            let slack = tol::REDUNDANT * (1.0 + self.b[i].abs());
+            if min > self.b[i] + slack {
+                return None;
+            }
+            if max > self.b[i] - slack {
+                keep.push(i);
+            }
+        }
+        Some(Polytope {
+            A: self.A.select_rows(keep.iter()),
+            b: self.b.select_rows(keep.iter()),
+        })
     }
 
     /// Minimal H-representation: normalised rows, duplicates merged, and every row whose

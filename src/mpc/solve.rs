@@ -81,6 +81,20 @@ fn csc(M: &DMatrix<f64>, upper: bool) -> CscMatrix<f64> {
 
 /// Solves one problem. Errors only on misuse.
 pub fn solve(p: Problem<'_>) -> Result<Outcome> {
+    let out = solve_once(p)?;
+    if let Outcome::Failed(_) = out {
+        // clarabel can fail to certify infeasibility (seen on random mpQPs at parameters
+        // where the feasible set is nearly a point). The margin LP is always feasible and
+        // bounded, so it answers reliably: clearly negative means infeasible.
+        match feasibility_margin(p.A_in, p.b_in, p.eq)? {
+            Some(margin) if margin >= -MARGIN_TOL => {}
+            _ => return Ok(Outcome::Infeasible),
+        }
+    }
+    Ok(out)
+}
+
+fn solve_once(p: Problem<'_>) -> Result<Outcome> {
     let n = p.q.len();
     check_dim("A_in columns", n, p.A_in.ncols())?;
     check_dim("b_in length", p.A_in.nrows(), p.b_in.len())?;
@@ -121,19 +135,14 @@ pub fn solve(p: Problem<'_>) -> Result<Outcome> {
         Some(P) => csc(P, true),
         None => CscMatrix::zeros((n, n)),
     };
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        // Tighter than the defaults: the generator compares costs to 1e-6 relative and
-        // decides redundancy and full dimension from these answers.
-        .tol_gap_abs(1e-10)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .max_iter(400)
-        .build()
-        .map_err(|e| MpcError::Solver(e.to_string()))?;
-    let mut solver = DefaultSolver::new(&P, p.q.as_slice(), &csc(&A, false), &b, &cones, settings)
-        .map_err(|e| MpcError::Solver(e.to_string()))?;
-    solver.solve();
+    let A = csc(&A, false);
+    let mut solver = run(&P, p.q.as_slice(), &A, &b, &cones, true)?;
+    if !is_answer(solver.solution.status) {
+        // The tight tolerances occasionally end in NumericalError or InsufficientProgress on
+        // problems that are infeasible or sit on a boundary; clarabel's defaults (1e-8) then
+        // usually give a clear answer, which is still far inside our own tolerances.
+        solver = run(&P, p.q.as_slice(), &A, &b, &cones, false)?;
+    }
     let s = &solver.solution;
     Ok(match s.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Outcome::Optimal {
@@ -147,6 +156,89 @@ pub fn solve(p: Problem<'_>) -> Result<Outcome> {
         SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => Outcome::Unbounded,
         other => Outcome::Failed(other),
     })
+}
+
+/// Margins below this count as infeasible in [`solve`]'s fallback.
+pub const MARGIN_TOL: f64 = 1e-9;
+
+/// The feasibility margin `max r s.t. A_in x + ||a_i|| r <= b_in, A_eq x = b_eq, r <= 1`: the
+/// radius (capped at 1) of the largest ball around a feasible point inside every half-space.
+/// Negative when the inequalities cannot hold together; `None` when the equalities alone
+/// are inconsistent. The LP is feasible (r may be very negative) and bounded, so clarabel
+/// answers it reliably even where the original problem is degenerate.
+pub fn feasibility_margin(
+    A_in: &DMatrix<f64>,
+    b_in: &DVector<f64>,
+    eq: Option<(&DMatrix<f64>, &DVector<f64>)>,
+) -> Result<Option<f64>> {
+    let (m, n) = A_in.shape();
+    check_dim("b_in length", m, b_in.len())?;
+    let mut A = DMatrix::zeros(m + 1, n + 1);
+    A.view_mut((0, 0), (m, n)).copy_from(A_in);
+    for i in 0..m {
+        A[(i, n)] = A_in.row(i).norm();
+    }
+    A[(m, n)] = 1.0;
+    let b = DVector::from_iterator(m + 1, b_in.iter().copied().chain(std::iter::once(1.0)));
+    let eq_ext = eq.map(|(E, e)| (E.clone().insert_column(n, 0.0), e.clone()));
+    let mut c = DVector::zeros(n + 1);
+    c[n] = -1.0;
+    match solve_once(Problem {
+        P: None,
+        q: &c,
+        A_in: &A,
+        b_in: &b,
+        eq: eq_ext.as_ref().map(|(E, e)| (E, e)),
+    })? {
+        Outcome::Optimal { x, .. } => Ok(Some(x[n])),
+        Outcome::Infeasible => Ok(None),
+        Outcome::Unbounded => Err(MpcError::Unbounded {
+            what: "feasibility margin (cannot happen: r <= 1)",
+        }),
+        Outcome::Failed(s) => Err(MpcError::SolverFailed {
+            what: "feasibility margin LP",
+            status: format!("{s:?}"),
+        }),
+    }
+}
+
+fn is_answer(s: SolverStatus) -> bool {
+    matches!(
+        s,
+        SolverStatus::Solved
+            | SolverStatus::AlmostSolved
+            | SolverStatus::PrimalInfeasible
+            | SolverStatus::AlmostPrimalInfeasible
+            | SolverStatus::DualInfeasible
+            | SolverStatus::AlmostDualInfeasible
+    )
+}
+
+fn run(
+    P: &CscMatrix<f64>,
+    q: &[f64],
+    A: &CscMatrix<f64>,
+    b: &[f64],
+    cones: &[SupportedConeT<f64>],
+    tight: bool,
+) -> Result<DefaultSolver<f64>> {
+    let mut builder = DefaultSettingsBuilder::default();
+    builder.verbose(false).max_iter(400);
+    if tight {
+        // Tighter than the defaults: the generator compares costs to 1e-6 relative and
+        // decides redundancy and full dimension from these answers.
+        builder
+            .tol_gap_abs(1e-10)
+            .tol_gap_rel(1e-10)
+            .tol_feas(1e-10);
+    }
+    let settings = builder
+        .build()
+        .map_err(|e| MpcError::Solver(e.to_string()))?;
+    let mut solver = DefaultSolver::new(P, q, A, b, cones, settings)
+        .map_err(|e| MpcError::Solver(e.to_string()))?;
+    solver.solve();
+    Ok(solver)
 }
 
 /// `min c'x s.t. A x <= b`.
