@@ -4,6 +4,7 @@
 //! - [`polytope`]: H-polytopes and the set operations of explicit MPC.
 //! - [`mpqp`]: the exact mpQP solver (and mpLP through a regulariser).
 //! - [`lqr`]: Riccati penalty and LQR invariant set (terminal ingredients).
+//! - [`locate`]: online evaluation, binary search tree with the outer boundary kept.
 //! - [`problem`]: the generic LTI MPC problem (TOML) and its condensed mp-program.
 // Names follow the mathematics (A, B, Q, R, P, H, F, G, S), as in the papers cited in each module.
 #![allow(non_snake_case)]
@@ -11,6 +12,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod error;
+pub mod locate;
 pub mod lqr;
 pub mod mpqp;
 pub mod polytope;
@@ -18,4 +20,5 @@ pub mod problem;
 pub mod solve;
 
 pub use error::MpcError;
+pub use locate::ExplicitLaw;
 pub use polytope::Polytope;
