@@ -16,6 +16,7 @@
 use std::collections::HashMap;
 
 use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
 
 use super::error::{MpcError, Result, check_dim};
 use super::mpqp::Region;
@@ -27,7 +28,7 @@ pub const CONTAINS_TOL: f64 = 1e-9;
 /// than [`CONTAINS_TOL`], so a point on a hyperplane always reaches every region holding it.
 const SPLIT_TOL: f64 = 1e-7;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 enum Node {
     Split { h: u32, left: u32, right: u32 },
     Leaf { start: u32, len: u32 },
@@ -41,7 +42,7 @@ struct Side {
 }
 
 /// A piecewise-affine law with its search tree.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExplicitLaw {
     n: usize,
     m: usize,
@@ -216,6 +217,95 @@ impl ExplicitLaw {
             *ur = self.law_k[j * m + r] + K.iter().zip(theta).map(|(x, y)| x * y).sum::<f64>();
         }
         Some(i)
+    }
+
+    /// Checks every index and length, so that a law read from a file cannot make
+    /// [`Self::locate`] or [`Self::evaluate`] index out of bounds or loop: children always
+    /// come after their parent. Returns what is wrong.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let (n, m) = (self.n, self.m);
+        let r = self.region_law.len();
+        if n == 0 || m == 0 {
+            return Err("zero parameter or output dimension".into());
+        }
+        if self.row_start.len() != r + 1 || self.row_start.first() != Some(&0) {
+            return Err("region row offsets do not match the region count".into());
+        }
+        if self.row_start.windows(2).any(|w| w[0] > w[1]) {
+            return Err("region row offsets decrease".into());
+        }
+        let rows = self.row_b.len();
+        if self.row_start[r] as usize != rows || self.row_a.len() != rows * n {
+            return Err("region rows do not match their offsets".into());
+        }
+        let laws = self.law_k.len() / m;
+        if self.law_k.len() != laws * m || self.law_K.len() != laws * m * n {
+            return Err("law arrays have inconsistent lengths".into());
+        }
+        if self.region_law.iter().any(|&j| j as usize >= laws) {
+            return Err("a region refers to a missing law".into());
+        }
+        let hyp = self.hyper_b.len();
+        if self.hyper_a.len() != hyp * n {
+            return Err("hyperplane arrays have inconsistent lengths".into());
+        }
+        if self.leaf_a.len() != self.leaf_b.len() * n {
+            return Err("leaf row arrays have inconsistent lengths".into());
+        }
+        if self.nodes.is_empty() {
+            return Err("no tree nodes".into());
+        }
+        for (k, node) in self.nodes.iter().enumerate() {
+            match *node {
+                Node::Split { h, left, right } => {
+                    let ok = (h as usize) < hyp
+                        && (left as usize) > k
+                        && (right as usize) > k
+                        && (left as usize) < self.nodes.len()
+                        && (right as usize) < self.nodes.len();
+                    if !ok {
+                        return Err(format!("tree node {k} has an invalid index"));
+                    }
+                }
+                Node::Leaf { start, len } => {
+                    if (start as usize).saturating_add(len as usize) > self.leaf_items.len() {
+                        return Err(format!("leaf {k} runs past the leaf entries"));
+                    }
+                }
+            }
+        }
+        for &(i, s, e) in &self.leaf_items {
+            if i as usize >= r || s > e || e as usize > self.leaf_b.len() {
+                return Err("a leaf entry has an invalid index".into());
+            }
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(&self.row_a)
+            && finite(&self.row_b)
+            && finite(&self.law_K)
+            && finite(&self.law_k)
+            && finite(&self.hyper_a)
+            && finite(&self.hyper_b)
+            && finite(&self.leaf_a)
+            && finite(&self.leaf_b))
+        {
+            return Err("non-finite number".into());
+        }
+        Ok(())
+    }
+
+    /// Region `i` as `A θ <= b` (rows in row-major order).
+    pub fn region_rows(&self, i: usize) -> (Vec<f64>, Vec<f64>) {
+        let (s, e) = (self.row_start[i] as usize, self.row_start[i + 1] as usize);
+        (
+            self.row_a[s * self.n..e * self.n].to_vec(),
+            self.row_b[s..e].to_vec(),
+        )
+    }
+
+    /// The law index of region `i`.
+    pub fn region_law(&self, i: usize) -> usize {
+        self.region_law[i] as usize
     }
 
     /// The region holding `theta` by testing every region (the reference for tests).

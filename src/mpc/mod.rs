@@ -5,12 +5,15 @@
 //! - [`mpqp`]: the exact mpQP solver (and mpLP through a regulariser).
 //! - [`lqr`]: Riccati penalty and LQR invariant set (terminal ingredients).
 //! - [`locate`]: online evaluation, binary search tree with the outer boundary kept.
+//! - [`table`]: versioned, checked table files.
+//! - [`cli`]: the `chameleon tables ...` commands ([`cli::TablesCommand`], [`cli::run`]).
 //! - [`problem`]: the generic LTI MPC problem (TOML) and its condensed mp-program.
 // Names follow the mathematics (A, B, Q, R, P, H, F, G, S), as in the papers cited in each module.
 #![allow(non_snake_case)]
 // Dense linear algebra reads as in the papers with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
+pub mod cli;
 pub mod error;
 pub mod locate;
 pub mod lqr;
@@ -18,6 +21,7 @@ pub mod mpqp;
 pub mod polytope;
 pub mod problem;
 pub mod solve;
+pub mod table;
 
 pub use error::MpcError;
 pub use locate::ExplicitLaw;

@@ -24,7 +24,7 @@
 use std::path::Path;
 
 use nalgebra::{DMatrix, DVector};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::error::{MpcError, Result};
 use super::lqr;
@@ -32,7 +32,7 @@ use super::mpqp::{Mplp, Mpqp};
 use super::polytope::Polytope;
 
 /// The norm of the stage and terminal costs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 pub enum Norm {
     #[serde(rename = "1")]
     One,
@@ -43,7 +43,7 @@ pub enum Norm {
 }
 
 /// The terminal ingredients.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TerminalKind {
     /// No terminal set; penalty `P` as given (default `Q`).
@@ -55,7 +55,7 @@ pub enum TerminalKind {
 }
 
 /// A set of the file: a box (`min`, `max`), half-spaces (`A x <= b`), or both (intersected).
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSet {
     pub min: Option<Vec<f64>>,
@@ -65,7 +65,7 @@ pub struct RawSet {
 }
 
 /// A problem file as written (first stage: close to the file).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawProblem {
     pub name: String,

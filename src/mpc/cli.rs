@@ -1,0 +1,415 @@
+//! `chameleon tables ...`: generate, evaluate, describe, benchmark and plot table files.
+//!
+//! The binary wires its `tables` subcommand to [`TablesCommand`] and calls [`run`]. Every
+//! command takes `--json` for machine-readable output on stdout.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use nalgebra::DVector;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+
+use super::problem::MpcProblem;
+use super::table::Table;
+
+/// The `tables` subcommands.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum TablesCommand {
+    /// Solve an MPC problem file explicitly and write its table to `<out>/<name>.json`.
+    Generate {
+        /// Problem file (TOML; see `config/problems/`).
+        #[arg(long)]
+        problem: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "mpc_tables")]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Evaluate a table at one state: feasible, u, region, horizon.
+    Eval {
+        #[arg(long)]
+        table: PathBuf,
+        /// The state, comma separated: `--state 1.5,-0.2`.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_hyphen_values = true,
+            required = true
+        )]
+        state: Vec<f64>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print the problem a table solves, as data.
+    Describe {
+        #[arg(long)]
+        table: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Time table evaluation against clarabel solving the same problem online.
+    Bench {
+        #[arg(long)]
+        table: PathBuf,
+        /// Random states in the domain.
+        #[arg(long, default_value_t = 2000)]
+        samples: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw a 2-D cut of the partition as SVG, regions coloured by law.
+    Plot {
+        #[arg(long)]
+        table: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Fix the other parameters: `--fix 2=0 --fix 3=0` (index into the parameters).
+        #[arg(long)]
+        fix: Vec<String>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Runs one command.
+pub fn run(cmd: &TablesCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        TablesCommand::Generate { problem, out, json } => generate(problem, out, *json),
+        TablesCommand::Eval { table, state, json } => eval(table, state, *json),
+        TablesCommand::Describe { table, json } => describe(table, *json),
+        TablesCommand::Bench {
+            table,
+            samples,
+            json,
+        } => bench(table, *samples, *json),
+        TablesCommand::Plot {
+            table,
+            out,
+            fix,
+            json,
+        } => plot(table, out, fix, *json),
+    }
+}
+
+fn generate(problem: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
+    let p = MpcProblem::from_file(problem)?;
+    let text = std::fs::read_to_string(problem)
+        .with_context(|| format!("reading {}", problem.display()))?;
+    let raw: super::problem::RawProblem =
+        toml::from_str(&text).with_context(|| format!("parsing {}", problem.display()))?;
+    if !as_json {
+        eprintln!("generating {} (N = {}) ...", p.name, p.N);
+    }
+    let g = Table::generate(&raw)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let file = out.join(format!("{}.json", raw.name));
+    g.table.write(&file)?;
+    let summary = json!({
+        "table": file.display().to_string(),
+        "problem": raw.name,
+        "regions": g.table.header.regions,
+        "laws": g.table.header.laws,
+        "tree_depth": g.table.law().depth(),
+        "seconds": g.seconds,
+    });
+    if as_json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{}: {} regions, {} laws, tree depth {}, {:.2} s -> {}",
+            raw.name,
+            g.table.header.regions,
+            g.table.header.laws,
+            g.table.law().depth(),
+            g.seconds,
+            file.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn eval(table: &Path, state: &[f64], as_json: bool) -> anyhow::Result<ExitCode> {
+    let t = Table::load(table, None)?;
+    let law = t.law();
+    if state.len() != law.n_theta() {
+        bail!(
+            "--state has {} entries, the table's parameters are {} ({})",
+            state.len(),
+            law.n_theta(),
+            t.body.parameters.join(", ")
+        );
+    }
+    let mut u = vec![0.0; law.n_out()];
+    let region = law.evaluate(state, &mut u);
+    let horizon = t.header.problem.horizon;
+    if as_json {
+        println!(
+            "{}",
+            json!({
+                "feasible": region.is_some(),
+                "u": region.map(|_| u.clone()),
+                "region": region,
+                "horizon": horizon,
+            })
+        );
+    } else {
+        match region {
+            Some(r) => println!("feasible: u = {u:?} (region {r}, horizon {horizon})"),
+            None => println!("infeasible: the state is outside the table's domain"),
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn describe(table: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
+    let t = Table::load(table, None)?;
+    let p = &t.header.problem;
+    let d = json!({
+        "name": p.name,
+        "dynamics": { "A": p.A, "B": p.B, "model": "x+ = A x + B u" },
+        "constraints": { "x": p.x, "u": p.u },
+        "cost": { "norm": p.norm, "Q": p.Q, "R": p.R, "P": t.body.P },
+        "horizon": p.horizon,
+        "terminal": p.terminal,
+        "terminal_set": t.body.terminal_set,
+        "disturbance_set": null,
+        "parameters": t.body.parameters,
+        "output": "u_0 (first input of the optimal sequence)",
+        "regions": t.header.regions,
+        "laws": t.header.laws,
+        "generator": t.header.generator,
+        "fingerprint": t.header.fingerprint,
+    });
+    if as_json {
+        println!("{d}");
+    } else {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&d).context("formatting the description")?
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[k]
+}
+
+fn bench(table: &Path, samples: usize, as_json: bool) -> anyhow::Result<ExitCode> {
+    let t = Table::load(table, None)?;
+    let problem = MpcProblem::from_raw(&t.header.problem)?;
+    let mpqp = problem.condense()?.mpqp(problem.rho)?;
+    let (lo, hi) = problem.X.bounding_box()?;
+    let law = t.law();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut states: Vec<Vec<f64>> = Vec::new();
+    let mut tries = 0usize;
+    while states.len() < samples.max(1) && tries < 1000 * samples.max(1) {
+        tries += 1;
+        let x: Vec<f64> = lo
+            .iter()
+            .zip(&hi)
+            .map(|(a, b)| rng.random_range(*a..=*b))
+            .collect();
+        if law.locate(&x).is_some() {
+            states.push(x);
+        }
+    }
+    if states.is_empty() {
+        bail!("no state of the constraint box lies in the table's domain");
+    }
+    // Each state is evaluated in a batch and the batch time divided: one evaluation is
+    // shorter than the clock's own overhead.
+    const BATCH: u32 = 64;
+    let mut u = vec![0.0; law.n_out()];
+    let mut explicit: Vec<f64> = states
+        .iter()
+        .map(|x| {
+            let t0 = Instant::now();
+            for _ in 0..BATCH {
+                std::hint::black_box(law.evaluate(std::hint::black_box(x), &mut u));
+            }
+            t0.elapsed().as_nanos() as f64 / f64::from(BATCH)
+        })
+        .collect();
+    let mut online: Vec<f64> = Vec::new();
+    for x in states.iter().take(500) {
+        let theta = DVector::from_column_slice(x);
+        let t0 = Instant::now();
+        std::hint::black_box(mpqp.solve_at(&theta)?);
+        online.push(t0.elapsed().as_nanos() as f64);
+    }
+    explicit.sort_by(f64::total_cmp);
+    online.sort_by(f64::total_cmp);
+    let (em, ep) = (percentile(&explicit, 0.5), percentile(&explicit, 0.99));
+    let (om, op) = (percentile(&online, 0.5), percentile(&online, 0.99));
+    if as_json {
+        println!(
+            "{}",
+            json!({
+                "table": table.display().to_string(),
+                "states": states.len(),
+                "explicit_ns": { "median": em, "p99": ep },
+                "online_ns": { "median": om, "p99": op, "states": online.len() },
+                "ratio_median": om / em,
+            })
+        );
+    } else {
+        println!(
+            "{} states: explicit {em:.0} ns median, {ep:.0} ns p99; clarabel online {:.1} us median, {:.1} us p99; {:.0}x",
+            states.len(),
+            om / 1e3,
+            op / 1e3,
+            om / em
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Vertices of `{ y in R^2 : A y <= b }` (bounded), in counter-clockwise order.
+fn polygon(A: &[[f64; 2]], b: &[f64]) -> Vec<[f64; 2]> {
+    let mut v: Vec<[f64; 2]> = Vec::new();
+    for i in 0..A.len() {
+        for j in i + 1..A.len() {
+            let det = A[i][0] * A[j][1] - A[i][1] * A[j][0];
+            if det.abs() < 1e-12 {
+                continue;
+            }
+            let y = [
+                (b[i] * A[j][1] - A[i][1] * b[j]) / det,
+                (A[i][0] * b[j] - b[i] * A[j][0]) / det,
+            ];
+            let inside = A
+                .iter()
+                .zip(b)
+                .all(|(a, c)| a[0] * y[0] + a[1] * y[1] <= c + 1e-7);
+            if inside
+                && !v
+                    .iter()
+                    .any(|w| (w[0] - y[0]).abs() + (w[1] - y[1]).abs() < 1e-9)
+            {
+                v.push(y);
+            }
+        }
+    }
+    if v.is_empty() {
+        return v;
+    }
+    let c = [
+        v.iter().map(|p| p[0]).sum::<f64>() / v.len() as f64,
+        v.iter().map(|p| p[1]).sum::<f64>() / v.len() as f64,
+    ];
+    v.sort_by(|p, q| {
+        let a = (p[1] - c[1]).atan2(p[0] - c[0]);
+        let b = (q[1] - c[1]).atan2(q[0] - c[0]);
+        a.total_cmp(&b)
+    });
+    v
+}
+
+fn plot(table: &Path, out: &Path, fix: &[String], as_json: bool) -> anyhow::Result<ExitCode> {
+    let t = Table::load(table, None)?;
+    let law = t.law();
+    let n = law.n_theta();
+    let mut fixed: Vec<Option<f64>> = vec![None; n];
+    for f in fix {
+        let (k, v) = f
+            .split_once('=')
+            .with_context(|| format!("--fix {f}: expected index=value"))?;
+        let k: usize = k
+            .trim()
+            .parse()
+            .with_context(|| format!("--fix {f}: index"))?;
+        let v: f64 = v
+            .trim()
+            .parse()
+            .with_context(|| format!("--fix {f}: value"))?;
+        if k >= n {
+            bail!("--fix {f}: the table has {n} parameters");
+        }
+        fixed[k] = Some(v);
+    }
+    let free: Vec<usize> = (0..n).filter(|&k| fixed[k].is_none()).collect();
+    if free.len() != 2 {
+        bail!(
+            "a plot needs exactly two free parameters; fix the others with --fix k=v ({} free of {})",
+            free.len(),
+            n
+        );
+    }
+    let mut polys: Vec<(usize, Vec<[f64; 2]>)> = Vec::new();
+    for i in 0..law.n_regions() {
+        let (a, b) = law.region_rows(i);
+        let mut A2 = Vec::new();
+        let mut b2 = Vec::new();
+        for r in 0..b.len() {
+            let row = &a[r * n..(r + 1) * n];
+            let shift: f64 = (0..n).filter_map(|k| fixed[k].map(|v| row[k] * v)).sum();
+            A2.push([row[free[0]], row[free[1]]]);
+            b2.push(b[r] - shift);
+        }
+        let p = polygon(&A2, &b2);
+        if p.len() >= 3 {
+            polys.push((law.region_law(i), p));
+        }
+    }
+    let pts = polys.iter().flat_map(|(_, p)| p.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in pts {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    if polys.is_empty() {
+        bail!("the cut meets no region");
+    }
+    let (w, h) = (800.0, 600.0);
+    let sx = |x: f64| 40.0 + (x - x0) / (x1 - x0).max(1e-12) * (w - 80.0);
+    let sy = |y: f64| h - 40.0 - (y - y0) / (y1 - y0).max(1e-12) * (h - 80.0);
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
+    );
+    for (j, p) in &polys {
+        // Golden-angle hues: neighbouring law indices get distinct colours.
+        let hue = (*j as f64 * 137.508) % 360.0;
+        let pts: Vec<String> = p
+            .iter()
+            .map(|q| format!("{:.2},{:.2}", sx(q[0]), sy(q[1])))
+            .collect();
+        svg.push_str(&format!(
+            "<polygon points=\"{}\" fill=\"hsl({hue:.0},65%,65%)\" stroke=\"black\" stroke-width=\"0.6\"/>\n",
+            pts.join(" ")
+        ));
+    }
+    let names = &t.body.parameters;
+    svg.push_str(&format!(
+        "<text x=\"{}\" y=\"{}\" font-size=\"14\">{} in [{x0:.3}, {x1:.3}]</text>\n<text x=\"10\" y=\"20\" font-size=\"14\">{} in [{y0:.3}, {y1:.3}]; {} regions, {} laws ({})</text>\n</svg>\n",
+        w / 2.0 - 80.0,
+        h - 10.0,
+        names[free[0]],
+        names[free[1]],
+        polys.len(),
+        law.n_laws(),
+        t.header.problem.name
+    ));
+    std::fs::write(out, svg).with_context(|| format!("writing {}", out.display()))?;
+    if as_json {
+        println!(
+            "{}",
+            json!({"svg": out.display().to_string(), "regions_drawn": polys.len()})
+        );
+    } else {
+        println!("{} regions drawn -> {}", polys.len(), out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
