@@ -171,13 +171,13 @@ fn describe(table: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
     let p = &t.header.problem;
     let d = json!({
         "name": p.name,
-        "dynamics": { "A": p.A, "B": p.B, "model": "x+ = A x + B u" },
+        "dynamics": { "A": p.A, "B": p.B, "model": "x+ = A x + B u (+ E w)" },
         "constraints": { "x": p.x, "u": p.u },
         "cost": { "norm": p.norm, "Q": p.Q, "R": p.R, "P": t.body.P },
         "horizon": p.horizon,
         "terminal": p.terminal,
         "terminal_set": t.body.terminal_set,
-        "disturbance_set": null,
+        "known_disturbance": { "E": p.E, "w": p.w, "model": "x+ = A x + B u + E w, w constant over the horizon and a parameter" },
         "parameters": t.body.parameters,
         "output": "u_0 (first input of the optimal sequence)",
         "regions": t.header.regions,
@@ -208,7 +208,7 @@ fn bench(table: &Path, samples: usize, as_json: bool) -> anyhow::Result<ExitCode
     let t = Table::load(table, None)?;
     let problem = MpcProblem::from_raw(&t.header.problem)?;
     let mpqp = problem.condense()?.mpqp(problem.rho)?;
-    let (lo, hi) = problem.X.bounding_box()?;
+    let (lo, hi) = problem.parameter_set()?.bounding_box()?;
     let law = t.law();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut states: Vec<Vec<f64>> = Vec::new();

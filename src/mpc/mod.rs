@@ -4,6 +4,7 @@
 //! - [`polytope`]: H-polytopes and the set operations of explicit MPC.
 //! - [`mpqp`]: the exact mpQP solver (and mpLP through a regulariser).
 //! - [`lqr`]: Riccati penalty and LQR invariant set (terminal ingredients).
+//! - [`mintime`]: minimum-time control from the family f_1..f_Nmax (saccade, 6.3).
 //! - [`locate`]: online evaluation, binary search tree with the outer boundary kept.
 //! - [`table`]: versioned, checked table files.
 //! - [`cli`]: the `chameleon tables ...` commands ([`cli::TablesCommand`], [`cli::run`]).
@@ -17,6 +18,7 @@ pub mod cli;
 pub mod error;
 pub mod locate;
 pub mod lqr;
+pub mod mintime;
 pub mod mpqp;
 pub mod polytope;
 pub mod problem;

@@ -891,26 +891,35 @@ impl<'a> Prepared<'a> {
                             covering.push(r.polytope.clone());
                         }
                     }
-                    let mut found =
+                    let found =
                         self.regions_at(&theta_f, Some((z_f.clone(), strong)), &seen, false)?;
-                    if found.is_empty()
-                        && covering.is_empty()
-                        && self.extent_beyond(&theta_f, &a)? > TIGHT
-                    {
-                        found = self.regions_at(&theta_f, Some((z_f, Vec::new())), &seen, true)?;
-                    }
-                    for (key, r) in found {
-                        stats.feasible += 1;
-                        seen.insert(key.clone());
-                        if r.polytope.intersect(&beyond)?.is_full_dimensional()? {
-                            covering.push(r.polytope.clone());
+                    let mut adopt = |found: Vec<(Vec<usize>, Region)>,
+                                     covering: &mut Vec<Polytope>,
+                                     regions: &mut Vec<Region>,
+                                     seen: &mut HashSet<Vec<usize>>|
+                     -> Result<()> {
+                        for (key, r) in found {
+                            stats.feasible += 1;
+                            seen.insert(key.clone());
+                            if r.polytope.intersect(&beyond)?.is_full_dimensional()? {
+                                covering.push(r.polytope.clone());
+                            }
+                            let before = regions.len();
+                            push_unless_duplicate(regions, r)?;
+                            if regions.len() > before {
+                                queue.push(before);
+                                local.push(key);
+                            }
                         }
-                        let before = regions.len();
-                        push_unless_duplicate(&mut regions, r)?;
-                        if regions.len() > before {
-                            queue.push(before);
-                            local.push(key);
-                        }
+                        Ok(())
+                    };
+                    adopt(found, &mut covering, &mut regions, &mut seen)?;
+                    // Where LICQ fails at θ_f the multipliers are not unique and the far
+                    // side may drop rows the near side has positive: try every subset.
+                    if covering.is_empty() && self.extent_beyond(&theta_f, &a)? > TIGHT {
+                        let found =
+                            self.regions_at(&theta_f, Some((z_f, Vec::new())), &seen, true)?;
+                        adopt(found, &mut covering, &mut regions, &mut seen)?;
                     }
                     if covering.is_empty() {
                         if self.extent_beyond(&theta_f, &a)? > TIGHT {

@@ -129,6 +129,16 @@ impl Polytope {
         Ok(Polytope { A, b })
     }
 
+    /// The Cartesian product `P × Q = { (x, y) : x ∈ P, y ∈ Q }`.
+    pub fn product(&self, other: &Polytope) -> Result<Polytope> {
+        let (m1, n1, m2, n2) = (self.n_rows(), self.dim(), other.n_rows(), other.dim());
+        let mut A = DMatrix::zeros(m1 + m2, n1 + n2);
+        A.view_mut((0, 0), (m1, n1)).copy_from(&self.A);
+        A.view_mut((m1, n1), (m2, n2)).copy_from(&other.A);
+        let b = DVector::from_iterator(m1 + m2, self.b.iter().chain(other.b.iter()).copied());
+        Polytope::new(A, b)
+    }
+
     /// The pre-image under `x -> M x + c`: `{ x : A (M x + c) <= b }`.
     pub fn preimage(&self, M: &DMatrix<f64>, c: Option<&DVector<f64>>) -> Result<Polytope> {
         check_dim("pre-image map rows", self.dim(), M.nrows())?;

@@ -83,6 +83,13 @@ pub struct RawProblem {
     pub terminal_set: Option<RawSet>,
     /// Regulariser `ρ` of the 1-/∞-norm mpLP (default [`DEFAULT_RHO`]).
     pub regularization: Option<f64>,
+    /// Known constant disturbance `x+ = A x + B u + E w̄` (the saccade model of (6.3)):
+    /// `w̄` becomes part of the parameter, `θ = (x_0, w̄)`, over the set `[w]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub E: Option<Vec<Vec<f64>>>,
+    /// The values of `w̄` the table covers (bounded); needed with `E`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub w: Option<RawSet>,
 }
 
 /// Default regulariser of the 1-/∞-norm problems: small enough that the LP cost moves by
@@ -104,6 +111,10 @@ pub struct MpcProblem {
     pub U: Polytope,
     pub X_f: Option<Polytope>,
     pub rho: f64,
+    /// `n x n_w` (`n_w = 0` without a disturbance parameter).
+    pub E: DMatrix<f64>,
+    /// The set of `w̄` (dimension `n_w`).
+    pub W: Polytope,
 }
 
 /// The multi-parametric program of a problem.
@@ -288,7 +299,25 @@ impl MpcProblem {
                 "[terminal_set] is only read with terminal = \"given\"",
             ));
         }
+        let (E, W) = match (&raw.E, &raw.w) {
+            (None, None) => (DMatrix::zeros(n, 0), Polytope::universe(0)),
+            (Some(E), Some(w)) => {
+                let nw = E.first().map_or(0, Vec::len);
+                if nw == 0 {
+                    return Err(err(name, "E needs at least one column"));
+                }
+                let E = matrix(name, "E", E, (n, nw))?;
+                let W = set(name, "w", w, nw)?;
+                if !is_bounded(&W).map_err(|e| err(name, e.to_string()))? || W.n_rows() == 0 {
+                    return Err(err(name, "the w set must be bounded"));
+                }
+                (E, W)
+            }
+            _ => return Err(err(name, "E and [w] go together")),
+        };
         Ok(Self {
+            E,
+            W,
             name: raw.name.clone(),
             A,
             B,
@@ -310,12 +339,26 @@ impl MpcProblem {
     pub fn n_u(&self) -> usize {
         self.B.ncols()
     }
+    /// Number of constant-disturbance parameters.
+    pub fn n_w(&self) -> usize {
+        self.E.ncols()
+    }
+    /// Parameter dimension: `θ = (x_0, w̄)`.
+    pub fn n_theta(&self) -> usize {
+        self.n_x() + self.n_w()
+    }
+    /// The parameter set `Θ = X × W`.
+    pub fn parameter_set(&self) -> Result<Polytope> {
+        self.X.product(&self.W)
+    }
 
-    /// `(Φ_k, Γ_k)` for k = 0..N: `x_k = Φ_k x_0 + Γ_k U`.
+    /// `(Φ_k, Γ_k)` for k = 0..N: `x_k = Φ_k θ + Γ_k U` with `θ = (x_0, w̄)`, so
+    /// `Φ_k = [A^k, Σ_{j<k} A^j E]`.
     pub fn prediction(&self) -> Vec<(DMatrix<f64>, DMatrix<f64>)> {
         let (n, m, N) = (self.n_x(), self.n_u(), self.N);
+        let nt = self.n_theta();
         let mut out = Vec::with_capacity(N + 1);
-        let mut Phi = DMatrix::identity(n, n);
+        let mut Phi = DMatrix::identity(n, nt);
         let mut Gamma = DMatrix::zeros(n, N * m);
         out.push((Phi.clone(), Gamma.clone()));
         for k in 0..N {
@@ -323,6 +366,9 @@ impl MpcProblem {
             Gamma = &self.A * &Gamma;
             Gamma.view_mut((0, k * m), (n, m)).copy_from(&self.B);
             Phi = &self.A * &Phi;
+            // + E w̄ each step
+            let mut ew = Phi.columns_mut(n, nt - n);
+            ew += &self.E;
             out.push((Phi.clone(), Gamma.clone()));
         }
         out
@@ -331,7 +377,8 @@ impl MpcProblem {
     /// The multi-parametric program in `θ = x_0` (module doc). The first `N m` entries of the
     /// decision vector are `U = (u_0, ..., u_{N-1})`.
     pub fn condense(&self) -> Result<Condensed> {
-        let (n, m, N) = (self.n_x(), self.n_u(), self.N);
+        let (m, N) = (self.n_u(), self.N);
+        let nt = self.n_theta();
         let nU = N * m;
         let pred = self.prediction();
         // Constraint rows on U alone; the epigraph rows are added below for p = 1, ∞.
@@ -356,13 +403,13 @@ impl MpcProblem {
             g.view_mut((0, k * m), (self.U.n_rows(), m))
                 .copy_from(self.U.A());
             Gr.push(g);
-            Sr.push(DMatrix::zeros(self.U.n_rows(), n));
+            Sr.push(DMatrix::zeros(self.U.n_rows(), nt));
             wr.push(self.U.b().clone());
         }
         match self.norm {
             Norm::Two => {
                 let mut H = DMatrix::zeros(nU, nU);
-                let mut Ft = DMatrix::zeros(nU, n);
+                let mut Ft = DMatrix::zeros(nU, nt);
                 for k in 1..=N {
                     let (Phi, Gamma) = &pred[k];
                     let W = if k == N { &self.P } else { &self.Q };
@@ -373,7 +420,7 @@ impl MpcProblem {
                     let mut block = H.view_mut((k * m, k * m), (m, m));
                     block += &self.R * 2.0;
                 }
-                let (G, S, w) = stack(&Gr, &Sr, &wr, nU, n);
+                let (G, S, w) = stack(&Gr, &Sr, &wr, nU, nt);
                 Ok(Condensed::Qp(Mpqp::new(
                     H,
                     DVector::zeros(nU),
@@ -381,7 +428,7 @@ impl MpcProblem {
                     G,
                     w,
                     S,
-                    self.X.clone(),
+                    self.parameter_set()?,
                 )?))
             }
             Norm::One | Norm::Inf => self.condense_lp(&pred, Gr, Sr, wr),
@@ -397,7 +444,8 @@ impl MpcProblem {
         Sr: Vec<DMatrix<f64>>,
         wr: Vec<DVector<f64>>,
     ) -> Result<Condensed> {
-        let (n, m, N) = (self.n_x(), self.n_u(), self.N);
+        let (m, N) = (self.n_u(), self.N);
+        let nt = self.n_theta();
         let nU = N * m;
         // Each cost term: (weight, map from (θ, U) to the weighted vector's argument).
         // y = Φ θ + Γ U for states, y = u_k for inputs.
@@ -413,7 +461,7 @@ impl MpcProblem {
                 .copy_from(&DMatrix::identity(m, m));
             terms.push((
                 &self.R * sel,
-                DMatrix::zeros(self.R.nrows(), n),
+                DMatrix::zeros(self.R.nrows(), nt),
                 self.R.clone(),
             ));
         }
@@ -447,24 +495,28 @@ impl MpcProblem {
             }
             t0 += if self.norm == Norm::One { r } else { 1 };
         }
-        let (G, S, w) = stack(&G, &S, &w, nz, n);
+        let (G, S, w) = stack(&G, &S, &w, nz, nt);
         let mut c = DVector::zeros(nz);
         c.rows_mut(nU, n_t).fill(1.0);
         Ok(Condensed::Lp(Mplp {
             c,
-            C: DMatrix::zeros(n, nz),
+            C: DMatrix::zeros(nt, nz),
             G,
             w,
             S,
-            Theta: self.X.clone(),
+            Theta: self.parameter_set()?,
         }))
     }
 
     /// Simulates `U` from `x_0`: the cost of the problem (including `ℓ(x_0, ·)`'s state part)
     /// and the largest constraint violation (<= 0 when feasible). An oracle independent of
     /// the condensed matrices.
-    pub fn simulate(&self, x0: &DVector<f64>, U: &[f64]) -> (f64, f64) {
+    ///
+    /// `theta` is `(x_0, w̄)`; `w̄` is applied at every step.
+    pub fn simulate(&self, theta: &DVector<f64>, U: &[f64]) -> (f64, f64) {
         let (m, N) = (self.n_u(), self.N);
+        let x0 = theta.rows(0, self.n_x()).into_owned();
+        let wbar = theta.rows(self.n_x(), self.n_w()).into_owned();
         let norm = |v: DVector<f64>| match self.norm {
             Norm::One => v.iter().map(|x| x.abs()).sum::<f64>(),
             Norm::Inf => v.amax(),
@@ -481,7 +533,7 @@ impl MpcProblem {
             let u = DVector::from_column_slice(&U[k * m..(k + 1) * m]);
             cost += stage(&self.Q, &x) + stage(&self.R, &u);
             viol = viol.max(self.U.max_violation(&u));
-            x = &self.A * &x + &self.B * &u;
+            x = &self.A * &x + &self.B * &u + &self.E * &wbar;
             viol = viol.max(self.X.max_violation(&x));
         }
         cost += stage(&self.P, &x);

@@ -60,7 +60,8 @@ pub struct HalfSpaces {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Body {
-    /// Parameter order and meaning (`x0[i]`: entry i of the initial state).
+    /// Parameter order and meaning (`x0[i]`: entry i of the initial state; `w[i]`: entry i of
+    /// the known constant disturbance).
     pub parameters: Vec<String>,
     /// The terminal set actually used (for `terminal = "lqr"`, the computed set).
     pub terminal_set: Option<HalfSpaces>,
@@ -135,7 +136,10 @@ impl Table {
         let sol = mpqp.solve()?;
         let law = ExplicitLaw::new(&sol.regions, problem.n_u())?;
         let body = Body {
-            parameters: (0..problem.n_x()).map(|i| format!("x0[{i}]")).collect(),
+            parameters: (0..problem.n_x())
+                .map(|i| format!("x0[{i}]"))
+                .chain((0..problem.n_w()).map(|i| format!("w[{i}]")))
+                .collect(),
             terminal_set: problem.X_f.as_ref().map(|t| HalfSpaces {
                 A: rows(t.A()),
                 b: t.b().iter().copied().collect(),
@@ -273,10 +277,16 @@ impl Table {
         body.law
             .validate()
             .map_err(|e| bad(format!("inconsistent law: {e}"), &name))?;
-        let n = header.problem.A.len();
+        let n = header.problem.A.len()
+            + header
+                .problem
+                .E
+                .as_ref()
+                .and_then(|E| E.first())
+                .map_or(0, Vec::len);
         if body.law.n_theta() != n || body.parameters.len() != n {
             return Err(bad(
-                "law dimension differs from the problem's state".into(),
+                "law dimension differs from the problem's parameters".into(),
                 &name,
             ));
         }
