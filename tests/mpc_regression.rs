@@ -6,7 +6,8 @@ use chameleon::mpc::problem::MpcProblem;
 /// exploration meets a facet point where the far-side active set found by clarabel a step
 /// beyond gives no full-dimensional critical region at ρ = 1e-7, and stops with "a facet
 /// point with the feasible set beyond it but no neighbouring region" (an honest error, not
-/// a hole). The quadratic version of the same problem works (tests/mpc_mintime.rs).
+/// a hole). `Mpqp::solve` then falls back to the exhaustive method (97 regions, about 70 s).
+/// The quadratic version of the same problem explores fine (tests/mpc_mintime.rs).
 #[test]
 #[ignore = "open bug: degenerate inf-norm exploration (see doc comment)"]
 fn inf_norm_mintime_n3_explores_without_error() {
@@ -34,6 +35,39 @@ min = [-0.5, -0.5]
 max = [0.5, 0.5]
 "#;
     let p = MpcProblem::from_toml(text, "inline").unwrap();
-    let sol = p.condense().unwrap().mpqp(p.rho).unwrap().solve().unwrap();
-    assert!(!sol.regions.is_empty());
+    let sol = p
+        .condense()
+        .unwrap()
+        .mpqp(p.rho)
+        .unwrap()
+        .solve_with(chameleon::mpc::mpqp::Method::Geometric)
+        .unwrap();
+    // The exhaustive method finds 97 regions (inf_norm_mintime_n3_combinatorial).
+    assert_eq!(sol.regions.len(), 97);
+}
+
+/// The exhaustive method on the same problem (slow; shows whether the exploration's error
+/// is a missed region or a real gap).
+#[test]
+#[ignore = "slow, diagnostic for the open bug above"]
+fn inf_norm_mintime_n3_combinatorial() {
+    let text = include_str!("mpc_regression.rs");
+    let start = text.find("name = \"inf_norm_mintime_regression\"").unwrap();
+    let end = start + text[start..].find("\"#;").unwrap();
+    let p = MpcProblem::from_toml(&text[start..end], "inline").unwrap();
+    let t0 = std::time::Instant::now();
+    let sol = p
+        .condense()
+        .unwrap()
+        .mpqp(p.rho)
+        .unwrap()
+        .solve_with(chameleon::mpc::mpqp::Method::Combinatorial)
+        .unwrap();
+    eprintln!(
+        "combinatorial: {} regions in {:?}, {:?}",
+        sol.regions.len(),
+        t0.elapsed(),
+        sol.stats
+    );
+    assert_eq!(sol.regions.len(), 97);
 }

@@ -41,6 +41,13 @@ pub enum MpcError {
         what: &'static str,
         iterations: usize,
     },
+    /// The geometric mpQP exploration could not continue (a degenerate point it cannot
+    /// resolve); [`crate::mpc::mpqp::Mpqp::solve`] then falls back to the exhaustive method.
+    #[error("mpQP exploration: {reason} (at theta = {theta:?})")]
+    Exploration {
+        reason: &'static str,
+        theta: Vec<f64>,
+    },
     /// A problem file could not be read or understood.
     #[error("problem {name}: {message}")]
     Problem { name: String, message: String },

@@ -203,9 +203,21 @@ impl Mpqp {
         0.5 * z.dot(&(&self.H * z)) + (&self.f + self.F.transpose() * theta).dot(z)
     }
 
-    /// The explicit solution by [`Method::Geometric`] (module doc).
+    /// The explicit solution by [`Method::Geometric`] (module doc), falling back to
+    /// [`Method::Combinatorial`] (exact, much slower) if the exploration meets a degenerate
+    /// point it cannot resolve; the fallback is logged as a warning.
     pub fn solve(&self) -> Result<MpqpSolution> {
-        self.solve_with(Method::Geometric)
+        match self.solve_with(Method::Geometric) {
+            Err(MpcError::Exploration { reason, theta }) => {
+                tracing::warn!(
+                    reason,
+                    ?theta,
+                    "mpQP exploration stopped; falling back to the exhaustive enumeration"
+                );
+                self.solve_with(Method::Combinatorial)
+            }
+            other => other,
+        }
     }
 
     /// The explicit solution by the chosen method.
@@ -685,16 +697,10 @@ impl<'a> Prepared<'a> {
         // independent set is needed at every step, and dependence is inherited by supersets.
         let mut stack: Vec<(Vec<usize>, usize)> = vec![(strong.clone(), 0)];
         while let Some((set, next)) = stack.pop() {
-            budget = budget
-                .checked_sub(1)
-                .ok_or_else(|| MpcError::SolverFailed {
-                    what: "mpQP exploration (too many degenerate rows at a facet point)",
-                    status: format!(
-                        "{} tight rows, {} with positive multipliers",
-                        tight.len(),
-                        strong.len()
-                    ),
-                })?;
+            budget = budget.checked_sub(1).ok_or_else(|| MpcError::Exploration {
+                reason: "too many degenerate rows at a facet point",
+                theta: theta.iter().copied().collect(),
+            })?;
             let mut key = set.clone();
             key.sort_unstable();
             if !seen.contains(&key) {
@@ -824,7 +830,7 @@ impl<'a> Prepared<'a> {
             // A degenerate start (too many undecided rows) is skipped for the next one.
             first = match self.regions_at(theta0, None, &seen, false) {
                 Ok(f) => f,
-                Err(MpcError::SolverFailed { .. }) => continue,
+                Err(MpcError::Exploration { .. }) => continue,
                 Err(e) => return Err(e),
             };
             if !first.is_empty() {
@@ -832,9 +838,9 @@ impl<'a> Prepared<'a> {
             }
         }
         if first.is_empty() {
-            return Err(MpcError::SolverFailed {
-                what: "mpQP exploration (no region at any start point)",
-                status: "none".into(),
+            return Err(MpcError::Exploration {
+                reason: "no region at any start point",
+                theta: Vec::new(),
             });
         }
         // Prepared-row active set of each region, for its multipliers at facet points.
@@ -923,9 +929,9 @@ impl<'a> Prepared<'a> {
                     }
                     if covering.is_empty() {
                         if self.extent_beyond(&theta_f, &a)? > TIGHT {
-                            return Err(MpcError::SolverFailed {
-                                what: "mpQP exploration (a facet point with the feasible set beyond it but no neighbouring region)",
-                                status: format!("theta = {:?}", theta_f.as_slice()),
+                            return Err(MpcError::Exploration {
+                                reason: "a facet point with the feasible set beyond it but no neighbouring region",
+                                theta: theta_f.iter().copied().collect(),
                             });
                         }
                         continue;
