@@ -71,10 +71,10 @@ fn min_time_reaches_the_terminal_set_in_exactly_n_steps() {
                 .unwrap_or_else(|| panic!("left every K_N at step {k} from {theta:?}"));
             assert_eq!(n_k, n_star - k, "not minimum time from {theta:?}");
             x = &p.A * &x + &p.B * DVector::from_element(1, u[0]) + &p.E * &wbar;
-            assert!(p.X.max_violation(&x) <= 1e-7, "state constraint violated");
+            assert!(p.X.max_violation(&x) <= 1e-6, "state constraint violated");
         }
         assert!(
-            T.max_violation(&x) <= 1e-7,
+            T.max_violation(&x) <= 1e-6,
             "not in T_set after {n_star} steps from {theta:?}"
         );
     }

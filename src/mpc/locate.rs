@@ -22,11 +22,14 @@ use super::error::{MpcError, Result, check_dim};
 use super::mpqp::Region;
 use super::polytope::Polytope;
 
-/// Slack of the point-in-region test (unit rows).
-pub const CONTAINS_TOL: f64 = 1e-9;
+/// Slack of the point-in-region test (unit rows): the generator's, see
+/// [`crate::mpc::polytope::tol::CONTAINS`].
+pub const CONTAINS_TOL: f64 = crate::mpc::polytope::tol::CONTAINS;
+/// The first, strict pass of the leaf test.
+const STRICT_TOL: f64 = 1e-12;
 /// A region is sent to both sides of a hyperplane unless it clears it by this much: larger
 /// than [`CONTAINS_TOL`], so a point on a hyperplane always reaches every region holding it.
-const SPLIT_TOL: f64 = 1e-7;
+const SPLIT_TOL: f64 = 10.0 * CONTAINS_TOL;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 enum Node {
@@ -186,16 +189,22 @@ impl ExplicitLaw {
                 }
                 Node::Leaf { start, len } => {
                     let items = &self.leaf_items[start as usize..(start + len) as usize];
-                    return items
-                        .iter()
-                        .find(|&&(_, s, e)| {
-                            (s as usize..e as usize).all(|r| {
-                                let a = &self.leaf_a[r * n..(r + 1) * n];
-                                let v: f64 = a.iter().zip(theta).map(|(x, y)| x * y).sum();
-                                v <= self.leaf_b[r] + CONTAINS_TOL
+                    let inside = |slack: f64| {
+                        items
+                            .iter()
+                            .find(|&&(_, s, e)| {
+                                (s as usize..e as usize).all(|r| {
+                                    let a = &self.leaf_a[r * n..(r + 1) * n];
+                                    let v: f64 = a.iter().zip(theta).map(|(x, y)| x * y).sum();
+                                    v <= self.leaf_b[r] + slack
+                                })
                             })
-                        })
-                        .map(|&(i, _, _)| i as usize);
+                            .map(|&(i, _, _)| i as usize)
+                    };
+                    // A region that holds the point strictly first; the slack only closes
+                    // the slivers left by discarded thin regions (its law then extrapolates
+                    // a neighbour's by at most the slack).
+                    return inside(STRICT_TOL).or_else(|| inside(CONTAINS_TOL));
                 }
             }
         }

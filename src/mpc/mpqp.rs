@@ -126,9 +126,11 @@ impl MpqpSolution {
     /// The first region holding `θ` and `z*(θ)` there, by linear scan (for tests; the online
     /// evaluation uses [`crate::mpc::locate`]).
     pub fn evaluate(&self, theta: &DVector<f64>) -> Option<(usize, DVector<f64>)> {
+        // Strictly inside first, then within the membership slack (as the online tree).
         self.regions
             .iter()
-            .position(|r| r.polytope.contains(theta))
+            .position(|r| r.polytope.max_violation(theta) <= 1e-12)
+            .or_else(|| self.regions.iter().position(|r| r.polytope.contains(theta)))
             .map(|i| (i, self.regions[i].z(theta)))
     }
 }

@@ -21,8 +21,12 @@ pub mod tol {
     /// than this are discarded as lower-dimensional; it is far below any physical resolution
     /// of the head (positions of 0.05 deg) yet well above clarabel's 1e-10 accuracy.
     pub const FULL_DIM: f64 = 1e-7;
-    /// Membership slack for points.
-    pub const CONTAINS: f64 = 1e-9;
+    /// Membership slack for points: twice [`FULL_DIM`]. Discarding regions thinner than
+    /// `FULL_DIM` leaves slivers up to `2 FULL_DIM` wide between kept regions (seen with the
+    /// regulariser of 1-norm problems: bands of width O(ρ)); with this slack every point of
+    /// such a sliver is in a neighbouring region, whose law is continuous with the dropped
+    /// one, so no hole opens. The price: the domain is enlarged by this distance at most.
+    pub const CONTAINS: f64 = 2.0 * FULL_DIM;
     /// Coefficients below this (relative to the row norm) are zero in Fourier-Motzkin.
     pub const ZERO_COEFF: f64 = 1e-12;
 }
