@@ -44,6 +44,9 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
+    /// Explicit MPC tables: generate, evaluate, describe, benchmark, plot.
+    #[command(subcommand)]
+    Tables(chameleon::mpc::cli::TablesCommand),
     /// Run the scanning planner of chapter 5 on a scenario file.
     Plan(chameleon::planner::cli::PlanArgs),
     /// Talk to a PTU-D46 on a serial port (the bench tool).
@@ -75,6 +78,7 @@ fn main() -> ExitCode {
             realtime,
         } => run(config, duration, record, realtime),
         Command::CheckConfig { file } => check_config(&file),
+        Command::Tables(command) => report(chameleon::mpc::cli::run(&command)),
         Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
         Command::Ptu(args) => report(chameleon::ptu::cli::run(&args)),
         Command::PtuEmulator(args) => report(chameleon::ptu::cli::run_emulator(&args)),
@@ -82,7 +86,7 @@ fn main() -> ExitCode {
 }
 
 /// Exit code of a tool command; its error, with causes, on stderr. Bad
-/// input (a scenario or configuration file) exits 2, anything else 1.
+/// input (a scenario, configuration or table file) exits 2, anything else 1.
 fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
     match outcome {
         Ok(code) => code,
