@@ -100,9 +100,11 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
                 }
             }
             eprintln!("chameleon: {message}");
-            let bad_input = e
-                .chain()
-                .any(|c| c.is::<chameleon::planner::ScenarioError>() || c.is::<ConfigError>());
+            let bad_input = e.chain().any(|c| {
+                c.is::<chameleon::planner::ScenarioError>()
+                    || c.is::<ConfigError>()
+                    || c.is::<chameleon::mpc::table::TableError>()
+            });
             if bad_input {
                 ExitCode::from(2)
             } else {
