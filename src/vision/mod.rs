@@ -1,8 +1,16 @@
 //! Vision: camera geometry and finding the target in frames.
 //!
-//! `geometry` and `detector` are pure cores; `task` is the shell that runs the
-//! detector on every frame a camera delivers.
+//! Pure cores: `geometry` (pixels, rays, distortion, the IK of thesis 6.1),
+//! `image` (checked grey-scale views and the pyramid), `ncc` (zero-mean
+//! normalised cross-correlation, fast and direct), `tracker` (windowed NCC
+//! tracking, thesis 7.3), `scan_detector` (whole-frame coarse-to-fine
+//! detection) and `detector` (the simple dark-disc detector). `task` is the
+//! shell that runs a detector on every frame a camera delivers.
 
 pub mod detector;
 pub mod geometry;
+pub mod image;
+pub mod ncc;
+pub mod scan_detector;
 pub mod task;
+pub mod tracker;

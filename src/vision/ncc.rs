@@ -1,0 +1,606 @@
+//! Zero-mean normalised cross-correlation (OpenCV's TM_CCOEFF_NORMED) of a
+//! template over an image, the measure thesis 7.3 tracks with.
+//!
+//! For the template T (n pixels) placed with its top-left corner at (x, y)
+//! over the image patch I:
+//!
+//! ```text
+//! R(x, y) = sum (T - mean T)(I - mean I) / sqrt(sum (T - mean T)^2 * sum (I - mean I)^2)
+//!         = (n S_TI - S_T S_I) / sqrt((n S_TT - S_T^2) (n S_II - S_I^2))
+//! ```
+//!
+//! with S_T, S_TT the template's sum and sum of squares, S_I, S_II the patch's
+//! (read in O(1) from integral images, Lewis 1995), and S_TI the only term
+//! that needs a pass over the template. R lies in [-1, 1], is invariant to a
+//! gain and an offset of the image (a brightness change), and is defined as 0
+//! on a flat patch (no evidence either way).
+//!
+//! [`score_map`] is the fast path: the sums are exact integers (u8 pixels,
+//! i16 products summed in i32 per row, i64 across rows), so the only rounding
+//! is the final division. [`score_map_direct`] computes the definition
+//! literally in f64, position by position; it is the oracle the property tests
+//! compare the fast path against, and the baseline the benches measure.
+//!
+//! It is an invariant of [`Template`] that it is not flat (n S_TT > S_T^2).
+
+use crate::vision::image::{GreyImage, Rect};
+
+/// A template and where its reference point (the target's centre) lies in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Template {
+    width: usize,
+    height: usize,
+    pixels: Vec<u8>,
+    /// The pixels widened once, so that the inner product vectorises.
+    wide: Vec<i16>,
+    /// Template coordinates of the reference point (pixel centres at integers).
+    centre: [f64; 2],
+    sum: i64,
+    /// n S_TT - S_T^2: n^2 times the variance.
+    spread: i64,
+}
+
+/// Why a template cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TemplateError {
+    #[error("a template needs at least 3x3 pixels, found {width}x{height}")]
+    TooSmall { width: usize, height: usize },
+    #[error("a {width}x{height} template needs {expected} pixels, found {found}")]
+    WrongSize {
+        width: usize,
+        height: usize,
+        expected: usize,
+        found: usize,
+    },
+    #[error("the template is flat (every pixel {grey}): it matches nothing")]
+    Flat { grey: u8 },
+    #[error("a {width}x{height} template around ({x:.1}, {y:.1}) does not fit in the image")]
+    OutsideImage {
+        x: f64,
+        y: f64,
+        width: usize,
+        height: usize,
+    },
+}
+
+impl Template {
+    /// A template from row-major pixels, with its reference point at `centre`
+    /// (template coordinates).
+    pub fn new(
+        width: usize,
+        height: usize,
+        pixels: Vec<u8>,
+        centre: [f64; 2],
+    ) -> Result<Template, TemplateError> {
+        if width < 3 || height < 3 {
+            return Err(TemplateError::TooSmall { width, height });
+        }
+        if pixels.len() != width * height {
+            return Err(TemplateError::WrongSize {
+                width,
+                height,
+                expected: width * height,
+                found: pixels.len(),
+            });
+        }
+        let n = (width * height) as i64;
+        let sum: i64 = pixels.iter().map(|&p| i64::from(p)).sum();
+        let sum_sq: i64 = pixels.iter().map(|&p| i64::from(p) * i64::from(p)).sum();
+        let spread = n * sum_sq - sum * sum;
+        if spread == 0 {
+            return Err(TemplateError::Flat { grey: pixels[0] });
+        }
+        let wide = pixels.iter().map(|&p| i16::from(p)).collect();
+        Ok(Template {
+            width,
+            height,
+            pixels,
+            wide,
+            centre,
+            sum,
+            spread,
+        })
+    }
+
+    /// A template centred at the middle of its pixels.
+    pub fn centred(width: usize, height: usize, pixels: Vec<u8>) -> Result<Self, TemplateError> {
+        let centre = [(width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0];
+        Template::new(width, height, pixels, centre)
+    }
+
+    /// Cuts a `width` x `height` template out of `image` so that the image
+    /// point `at` is as near its middle as whole pixels allow; the reference
+    /// point is `at` exactly (so a sub-pixel acquisition is not rounded away).
+    pub fn cut(
+        image: GreyImage<'_>,
+        at: [f64; 2],
+        width: usize,
+        height: usize,
+    ) -> Result<Template, TemplateError> {
+        let outside = TemplateError::OutsideImage {
+            x: at[0],
+            y: at[1],
+            width,
+            height,
+        };
+        let x0 = (at[0] - (width as f64 - 1.0) / 2.0).round();
+        let y0 = (at[1] - (height as f64 - 1.0) / 2.0).round();
+        if !(x0 >= 0.0
+            && y0 >= 0.0
+            && x0 + width as f64 <= image.width() as f64
+            && y0 + height as f64 <= image.height() as f64)
+        {
+            return Err(outside);
+        }
+        let (x0, y0) = (x0 as usize, y0 as usize);
+        let pixels = (y0..y0 + height)
+            .flat_map(|v| image.row(v)[x0..x0 + width].iter().copied())
+            .collect();
+        Template::new(
+            width,
+            height,
+            pixels,
+            [at[0] - x0 as f64, at[1] - y0 as f64],
+        )
+    }
+
+    /// A synthetic dark disc of `radius_px` on a light surround, `size_px`
+    /// square, centred; each pixel is the disc's area coverage (16x16
+    /// supersampling), as a camera integrating over its pixel would see it.
+    /// Zero-mean NCC ignores gain and offset, so only the shape matters.
+    pub fn dark_disc(radius_px: f64, size_px: usize) -> Result<Template, TemplateError> {
+        const SUB: usize = 16;
+        let c = (size_px as f64 - 1.0) / 2.0;
+        let pixels = (0..size_px * size_px)
+            .map(|i| {
+                let (u, v) = ((i % size_px) as f64, (i / size_px) as f64);
+                let mut inside = 0usize;
+                for sy in 0..SUB {
+                    for sx in 0..SUB {
+                        let dx = u - 0.5 + (sx as f64 + 0.5) / SUB as f64 - c;
+                        let dy = v - 0.5 + (sy as f64 + 0.5) / SUB as f64 - c;
+                        inside += usize::from(dx * dx + dy * dy <= radius_px * radius_px);
+                    }
+                }
+                (255.0 * (1.0 - inside as f64 / (SUB * SUB) as f64)).round() as u8
+            })
+            .collect();
+        Template::centred(size_px, size_px, pixels)
+    }
+
+    /// The template one pyramid level down (see
+    /// [`half_size`](crate::vision::image::half_size)), its reference point
+    /// moved with it.
+    pub fn half_size(&self) -> Result<Template, TemplateError> {
+        let view = GreyImage::new(self.width, self.height, &self.pixels).map_err(|e| {
+            TemplateError::WrongSize {
+                width: e.width,
+                height: e.height,
+                expected: e.expected,
+                found: e.found,
+            }
+        })?;
+        let half = crate::vision::image::half_size(view);
+        let v = half.view();
+        let (w, h) = (v.width(), v.height());
+        Template::new(
+            w,
+            h,
+            half.into_pixels(),
+            [
+                crate::vision::image::from_level0(self.centre[0], 1),
+                crate::vision::image::from_level0(self.centre[1], 1),
+            ],
+        )
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    pub fn pixels(&self) -> &[u8] {
+        &self.pixels
+    }
+
+    pub fn centre(&self) -> [f64; 2] {
+        self.centre
+    }
+
+    /// The top-left positions at which the template lies wholly inside an
+    /// image of `bounds` and its reference point within `half_window_px` of
+    /// `predicted` (image coordinates); `None` if there are none.
+    pub fn positions_around(
+        &self,
+        bounds: &Rect,
+        predicted: [f64; 2],
+        half_window_px: f64,
+    ) -> Option<Rect> {
+        let valid = self.valid_positions(bounds)?;
+        let top_left = [predicted[0] - self.centre[0], predicted[1] - self.centre[1]];
+        Rect::around(top_left, half_window_px, half_window_px, &valid)
+    }
+
+    /// Every top-left position at which the template lies inside `bounds`.
+    pub fn valid_positions(&self, bounds: &Rect) -> Option<Rect> {
+        (bounds.width >= self.width && bounds.height >= self.height).then(|| Rect {
+            x: bounds.x,
+            y: bounds.y,
+            width: bounds.width - self.width + 1,
+            height: bounds.height - self.height + 1,
+        })
+    }
+}
+
+/// NCC scores over a rectangle of top-left positions, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoreMap {
+    pub positions: Rect,
+    pub scores: Vec<f64>,
+}
+
+/// The best position in a score map, top-left coordinates, and its score.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    pub x: usize,
+    pub y: usize,
+    pub score: f64,
+}
+
+impl ScoreMap {
+    pub fn at(&self, x: usize, y: usize) -> f64 {
+        let p = &self.positions;
+        self.scores[(y - p.y) * p.width + (x - p.x)]
+    }
+
+    /// The highest score (the first in row-major order on ties).
+    pub fn peak(&self) -> Option<Peak> {
+        let mut best: Option<(usize, f64)> = None;
+        for (i, &s) in self.scores.iter().enumerate() {
+            if best.is_none_or(|(_, b)| s > b) {
+                best = Some((i, s));
+            }
+        }
+        best.map(|(i, score)| Peak {
+            x: self.positions.x + i % self.positions.width,
+            y: self.positions.y + i / self.positions.width,
+            score,
+        })
+    }
+
+    /// Local maxima (strictly higher than every other score within
+    /// `suppress_px` in x and y, ties to the first) scoring at least
+    /// `min_score`, best first, at most `count` of them.
+    pub fn local_maxima(&self, min_score: f64, suppress_px: usize, count: usize) -> Vec<Peak> {
+        let p = &self.positions;
+        let mut peaks = Vec::new();
+        for j in 0..p.height {
+            for i in 0..p.width {
+                let s = self.scores[j * p.width + i];
+                if s < min_score {
+                    continue;
+                }
+                let is_max = (j.saturating_sub(suppress_px)..(j + suppress_px + 1).min(p.height))
+                    .all(|jj| {
+                        (i.saturating_sub(suppress_px)..(i + suppress_px + 1).min(p.width)).all(
+                            |ii| {
+                                let o = self.scores[jj * p.width + ii];
+                                o < s || (o == s && (jj, ii) >= (j, i))
+                            },
+                        )
+                    });
+                if is_max {
+                    peaks.push(Peak {
+                        x: p.x + i,
+                        y: p.y + j,
+                        score: s,
+                    });
+                }
+            }
+        }
+        peaks.sort_by(|a, b| b.score.total_cmp(&a.score));
+        peaks.truncate(count);
+        peaks
+    }
+
+    /// Sub-pixel top-left position of a peak: the vertex of the quadratic
+    /// surface `a + b x + c y + d x^2 + e x y + f y^2` fitted by least
+    /// squares to the 3x3 scores around it. On the map's edge, or where the
+    /// fit is not a maximum, each axis falls back to a 1-D parabola, and an
+    /// axis without both neighbours keeps the integer position. Offsets are
+    /// clamped to half a pixel: beyond, the integer peak would be elsewhere.
+    pub fn refine(&self, peak: &Peak) -> [f64; 2] {
+        let p = &self.positions;
+        let (i, j) = (peak.x - p.x, peak.y - p.y);
+        let f = |di: isize, dj: isize| -> Option<f64> {
+            let (ii, jj) = (i as isize + di, j as isize + dj);
+            (ii >= 0 && jj >= 0 && (ii as usize) < p.width && (jj as usize) < p.height)
+                .then(|| self.scores[jj as usize * p.width + ii as usize])
+        };
+        let parabola = |m: Option<f64>, c: f64, q: Option<f64>| -> f64 {
+            match (m, q) {
+                (Some(m), Some(q)) => {
+                    let curvature = m - 2.0 * c + q;
+                    if curvature < 0.0 {
+                        (0.5 * (m - q) / curvature).clamp(-0.5, 0.5)
+                    } else {
+                        0.0
+                    }
+                }
+                _ => 0.0,
+            }
+        };
+        let c = peak.score;
+        let full: Option<[[f64; 3]; 3]> = (|| {
+            let mut g = [[0.0; 3]; 3];
+            for (dj, row) in g.iter_mut().enumerate() {
+                for (di, v) in row.iter_mut().enumerate() {
+                    *v = f(di as isize - 1, dj as isize - 1)?;
+                }
+            }
+            Some(g)
+        })();
+        if let Some(g) = full {
+            // Least-squares coefficients on the 3x3 grid x, y in {-1, 0, 1}
+            // (g[row y][column x]).
+            let col = |x: usize| g[0][x] + g[1][x] + g[2][x];
+            let row = |y: usize| g[y][0] + g[y][1] + g[y][2];
+            let b = (col(2) - col(0)) / 6.0;
+            let cy = (row(2) - row(0)) / 6.0;
+            let d = (col(0) + col(2)) / 6.0 - col(1) / 3.0;
+            let ff = (row(0) + row(2)) / 6.0 - row(1) / 3.0;
+            let e = (g[2][2] - g[0][2] - g[2][0] + g[0][0]) / 4.0;
+            // Vertex: [2d e; e 2f] [x; y] = -[b; c], a maximum iff negative definite.
+            let det = 4.0 * d * ff - e * e;
+            if d < 0.0 && det > 0.0 {
+                let x = (-b * 2.0 * ff + cy * e) / det;
+                let y = (-cy * 2.0 * d + b * e) / det;
+                if x.abs() <= 0.5 && y.abs() <= 0.5 {
+                    return [peak.x as f64 + x, peak.y as f64 + y];
+                }
+            }
+        }
+        [
+            peak.x as f64 + parabola(f(-1, 0), c, f(1, 0)),
+            peak.y as f64 + parabola(f(0, -1), c, f(0, 1)),
+        ]
+    }
+}
+
+/// Whether every position in `positions` puts the template inside the image.
+fn fits(image: GreyImage<'_>, template: &Template, positions: &Rect) -> bool {
+    positions.width > 0
+        && positions.height > 0
+        && positions.x + positions.width - 1 + template.width <= image.width()
+        && positions.y + positions.height - 1 + template.height <= image.height()
+}
+
+/// The oracle: R(x, y) from its definition, in f64, one position at a time.
+/// Returns `None` if a position puts the template outside the image.
+pub fn score_map_direct(
+    image: GreyImage<'_>,
+    template: &Template,
+    positions: Rect,
+) -> Option<ScoreMap> {
+    if !fits(image, template, &positions) {
+        return None;
+    }
+    let (tw, th) = (template.width, template.height);
+    let n = (tw * th) as f64;
+    let t_mean = template.pixels.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+    let mut scores = Vec::with_capacity(positions.width * positions.height);
+    for y in positions.y..positions.y + positions.height {
+        for x in positions.x..positions.x + positions.width {
+            let patch = |k: usize| f64::from(image.at(x + k % tw, y + k / tw));
+            let i_mean = (0..tw * th).map(patch).sum::<f64>() / n;
+            let (mut cross, mut t_var, mut i_var) = (0.0, 0.0, 0.0);
+            for (k, &t) in template.pixels.iter().enumerate() {
+                let (dt, di) = (f64::from(t) - t_mean, patch(k) - i_mean);
+                cross += dt * di;
+                t_var += dt * dt;
+                i_var += di * di;
+            }
+            scores.push(if i_var == 0.0 {
+                0.0
+            } else {
+                cross / (t_var * i_var).sqrt()
+            });
+        }
+    }
+    Some(ScoreMap { positions, scores })
+}
+
+/// Reusable buffers of [`score_map`]: a tracker calls it every frame.
+#[derive(Debug, Clone, Default)]
+pub struct NccScratch {
+    region: Vec<i16>,
+    sum: Vec<i64>,
+    sum_sq: Vec<i64>,
+}
+
+/// The fast path: the same scores as [`score_map_direct`] (to rounding),
+/// with the patch sums from integral images and exact integer arithmetic.
+/// Returns `None` if a position puts the template outside the image.
+pub fn score_map(
+    image: GreyImage<'_>,
+    template: &Template,
+    positions: Rect,
+    scratch: &mut NccScratch,
+) -> Option<ScoreMap> {
+    if !fits(image, template, &positions) {
+        return None;
+    }
+    let (tw, th) = (template.width, template.height);
+    let n = (tw * th) as i64;
+    // The image region every position reads, widened to i16 once.
+    let (rw, rh) = (positions.width + tw - 1, positions.height + th - 1);
+    let region = &mut scratch.region;
+    region.clear();
+    for v in positions.y..positions.y + rh {
+        region.extend(
+            image.row(v)[positions.x..positions.x + rw]
+                .iter()
+                .map(|&p| i16::from(p)),
+        );
+    }
+    // Integral images with a zero first row and column: entry (i, j) is the
+    // sum over region rows < j and columns < i.
+    let stride = rw + 1;
+    let (sum, sum_sq) = (&mut scratch.sum, &mut scratch.sum_sq);
+    sum.clear();
+    sum.resize(stride * (rh + 1), 0);
+    sum_sq.clear();
+    sum_sq.resize(stride * (rh + 1), 0);
+    for j in 0..rh {
+        let (mut row_sum, mut row_sq) = (0i64, 0i64);
+        for i in 0..rw {
+            let p = i64::from(region[j * rw + i]);
+            row_sum += p;
+            row_sq += p * p;
+            sum[(j + 1) * stride + i + 1] = sum[j * stride + i + 1] + row_sum;
+            sum_sq[(j + 1) * stride + i + 1] = sum_sq[j * stride + i + 1] + row_sq;
+        }
+    }
+    let rect_sum = |table: &[i64], i: usize, j: usize| {
+        table[(j + th) * stride + i + tw]
+            - table[j * stride + i + tw]
+            - table[(j + th) * stride + i]
+            + table[j * stride + i]
+    };
+    let spread_t = template.spread as f64;
+    let mut scores = Vec::with_capacity(positions.width * positions.height);
+    for j in 0..positions.height {
+        for i in 0..positions.width {
+            let s_i = rect_sum(sum, i, j);
+            let s_ii = rect_sum(sum_sq, i, j);
+            let spread_i = n * s_ii - s_i * s_i;
+            if spread_i == 0 {
+                scores.push(0.0);
+                continue;
+            }
+            let mut s_ti = 0i64;
+            for (r, t_row) in template.wide.chunks_exact(tw).enumerate() {
+                let start = (j + r) * rw + i;
+                s_ti += i64::from(dot(t_row, &region[start..start + tw]));
+            }
+            let cross = n * s_ti - template.sum * s_i;
+            scores.push(cross as f64 / (spread_t * spread_i as f64).sqrt());
+        }
+    }
+    Some(ScoreMap { positions, scores })
+}
+
+/// Inner product of two rows of at most 33 000 pixels (so that 255^2 per
+/// product summed stays within i32). Written as a plain reduction of i16
+/// products so that LLVM turns it into packed multiply-adds.
+#[inline]
+fn dot(a: &[i16], b: &[i16]) -> i32 {
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| i32::from(x) * i32::from(y))
+        .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn image_strategy() -> impl Strategy<Value = (usize, usize, Vec<u8>)> {
+        (8usize..40, 8usize..40).prop_flat_map(|(w, h)| {
+            (
+                Just(w),
+                Just(h),
+                proptest::collection::vec(any::<u8>(), w * h),
+            )
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn fast_scores_equal_the_direct_oracle(
+            (w, h, pixels) in image_strategy(),
+            tw in 3usize..8, th in 3usize..8,
+            tx in 0usize..8, ty in 0usize..8,
+            flat_rows in 0usize..4,
+        ) {
+            let mut pixels = pixels;
+            // Flat stretches make flat patches, where both must say 0.
+            for v in 0..flat_rows.min(h) {
+                for u in 0..w { pixels[v * w + u] = 77; }
+            }
+            let image = GreyImage::new(w, h, &pixels).unwrap();
+            let (tx, ty) = (tx.min(w - tw), ty.min(h - th));
+            let t_pixels: Vec<u8> = (0..tw * th).map(|k| image.at(tx + k % tw, ty + k / tw)).collect();
+            let Ok(template) = Template::centred(tw, th, t_pixels) else { return Ok(()) };
+            let positions = template.valid_positions(&image.bounds()).unwrap();
+            let direct = score_map_direct(image, &template, positions).unwrap();
+            let fast = score_map(image, &template, positions, &mut NccScratch::default()).unwrap();
+            for (a, b) in direct.scores.iter().zip(&fast.scores) {
+                prop_assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+                prop_assert!((-1.0 - 1e-12..=1.0 + 1e-12).contains(b));
+            }
+            // The template is found where it was cut, with a perfect score.
+            prop_assert!((fast.at(tx, ty) - 1.0).abs() < 1e-9);
+        }
+
+        #[test]
+        fn scores_ignore_gain_and_offset((w, h, pixels) in image_strategy(),
+                                         gain in 0.3..1.0f64, offset in 0.0..60.0f64) {
+            let image = GreyImage::new(w, h, &pixels).unwrap();
+            let t_pixels: Vec<u8> = (0..25).map(|k| image.at(2 + k % 5, 2 + k / 5)).collect();
+            let Ok(template) = Template::centred(5, 5, t_pixels) else { return Ok(()) };
+            // A gain then an offset, rounded to grey levels: equal up to the rounding.
+            let changed: Vec<u8> = pixels.iter().map(|&p| (f64::from(p) * gain + offset).round() as u8).collect();
+            let changed = GreyImage::new(w, h, &changed).unwrap();
+            let positions = template.valid_positions(&image.bounds()).unwrap();
+            let mut scratch = NccScratch::default();
+            let a = score_map(image, &template, positions, &mut scratch).unwrap();
+            let b = score_map(changed, &template, positions, &mut scratch).unwrap();
+            prop_assert!((b.at(2, 2) - a.at(2, 2)).abs() < 0.05, "{} {}", a.at(2, 2), b.at(2, 2));
+        }
+    }
+
+    #[test]
+    fn a_flat_template_is_refused() {
+        assert_eq!(
+            Template::centred(4, 4, vec![9; 16]),
+            Err(TemplateError::Flat { grey: 9 })
+        );
+    }
+
+    #[test]
+    fn quadratic_refinement_finds_the_vertex_of_a_quadratic_map() {
+        let positions = Rect {
+            x: 10,
+            y: 20,
+            width: 7,
+            height: 7,
+        };
+        let (x0, y0) = (13.3, 22.8);
+        let scores = (0..49)
+            .map(|k| {
+                let (x, y) = ((10 + k % 7) as f64, (20 + k / 7) as f64);
+                1.0 - 0.05 * (x - x0).powi(2) - 0.03 * (y - y0).powi(2) + 0.01 * (x - x0) * (y - y0)
+            })
+            .collect();
+        let map = ScoreMap { positions, scores };
+        let peak = map.peak().unwrap();
+        assert_eq!((peak.x, peak.y), (13, 23));
+        let [x, y] = map.refine(&peak);
+        assert!((x - x0).abs() < 1e-9 && (y - y0).abs() < 1e-9, "{x} {y}");
+    }
+
+    #[test]
+    fn a_disc_template_is_dark_inside_and_centred() {
+        let t = Template::dark_disc(5.0, 16).unwrap();
+        assert_eq!(t.centre(), [7.5, 7.5]);
+        assert!(t.pixels()[7 * 16 + 7] == 0 && t.pixels()[0] == 255);
+        let half = t.half_size().unwrap();
+        assert_eq!((half.width(), half.centre()), (8, [3.5, 3.5]));
+    }
+}

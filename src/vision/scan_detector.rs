@@ -1,0 +1,267 @@
+//! The scanning detector: is the target anywhere in the frame, where, and
+//! with what score (the planner's "detection" of thesis 4 and the search for
+//! the target "at the image centre" after a saccade, thesis 6.4).
+//!
+//! Coarse to fine: the frame and the template are reduced `pyramid_levels`
+//! times by 2x2 averaging; on the coarsest level the zero-mean NCC is computed
+//! at every position and its best `coarse_candidates` local maxima kept; each
+//! is then searched again on the full-resolution frame within
+//! `2^levels + 2` pixels of where the coarse level put it, and the best
+//! full-resolution match wins. A match is a detection when its NCC is at
+//! least `detect_above` *and* the grey-level contrast it implies (the slope
+//! of the least-squares fit `image = a + b template`, times the template's
+//! own range) is at least `min_contrast_grey`: NCC alone cannot tell the
+//! target from a faint pattern of the same shape in sensor noise.
+//!
+//! [`ScanDetector::detect_direct`] is the straightforward version: the direct
+//! NCC at every full-resolution position. It is the oracle of the tests and
+//! the baseline of the benches.
+//!
+//! Pure: no I/O, no clock.
+
+use crate::vision::image::{GreyImage, OwnedGreyImage, Rect, half_size, to_level0};
+use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map, score_map_direct};
+use crate::vision::tracker::{Match, match_in_window};
+
+/// Detector settings, with their defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorSettings {
+    /// A match scoring at least this is a detection (default 0.8).
+    pub detect_above: f64,
+    /// ... and only if its fitted contrast is at least this, grey levels
+    /// (default 30; the simulated target is 45 or more below any background).
+    pub min_contrast_grey: f64,
+    /// Times the frame is halved before the exhaustive search (default 2:
+    /// 640x480 is searched at 160x120 with an 8x8 template).
+    pub pyramid_levels: u32,
+    /// Coarse local maxima refined at full resolution (default 8).
+    pub coarse_candidates: usize,
+    /// Coarse maxima scoring below this are not refined (default 0.4).
+    pub coarse_min_score: f64,
+}
+
+impl Default for DetectorSettings {
+    fn default() -> Self {
+        DetectorSettings {
+            detect_above: 0.8,
+            min_contrast_grey: 30.0,
+            pyramid_levels: 2,
+            coarse_candidates: 8,
+            coarse_min_score: 0.4,
+        }
+    }
+}
+
+/// What a scan of one frame found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanOutcome {
+    /// The detection, if the best match passed both tests.
+    pub found: Option<Match>,
+    /// The best full-resolution match, detection or not (its score is what
+    /// the planner may weigh); `None` only if the frame is smaller than the
+    /// template or nothing passed the coarse level.
+    pub best: Option<Match>,
+    /// The grey-level contrast of `best` (see the module doc).
+    pub best_contrast_grey: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct ScanDetector {
+    settings: DetectorSettings,
+    /// The template on pyramid levels 0..=pyramid_levels.
+    levels: Vec<Template>,
+    scratch: NccScratch,
+}
+
+impl ScanDetector {
+    /// A detector for `template`; fails if the template does not survive
+    /// `pyramid_levels` halvings (too small, or flat once averaged).
+    pub fn new(template: Template, settings: DetectorSettings) -> Result<Self, TemplateError> {
+        let mut levels = vec![template];
+        for _ in 0..settings.pyramid_levels {
+            let next = levels[levels.len() - 1].half_size()?;
+            levels.push(next);
+        }
+        Ok(ScanDetector {
+            settings,
+            levels,
+            scratch: NccScratch::default(),
+        })
+    }
+
+    /// The detector of the simulated target of thesis 7.3: a dark disc of
+    /// `radius_px`, in a square template with a surround of about a third of
+    /// the radius (at least 3 px) on every side.
+    pub fn dark_disc(radius_px: f64, settings: DetectorSettings) -> Result<Self, TemplateError> {
+        let margin = (radius_px / 3.0).max(3.0);
+        let size = (2.0 * (radius_px + margin)).ceil() as usize;
+        ScanDetector::new(Template::dark_disc(radius_px, size)?, settings)
+    }
+
+    pub fn template(&self) -> &Template {
+        &self.levels[0]
+    }
+
+    pub fn settings(&self) -> &DetectorSettings {
+        &self.settings
+    }
+
+    /// Scans a whole frame, coarse to fine.
+    pub fn detect(&mut self, image: GreyImage<'_>) -> ScanOutcome {
+        let levels = self.settings.pyramid_levels;
+        let mut pyramid: Vec<OwnedGreyImage> = Vec::new();
+        for _ in 0..levels {
+            let next = half_size(pyramid.last().map_or(image, |p| p.view()));
+            pyramid.push(next);
+        }
+        let coarse_image = pyramid.last().map_or(image, |p| p.view());
+        let coarse_template = &self.levels[levels as usize];
+        let candidates = coarse_template
+            .valid_positions(&coarse_image.bounds())
+            .and_then(|positions| {
+                score_map(coarse_image, coarse_template, positions, &mut self.scratch)
+            })
+            .map(|map| {
+                let suppress = coarse_template.width().min(coarse_template.height()) / 2;
+                map.local_maxima(
+                    self.settings.coarse_min_score,
+                    suppress,
+                    self.settings.coarse_candidates,
+                )
+            })
+            .unwrap_or_default();
+        let refine_half_px = f64::from((1u32 << levels) + 2);
+        let template = &self.levels[0];
+        let mut best: Option<Match> = None;
+        for c in candidates {
+            let at = [
+                to_level0(c.x as f64 + coarse_template.centre()[0], levels),
+                to_level0(c.y as f64 + coarse_template.centre()[1], levels),
+            ];
+            let found = match_in_window(image, template, at, refine_half_px, &mut self.scratch);
+            if let Some(m) = found
+                && best.is_none_or(|b| m.score > b.score)
+            {
+                best = Some(m);
+            }
+        }
+        self.judge(image, best)
+    }
+
+    /// The straightforward scan: direct NCC at every full-resolution position.
+    pub fn detect_direct(&self, image: GreyImage<'_>) -> ScanOutcome {
+        let template = &self.levels[0];
+        let best = template
+            .valid_positions(&image.bounds())
+            .and_then(|positions| score_map_direct(image, template, positions))
+            .and_then(|map| {
+                let peak = map.peak()?;
+                let [x, y] = map.refine(&peak);
+                Some(Match {
+                    x_px: x + template.centre()[0],
+                    y_px: y + template.centre()[1],
+                    score: peak.score,
+                })
+            });
+        self.judge(image, best)
+    }
+
+    fn judge(&self, image: GreyImage<'_>, best: Option<Match>) -> ScanOutcome {
+        let template = &self.levels[0];
+        let best_contrast_grey = best.map_or(0.0, |m| fitted_contrast(image, template, &m));
+        let found = best.filter(|m| {
+            m.score >= self.settings.detect_above
+                && best_contrast_grey >= self.settings.min_contrast_grey
+        });
+        ScanOutcome {
+            found,
+            best,
+            best_contrast_grey,
+        }
+    }
+}
+
+/// The grey-level contrast a match implies: the slope b of the least-squares
+/// fit `patch = a + b template` at the match's integer position, times the
+/// template's range (max - min). For a dark disc template that is the
+/// surround's grey minus the disc's.
+pub fn fitted_contrast(image: GreyImage<'_>, template: &Template, m: &Match) -> f64 {
+    let x0 = (m.x_px - template.centre()[0]).round();
+    let y0 = (m.y_px - template.centre()[1]).round();
+    let (tw, th) = (template.width(), template.height());
+    let inside = Rect {
+        x: 0,
+        y: 0,
+        width: image.width(),
+        height: image.height(),
+    };
+    if x0 < 0.0 || y0 < 0.0 {
+        return 0.0;
+    }
+    let (x0, y0) = (x0 as usize, y0 as usize);
+    if x0 + tw > inside.width || y0 + th > inside.height {
+        return 0.0;
+    }
+    let n = (tw * th) as f64;
+    let t = template.pixels();
+    let t_mean = t.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+    let patch = |k: usize| f64::from(image.at(x0 + k % tw, y0 + k / tw));
+    let i_mean = (0..tw * th).map(patch).sum::<f64>() / n;
+    let (mut cov, mut var) = (0.0, 0.0);
+    for (k, &tp) in t.iter().enumerate() {
+        let dt = f64::from(tp) - t_mean;
+        cov += dt * (patch(k) - i_mean);
+        var += dt * dt;
+    }
+    let range = f64::from(t.iter().max().copied().unwrap_or(0))
+        - f64::from(t.iter().min().copied().unwrap_or(0));
+    cov / var * range
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn disc_frame(w: usize, h: usize, cx: f64, cy: f64, r: f64) -> Vec<u8> {
+        (0..w * h)
+            .map(|k| {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                let base = 120 + ((k * 7919) % 41) as u8; // deterministic texture
+                if (u - cx).powi(2) + (v - cy).powi(2) <= r * r {
+                    20
+                } else {
+                    base
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn finds_a_disc_and_agrees_with_the_direct_scan() {
+        let (w, h) = (160, 120);
+        let pixels = disc_frame(w, h, 101.3, 47.6, 8.0);
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let mut detector = ScanDetector::dark_disc(8.0, DetectorSettings::default()).unwrap();
+        let fast = detector.detect(image);
+        let direct = detector.detect_direct(image);
+        let found = fast.found.expect("the disc is found");
+        assert!((found.x_px - 101.3).abs() < 0.3 && (found.y_px - 47.6).abs() < 0.3);
+        let oracle = direct.found.unwrap();
+        assert!((found.x_px - oracle.x_px).abs() < 1e-9 && (found.y_px - oracle.y_px).abs() < 1e-9);
+        assert!(
+            fast.best_contrast_grey > 80.0,
+            "{}",
+            fast.best_contrast_grey
+        );
+    }
+
+    #[test]
+    fn a_frame_without_the_disc_is_no_detection() {
+        let (w, h) = (160, 120);
+        let pixels: Vec<u8> = (0..w * h).map(|k| 120 + ((k * 7919) % 41) as u8).collect();
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let mut detector = ScanDetector::dark_disc(8.0, DetectorSettings::default()).unwrap();
+        assert_eq!(detector.detect(image).found, None);
+        assert_eq!(detector.detect_direct(image).found, None);
+    }
+}

@@ -1,0 +1,299 @@
+//! The windowed NCC tracker of thesis 7.3: "the target is located using the
+//! normalized cross correlation on the predefined window".
+//!
+//! Each frame the template is matched (zero-mean NCC, [`ncc`](crate::vision::ncc))
+//! at every position whose reference point lies within
+//! `search_half_window_px` of the predicted position; the best score is the
+//! confidence, and its quadratic-fit vertex the sub-pixel position.
+//!
+//! The template is taken when the target is acquired, from the frame, around
+//! the acquired sub-pixel position. It is replaced only when the match is
+//! confident (score at least `ncc_update_above`) *and* no longer excellent
+//! (below `ncc_refresh_below`): a template re-cut on every good frame would
+//! random-walk away from the target by the sub-pixel error of each match (the
+//! classic drift), and one re-cut on a poor match would learn the background
+//! or an occluder. Between the two thresholds the target has changed its
+//! appearance (scale, rotation, lighting shape) while still plainly being it.
+//! Below `ncc_lost_below` the target is lost and the tracker keeps its
+//! template, so the caller can re-acquire or hand over to the detector.
+//!
+//! Pure: no I/O, no clock; the caller supplies the frame and the prediction.
+
+use crate::vision::image::GreyImage;
+use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map};
+
+/// Tracker settings, with their defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerSettings {
+    /// Half-size of the search window around the predicted position, pixels
+    /// (default 48: the +-48 px window of the issue, 1.5 deg of target motion
+    /// per frame at 640 px over 40 deg).
+    pub search_half_window_px: u32,
+    /// Side of the square template cut at acquisition, pixels (default 32).
+    pub template_size_px: u32,
+    /// Below this score the target is lost (default 0.5).
+    pub ncc_lost_below: f64,
+    /// At or above this score a match is confident enough to learn from
+    /// (default 0.85).
+    pub ncc_update_above: f64,
+    /// A confident match below this score replaces the template (default 0.95).
+    pub ncc_refresh_below: f64,
+}
+
+impl Default for TrackerSettings {
+    fn default() -> Self {
+        TrackerSettings {
+            search_half_window_px: 48,
+            template_size_px: 32,
+            ncc_lost_below: 0.5,
+            ncc_update_above: 0.85,
+            ncc_refresh_below: 0.95,
+        }
+    }
+}
+
+/// Settings that contradict each other.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrackerSettingsError {
+    #[error(
+        "need -1 <= ncc_lost_below <= ncc_update_above <= ncc_refresh_below <= 1, found {lost}, {update}, {refresh}"
+    )]
+    Thresholds {
+        lost: f64,
+        update: f64,
+        refresh: f64,
+    },
+    #[error("template_size_px must be at least 3, found {0}")]
+    TemplateSize(u32),
+}
+
+impl TrackerSettings {
+    pub fn validate(&self) -> Result<(), TrackerSettingsError> {
+        let (lost, update, refresh) = (
+            self.ncc_lost_below,
+            self.ncc_update_above,
+            self.ncc_refresh_below,
+        );
+        if !(-1.0 <= lost && lost <= update && update <= refresh && refresh <= 1.0) {
+            return Err(TrackerSettingsError::Thresholds {
+                lost,
+                update,
+                refresh,
+            });
+        }
+        if self.template_size_px < 3 {
+            return Err(TrackerSettingsError::TemplateSize(self.template_size_px));
+        }
+        Ok(())
+    }
+}
+
+/// Where the template matched best.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// Sub-pixel image position of the template's reference point.
+    pub x_px: f64,
+    pub y_px: f64,
+    /// Zero-mean NCC at the best position, in [-1, 1]: the confidence.
+    pub score: f64,
+}
+
+/// What one tracking step found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrackOutcome {
+    /// Found with at least `ncc_lost_below`; `template_updated` when this
+    /// frame replaced the template.
+    Tracked {
+        found: Match,
+        template_updated: bool,
+    },
+    /// The best score in the window was below `ncc_lost_below` (`best` is
+    /// `None` if the window lay outside the frame).
+    Lost { best: Option<Match> },
+    /// No template yet: call [`Tracker::acquire`] first.
+    NotAcquired,
+}
+
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    settings: TrackerSettings,
+    template: Option<Template>,
+    scratch: NccScratch,
+}
+
+impl Tracker {
+    pub fn new(settings: TrackerSettings) -> Result<Tracker, TrackerSettingsError> {
+        settings.validate()?;
+        Ok(Tracker {
+            settings,
+            template: None,
+            scratch: NccScratch::default(),
+        })
+    }
+
+    pub fn settings(&self) -> &TrackerSettings {
+        &self.settings
+    }
+
+    pub fn template(&self) -> Option<&Template> {
+        self.template.as_ref()
+    }
+
+    /// Takes the template around the acquired sub-pixel position `at` (from
+    /// the detector). An error (too close to the border, flat patch) leaves
+    /// the tracker as it was.
+    pub fn acquire(&mut self, image: GreyImage<'_>, at: [f64; 2]) -> Result<(), TemplateError> {
+        let size = self.settings.template_size_px as usize;
+        self.template = Some(Template::cut(image, at, size, size)?);
+        Ok(())
+    }
+
+    /// Uses a given template (for instance the detector's synthetic disc).
+    pub fn set_template(&mut self, template: Template) {
+        self.template = Some(template);
+    }
+
+    /// Forgets the template.
+    pub fn release(&mut self) {
+        self.template = None;
+    }
+
+    /// Matches the template around `predicted` (image coordinates).
+    pub fn step(&mut self, image: GreyImage<'_>, predicted: [f64; 2]) -> TrackOutcome {
+        let Some(template) = &self.template else {
+            return TrackOutcome::NotAcquired;
+        };
+        let best = match_in_window(
+            image,
+            template,
+            predicted,
+            f64::from(self.settings.search_half_window_px),
+            &mut self.scratch,
+        );
+        let Some(found) = best.filter(|m| m.score >= self.settings.ncc_lost_below) else {
+            return TrackOutcome::Lost { best };
+        };
+        let s = &self.settings;
+        let mut template_updated = false;
+        if found.score >= s.ncc_update_above && found.score < s.ncc_refresh_below {
+            let size = s.template_size_px as usize;
+            // Near the border the cut fails: keep the old template then.
+            if let Ok(t) = Template::cut(image, [found.x_px, found.y_px], size, size) {
+                self.template = Some(t);
+                template_updated = true;
+            }
+        }
+        TrackOutcome::Tracked {
+            found,
+            template_updated,
+        }
+    }
+}
+
+/// The best sub-pixel match of `template` with its reference point within
+/// `half_window_px` of `predicted`; `None` if no such position fits the image.
+pub fn match_in_window(
+    image: GreyImage<'_>,
+    template: &Template,
+    predicted: [f64; 2],
+    half_window_px: f64,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    let map = score_map(image, template, positions, scratch)?;
+    let peak = map.peak()?;
+    let [x, y] = map.refine(&peak);
+    Some(Match {
+        x_px: x + template.centre()[0],
+        y_px: y + template.centre()[1],
+        score: peak.score,
+    })
+}
+
+/// The straightforward tracker step: the same search with the direct NCC
+/// (the oracle and the benchmarks' baseline).
+pub fn match_in_window_direct(
+    image: GreyImage<'_>,
+    template: &Template,
+    predicted: [f64; 2],
+    half_window_px: f64,
+) -> Option<Match> {
+    let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    let map = crate::vision::ncc::score_map_direct(image, template, positions)?;
+    let peak = map.peak()?;
+    let [x, y] = map.refine(&peak);
+    Some(Match {
+        x_px: x + template.centre()[0],
+        y_px: y + template.centre()[1],
+        score: peak.score,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth blob image: a dark Gaussian on a ramp.
+    fn blob(w: usize, h: usize, cx: f64, cy: f64) -> Vec<u8> {
+        (0..w * h)
+            .map(|k| {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                let r2 = (u - cx).powi(2) + (v - cy).powi(2);
+                (200.0 - 150.0 * (-r2 / 30.0).exp() + 0.1 * u).round() as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn tracks_a_moving_blob_to_sub_pixel() {
+        let mut tracker = Tracker::new(TrackerSettings {
+            template_size_px: 21,
+            search_half_window_px: 10,
+            ..TrackerSettings::default()
+        })
+        .unwrap();
+        let first = blob(80, 60, 30.0, 30.0);
+        tracker
+            .acquire(GreyImage::new(80, 60, &first).unwrap(), [30.0, 30.0])
+            .unwrap();
+        let moved = blob(80, 60, 34.4, 27.7);
+        let outcome = tracker.step(GreyImage::new(80, 60, &moved).unwrap(), [30.0, 30.0]);
+        let TrackOutcome::Tracked { found, .. } = outcome else {
+            panic!("{outcome:?}")
+        };
+        assert!((found.x_px - 34.4).abs() < 0.1 && (found.y_px - 27.7).abs() < 0.1);
+    }
+
+    #[test]
+    fn a_featureless_window_is_lost() {
+        let mut tracker = Tracker::new(TrackerSettings {
+            template_size_px: 21,
+            search_half_window_px: 10,
+            ..TrackerSettings::default()
+        })
+        .unwrap();
+        let first = blob(80, 60, 30.0, 30.0);
+        tracker
+            .acquire(GreyImage::new(80, 60, &first).unwrap(), [30.0, 30.0])
+            .unwrap();
+        let empty: Vec<u8> = (0..80 * 60).map(|k| (100 + k % 3) as u8).collect();
+        let outcome = tracker.step(GreyImage::new(80, 60, &empty).unwrap(), [30.0, 30.0]);
+        assert!(matches!(outcome, TrackOutcome::Lost { .. }), "{outcome:?}");
+        // The template is kept for re-acquisition.
+        assert!(tracker.template().is_some());
+    }
+
+    #[test]
+    fn contradictory_thresholds_are_refused() {
+        let s = TrackerSettings {
+            ncc_lost_below: 0.9,
+            ncc_update_above: 0.8,
+            ..TrackerSettings::default()
+        };
+        assert!(matches!(
+            Tracker::new(s),
+            Err(TrackerSettingsError::Thresholds { .. })
+        ));
+    }
+}
