@@ -13,7 +13,7 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::sim::world::Background;
-use crate::vision::geometry::{CameraPose, Intrinsics};
+use crate::vision::geometry::{CameraModel, CameraPose, GeometryError, Intrinsics};
 
 const NOISE_TABLE_LEN: usize = 1 << 14;
 
@@ -22,6 +22,8 @@ pub struct Renderer {
     pub width: u32,
     pub height: u32,
     pub intrinsics: Intrinsics,
+    /// The intrinsics and the lens distortion the rays were computed with.
+    model: CameraModel,
     rays: Vec<Vector3<f64>>,
     target_cos_radius: f64,
     target_grey: f64,
@@ -48,6 +50,59 @@ impl Renderer {
             .flat_map(|v| (0..width).map(move |u| (u, v)))
             .map(|(u, v)| intrinsics.ray(f64::from(u), f64::from(v)).normalize())
             .collect();
+        Renderer::from_rays(
+            width,
+            height,
+            CameraModel::pinhole(intrinsics),
+            rays,
+            target_radius_deg,
+            target_grey,
+            noise_std_grey,
+            seed,
+        )
+    }
+
+    /// A renderer for a camera with lens distortion: each pixel sees the ray
+    /// its distorted position undistorts to, so frames show the distortion
+    /// that [`CameraModel::ray`] removes. Fails if a pixel lies outside the
+    /// region where the distortion model is invertible.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_model(
+        width: u32,
+        height: u32,
+        model: CameraModel,
+        target_radius_deg: f64,
+        target_grey: u8,
+        noise_std_grey: f64,
+        seed: u64,
+    ) -> Result<Renderer, GeometryError> {
+        let rays = (0..height)
+            .flat_map(|v| (0..width).map(move |u| (u, v)))
+            .map(|(u, v)| model.ray(f64::from(u), f64::from(v)).map(|r| r.normalize()))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Renderer::from_rays(
+            width,
+            height,
+            model,
+            rays,
+            target_radius_deg,
+            target_grey,
+            noise_std_grey,
+            seed,
+        ))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn from_rays(
+        width: u32,
+        height: u32,
+        model: CameraModel,
+        rays: Vec<Vector3<f64>>,
+        target_radius_deg: f64,
+        target_grey: u8,
+        noise_std_grey: f64,
+        seed: u64,
+    ) -> Renderer {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_6500_0001);
         let noise = (0..NOISE_TABLE_LEN)
             .map(|_| {
@@ -60,13 +115,19 @@ impl Renderer {
         Renderer {
             width,
             height,
-            intrinsics,
+            intrinsics: model.intrinsics,
+            model,
             rays,
             target_cos_radius: target_radius_deg.to_radians().cos(),
             target_grey: f64::from(target_grey),
             noise,
             background_cache: None,
         }
+    }
+
+    /// The camera model the frames are rendered with.
+    pub fn model(&self) -> &CameraModel {
+        &self.model
     }
 
     /// Renders one frame into `out` (resized to width * height).

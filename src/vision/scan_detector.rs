@@ -26,7 +26,10 @@ use crate::vision::tracker::{Match, match_in_window};
 /// Detector settings, with their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorSettings {
-    /// A match scoring at least this is a detection (default 0.8).
+    /// A match scoring at least this is a detection (default 0.85: a lone
+    /// dark square as wide as the disc, on a uniform surround, scores 0.785
+    /// against the disc template, and the background texture is made of such
+    /// squares; the rendered target scores 0.9 or more unless occluded).
     pub detect_above: f64,
     /// ... and only if its fitted contrast is at least this, grey levels
     /// (default 30; the simulated target is 45 or more below any background).
@@ -43,7 +46,7 @@ pub struct DetectorSettings {
 impl Default for DetectorSettings {
     fn default() -> Self {
         DetectorSettings {
-            detect_above: 0.8,
+            detect_above: 0.85,
             min_contrast_grey: 30.0,
             pyramid_levels: 2,
             coarse_candidates: 8,

@@ -1,21 +1,28 @@
 //! The windowed NCC tracker of thesis 7.3: "the target is located using the
 //! normalized cross correlation on the predefined window".
 //!
-//! Each frame the template is matched (zero-mean NCC, [`ncc`](crate::vision::ncc))
-//! at every position whose reference point lies within
-//! `search_half_window_px` of the predicted position; the best score is the
-//! confidence, and its quadratic-fit vertex the sub-pixel position.
+//! Each frame the current template is matched (zero-mean NCC,
+//! [`ncc`](crate::vision::ncc)) at every position whose reference point lies
+//! within `search_half_window_px` of the predicted position; the best score is
+//! the confidence, and its quadratic-fit vertex the sub-pixel position.
 //!
-//! The template is taken when the target is acquired, from the frame, around
-//! the acquired sub-pixel position. It is replaced only when the match is
-//! confident (score at least `ncc_update_above`) *and* no longer excellent
-//! (below `ncc_refresh_below`): a template re-cut on every good frame would
-//! random-walk away from the target by the sub-pixel error of each match (the
-//! classic drift), and one re-cut on a poor match would learn the background
-//! or an occluder. Between the two thresholds the target has changed its
-//! appearance (scale, rotation, lighting shape) while still plainly being it.
-//! Below `ncc_lost_below` the target is lost and the tracker keeps its
-//! template, so the caller can re-acquire or hand over to the detector.
+//! Two templates, after Matthews, Ishikawa and Baker (2004, "The template
+//! update problem"): the *anchor*, cut from the frame at acquisition around
+//! the acquired sub-pixel position and never changed, and the *current* one.
+//! The current template finds the target in the window; the anchor is then
+//! aligned within `anchor_half_window_px` of that match. If the two agree
+//! within `drift_max_px`, the anchor's position is reported (it has no
+//! accumulated error), and the current template may be re-cut there. A
+//! template re-cut at its own match on every good frame would random-walk away
+//! from the target by the sub-pixel error of each match (the classic drift).
+//!
+//! The current template is re-cut only when the match is confident (current
+//! and anchor both score at least `ncc_update_above`) *and* no longer
+//! excellent (the current one below `ncc_refresh_below`): between the two the
+//! target has changed its appearance while plainly being it; below, an
+//! occluder or the background would be learnt. Below `ncc_lost_below` the
+//! target is lost; the tracker keeps its templates, so the caller can
+//! re-acquire or hand over to the detector.
 //!
 //! Pure: no I/O, no clock; the caller supplies the frame and the prediction.
 
@@ -38,6 +45,12 @@ pub struct TrackerSettings {
     pub ncc_update_above: f64,
     /// A confident match below this score replaces the template (default 0.95).
     pub ncc_refresh_below: f64,
+    /// Half-size of the window the anchor is aligned in around the current
+    /// template's match, pixels (default 2).
+    pub anchor_half_window_px: u32,
+    /// The anchor and the current template agree if their matches are at
+    /// most this far apart, pixels (default 1).
+    pub drift_max_px: f64,
 }
 
 impl Default for TrackerSettings {
@@ -48,6 +61,8 @@ impl Default for TrackerSettings {
             ncc_lost_below: 0.5,
             ncc_update_above: 0.85,
             ncc_refresh_below: 0.95,
+            anchor_half_window_px: 2,
+            drift_max_px: 1.0,
         }
     }
 }
@@ -118,6 +133,8 @@ pub enum TrackOutcome {
 #[derive(Debug, Clone)]
 pub struct Tracker {
     settings: TrackerSettings,
+    /// The acquisition template, never changed until the next acquisition.
+    anchor: Option<Template>,
     template: Option<Template>,
     scratch: NccScratch,
 }
@@ -127,6 +144,7 @@ impl Tracker {
         settings.validate()?;
         Ok(Tracker {
             settings,
+            anchor: None,
             template: None,
             scratch: NccScratch::default(),
         })
@@ -145,38 +163,63 @@ impl Tracker {
     /// the tracker as it was.
     pub fn acquire(&mut self, image: GreyImage<'_>, at: [f64; 2]) -> Result<(), TemplateError> {
         let size = self.settings.template_size_px as usize;
-        self.template = Some(Template::cut(image, at, size, size)?);
+        let template = Template::cut(image, at, size, size)?;
+        self.anchor = Some(template.clone());
+        self.template = Some(template);
         Ok(())
     }
 
-    /// Uses a given template (for instance the detector's synthetic disc).
+    /// Uses a given template, as anchor and current (for instance the
+    /// detector's synthetic disc).
     pub fn set_template(&mut self, template: Template) {
+        self.anchor = Some(template.clone());
         self.template = Some(template);
     }
 
-    /// Forgets the template.
+    /// Forgets the templates.
     pub fn release(&mut self) {
+        self.anchor = None;
         self.template = None;
     }
 
-    /// Matches the template around `predicted` (image coordinates).
+    /// Matches the templates around `predicted` (image coordinates).
     pub fn step(&mut self, image: GreyImage<'_>, predicted: [f64; 2]) -> TrackOutcome {
-        let Some(template) = &self.template else {
+        let (Some(template), Some(anchor)) = (&self.template, &self.anchor) else {
             return TrackOutcome::NotAcquired;
         };
+        let s = self.settings;
         let best = match_in_window(
             image,
             template,
             predicted,
-            f64::from(self.settings.search_half_window_px),
+            f64::from(s.search_half_window_px),
             &mut self.scratch,
         );
-        let Some(found) = best.filter(|m| m.score >= self.settings.ncc_lost_below) else {
+        let Some(current) = best.filter(|m| m.score >= s.ncc_lost_below) else {
             return TrackOutcome::Lost { best };
         };
-        let s = &self.settings;
+        let anchored = match_in_window(
+            image,
+            anchor,
+            [current.x_px, current.y_px],
+            f64::from(s.anchor_half_window_px),
+            &mut self.scratch,
+        )
+        .filter(|a| {
+            a.score >= s.ncc_lost_below
+                && (a.x_px - current.x_px).hypot(a.y_px - current.y_px) <= s.drift_max_px
+        });
+        let found = match anchored {
+            Some(a) => Match {
+                score: current.score,
+                ..a
+            },
+            None => current,
+        };
         let mut template_updated = false;
-        if found.score >= s.ncc_update_above && found.score < s.ncc_refresh_below {
+        let confident = current.score >= s.ncc_update_above
+            && anchored.is_some_and(|a| a.score >= s.ncc_update_above);
+        if confident && current.score < s.ncc_refresh_below {
             let size = s.template_size_px as usize;
             // Near the border the cut fails: keep the old template then.
             if let Ok(t) = Template::cut(image, [found.x_px, found.y_px], size, size) {

@@ -1,0 +1,430 @@
+//! Vision against the renderer's ground truth (issue 5, "what must be shown").
+//!
+//! Frames are rendered by the simulator's camera at 640x480 (40 deg across,
+//! with lens distortion) with sensor noise and the textured background, then
+//! changed in image space the way a real scene would change them: brightness
+//! (gain and offset), clutter (dark bars, small dark dots, bright discs), and
+//! partial occlusion (a grey occluder over one side of the target). The truth
+//! is where the camera model projects the target's centre.
+//!
+//! `cargo test --test vision_truth -- --nocapture` prints the figures.
+
+use nalgebra::Vector3;
+use proptest::prelude::*;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use chameleon::config::{RingRegions, wrap_deg};
+use chameleon::sim::camera::Renderer;
+use chameleon::sim::world::Background;
+use chameleon::vision::geometry::{
+    CameraModel, CameraPose, Distortion, Intrinsics, MeasuredErrors, azimuth_elevation, direction,
+    global_from_measured,
+};
+use chameleon::vision::image::GreyImage;
+use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
+use chameleon::vision::tracker::{TrackOutcome, Tracker, TrackerSettings};
+
+const W: usize = 640;
+const H: usize = 480;
+const TARGET_RADIUS_DEG: f64 = 0.75;
+
+fn model() -> CameraModel {
+    CameraModel {
+        intrinsics: Intrinsics {
+            fx_px: 879.2,
+            fy_px: 879.2,
+            cx_px: 319.5,
+            cy_px: 239.5,
+        },
+        distortion: Distortion {
+            k1: -0.08,
+            k2: 0.02,
+            k3: 0.0,
+            p1: 0.0004,
+            p2: -0.0002,
+        },
+    }
+}
+
+fn target_radius_px() -> f64 {
+    model().intrinsics.fx_px * TARGET_RADIUS_DEG.to_radians().tan()
+}
+
+struct Scene {
+    renderer: Renderer,
+    background: Background,
+    rng: ChaCha8Rng,
+}
+
+impl Scene {
+    fn new(seed: u64) -> Scene {
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        Scene {
+            renderer: Renderer::with_model(
+                W as u32,
+                H as u32,
+                model(),
+                TARGET_RADIUS_DEG,
+                15,
+                3.0,
+                seed,
+            )
+            .expect("the test lens is invertible over the frame"),
+            background: Background::new(seed, 1.5, &ring),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    fn render(&mut self, pose: &CameraPose, target: Option<Vector3<f64>>) -> Vec<u8> {
+        let mut frame = Vec::new();
+        self.renderer
+            .render(pose, target, &self.background, &mut self.rng, &mut frame);
+        frame
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Condition {
+    Plain,
+    Brighter,
+    Darker,
+    Clutter,
+    Occluded,
+}
+
+const CONDITIONS: [Condition; 5] = [
+    Condition::Plain,
+    Condition::Brighter,
+    Condition::Darker,
+    Condition::Clutter,
+    Condition::Occluded,
+];
+
+fn paint(frame: &mut [u8], inside: impl Fn(f64, f64) -> bool, grey: u8) {
+    for (k, p) in frame.iter_mut().enumerate() {
+        if inside((k % W) as f64, (k / W) as f64) {
+            *p = grey;
+        }
+    }
+}
+
+/// Changes a rendered frame as `condition` says; `target` is the target's
+/// true pixel (clutter keeps clear of it, the occluder covers part of it).
+fn apply(condition: Condition, frame: &mut [u8], target: Option<[f64; 2]>, rng: &mut ChaCha8Rng) {
+    let r = target_radius_px();
+    match condition {
+        Condition::Plain => {}
+        Condition::Brighter => frame
+            .iter_mut()
+            .for_each(|p| *p = (1.25 * f64::from(*p) + 25.0).min(255.0) as u8),
+        Condition::Darker => frame
+            .iter_mut()
+            .for_each(|p| *p = (0.55 * f64::from(*p) + 10.0) as u8),
+        Condition::Clutter => {
+            let clear =
+                |x: f64, y: f64| target.is_none_or(|t| (x - t[0]).hypot(y - t[1]) > 4.0 * r);
+            for _ in 0..12 {
+                let (x, y) = (rng.random_range(20.0..620.0), rng.random_range(20.0..460.0));
+                if !clear(x, y) {
+                    continue;
+                }
+                match rng.random_range(0..3) {
+                    // A dark bar, as long as the target is wide, 3 px thick.
+                    0 => paint(frame, |u, v| (u - x).abs() <= r && (v - y).abs() <= 1.5, 20),
+                    // A small dark dot, a third of the target's radius.
+                    1 => paint(frame, |u, v| (u - x).hypot(v - y) <= r / 3.0, 20),
+                    // A bright disc of the target's size.
+                    _ => paint(frame, |u, v| (u - x).hypot(v - y) <= r, 245),
+                }
+            }
+        }
+        Condition::Occluded => {
+            if let Some(t) = target {
+                // A grey occluder from 0.7 r right of the centre: 9 percent of
+                // the disc hidden, on one side.
+                let grey = rng.random_range(80..200u8);
+                let x0 = t[0] + 0.7 * r;
+                paint(
+                    frame,
+                    |u, v| u >= x0 && u <= x0 + 3.0 * r && (v - t[1]).abs() <= 2.0 * r,
+                    grey,
+                );
+            }
+        }
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn random_pose(rng: &mut ChaCha8Rng) -> CameraPose {
+    CameraPose {
+        mount_yaw_deg: -90.0,
+        pan_deg: rng.random_range(-60.0..60.0),
+        tilt_deg: rng.random_range(-25.0..25.0),
+    }
+}
+
+/// A target at camera-frame angles (delta-psi, delta-theta) from the axis.
+fn target_at(pose: &CameraPose, dpsi: f64, dtheta: f64) -> Vector3<f64> {
+    pose.to_head(&direction(dpsi, dtheta))
+}
+
+fn true_pixel(pose: &CameraPose, target: &Vector3<f64>) -> [f64; 2] {
+    model()
+        .project(&pose.to_camera(target))
+        .expect("the target is in front")
+}
+
+fn detector() -> ScanDetector {
+    ScanDetector::dark_disc(target_radius_px(), DetectorSettings::default())
+        .expect("the disc template survives the pyramid")
+}
+
+struct Shot {
+    condition: Condition,
+    error_px: f64,
+    measured_error_deg: f64,
+    head_error_deg: f64,
+    score: f64,
+}
+
+/// Detection on single frames: 40 frames per condition.
+fn detection_shots() -> Vec<Shot> {
+    let mut scene = Scene::new(11);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut detector = detector();
+    let mut shots = Vec::new();
+    for k in 0..200 {
+        let condition = CONDITIONS[k % CONDITIONS.len()];
+        let pose = random_pose(&mut rng);
+        let (dpsi, dtheta) = (rng.random_range(-9.0..9.0), rng.random_range(-7.0..7.0));
+        let target = target_at(&pose, dpsi, dtheta);
+        let truth = true_pixel(&pose, &target);
+        let mut frame = scene.render(&pose, Some(target));
+        apply(condition, &mut frame, Some(truth), &mut rng);
+        let image = GreyImage::new(W, H, &frame).unwrap();
+        let outcome = detector.detect(image);
+        let Some(found) = outcome.found else {
+            // Only a partly occluded target may be missed (its score falls
+            // into the range of the background's dark squares); counted below.
+            assert_eq!(
+                condition,
+                Condition::Occluded,
+                "frame {k}: target not found: {outcome:?}"
+            );
+            continue;
+        };
+        let measured = model().measured_errors(found.x_px, found.y_px).unwrap();
+        let global = global_from_measured(measured, pose.tilt_deg);
+        let (az, el) = azimuth_elevation(&target);
+        let head_az = pose.mount_yaw_deg + pose.pan_deg + global.delta_pan_deg;
+        let head_el = pose.tilt_deg + global.delta_tilt_deg;
+        shots.push(Shot {
+            condition,
+            error_px: (found.x_px - truth[0]).hypot(found.y_px - truth[1]),
+            measured_error_deg: (measured.delta_psi_deg - dpsi)
+                .abs()
+                .max((measured.delta_theta_deg - dtheta).abs()),
+            head_error_deg: wrap_deg(head_az - az).abs().max((head_el - el).abs()),
+            score: found.score,
+        });
+    }
+    shots
+}
+
+#[test]
+fn detection_locates_rendered_targets_to_a_quarter_pixel_and_a_tenth_of_a_degree() {
+    let shots = detection_shots();
+    for c in CONDITIONS {
+        let of: Vec<&Shot> = shots.iter().filter(|s| s.condition == c).collect();
+        let errors: Vec<f64> = of.iter().map(|s| s.error_px).collect();
+        let worst = errors.iter().cloned().fold(0.0, f64::max);
+        let median_px = median(errors);
+        let worst_deg = of
+            .iter()
+            .map(|s| s.measured_error_deg.max(s.head_error_deg))
+            .fold(0.0, f64::max);
+        let min_score = of.iter().map(|s| s.score).fold(1.0, f64::min);
+        eprintln!(
+            "detection {c:?}: found {} of 40, median error {median_px:.3} px, worst {worst:.3} px, \
+             worst angle error {worst_deg:.4} deg, lowest score {min_score:.3}",
+            of.len()
+        );
+        if c != Condition::Occluded {
+            assert_eq!(of.len(), 40);
+            assert!(median_px < 0.25, "{c:?}: median {median_px} px");
+            assert!(worst_deg < 0.1, "{c:?}: angle error {worst_deg} deg");
+        }
+    }
+    let all = median(shots.iter().map(|s| s.error_px).collect());
+    eprintln!("detection all conditions: median error {all:.3} px");
+    assert!(all < 0.25);
+}
+
+#[test]
+fn no_false_detection_on_target_free_frames() {
+    let mut scene = Scene::new(23);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut detector = detector();
+    let (mut highest, mut false_detections) = (f64::MIN, 0);
+    let frames = 200;
+    for k in 0..frames {
+        let condition = CONDITIONS[k % 4]; // occlusion needs a target
+        let pose = random_pose(&mut rng);
+        let mut frame = scene.render(&pose, None);
+        apply(condition, &mut frame, None, &mut rng);
+        let outcome = detector.detect(GreyImage::new(W, H, &frame).unwrap());
+        highest = highest.max(outcome.best.map_or(f64::MIN, |b| b.score));
+        false_detections += usize::from(outcome.found.is_some());
+    }
+    eprintln!(
+        "target-free frames: {frames}, false detections {false_detections}, \
+         highest best score {highest:.3} (detect_above {})",
+        DetectorSettings::default().detect_above
+    );
+    assert_eq!(false_detections, 0);
+}
+
+#[test]
+fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
+    let mut scene = Scene::new(31);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let mut detector = detector();
+    let (mut errors, mut occluded_errors, mut updates, mut frames) = (Vec::new(), Vec::new(), 0, 0);
+    let mut occluded_updates = 0;
+    for sequence in 0..10 {
+        let pose = random_pose(&mut rng);
+        let mut tracker = Tracker::new(TrackerSettings::default()).unwrap();
+        // Constant camera-frame angular velocity: 2.5 to 8 px per frame.
+        let (mut dpsi, mut dtheta) = (rng.random_range(-3.0..3.0), rng.random_range(-2.0..2.0));
+        let (vpsi, vtheta) = (
+            rng.random_range(0.15..0.5) * if dpsi > 0.0 { -1.0 } else { 1.0 },
+            rng.random_range(-0.3..0.3),
+        );
+        let mut last: Option<[f64; 2]> = None;
+        let mut velocity = [0.0, 0.0];
+        for k in 0..40 {
+            let target = target_at(&pose, dpsi, dtheta);
+            let truth = true_pixel(&pose, &target);
+            let mut frame = scene.render(&pose, Some(target));
+            // Lighting drifts over the sequence; frames 15..25 are partly occluded.
+            let gain = 1.0 - 0.4 * f64::from(k) / 40.0;
+            frame
+                .iter_mut()
+                .for_each(|p| *p = (gain * f64::from(*p) + 20.0 * (1.0 - gain)) as u8);
+            let occluded = (15..25).contains(&k);
+            if occluded {
+                apply(Condition::Occluded, &mut frame, Some(truth), &mut rng);
+            }
+            if sequence % 2 == 1 {
+                apply(Condition::Clutter, &mut frame, Some(truth), &mut rng);
+            }
+            let image = GreyImage::new(W, H, &frame).unwrap();
+            match last {
+                None => {
+                    let found = detector.detect(image).found.expect("acquired");
+                    tracker.acquire(image, [found.x_px, found.y_px]).unwrap();
+                    last = Some([found.x_px, found.y_px]);
+                }
+                Some(p) => {
+                    let predicted = [p[0] + velocity[0], p[1] + velocity[1]];
+                    let outcome = tracker.step(image, predicted);
+                    let TrackOutcome::Tracked {
+                        found,
+                        template_updated,
+                    } = outcome
+                    else {
+                        panic!("sequence {sequence} frame {k}: {outcome:?}");
+                    };
+                    let error = (found.x_px - truth[0]).hypot(found.y_px - truth[1]);
+                    if occluded {
+                        occluded_errors.push(error);
+                    } else {
+                        errors.push(error);
+                    }
+                    updates += usize::from(template_updated);
+                    occluded_updates += usize::from(template_updated && occluded);
+                    frames += 1;
+                    velocity = [found.x_px - p[0], found.y_px - p[1]];
+                    last = Some([found.x_px, found.y_px]);
+                }
+            }
+            dpsi += vpsi;
+            dtheta += vtheta;
+        }
+    }
+    let worst = errors.iter().cloned().fold(0.0, f64::max);
+    let worst_occluded = occluded_errors.iter().cloned().fold(0.0, f64::max);
+    let all = median(errors.iter().chain(&occluded_errors).cloned().collect());
+    let (clear_n, occluded_n) = (errors.len(), occluded_errors.len());
+    let median_px = median(errors);
+    let median_occluded = median(occluded_errors);
+    eprintln!(
+        "tracking: {frames} frames, median error {all:.3} px; unoccluded {clear_n}: median \
+         {median_px:.3} px, worst {worst:.3} px; occluded {occluded_n}: median \
+         {median_occluded:.3} px, worst {worst_occluded:.3} px; template updates {updates} \
+         ({occluded_updates} while occluded)"
+    );
+    assert!(all < 0.25, "median {all}");
+    assert!(median_px < 0.25, "median {median_px}");
+    assert!(worst < 1.0, "worst {worst}");
+}
+
+#[test]
+fn fast_detection_equals_the_direct_scan_on_rendered_frames() {
+    let mut scene = Scene::new(41);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut detector = detector();
+    for k in 0..3 {
+        let pose = random_pose(&mut rng);
+        let target = target_at(
+            &pose,
+            rng.random_range(-9.0..9.0),
+            rng.random_range(-7.0..7.0),
+        );
+        let truth = true_pixel(&pose, &target);
+        let mut frame = scene.render(&pose, Some(target));
+        apply(CONDITIONS[k + 1], &mut frame, Some(truth), &mut rng);
+        let image = GreyImage::new(W, H, &frame).unwrap();
+        let fast = detector.detect(image).found.expect("found");
+        let direct = detector.detect_direct(image).found.expect("found");
+        assert!(
+            (fast.x_px - direct.x_px).abs() < 1e-9
+                && (fast.y_px - direct.y_px).abs() < 1e-9
+                && (fast.score - direct.score).abs() < 1e-9,
+            "{fast:?} vs {direct:?}"
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Render a target at a known head direction, measure it, invert the
+    /// geometry: the direction comes back within a tenth of a degree.
+    #[test]
+    fn render_measure_invert_gives_the_direction_back(
+        pan in -150.0..150.0f64, tilt in -45.0..30.0f64,
+        dpsi in -9.0..9.0f64, dtheta in -7.0..7.0f64, seed in 0u64..1000,
+    ) {
+        let pose = CameraPose { mount_yaw_deg: 90.0, pan_deg: pan, tilt_deg: tilt };
+        let target = target_at(&pose, dpsi, dtheta);
+        let mut scene = Scene::new(seed);
+        let frame = scene.render(&pose, Some(target));
+        let found = detector().detect(GreyImage::new(W, H, &frame).unwrap()).found;
+        prop_assert!(found.is_some());
+        let found = found.unwrap();
+        let measured: MeasuredErrors = model().measured_errors(found.x_px, found.y_px).unwrap();
+        let global = global_from_measured(measured, tilt);
+        let back = direction(90.0 + pan + global.delta_pan_deg, tilt + global.delta_tilt_deg);
+        let angle_deg = back.dot(&target).clamp(-1.0, 1.0).acos().to_degrees();
+        prop_assert!(angle_deg < 0.1, "{angle_deg} deg");
+    }
+}
