@@ -22,8 +22,11 @@ use chameleon::vision::geometry::{
     global_from_measured,
 };
 use chameleon::vision::image::GreyImage;
+use chameleon::vision::ncc::{NccScratch, Template};
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
-use chameleon::vision::tracker::{TrackOutcome, Tracker, TrackerSettings};
+use chameleon::vision::tracker::{
+    TrackOutcome, Tracker, TrackerSettings, match_in_window_coarse_to_fine, match_in_window_direct,
+};
 
 const W: usize = 640;
 const H: usize = 480;
@@ -400,6 +403,56 @@ fn fast_detection_equals_the_direct_scan_on_rendered_frames() {
                 && (fast.y_px - direct.y_px).abs() < 1e-9
                 && (fast.score - direct.score).abs() < 1e-9,
             "{fast:?} vs {direct:?}"
+        );
+    }
+}
+
+#[test]
+fn coarse_to_fine_window_search_equals_the_exhaustive_direct_search() {
+    let mut scene = Scene::new(53);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut scratch = NccScratch::default();
+    for k in 0..12 {
+        let pose = random_pose(&mut rng);
+        let target = target_at(
+            &pose,
+            rng.random_range(-6.0..6.0),
+            rng.random_range(-4.0..4.0),
+        );
+        let truth = true_pixel(&pose, &target);
+        let first = scene.render(&pose, Some(target));
+        let template = Template::cut(GreyImage::new(W, H, &first).unwrap(), truth, 32, 32).unwrap();
+        let coarse = template.half_size().unwrap();
+        // The target moved by up to 40 px; the window is predicted at the old place.
+        let moved = target_at(
+            &pose,
+            rng.random_range(-6.0..6.0),
+            rng.random_range(-4.0..4.0),
+        );
+        let moved_px = true_pixel(&pose, &moved);
+        let predicted = [
+            moved_px[0] + rng.random_range(-40.0..40.0),
+            moved_px[1] + rng.random_range(-40.0..40.0),
+        ];
+        let mut frame = scene.render(&pose, Some(moved));
+        apply(CONDITIONS[k % 4], &mut frame, Some(moved_px), &mut rng);
+        let image = GreyImage::new(W, H, &frame).unwrap();
+        let fast = match_in_window_coarse_to_fine(
+            image,
+            &template,
+            &coarse,
+            predicted,
+            48.0,
+            3,
+            &mut scratch,
+        )
+        .unwrap();
+        let direct = match_in_window_direct(image, &template, predicted, 48.0).unwrap();
+        assert!(
+            (fast.x_px - direct.x_px).abs() < 1e-9
+                && (fast.y_px - direct.y_px).abs() < 1e-9
+                && (fast.score - direct.score).abs() < 1e-9,
+            "frame {k}: {fast:?} vs {direct:?}"
         );
     }
 }

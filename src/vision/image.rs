@@ -182,6 +182,18 @@ pub fn half_size(image: GreyImage<'_>) -> OwnedGreyImage {
     }
 }
 
+/// A copy of the pixels of `rect`, which must lie inside the image.
+pub fn crop(image: GreyImage<'_>, rect: &Rect) -> Option<OwnedGreyImage> {
+    let inside = rect.intersect(&image.bounds())? == *rect;
+    inside.then(|| OwnedGreyImage {
+        width: rect.width,
+        height: rect.height,
+        pixels: (rect.y..rect.y + rect.height)
+            .flat_map(|v| image.row(v)[rect.x..rect.x + rect.width].iter().copied())
+            .collect(),
+    })
+}
+
 /// Level-0 coordinate of a coordinate on pyramid level `level`.
 pub fn to_level0(c: f64, level: u32) -> f64 {
     let scale = f64::from(1u32 << level);

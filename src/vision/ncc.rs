@@ -16,8 +16,8 @@
 //! on a flat patch (no evidence either way).
 //!
 //! [`score_map`] is the fast path: the sums are exact integers (u8 pixels,
-//! i16 products summed in i32 per row, i64 across rows), so the only rounding
-//! is the final division. [`score_map_direct`] computes the definition
+//! i16 products summed in i32, templates of at most [`MAX_TEMPLATE_PX`]
+//! pixels, i64 beyond), so the only rounding is the final division. [`score_map_direct`] computes the definition
 //! literally in f64, position by position; it is the oracle the property tests
 //! compare the fast path against, and the baseline the benches measure.
 //!
@@ -46,6 +46,8 @@ pub struct Template {
 pub enum TemplateError {
     #[error("a template needs at least 3x3 pixels, found {width}x{height}")]
     TooSmall { width: usize, height: usize },
+    #[error("a {width}x{height} template has more than {MAX_TEMPLATE_PX} pixels")]
+    TooLarge { width: usize, height: usize },
     #[error("a {width}x{height} template needs {expected} pixels, found {found}")]
     WrongSize {
         width: usize,
@@ -75,6 +77,9 @@ impl Template {
     ) -> Result<Template, TemplateError> {
         if width < 3 || height < 3 {
             return Err(TemplateError::TooSmall { width, height });
+        }
+        if width * height > MAX_TEMPLATE_PX {
+            return Err(TemplateError::TooLarge { width, height });
         }
         if pixels.len() != width * height {
             return Err(TemplateError::WrongSize {
@@ -420,6 +425,7 @@ pub struct NccScratch {
     region: Vec<i16>,
     sum: Vec<i64>,
     sum_sq: Vec<i64>,
+    cross: Vec<i32>,
 }
 
 /// The fast path: the same scores as [`score_map_direct`] (to rounding),
@@ -472,6 +478,18 @@ pub fn score_map(
             + table[j * stride + i]
     };
     let spread_t = template.spread as f64;
+    let cross_sums = &mut scratch.cross;
+    cross_sums.clear();
+    cross_sums.resize(positions.width * positions.height, 0);
+    correlate(
+        &template.wide,
+        tw,
+        region,
+        rw,
+        positions.width,
+        positions.height,
+        cross_sums,
+    );
     let mut scores = Vec::with_capacity(positions.width * positions.height);
     for j in 0..positions.height {
         for i in 0..positions.width {
@@ -482,11 +500,7 @@ pub fn score_map(
                 scores.push(0.0);
                 continue;
             }
-            let mut s_ti = 0i64;
-            for (r, t_row) in template.wide.chunks_exact(tw).enumerate() {
-                let start = (j + r) * rw + i;
-                s_ti += i64::from(dot(t_row, &region[start..start + tw]));
-            }
+            let s_ti = i64::from(cross_sums[j * positions.width + i]);
             let cross = n * s_ti - template.sum * s_i;
             scores.push(cross as f64 / (spread_t * spread_i as f64).sqrt());
         }
@@ -494,15 +508,131 @@ pub fn score_map(
     Some(ScoreMap { positions, scores })
 }
 
-/// Inner product of two rows of at most 33 000 pixels (so that 255^2 per
-/// product summed stays within i32). Written as a plain reduction of i16
-/// products so that LLVM turns it into packed multiply-adds.
-#[inline]
-fn dot(a: &[i16], b: &[i16]) -> i32 {
-    a.iter()
-        .zip(b)
-        .map(|(&x, &y)| i32::from(x) * i32::from(y))
-        .sum()
+/// The most pixels a template may have: 255^2 per product summed over the
+/// template stays within i32 (`correlate` accumulates in i32 lanes).
+pub const MAX_TEMPLATE_PX: usize = (i32::MAX / (255 * 255)) as usize;
+
+/// S_TI of every position: `out[j * pw + i]` is the sum over the template of
+/// T times the region under it with its top-left corner at (i, j).
+///
+/// Dispatches at run time to the AVX2 kernel where the CPU has it (16
+/// products per multiply-add instead of 8 with the SSE2 baseline). Both sum
+/// the same integer products exactly, so they give the same sums; the
+/// property tests compare whichever runs here with the direct oracle, and
+/// `portable_and_dispatched_kernels_agree` the two kernels.
+fn correlate(
+    t: &[i16],
+    tw: usize,
+    region: &[i16],
+    rw: usize,
+    pw: usize,
+    ph: usize,
+    out: &mut [i32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { correlate_avx2(t, tw, region, rw, pw, ph, out) };
+            return;
+        }
+    }
+    correlate_portable(t, tw, region, rw, pw, ph, out);
+}
+
+/// The AVX2 kernel: `vpmaddwd` multiplies 16 i16 pairs and adds adjacent
+/// products into 8 i32 lanes; the whole template is accumulated in those
+/// lanes and reduced once per position.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn correlate_avx2(
+    t: &[i16],
+    tw: usize,
+    region: &[i16],
+    rw: usize,
+    pw: usize,
+    ph: usize,
+    out: &mut [i32],
+) {
+    use std::arch::x86_64::{
+        __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
+        _mm256_storeu_si256,
+    };
+    const LANES: usize = 16;
+    let whole = tw - tw % LANES;
+    for j in 0..ph {
+        for i in 0..pw {
+            let mut acc = _mm256_setzero_si256();
+            let mut tail = 0i32;
+            for (r, t_row) in t.chunks_exact(tw).enumerate() {
+                let start = (j + r) * rw + i;
+                let i_row = &region[start..start + tw];
+                for (tc, ic) in t_row[..whole]
+                    .chunks_exact(LANES)
+                    .zip(i_row[..whole].chunks_exact(LANES))
+                {
+                    // SAFETY: both chunks hold exactly 16 i16 = 32 bytes, and
+                    // loadu has no alignment requirement.
+                    let (a, b) = unsafe {
+                        (
+                            _mm256_loadu_si256(tc.as_ptr().cast::<__m256i>()),
+                            _mm256_loadu_si256(ic.as_ptr().cast::<__m256i>()),
+                        )
+                    };
+                    acc = _mm256_add_epi32(acc, _mm256_madd_epi16(a, b));
+                }
+                for (a, b) in t_row[whole..].iter().zip(&i_row[whole..]) {
+                    tail += i32::from(*a) * i32::from(*b);
+                }
+            }
+            let mut lanes = [0i32; 8];
+            // SAFETY: `lanes` is 32 bytes; storeu has no alignment requirement.
+            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast::<__m256i>(), acc) };
+            out[j * pw + i] = lanes.iter().sum::<i32>() + tail;
+        }
+    }
+}
+
+/// The portable kernel: for each position, all template rows into 8 i32
+/// lanes of adjacent-pair products (the shape of SSE2's `pmaddwd`, which LLVM
+/// recognises), reduced once per position.
+fn correlate_portable(
+    t: &[i16],
+    tw: usize,
+    region: &[i16],
+    rw: usize,
+    pw: usize,
+    ph: usize,
+    out: &mut [i32],
+) {
+    const LANES: usize = 16;
+    let whole = tw - tw % LANES;
+    for j in 0..ph {
+        for i in 0..pw {
+            let mut acc = [0i32; LANES / 2];
+            let mut tail = 0i32;
+            for (r, t_row) in t.chunks_exact(tw).enumerate() {
+                let start = (j + r) * rw + i;
+                let i_row = &region[start..start + tw];
+                for (tc, ic) in t_row[..whole]
+                    .chunks_exact(LANES)
+                    .zip(i_row[..whole].chunks_exact(LANES))
+                {
+                    for l in 0..LANES / 2 {
+                        acc[l] += i32::from(tc[2 * l]) * i32::from(ic[2 * l])
+                            + i32::from(tc[2 * l + 1]) * i32::from(ic[2 * l + 1]);
+                    }
+                }
+                for (a, b) in t_row[whole..].iter().zip(&i_row[whole..]) {
+                    tail += i32::from(*a) * i32::from(*b);
+                }
+            }
+            out[j * pw + i] = acc.iter().sum::<i32>() + tail;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -563,6 +693,23 @@ mod tests {
             let b = score_map(changed, &template, positions, &mut scratch).unwrap();
             prop_assert!((b.at(2, 2) - a.at(2, 2)).abs() < 0.05, "{} {}", a.at(2, 2), b.at(2, 2));
         }
+    }
+
+    #[test]
+    fn portable_and_dispatched_kernels_agree() {
+        let (tw, th, rw, rh) = (37, 5, 60, 12);
+        let t: Vec<i16> = (0..tw * th).map(|k| ((k * 37) % 256) as i16).collect();
+        let region: Vec<i16> = (0..rw * rh).map(|k| ((k * 101) % 256) as i16).collect();
+        let (pw, ph) = (rw - tw + 1, rh - th + 1);
+        let (mut a, mut b) = (vec![0; pw * ph], vec![0; pw * ph]);
+        correlate(&t, tw, &region, rw, pw, ph, &mut a);
+        correlate_portable(&t, tw, &region, rw, pw, ph, &mut b);
+        assert_eq!(a, b);
+        let direct: i32 = (0..th)
+            .flat_map(|r| (0..tw).map(move |k| (r, k)))
+            .map(|(r, k)| i32::from(t[r * tw + k]) * i32::from(region[r * rw + k + 3]))
+            .sum();
+        assert_eq!(a[3], direct);
     }
 
     #[test]

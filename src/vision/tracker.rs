@@ -26,7 +26,7 @@
 //!
 //! Pure: no I/O, no clock; the caller supplies the frame and the prediction.
 
-use crate::vision::image::GreyImage;
+use crate::vision::image::{GreyImage, Rect, crop, half_size};
 use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map};
 
 /// Tracker settings, with their defaults.
@@ -51,6 +51,15 @@ pub struct TrackerSettings {
     /// The anchor and the current template agree if their matches are at
     /// most this far apart, pixels (default 1).
     pub drift_max_px: f64,
+    /// Search the window coarse to fine (default true): exhaustively at half
+    /// resolution, then at full resolution within 3 px of the best
+    /// `coarse_candidates` coarse maxima. About 13 times less work than the
+    /// exhaustive full-resolution search, which `false` selects; the two give
+    /// the same match unless the window holds a second peak almost as good
+    /// as the target's that the coarse level ranks above it.
+    pub coarse_to_fine: bool,
+    /// Coarse maxima refined at full resolution (default 3).
+    pub coarse_candidates: usize,
 }
 
 impl Default for TrackerSettings {
@@ -63,6 +72,8 @@ impl Default for TrackerSettings {
             ncc_refresh_below: 0.95,
             anchor_half_window_px: 2,
             drift_max_px: 1.0,
+            coarse_to_fine: true,
+            coarse_candidates: 3,
         }
     }
 }
@@ -136,6 +147,9 @@ pub struct Tracker {
     /// The acquisition template, never changed until the next acquisition.
     anchor: Option<Template>,
     template: Option<Template>,
+    /// The current template at half resolution, for the coarse search
+    /// (`None` if it is flat at that level: the search is exhaustive then).
+    coarse: Option<Template>,
     scratch: NccScratch,
 }
 
@@ -146,6 +160,7 @@ impl Tracker {
             settings,
             anchor: None,
             template: None,
+            coarse: None,
             scratch: NccScratch::default(),
         })
     }
@@ -164,8 +179,7 @@ impl Tracker {
     pub fn acquire(&mut self, image: GreyImage<'_>, at: [f64; 2]) -> Result<(), TemplateError> {
         let size = self.settings.template_size_px as usize;
         let template = Template::cut(image, at, size, size)?;
-        self.anchor = Some(template.clone());
-        self.template = Some(template);
+        self.set_template(template);
         Ok(())
     }
 
@@ -173,6 +187,11 @@ impl Tracker {
     /// detector's synthetic disc).
     pub fn set_template(&mut self, template: Template) {
         self.anchor = Some(template.clone());
+        self.set_current(template);
+    }
+
+    fn set_current(&mut self, template: Template) {
+        self.coarse = template.half_size().ok();
         self.template = Some(template);
     }
 
@@ -180,6 +199,7 @@ impl Tracker {
     pub fn release(&mut self) {
         self.anchor = None;
         self.template = None;
+        self.coarse = None;
     }
 
     /// Matches the templates around `predicted` (image coordinates).
@@ -188,13 +208,25 @@ impl Tracker {
             return TrackOutcome::NotAcquired;
         };
         let s = self.settings;
-        let best = match_in_window(
-            image,
-            template,
-            predicted,
-            f64::from(s.search_half_window_px),
-            &mut self.scratch,
-        );
+        let half_window_px = f64::from(s.search_half_window_px);
+        let best = match (&self.coarse, s.coarse_to_fine) {
+            (Some(coarse), true) => match_in_window_coarse_to_fine(
+                image,
+                template,
+                coarse,
+                predicted,
+                half_window_px,
+                s.coarse_candidates,
+                &mut self.scratch,
+            ),
+            _ => match_in_window(
+                image,
+                template,
+                predicted,
+                half_window_px,
+                &mut self.scratch,
+            ),
+        };
         let Some(current) = best.filter(|m| m.score >= s.ncc_lost_below) else {
             return TrackOutcome::Lost { best };
         };
@@ -223,7 +255,7 @@ impl Tracker {
             let size = s.template_size_px as usize;
             // Near the border the cut fails: keep the old template then.
             if let Ok(t) = Template::cut(image, [found.x_px, found.y_px], size, size) {
-                self.template = Some(t);
+                self.set_current(t);
                 template_updated = true;
             }
         }
@@ -244,6 +276,16 @@ pub fn match_in_window(
     scratch: &mut NccScratch,
 ) -> Option<Match> {
     let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    best_match_in(image, template, positions, scratch)
+}
+
+/// The best sub-pixel match over a rectangle of top-left positions.
+fn best_match_in(
+    image: GreyImage<'_>,
+    template: &Template,
+    positions: Rect,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
     let map = score_map(image, template, positions, scratch)?;
     let peak = map.peak()?;
     let [x, y] = map.refine(&peak);
@@ -252,6 +294,50 @@ pub fn match_in_window(
         y_px: y + template.centre()[1],
         score: peak.score,
     })
+}
+
+/// [`match_in_window`] coarse to fine: the window's pixels are halved and
+/// searched exhaustively with `coarse` (the template's
+/// [`half_size`](Template::half_size)); the best `candidates` coarse local
+/// maxima are searched again at full resolution within 3 px (clipped to the
+/// window), and the best of those is the match.
+pub fn match_in_window_coarse_to_fine(
+    image: GreyImage<'_>,
+    template: &Template,
+    coarse: &Template,
+    predicted: [f64; 2],
+    half_window_px: f64,
+    candidates: usize,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let window = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    // Every pixel a position in the window reads.
+    let area = Rect {
+        x: window.x,
+        y: window.y,
+        width: window.width + template.width() - 1,
+        height: window.height + template.height() - 1,
+    };
+    let half = half_size(crop(image, &area)?.view());
+    let coarse_positions = coarse.valid_positions(&half.view().bounds())?;
+    let map = score_map(half.view(), coarse, coarse_positions, scratch)?;
+    let suppress = (coarse.width().min(coarse.height()) / 4).max(1);
+    let mut best: Option<Match> = None;
+    for peak in map.local_maxima(-1.0, suppress, candidates) {
+        // The coarse top-left, back on the full-resolution frame: coarse
+        // pixel p averages crop pixels 2p and 2p + 1, so the template's
+        // first pixel sits on crop pixel 2p.
+        let top_left = [(area.x + 2 * peak.x) as f64, (area.y + 2 * peak.y) as f64];
+        let Some(positions) = Rect::around(top_left, 3.0, 3.0, &window) else {
+            continue;
+        };
+        if let Some(m) = best_match_in(image, template, positions, scratch)
+            && best.is_none_or(|b| m.score > b.score)
+        {
+            best = Some(m);
+        }
+    }
+    best
 }
 
 /// The straightforward tracker step: the same search with the direct NCC
