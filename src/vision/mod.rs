@@ -4,12 +4,15 @@
 //! `image` (checked grey-scale views and the pyramid), `ncc` (zero-mean
 //! normalised cross-correlation, fast and direct), `tracker` (windowed NCC
 //! tracking, thesis 7.3), `scan_detector` (whole-frame coarse-to-fine
-//! detection) and `detector` (the simple dark-disc detector). `task` is the
-//! shell that runs a detector on every frame a camera delivers.
+//! detection) and `detector` (the simple dark-disc detector). Shells: `task`
+//! runs a detector on every frame a camera delivers, `image_file` reads
+//! frames from files, `cli` is `chameleon vision ...`.
 
+pub mod cli;
 pub mod detector;
 pub mod geometry;
 pub mod image;
+pub mod image_file;
 pub mod ncc;
 pub mod scan_detector;
 pub mod task;

@@ -279,6 +279,18 @@ pub fn match_in_window(
     best_match_in(image, template, positions, scratch)
 }
 
+/// The best sub-pixel match of a template lying wholly inside `area` of the
+/// image (exhaustive, fast path); `None` if it does not fit there.
+pub fn match_in_area(
+    image: GreyImage<'_>,
+    template: &Template,
+    area: &Rect,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let positions = template.valid_positions(&area.intersect(&image.bounds())?)?;
+    best_match_in(image, template, positions, scratch)
+}
+
 /// The best sub-pixel match over a rectangle of top-left positions.
 fn best_match_in(
     image: GreyImage<'_>,
