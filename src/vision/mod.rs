@@ -5,9 +5,11 @@
 //! normalised cross-correlation, fast and direct), `tracker` (windowed NCC
 //! tracking, thesis 7.3), `scan_detector` (whole-frame coarse-to-fine
 //! detection) and `detector` (the simple dark-disc detector). Shells: `task`
-//! runs a detector on every frame a camera delivers, `image_file` reads
+//! runs a detector on every frame a camera delivers, `camera` is the camera
+//! interface with the recorded backend, `image_file` reads
 //! frames from files, `cli` is `chameleon vision ...`.
 
+pub mod camera;
 pub mod cli;
 pub mod detector;
 pub mod geometry;
