@@ -24,6 +24,7 @@ use chameleon::vision::geometry::{
 use chameleon::vision::image::GreyImage;
 use chameleon::vision::ncc::{NccScratch, Template};
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
+use chameleon::vision::target::{TargetVision, TargetVisionSettings, VisionMode};
 use chameleon::vision::tracker::{
     TrackOutcome, Tracker, TrackerSettings, match_in_window_coarse_to_fine, match_in_window_direct,
 };
@@ -457,6 +458,58 @@ fn coarse_to_fine_window_search_equals_the_exhaustive_direct_search() {
     }
 }
 
+#[test]
+fn target_vision_scans_tracks_and_scans_again_when_the_target_leaves() {
+    let mut scene = Scene::new(61);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let settings = TargetVisionSettings {
+        target_radius_deg: TARGET_RADIUS_DEG,
+        ..TargetVisionSettings::default()
+    };
+    let mut vision = TargetVision::new(model(), settings).unwrap();
+    let pose = random_pose(&mut rng);
+    let mut errors = Vec::new();
+    // 5 empty frames, 25 with the target moving, 5 empty, 5 with it elsewhere.
+    for k in 0..40 {
+        let target = match k {
+            5..30 => Some(target_at(
+                &pose,
+                -4.0 + 0.3 * f64::from(k - 5),
+                2.0 - 0.1 * f64::from(k - 5),
+            )),
+            35.. => Some(target_at(&pose, 5.0, -3.0)),
+            _ => None,
+        };
+        let truth = target.map(|t| true_pixel(&pose, &t));
+        let mut frame = scene.render(&pose, target);
+        apply(Condition::Clutter, &mut frame, truth, &mut rng);
+        let step = vision.step(GreyImage::new(W, H, &frame).unwrap());
+        match (truth, step.detection) {
+            (None, d) => {
+                assert_eq!(d, None, "frame {k}: false detection {step:?}");
+                assert_eq!(step.mode, VisionMode::Scanning, "frame {k}");
+            }
+            (Some(t), Some(d)) => {
+                let expected_mode = if k == 5 || k == 35 {
+                    VisionMode::Scanning
+                } else {
+                    VisionMode::Tracking
+                };
+                assert_eq!(step.mode, expected_mode, "frame {k}");
+                errors.push((d.x_px - t[0]).hypot(d.y_px - t[1]));
+                let m = model().measured_errors(t[0], t[1]).unwrap();
+                assert!((d.delta_psi_deg - m.delta_psi_deg).abs() < 0.1);
+                assert!((d.delta_theta_deg - m.delta_theta_deg).abs() < 0.1);
+            }
+            (Some(_), None) => panic!("frame {k}: target missed ({:?})", step.best),
+        }
+    }
+    let worst = errors.iter().cloned().fold(0.0, f64::max);
+    let median_px = median(errors);
+    eprintln!("target vision: median error {median_px:.3} px, worst {worst:.3} px");
+    assert!(median_px < 0.25 && worst < 1.0);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
 
@@ -472,7 +525,7 @@ proptest! {
         let mut scene = Scene::new(seed);
         let frame = scene.render(&pose, Some(target));
         let found = detector().detect(GreyImage::new(W, H, &frame).unwrap()).found;
-        prop_assert!(found.is_some());
+        prop_assert!(found.is_some(), "{:?}", detector().detect(GreyImage::new(W, H, &frame).unwrap()));
         let found = found.unwrap();
         let measured: MeasuredErrors = model().measured_errors(found.x_px, found.y_px).unwrap();
         let global = global_from_measured(measured, tilt);

@@ -4,7 +4,8 @@
 //! `image` (checked grey-scale views and the pyramid), `ncc` (zero-mean
 //! normalised cross-correlation, fast and direct), `tracker` (windowed NCC
 //! tracking, thesis 7.3), `scan_detector` (whole-frame coarse-to-fine
-//! detection) and `detector` (the simple dark-disc detector). Shells: `task`
+//! detection), `target` (scan, then track, then scan again: what a side runs
+//! per frame) and `detector` (the simple dark-disc detector). Shells: `task`
 //! runs a detector on every frame a camera delivers, `camera` is the camera
 //! interface with the recorded backend, `image_file` reads
 //! frames from files, `cli` is `chameleon vision ...`.
@@ -17,5 +18,6 @@ pub mod image;
 pub mod image_file;
 pub mod ncc;
 pub mod scan_detector;
+pub mod target;
 pub mod task;
 pub mod tracker;

@@ -37,7 +37,9 @@ pub struct DetectorSettings {
     /// Times the frame is halved before the exhaustive search (default 2:
     /// 640x480 is searched at 160x120 with an 8x8 template).
     pub pyramid_levels: u32,
-    /// Coarse local maxima refined at full resolution (default 8).
+    /// Coarse local maxima refined at full resolution (default 24: at a
+    /// quarter of the resolution the background's dark squares look like the
+    /// disc, and with 8 a target among many of them was missed).
     pub coarse_candidates: usize,
     /// Coarse maxima scoring below this are not refined (default 0.4).
     pub coarse_min_score: f64,
@@ -49,7 +51,7 @@ impl Default for DetectorSettings {
             detect_above: 0.85,
             min_contrast_grey: 30.0,
             pyramid_levels: 2,
-            coarse_candidates: 8,
+            coarse_candidates: 24,
             coarse_min_score: 0.4,
         }
     }

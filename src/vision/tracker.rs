@@ -20,9 +20,12 @@
 //! and anchor both score at least `ncc_update_above`) *and* no longer
 //! excellent (the current one below `ncc_refresh_below`): between the two the
 //! target has changed its appearance while plainly being it; below, an
-//! occluder or the background would be learnt. Below `ncc_lost_below` the
-//! target is lost; the tracker keeps its templates, so the caller can
-//! re-acquire or hand over to the detector.
+//! occluder or the background would be learnt. The target is lost when the
+//! current template scores below `ncc_lost_below` in the window, or the
+//! anchor below `anchor_lost_below` where the current template matched (a current template that
+//! learnt a static background keeps matching it after the target left); the
+//! tracker keeps its templates, so the caller can re-acquire or hand over to
+//! the detector.
 //!
 //! Pure: no I/O, no clock; the caller supplies the frame and the prediction.
 
@@ -38,8 +41,13 @@ pub struct TrackerSettings {
     pub search_half_window_px: u32,
     /// Side of the square template cut at acquisition, pixels (default 32).
     pub template_size_px: u32,
-    /// Below this score the target is lost (default 0.5).
+    /// Below this score of the current template the target is lost (default 0.6).
     pub ncc_lost_below: f64,
+    /// Below this score of the anchor, where the current template matched,
+    /// the target is lost (default 0.68: in the ground-truth tests a target
+    /// 9 percent occluded kept 0.71 or more, and the clutter a tracker
+    /// followed after the target had left scored 0.61).
+    pub anchor_lost_below: f64,
     /// At or above this score a match is confident enough to learn from
     /// (default 0.85).
     pub ncc_update_above: f64,
@@ -67,7 +75,8 @@ impl Default for TrackerSettings {
         TrackerSettings {
             search_half_window_px: 48,
             template_size_px: 32,
-            ncc_lost_below: 0.5,
+            ncc_lost_below: 0.6,
+            anchor_lost_below: 0.68,
             ncc_update_above: 0.85,
             ncc_refresh_below: 0.95,
             anchor_half_window_px: 2,
@@ -101,7 +110,12 @@ impl TrackerSettings {
             self.ncc_update_above,
             self.ncc_refresh_below,
         );
-        if !(-1.0 <= lost && lost <= update && update <= refresh && refresh <= 1.0) {
+        if !(-1.0 <= lost
+            && lost <= update
+            && update <= refresh
+            && refresh <= 1.0
+            && (-1.0..=1.0).contains(&self.anchor_lost_below))
+        {
             return Err(TrackerSettingsError::Thresholds {
                 lost,
                 update,
@@ -230,17 +244,24 @@ impl Tracker {
         let Some(current) = best.filter(|m| m.score >= s.ncc_lost_below) else {
             return TrackOutcome::Lost { best };
         };
-        let anchored = match_in_window(
+        let anchor_match = match_in_window(
             image,
             anchor,
             [current.x_px, current.y_px],
             f64::from(s.anchor_half_window_px),
             &mut self.scratch,
-        )
-        .filter(|a| {
-            a.score >= s.ncc_lost_below
-                && (a.x_px - current.x_px).hypot(a.y_px - current.y_px) <= s.drift_max_px
-        });
+        );
+        // The anchor is the drift-free model of the target: if it does not
+        // match where the current template does, the current template has
+        // locked onto what it learnt around the target (a static background
+        // keeps matching after the target left), and the target is lost.
+        if anchor_match.is_none_or(|a| a.score < s.anchor_lost_below) {
+            return TrackOutcome::Lost {
+                best: Some(current),
+            };
+        }
+        let anchored = anchor_match
+            .filter(|a| (a.x_px - current.x_px).hypot(a.y_px - current.y_px) <= s.drift_max_px);
         let found = match anchored {
             Some(a) => Match {
                 score: current.score,
