@@ -21,3 +21,5 @@ pub mod scan_detector;
 pub mod target;
 pub mod task;
 pub mod tracker;
+#[cfg(feature = "camera")]
+pub mod v4l2;
