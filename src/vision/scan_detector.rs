@@ -5,9 +5,9 @@
 //! Coarse to fine: the frame and the template are reduced `pyramid_levels`
 //! times by 2x2 averaging; on the coarsest level the zero-mean NCC is computed
 //! at every position and its best `coarse_candidates` local maxima kept; each
-//! is then searched again on the full-resolution frame within
-//! `2^levels + 2` pixels of where the coarse level put it, and the best
-//! full-resolution match wins. A match is a detection when its NCC is at
+//! is then searched again one level finer within 2 pixels of where the
+//! coarser level put it, the best `fine_candidates` are kept, and so on down
+//! to the full resolution, where the best match wins. A match is a detection when its NCC is at
 //! least `detect_above` *and* the grey-level contrast it implies (the slope
 //! of the least-squares fit `image = a + b template`, times the template's
 //! own range) is at least `min_contrast_grey`: NCC alone cannot tell the
@@ -19,9 +19,9 @@
 //!
 //! Pure: no I/O, no clock.
 
-use crate::vision::image::{GreyImage, OwnedGreyImage, Rect, half_size, to_level0};
+use crate::vision::image::{GreyImage, OwnedGreyImage, Rect, half_size};
 use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map, score_map_direct};
-use crate::vision::tracker::{Match, match_in_window};
+use crate::vision::tracker::{Match, match_in_area_positions};
 
 /// Detector settings, with their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,7 +43,12 @@ pub struct DetectorSettings {
     pub coarse_candidates: usize,
     /// Coarse maxima scoring below this are not refined (default 0.4).
     pub coarse_min_score: f64,
+    /// Candidates kept from the second-coarsest level down (default 4).
+    pub fine_candidates: usize,
 }
+
+/// Half-size of the window a candidate is searched in one level finer, pixels.
+const DESCENT_HALF_PX: f64 = 2.0;
 
 impl Default for DetectorSettings {
     fn default() -> Self {
@@ -53,6 +58,7 @@ impl Default for DetectorSettings {
             pyramid_levels: 2,
             coarse_candidates: 24,
             coarse_min_score: 0.4,
+            fine_candidates: 4,
         }
     }
 }
@@ -135,20 +141,56 @@ impl ScanDetector {
                 )
             })
             .unwrap_or_default();
-        let refine_half_px = f64::from((1u32 << levels) + 2);
-        let template = &self.levels[0];
+        // Down the pyramid: each candidate is searched again one level finer
+        // within DESCENT_HALF_PX of where the coarser level put it (top-left
+        // p on level l + 1 is top-left 2p on level l: the first template
+        // pixel stays on the first of the two pixels it averaged).
+        let mut peaks: Vec<(usize, usize)> = candidates.iter().map(|c| (c.x, c.y)).collect();
         let mut best: Option<Match> = None;
-        for c in candidates {
-            let at = [
-                to_level0(c.x as f64 + coarse_template.centre()[0], levels),
-                to_level0(c.y as f64 + coarse_template.centre()[1], levels),
-            ];
-            let found = match_in_window(image, template, at, refine_half_px, &mut self.scratch);
-            if let Some(m) = found
-                && best.is_none_or(|b| m.score > b.score)
-            {
-                best = Some(m);
+        for level in (0..levels as usize).rev() {
+            let level_image = if level == 0 {
+                image
+            } else {
+                pyramid[level - 1].view()
+            };
+            let template = &self.levels[level];
+            let Some(valid) = template.valid_positions(&level_image.bounds()) else {
+                break;
+            };
+            let mut refined: Vec<(f64, usize, usize)> = Vec::new();
+            for &(x, y) in &peaks {
+                let around = [2.0 * x as f64, 2.0 * y as f64];
+                let Some(positions) =
+                    Rect::around(around, DESCENT_HALF_PX, DESCENT_HALF_PX, &valid)
+                else {
+                    continue;
+                };
+                if level == 0 {
+                    if let Some(m) =
+                        match_in_area_positions(level_image, template, positions, &mut self.scratch)
+                        && best.is_none_or(|b| m.score > b.score)
+                    {
+                        best = Some(m);
+                    }
+                } else if let Some(peak) =
+                    score_map(level_image, template, positions, &mut self.scratch)
+                        .and_then(|map| map.peak())
+                {
+                    refined.push((peak.score, peak.x, peak.y));
+                }
             }
+            refined.sort_by(|a, b| b.0.total_cmp(&a.0));
+            refined.dedup_by(|a, b| (a.1, a.2) == (b.1, b.2));
+            refined.truncate(self.settings.fine_candidates.max(1));
+            peaks = refined.iter().map(|r| (r.1, r.2)).collect();
+        }
+        if levels == 0 {
+            best = candidates.first().and_then(|c| {
+                let template = &self.levels[0];
+                let valid = template.valid_positions(&image.bounds())?;
+                let positions = Rect::around([c.x as f64, c.y as f64], 1.0, 1.0, &valid)?;
+                match_in_area_positions(image, template, positions, &mut self.scratch)
+            });
         }
         self.judge(image, best)
     }

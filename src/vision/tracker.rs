@@ -312,6 +312,17 @@ pub fn match_in_area(
     best_match_in(image, template, positions, scratch)
 }
 
+/// The best sub-pixel match over a rectangle of top-left positions
+/// (exhaustive, fast path); `None` if a position puts the template outside.
+pub fn match_in_area_positions(
+    image: GreyImage<'_>,
+    template: &Template,
+    positions: Rect,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    best_match_in(image, template, positions, scratch)
+}
+
 /// The best sub-pixel match over a rectangle of top-left positions.
 fn best_match_in(
     image: GreyImage<'_>,
