@@ -47,6 +47,9 @@ enum Command {
     /// Explicit MPC tables: generate, evaluate, describe, benchmark, plot.
     #[command(subcommand)]
     Tables(chameleon::mpc::cli::TablesCommand),
+    /// Vision tools: match a template in an image (NCC).
+    #[command(subcommand)]
+    Vision(chameleon::vision::cli::VisionCommand),
     /// Run the scanning planner of chapter 5 on a scenario file.
     Plan(chameleon::planner::cli::PlanArgs),
     /// Talk to a PTU-D46 on a serial port (the bench tool).
@@ -79,6 +82,7 @@ fn main() -> ExitCode {
         } => run(config, duration, record, realtime),
         Command::CheckConfig { file } => check_config(&file),
         Command::Tables(command) => report(chameleon::mpc::cli::run(&command)),
+        Command::Vision(command) => report(chameleon::vision::cli::run(&command)),
         Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
         Command::Ptu(args) => report(chameleon::ptu::cli::run(&args)),
         Command::PtuEmulator(args) => report(chameleon::ptu::cli::run_emulator(&args)),
@@ -104,6 +108,9 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
                 c.is::<chameleon::planner::ScenarioError>()
                     || c.is::<ConfigError>()
                     || c.is::<chameleon::mpc::table::TableError>()
+                    || c.is::<chameleon::vision::image_file::ImageFileError>()
+                    || c.is::<chameleon::vision::cli::WindowError>()
+                    || c.is::<chameleon::vision::ncc::TemplateError>()
             });
             if bad_input {
                 ExitCode::from(2)

@@ -1,8 +1,25 @@
 //! Vision: camera geometry and finding the target in frames.
 //!
-//! `geometry` and `detector` are pure cores; `task` is the shell that runs the
-//! detector on every frame a camera delivers.
+//! Pure cores: `geometry` (pixels, rays, distortion, the IK of thesis 6.1),
+//! `image` (checked grey-scale views and the pyramid), `ncc` (zero-mean
+//! normalised cross-correlation, fast and direct), `tracker` (windowed NCC
+//! tracking, thesis 7.3), `scan_detector` (whole-frame coarse-to-fine
+//! detection), `target` (scan, then track, then scan again: what a side runs
+//! per frame) and `detector` (the simple dark-disc detector). Shells: `task`
+//! runs a detector on every frame a camera delivers, `camera` is the camera
+//! interface with the recorded backend, `image_file` reads
+//! frames from files, `cli` is `chameleon vision ...`.
 
+pub mod camera;
+pub mod cli;
 pub mod detector;
 pub mod geometry;
+pub mod image;
+pub mod image_file;
+pub mod ncc;
+pub mod scan_detector;
+pub mod target;
 pub mod task;
+pub mod tracker;
+#[cfg(feature = "camera")]
+pub mod v4l2;

@@ -1,0 +1,472 @@
+//! The windowed NCC tracker of thesis 7.3: "the target is located using the
+//! normalized cross correlation on the predefined window".
+//!
+//! Each frame the current template is matched (zero-mean NCC,
+//! [`ncc`](crate::vision::ncc)) at every position whose reference point lies
+//! within `search_half_window_px` of the predicted position; the best score is
+//! the confidence, and its quadratic-fit vertex the sub-pixel position.
+//!
+//! Two templates, after Matthews, Ishikawa and Baker (2004, "The template
+//! update problem"): the *anchor*, cut from the frame at acquisition around
+//! the acquired sub-pixel position and never changed, and the *current* one.
+//! The current template finds the target in the window; the anchor is then
+//! aligned within `anchor_half_window_px` of that match. If the two agree
+//! within `drift_max_px`, the anchor's position is reported (it has no
+//! accumulated error), and the current template may be re-cut there. A
+//! template re-cut at its own match on every good frame would random-walk away
+//! from the target by the sub-pixel error of each match (the classic drift).
+//!
+//! The current template is re-cut only when the match is confident (current
+//! and anchor both score at least `ncc_update_above`) *and* no longer
+//! excellent (the current one below `ncc_refresh_below`): between the two the
+//! target has changed its appearance while plainly being it; below, an
+//! occluder or the background would be learnt. The target is lost when the
+//! current template scores below `ncc_lost_below` in the window, or the
+//! anchor below `anchor_lost_below` where the current template matched (a current template that
+//! learnt a static background keeps matching it after the target left); the
+//! tracker keeps its templates, so the caller can re-acquire or hand over to
+//! the detector.
+//!
+//! Pure: no I/O, no clock; the caller supplies the frame and the prediction.
+
+use crate::vision::image::{GreyImage, Rect, crop, half_size};
+use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map};
+
+/// Tracker settings, with their defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerSettings {
+    /// Half-size of the search window around the predicted position, pixels
+    /// (default 48: the +-48 px window of the issue, 1.5 deg of target motion
+    /// per frame at 640 px over 40 deg).
+    pub search_half_window_px: u32,
+    /// Side of the square template cut at acquisition, pixels (default 32).
+    pub template_size_px: u32,
+    /// Below this score of the current template the target is lost (default 0.6).
+    pub ncc_lost_below: f64,
+    /// Below this score of the anchor, where the current template matched,
+    /// the target is lost (default 0.68: in the ground-truth tests a target
+    /// 9 percent occluded kept 0.71 or more, and the clutter a tracker
+    /// followed after the target had left scored 0.61).
+    pub anchor_lost_below: f64,
+    /// At or above this score a match is confident enough to learn from
+    /// (default 0.85).
+    pub ncc_update_above: f64,
+    /// A confident match below this score replaces the template (default 0.95).
+    pub ncc_refresh_below: f64,
+    /// Half-size of the window the anchor is aligned in around the current
+    /// template's match, pixels (default 2).
+    pub anchor_half_window_px: u32,
+    /// The anchor and the current template agree if their matches are at
+    /// most this far apart, pixels (default 1).
+    pub drift_max_px: f64,
+    /// Search the window coarse to fine (default true): exhaustively at half
+    /// resolution, then at full resolution within 3 px of the best
+    /// `coarse_candidates` coarse maxima. About 13 times less work than the
+    /// exhaustive full-resolution search, which `false` selects; the two give
+    /// the same match unless the window holds a second peak almost as good
+    /// as the target's that the coarse level ranks above it.
+    pub coarse_to_fine: bool,
+    /// Coarse maxima refined at full resolution (default 3).
+    pub coarse_candidates: usize,
+}
+
+impl Default for TrackerSettings {
+    fn default() -> Self {
+        TrackerSettings {
+            search_half_window_px: 48,
+            template_size_px: 32,
+            ncc_lost_below: 0.6,
+            anchor_lost_below: 0.68,
+            ncc_update_above: 0.85,
+            ncc_refresh_below: 0.95,
+            anchor_half_window_px: 2,
+            drift_max_px: 1.0,
+            coarse_to_fine: true,
+            coarse_candidates: 3,
+        }
+    }
+}
+
+/// Settings that contradict each other.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrackerSettingsError {
+    #[error(
+        "need -1 <= ncc_lost_below <= ncc_update_above <= ncc_refresh_below <= 1, found {lost}, {update}, {refresh}"
+    )]
+    Thresholds {
+        lost: f64,
+        update: f64,
+        refresh: f64,
+    },
+    #[error("template_size_px must be at least 3, found {0}")]
+    TemplateSize(u32),
+}
+
+impl TrackerSettings {
+    pub fn validate(&self) -> Result<(), TrackerSettingsError> {
+        let (lost, update, refresh) = (
+            self.ncc_lost_below,
+            self.ncc_update_above,
+            self.ncc_refresh_below,
+        );
+        if !(-1.0 <= lost
+            && lost <= update
+            && update <= refresh
+            && refresh <= 1.0
+            && (-1.0..=1.0).contains(&self.anchor_lost_below))
+        {
+            return Err(TrackerSettingsError::Thresholds {
+                lost,
+                update,
+                refresh,
+            });
+        }
+        if self.template_size_px < 3 {
+            return Err(TrackerSettingsError::TemplateSize(self.template_size_px));
+        }
+        Ok(())
+    }
+}
+
+/// Where the template matched best.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// Sub-pixel image position of the template's reference point.
+    pub x_px: f64,
+    pub y_px: f64,
+    /// Zero-mean NCC at the best position, in [-1, 1]: the confidence.
+    pub score: f64,
+}
+
+/// What one tracking step found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrackOutcome {
+    /// Found with at least `ncc_lost_below`; `template_updated` when this
+    /// frame replaced the template.
+    Tracked {
+        found: Match,
+        template_updated: bool,
+    },
+    /// The best score in the window was below `ncc_lost_below` (`best` is
+    /// `None` if the window lay outside the frame).
+    Lost { best: Option<Match> },
+    /// No template yet: call [`Tracker::acquire`] first.
+    NotAcquired,
+}
+
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    settings: TrackerSettings,
+    /// The acquisition template, never changed until the next acquisition.
+    anchor: Option<Template>,
+    template: Option<Template>,
+    /// The current template at half resolution, for the coarse search
+    /// (`None` if it is flat at that level: the search is exhaustive then).
+    coarse: Option<Template>,
+    scratch: NccScratch,
+}
+
+impl Tracker {
+    pub fn new(settings: TrackerSettings) -> Result<Tracker, TrackerSettingsError> {
+        settings.validate()?;
+        Ok(Tracker {
+            settings,
+            anchor: None,
+            template: None,
+            coarse: None,
+            scratch: NccScratch::default(),
+        })
+    }
+
+    pub fn settings(&self) -> &TrackerSettings {
+        &self.settings
+    }
+
+    pub fn template(&self) -> Option<&Template> {
+        self.template.as_ref()
+    }
+
+    /// Takes the template around the acquired sub-pixel position `at` (from
+    /// the detector). An error (too close to the border, flat patch) leaves
+    /// the tracker as it was.
+    pub fn acquire(&mut self, image: GreyImage<'_>, at: [f64; 2]) -> Result<(), TemplateError> {
+        let size = self.settings.template_size_px as usize;
+        let template = Template::cut(image, at, size, size)?;
+        self.set_template(template);
+        Ok(())
+    }
+
+    /// Uses a given template, as anchor and current (for instance the
+    /// detector's synthetic disc).
+    pub fn set_template(&mut self, template: Template) {
+        self.anchor = Some(template.clone());
+        self.set_current(template);
+    }
+
+    fn set_current(&mut self, template: Template) {
+        self.coarse = template.half_size().ok();
+        self.template = Some(template);
+    }
+
+    /// Forgets the templates.
+    pub fn release(&mut self) {
+        self.anchor = None;
+        self.template = None;
+        self.coarse = None;
+    }
+
+    /// Matches the templates around `predicted` (image coordinates).
+    pub fn step(&mut self, image: GreyImage<'_>, predicted: [f64; 2]) -> TrackOutcome {
+        let (Some(template), Some(anchor)) = (&self.template, &self.anchor) else {
+            return TrackOutcome::NotAcquired;
+        };
+        let s = self.settings;
+        let half_window_px = f64::from(s.search_half_window_px);
+        let best = match (&self.coarse, s.coarse_to_fine) {
+            (Some(coarse), true) => match_in_window_coarse_to_fine(
+                image,
+                template,
+                coarse,
+                predicted,
+                half_window_px,
+                s.coarse_candidates,
+                &mut self.scratch,
+            ),
+            _ => match_in_window(
+                image,
+                template,
+                predicted,
+                half_window_px,
+                &mut self.scratch,
+            ),
+        };
+        let Some(current) = best.filter(|m| m.score >= s.ncc_lost_below) else {
+            return TrackOutcome::Lost { best };
+        };
+        let anchor_match = match_in_window(
+            image,
+            anchor,
+            [current.x_px, current.y_px],
+            f64::from(s.anchor_half_window_px),
+            &mut self.scratch,
+        );
+        // The anchor is the drift-free model of the target: if it does not
+        // match where the current template does, the current template has
+        // locked onto what it learnt around the target (a static background
+        // keeps matching after the target left), and the target is lost.
+        if anchor_match.is_none_or(|a| a.score < s.anchor_lost_below) {
+            return TrackOutcome::Lost {
+                best: Some(current),
+            };
+        }
+        let anchored = anchor_match
+            .filter(|a| (a.x_px - current.x_px).hypot(a.y_px - current.y_px) <= s.drift_max_px);
+        let found = match anchored {
+            Some(a) => Match {
+                score: current.score,
+                ..a
+            },
+            None => current,
+        };
+        let mut template_updated = false;
+        let confident = current.score >= s.ncc_update_above
+            && anchored.is_some_and(|a| a.score >= s.ncc_update_above);
+        if confident && current.score < s.ncc_refresh_below {
+            let size = s.template_size_px as usize;
+            // Near the border the cut fails: keep the old template then.
+            if let Ok(t) = Template::cut(image, [found.x_px, found.y_px], size, size) {
+                self.set_current(t);
+                template_updated = true;
+            }
+        }
+        TrackOutcome::Tracked {
+            found,
+            template_updated,
+        }
+    }
+}
+
+/// The best sub-pixel match of `template` with its reference point within
+/// `half_window_px` of `predicted`; `None` if no such position fits the image.
+pub fn match_in_window(
+    image: GreyImage<'_>,
+    template: &Template,
+    predicted: [f64; 2],
+    half_window_px: f64,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    best_match_in(image, template, positions, scratch)
+}
+
+/// The best sub-pixel match of a template lying wholly inside `area` of the
+/// image (exhaustive, fast path); `None` if it does not fit there.
+pub fn match_in_area(
+    image: GreyImage<'_>,
+    template: &Template,
+    area: &Rect,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let positions = template.valid_positions(&area.intersect(&image.bounds())?)?;
+    best_match_in(image, template, positions, scratch)
+}
+
+/// The best sub-pixel match over a rectangle of top-left positions
+/// (exhaustive, fast path); `None` if a position puts the template outside.
+pub fn match_in_area_positions(
+    image: GreyImage<'_>,
+    template: &Template,
+    positions: Rect,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    best_match_in(image, template, positions, scratch)
+}
+
+/// The best sub-pixel match over a rectangle of top-left positions.
+fn best_match_in(
+    image: GreyImage<'_>,
+    template: &Template,
+    positions: Rect,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let map = score_map(image, template, positions, scratch)?;
+    let peak = map.peak()?;
+    let [x, y] = map.refine(&peak);
+    Some(Match {
+        x_px: x + template.centre()[0],
+        y_px: y + template.centre()[1],
+        score: peak.score,
+    })
+}
+
+/// [`match_in_window`] coarse to fine: the window's pixels are halved and
+/// searched exhaustively with `coarse` (the template's
+/// [`half_size`](Template::half_size)); the best `candidates` coarse local
+/// maxima are searched again at full resolution within 3 px (clipped to the
+/// window), and the best of those is the match.
+pub fn match_in_window_coarse_to_fine(
+    image: GreyImage<'_>,
+    template: &Template,
+    coarse: &Template,
+    predicted: [f64; 2],
+    half_window_px: f64,
+    candidates: usize,
+    scratch: &mut NccScratch,
+) -> Option<Match> {
+    let window = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    // Every pixel a position in the window reads.
+    let area = Rect {
+        x: window.x,
+        y: window.y,
+        width: window.width + template.width() - 1,
+        height: window.height + template.height() - 1,
+    };
+    let half = half_size(crop(image, &area)?.view());
+    let coarse_positions = coarse.valid_positions(&half.view().bounds())?;
+    let map = score_map(half.view(), coarse, coarse_positions, scratch)?;
+    let suppress = (coarse.width().min(coarse.height()) / 4).max(1);
+    let mut best: Option<Match> = None;
+    for peak in map.local_maxima(-1.0, suppress, candidates) {
+        // The coarse top-left, back on the full-resolution frame: coarse
+        // pixel p averages crop pixels 2p and 2p + 1, so the template's
+        // first pixel sits on crop pixel 2p.
+        let top_left = [(area.x + 2 * peak.x) as f64, (area.y + 2 * peak.y) as f64];
+        let Some(positions) = Rect::around(top_left, 3.0, 3.0, &window) else {
+            continue;
+        };
+        if let Some(m) = best_match_in(image, template, positions, scratch)
+            && best.is_none_or(|b| m.score > b.score)
+        {
+            best = Some(m);
+        }
+    }
+    best
+}
+
+/// The straightforward tracker step: the same search with the direct NCC
+/// (the oracle and the benchmarks' baseline).
+pub fn match_in_window_direct(
+    image: GreyImage<'_>,
+    template: &Template,
+    predicted: [f64; 2],
+    half_window_px: f64,
+) -> Option<Match> {
+    let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
+    let map = crate::vision::ncc::score_map_direct(image, template, positions)?;
+    let peak = map.peak()?;
+    let [x, y] = map.refine(&peak);
+    Some(Match {
+        x_px: x + template.centre()[0],
+        y_px: y + template.centre()[1],
+        score: peak.score,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth blob image: a dark Gaussian on a ramp.
+    fn blob(w: usize, h: usize, cx: f64, cy: f64) -> Vec<u8> {
+        (0..w * h)
+            .map(|k| {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                let r2 = (u - cx).powi(2) + (v - cy).powi(2);
+                (200.0 - 150.0 * (-r2 / 30.0).exp() + 0.1 * u).round() as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn tracks_a_moving_blob_to_sub_pixel() {
+        let mut tracker = Tracker::new(TrackerSettings {
+            template_size_px: 21,
+            search_half_window_px: 10,
+            ..TrackerSettings::default()
+        })
+        .unwrap();
+        let first = blob(80, 60, 30.0, 30.0);
+        tracker
+            .acquire(GreyImage::new(80, 60, &first).unwrap(), [30.0, 30.0])
+            .unwrap();
+        let moved = blob(80, 60, 34.4, 27.7);
+        let outcome = tracker.step(GreyImage::new(80, 60, &moved).unwrap(), [30.0, 30.0]);
+        let TrackOutcome::Tracked { found, .. } = outcome else {
+            panic!("{outcome:?}")
+        };
+        assert!((found.x_px - 34.4).abs() < 0.1 && (found.y_px - 27.7).abs() < 0.1);
+    }
+
+    #[test]
+    fn a_featureless_window_is_lost() {
+        let mut tracker = Tracker::new(TrackerSettings {
+            template_size_px: 21,
+            search_half_window_px: 10,
+            ..TrackerSettings::default()
+        })
+        .unwrap();
+        let first = blob(80, 60, 30.0, 30.0);
+        tracker
+            .acquire(GreyImage::new(80, 60, &first).unwrap(), [30.0, 30.0])
+            .unwrap();
+        let empty: Vec<u8> = (0..80 * 60).map(|k| (100 + k % 3) as u8).collect();
+        let outcome = tracker.step(GreyImage::new(80, 60, &empty).unwrap(), [30.0, 30.0]);
+        assert!(matches!(outcome, TrackOutcome::Lost { .. }), "{outcome:?}");
+        // The template is kept for re-acquisition.
+        assert!(tracker.template().is_some());
+    }
+
+    #[test]
+    fn contradictory_thresholds_are_refused() {
+        let s = TrackerSettings {
+            ncc_lost_below: 0.9,
+            ncc_update_above: 0.8,
+            ..TrackerSettings::default()
+        };
+        assert!(matches!(
+            Tracker::new(s),
+            Err(TrackerSettingsError::Thresholds { .. })
+        ));
+    }
+}
