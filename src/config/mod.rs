@@ -226,8 +226,19 @@ impl PtuConfig {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisionConfig {
-    pub dark_threshold_grey: u8,
-    pub min_target_px: u32,
+    pub detector: VisionDetector,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum VisionDetector {
+    /// Zero-mean NCC: the scanning detector, then the windowed tracker
+    /// (thesis 7.3), for a dark disc of this angular radius.
+    Ncc { target_radius_deg: f64 },
+    /// Pixels below a grey level, their centroid (the simple baseline).
+    DarkDisc {
+        dark_threshold_grey: u8,
+        min_target_px: u32,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]

@@ -498,12 +498,23 @@ fn read_ptu(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PtuConfig> {
 }
 
 fn read_vision(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<VisionConfig> {
-    let dark_threshold_grey = s.integer("dark_threshold_grey", 1, 255, p).map(|v| v as u8);
-    let min_target_px = s.integer("min_target_px", 1, 1 << 24, p).map(|v| v as u32);
+    let detector = match s.choice("detector", &["ncc", "dark_disc"], p).as_deref() {
+        Some("ncc") => s
+            .number("target_radius_deg", 0.05, 30.0, p)
+            .map(|target_radius_deg| VisionDetector::Ncc { target_radius_deg }),
+        Some("dark_disc") => {
+            let dark_threshold_grey = s.integer("dark_threshold_grey", 1, 255, p).map(|v| v as u8);
+            let min_target_px = s.integer("min_target_px", 1, 1 << 24, p).map(|v| v as u32);
+            Some(VisionDetector::DarkDisc {
+                dark_threshold_grey: dark_threshold_grey?,
+                min_target_px: min_target_px?,
+            })
+        }
+        _ => None,
+    };
     s.finish(p);
     Some(VisionConfig {
-        dark_threshold_grey: dark_threshold_grey?,
-        min_target_px: min_target_px?,
+        detector: detector?,
     })
 }
 

@@ -164,8 +164,10 @@ impl ScanController {
     }
 
     fn inspected(&self) -> Option<SideReportKind> {
-        self.request
-            .map(|r| SideReportKind::Inspected { region: r.region })
+        self.request.map(|r| SideReportKind::Inspected {
+            region: r.region,
+            score: None,
+        })
     }
 }
 
@@ -214,6 +216,7 @@ mod tests {
         area_px: 50,
         delta_psi_deg: 1.0,
         delta_theta_deg: 0.0,
+        score: None,
     };
 
     #[test]
@@ -259,13 +262,25 @@ mod tests {
         let mut c = ScanController::new(-90.0, ptu());
         c.step(Some(request(0, -36.0)), &feedback(0, 0), None);
         let out = c.step(None, &feedback(1050, 0), None);
-        assert_eq!(out.report, Some(SideReportKind::Inspected { region: 1 }));
+        assert_eq!(
+            out.report,
+            Some(SideReportKind::Inspected {
+                region: 1,
+                score: None
+            })
+        );
         c.step(None, &feedback(1050, 0), Some(&DETECTION));
         for _ in 1..LOST_AFTER_FRAMES {
             assert_eq!(c.step(None, &feedback(1050, 0), None).report, None);
         }
         let lost = c.step(None, &feedback(1050, 0), None);
-        assert_eq!(lost.report, Some(SideReportKind::Inspected { region: 1 }));
+        assert_eq!(
+            lost.report,
+            Some(SideReportKind::Inspected {
+                region: 1,
+                score: None
+            })
+        );
     }
 
     #[test]

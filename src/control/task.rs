@@ -94,7 +94,11 @@ impl ControlTask {
             }
             stats.commands_sent += 1;
         }
-        if let Some(kind) = out.report {
+        if let Some(mut kind) = out.report {
+            // The planner may weigh what vision saw there.
+            if let SideReportKind::Inspected { score, .. } = &mut kind {
+                *score = measurement.best_score;
+            }
             if matches!(kind, SideReportKind::TargetInView) {
                 tracing::info!(side = %self.side_name, "target in view");
             }

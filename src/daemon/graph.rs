@@ -22,7 +22,7 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::config::{Config, PlannerKind, PtuPort};
+use crate::config::{Config, PlannerKind, PtuPort, VisionConfig, VisionDetector};
 use crate::control::scan::ScanController;
 use crate::control::task::{ControlStats, ControlTask};
 use crate::messages::{PtuFeedback, SideReport};
@@ -41,8 +41,11 @@ use crate::sim::camera_task::{CameraStats, SimCameraTask};
 use crate::sim::link::SimLinkTask;
 use crate::sim::scene::{SharedScene, SimScene};
 use crate::vision::detector::DarkDiscDetector;
-use crate::vision::geometry::Intrinsics;
-use crate::vision::task::{VisionStats, VisionTask};
+use crate::vision::geometry::{CameraModel, Distortion, Intrinsics};
+use crate::vision::scan_detector::DetectorSettings;
+use crate::vision::target::{TargetVision, TargetVisionSettings};
+use crate::vision::task::{FrameVision, VisionStats, VisionTask};
+use crate::vision::tracker::TrackerSettings;
 
 /// Capacities of the bounded channels. Small: a queue that grows hides a
 /// task that cannot keep up.
@@ -76,9 +79,40 @@ pub fn needs_wall_clock(config: &Config) -> bool {
 /// several seconds; this keeps test runs short while still exercising the wait).
 pub const EMULATOR_HOMING_S: f64 = 2.0;
 
+/// The vision a side runs, from the configuration.
+fn frame_vision(vision: &VisionConfig, intrinsics: Intrinsics) -> Result<FrameVision, GraphError> {
+    Ok(match vision.detector {
+        VisionDetector::DarkDisc {
+            dark_threshold_grey,
+            min_target_px,
+        } => FrameVision::DarkDisc(DarkDiscDetector {
+            dark_threshold_grey,
+            min_target_px,
+            intrinsics,
+        }),
+        VisionDetector::Ncc { target_radius_deg } => {
+            let model = CameraModel {
+                intrinsics,
+                distortion: Distortion::default(),
+            };
+            let settings = TargetVisionSettings {
+                target_radius_deg,
+                detector: DetectorSettings::default(),
+                tracker: TrackerSettings::default(),
+            };
+            FrameVision::Ncc(Box::new(
+                TargetVision::new(model, settings)
+                    .map_err(|e| GraphError::Vision(e.to_string()))?,
+            ))
+        }
+    })
+}
+
 /// Why the graph could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphError {
+    #[error("cannot set up vision: {0}")]
+    Vision(String),
     #[error(transparent)]
     Emulator(PtyError),
     #[error(transparent)]
@@ -196,11 +230,7 @@ pub fn spawn_sim(
         };
         let vision = VisionTask {
             side: index,
-            detector: DarkDiscDetector {
-                dark_threshold_grey: config.vision.dark_threshold_grey,
-                min_target_px: config.vision.min_target_px,
-                intrinsics,
-            },
+            detector: frame_vision(&config.vision, intrinsics)?,
             frames: frame_rx,
             measurements: measurement_tx,
             cancel: cancel.clone(),

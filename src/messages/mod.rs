@@ -54,6 +54,8 @@ pub struct Measurement {
     pub frame_index: u64,
     pub captured: Duration,
     pub detection: Option<Detection>,
+    /// The best match in the frame, target or not (the planner can weigh it).
+    pub best_score: Option<f64>,
     /// Frames this camera produced that vision never saw, up to this one.
     pub frames_dropped: u64,
     pub truth: Option<FrameTruth>,
@@ -70,6 +72,9 @@ pub struct Detection {
     /// The measured errors in the camera frame (thesis Fig. 6.1b), degrees.
     pub delta_psi_deg: f64,
     pub delta_theta_deg: f64,
+    /// The detector's confidence (zero-mean NCC in [-1, 1]); `None` for a
+    /// detector without one (the dark-disc detector).
+    pub score: Option<f64>,
 }
 
 /// One axis of a pan-tilt unit.
@@ -147,8 +152,9 @@ pub struct SideReport {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SideReportKind {
-    /// The camera is on `region` and the target is not in view.
-    Inspected { region: usize },
+    /// The camera is on `region` and the target is not in view; `score` is
+    /// the best match vision found there, if its detector scores.
+    Inspected { region: usize, score: Option<f64> },
     /// The target is in view.
     TargetInView,
 }

@@ -204,7 +204,7 @@ impl DpScan {
                     }
                 }
             }
-            SideReportKind::Inspected { region } if region == self.positions[side] => {
+            SideReportKind::Inspected { region, .. } if region == self.positions[side] => {
                 if self.tracking[side] {
                     // Lost: it was last seen here; look around from there.
                     self.tracking[side] = false;
@@ -298,7 +298,10 @@ mod tests {
         scan.report(
             0,
             Duration::from_secs(1),
-            SideReportKind::Inspected { region: r0 },
+            SideReportKind::Inspected {
+                region: r0,
+                score: None,
+            },
         );
         assert!(
             scan.tick(Duration::from_secs(5)).is_empty(),
@@ -307,7 +310,10 @@ mod tests {
         scan.report(
             1,
             Duration::from_secs(2),
-            SideReportKind::Inspected { region: r1 },
+            SideReportKind::Inspected {
+                region: r1,
+                score: None,
+            },
         );
         assert!(
             scan.tick(Duration::from_millis(2500)).is_empty(),
@@ -344,7 +350,10 @@ mod tests {
         scan.report(
             1,
             Duration::from_secs(2),
-            SideReportKind::Inspected { region: 1 },
+            SideReportKind::Inspected {
+                region: 1,
+                score: None,
+            },
         );
         assert!(!scan.tracking[1]);
     }
@@ -361,6 +370,7 @@ mod tests {
             Duration::from_secs(1),
             SideReportKind::Inspected {
                 region: first[1].1.region,
+                score: None,
             },
         );
         let next = scan.tick(Duration::from_secs(3));
@@ -369,7 +379,10 @@ mod tests {
         scan.report(
             0,
             Duration::from_secs(4),
-            SideReportKind::Inspected { region: r0 },
+            SideReportKind::Inspected {
+                region: r0,
+                score: None,
+            },
         );
         assert!(scan.belief()[r0] > 0.5);
     }

@@ -82,7 +82,7 @@ impl RegionSweep {
                 state.target_in_view = true;
                 state.inspected_at = None;
             }
-            SideReportKind::Inspected { region } => {
+            SideReportKind::Inspected { region, .. } => {
                 if state.regions[state.current] == region {
                     state.target_in_view = false;
                     state.inspected_at.get_or_insert(at);
@@ -133,7 +133,10 @@ mod tests {
         s.report(
             0,
             Duration::from_secs(1),
-            SideReportKind::Inspected { region: 1 },
+            SideReportKind::Inspected {
+                region: 1,
+                score: None,
+            },
         );
         assert!(s.tick(Duration::from_millis(1900)).is_empty());
         let due = s.tick(Duration::from_secs(2));
@@ -150,7 +153,10 @@ mod tests {
         s.report(
             1,
             Duration::from_secs(11),
-            SideReportKind::Inspected { region: 1 },
+            SideReportKind::Inspected {
+                region: 1,
+                score: None,
+            },
         );
         let due = s.tick(Duration::from_secs(12));
         assert_eq!((due[0].0, due[0].1.region), (1, 6));

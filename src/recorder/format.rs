@@ -8,7 +8,9 @@
 //! - `cycle`: one control cycle of one side: `t_s` (when the cycle ran),
 //!   `side`, `frame`, `captured_s` (exposure of the frame it used), `mode`,
 //!   `region`, `head` (what the PTU driver last read: `available`, `pan_pos`,
-//!   `tilt_pos`, `read_at_s`), `commands` (sent this cycle), `measurement` (or null),
+//!   `tilt_pos`, `read_at_s`), `commands` (sent this cycle), `measurement` (or
+//!   null: `x_px`, `y_px`, `area_px`, `delta_psi_deg`, `delta_theta_deg`, and
+//!   the detector's `score`, null for the dark-disc detector),
 //!   `frames_dropped` (so far), and in simulation `truth` (`pan_deg`,
 //!   `tilt_deg`, `target` with `azimuth_deg`, `elevation_deg`, `pixel`).
 //! - `plan`: the planner sent `side` to `region` (`step`, direction).

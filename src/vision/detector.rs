@@ -48,6 +48,7 @@ impl DarkDiscDetector {
             area_px: count.min(u64::from(u32::MAX)) as u32,
             delta_psi_deg,
             delta_theta_deg,
+            score: None,
         })
     }
 }

@@ -167,6 +167,7 @@ impl TargetVision {
             area_px: self.target_area_px,
             delta_psi_deg: measured.delta_psi_deg,
             delta_theta_deg: measured.delta_theta_deg,
+            score: Some(found.score),
         })
     }
 }

@@ -8,12 +8,42 @@
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
-use crate::messages::{Frame, Measurement, SideIndex};
+use crate::messages::{Detection, Frame, Measurement, SideIndex};
 use crate::vision::detector::DarkDiscDetector;
+use crate::vision::image::GreyImage;
+use crate::vision::target::TargetVision;
+
+/// What a side's vision runs on every frame.
+#[derive(Debug, Clone)]
+pub enum FrameVision {
+    DarkDisc(DarkDiscDetector),
+    Ncc(Box<TargetVision>),
+}
+
+impl FrameVision {
+    /// The detection and the best score of one frame.
+    fn look(&mut self, frame: &Frame) -> (Option<Detection>, Option<f64>) {
+        match self {
+            FrameVision::DarkDisc(d) => (d.detect(frame.width, frame.height, &frame.pixels), None),
+            FrameVision::Ncc(v) => {
+                match GreyImage::new(frame.width as usize, frame.height as usize, &frame.pixels) {
+                    Ok(image) => {
+                        let step = v.step(image);
+                        (step.detection, step.best.map(|m| m.score))
+                    }
+                    Err(e) => {
+                        tracing::warn!(side = frame.side, "frame refused: {e}");
+                        (None, None)
+                    }
+                }
+            }
+        }
+    }
+}
 
 pub struct VisionTask {
     pub side: SideIndex,
-    pub detector: DarkDiscDetector,
+    pub detector: FrameVision,
     pub frames: watch::Receiver<Option<Frame>>,
     pub measurements: mpsc::Sender<Measurement>,
     pub cancel: CancellationToken,
@@ -41,9 +71,7 @@ impl VisionTask {
             };
             stats.frames_dropped += frame.index.saturating_sub(next_index);
             next_index = frame.index + 1;
-            let detection = self
-                .detector
-                .detect(frame.width, frame.height, &frame.pixels);
+            let (detection, best_score) = self.detector.look(&frame);
             stats.frames_processed += 1;
             stats.detections += u64::from(detection.is_some());
             let measurement = Measurement {
@@ -51,6 +79,7 @@ impl VisionTask {
                 frame_index: frame.index,
                 captured: frame.captured,
                 detection,
+                best_score,
                 frames_dropped: stats.frames_dropped,
                 truth: frame.truth,
             };

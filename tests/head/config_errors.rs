@@ -56,7 +56,7 @@ fn a_key_without_its_unit_is_unknown() {
     assert_eq!(code, 2);
     assert!(
         stderr.contains(
-            "`vision.exposure`: expected one of the keys \"dark_threshold_grey\", \"min_target_px\""
+            "`vision.exposure`: expected one of the keys \"detector\", \"target_radius_deg\""
         ),
         "{stderr}"
     );

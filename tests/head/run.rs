@@ -74,7 +74,10 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
             (Some((x, y)), Some((tx, ty))) if inside(tx, ty, WHOLE) => {
                 detections += 1;
                 let off = (x - tx).hypot(y - ty);
-                assert!(off < 1.0, "detection {off} px off the truth: {cycle}");
+                assert!(off < 0.5, "detection {off} px off the truth: {cycle}");
+                // The NCC detector reports its confidence.
+                let score = cycle["measurement"]["score"].as_f64().unwrap_or(0.0);
+                assert!(score >= 0.6, "score {score}: {cycle}");
             }
             // A disc cut by the border: its visible part must be at the border.
             (Some((x, y)), _) => assert!(!inside(x, y, WHOLE), "detection of nothing: {cycle}"),
