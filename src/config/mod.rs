@@ -131,6 +131,18 @@ impl RingRegions {
     }
 }
 
+impl RingRegions {
+    /// The planner's order to inspect `region`, aimed at its centre.
+    pub fn scan_request(&self, step: u64, region: usize) -> crate::messages::ScanRequest {
+        crate::messages::ScanRequest {
+            step,
+            region,
+            azimuth_deg: self.azimuth_deg(region),
+            elevation_deg: self.elevation_deg,
+        }
+    }
+}
+
 /// An angle in degrees wrapped into (-180, 180].
 pub fn wrap_deg(angle: f64) -> f64 {
     let wrapped = angle.rem_euclid(360.0);

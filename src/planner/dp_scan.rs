@@ -159,12 +159,7 @@ impl DpScan {
     fn send(&mut self, side: SideIndex, region: usize) -> (SideIndex, ScanRequest) {
         self.positions[side] = region;
         self.looked_at[side] = None;
-        let request = ScanRequest {
-            step: self.steps,
-            region,
-            azimuth_deg: self.ring.azimuth_deg(region),
-            elevation_deg: self.ring.elevation_deg,
-        };
+        let request = self.ring.scan_request(self.steps, region);
         self.steps += 1;
         (side, request)
     }

@@ -55,12 +55,7 @@ impl RegionSweep {
 
     fn request(&mut self, side: SideIndex) -> ScanRequest {
         let region = self.sides[side].regions[self.sides[side].current];
-        let request = ScanRequest {
-            step: self.steps,
-            region,
-            azimuth_deg: self.ring.azimuth_deg(region),
-            elevation_deg: self.ring.elevation_deg,
-        };
+        let request = self.ring.scan_request(self.steps, region);
         self.steps += 1;
         request
     }
