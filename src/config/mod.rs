@@ -230,6 +230,14 @@ pub struct PtuConfig {
 }
 
 impl PtuConfig {
+    /// Position limits (min, max) of one axis.
+    pub fn limits_pos(&self, axis: crate::messages::Axis) -> (i32, i32) {
+        match axis {
+            crate::messages::Axis::Pan => (self.pan_min_pos, self.pan_max_pos),
+            crate::messages::Axis::Tilt => (self.tilt_min_pos, self.tilt_max_pos),
+        }
+    }
+
     /// Degrees per PTU position.
     pub fn deg_per_pos(&self) -> f64 {
         self.resolution_arcsec / 3600.0

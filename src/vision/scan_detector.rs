@@ -21,7 +21,7 @@
 
 use crate::vision::image::{GreyImage, OwnedGreyImage, Rect, half_size};
 use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map, score_map_direct};
-use crate::vision::tracker::{Match, match_in_area_positions};
+use crate::vision::tracker::{Match, best_of, match_in_area_positions};
 
 /// Detector settings, with their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -201,15 +201,7 @@ impl ScanDetector {
         let best = template
             .valid_positions(&image.bounds())
             .and_then(|positions| score_map_direct(image, template, positions))
-            .and_then(|map| {
-                let peak = map.peak()?;
-                let [x, y] = map.refine(&peak);
-                Some(Match {
-                    x_px: x + template.centre()[0],
-                    y_px: y + template.centre()[1],
-                    score: peak.score,
-                })
-            });
+            .and_then(|map| best_of(&map, template));
         self.judge(image, best)
     }
 

@@ -330,14 +330,7 @@ fn best_match_in(
     positions: Rect,
     scratch: &mut NccScratch,
 ) -> Option<Match> {
-    let map = score_map(image, template, positions, scratch)?;
-    let peak = map.peak()?;
-    let [x, y] = map.refine(&peak);
-    Some(Match {
-        x_px: x + template.centre()[0],
-        y_px: y + template.centre()[1],
-        score: peak.score,
-    })
+    best_of(&score_map(image, template, positions, scratch)?, template)
 }
 
 /// [`match_in_window`] coarse to fine: the window's pixels are halved and
@@ -393,7 +386,14 @@ pub fn match_in_window_direct(
     half_window_px: f64,
 ) -> Option<Match> {
     let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
-    let map = crate::vision::ncc::score_map_direct(image, template, positions)?;
+    best_of(
+        &crate::vision::ncc::score_map_direct(image, template, positions)?,
+        template,
+    )
+}
+
+/// The sub-pixel peak of a score map as a match of the template's centre.
+pub(crate) fn best_of(map: &crate::vision::ncc::ScoreMap, template: &Template) -> Option<Match> {
     let peak = map.peak()?;
     let [x, y] = map.refine(&peak);
     Some(Match {

@@ -277,10 +277,8 @@ impl<L: Link> Session<L> {
                 });
             }
         }
-        for (axis, configured) in [
-            (Axis::Pan, (soft.pan_min_pos, soft.pan_max_pos)),
-            (Axis::Tilt, (soft.tilt_min_pos, soft.tilt_max_pos)),
-        ] {
+        for axis in [Axis::Pan, Axis::Tilt] {
+            let configured = soft.limits_pos(axis);
             let unit = info.axis(axis);
             if configured.0 < unit.min_pos || configured.1 > unit.max_pos {
                 return Err(DriverError::LimitsOutsideUnit {
@@ -300,10 +298,7 @@ impl<L: Link> Session<L> {
 
     /// The soft limits of an axis.
     pub fn soft_limits(&self, axis: Axis) -> (i32, i32) {
-        match axis {
-            Axis::Pan => (self.soft.pan_min_pos, self.soft.pan_max_pos),
-            Axis::Tilt => (self.soft.tilt_min_pos, self.soft.tilt_max_pos),
-        }
+        self.soft.limits_pos(axis)
     }
 
     /// Sends an absolute position target, refusing one outside the soft limits.

@@ -469,10 +469,7 @@ impl EmulatorCore {
         let unit = &self.settings.unit;
         let simulated = self.ptu.axis(axis);
         let limits = simulated.limits();
-        let (min, max) = match axis {
-            Axis::Pan => (unit.pan_min_pos, unit.pan_max_pos),
-            Axis::Tilt => (unit.tilt_min_pos, unit.tilt_max_pos),
-        };
+        let (min, max) = unit.limits_pos(axis);
         let value = match item {
             AxisItem::Position => simulated.position().to_string(),
             AxisItem::Offset => simulated.target_position().to_string(),
@@ -512,10 +509,7 @@ impl EmulatorCore {
 
     fn check_set(&self, axis: Axis, item: AxisItem, value: i32) -> Result<(), UnitError> {
         let unit = &self.settings.unit;
-        let (min, max) = match axis {
-            Axis::Pan => (unit.pan_min_pos, unit.pan_max_pos),
-            Axis::Tilt => (unit.tilt_min_pos, unit.tilt_max_pos),
-        };
+        let (min, max) = unit.limits_pos(axis);
         let position = match item {
             AxisItem::Position => Some(value),
             AxisItem::Offset => Some(self.ptu.axis(axis).target_position().saturating_add(value)),
