@@ -36,6 +36,7 @@
 // Dense linear algebra reads as in the papers with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
+pub mod axis;
 pub mod cli;
 pub mod error;
 pub mod locate;
@@ -47,6 +48,7 @@ pub mod problem;
 pub mod solve;
 pub mod table;
 
+pub use axis::{AxisModel, AxisState};
 pub use error::MpcError;
 pub use locate::ExplicitLaw;
 pub use polytope::Polytope;
