@@ -2,5 +2,9 @@
 //!
 //! `scan` is the pure core; `task` is the shell (measurement in, commands out).
 
+pub mod estimator;
+pub mod head_model;
+pub mod law;
 pub mod scan;
 pub mod task;
+pub mod tracking;

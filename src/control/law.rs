@@ -1,0 +1,30 @@
+//! What the tracking controller asks of a per-axis control law (pure).
+//!
+//! The explicit MPC tables of chapter 6 (`mpc::head::AxisTables`) are the law
+//! the head runs; the trait keeps the mode logic of 6.4 apart from how the law
+//! is stored, so the mode logic is tested on its own.
+
+use crate::mpc::AxisState;
+
+/// One saccade step (6.3): the head acceleration and, when it comes from
+/// `f_N`, the number of steps left to `T_set` (`None`: from the fallback
+/// without terminal set).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SaccadeStep {
+    pub u_pos_s2: f64,
+    pub steps_to_go: Option<usize>,
+}
+
+/// A per-axis law in the state of (6.1), input = head acceleration, positions/s^2.
+pub trait AxisLaw {
+    /// Sample time the law was made for, seconds.
+    fn sample_time_s(&self) -> f64;
+    /// Half-width of the tracking window, positions.
+    fn window_pos(&self) -> f64;
+    /// Pursuit (6.2); `None` when `x` is outside its feasible set.
+    fn pursuit(&self, x: &AxisState) -> Option<f64>;
+    /// Saccade (6.3) with the target's constant acceleration `w̄`.
+    fn saccade(&self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep>;
+    /// Whether `(x, w̄)` is in the saccade's terminal set.
+    fn in_terminal_set(&self, x: &AxisState, target_accel_pos_s2: f64) -> bool;
+}

@@ -1,0 +1,625 @@
+//! Tracking one target with one camera: pursuit, saccades and reacquisition
+//! (seed thesis 6.4), per axis on the state of (6.1) (pure core).
+//!
+//! ```text
+//!            pursuit table infeasible (6.4)            T_set reached / timed out
+//!  Pursuit ─────────────────────────────────▶ Saccade ──────────────────────────▶ Reacquire
+//!     ▲     (w̄ = estimated target accel.)  no images, closed loop on prediction      │
+//!     │                                                                               │
+//!     └────────────── target found near the image centre ─────────────────────────────┤
+//!     │                                                                               │
+//!     └── frames without the target ──▶ Reacquire ── not found ──▶ hand back to scanning
+//! ```
+//!
+//! Every cycle (one frame) the controller
+//! 1. runs its model of each axis ([`HeadAxis`]) to now, with the speeds the
+//!    driver says the unit accepted and the positions it read;
+//! 2. turns a detection into the target's angle per axis: the measured errors
+//!    through the IK of 6.1 (`vision::geometry::global_from_measured`) with
+//!    the head's tilt at exposure, plus the head's position at exposure;
+//! 3. updates the per-axis target estimator ([`TargetEstimator`]) at the
+//!    exposure time, and predicts it to now (the image delay of 7.3);
+//! 4. forms `x = [p, p', e, e']` and asks the law for `u`;
+//! 5. wishes the speed `p'_{k+1} = p'_k + T u_k` (see `mpc::axis`).
+//!
+//! The modes change for a reason that is given with the transition (the
+//! recording and the log carry it).
+
+use serde::Serialize;
+
+use crate::control::estimator::{EstimatorSettings, TargetEstimator};
+use crate::control::head_model::{AxisDynamics, HeadAxis};
+use crate::control::law::AxisLaw;
+use crate::messages::{Axis, Detection};
+use crate::mpc::AxisState;
+use crate::vision::geometry::{MeasuredErrors, global_from_measured};
+
+/// The tracking modes of 6.4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackMode {
+    /// Smooth pursuit with the pursuit table (6.2).
+    Pursuit,
+    /// A minimum-time saccade (6.3); no image processing.
+    Saccade,
+    /// Looking for the target at the image centre.
+    Reacquire,
+}
+
+/// Tuning of the mode logic.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingSettings {
+    pub estimator: EstimatorSettings,
+    /// Frames of pursuit without a detection before reacquiring.
+    pub lost_after_frames: u32,
+    /// Frames spent reacquiring before handing back to scanning.
+    pub reacquire_frames: u32,
+    /// A saccade that has not reached `T_set` by then ends anyway, seconds.
+    pub max_saccade_s: f64,
+}
+
+impl Default for TrackingSettings {
+    fn default() -> Self {
+        TrackingSettings {
+            estimator: EstimatorSettings::default(),
+            lost_after_frames: 3,
+            reacquire_frames: 10,
+            max_saccade_s: 1.0,
+        }
+    }
+}
+
+/// A mode change and why.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Transition {
+    pub at_s: f64,
+    pub from: TrackMode,
+    pub to: TrackMode,
+    pub reason: String,
+}
+
+/// Why tracking ended: the target was not found again. The direction is
+/// where it is expected now (the planner starts scanning there).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LostTarget {
+    pub pan_deg: f64,
+    pub tilt_deg: f64,
+}
+
+/// What one cycle decided.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackStep {
+    pub mode: TrackMode,
+    /// The state each axis' law saw, `[pan, tilt]`.
+    pub state: [AxisState; 2],
+    /// The head acceleration each law chose.
+    pub u_pos_s2: [f64; 2],
+    /// The speed to command per axis (rounded by the shell).
+    pub speed_pos_s: [f64; 2],
+    /// Steps the saccade tables expect to `T_set` (6.3), per axis.
+    pub steps_to_go: [Option<usize>; 2],
+    /// Mode changes of this cycle, in order (a saccade can end and the
+    /// target be found again in one cycle).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub transitions: Vec<Transition>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lost: Option<LostTarget>,
+}
+
+/// What the link says the unit did on one axis since the last cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisFeedback {
+    /// The speed in force and when the unit accepted it.
+    pub applied_speed: Option<(f64, f64)>,
+    /// The position last read and when.
+    pub read_position: Option<(f64, f64)>,
+}
+
+struct AxisTrack {
+    law: Box<dyn AxisLaw + Send + Sync>,
+    head: HeadAxis,
+    target: TargetEstimator,
+    last_applied_at_s: Option<f64>,
+    last_read_at_s: Option<f64>,
+    /// The saccade's target acceleration w̄ (6.3), fixed at its start.
+    saccade_accel_pos_s2: f64,
+}
+
+/// The tracking controller of one side.
+pub struct Tracker {
+    settings: TrackingSettings,
+    deg_per_pos: f64,
+    axes: [AxisTrack; 2],
+    mode: TrackMode,
+    mode_since_s: f64,
+    frames_without_target: u32,
+}
+
+/// A side's laws and axis figures.
+pub struct TrackerAxes {
+    pub pan: (Box<dyn AxisLaw + Send + Sync>, AxisDynamics),
+    pub tilt: (Box<dyn AxisLaw + Send + Sync>, AxisDynamics),
+}
+
+/// The measured target angle per axis from a detection and the head at
+/// exposure, positions.
+pub fn target_angles_pos(
+    detection: &Detection,
+    head_at_exposure_pos: [f64; 2],
+    deg_per_pos: f64,
+) -> [f64; 2] {
+    let tilt_deg = head_at_exposure_pos[1] * deg_per_pos;
+    let global = global_from_measured(
+        MeasuredErrors {
+            delta_psi_deg: detection.delta_psi_deg,
+            delta_theta_deg: detection.delta_theta_deg,
+        },
+        tilt_deg,
+    );
+    [
+        head_at_exposure_pos[0] + global.delta_pan_deg / deg_per_pos,
+        head_at_exposure_pos[1] + global.delta_tilt_deg / deg_per_pos,
+    ]
+}
+
+impl Tracker {
+    /// Starts tracking on a first detection at exposure `captured_s`, the head
+    /// standing at `head_pos` (read by the link at `now_s`).
+    pub fn acquire(
+        settings: TrackingSettings,
+        deg_per_pos: f64,
+        axes: TrackerAxes,
+        now_s: f64,
+        captured_s: f64,
+        head_pos: [f64; 2],
+        detection: &Detection,
+    ) -> Tracker {
+        let angles = target_angles_pos(detection, head_pos, deg_per_pos);
+        let make =
+            |(law, dynamics): (Box<dyn AxisLaw + Send + Sync>, AxisDynamics), k: usize| AxisTrack {
+                law,
+                head: HeadAxis::new(dynamics, now_s, head_pos[k]),
+                target: TargetEstimator::acquire(settings.estimator, captured_s, angles[k], 0.0),
+                last_applied_at_s: None,
+                last_read_at_s: None,
+                saccade_accel_pos_s2: 0.0,
+            };
+        Tracker {
+            settings,
+            deg_per_pos,
+            axes: [make(axes.pan, 0), make(axes.tilt, 1)],
+            mode: TrackMode::Pursuit,
+            mode_since_s: now_s,
+            frames_without_target: 0,
+        }
+    }
+
+    pub fn mode(&self) -> TrackMode {
+        self.mode
+    }
+
+    /// The target's direction in the unit's pan and tilt, degrees, predicted at `t_s`.
+    pub fn expected_target_deg(&self, t_s: f64) -> (f64, f64) {
+        let at = |k: usize| self.axes[k].target.predict_at(t_s).angle_pos * self.deg_per_pos;
+        (at(0), at(1))
+    }
+
+    /// One cycle at `now_s`; `detection` from a frame exposed at `captured_s`.
+    pub fn step(
+        &mut self,
+        now_s: f64,
+        captured_s: f64,
+        detection: Option<&Detection>,
+        feedback: [AxisFeedback; 2],
+    ) -> TrackStep {
+        for (axis, fb) in self.axes.iter_mut().zip(feedback) {
+            axis.follow(now_s, fb);
+        }
+        let mut transitions = Vec::new();
+        let mut lost = None;
+        // During a saccade no image processing (6.4).
+        let seen = detection.filter(|_| self.mode != TrackMode::Saccade);
+        match seen {
+            Some(d) => {
+                self.measure(captured_s, d);
+                self.frames_without_target = 0;
+                if self.mode == TrackMode::Reacquire {
+                    transitions.push(self.enter(
+                        now_s,
+                        TrackMode::Pursuit,
+                        "target found again".into(),
+                    ));
+                }
+            }
+            None if self.mode != TrackMode::Saccade => {
+                self.frames_without_target += 1;
+                if self.mode == TrackMode::Pursuit
+                    && self.frames_without_target >= self.settings.lost_after_frames
+                {
+                    let reason = format!("no target for {} frames", self.frames_without_target);
+                    transitions.push(self.enter(now_s, TrackMode::Reacquire, reason));
+                } else if self.mode == TrackMode::Reacquire
+                    && self.frames_without_target >= self.settings.reacquire_frames
+                {
+                    let (pan_deg, tilt_deg) = self.expected_target_deg(now_s);
+                    lost = Some(LostTarget { pan_deg, tilt_deg });
+                }
+            }
+            None => {}
+        }
+        let state = [self.state(0, now_s), self.state(1, now_s)];
+        if self.mode == TrackMode::Saccade {
+            transitions.extend(self.saccade_done(now_s, &state));
+        }
+        let mut u = [0.0; 2];
+        let mut steps_to_go = [None; 2];
+        if self.mode == TrackMode::Reacquire {
+            // Looking for the target where it is expected: pursuit on the
+            // prediction, or the saccade law where pursuit cannot hold it. A new
+            // saccade waits for an image (none has come since the last one).
+            for k in 0..2 {
+                let w = self.axes[k].target.predict_at(now_s).accel_pos_s2;
+                u[k] = match self.axes[k].law.pursuit(&state[k]) {
+                    Some(uk) => uk,
+                    None => self.saccade_input(k, &state[k], w).0,
+                };
+            }
+        } else if self.mode == TrackMode::Pursuit {
+            match self.pursuit(&state) {
+                Ok(inputs) => u = inputs,
+                Err(axis) => {
+                    // w̄ of (6.3): the estimated target acceleration, fixed for the saccade.
+                    for a in self.axes.iter_mut() {
+                        a.saccade_accel_pos_s2 = a.target.predict_at(now_s).accel_pos_s2;
+                    }
+                    let x = &state[axis];
+                    let reason = format!(
+                        "pursuit infeasible on {}: e = {:.1} pos, e' = {:.0} pos/s, w = {:.0} pos/s^2",
+                        axis_name(axis),
+                        x.e_pos,
+                        x.e_rate_pos_s,
+                        self.axes[axis].saccade_accel_pos_s2
+                    );
+                    transitions.push(self.enter(now_s, TrackMode::Saccade, reason));
+                }
+            }
+        }
+        if self.mode == TrackMode::Saccade {
+            for k in 0..2 {
+                let w = self.axes[k].saccade_accel_pos_s2;
+                let (uk, steps) = self.saccade_input(k, &state[k], w);
+                u[k] = uk;
+                steps_to_go[k] = steps;
+            }
+        }
+        let speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
+        TrackStep {
+            mode: self.mode,
+            state,
+            u_pos_s2: u,
+            speed_pos_s,
+            steps_to_go,
+            transitions,
+            lost,
+        }
+    }
+
+    fn enter(&mut self, now_s: f64, to: TrackMode, reason: String) -> Transition {
+        let from = self.mode;
+        self.mode = to;
+        self.mode_since_s = now_s;
+        if to == TrackMode::Reacquire {
+            self.frames_without_target = 0;
+        }
+        Transition {
+            at_s: now_s,
+            from,
+            to,
+            reason,
+        }
+    }
+
+    fn measure(&mut self, captured_s: f64, detection: &Detection) {
+        let head = [
+            self.axes[0].head_at(captured_s),
+            self.axes[1].head_at(captured_s),
+        ];
+        let angles = target_angles_pos(detection, head, self.deg_per_pos);
+        for (axis, angle) in self.axes.iter_mut().zip(angles) {
+            if !axis.target.update(captured_s, angle) {
+                tracing::debug!(angle, "target estimate restarted on a jump");
+            }
+        }
+    }
+
+    /// `x = [p, p', e, e']` of (6.1) at `now_s`.
+    fn state(&self, k: usize, now_s: f64) -> AxisState {
+        let axis = &self.axes[k];
+        let target = axis.target.predict_at(now_s);
+        let (p, v) = (axis.head.position_pos(), axis.head.speed_pos_s());
+        AxisState {
+            p_pos: p,
+            v_pos_s: v,
+            e_pos: target.angle_pos - p,
+            e_rate_pos_s: target.speed_pos_s - v,
+        }
+    }
+
+    /// Both axes' pursuit inputs, or the first axis whose table is infeasible.
+    fn pursuit(&self, state: &[AxisState; 2]) -> Result<[f64; 2], usize> {
+        let mut u = [0.0; 2];
+        for k in 0..2 {
+            u[k] = self.axes[k].law.pursuit(&state[k]).ok_or(k)?;
+        }
+        Ok(u)
+    }
+
+    /// The saccade input (6.3) on axis `k`; outside every table, full
+    /// acceleration towards reducing the error's stopping point.
+    fn saccade_input(&self, k: usize, x: &AxisState, w: f64) -> (f64, Option<usize>) {
+        let law = &self.axes[k].law;
+        if law.in_terminal_set(x, w) {
+            // This axis is done; it holds the target with pursuit if it can.
+            return (law.pursuit(x).unwrap_or(w), Some(0));
+        }
+        match law.saccade(x, w) {
+            Some(step) => (step.u_pos_s2, step.steps_to_go),
+            None => {
+                let a = self.axes[k].head.dynamics().accel_pos_s2;
+                let stopping = x.e_pos + x.e_rate_pos_s * x.e_rate_pos_s.abs() / (2.0 * a);
+                (a * stopping.signum(), None)
+            }
+        }
+    }
+
+    fn saccade_done(&mut self, now_s: f64, state: &[AxisState; 2]) -> Option<Transition> {
+        let in_set = (0..2).all(|k| {
+            let w = self.axes[k].saccade_accel_pos_s2;
+            self.axes[k].law.in_terminal_set(&state[k], w)
+        });
+        let elapsed = now_s - self.mode_since_s;
+        if in_set {
+            let reason = format!("saccade reached T_set in {:.0} ms", elapsed * 1e3);
+            Some(self.enter(now_s, TrackMode::Reacquire, reason))
+        } else if elapsed >= self.settings.max_saccade_s {
+            let reason = format!("saccade not in T_set after {:.0} ms", elapsed * 1e3);
+            Some(self.enter(now_s, TrackMode::Reacquire, reason))
+        } else {
+            None
+        }
+    }
+
+    /// `p'_{k+1} = p'_k + T u_k`, bounded by the unit's speed and by what
+    /// can still stop before a limit.
+    fn speed_wish(&self, k: usize, u: f64) -> f64 {
+        let axis = &self.axes[k];
+        let d = axis.head.dynamics();
+        let t = axis.law.sample_time_s();
+        let wish = (axis.head.speed_pos_s() + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
+        let p = axis.head.position_pos();
+        let room_up = (d.max_pos - p).max(0.0);
+        let room_down = (p - d.min_pos).max(0.0);
+        let stoppable = |room: f64| (2.0 * d.accel_pos_s2 * room).sqrt().max(0.0);
+        wish.clamp(-stoppable(room_down), stoppable(room_up))
+    }
+}
+
+impl AxisTrack {
+    fn follow(&mut self, now_s: f64, fb: AxisFeedback) {
+        if let Some((speed, at_s)) = fb.applied_speed {
+            if self.last_applied_at_s != Some(at_s) {
+                self.last_applied_at_s = Some(at_s);
+                self.head.commanded(at_s.max(self.head.time_s()), speed);
+            }
+        }
+        self.head.advance_to(now_s);
+        if let Some((position, at_s)) = fb.read_position {
+            if self.last_read_at_s != Some(at_s) {
+                self.last_read_at_s = Some(at_s);
+                self.head.corrected(at_s, position);
+            }
+        }
+    }
+
+    fn head_at(&self, t_s: f64) -> f64 {
+        self.head
+            .at(t_s)
+            .map_or(self.head.position_pos(), |(p, _)| p)
+    }
+}
+
+fn axis_name(k: usize) -> &'static str {
+    match k {
+        0 => "pan",
+        _ => "tilt",
+    }
+}
+
+/// The axis of an index of `[pan, tilt]`.
+pub fn axis_of(k: usize) -> Axis {
+    match k {
+        0 => Axis::Pan,
+        _ => Axis::Tilt,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::law::SaccadeStep;
+    use crate::sim::ptu_axis::{AxisLimits, SimAxis};
+    use crate::vision::geometry::{GlobalErrors, measured_from_global};
+
+    const T: f64 = 1.0 / 30.0;
+    const DEG_PER_POS: f64 = 185.1428 / 3600.0;
+
+    /// A stand-in law for the mode logic: a linear pursuit law on a box domain
+    /// and a PD saccade. The real tables are tested against clarabel in
+    /// `tests/mpc_*.rs`; here only the switching is under test.
+    struct BoxLaw;
+
+    impl AxisLaw for BoxLaw {
+        fn sample_time_s(&self) -> f64 {
+            T
+        }
+        fn window_pos(&self) -> f64 {
+            30.0
+        }
+        fn pursuit(&self, x: &AxisState) -> Option<f64> {
+            (x.e_pos.abs() <= 30.0 && x.e_rate_pos_s.abs() <= 500.0)
+                .then(|| (200.0 * x.e_pos + 25.0 * x.e_rate_pos_s).clamp(-4000.0, 4000.0))
+        }
+        fn saccade(&self, x: &AxisState, w: f64) -> Option<SaccadeStep> {
+            Some(SaccadeStep {
+                u_pos_s2: (w + 120.0 * x.e_pos + 22.0 * x.e_rate_pos_s).clamp(-4000.0, 4000.0),
+                steps_to_go: Some(5),
+            })
+        }
+        fn in_terminal_set(&self, x: &AxisState, _w: f64) -> bool {
+            x.e_pos.abs() <= 10.0 && x.e_rate_pos_s.abs() <= 150.0
+        }
+    }
+
+    fn dynamics() -> AxisDynamics {
+        AxisDynamics {
+            base_speed_pos_s: 1000.0,
+            accel_pos_s2: 4000.0,
+            max_speed_pos_s: 2902.0,
+            min_pos: -3090.0,
+            max_pos: 3090.0,
+        }
+    }
+
+    fn axes() -> TrackerAxes {
+        TrackerAxes {
+            pan: (Box::new(BoxLaw), dynamics()),
+            tilt: (Box::new(BoxLaw), dynamics()),
+        }
+    }
+
+    fn unit() -> SimAxis {
+        let limits = AxisLimits {
+            min_pos: -3090,
+            max_pos: 3090,
+            max_speed_pos_s: 2902.0,
+            base_speed_pos_s: 1000.0,
+            accel_pos_s2: 4000.0,
+        };
+        SimAxis::new("pan", limits, 0)
+    }
+
+    /// What vision would report for a target at `target_pos` seen by a head at `head_pos`.
+    fn detection(target_pos: [f64; 2], head_pos: [f64; 2]) -> Detection {
+        let measured = measured_from_global(
+            GlobalErrors {
+                delta_pan_deg: (target_pos[0] - head_pos[0]) * DEG_PER_POS,
+                delta_tilt_deg: (target_pos[1] - head_pos[1]) * DEG_PER_POS,
+            },
+            head_pos[1] * DEG_PER_POS,
+        );
+        Detection {
+            x_px: 0.0,
+            y_px: 0.0,
+            area_px: 0,
+            delta_psi_deg: measured.delta_psi_deg,
+            delta_theta_deg: measured.delta_theta_deg,
+            score: Some(0.95),
+        }
+    }
+
+    /// Closed loop: the simulated unit (pan only moves), frames one step late,
+    /// the target given per frame; `visible(k)` says whether vision sees it.
+    fn run(
+        frames: usize,
+        target: impl Fn(f64) -> f64,
+        visible: impl Fn(usize) -> bool,
+    ) -> (Vec<TrackStep>, Vec<f64>) {
+        let mut pan = unit();
+        let first = detection([target(0.0), 0.0], [0.0, 0.0]);
+        let mut tracker = Tracker::acquire(
+            TrackingSettings::default(),
+            DEG_PER_POS,
+            axes(),
+            0.0,
+            0.0,
+            [0.0, 0.0],
+            &first,
+        );
+        let mut steps = Vec::new();
+        let mut errors = Vec::new();
+        let mut exposed = (0.0, pan.exact_position());
+        let mut applied = None;
+        for k in 1..=frames {
+            pan.advance(33);
+            let now = k as f64 * T;
+            // The frame exposed one step ago arrives now.
+            let (t_exp, head_exp) = exposed;
+            let d = detection([target(t_exp), 0.0], [head_exp, 0.0]);
+            let seen = visible(k).then_some(&d);
+            let feedback = [
+                AxisFeedback {
+                    applied_speed: applied,
+                    read_position: Some((pan.exact_position(), now)),
+                },
+                AxisFeedback {
+                    applied_speed: None,
+                    read_position: Some((0.0, now)),
+                },
+            ];
+            let step = tracker.step(now, t_exp, seen, feedback);
+            pan.set_velocity(step.speed_pos_s[0]);
+            applied = Some((step.speed_pos_s[0], now));
+            errors.push(target(now) - pan.exact_position());
+            exposed = (now, pan.exact_position());
+            steps.push(step);
+        }
+        (steps, errors)
+    }
+
+    #[test]
+    fn a_slow_target_is_pursued_without_saccades() {
+        let target = |t: f64| 40.0 * (std::f64::consts::TAU * 0.5 * t).sin();
+        let (steps, errors) = run(120, target, |_| true);
+        assert!(steps.iter().all(|s| s.mode == TrackMode::Pursuit));
+        let worst = errors[30..].iter().fold(0.0_f64, |m, e| m.max(e.abs()));
+        assert!(worst < 5.0, "worst pursuit error {worst} positions");
+    }
+
+    #[test]
+    fn a_jump_fires_a_saccade_that_ignores_images_and_ends_in_pursuit() {
+        // The target jumps by 200 positions at 1 s: far outside the pursuit domain.
+        let target = |t: f64| if t < 1.0 { 0.0 } else { 200.0 };
+        let (steps, errors) = run(90, target, |_| true);
+        let transitions: Vec<_> = steps.iter().flat_map(|s| s.transitions.clone()).collect();
+        let kinds: Vec<_> = transitions.iter().map(|t| (t.from, t.to)).collect();
+        assert_eq!(
+            kinds,
+            vec![
+                (TrackMode::Pursuit, TrackMode::Saccade),
+                (TrackMode::Saccade, TrackMode::Reacquire),
+                (TrackMode::Reacquire, TrackMode::Pursuit),
+            ],
+            "{transitions:#?}"
+        );
+        assert!(transitions[0].reason.contains("pursuit infeasible on pan"));
+        assert!(transitions[1].reason.contains("T_set"));
+        assert!(errors.last().is_some_and(|e| e.abs() < 3.0), "{errors:?}");
+    }
+
+    #[test]
+    fn a_vanished_target_is_reacquired_for_a_while_then_handed_back() {
+        let target = |t: f64| 100.0 * t;
+        let (steps, _) = run(40, target, |k| k < 10);
+        let first_reacquire = steps.iter().position(|s| s.mode == TrackMode::Reacquire);
+        // Frames 10, 11, 12 are missing: the third makes it reacquire.
+        assert_eq!(first_reacquire, Some(11));
+        let lost = steps.iter().position(|s| s.lost.is_some());
+        assert_eq!(lost, Some(11 + 10));
+        // The target is expected where it went on moving: 100 pos/s x 0.73 s.
+        let expected = steps[21]
+            .lost
+            .map(|l| l.pan_deg / DEG_PER_POS)
+            .unwrap_or(0.0);
+        assert!((expected - 100.0 * 22.0 * T).abs() < 10.0, "{expected}");
+    }
+}
