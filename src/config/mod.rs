@@ -132,6 +132,14 @@ impl RingRegions {
 }
 
 impl RingRegions {
+    /// The region whose centre is nearest to a head-frame azimuth.
+    pub fn nearest(&self, azimuth_deg: f64) -> usize {
+        let step = 360.0 / self.count as f64;
+        // Region i sits at -(i - 1) step (see `azimuth_deg`).
+        let index = (-wrap_deg(azimuth_deg) / step).round() as i64;
+        index.rem_euclid(self.count as i64) as usize + 1
+    }
+
     /// The planner's order to inspect `region`, aimed at its centre.
     pub fn scan_request(&self, step: u64, region: usize) -> crate::messages::ScanRequest {
         crate::messages::ScanRequest {
@@ -324,6 +332,22 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_nearest_region_inverts_the_region_azimuth() {
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        for region in 1..=10 {
+            let az = ring.azimuth_deg(region);
+            assert_eq!(ring.nearest(az), region);
+            assert_eq!(ring.nearest(az + 17.0), region);
+            assert_eq!(ring.nearest(az - 17.0), region);
+        }
+        assert_eq!(ring.nearest(-46.0), 2);
+        assert_eq!(ring.nearest(179.0), 6);
+    }
 
     #[test]
     fn embedded_default_is_valid() {

@@ -16,15 +16,22 @@ pub struct SaccadeStep {
 }
 
 /// A per-axis law in the state of (6.1), input = head acceleration, positions/s^2.
+///
+/// The explicit MPC tables are stateless; the PID baseline keeps its integral
+/// and its saccade goal, hence `&mut self` and the two hooks.
 pub trait AxisLaw {
     /// Sample time the law was made for, seconds.
     fn sample_time_s(&self) -> f64;
     /// Half-width of the tracking window, positions.
     fn window_pos(&self) -> f64;
     /// Pursuit (6.2); `None` when `x` is outside its feasible set.
-    fn pursuit(&self, x: &AxisState) -> Option<f64>;
+    fn pursuit(&mut self, x: &AxisState) -> Option<f64>;
     /// Saccade (6.3) with the target's constant acceleration `w̄`.
-    fn saccade(&self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep>;
+    fn saccade(&mut self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep>;
     /// Whether `(x, w̄)` is in the saccade's terminal set.
     fn in_terminal_set(&self, x: &AxisState, target_accel_pos_s2: f64) -> bool;
+    /// Called when pursuit (re)starts.
+    fn pursuit_started(&mut self) {}
+    /// Called when a saccade starts, with the state it starts from.
+    fn saccade_started(&mut self, _x: &AxisState) {}
 }

@@ -5,6 +5,7 @@
 pub mod estimator;
 pub mod head_model;
 pub mod law;
+pub mod pid;
 pub mod scan;
 pub mod task;
 pub mod tracking;

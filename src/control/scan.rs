@@ -145,6 +145,16 @@ impl ScanController {
 
     /// On the goal by what the driver last read; never while the head is
     /// unavailable (its positions are then only the last ones known).
+    /// Tracking has ended without the target: the side inspects again and
+    /// waits for the planner's next request.
+    pub fn target_lost(&mut self) {
+        self.mode = Mode::Inspect;
+        self.frames_without_target = 0;
+        // The unit was driven elsewhere in velocity mode: the next request must
+        // be sent in full even if it names the same positions.
+        self.goal_pos = None;
+    }
+
     fn arrived(&self, feedback: &PtuFeedback) -> bool {
         feedback.available
             && self.goal_pos.is_some_and(|(pan, tilt)| {

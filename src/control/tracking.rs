@@ -307,6 +307,16 @@ impl Tracker {
     fn enter(&mut self, now_s: f64, to: TrackMode, reason: String) -> Transition {
         let from = self.mode;
         self.mode = to;
+        for k in 0..2 {
+            match to {
+                TrackMode::Pursuit => self.axes[k].law.pursuit_started(),
+                TrackMode::Saccade => {
+                    let x = self.state(k, now_s);
+                    self.axes[k].law.saccade_started(&x);
+                }
+                TrackMode::Reacquire => {}
+            }
+        }
         self.mode_since_s = now_s;
         if to == TrackMode::Reacquire {
             self.frames_without_target = 0;
@@ -346,7 +356,7 @@ impl Tracker {
     }
 
     /// Both axes' pursuit inputs, or the first axis whose table is infeasible.
-    fn pursuit(&self, state: &[AxisState; 2]) -> Result<[f64; 2], usize> {
+    fn pursuit(&mut self, state: &[AxisState; 2]) -> Result<[f64; 2], usize> {
         let mut u = [0.0; 2];
         for k in 0..2 {
             u[k] = self.axes[k].law.pursuit(&state[k]).ok_or(k)?;
@@ -356,8 +366,9 @@ impl Tracker {
 
     /// The saccade input (6.3) on axis `k`; outside every table, full
     /// acceleration towards reducing the error's stopping point.
-    fn saccade_input(&self, k: usize, x: &AxisState, w: f64) -> (f64, Option<usize>) {
-        let law = &self.axes[k].law;
+    fn saccade_input(&mut self, k: usize, x: &AxisState, w: f64) -> (f64, Option<usize>) {
+        let accel = self.axes[k].head.dynamics().accel_pos_s2;
+        let law = &mut self.axes[k].law;
         if law.in_terminal_set(x, w) {
             // This axis is done; it holds the target with pursuit if it can.
             return (law.pursuit(x).unwrap_or(w), Some(0));
@@ -365,9 +376,8 @@ impl Tracker {
         match law.saccade(x, w) {
             Some(step) => (step.u_pos_s2, step.steps_to_go),
             None => {
-                let a = self.axes[k].head.dynamics().accel_pos_s2;
-                let stopping = x.e_pos + x.e_rate_pos_s * x.e_rate_pos_s.abs() / (2.0 * a);
-                (a * stopping.signum(), None)
+                let stopping = x.e_pos + x.e_rate_pos_s * x.e_rate_pos_s.abs() / (2.0 * accel);
+                (accel * stopping.signum(), None)
             }
         }
     }
@@ -465,11 +475,11 @@ mod tests {
         fn window_pos(&self) -> f64 {
             30.0
         }
-        fn pursuit(&self, x: &AxisState) -> Option<f64> {
+        fn pursuit(&mut self, x: &AxisState) -> Option<f64> {
             (x.e_pos.abs() <= 30.0 && x.e_rate_pos_s.abs() <= 500.0)
                 .then(|| (200.0 * x.e_pos + 25.0 * x.e_rate_pos_s).clamp(-4000.0, 4000.0))
         }
-        fn saccade(&self, x: &AxisState, w: f64) -> Option<SaccadeStep> {
+        fn saccade(&mut self, x: &AxisState, w: f64) -> Option<SaccadeStep> {
             Some(SaccadeStep {
                 u_pos_s2: (w + 120.0 * x.e_pos + 22.0 * x.e_rate_pos_s).clamp(-4000.0, 4000.0),
                 steps_to_go: Some(5),

@@ -157,4 +157,8 @@ pub enum SideReportKind {
     Inspected { region: usize, score: Option<f64> },
     /// The target is in view.
     TargetInView,
+    /// Tracking lost the target and could not find it again; it is expected
+    /// in `region` (thesis 6.4: "back to scanning, starting with the area where
+    /// the target is expected").
+    TargetLost { region: usize },
 }

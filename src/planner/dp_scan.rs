@@ -209,6 +209,21 @@ impl DpScan {
                 self.looked_at[side].get_or_insert(at);
             }
             SideReportKind::Inspected { .. } => {} // about an old request
+            SideReportKind::TargetLost { region } => {
+                // Tracking lost it; it is expected in `region`: the belief is
+                // centred there and predicted one step (5.1), and the side
+                // scans on from there (6.4).
+                self.tracking[side] = false;
+                let size = self.planner.model().size();
+                if region < size {
+                    self.belief = Belief::certain(region, size);
+                    self.planner.predict(&mut self.belief);
+                }
+                if self.reachable[side].contains(&region) {
+                    self.positions[side] = region;
+                }
+                self.looked_at[side] = Some(at);
+            }
         }
     }
 
@@ -380,5 +395,36 @@ mod tests {
             },
         );
         assert!(scan.belief()[r0] > 0.5);
+    }
+
+    #[test]
+    fn a_target_lost_elsewhere_centres_the_belief_there_and_scanning_resumes() {
+        let (_, mut scan) = dp();
+        scan.start();
+        scan.positions[0] = 1;
+        scan.report(0, Duration::from_secs(1), SideReportKind::TargetInView);
+        // Tracking followed it to region 3 (reachable by the right side) and lost it.
+        scan.report(
+            0,
+            Duration::from_secs(4),
+            SideReportKind::TargetLost { region: 3 },
+        );
+        assert!(!scan.tracking[0]);
+        assert_eq!(scan.positions[0], 3);
+        let belief = scan.belief();
+        let most_likely = (0..belief.len())
+            .max_by(|&a, &b| belief[a].total_cmp(&belief[b]))
+            .unwrap_or(0);
+        assert_eq!(most_likely, 3, "{belief:?}");
+        // Both sides have looked: the next step is planned for both after the dwell.
+        scan.report(
+            1,
+            Duration::from_secs(4),
+            SideReportKind::Inspected {
+                region: scan.positions[1],
+                score: None,
+            },
+        );
+        assert_eq!(scan.tick(Duration::from_secs(6)).len(), 2);
     }
 }

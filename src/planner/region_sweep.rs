@@ -83,6 +83,14 @@ impl RegionSweep {
                     state.inspected_at.get_or_insert(at);
                 }
             }
+            SideReportKind::TargetLost { region } => {
+                // The sweep goes on from the region where the target is expected.
+                if let Some(index) = state.regions.iter().position(|&r| r == region) {
+                    state.current = index;
+                }
+                state.target_in_view = false;
+                state.inspected_at = Some(at);
+            }
         }
     }
 

@@ -1,0 +1,152 @@
+//! The baseline the seed improves on: PID pursuit with a saccade fired when
+//! the target leaves the tracking window (the classic scheme), as an
+//! [`AxisLaw`] so that it runs through the very same estimator, modes and
+//! shell as the MPC tables and the two compare on the control law alone.
+//!
+//! - Pursuit: a velocity command `v = Kp e + Ki ∫e + Kd e'` (no model, no
+//!   feed-forward of the target's motion), realised as the head acceleration
+//!   `u = (v - p') / T` bounded by the unit's acceleration. Defined while the
+//!   target is inside the window; outside it the law says "infeasible", which
+//!   fires the saccade.
+//! - Saccade: to where the target was when it fired (the goal is latched; the
+//!   classic saccade does not predict), at full speed with a braking profile
+//!   `v = sign(d) min(v_max, sqrt(2 a |d|))`; done within a third of the window.
+
+use crate::control::law::{AxisLaw, SaccadeStep};
+use crate::mpc::AxisState;
+
+/// Gains and figures of one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PidSettings {
+    /// Proportional gain, 1/s (speed per position of error).
+    pub kp_per_s: f64,
+    /// Integral gain, 1/s^2.
+    pub ki_per_s2: f64,
+    /// Derivative gain, dimensionless.
+    pub kd: f64,
+    pub window_pos: f64,
+    pub sample_time_s: f64,
+    pub accel_pos_s2: f64,
+    pub max_speed_pos_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PidLaw {
+    settings: PidSettings,
+    integral_pos_s: f64,
+    /// The saccade's goal as an error to close: the head position it aims at.
+    goal_pos: Option<f64>,
+}
+
+impl PidLaw {
+    pub fn new(settings: PidSettings) -> PidLaw {
+        PidLaw {
+            settings,
+            integral_pos_s: 0.0,
+            goal_pos: None,
+        }
+    }
+
+    fn input_for_speed(&self, v_wanted: f64, v_now: f64) -> f64 {
+        let s = &self.settings;
+        let v = v_wanted.clamp(-s.max_speed_pos_s, s.max_speed_pos_s);
+        ((v - v_now) / s.sample_time_s).clamp(-s.accel_pos_s2, s.accel_pos_s2)
+    }
+}
+
+impl AxisLaw for PidLaw {
+    fn sample_time_s(&self) -> f64 {
+        self.settings.sample_time_s
+    }
+
+    fn window_pos(&self) -> f64 {
+        self.settings.window_pos
+    }
+
+    fn pursuit(&mut self, x: &AxisState) -> Option<f64> {
+        let s = self.settings;
+        if x.e_pos.abs() > s.window_pos {
+            return None;
+        }
+        self.integral_pos_s += x.e_pos * s.sample_time_s;
+        let v = s.kp_per_s * x.e_pos + s.ki_per_s2 * self.integral_pos_s + s.kd * x.e_rate_pos_s;
+        Some(self.input_for_speed(v, x.v_pos_s))
+    }
+
+    fn saccade(&mut self, x: &AxisState, _target_accel_pos_s2: f64) -> Option<SaccadeStep> {
+        let goal = *self.goal_pos.get_or_insert(x.p_pos + x.e_pos);
+        let d = goal - x.p_pos;
+        let a = self.settings.accel_pos_s2;
+        let v = d.signum()
+            * self
+                .settings
+                .max_speed_pos_s
+                .min((2.0 * a * d.abs()).sqrt());
+        Some(SaccadeStep {
+            u_pos_s2: self.input_for_speed(v, x.v_pos_s),
+            steps_to_go: None,
+        })
+    }
+
+    fn in_terminal_set(&self, x: &AxisState, _target_accel_pos_s2: f64) -> bool {
+        let goal = self.goal_pos.unwrap_or(x.p_pos + x.e_pos);
+        (goal - x.p_pos).abs() <= self.settings.window_pos / 3.0
+    }
+
+    fn pursuit_started(&mut self) {
+        self.integral_pos_s = 0.0;
+        self.goal_pos = None;
+    }
+
+    fn saccade_started(&mut self, x: &AxisState) {
+        self.goal_pos = Some(x.p_pos + x.e_pos);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn law() -> PidLaw {
+        PidLaw::new(PidSettings {
+            kp_per_s: 8.0,
+            ki_per_s2: 20.0,
+            kd: 0.2,
+            window_pos: 30.0,
+            sample_time_s: 1.0 / 30.0,
+            accel_pos_s2: 2000.0,
+            max_speed_pos_s: 2902.0,
+        })
+    }
+
+    fn state(p: f64, v: f64, e: f64, e_rate: f64) -> AxisState {
+        AxisState {
+            p_pos: p,
+            v_pos_s: v,
+            e_pos: e,
+            e_rate_pos_s: e_rate,
+        }
+    }
+
+    #[test]
+    fn pursuit_is_the_pid_speed_inside_the_window_and_infeasible_outside() {
+        let mut pid = law();
+        // e = 10: v = 80 + 20 * 10/30 + 0 = 86.67 pos/s from rest, in one step.
+        let u = pid.pursuit(&state(0.0, 0.0, 10.0, 0.0)).unwrap_or(f64::NAN);
+        assert!((u - 2000.0_f64.min(86.666_666 * 30.0)).abs() < 1e-3, "{u}");
+        assert_eq!(pid.pursuit(&state(0.0, 0.0, 31.0, 0.0)), None);
+    }
+
+    #[test]
+    fn the_saccade_aims_where_the_target_was_and_ends_there() {
+        let mut pid = law();
+        let start = state(100.0, 0.0, 500.0, 300.0);
+        pid.saccade_started(&start);
+        // The target moved on, but the goal stays at 600.
+        let later = state(590.0, 200.0, 50.0, 300.0);
+        assert!(pid.in_terminal_set(&later, 0.0));
+        let step = pid.saccade(&state(300.0, 1500.0, 400.0, 0.0), 0.0);
+        // 300 positions to go at 1500 pos/s: braking (sqrt(2 a d) = 1095).
+        assert!(step.is_some_and(|s| s.u_pos_s2 < 0.0), "{step:?}");
+    }
+}
