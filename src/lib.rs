@@ -14,5 +14,6 @@ pub mod mpc;
 pub mod planner;
 pub mod ptu;
 pub mod recorder;
+pub mod replay;
 pub mod sim;
 pub mod vision;

@@ -34,6 +34,36 @@ pub struct Config {
     pub sides: Vec<SideConfig>,
     pub vision: VisionConfig,
     pub record: RecordConfig,
+    pub control: ControlConfig,
+}
+
+/// Which law tracks the target once it is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackingLaw {
+    /// The explicit MPC tables of chapter 6 (pursuit 6.2, saccades 6.3).
+    Mpc,
+    /// The classic baseline: PID pursuit, a saccade when the target leaves the window.
+    Pid,
+}
+
+/// The tracking controller (thesis 6.4) and its target estimator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlConfig {
+    pub law: TrackingLaw,
+    pub lost_after_frames: u32,
+    pub reacquire_frames: u32,
+    pub max_saccade_s: f64,
+    pub target_jerk_density_pos2_s5: f64,
+    pub measurement_std_pos: f64,
+    pub pid: PidConfig,
+}
+
+/// Gains of the PID baseline (velocity command per error).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PidConfig {
+    pub kp_per_s: f64,
+    pub ki_per_s2: f64,
+    pub kd: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,6 +85,17 @@ pub struct SimConfig {
     pub camera: SimCameraConfig,
     pub world: WorldConfig,
     pub target: TargetConfig,
+    pub start_pointing: StartPointing,
+}
+
+/// Where the simulated units point at t = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartPointing {
+    /// Pan and tilt at position 0.
+    Zero,
+    /// At the target's starting direction (the seed's tracking experiments
+    /// start with the target in view), within the unit's limits.
+    Target,
 }
 
 #[derive(Debug, Clone, PartialEq)]

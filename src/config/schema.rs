@@ -38,8 +38,11 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
     let record = root
         .table("record", &mut problems)
         .and_then(|s| read_record(s, &mut problems));
+    let control = root
+        .table("control", &mut problems)
+        .and_then(|s| read_control(s, &mut problems));
     root.finish(&mut problems);
-    match (head, sim, regions, planner, sides, vision, record) {
+    match (head, sim, regions, planner, sides, vision, record, control) {
         (
             Some(head),
             Some(sim),
@@ -48,6 +51,7 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
             Some(sides),
             Some(vision),
             Some(record),
+            Some(control),
         ) if problems.is_empty() => Ok(Config {
             head,
             sim,
@@ -56,6 +60,7 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
             sides,
             vision,
             record,
+            control,
         }),
         _ => Err(problems.into_vec()),
     }
@@ -77,6 +82,19 @@ fn read_sim(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SimConfig> {
     let camera = s.table("camera", p).and_then(|c| read_sim_camera(c, p));
     let world = s.table("world", p).and_then(|w| read_world(w, p));
     let target = s.table("target", p).and_then(|t| read_target(t, p));
+    // Optional: where the simulated units point at t = 0.
+    let start_pointing = if s.has("start_pointing") {
+        match s
+            .choice("start_pointing", &["zero", "target"], p)
+            .as_deref()
+        {
+            Some("target") => Some(StartPointing::Target),
+            Some(_) => Some(StartPointing::Zero),
+            None => None,
+        }
+    } else {
+        Some(StartPointing::Zero)
+    };
     s.finish(p);
     Some(SimConfig {
         seed: seed?,
@@ -84,6 +102,7 @@ fn read_sim(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SimConfig> {
         camera: camera?,
         world: world?,
         target: target?,
+        start_pointing: start_pointing?,
     })
 }
 
@@ -525,5 +544,43 @@ fn read_record(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RecordCon
     s.finish(p);
     Some(RecordConfig {
         flush_every_lines: flush_every_lines?,
+    })
+}
+
+fn read_control(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<ControlConfig> {
+    let law = match s.choice("law", &["mpc", "pid"], p).as_deref() {
+        Some("mpc") => Some(TrackingLaw::Mpc),
+        Some("pid") => Some(TrackingLaw::Pid),
+        _ => None,
+    };
+    let lost_after_frames = s.integer("lost_after_frames", 1, 1000, p).map(|v| v as u32);
+    let reacquire_frames = s
+        .integer("reacquire_frames", 1, 10_000, p)
+        .map(|v| v as u32);
+    let max_saccade_s = s.number("max_saccade_s", 0.05, 10.0, p);
+    let target_jerk_density = s.number("target_jerk_density_pos2_s5", 1.0, 1e12, p);
+    let measurement_std_pos = s.number("measurement_std_pos", 1e-3, 1000.0, p);
+    let pid = s.table("pid", p).and_then(|t| read_pid(t, p));
+    s.finish(p);
+    Some(ControlConfig {
+        law: law?,
+        lost_after_frames: lost_after_frames?,
+        reacquire_frames: reacquire_frames?,
+        max_saccade_s: max_saccade_s?,
+        target_jerk_density_pos2_s5: target_jerk_density?,
+        measurement_std_pos: measurement_std_pos?,
+        pid: pid?,
+    })
+}
+
+fn read_pid(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PidConfig> {
+    let kp_per_s = s.number("kp_per_s", 0.0, 1000.0, p);
+    let ki_per_s2 = s.number("ki_per_s2", 0.0, 10_000.0, p);
+    let kd = s.number("kd", 0.0, 100.0, p);
+    s.finish(p);
+    Some(PidConfig {
+        kp_per_s: kp_per_s?,
+        ki_per_s2: ki_per_s2?,
+        kd: kd?,
     })
 }
