@@ -227,6 +227,21 @@ pub struct PtuConfig {
     pub base_speed_pos_s: u32,
     pub accel_pos_s2: u32,
     pub command_budget_per_s: f64,
+    /// `ptu.protocol`: which protocol the link speaks.
+    pub protocol: PtuProtocol,
+    /// `ptu.binary_command_budget_per_s`: commands/s in the binary protocol.
+    pub binary_command_budget_per_s: f64,
+}
+
+/// `ptu.protocol`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PtuProtocol {
+    /// Binary if the unit supports it (firmware version, then a harmless
+    /// probe), else ASCII, with a log line saying which and why.
+    Auto,
+    /// Binary; a unit without it is an error.
+    Binary,
+    Ascii,
 }
 
 impl PtuConfig {
@@ -235,6 +250,15 @@ impl PtuConfig {
         match axis {
             crate::messages::Axis::Pan => (self.pan_min_pos, self.pan_max_pos),
             crate::messages::Axis::Tilt => (self.tilt_min_pos, self.tilt_max_pos),
+        }
+    }
+
+    /// The command budget of a protocol (commands/s).
+    pub fn budget_per_s(&self, binary: bool) -> f64 {
+        if binary {
+            self.binary_command_budget_per_s
+        } else {
+            self.command_budget_per_s
         }
     }
 

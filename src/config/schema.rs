@@ -455,6 +455,14 @@ fn read_ptu(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PtuConfig> {
         .integer("accel_pos_s2", 1, i64::from(u32::MAX), p)
         .map(|v| v as u32);
     let command_budget_per_s = s.number("command_budget_per_s", 0.1, 1000.0, p);
+    let protocol = s
+        .choice("protocol", &["auto", "binary", "ascii"], p)
+        .map(|protocol| match protocol.as_str() {
+            "binary" => PtuProtocol::Binary,
+            "ascii" => PtuProtocol::Ascii,
+            _ => PtuProtocol::Auto,
+        });
+    let binary_command_budget_per_s = s.number("binary_command_budget_per_s", 0.1, 1000.0, p);
     for (min_key, min, max_key, max) in [
         ("pan_min_pos", pan_min_pos, "pan_max_pos", pan_max_pos),
         ("tilt_min_pos", tilt_min_pos, "tilt_max_pos", tilt_max_pos),
@@ -494,6 +502,8 @@ fn read_ptu(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PtuConfig> {
         base_speed_pos_s: base_speed_pos_s?,
         accel_pos_s2: accel_pos_s2?,
         command_budget_per_s: command_budget_per_s?,
+        protocol: protocol?,
+        binary_command_budget_per_s: binary_command_budget_per_s?,
     })
 }
 

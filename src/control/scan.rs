@@ -190,6 +190,8 @@ mod tests {
             base_speed_pos_s: 1000,
             accel_pos_s2: 2000,
             command_budget_per_s: 10.0,
+            protocol: crate::config::PtuProtocol::Auto,
+            binary_command_budget_per_s: 30.0,
         }
     }
 

@@ -30,7 +30,6 @@ use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
 use crate::planner::task::{PlannerStats, PlannerTask, ScanPolicy};
 use crate::ptu::LinkStats;
-use crate::ptu::budget::CommandBudget;
 use crate::ptu::driver::session::SessionSettings;
 use crate::ptu::driver::task::DriverTask;
 use crate::ptu::emulator::core::EmulatorSettings;
@@ -275,7 +274,7 @@ pub fn spawn_sim(
                 SimLinkTask {
                     side: index,
                     clock,
-                    budget: CommandBudget::new(side.ptu.command_budget_per_s),
+                    unit: side.ptu.clone(),
                     scene: scene.clone(),
                     commands: command_rx,
                     feedback: feedback_tx,

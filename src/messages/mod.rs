@@ -91,8 +91,27 @@ pub enum Axis {
 pub enum PtuCommand {
     /// Absolute position target (`PP<n>` / `TP<n>`), trapezoidal motion.
     Position { axis: Axis, position_pos: i32 },
-    /// Decelerate and stop both axes (`H`).
+    /// Signed speed in pure velocity mode (`CV`, then `PS<n>` / `TS<n>`; in the
+    /// binary protocol both axes go in one command, 234). 0 stops the axis.
+    /// The driver switches the unit between `CI` and `CV` as the commands
+    /// need (a switch costs commands of the budget) and bounds the speed by
+    /// the configured `max_speed_pos_s`: the speed applied is in the feedback.
+    Velocity { axis: Axis, speed_pos_s: i32 },
+    /// Decelerate and stop both axes (`H`). The unit stays stopped: any
+    /// speed in force is forgotten, and nothing moves until a new command.
     Halt,
+}
+
+/// How a PTU link talks to its unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkProtocol {
+    /// Not known yet (the unit has not answered).
+    Unknown,
+    /// The ASCII protocol: one axis per command, about 10 commands/s.
+    Ascii,
+    /// The binary protocol: both speeds in one command, about 30 commands/s.
+    Binary,
 }
 
 /// What the PTU driver knows of its unit, published after every exchange.
@@ -108,6 +127,17 @@ pub struct PtuFeedback {
     pub last_applied: Option<AppliedCommand>,
     pub commands_applied: u64,
     pub commands_refused: u64,
+    /// The signed speeds in force per axis, positions/s: what the unit last
+    /// accepted in velocity mode (0 in position mode, after a halt, or
+    /// before any speed), and when it accepted them (`None`: never).
+    pub pan_speed_pos_s: i32,
+    pub tilt_speed_pos_s: i32,
+    pub pan_speed_at_s: Option<f64>,
+    pub tilt_speed_at_s: Option<f64>,
+    /// The protocol in use and the commands per second the link may spend
+    /// in it (the real rate: the controller plans with it).
+    pub protocol: LinkProtocol,
+    pub commands_per_s: f64,
 }
 
 impl PtuFeedback {
@@ -121,10 +151,40 @@ impl PtuFeedback {
             last_applied: None,
             commands_applied: 0,
             commands_refused: 0,
+            pan_speed_pos_s: 0,
+            tilt_speed_pos_s: 0,
+            pan_speed_at_s: None,
+            tilt_speed_at_s: None,
+            protocol: LinkProtocol::Unknown,
+            commands_per_s: 0.0,
+        }
+    }
+
+    /// The speed in force on `axis` and when the unit accepted it.
+    pub fn speed(&self, axis: Axis) -> (i32, Option<f64>) {
+        match axis {
+            Axis::Pan => (self.pan_speed_pos_s, self.pan_speed_at_s),
+            Axis::Tilt => (self.tilt_speed_pos_s, self.tilt_speed_at_s),
+        }
+    }
+
+    /// Records that the unit accepted `speed_pos_s` on `axis` at `at_s`.
+    pub fn set_speed(&mut self, axis: Axis, speed_pos_s: i32, at_s: f64) {
+        match axis {
+            Axis::Pan => {
+                self.pan_speed_pos_s = speed_pos_s;
+                self.pan_speed_at_s = Some(at_s);
+            }
+            Axis::Tilt => {
+                self.tilt_speed_pos_s = speed_pos_s;
+                self.tilt_speed_at_s = Some(at_s);
+            }
         }
     }
 }
 
+/// A command the unit accepted, as it was applied (a speed bounded by the
+/// driver is the bounded one), and the time the unit accepted it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AppliedCommand {
     pub command: PtuCommand,

@@ -42,6 +42,18 @@ impl CommandBudget {
         self.used += 1;
     }
 
+    /// Records that an exchange of `n` commands (at least one) began at
+    /// `at`: the next may go `n` intervals later.
+    pub fn use_slots(&mut self, at: Duration, n: u32) {
+        self.last = Some(at + self.interval * n.saturating_sub(1));
+        self.used += u64::from(n.max(1));
+    }
+
+    /// Commands per second.
+    pub fn per_s(&self) -> f64 {
+        1.0 / self.interval.as_secs_f64()
+    }
+
     pub fn used(&self) -> u64 {
         self.used
     }
@@ -64,5 +76,12 @@ mod tests {
         );
         budget.use_slot(Duration::from_millis(105));
         assert_eq!(budget.used(), 2);
+        // Three commands at once: the next goes three intervals later.
+        budget.use_slots(Duration::from_millis(300), 3);
+        assert_eq!(
+            budget.next_slot(Duration::from_millis(310)),
+            Duration::from_millis(600)
+        );
+        assert_eq!(budget.used(), 5);
     }
 }

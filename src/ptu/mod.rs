@@ -9,6 +9,7 @@ pub mod budget;
 pub mod cli;
 pub mod driver;
 pub mod emulator;
+pub mod feedback;
 
 /// What a PTU link did during a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -16,6 +17,8 @@ pub struct LinkStats {
     pub commands_applied: u64,
     pub commands_refused: u64,
     pub polls: u64,
+    /// `CI` / `CV` switches the unit accepted.
+    pub mode_switches: u64,
     /// Limit events (`!P`, `!T`) the unit reported.
     pub limit_events: u64,
     /// Times the link was lost and the driver reconnected.

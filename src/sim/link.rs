@@ -1,13 +1,17 @@
 //! The simulated PTU link: what the serial driver does, against a [`SimPtu`].
 //!
-//! It spends the unit's command budget (`CommandBudget`) as the real driver
-//! must: commands first, and in the slots left over it polls the positions
-//! (pan and tilt in turn), so that what the controller learns of the head comes
-//! at the rate the real link allows, not from the simulator's insides.
+//! It runs the serial driver's [`Scheduler`] inside the unit's command
+//! budget, as the real driver must: wishes are coalesced per axis (latest
+//! wins, never queued stale), mode switches and polls take their slots, and
+//! what the controller learns of the head comes at the rate the real link
+//! allows, not from the simulator's insides. The simulated unit has the
+//! binary protocol, so `ptu.protocol = "auto"` or `"binary"` gives the
+//! binary budget and combined commands, `"ascii"` the ASCII ones: the
+//! configuration alone decides, as on the real link.
 //!
-//! Channel policy: commands arrive on a bounded `mpsc` and are never dropped;
-//! a controller that sends faster than the budget waits (back-pressure).
-//! Feedback goes out on a `watch`: only the newest state matters.
+//! Channel policy: commands arrive on a bounded `mpsc` and are taken at once
+//! (the scheduler coalesces them, counting what it replaced); feedback goes
+//! out on a `watch`: only the newest state matters.
 //!
 //! On stop the link halts the unit (`H`), as the real driver does.
 //!
@@ -19,109 +23,152 @@ use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
-use crate::messages::{AppliedCommand, PtuCommand, PtuFeedback, SideIndex};
+use crate::config::{PtuConfig, PtuProtocol};
+use crate::messages::{Axis, LinkProtocol, PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::LinkStats;
 use crate::ptu::budget::CommandBudget;
+use crate::ptu::driver::scheduler::{ControlMode, Exchange, Scheduler, SchedulerSettings};
+use crate::ptu::feedback::{Outcome, Reading, account};
 use crate::sim::scene::SharedScene;
 
 pub struct SimLinkTask {
     pub side: SideIndex,
     pub clock: Clock,
-    pub budget: CommandBudget,
+    /// The unit: speed bounds, protocol and budgets.
+    pub unit: PtuConfig,
     pub scene: SharedScene,
     pub commands: mpsc::Receiver<PtuCommand>,
     pub feedback: watch::Sender<PtuFeedback>,
     pub cancel: CancellationToken,
 }
 
-/// Which axis the next poll reads.
-#[derive(Clone, Copy)]
-enum PollTurn {
-    Pan,
-    Tilt,
-}
-
 impl SimLinkTask {
     pub async fn run(mut self) -> LinkStats {
         let mut stats = LinkStats::default();
-        let mut state = self.initial_feedback();
-        let mut turn = PollTurn::Pan;
-        // Polls use at most every other slot, so commands never queue behind
-        // more than one of them.
-        let poll_every = self.budget.interval() * 2;
-        let mut next_poll = Duration::ZERO;
-        loop {
+        let binary = self.unit.protocol != PtuProtocol::Ascii;
+        let mut state = self.initial_feedback(binary);
+        let mut scheduler = Scheduler::new(
+            CommandBudget::new(state.commands_per_s),
+            SchedulerSettings::for_unit(&self.unit, binary),
+        );
+        self.feedback.send_replace(state);
+        // `next` is never None: a poll is always possible.
+        while let Some((at, exchange)) = scheduler.next(self.clock.now()) {
             tokio::select! {
                 biased;
                 _ = self.cancel.cancelled() => break,
                 command = self.commands.recv() => match command {
-                    Some(command) => self.send(command, &mut state, &mut stats).await,
+                    Some(command) => scheduler.want(command),
                     None => break,
                 },
-                _ = self.clock.sleep_until(next_poll) => {
-                    self.poll(turn, &mut state, &mut stats).await;
-                    turn = match turn { PollTurn::Pan => PollTurn::Tilt, PollTurn::Tilt => PollTurn::Pan };
-                    next_poll = self.clock.now() + poll_every;
+                _ = self.clock.sleep_until(at) => {
+                    let at = self.clock.now();
+                    let outcome = self.perform(exchange, at, &state);
+                    scheduler.done(exchange, at, matches!(outcome, Outcome::Done(_)));
+                    account(exchange, seconds(at), outcome, &mut state, &mut stats);
+                    self.feedback.send_replace(state);
                 }
             }
         }
         // Shutdown: halt the unit, whatever was in flight.
-        self.send(PtuCommand::Halt, &mut state, &mut stats).await;
+        let at = self.clock.now();
+        let outcome = self.perform(Exchange::Halt, at, &state);
+        account(Exchange::Halt, seconds(at), outcome, &mut state, &mut stats);
         stats.halted_on_stop = state.last_applied.map(|a| a.command) == Some(PtuCommand::Halt);
         stats
     }
 
-    fn initial_feedback(&self) -> PtuFeedback {
+    fn initial_feedback(&self, binary: bool) -> PtuFeedback {
         let (pan_pos, tilt_pos) = self.scene.lock().positions(self.side, Duration::ZERO);
         PtuFeedback {
             pan_pos,
             tilt_pos,
+            protocol: if binary {
+                LinkProtocol::Binary
+            } else {
+                LinkProtocol::Ascii
+            },
+            commands_per_s: self.unit.budget_per_s(binary),
             ..PtuFeedback::initial(true)
         }
     }
 
-    async fn wait_for_slot(&mut self) -> Duration {
-        let slot = self.budget.next_slot(self.clock.now());
-        self.clock.sleep_until(slot).await;
-        let at = self.clock.now();
-        self.budget.use_slot(at);
-        at
-    }
-
-    async fn send(&mut self, command: PtuCommand, state: &mut PtuFeedback, stats: &mut LinkStats) {
-        let at = self.wait_for_slot().await;
-        let result = self.scene.lock().apply(self.side, at, &command);
-        match result {
-            Ok(()) => {
-                stats.commands_applied += 1;
-                state.commands_applied += 1;
-                state.last_applied = Some(AppliedCommand {
-                    command,
-                    at_s: seconds(at),
-                });
-            }
+    fn perform(&self, exchange: Exchange, at: Duration, state: &PtuFeedback) -> Outcome {
+        let mut scene = self.scene.lock();
+        let mut apply = |command: PtuCommand| match scene.apply(self.side, at, &command) {
+            Ok(()) => true,
             Err(refusal) => {
-                stats.commands_refused += 1;
-                state.commands_refused += 1;
                 tracing::warn!(
                     side = self.side,
                     ?command,
                     "PTU refused the command: {refusal}"
                 );
+                false
+            }
+        };
+        let done = |ok: bool| {
+            if ok {
+                Outcome::Done(Reading::default())
+            } else {
+                Outcome::Refused
+            }
+        };
+        match exchange {
+            Exchange::Halt => done(apply(PtuCommand::Halt)),
+            // The model switches mode with the first command of the other
+            // kind; leaving CV stops what a speed still drives, as on the unit.
+            Exchange::Mode(ControlMode::Independent) => {
+                for axis in [Axis::Pan, Axis::Tilt] {
+                    if state.speed(axis).0 != 0 {
+                        apply(PtuCommand::Velocity {
+                            axis,
+                            speed_pos_s: 0,
+                        });
+                    }
+                }
+                done(true)
+            }
+            Exchange::Mode(ControlMode::Velocity) => done(true),
+            Exchange::Move(axis, position_pos) => {
+                done(apply(PtuCommand::Position { axis, position_pos }))
+            }
+            Exchange::Speed(axis, speed_pos_s) => {
+                done(apply(PtuCommand::Velocity { axis, speed_pos_s }))
+            }
+            Exchange::Speeds {
+                pan_pos_s,
+                tilt_pos_s,
+            } => {
+                let pan = apply(PtuCommand::Velocity {
+                    axis: Axis::Pan,
+                    speed_pos_s: pan_pos_s,
+                });
+                let tilt = apply(PtuCommand::Velocity {
+                    axis: Axis::Tilt,
+                    speed_pos_s: tilt_pos_s,
+                });
+                done(pan && tilt)
+            }
+            Exchange::Poll(axis) => {
+                let (pan, tilt) = scene.positions(self.side, at);
+                Outcome::Done(match axis {
+                    Axis::Pan => Reading {
+                        pan_pos: Some(pan),
+                        tilt_pos: None,
+                    },
+                    Axis::Tilt => Reading {
+                        pan_pos: None,
+                        tilt_pos: Some(tilt),
+                    },
+                })
+            }
+            Exchange::PollAll => {
+                let (pan, tilt) = scene.positions(self.side, at);
+                Outcome::Done(Reading {
+                    pan_pos: Some(pan),
+                    tilt_pos: Some(tilt),
+                })
             }
         }
-        self.feedback.send_replace(*state);
-    }
-
-    async fn poll(&mut self, turn: PollTurn, state: &mut PtuFeedback, stats: &mut LinkStats) {
-        let at = self.wait_for_slot().await;
-        let (pan, tilt) = self.scene.lock().positions(self.side, at);
-        match turn {
-            PollTurn::Pan => state.pan_pos = pan,
-            PollTurn::Tilt => state.tilt_pos = tilt,
-        }
-        state.read_at_s = seconds(at);
-        stats.polls += 1;
-        self.feedback.send_replace(*state);
     }
 }

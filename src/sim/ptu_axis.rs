@@ -35,6 +35,8 @@ pub enum AxisRefusal {
     AboveMaximum { axis: &'static str, limit: i32 },
     #[error("Minimum allowable {axis} position is {limit}")]
     BelowMinimum { axis: &'static str, limit: i32 },
+    #[error("{axis} speed cannot exceed {limit} positions/sec")]
+    SpeedAboveMaximum { axis: &'static str, limit: i32 },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -115,6 +117,25 @@ impl SimAxis {
     fn at_limit(&self, direction: f64) -> bool {
         (direction > 0.0 && self.pos >= f64::from(self.limits.max_pos))
             || (direction < 0.0 && self.pos <= f64::from(self.limits.min_pos))
+    }
+
+    /// Whether a signed speed drives the axis (pure velocity mode).
+    pub fn is_velocity_driven(&self) -> bool {
+        matches!(self.mode, Mode::Velocity { .. })
+    }
+
+    /// `PS<n>` in pure velocity mode, checked: a speed above the upper speed
+    /// is refused with the unit's message, as the unit does.
+    pub fn command_velocity(&mut self, speed_pos_s: i32) -> Result<(), AxisRefusal> {
+        let limit = self.limits.max_speed_pos_s.round() as i32;
+        if speed_pos_s.unsigned_abs() > limit.unsigned_abs() {
+            return Err(AxisRefusal::SpeedAboveMaximum {
+                axis: self.name,
+                limit,
+            });
+        }
+        self.set_velocity(f64::from(speed_pos_s));
+        Ok(())
     }
 
     /// `PS<n>` in independent mode: the speed moves are made at.

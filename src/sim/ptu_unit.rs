@@ -1,4 +1,10 @@
 //! A simulated PTU-D46: two [`SimAxis`] on one clock.
+//!
+//! The control mode is the unit's, not an axis': a speed command puts the
+//! unit in pure velocity mode (`CV`), a position command back in independent
+//! mode (`CI`). Going back to `CI` halts an axis still driven by a speed
+//! (it decelerates and stops: the emulator's choice, the manual does not
+//! say), so no axis keeps running on a speed nobody commands any more.
 
 use std::time::Duration;
 
@@ -10,6 +16,7 @@ use crate::sim::ptu_axis::{AxisLimits, AxisRefusal, STEP_S, SimAxis};
 pub struct SimPtu {
     pan: SimAxis,
     tilt: SimAxis,
+    velocity_mode: bool,
     /// Integration steps done since the start.
     steps: u64,
     deg_per_pos: f64,
@@ -38,6 +45,7 @@ impl SimPtu {
         SimPtu {
             pan: SimAxis::new("Pan", pan, 0),
             tilt: SimAxis::new("Tilt", tilt, 0),
+            velocity_mode: false,
             steps: 0,
             deg_per_pos: config.deg_per_pos(),
         }
@@ -59,7 +67,12 @@ impl SimPtu {
         self.advance_to(t);
         match *command {
             PtuCommand::Position { axis, position_pos } => {
+                self.set_velocity_mode(false);
                 self.axis_mut(axis).set_target(position_pos)
+            }
+            PtuCommand::Velocity { axis, speed_pos_s } => {
+                self.set_velocity_mode(true);
+                self.axis_mut(axis).command_velocity(speed_pos_s)
             }
             PtuCommand::Halt => {
                 self.pan.halt();
@@ -67,6 +80,22 @@ impl SimPtu {
                 Ok(())
             }
         }
+    }
+
+    /// `CV` (true) or `CI` (false); leaving `CV` halts velocity-driven axes.
+    pub fn set_velocity_mode(&mut self, velocity: bool) {
+        if self.velocity_mode && !velocity {
+            for axis in [&mut self.pan, &mut self.tilt] {
+                if axis.is_velocity_driven() {
+                    axis.halt();
+                }
+            }
+        }
+        self.velocity_mode = velocity;
+    }
+
+    pub fn velocity_mode(&self) -> bool {
+        self.velocity_mode
     }
 
     pub fn axis(&self, axis: Axis) -> &SimAxis {
@@ -99,5 +128,95 @@ impl SimPtu {
     /// Whether either axis is moving or about to.
     pub fn is_moving(&self) -> bool {
         !(self.pan.is_settled() && self.tilt.is_settled())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn unit() -> SimPtu {
+        let config = Config::embedded_default().expect("valid default");
+        SimPtu::new(&config.sides[0].ptu)
+    }
+
+    fn s(seconds: f64) -> Duration {
+        Duration::from_secs_f64(seconds)
+    }
+
+    fn velocity(axis: Axis, speed_pos_s: i32) -> PtuCommand {
+        PtuCommand::Velocity { axis, speed_pos_s }
+    }
+
+    #[test]
+    fn follows_speeds_ramping_at_the_acceleration_and_stops_at_the_limit() {
+        let mut ptu = unit();
+        ptu.apply(s(0.0), &velocity(Axis::Pan, 2500))
+            .expect("in range");
+        ptu.apply(s(0.0), &velocity(Axis::Tilt, -400))
+            .expect("in range");
+        // From rest the stepper starts at the base speed (1000) and ramps at
+        // 2000 pos/s^2: 2000 after 0.5 s.
+        ptu.advance_to(s(0.5));
+        let pan = ptu.axis(Axis::Pan).speed();
+        assert!((pan - 2000.0).abs() < 5.0, "{pan}");
+        // Below the base speed it runs at once: -400 pos/s for 0.5 s.
+        let tilt = ptu.axis(Axis::Tilt).exact_position();
+        assert!((tilt + 200.0).abs() < 1.0, "{tilt}");
+        ptu.advance_to(s(4.0));
+        assert_eq!(ptu.axis(Axis::Pan).position(), 3090);
+        assert_eq!(ptu.axis(Axis::Pan).speed(), 0.0);
+        assert_eq!(ptu.axis(Axis::Tilt).position(), -907);
+    }
+
+    #[test]
+    fn a_speed_above_the_upper_bound_is_refused_with_the_units_words() {
+        let mut ptu = unit();
+        let refused = ptu.apply(s(0.0), &velocity(Axis::Tilt, -2903));
+        assert_eq!(
+            refused.map_err(|e| e.to_string()),
+            Err("Tilt speed cannot exceed 2902 positions/sec".to_string())
+        );
+        ptu.advance_to(s(1.0));
+        assert_eq!(ptu.axis(Axis::Tilt).position(), 0);
+    }
+
+    #[test]
+    fn a_position_command_leaves_velocity_mode_and_halts_the_other_axis() {
+        let mut ptu = unit();
+        ptu.apply(s(0.0), &velocity(Axis::Pan, 800))
+            .expect("in range");
+        ptu.advance_to(s(1.0));
+        assert!(ptu.velocity_mode());
+        ptu.apply(
+            s(1.0),
+            &PtuCommand::Position {
+                axis: Axis::Tilt,
+                position_pos: 300,
+            },
+        )
+        .expect("in range");
+        assert!(!ptu.velocity_mode());
+        ptu.advance_to(s(3.0));
+        let pan = ptu.axis(Axis::Pan).position();
+        // 800 pos/s is below the base speed: the stepper stops at once.
+        assert!((795..=805).contains(&pan), "{pan}");
+        assert_eq!(ptu.axis(Axis::Tilt).position(), 300);
+    }
+
+    #[test]
+    fn halt_leaves_the_unit_stopped() {
+        let mut ptu = unit();
+        ptu.apply(s(0.0), &velocity(Axis::Pan, -2000))
+            .expect("in range");
+        ptu.advance_to(s(0.6));
+        ptu.apply(s(0.6), &PtuCommand::Halt).expect("halts");
+        ptu.advance_to(s(2.0));
+        let stopped = ptu.axis(Axis::Pan).position();
+        ptu.advance_to(s(3.0));
+        assert_eq!(ptu.axis(Axis::Pan).position(), stopped);
+        assert_eq!(ptu.axis(Axis::Pan).speed(), 0.0);
+        assert!(!ptu.is_moving());
     }
 }

@@ -431,3 +431,189 @@ fn a_configuration_that_does_not_describe_the_unit_is_refused() {
         Err(DriverError::SpeedAboveUnit { unit: 2902, .. })
     ));
 }
+
+mod velocity {
+    //! Velocity commands through the scheduler and the session, over the
+    //! emulator in virtual time, as the driver thread composes them.
+    use super::*;
+    use chameleon::messages::{PtuCommand, PtuFeedback};
+    use chameleon::ptu::LinkStats;
+    use chameleon::ptu::budget::CommandBudget;
+    use chameleon::ptu::driver::scheduler::{Exchange, Scheduler, SchedulerSettings};
+    use chameleon::ptu::feedback::{Outcome, account};
+
+    pub struct Drive {
+        pub session: Session<EmulatorLink>,
+        pub scheduler: Scheduler,
+        pub state: PtuFeedback,
+        pub stats: LinkStats,
+        /// Start time, exchange, and how long its reply took.
+        pub went: Vec<(Duration, Exchange, Duration)>,
+    }
+
+    impl Drive {
+        pub fn new(session: Session<EmulatorLink>, binary: bool) -> Drive {
+            let per_s = unit().budget_per_s(binary);
+            Drive {
+                session,
+                scheduler: Scheduler::new(
+                    CommandBudget::new(per_s),
+                    SchedulerSettings::for_unit(&unit(), binary),
+                ),
+                state: PtuFeedback::initial(true),
+                stats: LinkStats::default(),
+                went: Vec::new(),
+            }
+        }
+
+        /// Runs until `until`, giving the wishes of `frame` at 30 Hz.
+        pub fn run(&mut self, until: Duration, mut frame: impl FnMut(u64) -> Vec<PtuCommand>) {
+            let start = self.session.link().now();
+            let period = Duration::from_secs_f64(1.0 / 30.0);
+            let mut k = 0u64;
+            let mut next_frame = start;
+            while self.session.link().now() < until {
+                let now = self.session.link().now();
+                if now >= next_frame {
+                    for command in frame(k) {
+                        self.scheduler.want(command);
+                    }
+                    k += 1;
+                    next_frame = start + period * u32::try_from(k).unwrap_or(u32::MAX);
+                }
+                let Some((slot, exchange)) = self.scheduler.next(now) else {
+                    self.session.link_mut().idle_until(next_frame);
+                    continue;
+                };
+                if slot > now {
+                    self.session.link_mut().idle_until(slot.min(next_frame));
+                    continue;
+                }
+                let result = self.session.perform(exchange);
+                let at = self.session.link().now();
+                let outcome = match &result {
+                    Ok(reading) => Outcome::Done(*reading),
+                    Err(e) if e.is_refusal() => Outcome::Refused,
+                    Err(_) => Outcome::Failed,
+                };
+                self.scheduler
+                    .done(exchange, at, matches!(outcome, Outcome::Done(_)));
+                account(
+                    exchange,
+                    at.as_secs_f64(),
+                    outcome,
+                    &mut self.state,
+                    &mut self.stats,
+                );
+                self.went.push((now, exchange, at - now));
+            }
+        }
+    }
+
+    fn speeds(pan: i32, tilt: i32) -> Vec<PtuCommand> {
+        vec![
+            PtuCommand::Velocity {
+                axis: Axis::Pan,
+                speed_pos_s: pan,
+            },
+            PtuCommand::Velocity {
+                axis: Axis::Tilt,
+                speed_pos_s: tilt,
+            },
+        ]
+    }
+
+    #[test]
+    fn ascii_speeds_at_30_hz_go_within_the_budget_and_the_unit_follows() {
+        let mut d = Drive::new(ready_session(), false);
+        let t0 = d.session.link().now();
+        // Speeds that change every frame, then hold.
+        d.run(t0 + Duration::from_secs(3), |k| {
+            let k = i32::try_from(k.min(45)).unwrap_or(45);
+            speeds(200 + 30 * k, -100 - 5 * k)
+        });
+        // Within the budget: commands spaced by 100 ms per command, and the
+        // unit (10 commands/s) never made one wait: every reply within 30 ms.
+        for pair in d.went.windows(2) {
+            let ((t, e, _), (next, _, _)) = (pair[0], pair[1]);
+            assert!(
+                next - t >= Duration::from_millis(100) * e.cost(),
+                "{pair:?}"
+            );
+        }
+        // (The first waited for the unit to finish the initialisation's last command.)
+        assert!(
+            d.went[1..].iter().all(|w| w.2 < Duration::from_millis(30)),
+            "{:?}",
+            d.went
+        );
+        assert_eq!(d.stats.commands_refused, 0, "{:?}", d.stats);
+        assert_eq!(d.stats.mode_switches, 1);
+        // Coalesced: 90 frames of two wishes, at most 30 exchanges, and
+        // what the unit runs is the last speed of each axis, as the
+        // feedback says, with the time the unit accepted it.
+        assert!(d.went.len() <= 31, "{}", d.went.len());
+        assert!(d.scheduler.superseded > 60, "{}", d.scheduler.superseded);
+        let core = d.session.link().core();
+        for (axis, wanted) in [(Axis::Pan, 200 + 30 * 45), (Axis::Tilt, -100 - 5 * 45)] {
+            let (speed, at) = d.state.speed(axis);
+            assert_eq!(speed, wanted, "{axis:?}");
+            assert!(at.is_some_and(|at| at > t0.as_secs_f64()));
+            assert_eq!(
+                core.ptu().axis(axis).commanded_velocity(),
+                Some(f64::from(wanted))
+            );
+        }
+        // A halt leaves the unit stopped, and the feedback says speed 0.
+        d.scheduler.want(PtuCommand::Halt);
+        let t1 = d.session.link().now();
+        d.run(t1 + Duration::from_secs(3), |_| Vec::new());
+        let core = d.session.link().core();
+        assert!(!core.ptu().is_moving());
+        assert_eq!(d.state.speed(Axis::Pan).0, 0);
+        assert_eq!(
+            d.state.last_applied.map(|a| a.command),
+            Some(PtuCommand::Halt)
+        );
+    }
+
+    #[test]
+    fn a_position_after_speeds_switches_back_to_ci_and_moves_there() {
+        let mut d = Drive::new(ready_session(), false);
+        let t0 = d.session.link().now();
+        d.run(t0 + Duration::from_secs(1), |_| speeds(-900, 300));
+        d.run(t0 + Duration::from_secs(5), |_| {
+            vec![PtuCommand::Position {
+                axis: Axis::Pan,
+                position_pos: 1000,
+            }]
+        });
+        assert_eq!(d.stats.mode_switches, 2);
+        assert_eq!(
+            d.session
+                .execute(Command::Unit(UnitCommand::ControlQuery))
+                .ok(),
+            Some("INDEPENDENT".into())
+        );
+        let core = d.session.link().core();
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 1000);
+        // Tilt had a speed when CI came: it halted instead of running on.
+        assert!(!core.ptu().is_moving());
+        assert_eq!(d.state.speed(Axis::Tilt).0, 0);
+        // The move speed was written back: the 2000-position move took the
+        // trapezoid's time at the upper speed, not forever.
+        assert_eq!(d.stats.commands_refused, 0);
+    }
+
+    #[test]
+    fn a_speed_beyond_the_upper_bound_is_bounded_not_refused() {
+        let mut d = Drive::new(ready_session(), false);
+        let t0 = d.session.link().now();
+        d.run(t0 + Duration::from_secs(1), |_| speeds(9000, -10));
+        // Every wish of the 31 frames was bounded (both axes).
+        assert_eq!(d.scheduler.bounded, 62);
+        assert_eq!(d.state.speed(Axis::Pan).0, 2902);
+        assert_eq!(d.state.speed(Axis::Tilt).0, 0);
+        assert_eq!(d.stats.commands_refused, 0);
+    }
+}

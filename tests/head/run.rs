@@ -30,9 +30,11 @@ fn default_config_runs_60_virtual_seconds_through_the_whole_graph() {
         assert!(side.control.saccades >= 10, "{summary}");
         assert!(side.link.commands_applied >= 10, "{summary}");
         assert_eq!(side.link.commands_refused, 0, "{summary}");
-        // The link spends its budget: 10 commands/s, polls every other slot.
+        // The link spends its budget: the simulated unit speaks binary
+        // (ptu.protocol = "auto"), 30 commands/s, polls every other slot.
+        let per_s = config.sides[0].ptu.binary_command_budget_per_s;
         let used = side.link.commands_applied + side.link.polls;
-        assert!(used as f64 <= 60.0 * 10.0 + 2.0, "over budget: {summary}");
+        assert!(used as f64 <= 60.0 * per_s + 2.0, "over budget: {summary}");
         assert!(side.link.halted_on_stop, "{summary}");
     }
     check_recording(

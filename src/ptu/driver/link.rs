@@ -122,6 +122,16 @@ impl EmulatorLink {
         self.faults.sort_by_key(|(t, _)| *t);
     }
 
+    /// Lets time pass until `t` without reading: what the unit sends
+    /// meanwhile waits on the line for the next read.
+    pub fn idle_until(&mut self, t: Duration) {
+        if t > self.now {
+            self.fire_faults(t);
+            self.core.advance(t);
+            self.now = t;
+        }
+    }
+
     pub fn set_unplugged(&mut self, unplugged: bool) {
         self.unplugged = unplugged;
     }

@@ -30,10 +30,13 @@ use std::time::Duration;
 
 use crate::config::PtuConfig;
 use crate::messages::Axis;
+use crate::messages::LinkProtocol;
 use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::ascii::error::UnitError;
 use crate::ptu::ascii::reply::{LineReply, ReplyParser, decimal_value, integer_value};
 use crate::ptu::driver::link::{Link, LinkError};
+use crate::ptu::driver::scheduler::{ControlMode, Exchange};
+use crate::ptu::feedback::Reading;
 
 /// Timing of a session.
 #[derive(Debug, Clone, PartialEq)]
@@ -122,6 +125,8 @@ pub enum DriverError {
         configured: u32,
         unit: i32,
     },
+    #[error("{axis:?} speed {speed} exceeds the configured max_speed_pos_s {max}; not sent")]
+    SpeedAboveMax { axis: Axis, speed: i32, max: u32 },
     #[error("{axis:?} position {position} is outside the soft limits {limits:?}; not sent")]
     OutsideSoftLimits {
         axis: Axis,
@@ -135,6 +140,17 @@ impl DriverError {
     pub fn is_link_lost(&self) -> bool {
         matches!(self, DriverError::Link(_))
     }
+
+    /// Whether the command was refused (by the unit, or by the driver
+    /// before sending) rather than lost.
+    pub fn is_refusal(&self) -> bool {
+        matches!(
+            self,
+            DriverError::Unit { .. }
+                | DriverError::OutsideSoftLimits { .. }
+                | DriverError::SpeedAboveMax { .. }
+        )
+    }
 }
 
 pub struct Session<L: Link> {
@@ -144,6 +160,7 @@ pub struct Session<L: Link> {
     soft: PtuConfig,
     info: Option<UnitInfo>,
     events: Vec<Axis>,
+    protocol: LinkProtocol,
     /// Set when a power-up banner went by: the unit lost its modes.
     rebooted: bool,
     exchanges: u64,
@@ -161,6 +178,7 @@ impl<L: Link> Session<L> {
             soft,
             info: None,
             events: Vec::new(),
+            protocol: LinkProtocol::Ascii,
             rebooted: false,
             exchanges: 0,
             resyncs: 0,
@@ -313,6 +331,76 @@ impl<L: Link> Session<L> {
         }
         self.execute(Command::Set(axis, AxisItem::Position, position))
             .map(|_| ())
+    }
+
+    /// Sends a desired speed (`PS<n>` / `TS<n>`; signed in `CV`), refusing
+    /// one above the configured upper speed.
+    pub fn set_speed(&mut self, axis: Axis, speed: i32) -> Result<(), DriverError> {
+        let max = self.soft.max_speed_pos_s;
+        if speed.unsigned_abs() > max {
+            return Err(DriverError::SpeedAboveMax { axis, speed, max });
+        }
+        self.execute(Command::Set(axis, AxisItem::Speed, speed))
+            .map(|_| ())
+    }
+
+    /// `CI` or `CV`. Going to `CI` also writes the configured upper speed
+    /// back as both axes' move speed: in `CV` the desired-speed register
+    /// held the signed speeds (three commands in all).
+    pub fn set_control_mode(&mut self, mode: ControlMode) -> Result<(), DriverError> {
+        match mode {
+            ControlMode::Velocity => {
+                self.execute(Command::Unit(UnitCommand::ControlVelocity))?;
+            }
+            ControlMode::Independent => {
+                self.execute(Command::Unit(UnitCommand::ControlIndependent))?;
+                let speed = i32::try_from(self.soft.max_speed_pos_s).unwrap_or(i32::MAX);
+                for axis in [Axis::Pan, Axis::Tilt] {
+                    self.execute(Command::Set(axis, AxisItem::Speed, speed))?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The protocol the session speaks in its exchanges.
+    pub fn protocol(&self) -> LinkProtocol {
+        self.protocol
+    }
+
+    /// Makes one exchange of the scheduler.
+    pub fn perform(&mut self, exchange: Exchange) -> Result<Reading, DriverError> {
+        let none = Reading::default();
+        match exchange {
+            Exchange::Halt => self.halt().map(|_| none),
+            Exchange::Mode(mode) => self.set_control_mode(mode).map(|_| none),
+            Exchange::Move(axis, position) => self.move_to(axis, position).map(|_| none),
+            Exchange::Speed(axis, speed) => self.set_speed(axis, speed).map(|_| none),
+            Exchange::Speeds {
+                pan_pos_s,
+                tilt_pos_s,
+            } => {
+                self.set_speed(Axis::Pan, pan_pos_s)?;
+                self.set_speed(Axis::Tilt, tilt_pos_s).map(|_| none)
+            }
+            Exchange::Poll(axis) => {
+                let position = self.query(axis, AxisItem::Position)?;
+                Ok(match axis {
+                    Axis::Pan => Reading {
+                        pan_pos: Some(position),
+                        ..none
+                    },
+                    Axis::Tilt => Reading {
+                        tilt_pos: Some(position),
+                        ..none
+                    },
+                })
+            }
+            Exchange::PollAll => Ok(Reading {
+                pan_pos: Some(self.query(Axis::Pan, AxisItem::Position)?),
+                tilt_pos: Some(self.query(Axis::Tilt, AxisItem::Position)?),
+            }),
+        }
     }
 
     /// Reads an integer item of an axis.

@@ -27,16 +27,13 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::config::PtuConfig;
-use crate::messages::{AppliedCommand, Axis, PtuCommand, PtuFeedback, SideIndex};
+use crate::messages::{LinkProtocol, PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::LinkStats;
-use crate::ptu::ascii::command::AxisItem;
 use crate::ptu::budget::CommandBudget;
 use crate::ptu::driver::link::SerialLink;
-use crate::ptu::driver::scheduler::{Exchange, Scheduler};
+use crate::ptu::driver::scheduler::{Scheduler, SchedulerSettings};
 use crate::ptu::driver::session::{DriverError, Session, SessionSettings};
-
-/// Positions a target must change by to be sent again.
-pub const DEADBAND_POS: i32 = 2;
+use crate::ptu::feedback::{Outcome, account};
 
 pub struct DriverTask {
     pub side: SideIndex,
@@ -102,9 +99,7 @@ impl Worker {
         let mut state = PtuFeedback::initial(false);
         let mut scheduler = Scheduler::new(
             CommandBudget::new(self.unit.command_budget_per_s),
-            DEADBAND_POS,
-            // Polls take at most every other slot, so commands wait for one poll at most.
-            Duration::from_secs_f64(2.0 / self.unit.command_budget_per_s),
+            SchedulerSettings::for_unit(&self.unit, false),
         );
         let mut backoff = BACKOFF_START;
         while !self.stopping() {
@@ -116,6 +111,14 @@ impl Worker {
             let homing = session.take_events();
             tracing::debug!(side = %self.side_name, ?homing, "limit events during initialisation");
             scheduler.forget_sent();
+            let binary = session.protocol() == LinkProtocol::Binary;
+            let per_s = self.unit.budget_per_s(binary);
+            scheduler.set_link(
+                CommandBudget::new(per_s),
+                SchedulerSettings::for_unit(&self.unit, binary),
+            );
+            state.protocol = session.protocol();
+            state.commands_per_s = per_s;
             state.available = true;
             self.feedback.send_replace(state);
             tracing::info!(side = %self.side_name, port = %self.port, "PTU ready");
@@ -193,21 +196,15 @@ impl Worker {
                 self.wait_for_wish(scheduler, at - now);
                 continue;
             }
-            let result = match exchange {
-                Exchange::Halt => session.halt(),
-                Exchange::Move(axis, position) => session.move_to(axis, position),
-                Exchange::Poll(axis) => session.query(axis, AxisItem::Position).map(|position| {
-                    match axis {
-                        Axis::Pan => state.pan_pos = position,
-                        Axis::Tilt => state.tilt_pos = position,
-                    }
-                    state.read_at_s = seconds(self.clock.now());
-                    stats.polls += 1;
-                }),
-            };
+            let result = session.perform(exchange);
             let at = self.clock.now();
-            scheduler.done(exchange, at, result.is_ok());
-            self.account(exchange, at, &result, state, stats);
+            let outcome = match &result {
+                Ok(reading) => Outcome::Done(*reading),
+                Err(e) if e.is_refusal() => Outcome::Refused,
+                Err(_) => Outcome::Failed,
+            };
+            scheduler.done(exchange, at, matches!(outcome, Outcome::Done(_)));
+            account(exchange, seconds(at), outcome, state, stats);
             for axis in session.take_events() {
                 stats.limit_events += 1;
                 tracing::warn!(side = %self.side_name, ?axis, "PTU limit hit");
@@ -219,7 +216,7 @@ impl Worker {
                     return false;
                 }
                 Err(e) => tracing::warn!(side = %self.side_name, "PTU exchange failed: {e}"),
-                Ok(()) => {}
+                Ok(_) => {}
             }
             if session.rebooted() {
                 tracing::warn!(side = %self.side_name, "PTU rebooted: initialising again");
@@ -240,36 +237,6 @@ impl Worker {
             Err(std_mpsc::RecvTimeoutError::Disconnected) => {
                 self.stop.store(true, Ordering::Relaxed)
             }
-        }
-    }
-
-    fn account(
-        &self,
-        exchange: Exchange,
-        at: Duration,
-        result: &Result<(), DriverError>,
-        state: &mut PtuFeedback,
-        stats: &mut LinkStats,
-    ) {
-        let command = match exchange {
-            Exchange::Halt => PtuCommand::Halt,
-            Exchange::Move(axis, position_pos) => PtuCommand::Position { axis, position_pos },
-            Exchange::Poll(_) => return,
-        };
-        match result {
-            Ok(()) => {
-                stats.commands_applied += 1;
-                state.commands_applied += 1;
-                state.last_applied = Some(AppliedCommand {
-                    command,
-                    at_s: seconds(at),
-                });
-            }
-            Err(DriverError::Unit { .. } | DriverError::OutsideSoftLimits { .. }) => {
-                stats.commands_refused += 1;
-                state.commands_refused += 1;
-            }
-            Err(_) => {}
         }
     }
 }

@@ -382,10 +382,14 @@ impl EmulatorCore {
             }
             UnitCommand::ControlIndependent => {
                 modes.velocity_control = false;
+                // An axis still driven by a speed halts (the manual does
+                // not say; see sim::ptu_unit).
+                self.ptu.set_velocity_mode(false);
                 None
             }
             UnitCommand::ControlVelocity => {
                 modes.velocity_control = true;
+                self.ptu.set_velocity_mode(true);
                 None
             }
             UnitCommand::Immediate => {
@@ -762,6 +766,35 @@ mod tests {
         let position = core.ptu().axis(Axis::Pan).position();
         assert!((-560..=-440).contains(&position), "{position}");
         assert_eq!(exchange(&mut core, ms(2800), "PS0 ", ms(2900)), "*\r\n");
+    }
+
+    #[test]
+    fn velocity_mode_ramps_at_the_acceleration_stops_at_the_limit_and_ci_halts() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT CV ", ms(1500));
+        assert_eq!(exchange(&mut core, ms(1600), "PS2500 ", ms(1700)), "*\r\n");
+        // Base speed 1000 at once, then 2000 pos/s^2: 2000 pos/s 0.5 s later.
+        // The command is processed when its 7 bytes have arrived, 7.3 ms on.
+        let start = ms(1607);
+        core.advance(start + ms(500));
+        let speed = core.ptu().axis(Axis::Pan).speed();
+        assert!((speed - 2000.0).abs() < 30.0, "{speed}");
+        core.advance(ms(6000));
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 3090);
+        assert_eq!(core.ptu().axis(Axis::Pan).speed(), 0.0);
+        // Back out, then CI: the axis still driven by a speed halts.
+        assert_eq!(exchange(&mut core, ms(6100), "PS-600 ", ms(6200)), "*\r\n");
+        core.advance(ms(6700));
+        assert_eq!(exchange(&mut core, ms(6700), "CI ", ms(6800)), "*\r\n");
+        core.advance(ms(8000));
+        let stopped = core.ptu().axis(Axis::Pan).position();
+        core.advance(ms(9000));
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), stopped);
+        assert!((2700..3090).contains(&stopped), "{stopped}");
+        assert_eq!(
+            exchange(&mut core, ms(9100), "C ", ms(9200)),
+            "* INDEPENDENT\r\n"
+        );
     }
 
     #[test]
