@@ -56,6 +56,8 @@ enum Command {
     Ptu(chameleon::ptu::cli::PtuArgs),
     /// Serve an emulated PTU-D46 on a pseudo-terminal until Ctrl-C.
     PtuEmulator(chameleon::ptu::cli::EmulatorArgs),
+    /// Replay a tracking scenario through the whole pipeline in virtual time.
+    Sim(chameleon::replay::cli::SimArgs),
 }
 
 fn parse_seconds(text: &str) -> Result<Duration, String> {
@@ -86,6 +88,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
         Command::Ptu(args) => report(chameleon::ptu::cli::run(&args)),
         Command::PtuEmulator(args) => report(chameleon::ptu::cli::run_emulator(&args)),
+        Command::Sim(args) => report(chameleon::replay::cli::run(&args)),
     }
 }
 
@@ -106,6 +109,7 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
             eprintln!("chameleon: {message}");
             let bad_input = e.chain().any(|c| {
                 c.is::<chameleon::planner::ScenarioError>()
+                    || c.is::<chameleon::replay::scenario::TrackingScenarioError>()
                     || c.is::<ConfigError>()
                     || c.is::<chameleon::mpc::table::TableError>()
                     || c.is::<chameleon::vision::image_file::ImageFileError>()

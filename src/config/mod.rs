@@ -53,6 +53,7 @@ pub struct ControlConfig {
     pub lost_after_frames: u32,
     pub reacquire_frames: u32,
     pub max_saccade_s: f64,
+    pub settle_frames: u32,
     pub target_jerk_density_pos2_s5: f64,
     pub measurement_std_pos: f64,
     pub pid: PidConfig,

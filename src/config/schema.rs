@@ -568,6 +568,7 @@ fn read_control(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<ControlC
         .integer("reacquire_frames", 1, 10_000, p)
         .map(|v| v as u32);
     let max_saccade_s = s.number("max_saccade_s", 0.05, 10.0, p);
+    let settle_frames = s.integer("settle_frames", 1, 100, p).map(|v| v as u32);
     let target_jerk_density = s.number("target_jerk_density_pos2_s5", 1.0, 1e12, p);
     let measurement_std_pos = s.number("measurement_std_pos", 1e-3, 1000.0, p);
     let pid = s.table("pid", p).and_then(|t| read_pid(t, p));
@@ -577,6 +578,7 @@ fn read_control(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<ControlC
         lost_after_frames: lost_after_frames?,
         reacquire_frames: reacquire_frames?,
         max_saccade_s: max_saccade_s?,
+        settle_frames: settle_frames?,
         target_jerk_density_pos2_s5: target_jerk_density?,
         measurement_std_pos: measurement_std_pos?,
         pid: pid?,

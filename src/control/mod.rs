@@ -5,7 +5,9 @@
 pub mod estimator;
 pub mod head_model;
 pub mod law;
+pub mod law_source;
 pub mod pid;
 pub mod scan;
+pub mod side;
 pub mod task;
 pub mod tracking;

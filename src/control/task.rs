@@ -12,7 +12,8 @@ use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
-use crate::control::scan::{Mode, ScanController};
+use crate::control::side::{SideController, SideMode};
+use crate::control::tracking::TrackStep;
 use crate::messages::{
     Measurement, PtuCommand, PtuFeedback, ScanRequest, SideIndex, SideReport, SideReportKind,
 };
@@ -23,7 +24,7 @@ pub struct ControlTask {
     pub side: SideIndex,
     pub side_name: String,
     pub clock: Clock,
-    pub controller: ScanController,
+    pub controller: SideController,
     pub measurements: mpsc::Receiver<Measurement>,
     pub requests: watch::Receiver<Option<ScanRequest>>,
     pub feedback: watch::Receiver<PtuFeedback>,
@@ -37,8 +38,15 @@ pub struct ControlTask {
 pub struct ControlStats {
     pub cycles: u64,
     pub commands_sent: u64,
+    /// Scan saccades to the planner's regions.
     pub saccades: u64,
+    /// Tracking saccades after the target (6.3).
+    pub tracking_saccades: u64,
+    /// Cycles spent tracking (pursuit, saccade, reacquire).
     pub cycles_target_in_view: u64,
+    pub cycles_pursuit: u64,
+    /// Times tracking handed back to scanning.
+    pub targets_lost: u64,
     /// Cycles whose frame truly showed the target (simulation only).
     pub cycles_target_truly_in_frame: u64,
     pub frames_dropped: u64,
@@ -68,26 +76,36 @@ impl ControlTask {
         let request = *self.requests.borrow();
         let feedback = *self.feedback.borrow();
         let was = self.controller.mode();
+        let now_s = seconds(self.clock.now());
         let out = self
             .controller
-            .step(request, &feedback, measurement.detection.as_ref());
+            .step(now_s, request, &feedback, &measurement);
+        let mode = self.controller.mode();
         stats.cycles += 1;
         stats.frames_dropped = measurement.frames_dropped;
-        if self.controller.mode() == Mode::ScanSaccade && was != Mode::ScanSaccade {
+        if mode == SideMode::ScanSaccade && was != SideMode::ScanSaccade {
             stats.saccades += 1;
         }
-        if self.controller.mode() == Mode::TargetInView {
-            stats.cycles_target_in_view += 1;
+        if mode == SideMode::Saccade && was != SideMode::Saccade {
+            stats.tracking_saccades += 1;
         }
+        stats.cycles_target_in_view += u64::from(mode.is_tracking());
+        stats.cycles_pursuit += u64::from(mode == SideMode::Pursuit);
         let truly_in_frame = measurement
             .truth
             .and_then(|t| t.target)
             .is_some_and(|t| t.pixel.is_some());
         stats.cycles_target_truly_in_frame += u64::from(truly_in_frame);
-        if self.controller.mode() != was {
-            tracing::debug!(side = %self.side_name, from = ?was, to = ?self.controller.mode(), "mode change");
+        if mode != was {
+            tracing::debug!(side = %self.side_name, from = ?was, to = ?mode, "mode change");
         }
-        self.record(&measurement, &feedback, &out.commands);
+        self.record(
+            &measurement,
+            &feedback,
+            &out.commands,
+            mode,
+            out.track.as_ref(),
+        );
         for command in out.commands {
             if self.commands.send(command).await.is_err() {
                 return false;
@@ -99,8 +117,15 @@ impl ControlTask {
             if let SideReportKind::Inspected { score, .. } = &mut kind {
                 *score = measurement.best_score;
             }
-            if matches!(kind, SideReportKind::TargetInView) {
-                tracing::info!(side = %self.side_name, "target in view");
+            match kind {
+                SideReportKind::TargetInView => {
+                    tracing::info!(side = %self.side_name, "target in view")
+                }
+                SideReportKind::TargetLost { region } => {
+                    stats.targets_lost += 1;
+                    tracing::info!(side = %self.side_name, region, "target lost")
+                }
+                SideReportKind::Inspected { .. } => {}
             }
             let report = SideReport {
                 side: self.side,
@@ -114,7 +139,14 @@ impl ControlTask {
         true
     }
 
-    fn record(&self, m: &Measurement, feedback: &PtuFeedback, commands: &[PtuCommand]) {
+    fn record(
+        &self,
+        m: &Measurement,
+        feedback: &PtuFeedback,
+        commands: &[PtuCommand],
+        mode: SideMode,
+        track: Option<&TrackStep>,
+    ) {
         if !self.records.is_enabled() {
             return;
         }
@@ -123,7 +155,7 @@ impl ControlTask {
             side: self.side_name.clone(),
             frame: m.frame_index,
             captured_s: seconds(m.captured),
-            mode: self.controller.mode(),
+            mode,
             region: self.controller.region(),
             head: HeadState {
                 available: feedback.available,
@@ -135,6 +167,7 @@ impl ControlTask {
             measurement: m.detection,
             frames_dropped: m.frames_dropped,
             truth: m.truth,
+            track: track.cloned().map(Box::new),
         }));
     }
 }

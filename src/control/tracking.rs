@@ -56,6 +56,9 @@ pub struct TrackingSettings {
     pub reacquire_frames: u32,
     /// A saccade that has not reached `T_set` by then ends anyway, seconds.
     pub max_saccade_s: f64,
+    /// Detections needed after acquisition or a saccade before pursuit
+    /// (the estimator needs a few to know the target's speed).
+    pub settle_frames: u32,
 }
 
 impl Default for TrackingSettings {
@@ -65,6 +68,7 @@ impl Default for TrackingSettings {
             lost_after_frames: 3,
             reacquire_frames: 10,
             max_saccade_s: 1.0,
+            settle_frames: 3,
         }
     }
 }
@@ -133,6 +137,8 @@ pub struct Tracker {
     mode: TrackMode,
     mode_since_s: f64,
     frames_without_target: u32,
+    /// Detections since reacquisition began.
+    sightings: u32,
 }
 
 /// A side's laws and axis figures.
@@ -188,9 +194,12 @@ impl Tracker {
             settings,
             deg_per_pos,
             axes: [make(axes.pan, 0), make(axes.tilt, 1)],
-            mode: TrackMode::Pursuit,
+            // The first detection starts the estimate; pursuit begins once it
+            // has settled (`settle_frames` detections).
+            mode: TrackMode::Reacquire,
             mode_since_s: now_s,
             frames_without_target: 0,
+            sightings: 1,
         }
     }
 
@@ -221,14 +230,22 @@ impl Tracker {
         let seen = detection.filter(|_| self.mode != TrackMode::Saccade);
         match seen {
             Some(d) => {
-                self.measure(captured_s, d);
                 self.frames_without_target = 0;
                 if self.mode == TrackMode::Reacquire {
-                    transitions.push(self.enter(
-                        now_s,
-                        TrackMode::Pursuit,
-                        "target found again".into(),
-                    ));
+                    if self.sightings == 0 {
+                        // What the estimator predicted through the saccade is
+                        // stale: start again from what is seen now.
+                        self.restart(captured_s, d);
+                    } else {
+                        self.measure(captured_s, d);
+                    }
+                    self.sightings += 1;
+                    if self.sightings >= self.settings.settle_frames {
+                        let reason = format!("target seen in {} frames", self.sightings);
+                        transitions.push(self.enter(now_s, TrackMode::Pursuit, reason));
+                    }
+                } else {
+                    self.measure(captured_s, d);
                 }
             }
             None if self.mode != TrackMode::Saccade => {
@@ -254,15 +271,11 @@ impl Tracker {
         let mut u = [0.0; 2];
         let mut steps_to_go = [None; 2];
         if self.mode == TrackMode::Reacquire {
-            // Looking for the target where it is expected: pursuit on the
-            // prediction, or the saccade law where pursuit cannot hold it. A new
-            // saccade waits for an image (none has come since the last one).
+            // Looking for the target where it is expected while the estimate
+            // settles: pursuit where its table holds the state, else the head
+            // keeps its speed. A new saccade waits for a settled estimate.
             for k in 0..2 {
-                let w = self.axes[k].target.predict_at(now_s).accel_pos_s2;
-                u[k] = match self.axes[k].law.pursuit(&state[k]) {
-                    Some(uk) => uk,
-                    None => self.saccade_input(k, &state[k], w).0,
-                };
+                u[k] = self.axes[k].law.pursuit(&state[k]).unwrap_or(0.0);
             }
         } else if self.mode == TrackMode::Pursuit {
             match self.pursuit(&state) {
@@ -320,12 +333,25 @@ impl Tracker {
         self.mode_since_s = now_s;
         if to == TrackMode::Reacquire {
             self.frames_without_target = 0;
+            self.sightings = 0;
         }
         Transition {
             at_s: now_s,
             from,
             to,
             reason,
+        }
+    }
+
+    /// The estimates start again at a detection, speed and acceleration unknown.
+    fn restart(&mut self, captured_s: f64, detection: &Detection) {
+        let head = [
+            self.axes[0].head_at(captured_s),
+            self.axes[1].head_at(captured_s),
+        ];
+        let angles = target_angles_pos(detection, head, self.deg_per_pos);
+        for (axis, angle) in self.axes.iter_mut().zip(angles) {
+            axis.target = TargetEstimator::acquire(self.settings.estimator, captured_s, angle, 0.0);
         }
     }
 
@@ -590,7 +616,9 @@ mod tests {
     fn a_slow_target_is_pursued_without_saccades() {
         let target = |t: f64| 40.0 * (std::f64::consts::TAU * 0.5 * t).sin();
         let (steps, errors) = run(120, target, |_| true);
-        assert!(steps.iter().all(|s| s.mode == TrackMode::Pursuit));
+        // Two more detections settle the estimate, then pursuit throughout.
+        assert_eq!(steps[0].mode, TrackMode::Reacquire);
+        assert!(steps[1..].iter().all(|s| s.mode == TrackMode::Pursuit));
         let worst = errors[30..].iter().fold(0.0_f64, |m, e| m.max(e.abs()));
         assert!(worst < 5.0, "worst pursuit error {worst} positions");
     }
@@ -605,14 +633,16 @@ mod tests {
         assert_eq!(
             kinds,
             vec![
+                (TrackMode::Reacquire, TrackMode::Pursuit),
                 (TrackMode::Pursuit, TrackMode::Saccade),
                 (TrackMode::Saccade, TrackMode::Reacquire),
                 (TrackMode::Reacquire, TrackMode::Pursuit),
             ],
             "{transitions:#?}"
         );
-        assert!(transitions[0].reason.contains("pursuit infeasible on pan"));
-        assert!(transitions[1].reason.contains("T_set"));
+        assert!(transitions[1].reason.contains("pursuit infeasible on pan"));
+        assert!(transitions[2].reason.contains("T_set"));
+        assert!(transitions[3].reason.contains("seen in 3 frames"));
         assert!(errors.last().is_some_and(|e| e.abs() < 3.0), "{errors:?}");
     }
 
@@ -620,7 +650,12 @@ mod tests {
     fn a_vanished_target_is_reacquired_for_a_while_then_handed_back() {
         let target = |t: f64| 100.0 * t;
         let (steps, _) = run(40, target, |k| k < 10);
-        let first_reacquire = steps.iter().position(|s| s.mode == TrackMode::Reacquire);
+        // Reacquiring after the pursuit that follows the first, settling frames.
+        let first_reacquire = steps
+            .iter()
+            .skip(2)
+            .position(|s| s.mode == TrackMode::Reacquire)
+            .map(|i| i + 2);
         // Frames 10, 11, 12 are missing: the third makes it reacquire.
         assert_eq!(first_reacquire, Some(11));
         let lost = steps.iter().position(|s| s.lost.is_some());

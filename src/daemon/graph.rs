@@ -22,9 +22,15 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::config::{Config, PlannerKind, PtuPort, VisionConfig, VisionDetector};
+use crate::config::{
+    Config, PlannerKind, PtuPort, SideConfig, TrackingLaw, VisionConfig, VisionDetector,
+};
+use crate::control::estimator::EstimatorSettings;
+use crate::control::law_source::PidSource;
 use crate::control::scan::ScanController;
+use crate::control::side::{LawSource, SideController};
 use crate::control::task::{ControlStats, ControlTask};
+use crate::control::tracking::TrackingSettings;
 use crate::messages::{PtuFeedback, SideReport};
 use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
@@ -107,6 +113,45 @@ fn frame_vision(vision: &VisionConfig, intrinsics: Intrinsics) -> Result<FrameVi
     })
 }
 
+/// The tracking laws of a side, from `control.law`.
+fn law_source(config: &Config, side: &SideConfig) -> Result<Arc<dyn LawSource>, GraphError> {
+    let sample_time_s = 1.0 / config.head.frame_rate_hz;
+    match config.control.law {
+        TrackingLaw::Pid => Ok(Arc::new(PidSource::new(
+            &config.control.pid,
+            &side.ptu,
+            PID_WINDOW_POS,
+            sample_time_s,
+        ))),
+        TrackingLaw::Mpc => Err(GraphError::Laws(
+            "control.law = \"mpc\" needs the head's MPC tables, which this build does not have yet; use \"pid\"".into(),
+        )),
+    }
+}
+
+/// The tracking window, positions (Fig. 6.3: +-30).
+pub fn tracking_window_pos(_config: &Config) -> f64 {
+    PID_WINDOW_POS
+}
+
+/// The tracking window of the PID baseline, positions (Fig. 6.3: +-30).
+const PID_WINDOW_POS: f64 = 30.0;
+
+fn tracking_settings(config: &Config) -> TrackingSettings {
+    let c = &config.control;
+    TrackingSettings {
+        estimator: EstimatorSettings {
+            jerk_density: c.target_jerk_density_pos2_s5,
+            measurement_std_pos: c.measurement_std_pos,
+            ..EstimatorSettings::default()
+        },
+        lost_after_frames: c.lost_after_frames,
+        reacquire_frames: c.reacquire_frames,
+        max_saccade_s: c.max_saccade_s,
+        settle_frames: c.settle_frames,
+    }
+}
+
 /// Why the graph could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphError {
@@ -116,6 +161,8 @@ pub enum GraphError {
     Emulator(PtyError),
     #[error(transparent)]
     Planner(#[from] DpScanError),
+    #[error("cannot set up tracking: {0}")]
+    Laws(String),
 }
 
 /// Tells the supervisor that a task has ended, however it ended: it sends
@@ -238,7 +285,14 @@ pub fn spawn_sim(
             side: index,
             side_name: side.name.clone(),
             clock,
-            controller: ScanController::new(side.mount_yaw_deg, side.ptu.clone()),
+            controller: SideController::new(
+                ScanController::new(side.mount_yaw_deg, side.ptu.clone()),
+                law_source(config, side)?,
+                tracking_settings(config),
+                &side.ptu,
+                side.mount_yaw_deg,
+                config.regions.clone(),
+            ),
             measurements: measurement_rx,
             requests: request_rx,
             feedback: feedback_rx,

@@ -22,7 +22,8 @@
 
 use serde::Serialize;
 
-use crate::control::scan::Mode;
+use crate::control::side::SideMode;
+use crate::control::tracking::TrackStep;
 use crate::messages::{Detection, FrameTruth, PtuCommand};
 
 pub const FORMAT: &str = "chameleon-record";
@@ -54,13 +55,17 @@ pub struct Cycle {
     pub side: String,
     pub frame: u64,
     pub captured_s: f64,
-    pub mode: Mode,
+    pub mode: SideMode,
     pub region: Option<usize>,
     pub head: HeadState,
     pub commands: Vec<PtuCommand>,
     pub measurement: Option<Detection>,
     pub frames_dropped: u64,
     pub truth: Option<FrameTruth>,
+    /// While tracking: the state each axis' law saw, its input, the speeds
+    /// wished, the saccade's steps to go and the mode changes with their reasons.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track: Option<Box<TrackStep>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -108,7 +113,7 @@ mod tests {
             side: "left".into(),
             frame: 15,
             captured_s: 0.467,
-            mode: Mode::ScanSaccade,
+            mode: SideMode::ScanSaccade,
             region: Some(7),
             head: HeadState {
                 available: true,
@@ -123,6 +128,7 @@ mod tests {
             measurement: None,
             frames_dropped: 0,
             truth: None,
+            track: None,
         });
         let line = to_line(&record).unwrap();
         assert_eq!(

@@ -7,6 +7,7 @@
 //! - [`plot`]: Fig. 7.5 / 7.6 style plots;
 //! - [`cli`]: `chameleon sim`.
 
+pub mod cli;
 pub mod metrics;
 pub mod plot;
 pub mod scenario;

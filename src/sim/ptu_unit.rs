@@ -25,6 +25,12 @@ pub struct SimPtu {
 impl SimPtu {
     /// A unit with the configured limits, both axes at 0.
     pub fn new(config: &PtuConfig) -> SimPtu {
+        SimPtu::starting_at(config, 0, 0)
+    }
+
+    /// A unit with the configured limits, standing at the given positions
+    /// (clamped to the limits).
+    pub fn starting_at(config: &PtuConfig, pan_pos: i32, tilt_pos: i32) -> SimPtu {
         let speeds = AxisLimits {
             min_pos: 0,
             max_pos: 0,
@@ -43,8 +49,8 @@ impl SimPtu {
             ..speeds
         };
         SimPtu {
-            pan: SimAxis::new("Pan", pan, 0),
-            tilt: SimAxis::new("Tilt", tilt, 0),
+            pan: SimAxis::new("Pan", pan, pan_pos),
+            tilt: SimAxis::new("Tilt", tilt, tilt_pos),
             velocity_mode: false,
             steps: 0,
             deg_per_pos: config.deg_per_pos(),

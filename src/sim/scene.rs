@@ -12,7 +12,7 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use tokio::sync::watch;
 
-use crate::config::Config;
+use crate::config::{Config, StartPointing, wrap_deg};
 use crate::messages::{PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::emulator::pty::PtyEmulator;
 use crate::sim::ptu_axis::AxisRefusal;
@@ -60,14 +60,31 @@ impl SimScene {
     /// The scene with model units for every side; [`SimScene::emulate`]
     /// replaces one by an emulator.
     pub fn new(config: &Config) -> SimScene {
+        let mut target =
+            SimTarget::new(&config.sim.target.motion, &config.regions, config.sim.seed);
+        // Where each unit starts: at 0, or looking at the target's first
+        // direction (the seed's tracking experiments start with it in view).
+        let start = match config.sim.start_pointing {
+            StartPointing::Zero => None,
+            StartPointing::Target => target.direction_at(Duration::ZERO),
+        };
         SimScene {
             ptus: config
                 .sides
                 .iter()
-                .map(|s| ScenePtu::Model(SimPtu::new(&s.ptu)))
+                .map(|s| {
+                    let (pan, tilt) = start.map_or((0, 0), |(azimuth_deg, elevation_deg)| {
+                        let per_pos = s.ptu.deg_per_pos();
+                        (
+                            (wrap_deg(azimuth_deg - s.mount_yaw_deg) / per_pos).round() as i32,
+                            (elevation_deg / per_pos).round() as i32,
+                        )
+                    });
+                    ScenePtu::Model(SimPtu::starting_at(&s.ptu, pan, tilt))
+                })
                 .collect(),
             mounts_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),
-            target: SimTarget::new(&config.sim.target.motion, &config.regions, config.sim.seed),
+            target,
             background: Background::new(
                 config.sim.seed,
                 config.sim.world.texture_cell_deg,

@@ -1,0 +1,172 @@
+//! `chameleon sim --scenario FILE [--record FILE] [--plot FILE.svg] [--json]`:
+//! a tracking scenario through the whole pipeline (rendered frames, vision,
+//! the tracking controller, the PTU model or emulator) in virtual time, then
+//! its figures from the recording and the simulator's truth.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use super::metrics::{TrackingMetrics, samples_from_recording, tracking_metrics};
+use super::plot::draw_tracking;
+use super::scenario::TrackingScenario;
+use crate::daemon::{self, RunOptions};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// The tracking scenario (TOML; see the README).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: PathBuf,
+    /// Keep the recording here (JSON lines).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Draw target and camera angle against time, saccades shaded (Fig. 7.5, 7.6).
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The figures of one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimReport {
+    pub scenario: String,
+    pub controller: &'static str,
+    pub duration_s: f64,
+    pub sides: Vec<SideReport>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SideReport {
+    pub side: String,
+    #[serde(flatten)]
+    pub metrics: TrackingMetrics,
+}
+
+/// Runs a scenario and returns its figures; the recording is written to
+/// `record` (or a temporary file, removed afterwards).
+pub fn simulate(
+    scenario: &TrackingScenario,
+    record: Option<&Path>,
+    plot: Option<&Path>,
+) -> anyhow::Result<SimReport> {
+    let temporary = record.is_none();
+    let record_path = match record {
+        Some(path) => path.to_path_buf(),
+        None => std::env::temp_dir().join(format!(
+            "chameleon-sim-{}-{}.jsonl",
+            std::process::id(),
+            scenario
+                .name
+                .replace(|c: char| !c.is_ascii_alphanumeric(), "_")
+        )),
+    };
+    let options = RunOptions {
+        duration: Some(std::time::Duration::from_secs_f64(scenario.duration_s)),
+        record: Some(record_path.clone()),
+        realtime: false,
+        config_origin: scenario.path.display().to_string(),
+    };
+    let summary = daemon::run(&scenario.config, &options)
+        .with_context(|| format!("running scenario {}", scenario.path.display()))?;
+    if !summary.failures.is_empty() {
+        anyhow::bail!("the run failed: {}", summary.failures.join("; "));
+    }
+    let text = std::fs::read_to_string(&record_path)
+        .with_context(|| format!("reading the recording {}", record_path.display()))?;
+    if temporary {
+        // A leftover temporary file is harmless; say so and go on.
+        if let Err(e) = std::fs::remove_file(&record_path) {
+            tracing::warn!("cannot remove {}: {e}", record_path.display());
+        }
+    }
+    let window_deg = tracking_window_deg(&scenario.config);
+    let mut sides = Vec::new();
+    for (index, side) in scenario.config.sides.iter().enumerate() {
+        let samples = samples_from_recording(&text, &side.name, side.mount_yaw_deg)
+            .with_context(|| format!("reading the recording {}", record_path.display()))?;
+        if index == 0 {
+            if let Some(plot) = plot {
+                let title = format!("{} ({})", scenario.name, law_name(&scenario.config));
+                draw_tracking(&samples, &title, window_deg, plot)?;
+            }
+        }
+        sides.push(SideReport {
+            side: side.name.clone(),
+            metrics: tracking_metrics(&samples, window_deg),
+        });
+    }
+    Ok(SimReport {
+        scenario: scenario.name.clone(),
+        controller: law_name(&scenario.config),
+        duration_s: scenario.duration_s,
+        sides,
+    })
+}
+
+/// The tracking window in degrees (the first side's unit).
+pub fn tracking_window_deg(config: &crate::config::Config) -> f64 {
+    let per_pos = config.sides.first().map_or(0.0514, |s| s.ptu.deg_per_pos());
+    crate::daemon::graph::tracking_window_pos(config) * per_pos
+}
+
+fn law_name(config: &crate::config::Config) -> &'static str {
+    match config.control.law {
+        crate::config::TrackingLaw::Mpc => "mpc",
+        crate::config::TrackingLaw::Pid => "pid",
+    }
+}
+
+pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
+    let scenario = TrackingScenario::load(&args.scenario)?;
+    let report = simulate(&scenario, args.record.as_deref(), args.plot.as_deref())?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_report(report: &SimReport) {
+    println!(
+        "{} ({}), {:.1} s",
+        report.scenario, report.controller, report.duration_s
+    );
+    for side in &report.sides {
+        let m = &side.metrics;
+        let acquired = m
+            .acquired_after_s
+            .map_or("never".to_string(), |t| format!("after {t:.2} s"));
+        println!("  side {}: target acquired {acquired}", side.side);
+        println!(
+            "    in window {:.1} % (+-{:.2} deg), in view {:.1} %",
+            100.0 * m.in_window,
+            m.window_deg,
+            100.0 * m.in_view
+        );
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                0.0
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        println!(
+            "    saccades {} (mean {:.0} ms), losses {}, reacquisitions {} (mean {:.0} ms), handed back {}",
+            m.saccades,
+            1e3 * mean(&m.saccade_durations_s),
+            m.losses,
+            m.reacquisition_s.len(),
+            1e3 * mean(&m.reacquisition_s),
+            m.handed_back
+        );
+        println!(
+            "    RMS pursuit error {:.3} deg, largest error {:.2} deg, tracking at the end: {}",
+            m.rms_pursuit_error_deg, m.max_error_deg, m.tracking_at_end
+        );
+    }
+}
