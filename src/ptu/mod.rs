@@ -5,6 +5,7 @@
 //! `sim::link`. Both links report [`LinkStats`].
 
 pub mod ascii;
+pub mod binary;
 pub mod budget;
 pub mod cli;
 pub mod driver;

@@ -436,10 +436,12 @@ mod velocity {
     //! Velocity commands through the scheduler and the session, over the
     //! emulator in virtual time, as the driver thread composes them.
     use super::*;
-    use chameleon::messages::{PtuCommand, PtuFeedback};
+    use chameleon::config::PtuProtocol;
+    use chameleon::messages::{LinkProtocol, PtuCommand, PtuFeedback};
     use chameleon::ptu::LinkStats;
     use chameleon::ptu::budget::CommandBudget;
     use chameleon::ptu::driver::scheduler::{Exchange, Scheduler, SchedulerSettings};
+    use chameleon::ptu::driver::task::processed_at;
     use chameleon::ptu::feedback::{Outcome, account};
 
     pub struct Drive {
@@ -452,7 +454,8 @@ mod velocity {
     }
 
     impl Drive {
-        pub fn new(session: Session<EmulatorLink>, binary: bool) -> Drive {
+        pub fn new(session: Session<EmulatorLink>) -> Drive {
+            let binary = session.protocol() == LinkProtocol::Binary;
             let per_s = unit().budget_per_s(binary);
             Drive {
                 session,
@@ -496,8 +499,9 @@ mod velocity {
                     Err(e) if e.is_refusal() => Outcome::Refused,
                     Err(_) => Outcome::Failed,
                 };
+                let processed = processed_at(now, at, unit().baud);
                 self.scheduler
-                    .done(exchange, at, matches!(outcome, Outcome::Done(_)));
+                    .done(exchange, processed, matches!(outcome, Outcome::Done(_)));
                 account(
                     exchange,
                     at.as_secs_f64(),
@@ -510,7 +514,15 @@ mod velocity {
         }
     }
 
-    fn speeds(pan: i32, tilt: i32) -> Vec<PtuCommand> {
+    pub fn session_speaking(protocol: PtuProtocol) -> Session<EmulatorLink> {
+        let mut unit = unit();
+        unit.protocol = protocol;
+        let mut s = session(emulator(), unit);
+        s.initialise().expect("the emulator initialises");
+        s
+    }
+
+    pub fn speeds(pan: i32, tilt: i32) -> Vec<PtuCommand> {
         vec![
             PtuCommand::Velocity {
                 axis: Axis::Pan,
@@ -525,7 +537,7 @@ mod velocity {
 
     #[test]
     fn ascii_speeds_at_30_hz_go_within_the_budget_and_the_unit_follows() {
-        let mut d = Drive::new(ready_session(), false);
+        let mut d = Drive::new(session_speaking(PtuProtocol::Ascii));
         let t0 = d.session.link().now();
         // Speeds that change every frame, then hold.
         d.run(t0 + Duration::from_secs(3), |k| {
@@ -579,7 +591,7 @@ mod velocity {
 
     #[test]
     fn a_position_after_speeds_switches_back_to_ci_and_moves_there() {
-        let mut d = Drive::new(ready_session(), false);
+        let mut d = Drive::new(session_speaking(PtuProtocol::Ascii));
         let t0 = d.session.link().now();
         d.run(t0 + Duration::from_secs(1), |_| speeds(-900, 300));
         d.run(t0 + Duration::from_secs(5), |_| {
@@ -607,7 +619,7 @@ mod velocity {
 
     #[test]
     fn a_speed_beyond_the_upper_bound_is_bounded_not_refused() {
-        let mut d = Drive::new(ready_session(), false);
+        let mut d = Drive::new(session_speaking(PtuProtocol::Ascii));
         let t0 = d.session.link().now();
         d.run(t0 + Duration::from_secs(1), |_| speeds(9000, -10));
         // Every wish of the 31 frames was bounded (both axes).
@@ -615,5 +627,239 @@ mod velocity {
         assert_eq!(d.state.speed(Axis::Pan).0, 2902);
         assert_eq!(d.state.speed(Axis::Tilt).0, 0);
         assert_eq!(d.stats.commands_refused, 0);
+    }
+}
+
+mod binary {
+    //! The binary protocol through the session, over the emulator in virtual time.
+    use super::velocity::{Drive, session_speaking, speeds};
+    use super::*;
+    use chameleon::config::PtuProtocol;
+    use chameleon::messages::LinkProtocol;
+    use chameleon::ptu::binary::command::BinaryCommand;
+    use chameleon::ptu::binary::reply::Datum;
+    use chameleon::ptu::binary::status::Status;
+    use chameleon::ptu::driver::scheduler::Exchange;
+
+    fn without_binary() -> EmulatorLink {
+        EmulatorLink::new(EmulatorSettings {
+            binary: false,
+            ..EmulatorSettings::d46(unit())
+        })
+    }
+
+    #[test]
+    fn auto_detects_binary_and_falls_back_to_ascii_on_a_unit_without_it() {
+        assert_eq!(
+            session_speaking(PtuProtocol::Auto).protocol(),
+            LinkProtocol::Binary
+        );
+        let mut old = session(without_binary(), unit());
+        old.initialise().expect("falls back");
+        assert_eq!(old.protocol(), LinkProtocol::Ascii);
+        // The failed probe left the link in step: ASCII answers at once.
+        assert_eq!(old.query(Axis::Pan, AxisItem::Position).ok(), Some(0));
+        // An old firmware is not even probed.
+        let mut v1 = EmulatorSettings::d46(unit());
+        v1.version = "Pan-Tilt Controller v1.09, (C)1995 DPerception".into();
+        let mut s = session(EmulatorLink::new(v1), unit());
+        s.initialise().expect("falls back");
+        assert_eq!(s.protocol(), LinkProtocol::Ascii);
+        // "binary" on a unit without it is an error that says why.
+        let mut forced = unit();
+        forced.protocol = PtuProtocol::Binary;
+        match session(without_binary(), forced).initialise() {
+            Err(DriverError::BinaryUnavailable(reason)) => {
+                assert!(reason.contains("probe"), "{reason}")
+            }
+            other => panic!("{other:?}"),
+        }
+        // "ascii" does not probe.
+        assert_eq!(
+            session_speaking(PtuProtocol::Ascii).protocol(),
+            LinkProtocol::Ascii
+        );
+    }
+
+    #[test]
+    fn every_opcode_the_driver_uses_is_answered_and_pipelining_reads_both_replies() {
+        use BinaryCommand as B;
+        let mut s = session_speaking(PtuProtocol::Binary);
+        let ok = Datum::Status(Status::Ok);
+        assert_eq!(s.binary(&[B::PureVelocity]).ok(), Some(vec![ok]));
+        assert_eq!(
+            s.binary(&[B::Speeds {
+                pan: 500,
+                tilt: -250
+            }])
+            .ok(),
+            Some(vec![ok])
+        );
+        let t = s.link().now() + Duration::from_secs(1);
+        s.link_mut().idle_until(t);
+        // Two commands back to back, then both replies: a status and four values.
+        let both = s
+            .binary(&[B::Speed(Axis::Pan, 0), B::QueryPositionsAndSpeeds])
+            .expect("pipelined");
+        assert_eq!(both.len(), 5);
+        assert_eq!(both[0], ok);
+        let Datum::Value(pan) = both[1] else {
+            panic!("{both:?}")
+        };
+        assert!((400..=560).contains(&pan), "{pan}");
+        assert_eq!(both[4], Datum::Value(-250));
+        for command in [
+            B::Halt,
+            B::Independent,
+            B::Speed(Axis::Pan, 2902),
+            B::Speed(Axis::Tilt, 2902),
+            B::Position(Axis::Pan, -1000),
+            B::Position(Axis::Tilt, 200),
+            B::PositionsAndSpeeds {
+                pan_pos: 100,
+                tilt_pos: 100,
+                pan_speed: 2000,
+                tilt_speed: 2000,
+            },
+        ] {
+            assert_eq!(s.binary(&[command]).ok(), Some(vec![ok]), "{command:?}");
+        }
+        s.execute(Command::Unit(UnitCommand::Await)).expect("await");
+        assert_eq!(
+            s.binary(&[B::QueryPosition(Axis::Pan), B::QueryPosition(Axis::Tilt)])
+                .ok(),
+            Some(vec![Datum::Value(100), Datum::Value(100)])
+        );
+        // A refusal is typed.
+        match s.binary(&[B::Speeds { pan: 1, tilt: 1 }]) {
+            Err(DriverError::BinaryRefused { status, .. }) => {
+                assert_eq!(status, Status::IllegalParameters)
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn event_bytes_at_every_position_of_a_reply_are_events_never_values() {
+        let mut s = session_speaking(PtuProtocol::Binary);
+        s.move_to(Axis::Pan, -1234).expect("moved");
+        s.move_to(Axis::Tilt, 321).expect("moved");
+        s.execute(Command::Unit(UnitCommand::Await)).expect("await");
+        let _ = s.take_events();
+        for after in 0..=8 {
+            for byte in [220u8, 221] {
+                let at = s.link().now();
+                s.link_mut()
+                    .schedule(at, Fault::EventInNextReply { byte, after });
+                let reading = s.perform(Exchange::PollAll);
+                match reading {
+                    Ok(r) => {
+                        assert_eq!((r.pan_pos, r.tilt_pos), (Some(-1234), Some(321)));
+                        // An event after the last byte is read with the next reply.
+                        let next = s.perform(Exchange::Poll(Axis::Tilt));
+                        assert_eq!(next.ok().and_then(|r| r.tilt_pos), Some(321));
+                        let axis = if byte == 220 { Axis::Pan } else { Axis::Tilt };
+                        assert_eq!(s.take_events(), vec![axis], "event after {after}");
+                    }
+                    // Only when the event could be a value's low byte.
+                    Err(DriverError::AmbiguousReply { .. }) => {}
+                    Err(e) => panic!("event after {after}: {e}"),
+                }
+            }
+        }
+        // An event byte on its own between exchanges is an event too.
+        let at = s.link().now();
+        s.link_mut().schedule(at, Fault::EventByte(220));
+        let t = at + Duration::from_millis(50);
+        s.link_mut().idle_until(t);
+        assert!(s.perform(Exchange::Poll(Axis::Tilt)).is_ok());
+        assert_eq!(s.take_events(), vec![Axis::Pan]);
+    }
+
+    #[test]
+    fn faults_in_binary_are_recovered_from() {
+        for fault in [
+            Fault::DropBytes(1),
+            Fault::DropBytes(5),
+            Fault::GarbleNextReply,
+            Fault::DelayNextReply(Duration::from_secs(2)),
+            Fault::PowerCycle,
+        ] {
+            let mut s = session_speaking(PtuProtocol::Binary);
+            let at = s.link().now() + Duration::from_millis(2);
+            s.link_mut().schedule(at, fault);
+            let _ = s.perform(Exchange::PollAll);
+            let _ = s.perform(Exchange::PollAll);
+            let mut recovered = false;
+            for _ in 0..10 {
+                if s.rebooted() {
+                    let _ = s.initialise();
+                    continue;
+                }
+                if let Ok(r) = s.perform(Exchange::PollAll) {
+                    let truth = s.link().core().ptu().axis(Axis::Pan).position();
+                    assert_eq!(r.pan_pos, Some(truth), "{fault:?}");
+                    recovered = true;
+                    break;
+                }
+            }
+            assert!(recovered, "{fault:?}");
+        }
+    }
+
+    #[test]
+    fn binary_speeds_at_30_hz_send_both_axes_in_one_command_within_the_budget() {
+        let mut d = Drive::new(session_speaking(PtuProtocol::Binary));
+        let t0 = d.session.link().now();
+        d.run(t0 + Duration::from_secs(3), |k| {
+            let k = i32::try_from(k).unwrap_or(0);
+            speeds(200 + 20 * k, -100 - 10 * k)
+        });
+        // The emulator's 30 binary commands/s never made an exchange wait.
+        for pair in d.went.windows(2) {
+            let ((t, e, _), (next, _, _)) = (pair[0], pair[1]);
+            let interval = Duration::from_secs_f64(1.0 / 30.0);
+            assert!(
+                next - t >= interval * e.cost() - Duration::from_micros(5),
+                "{pair:?}"
+            );
+        }
+        // (A reply whose low byte looks like an event byte waits 20 ms of
+        // quiet to be sure no more bytes come.)
+        assert!(
+            d.went[1..].iter().all(|w| w.2 < Duration::from_millis(40)),
+            "{:?}",
+            d.went
+        );
+        let combined = d
+            .went
+            .iter()
+            .filter(|w| matches!(w.1, Exchange::Speeds { .. }))
+            .count();
+        let polls = d.went.iter().filter(|w| w.1 == Exchange::PollAll).count();
+        // 3 s at 30 commands/s, less each command's own wire time at 9600
+        // baud (6.25 ms for 234: the unit starts processing when it has
+        // arrived) and the quiet waits of ambiguous-looking replies: about
+        // 74 exchanges, both axes' speeds in 3 of 4, all positions in the 4th.
+        let exchanges = d.went.len();
+        assert!((70..=90).contains(&exchanges), "{exchanges}");
+        assert!(
+            combined * 4 >= exchanges * 3 - 4,
+            "{combined} of {exchanges}"
+        );
+        assert!(polls >= 17, "{polls}");
+        println!(
+            "binary at 30 Hz: {exchanges} exchanges in 3 s, {combined} with both speeds, {polls} polls of all"
+        );
+        assert_eq!(d.stats.commands_refused, 0);
+        let core = d.session.link().core();
+        let (pan, _) = d.state.speed(Axis::Pan);
+        assert_eq!(
+            core.ptu().axis(Axis::Pan).commanded_velocity(),
+            Some(f64::from(pan))
+        );
+        // The feedback's position is the unit's, as of the last poll.
+        let read = d.state.pan_pos;
+        assert!((read - core.ptu().axis(Axis::Pan).position()).abs() < 300);
     }
 }

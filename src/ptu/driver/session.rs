@@ -34,9 +34,12 @@ use crate::messages::LinkProtocol;
 use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::ascii::error::UnitError;
 use crate::ptu::ascii::reply::{LineReply, ReplyParser, decimal_value, integer_value};
+use crate::ptu::binary::status::Status;
 use crate::ptu::driver::link::{Link, LinkError};
 use crate::ptu::driver::scheduler::{ControlMode, Exchange};
 use crate::ptu::feedback::Reading;
+
+mod binary;
 
 /// Timing of a session.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,8 +50,14 @@ pub struct SessionSettings {
     pub long_timeout: Duration,
     /// How long start-up waits for a unit that is booting or homing.
     pub ready_timeout: Duration,
-    /// Input quiet for this long ends a resynchronisation.
+    /// Input quiet for this long ends a resynchronisation; before one after
+    /// a binary exchange the driver also pauses this long, so that a
+    /// half-received binary command is dropped by the unit.
     pub quiet: Duration,
+    /// A binary reply that more bytes could still change (an event-like
+    /// byte where a value's low byte is due) is read once the line has been
+    /// quiet this long. USB serial adapters deliver in chunks up to 16 ms apart.
+    pub binary_quiet: Duration,
 }
 
 impl Default for SessionSettings {
@@ -60,6 +69,7 @@ impl Default for SessionSettings {
             long_timeout: Duration::from_secs(40),
             ready_timeout: Duration::from_secs(60),
             quiet: Duration::from_millis(60),
+            binary_quiet: Duration::from_millis(20),
         }
     }
 }
@@ -127,6 +137,14 @@ pub enum DriverError {
     },
     #[error("{axis:?} speed {speed} exceeds the configured max_speed_pos_s {max}; not sent")]
     SpeedAboveMax { axis: Axis, speed: i32, max: u32 },
+    #[error("the unit refused binary command {command}: {status}")]
+    BinaryRefused { command: String, status: Status },
+    #[error(
+        "the reply to binary command {command} fits more than one reading (an event byte inside a value); not used"
+    )]
+    AmbiguousReply { command: String },
+    #[error("binary protocol required (ptu.protocol = \"binary\") but not available: {0}")]
+    BinaryUnavailable(String),
     #[error("{axis:?} position {position} is outside the soft limits {limits:?}; not sent")]
     OutsideSoftLimits {
         axis: Axis,
@@ -149,11 +167,12 @@ impl DriverError {
             DriverError::Unit { .. }
                 | DriverError::OutsideSoftLimits { .. }
                 | DriverError::SpeedAboveMax { .. }
-        )
+        ) || matches!(self, DriverError::BinaryRefused { status, .. } if *status != Status::ChecksumError)
     }
 }
 
 pub struct Session<L: Link> {
+    binary_events: u64,
     link: L,
     parser: ReplyParser,
     settings: SessionSettings,
@@ -179,6 +198,7 @@ impl<L: Link> Session<L> {
             info: None,
             events: Vec::new(),
             protocol: LinkProtocol::Ascii,
+            binary_events: 0,
             rebooted: false,
             exchanges: 0,
             resyncs: 0,
@@ -233,7 +253,12 @@ impl<L: Link> Session<L> {
         let tilt = self.read_axis(Axis::Tilt)?;
         let info = UnitInfo { version, pan, tilt };
         self.check_against_unit(&info)?;
-        Ok(self.info.insert(info))
+        self.info = Some(info);
+        self.protocol = LinkProtocol::Ascii;
+        self.protocol = self.choose_protocol(self.soft.protocol)?;
+        self.info
+            .as_ref()
+            .ok_or(DriverError::NotReady(Duration::ZERO))
     }
 
     /// Waits until the unit answers the resynchronisation barrier: a unit
@@ -319,8 +344,7 @@ impl<L: Link> Session<L> {
         self.soft.limits_pos(axis)
     }
 
-    /// Sends an absolute position target, refusing one outside the soft limits.
-    pub fn move_to(&mut self, axis: Axis, position: i32) -> Result<(), DriverError> {
+    fn check_position(&self, axis: Axis, position: i32) -> Result<(), DriverError> {
         let limits = self.soft_limits(axis);
         if position < limits.0 || position > limits.1 {
             return Err(DriverError::OutsideSoftLimits {
@@ -329,6 +353,20 @@ impl<L: Link> Session<L> {
                 limits,
             });
         }
+        Ok(())
+    }
+
+    fn check_speed(&self, axis: Axis, speed: i32) -> Result<(), DriverError> {
+        let max = self.soft.max_speed_pos_s;
+        if speed.unsigned_abs() > max {
+            return Err(DriverError::SpeedAboveMax { axis, speed, max });
+        }
+        Ok(())
+    }
+
+    /// Sends an absolute position target, refusing one outside the soft limits.
+    pub fn move_to(&mut self, axis: Axis, position: i32) -> Result<(), DriverError> {
+        self.check_position(axis, position)?;
         self.execute(Command::Set(axis, AxisItem::Position, position))
             .map(|_| ())
     }
@@ -336,10 +374,7 @@ impl<L: Link> Session<L> {
     /// Sends a desired speed (`PS<n>` / `TS<n>`; signed in `CV`), refusing
     /// one above the configured upper speed.
     pub fn set_speed(&mut self, axis: Axis, speed: i32) -> Result<(), DriverError> {
-        let max = self.soft.max_speed_pos_s;
-        if speed.unsigned_abs() > max {
-            return Err(DriverError::SpeedAboveMax { axis, speed, max });
-        }
+        self.check_speed(axis, speed)?;
         self.execute(Command::Set(axis, AxisItem::Speed, speed))
             .map(|_| ())
     }
@@ -370,6 +405,9 @@ impl<L: Link> Session<L> {
 
     /// Makes one exchange of the scheduler.
     pub fn perform(&mut self, exchange: Exchange) -> Result<Reading, DriverError> {
+        if self.protocol == LinkProtocol::Binary {
+            return self.perform_binary(exchange);
+        }
         let none = Reading::default();
         match exchange {
             Exchange::Halt => self.halt().map(|_| none),

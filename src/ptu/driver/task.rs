@@ -90,6 +90,17 @@ struct Worker {
     stop: Arc<AtomicBool>,
 }
 
+/// When the unit processed an exchange sent at `sent` whose reply was
+/// complete at `replied`: its first reply byte left one byte time before.
+/// The unit's own rate limit counts from there, so the budget does too:
+/// counting from `sent` would keep a lag forever once the unit made one
+/// command wait; counting from `replied` would lose the reply's wire time
+/// at every slot.
+pub fn processed_at(sent: Duration, replied: Duration, baud: u32) -> Duration {
+    let byte = Duration::from_secs_f64(10.0 / f64::from(baud.max(1)));
+    replied.saturating_sub(byte).max(sent)
+}
+
 const BACKOFF_START: Duration = Duration::from_millis(250);
 const BACKOFF_MAX: Duration = Duration::from_secs(5);
 
@@ -197,13 +208,15 @@ impl Worker {
                 continue;
             }
             let result = session.perform(exchange);
+            // The unit accepted it when its reply came (`at`).
             let at = self.clock.now();
             let outcome = match &result {
                 Ok(reading) => Outcome::Done(*reading),
                 Err(e) if e.is_refusal() => Outcome::Refused,
                 Err(_) => Outcome::Failed,
             };
-            scheduler.done(exchange, at, matches!(outcome, Outcome::Done(_)));
+            let processed = processed_at(now, at, self.unit.baud);
+            scheduler.done(exchange, processed, matches!(outcome, Outcome::Done(_)));
             account(exchange, seconds(at), outcome, state, stats);
             for axis in session.take_events() {
                 stats.limit_events += 1;

@@ -11,7 +11,17 @@
 //!   `commands_per_s` (about 10 ASCII commands per second on the D-series)
 //!   and every byte out takes 10 bit times at the baud;
 //! - faults on demand ([`Fault`]): lost or garbled reply bytes, an
-//!   unsolicited `!P`, a late reply, a power cycle.
+//!   unsolicited `!P`, a late reply, a power cycle, binary event bytes (also
+//!   inside the next binary reply);
+//! - the binary protocol on the same link (`ptu::binary`): a byte >= 128
+//!   where no ASCII command is being typed is an opcode, followed by its
+//!   fixed-size arguments; binary commands are processed no faster than
+//!   `binary_commands_per_s` (about 30 on the D-series), answer status bytes
+//!   or raw values, and a command whose arguments stop coming for
+//!   `binary_partial_timeout` is dropped (the note says spaces reset a
+//!   pending parse; a space can be an argument byte, so the emulator, and
+//!   the driver's resynchronisation, rely on the pause: *unconfirmed*).
+//!   A unit without it (`binary: false`) takes such bytes as ASCII noise.
 //!
 //! Time is given by the caller (`Duration` since the emulator was made);
 //! nothing here reads a clock.
@@ -25,6 +35,8 @@ use crate::config::PtuConfig;
 use crate::messages::Axis;
 use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::ascii::error::{UnitError, axis_word};
+use crate::ptu::binary::command::{BinaryCommand, DecodeError, argument_len};
+use crate::ptu::binary::status::Status;
 use crate::sim::ptu_unit::SimPtu;
 
 /// How the emulated unit behaves.
@@ -33,8 +45,14 @@ pub struct EmulatorSettings {
     /// Limits, resolution and speeds of the unit (what it answers to queries).
     pub unit: PtuConfig,
     pub baud: u32,
-    /// Commands processed per second.
+    /// ASCII commands processed per second.
     pub commands_per_s: f64,
+    /// The firmware has the binary protocol.
+    pub binary: bool,
+    /// Binary commands processed per second.
+    pub binary_commands_per_s: f64,
+    /// A binary command whose next argument byte is this late is dropped.
+    pub binary_partial_timeout: Duration,
     /// Homing time at power-up and on `R`, seconds.
     pub homing_s: f64,
     pub version: String,
@@ -48,10 +66,14 @@ pub struct EmulatorSettings {
 impl EmulatorSettings {
     /// The example unit of ptu-d46.md at 9600 baud.
     pub fn d46(unit: PtuConfig) -> EmulatorSettings {
+        let binary_commands_per_s = unit.binary_command_budget_per_s;
         EmulatorSettings {
             unit,
             baud: 9600,
             commands_per_s: 10.0,
+            binary: true,
+            binary_commands_per_s,
+            binary_partial_timeout: Duration::from_millis(50),
             homing_s: 8.0,
             version: "Pan-Tilt Controller v2.12.1d1(C14/E), (C)1988-2006 DPerception, All Rights Reserved"
                 .to_string(),
@@ -81,6 +103,17 @@ pub enum Fault {
     DelayNextReply(Duration),
     /// Power off and on: all state lost, banner, homing.
     PowerCycle,
+    /// A binary event byte (220-239), now.
+    EventByte(u8),
+    /// A binary event byte inside the next binary reply, after `after` of its bytes.
+    EventInNextReply { byte: u8, after: usize },
+}
+
+/// A complete command waiting to be processed.
+#[derive(Debug, Clone, PartialEq)]
+enum Input {
+    Ascii(String),
+    Binary(Result<BinaryCommand, DecodeError>),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,7 +142,12 @@ pub struct EmulatorCore {
     /// Bytes of the command being typed.
     typed: Vec<u8>,
     /// Complete commands and the time they arrived.
-    pending: VecDeque<(Duration, String)>,
+    pending: VecDeque<(Duration, Input)>,
+    /// A binary command being received: opcode, arguments so far, and when
+    /// the last byte came.
+    binary_partial: Option<(u8, Vec<u8>, Duration)>,
+    /// An event byte to put inside the next binary reply.
+    event_in_next_reply: Option<(u8, usize)>,
     /// Output bytes and the time each leaves the unit, in order.
     out: VecDeque<(Duration, u8)>,
     /// The next command may be processed from this time.
@@ -148,6 +186,8 @@ impl EmulatorCore {
             ptu,
             typed: Vec::new(),
             pending: VecDeque::new(),
+            binary_partial: None,
+            event_in_next_reply: None,
             out: VecDeque::new(),
             ready_at: at,
             busy: None,
@@ -189,6 +229,7 @@ impl EmulatorCore {
         };
         self.typed.clear();
         self.pending.clear();
+        self.binary_partial = None;
         self.held.clear();
         self.out.clear();
         let banner = format!("\r\n{}\r\n", self.settings.version);
@@ -212,6 +253,9 @@ impl EmulatorCore {
         for &byte in bytes {
             let t = self.input_free.max(t) + byte_time;
             self.input_free = t;
+            if self.take_binary(t, byte) {
+                continue;
+            }
             if self.modes.echo {
                 self.emit(t, &[byte]);
             }
@@ -219,7 +263,7 @@ impl EmulatorCore {
                 b' ' | b'\r' | b'\n' if !self.typed.is_empty() => {
                     let text = String::from_utf8_lossy(&self.typed).into_owned();
                     self.typed.clear();
-                    self.pending.push_back((t, text));
+                    self.pending.push_back((t, Input::Ascii(text)));
                 }
                 b' ' | b'\r' | b'\n' => {}
                 _ if self.typed.len() < 64 => self.typed.push(byte),
@@ -227,6 +271,39 @@ impl EmulatorCore {
             }
         }
         self.advance(t);
+    }
+
+    /// Takes `byte` (arrived at `t`) as part of a binary command if it is
+    /// one; false if it is for the ASCII parser.
+    fn take_binary(&mut self, t: Duration, byte: u8) -> bool {
+        let timeout = self.settings.binary_partial_timeout;
+        if let Some((opcode, mut args, last)) = self.binary_partial.take() {
+            if t.saturating_sub(last) <= timeout {
+                args.push(byte);
+                if Some(args.len()) == argument_len(opcode) {
+                    let command = BinaryCommand::decode(opcode, &args);
+                    self.pending.push_back((t, Input::Binary(command)));
+                } else {
+                    self.binary_partial = Some((opcode, args, t));
+                }
+                return true;
+            }
+            // Too late: the half-received command is dropped.
+        }
+        if !self.settings.binary || byte < 128 || !self.typed.is_empty() {
+            return false;
+        }
+        match argument_len(byte) {
+            Some(0) => {
+                let command = BinaryCommand::decode(byte, &[]);
+                self.pending.push_back((t, Input::Binary(command)));
+            }
+            Some(_) => self.binary_partial = Some((byte, Vec::new(), t)),
+            None => self
+                .pending
+                .push_back((t, Input::Binary(Err(DecodeError::UnknownOpcode(byte))))),
+        }
+        true
     }
 
     pub fn inject(&mut self, t: Duration, fault: Fault) {
@@ -244,6 +321,10 @@ impl EmulatorCore {
             }
             Fault::DelayNextReply(delay) => self.delay_next += delay,
             Fault::PowerCycle => self.power_up(t),
+            Fault::EventByte(byte) => self.emit(t, &[byte]),
+            Fault::EventInNextReply { byte, after } => {
+                self.event_in_next_reply = Some((byte, after));
+            }
         }
     }
 
@@ -305,14 +386,20 @@ impl EmulatorCore {
                     if start > t {
                         break;
                     }
-                    let Some((_, text)) = self.pending.pop_front() else {
+                    let Some((_, input)) = self.pending.pop_front() else {
                         break;
                     };
                     self.ptu.advance_to(start);
-                    self.ready_at =
-                        start + Duration::from_secs_f64(1.0 / self.settings.commands_per_s);
+                    let per_s = match input {
+                        Input::Ascii(_) => self.settings.commands_per_s,
+                        Input::Binary(_) => self.settings.binary_commands_per_s,
+                    };
+                    self.ready_at = start + Duration::from_secs_f64(1.0 / per_s);
                     self.processed += 1;
-                    self.execute(start, &text);
+                    match input {
+                        Input::Ascii(text) => self.execute(start, &text),
+                        Input::Binary(command) => self.execute_binary(start, command),
+                    }
                 }
             }
         }
@@ -580,14 +667,120 @@ impl EmulatorCore {
         }
     }
 
+    fn execute_binary(&mut self, at: Duration, command: Result<BinaryCommand, DecodeError>) {
+        let status = |s: Status| vec![s.byte()];
+        let reply = match command {
+            Err(DecodeError::Checksum { .. }) => status(Status::ChecksumError),
+            Err(_) => status(Status::IllegalCommand),
+            Ok(command) => match self.binary_command(command) {
+                Ok(bytes) => bytes,
+                Err(s) => status(s),
+            },
+        };
+        self.binary_reply(at, reply);
+    }
+
+    /// Runs a binary command: its reply bytes, or the status of a refusal.
+    fn binary_command(&mut self, command: BinaryCommand) -> Result<Vec<u8>, Status> {
+        let ok = vec![Status::Ok.byte()];
+        let check = |core: &EmulatorCore, axis, item, value: i16| {
+            core.check_set(axis, item, i32::from(value))
+                .map_err(|_| match item {
+                    AxisItem::Position => Status::BadPosition,
+                    _ => Status::BadSpeed,
+                })
+        };
+        let word = |v: f64| (v.round().clamp(-32768.0, 32767.0) as i16).to_be_bytes();
+        match command {
+            BinaryCommand::Position(axis, p) => {
+                check(self, axis, AxisItem::Position, p)?;
+                self.apply_set(axis, AxisItem::Position, i32::from(p));
+            }
+            BinaryCommand::Speed(axis, v) => {
+                check(self, axis, AxisItem::Speed, v)?;
+                self.apply_set(axis, AxisItem::Speed, i32::from(v));
+            }
+            BinaryCommand::QueryPosition(axis) => {
+                return Ok(word(f64::from(self.ptu.axis(axis).position())).to_vec());
+            }
+            BinaryCommand::Halt => {
+                self.ptu.axis_mut(Axis::Pan).halt();
+                self.ptu.axis_mut(Axis::Tilt).halt();
+            }
+            BinaryCommand::Version => {
+                return Ok(format!("{}\r\n", self.settings.version).into_bytes());
+            }
+            BinaryCommand::Independent => {
+                self.modes.velocity_control = false;
+                self.ptu.set_velocity_mode(false);
+            }
+            BinaryCommand::PureVelocity => {
+                self.modes.velocity_control = true;
+                self.ptu.set_velocity_mode(true);
+            }
+            BinaryCommand::PositionsAndSpeeds {
+                pan_pos,
+                tilt_pos,
+                pan_speed,
+                tilt_speed,
+            } => {
+                for (axis, p, v) in [
+                    (Axis::Pan, pan_pos, pan_speed),
+                    (Axis::Tilt, tilt_pos, tilt_speed),
+                ] {
+                    check(self, axis, AxisItem::Position, p)?;
+                    check(self, axis, AxisItem::Speed, v)?;
+                }
+                for (axis, p, v) in [
+                    (Axis::Pan, pan_pos, pan_speed),
+                    (Axis::Tilt, tilt_pos, tilt_speed),
+                ] {
+                    self.apply_set(axis, AxisItem::Speed, i32::from(v));
+                    self.apply_set(axis, AxisItem::Position, i32::from(p));
+                }
+            }
+            BinaryCommand::QueryPositionsAndSpeeds => {
+                let (pan, tilt) = (self.ptu.axis(Axis::Pan), self.ptu.axis(Axis::Tilt));
+                return Ok([
+                    word(f64::from(pan.position())),
+                    word(f64::from(tilt.position())),
+                    word(pan.speed()),
+                    word(tilt.speed()),
+                ]
+                .concat());
+            }
+            BinaryCommand::Speeds { pan, tilt } => {
+                if !self.modes.velocity_control {
+                    return Err(Status::IllegalParameters);
+                }
+                check(self, Axis::Pan, AxisItem::Speed, pan)?;
+                check(self, Axis::Tilt, AxisItem::Speed, tilt)?;
+                self.apply_set(Axis::Pan, AxisItem::Speed, i32::from(pan));
+                self.apply_set(Axis::Tilt, AxisItem::Speed, i32::from(tilt));
+            }
+        }
+        Ok(ok)
+    }
+
     fn error(&mut self, at: Duration, error: &UnitError) {
         self.reply(at, &format!("! {error}\r\n"));
     }
 
     /// A reply: subject to the injected delay and garbling.
     fn reply(&mut self, at: Duration, text: &str) {
+        self.reply_bytes(at, text.as_bytes().to_vec());
+    }
+
+    /// A binary reply: as [`EmulatorCore::reply`], with the injected event byte inside.
+    fn binary_reply(&mut self, at: Duration, mut bytes: Vec<u8>) {
+        if let Some((byte, after)) = self.event_in_next_reply.take() {
+            bytes.insert(after.min(bytes.len()), byte);
+        }
+        self.reply_bytes(at, bytes);
+    }
+
+    fn reply_bytes(&mut self, at: Duration, mut bytes: Vec<u8>) {
         let at = at + std::mem::take(&mut self.delay_next);
-        let mut bytes = text.as_bytes().to_vec();
         if std::mem::take(&mut self.garble_next) {
             if let Some(first) = bytes.first_mut() {
                 *first ^= 0x55;
@@ -795,6 +988,123 @@ mod tests {
             exchange(&mut core, ms(9100), "C ", ms(9200)),
             "* INDEPENDENT\r\n"
         );
+    }
+
+    /// Sends binary `bytes` at `at` and returns everything output until `until`.
+    fn binary(core: &mut EmulatorCore, at: Duration, bytes: &[u8], until: Duration) -> Vec<u8> {
+        core.receive(at, bytes);
+        core.take_output(until)
+    }
+
+    #[test]
+    fn binary_and_ascii_share_the_link() {
+        use crate::ptu::binary::command::BinaryCommand as B;
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        let pan = B::QueryPosition(Axis::Pan).encode();
+        assert_eq!(binary(&mut core, ms(1600), &pan, ms(1700)), vec![0, 0]);
+        assert_eq!(exchange(&mut core, ms(1800), "PP ", ms(1900)), "* 0\r\n");
+        // 234 before CV is refused: illegal parameters.
+        let speeds = B::Speeds {
+            pan: 300,
+            tilt: -300,
+        }
+        .encode();
+        assert_eq!(binary(&mut core, ms(2000), &speeds, ms(2100)), vec![13]);
+        assert_eq!(binary(&mut core, ms(2200), &[205], ms(2300)), vec![0]);
+        assert_eq!(
+            exchange(&mut core, ms(2400), "C ", ms(2500)),
+            "* PURE VELOCITY\r\n"
+        );
+        assert_eq!(binary(&mut core, ms(2600), &speeds, ms(2700)), vec![0]);
+        let mut bad = speeds.clone();
+        bad[5] ^= 1;
+        assert_eq!(binary(&mut core, ms(2800), &bad, ms(2900)), vec![20]);
+        // 223: positions and current speeds; pan ran at 300 pos/s for ~0.3 s.
+        let all = binary(&mut core, ms(3000), &[223], ms(3100));
+        let word = |i: usize| i16::from_be_bytes([all[2 * i], all[2 * i + 1]]);
+        assert_eq!(all.len(), 8);
+        assert!((80..=130).contains(&word(0)), "{}", word(0));
+        assert_eq!(word(1), -word(0));
+        assert_eq!((word(2), word(3)), (300, -300));
+        assert_eq!(binary(&mut core, ms(3200), &[204], ms(3300)), vec![0]);
+        let far = B::Position(Axis::Pan, 3200).encode();
+        assert_eq!(binary(&mut core, ms(3400), &far, ms(3500)), vec![3]);
+        let fast = B::Speed(Axis::Tilt, 3000).encode();
+        assert_eq!(binary(&mut core, ms(3600), &fast, ms(3700)), vec![4]);
+        let both = B::PositionsAndSpeeds {
+            pan_pos: 1000,
+            tilt_pos: -500,
+            pan_speed: 2000,
+            tilt_speed: 1500,
+        }
+        .encode();
+        assert_eq!(binary(&mut core, ms(3800), &both, ms(3900)), vec![0]);
+        core.advance(ms(6000));
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 1000);
+        assert_eq!(core.ptu().axis(Axis::Tilt).position(), -500);
+        let tilt = B::QueryPosition(Axis::Tilt).encode();
+        assert_eq!(
+            binary(&mut core, ms(6000), &tilt, ms(6100)),
+            (-500i16).to_be_bytes()
+        );
+        let to = B::Position(Axis::Tilt, 100).encode();
+        assert_eq!(binary(&mut core, ms(6200), &to, ms(6300)), vec![0]);
+        assert_eq!(binary(&mut core, ms(6400), &[168], ms(6500)), vec![0]);
+        assert_eq!(binary(&mut core, ms(6600), &[250], ms(6700)), vec![2]);
+        let version = binary(&mut core, ms(6800), &[196], ms(7000));
+        assert!(String::from_utf8_lossy(&version).starts_with("Pan-Tilt Controller v2.12"));
+    }
+
+    #[test]
+    fn binary_commands_are_processed_at_their_own_rate() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        core.receive(ms(2000), &[145; 12]);
+        let replies = core.take_output(ms(2330)).len() / 2;
+        // 30 per second: the first at once, then one every 33 ms.
+        assert!((10..=11).contains(&replies), "{replies} replies in 330 ms");
+    }
+
+    #[test]
+    fn event_bytes_come_alone_and_inside_a_reply() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        core.inject(ms(1600), Fault::EventByte(221));
+        assert_eq!(core.take_output(ms(1700)), vec![221]);
+        core.inject(
+            ms(1800),
+            Fault::EventInNextReply {
+                byte: 220,
+                after: 1,
+            },
+        );
+        let all = binary(&mut core, ms(1800), &[223], ms(1900));
+        assert_eq!(all, vec![0, 220, 0, 0, 0, 0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn a_unit_without_binary_takes_opcodes_for_noise_and_a_stalled_command_is_dropped() {
+        let mut old = EmulatorCore::new(
+            EmulatorSettings {
+                binary: false,
+                ..settings()
+            },
+            Duration::ZERO,
+        );
+        old.take_output(ms(1100));
+        exchange(&mut old, ms(1200), "ED FT ", ms(1500));
+        assert_eq!(
+            String::from_utf8_lossy(&binary(&mut old, ms(1600), &[145, b' '], ms(1700))),
+            "! Illegal command\r\n"
+        );
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        // Half a position command, then a pause: it is dropped, and ASCII goes on.
+        assert!(binary(&mut core, ms(1600), &[129, 0x01], ms(1700)).is_empty());
+        assert_eq!(exchange(&mut core, ms(1800), "PP ", ms(1900)), "* 0\r\n");
+        core.advance(ms(3000));
+        assert_eq!(core.ptu().axis(Axis::Pan).position(), 0);
     }
 
     #[test]
