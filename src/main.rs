@@ -1,6 +1,7 @@
 //! `chameleon`: the command line. It parses arguments, calls the library and
 //! maps outcomes to exit codes: 0 success, 1 a run that failed, 2 bad input
-//! (arguments, configuration).
+//! (arguments, configuration), 3 a port, camera or table the configuration
+//! names is missing at start-up.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,7 +16,13 @@ use chameleon::daemon::{self, RunOptions};
 #[command(
     name = "chameleon",
     version,
-    about = "Controller of a chameleon-inspired active-vision head"
+    about = "Controller of a chameleon-inspired active-vision head",
+    after_help = "Exit codes: 0 success; 1 a run or a tool that failed; 2 bad input \
+                  (arguments, configuration, scenario, an unwritable --record path); \
+                  3 a serial port, camera or MPC table named in the configuration is \
+                  missing at start-up (the head does not start).\n\
+                  Signals to `run`: SIGTERM or SIGINT stop it (units halted, recording \
+                  closed, exit 0); SIGHUP reloads the configuration file."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -56,6 +63,10 @@ enum Command {
     Ptu(chameleon::ptu::cli::PtuArgs),
     /// Serve an emulated PTU-D46 on a pseudo-terminal until Ctrl-C.
     PtuEmulator(chameleon::ptu::cli::EmulatorArgs),
+    /// Show what the running head is doing (from its status socket).
+    Status(chameleon::daemon::status_cli::StatusArgs),
+    /// Draw a recording: per side, angles against time with the modes shaded.
+    Plot(chameleon::recorder::plot::PlotArgs),
 }
 
 fn parse_seconds(text: &str) -> Result<Duration, String> {
@@ -86,6 +97,8 @@ fn main() -> ExitCode {
         Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
         Command::Ptu(args) => report(chameleon::ptu::cli::run(&args)),
         Command::PtuEmulator(args) => report(chameleon::ptu::cli::run_emulator(&args)),
+        Command::Status(args) => report(chameleon::daemon::status_cli::run(&args)),
+        Command::Plot(args) => report(chameleon::recorder::plot::run(&args)),
     }
 }
 
@@ -111,6 +124,7 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
                     || c.is::<chameleon::vision::image_file::ImageFileError>()
                     || c.is::<chameleon::vision::cli::WindowError>()
                     || c.is::<chameleon::vision::ncc::TemplateError>()
+                    || c.is::<chameleon::recorder::plot::PlotInputError>()
             });
             if bad_input {
                 ExitCode::from(2)
@@ -137,10 +151,25 @@ fn init_logging() {
     }
 }
 
-fn load(config: Option<&PathBuf>) -> Result<(Config, String), ConfigError> {
+type Loaded = (Config, String, Option<daemon::operations::ConfigFile>);
+
+/// The configuration, its origin, and the file and text SIGHUP compares with.
+fn load(config: Option<&PathBuf>) -> Result<Loaded, ConfigError> {
     match config {
-        Some(path) => Config::load(path).map(|c| (c, path.display().to_string())),
-        None => Config::embedded_default().map(|c| (c, DEFAULT_ORIGIN.to_string())),
+        Some(path) => {
+            let origin = path.display().to_string();
+            let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: origin.clone(),
+                source,
+            })?;
+            let config = Config::from_toml(&text, &origin)?;
+            let file = daemon::operations::ConfigFile {
+                path: path.clone(),
+                text,
+            };
+            Ok((config, origin, Some(file)))
+        }
+        None => Config::embedded_default().map(|c| (c, DEFAULT_ORIGIN.to_string(), None)),
     }
 }
 
@@ -150,7 +179,7 @@ fn run(
     record: Option<PathBuf>,
     realtime: bool,
 ) -> ExitCode {
-    let (config, origin) = match load(config.as_ref()) {
+    let (config, origin, file) = match load(config.as_ref()) {
         Ok(loaded) => loaded,
         Err(e) => {
             eprintln!("chameleon: {e}");
@@ -162,6 +191,7 @@ fn run(
         record,
         realtime,
         config_origin: origin,
+        config_file: file,
     };
     match daemon::run(&config, &options) {
         Ok(summary) => {
@@ -175,6 +205,13 @@ fn run(
         Err(e @ daemon::RunError::Record { .. }) => {
             eprintln!("chameleon: {e}");
             ExitCode::from(2)
+        }
+        Err(daemon::RunError::Missing(missing)) => {
+            eprintln!("chameleon: not starting, missing at start-up:");
+            for line in &missing {
+                eprintln!("  {line}");
+            }
+            ExitCode::from(daemon::resources::EXIT_MISSING)
         }
         Err(e) => {
             eprintln!("chameleon: {e}");

@@ -34,6 +34,8 @@ pub struct Config {
     pub sides: Vec<SideConfig>,
     pub vision: VisionConfig,
     pub record: RecordConfig,
+    /// Running as a service: the status socket (`[service]`, optional).
+    pub service: ServiceConfig,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -264,6 +266,29 @@ pub enum VisionDetector {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordConfig {
     pub flush_every_lines: u32,
+    /// Start a new file once the current one would pass this size; `None`
+    /// (`max_bytes = 0` or absent): one file, never rotated.
+    pub max_bytes: Option<u64>,
+    /// Rotated files kept beside the current one (`FILE.1` newest).
+    pub keep_files: u32,
+}
+
+/// `[service]`: what the daemon needs when it runs under systemd.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceConfig {
+    pub status_socket: StatusSocket,
+}
+
+/// Where `chameleon status` finds the running head.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum StatusSocket {
+    /// `$RUNTIME_DIRECTORY/status.sock` when systemd gives a runtime
+    /// directory (`RuntimeDirectory=` in the unit), else no socket.
+    Auto,
+    /// No socket.
+    Off,
+    /// This path.
+    Path(String),
 }
 
 /// Why a configuration could not be had.

@@ -38,8 +38,14 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
     let record = root
         .table("record", &mut problems)
         .and_then(|s| read_record(s, &mut problems));
+    let service = match root.optional_table("service", &mut problems) {
+        Some(s) => read_service(s, &mut problems),
+        None => Some(ServiceConfig {
+            status_socket: StatusSocket::Auto,
+        }),
+    };
     root.finish(&mut problems);
-    match (head, sim, regions, planner, sides, vision, record) {
+    match (head, sim, regions, planner, sides, vision, record, service) {
         (
             Some(head),
             Some(sim),
@@ -48,6 +54,7 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
             Some(sides),
             Some(vision),
             Some(record),
+            Some(service),
         ) if problems.is_empty() => Ok(Config {
             head,
             sim,
@@ -56,6 +63,7 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
             sides,
             vision,
             record,
+            service,
         }),
         _ => Err(problems.into_vec()),
     }
@@ -522,8 +530,55 @@ fn read_record(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RecordCon
     let flush_every_lines = s
         .integer("flush_every_lines", 1, 1 << 20, p)
         .map(|v| v as u32);
+    let max_bytes = s.optional(
+        "max_bytes",
+        None,
+        "an integer from 0 (never rotate) or 4096 to 2^50",
+        p,
+        |v| match as_i64_value(v)? {
+            0 => Some(None),
+            n if (4096..=1i64 << 50).contains(&n) => Some(Some(n as u64)),
+            _ => None,
+        },
+    );
+    let keep_files = s.optional("keep_files", 4, "an integer from 0 to 1000", p, |v| {
+        as_i64_value(v)
+            .filter(|n| (0..=1000).contains(n))
+            .map(|n| n as u32)
+    });
     s.finish(p);
     Some(RecordConfig {
         flush_every_lines: flush_every_lines?,
+        max_bytes: max_bytes?,
+        keep_files: keep_files?,
+    })
+}
+
+fn as_i64_value(v: &toml::de::DeValue<'_>) -> Option<i64> {
+    match v {
+        toml::de::DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix()).ok(),
+        _ => None,
+    }
+}
+
+fn read_service(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<ServiceConfig> {
+    let status_socket = s.optional(
+        "status_socket",
+        StatusSocket::Auto,
+        "\"auto\", \"off\" or an absolute path",
+        p,
+        |v| match v {
+            toml::de::DeValue::String(text) => match text.as_ref() {
+                "auto" => Some(StatusSocket::Auto),
+                "off" => Some(StatusSocket::Off),
+                path if path.starts_with('/') => Some(StatusSocket::Path(path.to_string())),
+                _ => None,
+            },
+            _ => None,
+        },
+    );
+    s.finish(p);
+    Some(ServiceConfig {
+        status_socket: status_socket?,
     })
 }

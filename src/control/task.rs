@@ -13,6 +13,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::control::scan::{Mode, ScanController};
+use crate::daemon::service::LivenessTick;
 use crate::messages::{
     Measurement, PtuCommand, PtuFeedback, ScanRequest, SideIndex, SideReport, SideReportKind,
 };
@@ -30,6 +31,8 @@ pub struct ControlTask {
     pub commands: mpsc::Sender<PtuCommand>,
     pub reports: mpsc::Sender<SideReport>,
     pub records: RecordSink,
+    /// Ticked once per cycle: the service's watchdog is pinged only while it moves.
+    pub liveness: LivenessTick,
     pub cancel: CancellationToken,
 }
 
@@ -72,6 +75,7 @@ impl ControlTask {
             .controller
             .step(request, &feedback, measurement.detection.as_ref());
         stats.cycles += 1;
+        self.liveness.tick();
         stats.frames_dropped = measurement.frames_dropped;
         if self.controller.mode() == Mode::ScanSaccade && was != Mode::ScanSaccade {
             stats.saccades += 1;

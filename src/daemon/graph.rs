@@ -25,6 +25,8 @@ use crate::clock::Clock;
 use crate::config::{Config, PlannerKind, PtuPort, VisionConfig, VisionDetector};
 use crate::control::scan::ScanController;
 use crate::control::task::{ControlStats, ControlTask};
+use crate::daemon::operations::SideTap;
+use crate::daemon::service::Liveness;
 use crate::messages::{PtuFeedback, SideReport};
 use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
@@ -60,6 +62,8 @@ pub struct SideTasks {
     pub vision: JoinHandle<VisionStats>,
     pub control: JoinHandle<ControlStats>,
     pub link: JoinHandle<LinkStats>,
+    /// What the live status reads of this side (`daemon::operations`).
+    pub tap: SideTap,
 }
 
 pub struct Graph {
@@ -156,6 +160,7 @@ pub fn spawn_sim(
     records: &RecordSink,
     cancel: &CancellationToken,
     ended: &mpsc::UnboundedSender<String>,
+    liveness: &Liveness,
 ) -> Result<Graph, GraphError> {
     let mut scene = SimScene::new(config);
     let mut emulators = Vec::new();
@@ -209,6 +214,10 @@ pub fn spawn_sim(
             continue; // one channel per side, taken once
         };
         request_txs.push(request_tx);
+        let tap = SideTap {
+            frames: frame_rx.clone(),
+            feedback: feedback_rx.clone(),
+        };
         let camera = SimCameraTask {
             side: index,
             clock,
@@ -246,6 +255,7 @@ pub fn spawn_sim(
             commands: command_tx,
             reports: report_tx.clone(),
             records: records.clone(),
+            liveness: liveness.tick_handle(index),
             cancel: cancel.clone(),
         };
         let serial_port = match &side.ptu.port {
@@ -291,6 +301,7 @@ pub fn spawn_sim(
             vision: spawn_named(name("vision"), ended, vision.run()),
             control: spawn_named(name("control"), ended, control.run()),
             link: spawn_named(name("ptu-link"), ended, link),
+            tap,
         });
     }
     drop(report_tx);

@@ -5,8 +5,21 @@
 //! SIGTERM or Ctrl-C, or a task that ended on its own) and shuts everything
 //! down in order: cancel, let each PTU link halt its unit, collect every
 //! task's statistics, then close and flush the recording.
+//!
+//! Running as a service (`operations`): start-up checks (`resources`), the
+//! live status and events (`status`) on a Unix socket (`socket`, read by
+//! `chameleon status`: `status_cli`), systemd notifications and the watchdog
+//! (`service`), SIGHUP reloads (`reload`).
 
 pub mod graph;
+pub mod operations;
+pub mod reload;
+pub mod resources;
+pub mod service;
+pub mod signals;
+pub mod socket;
+pub mod status;
+pub mod status_cli;
 pub mod summary;
 pub mod supervisor;
 

@@ -1,20 +1,23 @@
 //! The supervisor: runs the graph until it should stop, then stops it in order.
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, TimeMode, seconds};
 use crate::config::Config;
 use crate::daemon::graph::{Graph, needs_wall_clock, spawn_sim};
+use crate::daemon::operations::{ConfigFile, Operations, SideTap};
+use crate::daemon::resources;
+use crate::daemon::signals::{SignalRequest, Signals};
+use crate::daemon::socket::SocketError;
 use crate::daemon::summary::{RecordingSummary, SideSummary, StopReason, Summary};
 use crate::recorder::format::{End, FORMAT, Header, Record, VERSION};
-use crate::recorder::task::{RecordSink, RecorderStats, recorder};
+use crate::recorder::rotate::RotatingFile;
+use crate::recorder::task::{RecordSink, RecorderSettings, RecorderStats, recorder};
 
 /// How to run, beyond the configuration.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -27,6 +30,8 @@ pub struct RunOptions {
     pub realtime: bool,
     /// Where the configuration came from, for the recording's header.
     pub config_origin: String,
+    /// The file it was read from, if any: what SIGHUP reads again.
+    pub config_file: Option<ConfigFile>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +45,11 @@ pub enum RunError {
     Runtime(std::io::Error),
     #[error(transparent)]
     Graph(#[from] crate::daemon::graph::GraphError),
+    /// Start-up check: resources the configuration names are not there.
+    #[error("not starting: {}", .0.join("; "))]
+    Missing(Vec<String>),
+    #[error(transparent)]
+    Socket(#[from] SocketError),
 }
 
 /// Runs the head described by `config` until it should stop.
@@ -53,12 +63,20 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
     } else {
         TimeMode::Virtual
     };
+    // Never start half-configured: every port, camera and table first.
+    let missing = resources::missing(&resources::required(config));
+    if !missing.is_empty() {
+        return Err(RunError::Missing(missing));
+    }
     // Open the recording before anything moves: a bad path is refused up front.
+    let settings = RecorderSettings::from_config(&config.record);
     let record_file = match &options.record {
-        Some(path) => Some(File::create(path).map_err(|source| RunError::Record {
-            path: path.clone(),
-            source,
-        })?),
+        Some(path) => Some(
+            RotatingFile::create(path, settings.rotation).map_err(|source| RunError::Record {
+                path: path.clone(),
+                source,
+            })?,
+        ),
         None => None,
     };
     // One thread: the simulated head is deterministic only if task polling
@@ -78,16 +96,28 @@ async fn supervise(
     config: &Config,
     options: &RunOptions,
     mode: TimeMode,
-    record_file: Option<File>,
+    record_file: Option<RotatingFile>,
 ) -> Result<Summary, RunError> {
     let clock = Clock::start(mode);
     let cancel = CancellationToken::new();
+    let mut signals = Signals::install();
+    let (settings_tx, settings_rx) = watch::channel(RecorderSettings::from_config(&config.record));
+    let mut operations = Operations::new(
+        config,
+        &options.config_origin,
+        options.config_file.clone(),
+        settings_tx,
+    )?;
     let (records, recorder_task) = match record_file {
         Some(file) => {
-            let (sink, task) = recorder(BufWriter::new(file), config.record.flush_every_lines);
+            let (sink, task) = recorder(file, settings_rx);
             (sink, Some(tokio::spawn(task.run())))
         }
         None => (RecordSink::disabled(), None),
+    };
+    let records = match operations.tap() {
+        Some(tap) => records.with_tap(tap),
+        None => records,
     };
     records.record(Record::Header(Header {
         format: FORMAT,
@@ -102,15 +132,32 @@ async fn supervise(
         },
     }));
     let (ended_tx, mut ended_rx) = mpsc::unbounded_channel();
-    let graph = spawn_sim(config, clock, &records, &cancel, &ended_tx)?;
+    let graph = spawn_sim(
+        config,
+        clock,
+        &records,
+        &cancel,
+        &ended_tx,
+        operations.liveness(),
+    )?;
     drop(ended_tx);
+    operations.start(config, clock, side_taps(&graph));
     tracing::info!(sides = config.sides.len(), ?mode, "head running");
 
-    let stop = tokio::select! {
-        _ = sleep_for(clock, options.duration) => StopReason::Duration,
-        name = shutdown_signal() => StopReason::Signal(name),
-        Some(task) = ended_rx.recv() => StopReason::TaskEnded(task),
+    let duration = sleep_for(clock, options.duration);
+    tokio::pin!(duration);
+    let stop = loop {
+        tokio::select! {
+            _ = &mut duration => break StopReason::Duration,
+            request = signals.next() => match request {
+                SignalRequest::Stop(name) => break StopReason::Signal(name),
+                SignalRequest::Reload => operations.reload(clock),
+            },
+            Some(task) = ended_rx.recv() => break StopReason::TaskEnded(task),
+        }
     };
+    let stop_started = Instant::now();
+    operations.stopping(clock, &stop.to_string());
     match &stop {
         StopReason::TaskEnded(task) => {
             tracing::error!(%task, "a task ended on its own; stopping the head")
@@ -127,17 +174,23 @@ async fn supervise(
     }));
     let lost = records.lost();
     drop(records);
+    operations.shutdown().await;
     let recording = match (recorder_task, &options.record) {
         (Some(task), Some(path)) => Some(RecordingSummary {
             path: path.clone(),
             stats: task.await.unwrap_or_else(|e| RecorderStats {
                 lines: 0,
+                rotations: 0,
                 error: Some(format!("the recorder failed: {e}")),
             }),
             lost,
         }),
         _ => None,
     };
+    tracing::info!(
+        "stopped in {:.1} ms (units halted, recording closed)",
+        stop_started.elapsed().as_secs_f64() * 1e3
+    );
     Ok(Summary {
         stop,
         run_s,
@@ -156,34 +209,16 @@ async fn sleep_for(clock: Clock, duration: Option<Duration>) {
     }
 }
 
-/// Resolves with the name of the first of SIGTERM and SIGINT (Ctrl-C).
-async fn shutdown_signal() -> &'static str {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => tokio::select! {
-                _ = term.recv() => "SIGTERM",
-                _ = ctrl_c() => "SIGINT",
-            },
-            Err(e) => {
-                tracing::warn!("cannot listen for SIGTERM: {e}");
-                ctrl_c().await
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        ctrl_c().await
-    }
-}
-
-async fn ctrl_c() -> &'static str {
-    if let Err(e) = tokio::signal::ctrl_c().await {
-        tracing::warn!("cannot listen for Ctrl-C: {e}");
-        std::future::pending::<()>().await;
-    }
-    "SIGINT"
+/// What the live status reads of every side.
+fn side_taps(graph: &Graph) -> Vec<SideTap> {
+    graph
+        .sides
+        .iter()
+        .map(|side| SideTap {
+            frames: side.tap.frames.clone(),
+            feedback: side.tap.feedback.clone(),
+        })
+        .collect()
 }
 
 /// Waits for every task and gathers its statistics; a task that panicked

@@ -6,23 +6,45 @@
 //! stalling a control loop. The task drains the queue until every producer
 //! has gone, so at shutdown everything sent is written, then flushed.
 //! It flushes every `flush_every_lines` lines, so a crash loses at most that.
+//! The file rotates by size ([`RotatingFile`]); the flush interval and the
+//! rotation can change while it runs (a configuration reload).
+//!
+//! A sink may also carry a [`RecordTap`]: something that sees every record
+//! as it is made (the live status), whether or not a file is written.
 
-use std::io::Write;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 use crate::recorder::format::{Record, to_line};
+use crate::recorder::rotate::{RotatingFile, Rotation};
+
+/// Sees every record as it is made, on the producer's task: must be cheap
+/// and never block.
+pub trait RecordTap: Send + Sync {
+    fn observe(&self, record: &Record);
+}
 
 /// Room for a few seconds of records of both sides.
 pub const QUEUE_LEN: usize = 4096;
 
 /// The producers' end.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct RecordSink {
     sender: Option<mpsc::Sender<Record>>,
+    tap: Option<Arc<dyn RecordTap>>,
     lost: Arc<AtomicU64>,
+}
+
+impl std::fmt::Debug for RecordSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecordSink")
+            .field("file", &self.sender.is_some())
+            .field("tap", &self.tap.is_some())
+            .field("lost", &self.lost())
+            .finish()
+    }
 }
 
 impl RecordSink {
@@ -30,15 +52,27 @@ impl RecordSink {
     pub fn disabled() -> RecordSink {
         RecordSink {
             sender: None,
+            tap: None,
             lost: Arc::new(AtomicU64::new(0)),
         }
     }
 
+    /// The same sink, every record also shown to `tap`.
+    pub fn with_tap(mut self, tap: Arc<dyn RecordTap>) -> RecordSink {
+        self.tap = Some(tap);
+        self
+    }
+
+    /// Whether records are wanted at all (a file or a tap): producers skip
+    /// building them otherwise.
     pub fn is_enabled(&self) -> bool {
-        self.sender.is_some()
+        self.sender.is_some() || self.tap.is_some()
     }
 
     pub fn record(&self, record: Record) {
+        if let Some(tap) = &self.tap {
+            tap.observe(&record);
+        }
         if let Some(sender) = &self.sender {
             if sender.try_send(record).is_err() {
                 self.lost.fetch_add(1, Ordering::Relaxed);
@@ -54,35 +88,72 @@ impl RecordSink {
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct RecorderStats {
     pub lines: u64,
+    /// Files started after the first (rotation by size).
+    pub rotations: u64,
     /// The first write error, if any; later lines were not written.
     pub error: Option<String>,
 }
 
-pub struct RecorderTask<W: Write> {
-    pub out: W,
-    pub records: mpsc::Receiver<Record>,
+/// What the recorder can be told while it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RecorderSettings {
     pub flush_every_lines: u32,
+    pub rotation: Rotation,
 }
 
-/// A sink and the task that drains it into `out`.
-pub fn recorder<W: Write>(out: W, flush_every_lines: u32) -> (RecordSink, RecorderTask<W>) {
+impl RecorderSettings {
+    pub fn from_config(record: &crate::config::RecordConfig) -> RecorderSettings {
+        RecorderSettings {
+            flush_every_lines: record.flush_every_lines,
+            rotation: Rotation {
+                max_bytes: record.max_bytes,
+                keep_files: record.keep_files,
+            },
+        }
+    }
+}
+
+pub struct RecorderTask {
+    pub out: RotatingFile,
+    pub records: mpsc::Receiver<Record>,
+    pub flush_every_lines: u32,
+    /// New settings (a reload), applied from the next record.
+    pub settings: watch::Receiver<RecorderSettings>,
+}
+
+/// A sink and the task that drains it into `out`; `settings` is read at once
+/// and again whenever it changes.
+pub fn recorder(
+    out: RotatingFile,
+    mut settings: watch::Receiver<RecorderSettings>,
+) -> (RecordSink, RecorderTask) {
     let (sender, records) = mpsc::channel(QUEUE_LEN);
     let sink = RecordSink {
         sender: Some(sender),
+        tap: None,
         lost: Arc::new(AtomicU64::new(0)),
     };
+    let first = *settings.borrow_and_update();
+    let mut out = out;
+    out.set_rotation(first.rotation);
     let task = RecorderTask {
         out,
         records,
-        flush_every_lines: flush_every_lines.max(1),
+        flush_every_lines: first.flush_every_lines.max(1),
+        settings,
     };
     (sink, task)
 }
 
-impl<W: Write> RecorderTask<W> {
+impl RecorderTask {
     pub async fn run(mut self) -> RecorderStats {
         let mut stats = RecorderStats::default();
         while let Some(record) = self.records.recv().await {
+            if self.settings.has_changed().unwrap_or(false) {
+                let new = *self.settings.borrow_and_update();
+                self.flush_every_lines = new.flush_every_lines.max(1);
+                self.out.set_rotation(new.rotation);
+            }
             if stats.error.is_some() {
                 continue; // keep draining so producers never block
             }
@@ -96,13 +167,14 @@ impl<W: Write> RecorderTask<W> {
                 stats.error = Some(format!("cannot flush the recording: {e}"));
             }
         }
+        stats.rotations = self.out.rotations();
         stats
     }
 
     fn write(&mut self, record: &Record, stats: &mut RecorderStats) -> Result<(), String> {
         let line = to_line(record).map_err(|e| format!("cannot encode a record: {e}"))?;
         self.out
-            .write_all(line.as_bytes())
+            .write_line(&line)
             .map_err(|e| format!("cannot write the recording: {e}"))?;
         stats.lines += 1;
         if stats.lines % u64::from(self.flush_every_lines) == 0 {

@@ -1,0 +1,138 @@
+//! Start-up checks: every table, port and camera the configuration names must
+//! be there before anything starts, so the head never runs half-configured.
+//!
+//! The check is a list of [`Resource`]s, each with the configuration key that
+//! names it; [`required`] builds the list from a configuration (adding a kind
+//! of resource is one line there), [`missing`] returns the ones that are not
+//! there. The daemon refuses to start with exit code [`EXIT_MISSING`] and one
+//! line per missing resource.
+
+use std::path::{Path, PathBuf};
+
+use crate::config::{Config, PtuPort};
+
+/// Exit code of `chameleon run` when a named resource is missing.
+pub const EXIT_MISSING: u8 = 3;
+
+/// Something the configuration names that must exist at start-up.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Resource {
+    pub kind: ResourceKind,
+    /// The configuration key that names it (`side.right.ptu.port`).
+    pub key: String,
+    pub path: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResourceKind {
+    /// A serial port with a PTU on it: a character device (or a pty link).
+    SerialPort,
+    /// A V4L2 camera device.
+    Camera,
+    /// An explicit MPC table file.
+    Table,
+}
+
+impl ResourceKind {
+    pub fn word(self) -> &'static str {
+        match self {
+            ResourceKind::SerialPort => "serial port",
+            ResourceKind::Camera => "camera",
+            ResourceKind::Table => "MPC table",
+        }
+    }
+}
+
+/// Every resource the configuration names.
+pub fn required(config: &Config) -> Vec<Resource> {
+    let mut list = Vec::new();
+    for side in &config.sides {
+        if let PtuPort::Serial(path) = &side.ptu.port {
+            list.push(Resource {
+                kind: ResourceKind::SerialPort,
+                key: format!("side.{}.ptu.port", side.name),
+                path: PathBuf::from(path),
+            });
+        }
+        // Cameras: `side.NAME.camera.source` is only "sim" today; a V4L2
+        // source adds its device here (ResourceKind::Camera).
+    }
+    // MPC tables: once `[mpc] tables_dir` exists, one line per table file the
+    // tracking controller loads (ResourceKind::Table).
+    list
+}
+
+/// Why a resource is not usable, or `None` when it is.
+pub fn problem(resource: &Resource) -> Option<String> {
+    let path: &Path = &resource.path;
+    let why = match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => "does not exist".to_string(),
+        Err(e) => format!("cannot be read: {e}"),
+        Ok(meta) => match resource.kind {
+            ResourceKind::SerialPort | ResourceKind::Camera => {
+                use std::os::unix::fs::FileTypeExt;
+                if meta.file_type().is_char_device() {
+                    return None;
+                }
+                "is not a character device".to_string()
+            }
+            ResourceKind::Table => {
+                if meta.is_file() {
+                    return None;
+                }
+                "is not a file".to_string()
+            }
+        },
+    };
+    Some(format!(
+        "{} {} (`{}`) {why}",
+        resource.kind.word(),
+        path.display(),
+        resource.key
+    ))
+}
+
+/// One line per resource that is not there, in configuration order.
+pub fn missing(resources: &[Resource]) -> Vec<String> {
+    resources.iter().filter_map(problem).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::DEFAULT_TOML;
+
+    #[test]
+    fn names_each_missing_port_with_its_key() {
+        let text = DEFAULT_TOML
+            .replacen("port = \"sim\"", "port = \"/dev/null\"", 1)
+            .replacen("port = \"sim\"", "port = \"/nonexistent/ttyUSB7\"", 1);
+        let config = Config::from_toml(&text, "t.toml").unwrap();
+        let list = required(&config);
+        assert_eq!(list.len(), 2);
+        // /dev/null is a character device: there.
+        assert_eq!(
+            missing(&list),
+            ["serial port /nonexistent/ttyUSB7 (`side.left.ptu.port`) does not exist"]
+        );
+    }
+
+    #[test]
+    fn a_plain_file_is_not_a_port() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("tty");
+        std::fs::write(&file, "").unwrap();
+        let resource = Resource {
+            kind: ResourceKind::SerialPort,
+            key: "side.x.ptu.port".into(),
+            path: file,
+        };
+        assert!(problem(&resource).is_some_and(|p| p.ends_with("is not a character device")));
+    }
+
+    #[test]
+    fn the_simulated_head_needs_nothing() {
+        let config = Config::embedded_default().unwrap();
+        assert!(required(&config).is_empty());
+    }
+}

@@ -1,0 +1,233 @@
+//! Running under systemd: `sd_notify` (READY, WATCHDOG, STATUS, RELOADING,
+//! STOPPING) and the liveness of the control loops behind the watchdog.
+//!
+//! The watchdog is only pinged while every side's control loop is alive: each
+//! control task holds a [`LivenessTick`] and ticks it once per cycle (a relaxed
+//! atomic add, nothing else), and [`WatchdogCore`] lets a ping through only if
+//! every side's count moved since the previous check. A stalled loop (a task
+//! stuck in a computation, a lost camera that starves the loop of frames)
+//! therefore stops the pings, and systemd restarts the service after
+//! `WatchdogSec`.
+//!
+//! Outside systemd (`NOTIFY_SOCKET` unset) every notification is a no-op.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+/// The control loops' cycle counters, one per side.
+#[derive(Debug, Clone)]
+pub struct Liveness {
+    ticks: Arc<Vec<AtomicU64>>,
+}
+
+/// What one control task ticks once per cycle.
+#[derive(Debug, Clone)]
+pub struct LivenessTick {
+    ticks: Arc<Vec<AtomicU64>>,
+    side: usize,
+}
+
+impl Liveness {
+    pub fn new(sides: usize) -> Liveness {
+        Liveness {
+            ticks: Arc::new((0..sides).map(|_| AtomicU64::new(0)).collect()),
+        }
+    }
+
+    /// The handle of side `side` (an index of `Config::sides`).
+    pub fn tick_handle(&self, side: usize) -> LivenessTick {
+        LivenessTick {
+            ticks: self.ticks.clone(),
+            side,
+        }
+    }
+
+    /// Every side's count, in side order.
+    pub fn counts(&self) -> Vec<u64> {
+        self.ticks
+            .iter()
+            .map(|t| t.load(Ordering::Relaxed))
+            .collect()
+    }
+}
+
+impl LivenessTick {
+    /// One control cycle done.
+    pub fn tick(&self) {
+        if let Some(count) = self.ticks.get(self.side) {
+            count.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Whether the watchdog may be pinged.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    /// Every side cycled since the last check.
+    Alive,
+    /// These sides (indices) did not.
+    Stalled(Vec<usize>),
+}
+
+/// Decides from successive liveness counts (pure).
+#[derive(Debug, Clone, Default)]
+pub struct WatchdogCore {
+    last: Option<Vec<u64>>,
+}
+
+impl WatchdogCore {
+    pub fn check(&mut self, counts: &[u64]) -> Verdict {
+        let verdict = match &self.last {
+            // The first check has nothing to compare with: a loop that has
+            // cycled at all is alive.
+            None => stalled(counts.iter().map(|&c| c > 0)),
+            Some(last) if last.len() == counts.len() => {
+                stalled(counts.iter().zip(last).map(|(now, then)| now > then))
+            }
+            Some(_) => Verdict::Stalled((0..counts.len()).collect()),
+        };
+        self.last = Some(counts.to_vec());
+        verdict
+    }
+}
+
+fn stalled(advanced: impl Iterator<Item = bool>) -> Verdict {
+    let stuck: Vec<usize> = advanced
+        .enumerate()
+        .filter(|(_, moved)| !moved)
+        .map(|(i, _)| i)
+        .collect();
+    if stuck.is_empty() {
+        Verdict::Alive
+    } else {
+        Verdict::Stalled(stuck)
+    }
+}
+
+/// How often to check the liveness and ping: half the watchdog period, as
+/// `sd_watchdog_enabled(3)` advises; without a watchdog, once a second (for
+/// the STATUS line).
+pub fn check_period(watchdog: Option<Duration>) -> Duration {
+    watchdog.map_or(Duration::from_secs(1), |w| {
+        (w / 2).max(Duration::from_millis(10))
+    })
+}
+
+/// The notifications to systemd.
+#[derive(Debug, Clone)]
+pub struct Notifier {
+    /// `NOTIFY_SOCKET` is set.
+    enabled: bool,
+    /// `WATCHDOG_USEC` for this process.
+    watchdog: Option<Duration>,
+    warned: Arc<AtomicBool>,
+}
+
+impl Notifier {
+    /// From the environment systemd gives the service.
+    pub fn from_env() -> Notifier {
+        Notifier {
+            enabled: std::env::var_os("NOTIFY_SOCKET").is_some(),
+            watchdog: sd_notify::watchdog_enabled(),
+            warned: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    pub fn enabled(&self) -> bool {
+        self.enabled
+    }
+
+    pub fn watchdog(&self) -> Option<Duration> {
+        self.watchdog
+    }
+
+    pub fn ready(&self, status: &str) {
+        self.send(&[
+            sd_notify::NotifyState::Ready,
+            sd_notify::NotifyState::Status(status),
+        ]);
+    }
+
+    pub fn status(&self, status: &str) {
+        self.send(&[sd_notify::NotifyState::Status(status)]);
+    }
+
+    pub fn watchdog_ping(&self) {
+        self.send(&[sd_notify::NotifyState::Watchdog]);
+    }
+
+    /// A configuration reload starts (`Type=notify` wants RELOADING, then READY).
+    pub fn reloading(&self) {
+        let now = sd_notify::NotifyState::monotonic_usec_now();
+        match now {
+            Ok(now) => self.send(&[sd_notify::NotifyState::Reloading, now]),
+            Err(_) => self.send(&[sd_notify::NotifyState::Reloading]),
+        }
+    }
+
+    pub fn reloaded(&self, status: &str) {
+        self.ready(status);
+    }
+
+    pub fn stopping(&self) {
+        self.send(&[
+            sd_notify::NotifyState::Stopping,
+            sd_notify::NotifyState::Status("stopping: halting the units"),
+        ]);
+    }
+
+    fn send(&self, states: &[sd_notify::NotifyState<'_>]) {
+        if !self.enabled {
+            return;
+        }
+        if let Err(e) = sd_notify::notify(states) {
+            // Once: a broken notify socket must not flood the journal.
+            if !self.warned.swap(true, Ordering::Relaxed) {
+                tracing::warn!("cannot notify systemd: {e}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pings_only_while_every_side_cycles() {
+        let liveness = Liveness::new(2);
+        let (right, left) = (liveness.tick_handle(0), liveness.tick_handle(1));
+        let mut core = WatchdogCore::default();
+        // Nothing has cycled yet.
+        assert_eq!(core.check(&liveness.counts()), Verdict::Stalled(vec![0, 1]));
+        right.tick();
+        left.tick();
+        assert_eq!(core.check(&liveness.counts()), Verdict::Alive);
+        // The left loop stalls.
+        right.tick();
+        right.tick();
+        assert_eq!(core.check(&liveness.counts()), Verdict::Stalled(vec![1]));
+        // And comes back.
+        right.tick();
+        left.tick();
+        assert_eq!(core.check(&liveness.counts()), Verdict::Alive);
+        assert_eq!(liveness.counts(), vec![4, 2]);
+    }
+
+    #[test]
+    fn a_handle_of_an_unknown_side_ticks_nothing() {
+        let liveness = Liveness::new(1);
+        liveness.tick_handle(5).tick();
+        assert_eq!(liveness.counts(), vec![0]);
+    }
+
+    #[test]
+    fn checks_twice_per_watchdog_period() {
+        assert_eq!(
+            check_period(Some(Duration::from_secs(5))),
+            Duration::from_millis(2500)
+        );
+        assert_eq!(check_period(None), Duration::from_secs(1));
+    }
+}

@@ -1,0 +1,509 @@
+//! What the running head is doing, for `chameleon status`: the
+//! [`StatusSnapshot`] (published on a `tokio::sync::watch`, newest only) and
+//! the [`Event`] stream (a `tokio::sync::broadcast`: a slow reader misses
+//! events and is told how many, the head never waits for it).
+//!
+//! The [`StatusBoard`] is fed by the tasks: it is a [`RecordTap`] on the
+//! records the control and planner tasks make anyway (mode, region,
+//! measurement, plans), and the publisher (`daemon::operations`) adds what the
+//! frame and PTU feedback channels say. Building a snapshot and deriving the
+//! events are pure ([`SideWatch`], [`RateMeter`], [`status_line`]).
+
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
+use tokio::sync::broadcast;
+
+use crate::messages::PtuFeedback;
+use crate::recorder::format::Record;
+use crate::recorder::task::RecordTap;
+
+/// Version of the snapshot and event JSON; fields are only added within it.
+pub const STATUS_VERSION: u32 = 1;
+
+/// Cycles without a measurement after which a found target counts as lost
+/// (the scan controller's own `LOST_AFTER_FRAMES`).
+pub const LOST_AFTER_CYCLES: u32 = crate::control::scan::LOST_AFTER_FRAMES;
+
+/// The whole head at one time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusSnapshot {
+    pub version: u32,
+    /// Run time of the snapshot, seconds.
+    pub t_s: f64,
+    /// "starting" (until READY), "running", "stopping".
+    pub state: String,
+    /// Where the running configuration came from, and how many reloads it has had.
+    pub config: String,
+    pub config_reloads: u64,
+    pub sides: Vec<SideStatus>,
+    pub planner: PlannerStatus,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SideStatus {
+    pub name: String,
+    /// The controller's mode as it records it (today the scan controller's
+    /// `idle`, `scan_saccade`, `inspect`, `target_in_view`; the tracking
+    /// controller's modes appear here as soon as it records them). `None`
+    /// before the first control cycle.
+    pub mode: Option<String>,
+    /// The region the side is on or going to.
+    pub region: Option<usize>,
+    /// The target's estimated state; filled by the tracking controller
+    /// (issue 7), `None` until it exists.
+    pub target_estimate: Option<TargetEstimate>,
+    /// Whether the last frame's measurement saw the target, and where.
+    pub target_seen: bool,
+    pub target_px: Option<[f64; 2]>,
+    pub head: HeadPosition,
+    /// Frames delivered per second, over the last couple of seconds.
+    pub frame_rate_hz: f64,
+    pub frames: u64,
+    /// Commands the unit accepted per second, over the same window, and
+    /// what the link may spend.
+    pub command_rate_per_s: f64,
+    pub command_budget_per_s: f64,
+    pub control_cycles: u64,
+    pub ptu: PtuHealth,
+}
+
+/// The target's state in head-frame angles (tracking controller).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TargetEstimate {
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+    pub azimuth_speed_deg_s: f64,
+    pub elevation_speed_deg_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HeadPosition {
+    /// False while the PTU link is down (the positions are the last known).
+    pub available: bool,
+    pub pan_pos: i32,
+    pub tilt_pos: i32,
+    pub pan_deg: f64,
+    pub tilt_deg: f64,
+    pub read_at_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PtuHealth {
+    /// "model" (simulated unit), "emulator" or the serial device.
+    pub link: String,
+    pub available: bool,
+    pub commands_applied: u64,
+    /// Commands the unit refused (an error reply or outside the soft limits).
+    pub commands_refused: u64,
+    /// Times the link was lost since the start.
+    pub link_losses: u64,
+    /// The unit's `O` reply (supply voltage, temperature), when the driver
+    /// has read it; `None` on the model and until then.
+    pub supply_v: Option<f64>,
+    pub temperature_f: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PlannerStatus {
+    /// The last request to each side: (side, step, region).
+    pub last_requests: Vec<PlanRequest>,
+    /// Summary of the planner's belief over the regions; `None` until the
+    /// planner publishes it (it records only its requests today).
+    pub belief: Option<BeliefSummary>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanRequest {
+    pub side: String,
+    pub step: u64,
+    pub region: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BeliefSummary {
+    /// Probability that the target is absent (region 0).
+    pub absent: f64,
+    pub most_likely_region: usize,
+    pub most_likely_probability: f64,
+}
+
+/// Something that happened.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    pub t_s: f64,
+    /// The side it happened to, if any.
+    pub side: Option<String>,
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum EventKind {
+    /// The controller entered a saccade mode (any mode whose name says so).
+    SaccadeStart {
+        mode: String,
+        region: Option<usize>,
+    },
+    SaccadeEnd {
+        mode: String,
+        region: Option<usize>,
+    },
+    /// Vision measures the target after not doing so.
+    TargetFound {
+        x_px: f64,
+        y_px: f64,
+    },
+    /// No measurement for `LOST_AFTER_CYCLES` cycles.
+    TargetLost,
+    PtuConnected,
+    PtuLinkLost,
+    /// The unit refused commands (count since the previous event).
+    PtuCommandRefused {
+        count: u64,
+    },
+    /// READY was reached: every unit initialised, every camera streams.
+    Ready,
+    ConfigReloaded {
+        changed: Vec<String>,
+    },
+    ConfigReloadRefused {
+        errors: Vec<String>,
+    },
+    Stopping {
+        reason: String,
+    },
+}
+
+/// What one side's records say, and the events they imply (pure).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SideWatch {
+    pub mode: Option<String>,
+    pub region: Option<usize>,
+    pub target_px: Option<[f64; 2]>,
+    target_found: bool,
+    cycles_without: u32,
+    pub cycles: u64,
+}
+
+impl SideWatch {
+    /// One control cycle; returns the events it implies.
+    pub fn cycle(
+        &mut self,
+        mode: &str,
+        region: Option<usize>,
+        measured: Option<[f64; 2]>,
+    ) -> Vec<EventKind> {
+        let mut events = Vec::new();
+        let was_saccade = self.mode.as_deref().is_some_and(is_saccade);
+        let changed = self.mode.as_deref() != Some(mode);
+        if changed && was_saccade {
+            events.push(EventKind::SaccadeEnd {
+                mode: self.mode.clone().unwrap_or_default(),
+                region: self.region,
+            });
+        }
+        if changed && is_saccade(mode) {
+            events.push(EventKind::SaccadeStart {
+                mode: mode.to_string(),
+                region,
+            });
+        }
+        match measured {
+            Some([x_px, y_px]) => {
+                self.cycles_without = 0;
+                if !self.target_found {
+                    self.target_found = true;
+                    events.push(EventKind::TargetFound { x_px, y_px });
+                }
+            }
+            None => {
+                self.cycles_without = self.cycles_without.saturating_add(1);
+                if self.target_found && self.cycles_without >= LOST_AFTER_CYCLES {
+                    self.target_found = false;
+                    events.push(EventKind::TargetLost);
+                }
+            }
+        }
+        self.mode = Some(mode.to_string());
+        self.region = region;
+        self.target_px = measured;
+        self.cycles += 1;
+        events
+    }
+}
+
+fn is_saccade(mode: &str) -> bool {
+    mode.contains("saccade")
+}
+
+/// The events a change of PTU feedback implies (pure).
+pub fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKind> {
+    let mut events = Vec::new();
+    if !before.available && after.available {
+        events.push(EventKind::PtuConnected);
+    }
+    if before.available && !after.available {
+        events.push(EventKind::PtuLinkLost);
+    }
+    if after.commands_refused > before.commands_refused {
+        events.push(EventKind::PtuCommandRefused {
+            count: after.commands_refused - before.commands_refused,
+        });
+    }
+    events
+}
+
+/// A rate over a sliding window of (time, count) samples (pure).
+#[derive(Debug, Clone)]
+pub struct RateMeter {
+    window_s: f64,
+    samples: std::collections::VecDeque<(f64, u64)>,
+}
+
+impl RateMeter {
+    pub fn new(window_s: f64) -> RateMeter {
+        RateMeter {
+            window_s,
+            samples: std::collections::VecDeque::new(),
+        }
+    }
+
+    /// Adds a sample of a monotonic count; returns the rate per second over
+    /// the window (0 until two samples span some time).
+    pub fn sample(&mut self, t_s: f64, count: u64) -> f64 {
+        self.samples.push_back((t_s, count));
+        while self
+            .samples
+            .get(1)
+            .is_some_and(|&(t, _)| t_s - t >= self.window_s)
+        {
+            self.samples.pop_front();
+        }
+        match (self.samples.front(), self.samples.back()) {
+            (Some(&(t0, c0)), Some(&(t1, c1))) if t1 > t0 => {
+                c1.saturating_sub(c0) as f64 / (t1 - t0)
+            }
+            _ => 0.0,
+        }
+    }
+}
+
+/// One line for systemd's STATUS= (what `systemctl status` shows).
+pub fn status_line(snapshot: &StatusSnapshot) -> String {
+    let sides: Vec<String> = snapshot
+        .sides
+        .iter()
+        .map(|s| {
+            let mode = s.mode.as_deref().unwrap_or("no cycle yet");
+            let region = s.region.map_or(String::new(), |r| format!(" region {r}"));
+            let ptu = if s.ptu.available { "" } else { ", PTU down" };
+            format!("{} {mode}{region}, {:.0} fps{ptu}", s.name, s.frame_rate_hz)
+        })
+        .collect();
+    format!("{}: {}", snapshot.state, sides.join("; "))
+}
+
+/// Room for the events a reader may fall behind by.
+pub const EVENT_QUEUE: usize = 256;
+
+/// Fed by the tasks through the record tap.
+pub struct StatusBoard {
+    side_names: Vec<String>,
+    state: Mutex<BoardState>,
+    events: broadcast::Sender<Event>,
+}
+
+#[derive(Debug, Default)]
+struct BoardState {
+    sides: Vec<SideWatch>,
+    last_requests: Vec<Option<PlanRequest>>,
+}
+
+impl StatusBoard {
+    pub fn new(side_names: Vec<String>) -> StatusBoard {
+        let (events, _) = broadcast::channel(EVENT_QUEUE);
+        StatusBoard {
+            state: Mutex::new(BoardState {
+                sides: vec![SideWatch::default(); side_names.len()],
+                last_requests: vec![None; side_names.len()],
+            }),
+            side_names,
+            events,
+        }
+    }
+
+    pub fn subscribe(&self) -> broadcast::Receiver<Event> {
+        self.events.subscribe()
+    }
+
+    /// Publishes an event (nobody listening is fine).
+    pub fn emit(&self, t_s: f64, side: Option<&str>, kind: EventKind) {
+        let event = Event {
+            t_s,
+            side: side.map(str::to_string),
+            kind,
+        };
+        tracing::debug!(?event, "event");
+        let _ = self.events.send(event);
+    }
+
+    /// The side watches and the planner's last requests, as of now.
+    pub fn sides(&self) -> (Vec<SideWatch>, Vec<PlanRequest>) {
+        match self.state.lock() {
+            Ok(state) => (
+                state.sides.clone(),
+                state.last_requests.iter().flatten().cloned().collect(),
+            ),
+            Err(_) => (Vec::new(), Vec::new()),
+        }
+    }
+
+    fn index(&self, side: &str) -> Option<usize> {
+        self.side_names.iter().position(|n| n == side)
+    }
+}
+
+impl RecordTap for StatusBoard {
+    fn observe(&self, record: &Record) {
+        match record {
+            Record::Cycle(cycle) => {
+                let Some(index) = self.index(&cycle.side) else {
+                    return;
+                };
+                // The mode as the recording writes it: whatever enum the
+                // controller records, as long as it serialises to a word.
+                let mode = match serde_json::to_value(cycle.mode) {
+                    Ok(serde_json::Value::String(mode)) => mode,
+                    Ok(other) => other.to_string(),
+                    Err(_) => "unknown".to_string(),
+                };
+                let measured = cycle.measurement.map(|m| [m.x_px, m.y_px]);
+                let events = match self.state.lock() {
+                    Ok(mut state) => match state.sides.get_mut(index) {
+                        Some(watch) => watch.cycle(&mode, cycle.region, measured),
+                        None => Vec::new(),
+                    },
+                    Err(_) => Vec::new(),
+                };
+                for kind in events {
+                    self.emit(cycle.t_s, Some(&cycle.side), kind);
+                }
+            }
+            Record::Plan(plan) => {
+                if let (Some(index), Ok(mut state)) = (self.index(&plan.side), self.state.lock()) {
+                    if let Some(slot) = state.last_requests.get_mut(index) {
+                        *slot = Some(PlanRequest {
+                            side: plan.side.clone(),
+                            step: plan.step,
+                            region: plan.region,
+                        });
+                    }
+                }
+            }
+            Record::Header(_) | Record::End(_) => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn saccades_start_and_end_with_the_mode() {
+        let mut watch = SideWatch::default();
+        assert!(watch.cycle("idle", None, None).is_empty());
+        assert_eq!(
+            watch.cycle("scan_saccade", Some(3), None),
+            vec![EventKind::SaccadeStart {
+                mode: "scan_saccade".into(),
+                region: Some(3)
+            }]
+        );
+        assert!(watch.cycle("scan_saccade", Some(3), None).is_empty());
+        assert_eq!(
+            watch.cycle("inspect", Some(3), None),
+            vec![EventKind::SaccadeEnd {
+                mode: "scan_saccade".into(),
+                region: Some(3)
+            }]
+        );
+        // A tracking controller's own saccade mode counts too.
+        assert_eq!(watch.cycle("pursuit", Some(3), None), vec![]);
+        assert_eq!(watch.cycle("catch_up_saccade", Some(3), None).len(), 1);
+    }
+
+    #[test]
+    fn a_target_is_lost_only_after_several_cycles_without_it() {
+        let mut watch = SideWatch::default();
+        let found = watch.cycle("inspect", Some(1), Some([10.0, 20.0]));
+        assert_eq!(
+            found,
+            vec![EventKind::TargetFound {
+                x_px: 10.0,
+                y_px: 20.0
+            }]
+        );
+        assert!(
+            watch
+                .cycle("inspect", Some(1), Some([11.0, 20.0]))
+                .is_empty()
+        );
+        for _ in 1..LOST_AFTER_CYCLES {
+            assert!(watch.cycle("inspect", Some(1), None).is_empty());
+        }
+        assert_eq!(
+            watch.cycle("inspect", Some(1), None),
+            vec![EventKind::TargetLost]
+        );
+        assert!(watch.cycle("inspect", Some(1), None).is_empty());
+    }
+
+    #[test]
+    fn feedback_changes_become_ptu_events() {
+        let down = PtuFeedback::initial(false);
+        let up = PtuFeedback::initial(true);
+        assert_eq!(feedback_events(&down, &up), vec![EventKind::PtuConnected]);
+        assert_eq!(feedback_events(&up, &down), vec![EventKind::PtuLinkLost]);
+        let refused = PtuFeedback {
+            commands_refused: 2,
+            ..up
+        };
+        assert_eq!(
+            feedback_events(&up, &refused),
+            vec![EventKind::PtuCommandRefused { count: 2 }]
+        );
+        assert!(feedback_events(&up, &up).is_empty());
+    }
+
+    #[test]
+    fn rate_over_the_window() {
+        let mut meter = RateMeter::new(2.0);
+        assert_eq!(meter.sample(0.0, 0), 0.0);
+        assert!((meter.sample(1.0, 30) - 30.0).abs() < 1e-12);
+        assert!((meter.sample(2.0, 60) - 30.0).abs() < 1e-12);
+        // The first sample has left the window: 1.0 .. 3.0, 15 frames/s.
+        assert!((meter.sample(3.0, 60) - 15.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn events_serialise_with_their_kind() {
+        let event = Event {
+            t_s: 1.5,
+            side: Some("left".into()),
+            kind: EventKind::TargetFound {
+                x_px: 1.0,
+                y_px: 2.0,
+            },
+        };
+        let json = serde_json::to_string(&event).unwrap();
+        assert_eq!(
+            json,
+            "{\"t_s\":1.5,\"side\":\"left\",\"event\":\"target_found\",\"x_px\":1.0,\"y_px\":2.0}"
+        );
+        let back: Event = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, event);
+    }
+}
