@@ -52,8 +52,14 @@ pub struct RotatingFile {
 }
 
 impl RotatingFile {
-    /// Creates (truncates) `path`.
+    /// Creates `path`. A recording already there (the run before a restart)
+    /// is rotated away first, as if it had filled up, when rotation keeps
+    /// files; otherwise it is truncated.
     pub fn create(path: &Path, rotation: Rotation) -> io::Result<RotatingFile> {
+        let existing = std::fs::metadata(path).map_or(0, |m| m.len());
+        if existing > 0 && rotation.max_bytes.is_some() && rotation.keep_files > 0 {
+            shift_old_files(path, rotation.keep_files)?;
+        }
         Ok(RotatingFile {
             path: path.to_path_buf(),
             rotation,
@@ -97,31 +103,14 @@ impl RotatingFile {
         self.out.flush()
     }
 
+    #[cfg(test)]
     fn numbered(&self, n: u32) -> PathBuf {
-        let mut name = self.path.as_os_str().to_owned();
-        name.push(format!(".{n}"));
-        PathBuf::from(name)
+        numbered(&self.path, n)
     }
 
     fn rotate(&mut self) -> io::Result<()> {
         self.out.flush()?;
-        let keep = self.rotation.keep_files;
-        if keep == 0 {
-            std::fs::remove_file(&self.path)?;
-        } else {
-            // The oldest goes; the others move up one; FILE becomes FILE.1.
-            let oldest = self.numbered(keep);
-            if oldest.exists() {
-                std::fs::remove_file(&oldest)?;
-            }
-            for n in (1..keep).rev() {
-                let from = self.numbered(n);
-                if from.exists() {
-                    std::fs::rename(&from, self.numbered(n + 1))?;
-                }
-            }
-            std::fs::rename(&self.path, self.numbered(1))?;
-        }
+        shift_old_files(&self.path, self.rotation.keep_files)?;
         self.out = BufWriter::new(File::create(&self.path)?);
         self.rotations += 1;
         self.written = 0;
@@ -131,6 +120,32 @@ impl RotatingFile {
         }
         Ok(())
     }
+}
+
+/// `FILE.n`.
+fn numbered(path: &Path, n: u32) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(format!(".{n}"));
+    PathBuf::from(name)
+}
+
+/// FILE becomes FILE.1, FILE.1 becomes FILE.2, ...; the oldest goes (FILE
+/// itself when no file is kept).
+fn shift_old_files(path: &Path, keep: u32) -> io::Result<()> {
+    if keep == 0 {
+        return std::fs::remove_file(path);
+    }
+    let oldest = numbered(path, keep);
+    if oldest.exists() {
+        std::fs::remove_file(&oldest)?;
+    }
+    for n in (1..keep).rev() {
+        let from = numbered(path, n);
+        if from.exists() {
+            std::fs::rename(&from, numbered(path, n + 1))?;
+        }
+    }
+    std::fs::rename(path, numbered(path, 1))
 }
 
 #[cfg(test)]
@@ -202,6 +217,27 @@ mod tests {
         // The newest lines are in FILE, the ones before in FILE.1.
         assert_eq!(lines_of(&path), ["H", "line number 19"]);
         assert_eq!(lines_of(&file.numbered(1)), ["H", "line number 18"]);
+    }
+
+    #[test]
+    fn the_recording_of_the_run_before_a_restart_is_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.jsonl");
+        std::fs::write(&path, "OLD HEADER\nold line\n").unwrap();
+        let rotation = Rotation {
+            max_bytes: Some(1000),
+            keep_files: 2,
+        };
+        let mut file = RotatingFile::create(&path, rotation).unwrap();
+        file.write_line("NEW\n").unwrap();
+        file.flush().unwrap();
+        assert_eq!(lines_of(&path), ["NEW"]);
+        assert_eq!(lines_of(&file.numbered(1)), ["OLD HEADER", "old line"]);
+        // Without rotation the file is simply replaced.
+        let mut plain = RotatingFile::create(&path, Rotation::NEVER).unwrap();
+        plain.write_line("ONLY\n").unwrap();
+        plain.flush().unwrap();
+        assert_eq!(lines_of(&path), ["ONLY"]);
     }
 
     #[test]

@@ -3,5 +3,7 @@
 mod config_errors;
 mod determinism;
 mod ptu_driver;
+mod relay;
 mod run;
+mod service;
 mod support;

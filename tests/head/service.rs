@@ -1,0 +1,479 @@
+//! The binary as a service: signals, the status socket, systemd's notify
+//! protocol, start-up checks, rotation and plots.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use chameleon::config::Config;
+use chameleon::ptu::emulator::core::EmulatorSettings;
+use chameleon::ptu::emulator::pty::PtyEmulator;
+
+use crate::relay::relay;
+use crate::support::{DEFAULT, binary, text};
+
+/// The default with the status socket at `socket` and each side's port
+/// replaced, in side order.
+fn config_text(ports: &[&str], socket: &Path) -> String {
+    let mut text = DEFAULT.replace(
+        "status_socket = \"auto\"",
+        &format!("status_socket = {:?}", socket.display().to_string()),
+    );
+    for port in ports {
+        text = text.replacen("port = \"sim\"", &format!("port = {port:?}"), 1);
+    }
+    text
+}
+
+fn signal(child: &Child, name: &str) {
+    let status = Command::new("kill")
+        .args([&format!("-{name}"), &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+}
+
+fn start(config: &Path, extra: &[&str]) -> Child {
+    binary()
+        .arg("run")
+        .arg("--config")
+        .arg(config)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary starts")
+}
+
+/// `chameleon status --json`, parsed; `None` while the socket is not there.
+fn status(socket: &Path) -> Option<serde_json::Value> {
+    let output = binary()
+        .args(["status", "--json", "--socket"])
+        .arg(socket)
+        .output()
+        .ok()?;
+    if !output.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&output.stdout).ok()
+}
+
+/// Waits until the head says it runs (READY reached).
+fn wait_running(socket: &Path, child: &mut Child, within: Duration) -> serde_json::Value {
+    let until = Instant::now() + within;
+    loop {
+        if let Some(s) = status(socket) {
+            if s["state"] == "running" {
+                return s;
+            }
+        }
+        if let Ok(Some(exit)) = child.try_wait() {
+            panic!("the head ended before it ran: {exit}");
+        }
+        assert!(Instant::now() < until, "the head did not become ready");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn sigterm_halts_both_units_through_the_serial_driver_then_exits_0() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let unit = Config::embedded_default().expect("valid default").sides[0]
+        .ptu
+        .clone();
+    let mut emulators = Vec::new();
+    let mut relays = Vec::new();
+    for name in ["right", "left"] {
+        let settings = EmulatorSettings {
+            homing_s: 0.5,
+            ..EmulatorSettings::d46(unit.clone())
+        };
+        let unit_link = dir.path().join(format!("unit-{name}"));
+        emulators.push(PtyEmulator::spawn(settings, Some(&unit_link)).expect("a pty"));
+        relays.push(relay(&unit_link, &dir.path().join(format!("tty-{name}"))));
+    }
+    let ports: Vec<String> = relays
+        .iter()
+        .map(|r| r.link.display().to_string())
+        .collect();
+    let socket = dir.path().join("status.sock");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &config_text(&[&ports[0], &ports[1]], &socket),
+    );
+    let record = dir.path().join("run.jsonl");
+    let mut child = start(&config, &["--record", &record.display().to_string()]);
+    wait_running(&socket, &mut child, Duration::from_secs(20));
+    // Let the planner's first saccades start.
+    std::thread::sleep(Duration::from_millis(1500));
+    let before: Vec<usize> = relays.iter().map(|r| r.sent().len()).collect();
+    let sent_at = Instant::now();
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    let stop_ms = sent_at.elapsed().as_secs_f64() * 1e3;
+    let (stdout, stderr) = text(&output);
+    eprintln!("SIGTERM to exit: {stop_ms:.1} ms");
+    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
+    // The halt reached each unit after the signal, before the process ended.
+    for (relay, mark) in relays.iter().zip(before) {
+        let after = relay.sent().split_off(mark);
+        let halted = after.windows(2).any(|w| w == b"H ");
+        assert!(
+            halted,
+            "no halt sent to {}: {:?}",
+            relay.link.display(),
+            String::from_utf8_lossy(&after)
+        );
+    }
+    for emulator in &emulators {
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(
+            emulator.with_core(|c| !c.ptu().is_moving()),
+            "a unit still moves"
+        );
+    }
+    // The recording was closed with its end line.
+    let recording = std::fs::read_to_string(&record).expect("the recording");
+    let last: serde_json::Value =
+        serde_json::from_str(recording.lines().last().unwrap_or("")).expect("a JSON line");
+    assert_eq!(last["kind"], "end", "{last}");
+    assert_eq!(last["reason"], "SIGTERM received");
+    // The socket is gone with the process.
+    assert!(!socket.exists());
+    // The bound: at the D46's 10 commands/s, the exchange in flight and then
+    // the halt take at most two command slots (200 ms); the rest is margin for
+    // a loaded machine. Measured: 13 to 126 ms (README).
+    assert!(stop_ms < 300.0, "stopping took {stop_ms:.0} ms");
+}
+
+#[test]
+fn sighup_with_a_broken_configuration_keeps_the_running_one() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let socket = dir.path().join("status.sock");
+    let good = config_text(&[], &socket);
+    let config = crate::support::write(dir.path(), "head.toml", &good);
+    let mut child = start(&config, &["--realtime"]);
+    let first = wait_running(&socket, &mut child, Duration::from_secs(20));
+    assert_eq!(first["config_reloads"], 0);
+    // A broken file: refused, the head goes on.
+    std::fs::write(
+        &config,
+        good.replace("frame_rate_hz = 30.0", "frame_rate_hz = 0.0"),
+    )
+    .expect("writable");
+    signal(&child, "HUP");
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(
+        child.try_wait().ok().flatten().is_none(),
+        "the head stopped"
+    );
+    let after_broken = status(&socket).expect("the head still answers");
+    assert_eq!(after_broken["state"], "running");
+    assert_eq!(after_broken["config_reloads"], 0);
+    let frames_then = after_broken["sides"][0]["frames"].as_u64().unwrap_or(0);
+    // A key that needs a restart: refused too, saying so.
+    std::fs::write(
+        &config,
+        good.replacen("mount_yaw_deg = -90.0", "mount_yaw_deg = -80.0", 1),
+    )
+    .expect("writable");
+    signal(&child, "HUP");
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(status(&socket).expect("answers")["config_reloads"], 0);
+    // A live key: applied.
+    std::fs::write(&config, good.replace("keep_files = 4", "keep_files = 7")).expect("writable");
+    signal(&child, "HUP");
+    std::thread::sleep(Duration::from_millis(500));
+    let applied = status(&socket).expect("answers");
+    assert_eq!(applied["config_reloads"], 1, "{applied}");
+    // It kept running on the old configuration all along: 30 frames/s.
+    let frames_now = applied["sides"][0]["frames"].as_u64().unwrap_or(0);
+    assert!(
+        frames_now > frames_then + 20,
+        "{frames_then} -> {frames_now}"
+    );
+    let rate = applied["sides"][0]["frame_rate_hz"].as_f64().unwrap_or(0.0);
+    assert!((25.0..35.0).contains(&rate), "{rate} frames/s");
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    let (stdout, stderr) = text(&output);
+    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("configuration reload refused, the running configuration stays"),
+        "{stderr}"
+    );
+    let line = crate::support::line_of(DEFAULT, "frame_rate_hz = 30.0");
+    assert!(
+        stderr.contains(&format!("head.toml:{line}:")) && stderr.contains("`head.frame_rate_hz`"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("`side.right.mount_yaw_deg` changed: needs a restart"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("changed=[\"record.keep_files\"]"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn status_json_and_events_while_the_head_runs_on_emulated_units() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let socket = dir.path().join("status.sock");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &config_text(&["emulator", "emulator"], &socket),
+    );
+    let mut child = start(&config, &[]);
+    let mut events = binary()
+        .args(["status", "--events", "--socket"])
+        .arg(&socket)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the client starts");
+    wait_running(&socket, &mut child, Duration::from_secs(20));
+    // The events client may have started before the socket: start another.
+    if events.try_wait().ok().flatten().is_some() {
+        events = binary()
+            .args(["status", "--events", "--json", "--socket"])
+            .arg(&socket)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("the client starts");
+    }
+    std::thread::sleep(Duration::from_millis(3000));
+    let snapshot = status(&socket).expect("a snapshot");
+    // Only the socket's owner and group may open it.
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(&socket)
+        .expect("the socket")
+        .permissions()
+        .mode();
+    assert_eq!(mode & 0o777, 0o660, "{mode:o}");
+    assert_eq!(snapshot["version"], 1);
+    assert_eq!(snapshot["state"], "running");
+    let sides = snapshot["sides"].as_array().expect("sides");
+    assert_eq!(sides.len(), 2);
+    for side in sides {
+        let rate = side["frame_rate_hz"].as_f64().unwrap_or(0.0);
+        assert!((25.0..35.0).contains(&rate), "{side}");
+        assert!(side["frames"].as_u64().unwrap_or(0) > 60, "{side}");
+        assert!(side["control_cycles"].as_u64().unwrap_or(0) > 60, "{side}");
+        assert!(side["mode"].is_string(), "{side}");
+        assert_eq!(side["head"]["available"], true, "{side}");
+        assert_eq!(side["ptu"]["link"], "emulator", "{side}");
+        assert_eq!(side["ptu"]["available"], true, "{side}");
+        assert_eq!(side["command_budget_per_s"], 10.0, "{side}");
+        let commands = side["command_rate_per_s"].as_f64().unwrap_or(-1.0);
+        assert!((0.0..=10.5).contains(&commands), "{side}");
+        // Left for the tracking controller.
+        assert!(side["target_estimate"].is_null(), "{side}");
+    }
+    // The planner's requests are there.
+    assert!(
+        snapshot["planner"]["last_requests"]
+            .as_array()
+            .is_some_and(|r| !r.is_empty()),
+        "{snapshot}"
+    );
+    // The human form names both sides.
+    let human = binary()
+        .args(["status", "--socket"])
+        .arg(&socket)
+        .output()
+        .expect("status runs");
+    let (human, _) = text(&human);
+    assert!(
+        human.contains("side right:") && human.contains("side left:"),
+        "{human}"
+    );
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    assert_eq!(output.status.code(), Some(0));
+    // The event stream ends with the head; it saw saccades and the stop.
+    let events = events.wait_with_output().expect("the client ends");
+    let (events, _) = text(&events);
+    assert!(events.contains("saccade_start"), "{events}");
+    assert!(events.contains("stopping"), "{events}");
+}
+
+#[test]
+fn ready_and_watchdog_reach_systemd_through_the_notify_socket() {
+    use std::os::unix::net::UnixDatagram;
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let notify = dir.path().join("notify.sock");
+    let listener = UnixDatagram::bind(&notify).expect("a datagram socket");
+    listener
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("a timeout");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &DEFAULT.replace("status_socket = \"auto\"", "status_socket = \"off\""),
+    );
+    let child = binary()
+        .args(["run", "--realtime", "--config"])
+        .arg(&config)
+        .env("NOTIFY_SOCKET", &notify)
+        .env("WATCHDOG_USEC", "400000")
+        .env_remove("WATCHDOG_PID")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    let mut messages = Vec::new();
+    let until = Instant::now() + Duration::from_secs(15);
+    let mut buffer = [0u8; 4096];
+    while Instant::now() < until
+        && messages
+            .iter()
+            .filter(|m: &&String| m.contains("WATCHDOG=1"))
+            .count()
+            < 3
+    {
+        if let Ok(n) = listener.recv(&mut buffer) {
+            messages.push(String::from_utf8_lossy(&buffer[..n]).into_owned());
+        }
+    }
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    while let Ok(n) = listener.recv(&mut buffer) {
+        messages.push(String::from_utf8_lossy(&buffer[..n]).into_owned());
+    }
+    assert_eq!(output.status.code(), Some(0));
+    let ready = messages.iter().position(|m| m.contains("READY=1"));
+    let first_ping = messages.iter().position(|m| m.contains("WATCHDOG=1"));
+    assert!(ready.is_some(), "{messages:?}");
+    assert!(first_ping > ready, "pings only after READY: {messages:?}");
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("STATUS=running: right ")),
+        "{messages:?}"
+    );
+    assert!(
+        messages.iter().any(|m| m.contains("STOPPING=1")),
+        "{messages:?}"
+    );
+}
+
+#[test]
+fn a_missing_port_is_named_and_the_head_does_not_start() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let socket = dir.path().join("status.sock");
+    let missing = dir.path().join("ttyUSB9");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        // The right side's port exists (a character device), the left one's not.
+        &config_text(&["/dev/null", &missing.display().to_string()], &socket),
+    );
+    let output = binary()
+        .args(["run", "--config"])
+        .arg(&config)
+        .output()
+        .expect("the binary runs");
+    let (_, stderr) = text(&output);
+    assert_eq!(output.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "serial port {} (`side.left.ptu.port`) does not exist",
+            missing.display()
+        )),
+        "{stderr}"
+    );
+    assert!(!socket.exists(), "nothing was started");
+    // The exit codes are in --help.
+    let help = binary().arg("--help").output().expect("help");
+    assert!(
+        text(&help)
+            .0
+            .contains("3 a serial port, camera or MPC table")
+    );
+}
+
+#[test]
+fn a_rotated_recording_loses_no_line_and_every_file_plots() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let record = dir.path().join("run.jsonl");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &DEFAULT
+            .replace("max_bytes = 268435456", "max_bytes = 65536")
+            .replace("keep_files = 4", "keep_files = 1000"),
+    );
+    let output = binary()
+        .args(["run", "--duration", "10", "--config"])
+        .arg(&config)
+        .arg("--record")
+        .arg(&record)
+        .output()
+        .expect("the binary runs");
+    let (stdout, stderr) = text(&output);
+    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.path())
+        .expect("the directory")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.to_string_lossy().contains("run.jsonl"))
+        .collect();
+    // Oldest first: run.jsonl.N .. run.jsonl.1, run.jsonl.
+    let number = |p: &PathBuf| {
+        p.extension()
+            .and_then(|e| e.to_str())
+            .and_then(|e| e.parse::<u32>().ok())
+            .unwrap_or(0)
+    };
+    files.sort_by_key(|p| std::cmp::Reverse(number(p)));
+    assert!(files.len() >= 3, "{files:?}");
+    let mut cycles = 0;
+    let mut header = None;
+    for file in &files {
+        let text = std::fs::read_to_string(file).expect("readable");
+        assert!(text.len() <= 65536, "{file:?}: {} bytes", text.len());
+        let first = text.lines().next().unwrap_or("");
+        assert!(first.contains("\"kind\":\"header\""), "{file:?}");
+        match &header {
+            None => header = Some(first.to_string()),
+            Some(h) => assert_eq!(h, first),
+        }
+        cycles += text
+            .lines()
+            .filter(|l| l.contains("\"kind\":\"cycle\""))
+            .count();
+        let out = file.with_extension("svg");
+        let plot = binary()
+            .arg("plot")
+            .arg("--record")
+            .arg(file)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .expect("plot runs");
+        assert_eq!(plot.status.code(), Some(0), "{:?}", text_of(&plot));
+        let svg = std::fs::read_to_string(&out).expect("the plot");
+        assert!(svg.contains("right: pan") && svg.contains("left: tilt"));
+    }
+    // Every cycle the summary counted is in exactly one file.
+    let counted: usize = stdout
+        .lines()
+        .filter(|l| l.starts_with("side "))
+        .filter_map(|l| {
+            l.split(", ")
+                .nth(1)
+                .and_then(|c| c.split(' ').next())
+                .and_then(|c| c.parse::<usize>().ok())
+        })
+        .sum();
+    assert_eq!(cycles, counted, "{stdout}");
+}
+
+fn text_of(output: &std::process::Output) -> (String, String) {
+    text(output)
+}
