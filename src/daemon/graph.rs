@@ -214,9 +214,11 @@ pub fn spawn_sim(
             continue; // one channel per side, taken once
         };
         request_txs.push(request_tx);
+        let (health_tx, health_rx) = watch::channel(None);
         let tap = SideTap {
             frames: frame_rx.clone(),
             feedback: feedback_rx.clone(),
+            health: health_rx,
         };
         let camera = SimCameraTask {
             side: index,
@@ -277,6 +279,7 @@ pub fn spawn_sim(
                     settings: SessionSettings::default(),
                     commands: command_rx,
                     feedback: feedback_tx,
+                    health: health_tx,
                     cancel: cancel.clone(),
                 }
                 .run(),

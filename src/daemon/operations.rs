@@ -21,7 +21,7 @@ use crate::daemon::service::{Liveness, Notifier, Verdict, WatchdogCore, check_pe
 use crate::daemon::socket::{self, SocketError};
 use crate::daemon::status::{
     EventKind, HeadPosition, PlannerStatus, PtuHealth, RateMeter, STATUS_VERSION, SideStatus,
-    StatusBoard, StatusSnapshot, feedback_events, status_line,
+    StatusBoard, StatusSnapshot, feedback_events, parse_health, status_line,
 };
 use crate::messages::{Frame, PtuFeedback};
 use crate::recorder::task::{RecordTap, RecorderSettings};
@@ -44,6 +44,8 @@ pub struct ConfigFile {
 pub struct SideTap {
     pub frames: watch::Receiver<Option<Frame>>,
     pub feedback: watch::Receiver<PtuFeedback>,
+    /// The unit's `O` reply, as the driver last read it (never on the model).
+    pub health: watch::Receiver<Option<String>>,
 }
 
 /// The resolved socket path: `auto` means systemd's runtime directory.
@@ -400,6 +402,7 @@ impl Publisher {
         {
             let frames = tap.frames.borrow().as_ref().map_or(0, |f| f.index + 1);
             let feedback = *tap.feedback.borrow();
+            let health = tap.health.borrow().as_deref().and_then(parse_health);
             for kind in feedback_events(&memory.feedback, &feedback) {
                 if kind == EventKind::PtuLinkLost {
                     memory.link_losses += 1;
@@ -434,8 +437,8 @@ impl Publisher {
                     commands_applied: feedback.commands_applied,
                     commands_refused: feedback.commands_refused,
                     link_losses: memory.link_losses,
-                    supply_v: None,
-                    temperature_f: None,
+                    supply_v: health.map(|h| h.0),
+                    temperature_f: health.map(|h| h.1),
                 },
             });
         }

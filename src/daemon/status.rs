@@ -255,6 +255,22 @@ pub fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKi
     events
 }
 
+/// Supply voltage and temperature (degrees Fahrenheit) from the unit's `O`
+/// reply, e.g. `Input 12 VDC @ 77 degF` (pure); `None` if it says otherwise.
+pub fn parse_health(reply: &str) -> Option<(f64, f64)> {
+    let words: Vec<&str> = reply.split_whitespace().collect();
+    let before = |unit: &str| {
+        words
+            .iter()
+            .position(|w| w.eq_ignore_ascii_case(unit))
+            .and_then(|i| i.checked_sub(1))
+            .and_then(|i| words.get(i))
+            .and_then(|w| w.parse::<f64>().ok())
+            .filter(|v| v.is_finite())
+    };
+    Some((before("VDC")?, before("degF")?))
+}
+
 /// A rate over a sliding window of (time, count) samples (pure).
 #[derive(Debug, Clone)]
 pub struct RateMeter {
@@ -476,6 +492,17 @@ mod tests {
             vec![EventKind::PtuCommandRefused { count: 2 }]
         );
         assert!(feedback_events(&up, &up).is_empty());
+    }
+
+    #[test]
+    fn health_reply_gives_voltage_and_temperature() {
+        assert_eq!(parse_health("Input 12 VDC @ 77 degF"), Some((12.0, 77.0)));
+        assert_eq!(
+            parse_health("* Input 11.8 VDC @ 80.5 DEGF"),
+            Some((11.8, 80.5))
+        );
+        assert_eq!(parse_health("! Illegal command"), None);
+        assert_eq!(parse_health("VDC degF"), None);
     }
 
     #[test]

@@ -217,6 +217,7 @@ fn side_taps(graph: &Graph) -> Vec<SideTap> {
         .map(|side| SideTap {
             frames: side.tap.frames.clone(),
             feedback: side.tap.feedback.clone(),
+            health: side.tap.health.clone(),
         })
         .collect()
 }

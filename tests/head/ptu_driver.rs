@@ -369,6 +369,7 @@ mod driver_task {
             settings: SessionSettings::default(),
             commands: command_rx,
             feedback: feedback_tx,
+            health: watch::channel(None).0,
             cancel: cancel.clone(),
         };
         let handle = runtime.spawn(driver.run());

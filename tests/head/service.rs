@@ -272,6 +272,9 @@ fn status_json_and_events_while_the_head_runs_on_emulated_units() {
         assert_eq!(side["command_budget_per_s"], 10.0, "{side}");
         let commands = side["command_rate_per_s"].as_f64().unwrap_or(-1.0);
         assert!((0.0..=10.5).contains(&commands), "{side}");
+        // The driver read the unit's `O`: the emulator's 30 V and 86 degF.
+        assert_eq!(side["ptu"]["supply_v"], 30.0, "{side}");
+        assert_eq!(side["ptu"]["temperature_f"], 86.0, "{side}");
         // Left for the tracking controller.
         assert!(side["target_estimate"].is_null(), "{side}");
     }

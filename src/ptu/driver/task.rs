@@ -29,7 +29,7 @@ use crate::clock::{Clock, seconds};
 use crate::config::PtuConfig;
 use crate::messages::{AppliedCommand, Axis, PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::LinkStats;
-use crate::ptu::ascii::command::AxisItem;
+use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::budget::CommandBudget;
 use crate::ptu::driver::link::SerialLink;
 use crate::ptu::driver::scheduler::{Exchange, Scheduler};
@@ -47,8 +47,15 @@ pub struct DriverTask {
     pub settings: SessionSettings,
     pub commands: mpsc::Receiver<PtuCommand>,
     pub feedback: watch::Sender<PtuFeedback>,
+    /// The unit's `O` reply (supply voltage and temperature), read at every
+    /// connection and then every [`HEALTH_PERIOD`], for the live status.
+    pub health: watch::Sender<Option<String>>,
     pub cancel: CancellationToken,
 }
+
+/// How often the unit's health (`O`) is read again: it changes slowly, and
+/// each read takes one of the link's few command slots.
+pub const HEALTH_PERIOD: Duration = Duration::from_secs(60);
 
 impl DriverTask {
     pub async fn run(mut self) -> LinkStats {
@@ -62,6 +69,7 @@ impl DriverTask {
             settings: self.settings.clone(),
             commands: from_task,
             feedback: self.feedback.clone(),
+            health: self.health.clone(),
             stop: stop.clone(),
         };
         let thread = tokio::task::spawn_blocking(move || worker.drive());
@@ -90,6 +98,7 @@ struct Worker {
     settings: SessionSettings,
     commands: std_mpsc::Receiver<PtuCommand>,
     feedback: watch::Sender<PtuFeedback>,
+    health: watch::Sender<Option<String>>,
     stop: Arc<AtomicBool>,
 }
 
@@ -119,6 +128,7 @@ impl Worker {
             state.available = true;
             self.feedback.send_replace(state);
             tracing::info!(side = %self.side_name, port = %self.port, "PTU ready");
+            self.read_health(&mut session);
             if self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats) {
                 // Stopping: halt the unit.
                 stats.halted_on_stop = session.halt().is_ok();
@@ -177,9 +187,14 @@ impl Worker {
         state: &mut PtuFeedback,
         stats: &mut LinkStats,
     ) -> bool {
+        let mut health_read = std::time::Instant::now();
         loop {
             if self.stopping() {
                 return true;
+            }
+            if health_read.elapsed() >= HEALTH_PERIOD {
+                health_read = std::time::Instant::now();
+                self.read_health(session);
             }
             while let Ok(command) = self.commands.try_recv() {
                 scheduler.want(command);
@@ -230,6 +245,17 @@ impl Worker {
                 let _ = session.take_events();
                 scheduler.forget_sent();
             }
+        }
+    }
+
+    /// `O`: the unit's supply voltage and temperature, published as the unit
+    /// words it; a failed read leaves the last one.
+    fn read_health(&self, session: &mut Session<SerialLink>) {
+        match session.execute(Command::Unit(UnitCommand::Health)) {
+            Ok(reply) => {
+                self.health.send_replace(Some(reply));
+            }
+            Err(e) => tracing::debug!(side = %self.side_name, "PTU health not read: {e}"),
         }
     }
 
