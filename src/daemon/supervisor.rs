@@ -87,7 +87,11 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
         .build()
         .map_err(RunError::Runtime)?;
     let wall_start = Instant::now();
-    let mut summary = runtime.block_on(supervise(config, options, mode, record_file))?;
+    let outcome = runtime.block_on(supervise(config, options, mode, record_file));
+    // A PTU worker abandoned while it initialised a unit must not hold the
+    // exit (dropping the runtime would wait for its thread).
+    runtime.shutdown_timeout(Duration::from_millis(10));
+    let mut summary = outcome?;
     summary.wall_s = wall_start.elapsed().as_secs_f64();
     Ok(summary)
 }

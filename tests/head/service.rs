@@ -480,3 +480,25 @@ fn a_rotated_recording_loses_no_line_and_every_file_plots() {
 fn text_of(output: &std::process::Output) -> (String, String) {
     text(output)
 }
+
+#[test]
+fn sigterm_while_the_units_still_home_does_not_wait_for_them() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let socket = dir.path().join("status.sock");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &config_text(&["emulator", "emulator"], &socket),
+    );
+    let child = start(&config, &[]);
+    // The daemon's emulated units home for 2 s after power-up.
+    std::thread::sleep(Duration::from_millis(700));
+    let sent_at = Instant::now();
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    let stop_ms = sent_at.elapsed().as_secs_f64() * 1e3;
+    let (stdout, stderr) = text(&output);
+    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
+    assert!(stop_ms < 300.0, "stopping took {stop_ms:.0} ms: {stderr}");
+}

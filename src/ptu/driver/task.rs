@@ -61,6 +61,7 @@ impl DriverTask {
     pub async fn run(mut self) -> LinkStats {
         let (to_thread, from_task) = std_mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
+        let in_session = Arc::new(AtomicBool::new(false));
         let worker = Worker {
             side_name: self.side_name.clone(),
             clock: self.clock,
@@ -71,8 +72,9 @@ impl DriverTask {
             feedback: self.feedback.clone(),
             health: self.health.clone(),
             stop: stop.clone(),
+            in_session: in_session.clone(),
         };
-        let thread = tokio::task::spawn_blocking(move || worker.drive());
+        let mut thread = tokio::task::spawn_blocking(move || worker.drive());
         loop {
             tokio::select! {
                 biased;
@@ -86,9 +88,25 @@ impl DriverTask {
         }
         stop.store(true, Ordering::Relaxed);
         drop(to_thread);
-        thread.await.unwrap_or_default()
+        if in_session.load(Ordering::Relaxed) {
+            return thread.await.unwrap_or_default();
+        }
+        // Still connecting or initialising: the unit runs none of our commands,
+        // so there is nothing to halt, and the session only returns once the
+        // unit has finished booting and homing (seconds). Do not hold the stop
+        // for it; a thread that enters the session meanwhile halts the unit.
+        match tokio::time::timeout(STOP_WHILE_INITIALISING, &mut thread).await {
+            Ok(stats) => stats.unwrap_or_default(),
+            Err(_) => {
+                tracing::info!(side = %self.side_name, "stopping while the PTU initialises: not waiting for it");
+                LinkStats::default()
+            }
+        }
     }
 }
+
+/// How long a stop waits for a worker that is still initialising the unit.
+pub const STOP_WHILE_INITIALISING: Duration = Duration::from_millis(100);
 
 struct Worker {
     side_name: String,
@@ -100,6 +118,8 @@ struct Worker {
     feedback: watch::Sender<PtuFeedback>,
     health: watch::Sender<Option<String>>,
     stop: Arc<AtomicBool>,
+    /// True while the unit is initialised and exchanging (it may be moving).
+    in_session: Arc<AtomicBool>,
 }
 
 const BACKOFF_START: Duration = Duration::from_millis(250);
@@ -129,11 +149,15 @@ impl Worker {
             self.feedback.send_replace(state);
             tracing::info!(side = %self.side_name, port = %self.port, "PTU ready");
             self.read_health(&mut session);
-            if self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats) {
+            self.in_session.store(true, Ordering::Relaxed);
+            let stopping =
+                self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats);
+            if stopping {
                 // Stopping: halt the unit.
                 stats.halted_on_stop = session.halt().is_ok();
                 break;
             }
+            self.in_session.store(false, Ordering::Relaxed);
             state.available = false;
             self.feedback.send_replace(state);
             stats.reconnects += 1;
