@@ -14,6 +14,7 @@ use tokio_util::sync::CancellationToken;
 use crate::clock::{Clock, seconds};
 use crate::control::side::{SideController, SideMode};
 use crate::control::tracking::TrackStep;
+use crate::daemon::service::LivenessTick;
 use crate::messages::{
     Measurement, PtuCommand, PtuFeedback, ScanRequest, SideIndex, SideReport, SideReportKind,
 };
@@ -31,6 +32,8 @@ pub struct ControlTask {
     pub commands: mpsc::Sender<PtuCommand>,
     pub reports: mpsc::Sender<SideReport>,
     pub records: RecordSink,
+    /// Ticked once per cycle: the service's watchdog is pinged only while it moves.
+    pub liveness: LivenessTick,
     pub cancel: CancellationToken,
 }
 
@@ -82,6 +85,7 @@ impl ControlTask {
             .step(now_s, request, &feedback, &measurement);
         let mode = self.controller.mode();
         stats.cycles += 1;
+        self.liveness.tick();
         stats.frames_dropped = measurement.frames_dropped;
         if mode == SideMode::ScanSaccade && was != SideMode::ScanSaccade {
             stats.saccades += 1;

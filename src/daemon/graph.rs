@@ -31,6 +31,8 @@ use crate::control::scan::ScanController;
 use crate::control::side::{LawSource, SideController};
 use crate::control::task::{ControlStats, ControlTask};
 use crate::control::tracking::TrackingSettings;
+use crate::daemon::operations::SideTap;
+use crate::daemon::service::Liveness;
 use crate::messages::{PtuFeedback, SideReport};
 use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
@@ -65,6 +67,8 @@ pub struct SideTasks {
     pub vision: JoinHandle<VisionStats>,
     pub control: JoinHandle<ControlStats>,
     pub link: JoinHandle<LinkStats>,
+    /// What the live status reads of this side (`daemon::operations`).
+    pub tap: SideTap,
 }
 
 pub struct Graph {
@@ -202,6 +206,7 @@ pub fn spawn_sim(
     records: &RecordSink,
     cancel: &CancellationToken,
     ended: &mpsc::UnboundedSender<String>,
+    liveness: &Liveness,
 ) -> Result<Graph, GraphError> {
     let mut scene = SimScene::new(config);
     let mut emulators = Vec::new();
@@ -255,6 +260,12 @@ pub fn spawn_sim(
             continue; // one channel per side, taken once
         };
         request_txs.push(request_tx);
+        let (health_tx, health_rx) = watch::channel(None);
+        let tap = SideTap {
+            frames: frame_rx.clone(),
+            feedback: feedback_rx.clone(),
+            health: health_rx,
+        };
         let camera = SimCameraTask {
             side: index,
             clock,
@@ -299,6 +310,7 @@ pub fn spawn_sim(
             commands: command_tx,
             reports: report_tx.clone(),
             records: records.clone(),
+            liveness: liveness.tick_handle(index),
             cancel: cancel.clone(),
         };
         let serial_port = match &side.ptu.port {
@@ -320,6 +332,7 @@ pub fn spawn_sim(
                     settings: SessionSettings::default(),
                     commands: command_rx,
                     feedback: feedback_tx,
+                    health: health_tx,
                     cancel: cancel.clone(),
                 }
                 .run(),
@@ -344,6 +357,7 @@ pub fn spawn_sim(
             vision: spawn_named(name("vision"), ended, vision.run()),
             control: spawn_named(name("control"), ended, control.run()),
             link: spawn_named(name("ptu-link"), ended, link),
+            tap,
         });
     }
     drop(report_tx);

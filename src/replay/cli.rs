@@ -69,6 +69,7 @@ pub fn simulate(
         record: Some(record_path.clone()),
         realtime: false,
         config_origin: scenario.path.display().to_string(),
+        config_file: None,
     };
     let summary = daemon::run(&scenario.config, &options)
         .with_context(|| format!("running scenario {}", scenario.path.display()))?;

@@ -163,13 +163,13 @@ mod tests {
         ptu.apply(s(0.0), &velocity(Axis::Tilt, -400))
             .expect("in range");
         // From rest the stepper starts at the base speed (1000) and ramps at
-        // 2000 pos/s^2: 2000 after 0.5 s.
-        ptu.advance_to(s(0.5));
+        // the default 4000 pos/s^2: 2000 after 0.25 s.
+        ptu.advance_to(s(0.25));
         let pan = ptu.axis(Axis::Pan).speed();
         assert!((pan - 2000.0).abs() < 5.0, "{pan}");
-        // Below the base speed it runs at once: -400 pos/s for 0.5 s.
+        // Below the base speed it runs at once: -400 pos/s for 0.25 s.
         let tilt = ptu.axis(Axis::Tilt).exact_position();
-        assert!((tilt + 200.0).abs() < 1.0, "{tilt}");
+        assert!((tilt + 100.0).abs() < 1.0, "{tilt}");
         ptu.advance_to(s(4.0));
         assert_eq!(ptu.axis(Axis::Pan).position(), 3090);
         assert_eq!(ptu.axis(Axis::Pan).speed(), 0.0);

@@ -29,6 +29,7 @@ use crate::clock::{Clock, seconds};
 use crate::config::PtuConfig;
 use crate::messages::{LinkProtocol, PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::LinkStats;
+use crate::ptu::ascii::command::{Command, UnitCommand};
 use crate::ptu::budget::CommandBudget;
 use crate::ptu::driver::link::SerialLink;
 use crate::ptu::driver::scheduler::{Scheduler, SchedulerSettings};
@@ -44,13 +45,21 @@ pub struct DriverTask {
     pub settings: SessionSettings,
     pub commands: mpsc::Receiver<PtuCommand>,
     pub feedback: watch::Sender<PtuFeedback>,
+    /// The unit's `O` reply (supply voltage and temperature), read at every
+    /// connection and then every [`HEALTH_PERIOD`], for the live status.
+    pub health: watch::Sender<Option<String>>,
     pub cancel: CancellationToken,
 }
+
+/// How often the unit's health (`O`) is read again: it changes slowly, and
+/// each read takes one of the link's few command slots.
+pub const HEALTH_PERIOD: Duration = Duration::from_secs(60);
 
 impl DriverTask {
     pub async fn run(mut self) -> LinkStats {
         let (to_thread, from_task) = std_mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
+        let in_session = Arc::new(AtomicBool::new(false));
         let worker = Worker {
             side_name: self.side_name.clone(),
             clock: self.clock,
@@ -59,9 +68,11 @@ impl DriverTask {
             settings: self.settings.clone(),
             commands: from_task,
             feedback: self.feedback.clone(),
+            health: self.health.clone(),
             stop: stop.clone(),
+            in_session: in_session.clone(),
         };
-        let thread = tokio::task::spawn_blocking(move || worker.drive());
+        let mut thread = tokio::task::spawn_blocking(move || worker.drive());
         loop {
             tokio::select! {
                 biased;
@@ -75,9 +86,25 @@ impl DriverTask {
         }
         stop.store(true, Ordering::Relaxed);
         drop(to_thread);
-        thread.await.unwrap_or_default()
+        if in_session.load(Ordering::Relaxed) {
+            return thread.await.unwrap_or_default();
+        }
+        // Still connecting or initialising: the unit runs none of our commands,
+        // so there is nothing to halt, and the session only returns once the
+        // unit has finished booting and homing (seconds). Do not hold the stop
+        // for it; a thread that enters the session meanwhile halts the unit.
+        match tokio::time::timeout(STOP_WHILE_INITIALISING, &mut thread).await {
+            Ok(stats) => stats.unwrap_or_default(),
+            Err(_) => {
+                tracing::info!(side = %self.side_name, "stopping while the PTU initialises: not waiting for it");
+                LinkStats::default()
+            }
+        }
     }
 }
+
+/// How long a stop waits for a worker that is still initialising the unit.
+pub const STOP_WHILE_INITIALISING: Duration = Duration::from_millis(100);
 
 struct Worker {
     side_name: String,
@@ -87,7 +114,10 @@ struct Worker {
     settings: SessionSettings,
     commands: std_mpsc::Receiver<PtuCommand>,
     feedback: watch::Sender<PtuFeedback>,
+    health: watch::Sender<Option<String>>,
     stop: Arc<AtomicBool>,
+    /// True while the unit is initialised and exchanging (it may be moving).
+    in_session: Arc<AtomicBool>,
 }
 
 /// When the unit processed an exchange sent at `sent` whose reply was
@@ -133,11 +163,16 @@ impl Worker {
             state.available = true;
             self.feedback.send_replace(state);
             tracing::info!(side = %self.side_name, port = %self.port, "PTU ready");
-            if self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats) {
+            self.read_health(&mut session);
+            self.in_session.store(true, Ordering::Relaxed);
+            let stopping =
+                self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats);
+            if stopping {
                 // Stopping: halt the unit.
                 stats.halted_on_stop = session.halt().is_ok();
                 break;
             }
+            self.in_session.store(false, Ordering::Relaxed);
             state.available = false;
             self.feedback.send_replace(state);
             stats.reconnects += 1;
@@ -191,9 +226,14 @@ impl Worker {
         state: &mut PtuFeedback,
         stats: &mut LinkStats,
     ) -> bool {
+        let mut health_read = std::time::Instant::now();
         loop {
             if self.stopping() {
                 return true;
+            }
+            if health_read.elapsed() >= HEALTH_PERIOD {
+                health_read = std::time::Instant::now();
+                self.read_health(session);
             }
             while let Ok(command) = self.commands.try_recv() {
                 scheduler.want(command);
@@ -240,6 +280,17 @@ impl Worker {
                 let _ = session.take_events();
                 scheduler.forget_sent();
             }
+        }
+    }
+
+    /// `O`: the unit's supply voltage and temperature, published as the unit
+    /// words it; a failed read leaves the last one.
+    fn read_health(&self, session: &mut Session<SerialLink>) {
+        match session.execute(Command::Unit(UnitCommand::Health)) {
+            Ok(reply) => {
+                self.health.send_replace(Some(reply));
+            }
+            Err(e) => tracing::debug!(side = %self.side_name, "PTU health not read: {e}"),
         }
     }
 

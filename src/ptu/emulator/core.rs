@@ -966,10 +966,11 @@ mod tests {
         let mut core = ready();
         exchange(&mut core, ms(1200), "ED FT CV ", ms(1500));
         assert_eq!(exchange(&mut core, ms(1600), "PS2500 ", ms(1700)), "*\r\n");
-        // Base speed 1000 at once, then 2000 pos/s^2: 2000 pos/s 0.5 s later.
-        // The command is processed when its 7 bytes have arrived, 7.3 ms on.
+        // Base speed 1000 at once, then the default 4000 pos/s^2: 2000 pos/s
+        // 0.25 s later. The command is processed when its 7 bytes have
+        // arrived, 7.3 ms on.
         let start = ms(1607);
-        core.advance(start + ms(500));
+        core.advance(start + ms(250));
         let speed = core.ptu().axis(Axis::Pan).speed();
         assert!((speed - 2000.0).abs() < 30.0, "{speed}");
         core.advance(ms(6000));
