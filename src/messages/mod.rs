@@ -138,6 +138,9 @@ pub struct PtuFeedback {
     /// in it (the real rate: the controller plans with it).
     pub protocol: LinkProtocol,
     pub commands_per_s: f64,
+    /// Commands per second the link really sustained lately while busy
+    /// (wire time included); 0 until measured.
+    pub measured_commands_per_s: f64,
 }
 
 impl PtuFeedback {
@@ -157,6 +160,7 @@ impl PtuFeedback {
             tilt_speed_at_s: None,
             protocol: LinkProtocol::Unknown,
             commands_per_s: 0.0,
+            measured_commands_per_s: 0.0,
         }
     }
 

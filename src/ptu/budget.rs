@@ -12,7 +12,12 @@ pub struct CommandBudget {
     interval: Duration,
     last: Option<Duration>,
     used: u64,
+    /// Moving average of the time per command actually taken, seconds.
+    measured_interval_s: Option<f64>,
 }
+
+/// Weight of the newest gap in the moving average (about the last ten).
+const MEASURED_WEIGHT: f64 = 0.1;
 
 impl CommandBudget {
     /// `per_s` must be positive and finite (the configuration guarantees it).
@@ -21,6 +26,7 @@ impl CommandBudget {
             interval: Duration::from_secs_f64(1.0 / per_s),
             last: None,
             used: 0,
+            measured_interval_s: None,
         }
     }
 
@@ -38,13 +44,22 @@ impl CommandBudget {
 
     /// Records that a command went at `at` (which must be a slot).
     pub fn use_slot(&mut self, at: Duration) {
-        self.last = Some(at);
-        self.used += 1;
+        self.use_slots(at, 1);
     }
 
     /// Records that an exchange of `n` commands (at least one) began at
     /// `at`: the next may go `n` intervals later.
     pub fn use_slots(&mut self, at: Duration, n: u32) {
+        if let Some(last) = self.last {
+            let gap = at.saturating_sub(last).as_secs_f64() / f64::from(n.max(1));
+            // Idle gaps (nothing to send) are not the link's rate.
+            if gap < 4.0 * self.interval.as_secs_f64() {
+                self.measured_interval_s = Some(match self.measured_interval_s {
+                    Some(m) => m + MEASURED_WEIGHT * (gap - m),
+                    None => gap,
+                });
+            }
+        }
         self.last = Some(at + self.interval * n.saturating_sub(1));
         self.used += u64::from(n.max(1));
     }
@@ -52,6 +67,14 @@ impl CommandBudget {
     /// Commands per second.
     pub fn per_s(&self) -> f64 {
         1.0 / self.interval.as_secs_f64()
+    }
+
+    /// Commands per second the link really sustains while busy (a moving
+    /// average over about the last ten), `None` before two commands.
+    pub fn measured_per_s(&self) -> Option<f64> {
+        self.measured_interval_s
+            .filter(|m| *m > 0.0)
+            .map(|m| 1.0 / m)
     }
 
     pub fn used(&self) -> u64 {
@@ -83,5 +106,12 @@ mod tests {
             Duration::from_millis(600)
         );
         assert_eq!(budget.used(), 5);
+        // Commands 125 ms apart on a 10/s budget: 8 per second really.
+        let mut steady = CommandBudget::new(10.0);
+        for k in 0..50u64 {
+            steady.use_slot(Duration::from_millis(125 * k));
+        }
+        let measured = steady.measured_per_s().unwrap_or(0.0);
+        assert!((measured - 8.0).abs() < 0.01, "{measured}");
     }
 }

@@ -54,9 +54,15 @@ pub struct EmulatorArgs {
     /// Homing time at power-up and reset, seconds.
     #[arg(long, default_value_t = 8.0)]
     pub homing_s: f64,
-    /// Commands the emulated unit processes per second.
+    /// ASCII commands the emulated unit processes per second.
     #[arg(long, default_value_t = 10.0)]
     pub commands_per_s: f64,
+    /// Binary commands the emulated unit processes per second.
+    #[arg(long, default_value_t = 30.0)]
+    pub binary_commands_per_s: f64,
+    /// Emulate a firmware without the binary protocol.
+    #[arg(long)]
+    pub no_binary: bool,
 }
 
 /// A session whose soft limits are the unit's own: the bench tool may go
@@ -108,6 +114,7 @@ pub fn run(args: &PtuArgs) -> anyhow::Result<ExitCode> {
         PtuCommandArg::Info => {
             let health = session.execute(Command::Unit(UnitCommand::Health))?;
             println!("version: {}", info.version);
+            println!("protocol: {:?}", session.protocol());
             for (name, axis) in [("pan", &info.pan), ("tilt", &info.tilt)] {
                 let deg = axis.resolution_arcsec / 3600.0;
                 println!(
@@ -176,6 +183,8 @@ pub fn run_emulator(args: &EmulatorArgs) -> anyhow::Result<ExitCode> {
         baud: args.baud,
         homing_s: args.homing_s,
         commands_per_s: args.commands_per_s,
+        binary_commands_per_s: args.binary_commands_per_s,
+        binary: !args.no_binary,
         ..EmulatorSettings::d46(default_unit()?)
     };
     let emulator = PtyEmulator::spawn(settings, args.link.as_deref())?;

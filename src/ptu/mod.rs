@@ -1,8 +1,9 @@
 //! PTU-D46 pan-tilt units: what every driver shares.
 //!
-//! `ascii` is the protocol (pure), `emulator` a byte-level emulated unit,
-//! `driver` the serial driver; the simulated head's model link lives in
-//! `sim::link`. Both links report [`LinkStats`].
+//! `ascii` and `binary` are the protocols (pure), `emulator` a byte-level
+//! emulated unit speaking both, `driver` the serial driver (its scheduler is
+//! shared with the simulated head's model link, `sim::link`), `feedback`
+//! what both links tell the controller. Both links report [`LinkStats`].
 
 pub mod ascii;
 pub mod binary;

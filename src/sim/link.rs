@@ -66,6 +66,8 @@ impl SimLinkTask {
                     let outcome = self.perform(exchange, at, &state);
                     scheduler.done(exchange, at, matches!(outcome, Outcome::Done(_)));
                     account(exchange, seconds(at), outcome, &mut state, &mut stats);
+                    state.measured_commands_per_s =
+                        scheduler.budget().measured_per_s().unwrap_or(0.0);
                     self.feedback.send_replace(state);
                 }
             }

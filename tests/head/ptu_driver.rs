@@ -509,6 +509,8 @@ mod velocity {
                     &mut self.state,
                     &mut self.stats,
                 );
+                self.state.measured_commands_per_s =
+                    self.scheduler.budget().measured_per_s().unwrap_or(0.0);
                 self.went.push((now, exchange, at - now));
             }
         }
@@ -848,8 +850,11 @@ mod binary {
             "{combined} of {exchanges}"
         );
         assert!(polls >= 17, "{polls}");
+        // The feedback says the rate the link really sustains.
+        let rate = d.state.measured_commands_per_s;
+        assert!((20.0..=30.0).contains(&rate), "{rate}");
         println!(
-            "binary at 30 Hz: {exchanges} exchanges in 3 s, {combined} with both speeds, {polls} polls of all"
+            "binary at 30 Hz: {exchanges} exchanges in 3 s, {combined} with both speeds, {polls} polls of all, {rate:.1} commands/s measured"
         );
         assert_eq!(d.stats.commands_refused, 0);
         let core = d.session.link().core();

@@ -1,4 +1,4 @@
-//! One session with a PTU-D46 over the ASCII protocol.
+//! One session with a PTU-D46: ASCII, and binary where the unit has it.
 //!
 //! Frame layout: commands are ASCII words ended by a space; replies are lines
 //! ended by CR LF (`*`, `* <value>`, `! <message>`), with asynchronous `!P` /
@@ -22,7 +22,11 @@
 //!   (each reply read), reads what the unit is (resolution, limits, speed
 //!   bounds, acceleration, version) and refuses configured soft limits that
 //!   lie outside the unit's;
-//! - it never sends a position outside the soft limits ([`Session::move_to`]).
+//! - it never sends a position outside the soft limits ([`Session::move_to`])
+//!   nor a speed above the configured upper speed;
+//! - at the end of initialisation it chooses the protocol of the exchanges
+//!   (`ptu.protocol`; binary when the unit has it, see `session/binary.rs`);
+//!   initialisation, the barrier and the bench tool's commands stay ASCII.
 //!
 //! On stop the owner halts the unit (`Session::halt`).
 
@@ -173,6 +177,8 @@ impl DriverError {
 
 pub struct Session<L: Link> {
     binary_events: u64,
+    /// The last bytes read outside replies (see `note_stray`).
+    stray: Vec<u8>,
     link: L,
     parser: ReplyParser,
     settings: SessionSettings,
@@ -199,6 +205,7 @@ impl<L: Link> Session<L> {
             events: Vec::new(),
             protocol: LinkProtocol::Ascii,
             binary_events: 0,
+            stray: Vec::new(),
             rebooted: false,
             exchanges: 0,
             resyncs: 0,
@@ -520,6 +527,23 @@ impl<L: Link> Session<L> {
         }
     }
 
+    /// Raw bytes read outside a reply: a power-up banner split over two
+    /// reads (or half swallowed by a binary reply) is still seen. The banner
+    /// begins a line; the `V` reply says `* ` first.
+    fn note_stray(&mut self, bytes: &[u8]) {
+        const BANNER: &[u8] = b"\nPan-Tilt Controller";
+        self.stray.extend_from_slice(bytes);
+        if self.stray.windows(BANNER.len()).any(|w| w == BANNER) {
+            if !self.rebooted {
+                tracing::warn!("the unit printed its power-up banner: it rebooted");
+            }
+            self.rebooted = true;
+            self.stray.clear();
+        }
+        let keep = self.stray.len().saturating_sub(BANNER.len());
+        self.stray.drain(..keep);
+    }
+
     fn unsolicited(&mut self, text: &str) {
         if text.contains("Pan-Tilt Controller") {
             tracing::warn!("the unit printed its power-up banner: it rebooted");
@@ -541,6 +565,7 @@ impl<L: Link> Session<L> {
         while self.link.now() < deadline {
             let left = deadline.saturating_sub(self.link.now());
             let n = self.link.receive(&mut buf, left)?;
+            self.note_stray(&buf[..n]);
             for &byte in &buf[..n] {
                 let Some(line) = self.parser.push(byte) else {
                     continue;

@@ -5,9 +5,12 @@
 //! - opens the port and initialises the unit, retrying with a backoff
 //!   (250 ms doubling to 5 s) when the port is missing or the unit does not
 //!   answer, and says `available = false` meanwhile;
-//! - spends the budget as the [`Scheduler`] decides (halt, then the axis that
-//!   changed most, then position polls) and publishes, after every exchange,
-//!   what the unit actually accepted and when, and the positions it read;
+//! - speaks the protocol the session chose at initialisation (binary or
+//!   ASCII, `ptu.protocol`) and spends that protocol's budget as the
+//!   [`Scheduler`] decides (halt, mode switches, forced polls, then the axis
+//!   that changed most, then position polls); publishes, after every
+//!   exchange, what the unit actually accepted and when, the speeds in
+//!   force, the positions it read, the protocol and its budget;
 //! - on a lost link (unplugged cable, vanished device, power cycle) reports
 //!   the head unavailable, reconnects, re-initialises and sends the wanted
 //!   targets again; on a reboot seen on the line it re-initialises;
@@ -121,15 +124,7 @@ impl Worker {
             // The homing runs into every limit: expected, not worth a warning.
             let homing = session.take_events();
             tracing::debug!(side = %self.side_name, ?homing, "limit events during initialisation");
-            scheduler.forget_sent();
-            let binary = session.protocol() == LinkProtocol::Binary;
-            let per_s = self.unit.budget_per_s(binary);
-            scheduler.set_link(
-                CommandBudget::new(per_s),
-                SchedulerSettings::for_unit(&self.unit, binary),
-            );
-            state.protocol = session.protocol();
-            state.commands_per_s = per_s;
+            self.link_ready(&session, &mut scheduler, &mut state);
             state.available = true;
             self.feedback.send_replace(state);
             tracing::info!(side = %self.side_name, port = %self.port, "PTU ready");
@@ -218,6 +213,7 @@ impl Worker {
             let processed = processed_at(now, at, self.unit.baud);
             scheduler.done(exchange, processed, matches!(outcome, Outcome::Done(_)));
             account(exchange, seconds(at), outcome, state, stats);
+            state.measured_commands_per_s = scheduler.budget().measured_per_s().unwrap_or(0.0);
             for axis in session.take_events() {
                 stats.limit_events += 1;
                 tracing::warn!(side = %self.side_name, ?axis, "PTU limit hit");
@@ -238,9 +234,28 @@ impl Worker {
                     return false;
                 }
                 let _ = session.take_events();
-                scheduler.forget_sent();
+                self.link_ready(session, scheduler, state);
             }
         }
+    }
+
+    /// After an initialisation: the unit is in `CI` with nothing sent, and
+    /// the protocol (hence the budget) is the one just chosen.
+    fn link_ready(
+        &self,
+        session: &Session<SerialLink>,
+        scheduler: &mut Scheduler,
+        state: &mut PtuFeedback,
+    ) {
+        scheduler.forget_sent();
+        let binary = session.protocol() == LinkProtocol::Binary;
+        let per_s = self.unit.budget_per_s(binary);
+        scheduler.set_link(
+            CommandBudget::new(per_s),
+            SchedulerSettings::for_unit(&self.unit, binary),
+        );
+        state.protocol = session.protocol();
+        state.commands_per_s = per_s;
     }
 
     fn wait_for_wish(&self, scheduler: &mut Scheduler, timeout: Duration) {

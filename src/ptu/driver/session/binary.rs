@@ -192,6 +192,7 @@ impl<L: Link> Session<L> {
     /// Bytes that are no binary reply may be ASCII: a power-up banner (the
     /// unit rebooted) or limit events must not go unnoticed.
     fn read_as_ascii(&mut self, bytes: &[u8]) {
+        self.note_stray(bytes);
         for &byte in bytes {
             if let Some(line) = self.parser.push(byte) {
                 self.events.extend(&line.events);
@@ -243,7 +244,8 @@ impl<L: Link> Session<L> {
         let mut buf = [0u8; 256];
         while self.link.now() < until {
             let left = until.saturating_sub(self.link.now());
-            self.link.receive(&mut buf, left)?;
+            let n = self.link.receive(&mut buf, left)?;
+            self.read_as_ascii(&buf[..n]);
         }
         self.resync()
     }
