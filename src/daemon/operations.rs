@@ -204,7 +204,11 @@ impl Operations {
             );
             return;
         };
-        self.notifier.reloading();
+        // RELOADING then READY again, but never READY before start-up did.
+        let running = meta.state == "running";
+        if running {
+            self.notifier.reloading();
+        }
         let origin = file.path.display().to_string();
         let outcome = match std::fs::read_to_string(&file.path) {
             Ok(text) => (decide(&file.text, &text, &origin), text),
@@ -243,8 +247,10 @@ impl Operations {
                     .emit(t_s, None, EventKind::ConfigReloadRefused { errors });
             }
         }
-        let status = status_line(&self.snapshots.borrow());
-        self.notifier.reloaded(&status);
+        if running {
+            let status = status_line(&self.snapshots.borrow());
+            self.notifier.reloaded(&status);
+        }
     }
 
     /// The head is stopping: tell systemd and the event readers.
