@@ -15,13 +15,13 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
-use crate::config::{Config, PtuPort, StatusSocket};
+use crate::config::{Config, PtuPort, StatusSocket, wrap_deg};
 use crate::daemon::reload::{ReloadOutcome, decide};
 use crate::daemon::service::{Liveness, Notifier, Verdict, WatchdogCore, check_period};
 use crate::daemon::socket::{self, SocketError};
 use crate::daemon::status::{
     EventKind, HeadPosition, PlannerStatus, PtuHealth, RateMeter, STATUS_VERSION, SideStatus,
-    StatusBoard, StatusSnapshot, feedback_events, parse_health, status_line,
+    StatusBoard, StatusSnapshot, TargetEstimate, feedback_events, parse_health, status_line,
 };
 use crate::messages::{Frame, PtuFeedback};
 use crate::recorder::task::{RecordTap, RecorderSettings};
@@ -160,6 +160,7 @@ impl Operations {
                     name: s.name.clone(),
                     budget: s.ptu.command_budget_per_s,
                     deg_per_pos: s.ptu.deg_per_pos(),
+                    mount_yaw_deg: s.mount_yaw_deg,
                     link: match &s.ptu.port {
                         PtuPort::Sim => "model".to_string(),
                         PtuPort::Emulator => "emulator".to_string(),
@@ -293,6 +294,7 @@ struct SideInfo {
     name: String,
     budget: f64,
     deg_per_pos: f64,
+    mount_yaw_deg: f64,
     link: String,
 }
 
@@ -421,7 +423,14 @@ impl Publisher {
                 name: info.name.clone(),
                 mode: watch.mode,
                 region: watch.region,
-                target_estimate: None,
+                target_estimate: watch.target_pos.map(|[pan, tilt, pan_rate, tilt_rate]| {
+                    TargetEstimate {
+                        azimuth_deg: wrap_deg(info.mount_yaw_deg + pan * info.deg_per_pos),
+                        elevation_deg: tilt * info.deg_per_pos,
+                        azimuth_speed_deg_s: pan_rate * info.deg_per_pos,
+                        elevation_speed_deg_s: tilt_rate * info.deg_per_pos,
+                    }
+                }),
                 target_seen: watch.target_px.is_some(),
                 target_px: watch.target_px,
                 head: HeadPosition {

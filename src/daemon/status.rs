@@ -43,15 +43,14 @@ pub struct StatusSnapshot {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SideStatus {
     pub name: String,
-    /// The controller's mode as it records it (today the scan controller's
-    /// `idle`, `scan_saccade`, `inspect`, `target_in_view`; the tracking
-    /// controller's modes appear here as soon as it records them). `None`
-    /// before the first control cycle.
+    /// The controller's mode as it records it: `idle`, `scan_saccade`,
+    /// `inspect` while scanning, `pursuit`, `saccade`, `reacquire` while
+    /// tracking. `None` before the first control cycle.
     pub mode: Option<String>,
     /// The region the side is on or going to.
     pub region: Option<usize>,
-    /// The target's estimated state; filled by the tracking controller
-    /// (issue 7), `None` until it exists.
+    /// The target's estimated state while the side tracks it (the tracking
+    /// controller's estimate); `None` while scanning.
     pub target_estimate: Option<TargetEstimate>,
     /// Whether the last frame's measurement saw the target, and where.
     pub target_seen: bool,
@@ -68,7 +67,8 @@ pub struct SideStatus {
     pub ptu: PtuHealth,
 }
 
-/// The target's state in head-frame angles (tracking controller).
+/// The target's state in head-frame angles (tracking controller): the
+/// azimuth includes the unit's mount yaw, the elevation is the tilt's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TargetEstimate {
     pub azimuth_deg: f64,
@@ -182,6 +182,9 @@ pub struct SideWatch {
     pub mode: Option<String>,
     pub region: Option<usize>,
     pub target_px: Option<[f64; 2]>,
+    /// While tracking: the target's pan and tilt and their speeds in the
+    /// unit's positions (`p + e`, `p' + e'` of the tracker's state, 6.1).
+    pub target_pos: Option<[f64; 4]>,
     target_found: bool,
     cycles_without: u32,
     pub cycles: u64,
@@ -396,9 +399,21 @@ impl RecordTap for StatusBoard {
                     Err(_) => "unknown".to_string(),
                 };
                 let measured = cycle.measurement.map(|m| [m.x_px, m.y_px]);
+                let target_pos = cycle.track.as_ref().map(|t| {
+                    let [pan, tilt] = t.state;
+                    [
+                        pan.target_pos(),
+                        tilt.target_pos(),
+                        pan.target_speed_pos_s(),
+                        tilt.target_speed_pos_s(),
+                    ]
+                });
                 let events = match self.state.lock() {
                     Ok(mut state) => match state.sides.get_mut(index) {
-                        Some(watch) => watch.cycle(&mode, cycle.region, measured),
+                        Some(watch) => {
+                            watch.target_pos = target_pos;
+                            watch.cycle(&mode, cycle.region, measured)
+                        }
                         None => Vec::new(),
                     },
                     Err(_) => Vec::new(),

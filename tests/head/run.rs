@@ -153,13 +153,16 @@ fn a_scripted_target_is_rendered_where_its_script_puts_it() {
         let script = 4.0 * (std::f64::consts::TAU * 0.7 * t).sin();
         assert!((target["azimuth_deg"].as_f64().unwrap_or(f64::NAN) - script).abs() < 1e-9);
         assert!((target["elevation_deg"].as_f64().unwrap_or(f64::NAN) - 3.0).abs() < 1e-9);
-        if cycle["mode"] == "pursuit" {
+        if matches!(
+            cycle["mode"].as_str(),
+            Some("pursuit" | "saccade" | "reacquire")
+        ) {
             assert!(!cycle["measurement"].is_null() || checked > 0);
             checked += 1;
         }
     }
-    // Both cameras arrive on region 1 and pursue the target from then on.
-    assert!(checked > 150, "{checked} cycles of pursuit");
+    // Both cameras arrive on region 1 and track the target from then on.
+    assert!(checked > 150, "{checked} cycles of tracking");
 }
 
 #[test]
