@@ -216,14 +216,7 @@ fn detection_shots() -> Vec<Shot> {
         let image = GreyImage::new(W, H, &frame).unwrap();
         let outcome = detector.detect(image);
         let Some(found) = outcome.found else {
-            // Only a partly occluded target may be missed (its score falls
-            // into the range of the background's dark squares); counted below.
-            assert_eq!(
-                condition,
-                Condition::Occluded,
-                "frame {k}: target not found: {outcome:?}"
-            );
-            continue;
+            panic!("frame {k} ({condition:?}): target at {truth:?} not found: {outcome:?}");
         };
         let measured = model().measured_errors(found.x_px, found.y_px).unwrap();
         let global = global_from_measured(measured, pose.tilt_deg);
@@ -261,11 +254,9 @@ fn detection_locates_rendered_targets_to_a_quarter_pixel_and_a_tenth_of_a_degree
              worst angle error {worst_deg:.4} deg, lowest score {min_score:.3}",
             of.len()
         );
-        if c != Condition::Occluded {
-            assert_eq!(of.len(), 40);
-            assert!(median_px < 0.25, "{c:?}: median {median_px} px");
-            assert!(worst_deg < 0.1, "{c:?}: angle error {worst_deg} deg");
-        }
+        assert_eq!(of.len(), 40);
+        assert!(median_px < 0.25, "{c:?}: median {median_px} px");
+        assert!(worst_deg < 0.1, "{c:?}: angle error {worst_deg} deg");
     }
     let all = median(shots.iter().map(|s| s.error_px).collect());
     eprintln!("detection all conditions: median error {all:.3} px");

@@ -200,6 +200,36 @@ impl Template {
         )
     }
 
+    /// The `width` x `height` part of the template whose top-left pixel is
+    /// (x, y) of this one, its reference point the same scene point (so a
+    /// match of the part reports where the whole template's centre is).
+    pub fn crop(
+        &self,
+        x: usize,
+        y: usize,
+        width: usize,
+        height: usize,
+    ) -> Result<Template, TemplateError> {
+        let outside = TemplateError::OutsideImage {
+            x: x as f64,
+            y: y as f64,
+            width,
+            height,
+        };
+        if x + width > self.width || y + height > self.height {
+            return Err(outside);
+        }
+        let pixels = (y..y + height)
+            .flat_map(|v| self.pixels[v * self.width + x..v * self.width + x + width].to_vec())
+            .collect();
+        Template::new(
+            width,
+            height,
+            pixels,
+            [self.centre[0] - x as f64, self.centre[1] - y as f64],
+        )
+    }
+
     pub fn width(&self) -> usize {
         self.width
     }

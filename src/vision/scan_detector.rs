@@ -13,14 +13,29 @@
 //! own range) is at least `min_contrast_grey`: NCC alone cannot tell the
 //! target from a faint pattern of the same shape in sensor noise.
 //!
+//! Partial occlusion: an occluder over one side of the target replaces part
+//! of the template's window with something else, and zero-mean NCC over the
+//! whole window both drops (the target was missed) and pulls its peak toward
+//! the occluder (the peak moves to where the hidden side's edge best matches
+//! the occluder's). So the target is also matched
+//! by four *parts* of the template, each leaving out a strip of
+//! `occlusion_strip_fraction` of its width or height on one side (left,
+//! right, top, bottom), on every level; the whole template's match wins
+//! unless a part scores `part_margin` more (then the part's must reach
+//! `part_detect_above` to be a detection). A
+//! part reports where the whole template's centre is, so an occluder inside
+//! the left-out strip changes neither its score nor its position.
+//!
 //! [`ScanDetector::detect_direct`] is the straightforward version: the direct
-//! NCC at every full-resolution position. It is the oracle of the tests and
-//! the baseline of the benches.
+//! NCC of the whole template and of every part at every full-resolution
+//! position. It is the oracle of the tests and the baseline of the benches.
 //!
 //! Pure: no I/O, no clock.
 
 use crate::vision::image::{GreyImage, OwnedGreyImage, Rect, half_size};
-use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map, score_map_direct};
+use crate::vision::ncc::{
+    NccScratch, ScoreMap, Template, TemplateError, score_map, score_map_direct,
+};
 use crate::vision::tracker::{Match, best_of, match_in_area_positions};
 
 /// Detector settings, with their defaults.
@@ -45,6 +60,21 @@ pub struct DetectorSettings {
     pub coarse_min_score: f64,
     /// Candidates kept from the second-coarsest level down (default 4).
     pub fine_candidates: usize,
+    /// Width of the strip each of the four partial templates leaves out, as a
+    /// fraction of the template's side (default 0.25: a disc template with a
+    /// third of the radius as surround then leaves out everything beyond 0.65
+    /// radii from the centre on that side; 0: no parts, the whole template only).
+    pub occlusion_strip_fraction: f64,
+    /// A part wins over the whole template only if it scores this much more
+    /// (default 0.03): on a target in plain view the parts score about as
+    /// the whole does, and the whole, seeing both edges on every axis,
+    /// locates it better (median 0.13 px against 0.2 px with the best part).
+    pub part_margin: f64,
+    /// A part's match is a detection only at this score or more (default
+    /// 0.9: a part, with less of the disc's outline, matches a corner of the
+    /// background's dark squares better than the whole does, up to 0.86 in
+    /// the ground-truth tests; a 9 percent occluded target scored 0.92 or more).
+    pub part_detect_above: f64,
 }
 
 /// Half-size of the window a candidate is searched in one level finer, pixels.
@@ -59,6 +89,9 @@ impl Default for DetectorSettings {
             coarse_candidates: 24,
             coarse_min_score: 0.4,
             fine_candidates: 4,
+            occlusion_strip_fraction: 0.25,
+            part_margin: 0.03,
+            part_detect_above: 0.9,
         }
     }
 }
@@ -76,11 +109,110 @@ pub struct ScanOutcome {
     pub best_contrast_grey: f64,
 }
 
+/// The whole template or a part of it, on every pyramid level it survives.
+#[derive(Debug, Clone)]
+struct Part {
+    /// Level 0 first; shorter than the whole template's pyramid if the part
+    /// became flat or too small on the way.
+    levels: Vec<Template>,
+    /// Top-left of the part in the whole template, level 0 (a multiple of
+    /// 2^pyramid_levels, so that it halves exactly onto every level).
+    offset: [usize; 2],
+}
+
+impl Part {
+    fn new(level0: Template, offset: [usize; 2], pyramid_levels: u32) -> Part {
+        let mut levels = vec![level0];
+        for _ in 0..pyramid_levels {
+            match levels[levels.len() - 1].half_size() {
+                Ok(next) => levels.push(next),
+                Err(_) => break,
+            }
+        }
+        Part { levels, offset }
+    }
+
+    fn at_level(&self, level: usize) -> Option<(&Template, [usize; 2])> {
+        let template = self.levels.get(level)?;
+        Some((template, [self.offset[0] >> level, self.offset[1] >> level]))
+    }
+}
+
+/// The whole template and its four parts with one side left out (the module
+/// doc); parts that would be empty or flat are skipped.
+fn parts_of(template: &Template, strip_fraction: f64, pyramid_levels: u32) -> Vec<Part> {
+    let mut parts = vec![Part::new(template.clone(), [0, 0], pyramid_levels)];
+    let (w, h) = (template.width(), template.height());
+    // Rounded to whole coarse pixels, so that the parts halve exactly.
+    let unit = 1usize << pyramid_levels;
+    let strip = |side: usize| unit * (side as f64 * strip_fraction / unit as f64).round() as usize;
+    let (sx, sy) = (strip(w), strip(h));
+    let mut rects = Vec::new();
+    if sx > 0 && sx < w {
+        rects.push([0, 0, w - sx, h]); // the right strip left out
+        rects.push([sx, 0, w - sx, h]); // the left strip left out
+    }
+    if sy > 0 && sy < h {
+        rects.push([0, 0, w, h - sy]); // the bottom strip left out
+        rects.push([0, sy, w, h - sy]); // the top strip left out
+    }
+    for [x, y, pw, ph] in rects {
+        if let Ok(level0) = template.crop(x, y, pw, ph) {
+            parts.push(Part::new(level0, [x, y], pyramid_levels));
+        }
+    }
+    parts
+}
+
+/// The best match of the whole template and the best of the parts.
+#[derive(Debug, Clone, Copy, Default)]
+struct BestOfParts {
+    whole: Option<Match>,
+    part: Option<(Match, usize)>,
+}
+
+impl BestOfParts {
+    fn offer(&mut self, m: Match, part_index: usize) {
+        if part_index == 0 {
+            if self.whole.is_none_or(|b| m.score > b.score) {
+                self.whole = Some(m);
+            }
+        } else if self.part.is_none_or(|(b, _)| m.score > b.score) {
+            self.part = Some((m, part_index));
+        }
+    }
+
+    /// The whole template's match unless a part beats it by `margin`.
+    fn choose(&self, margin: f64) -> Option<(Match, usize)> {
+        match (self.whole, self.part) {
+            (Some(w), Some((p, k))) => Some(if p.score > w.score + margin {
+                (p, k)
+            } else {
+                (w, 0)
+            }),
+            (Some(w), None) => Some((w, 0)),
+            (None, part) => part,
+        }
+    }
+}
+
+/// The templates searched on `level` with their offsets in the whole
+/// template (that level's pixels), numbered as in `parts`.
+fn level_parts(parts: &[Part], level: usize) -> Vec<(usize, (&Template, [usize; 2]))> {
+    parts
+        .iter()
+        .enumerate()
+        .filter_map(|(k, part)| Some((k, part.at_level(level)?)))
+        .collect()
+}
+
 #[derive(Debug, Clone)]
 pub struct ScanDetector {
     settings: DetectorSettings,
     /// The template on pyramid levels 0..=pyramid_levels.
     levels: Vec<Template>,
+    /// The whole template (first) and its parts.
+    parts: Vec<Part>,
     scratch: NccScratch,
 }
 
@@ -93,9 +225,15 @@ impl ScanDetector {
             let next = levels[levels.len() - 1].half_size()?;
             levels.push(next);
         }
+        let parts = parts_of(
+            &levels[0],
+            settings.occlusion_strip_fraction,
+            settings.pyramid_levels,
+        );
         Ok(ScanDetector {
             settings,
             levels,
+            parts,
             scratch: NccScratch::default(),
         })
     }
@@ -127,90 +265,159 @@ impl ScanDetector {
         }
         let coarse_image = pyramid.last().map_or(image, |p| p.view());
         let coarse_template = &self.levels[levels as usize];
-        let candidates = coarse_template
-            .valid_positions(&coarse_image.bounds())
-            .and_then(|positions| {
-                score_map(coarse_image, coarse_template, positions, &mut self.scratch)
-            })
-            .map(|map| {
-                let suppress = coarse_template.width().min(coarse_template.height()) / 2;
-                map.local_maxima(
+        // Candidates from two coarse maps: the whole template's, and at each
+        // top-left the best of the parts placed at their offsets. Each gives
+        // its own best `coarse_candidates`: ranked together, the parts (which
+        // at a quarter of the resolution match the corners of the background's
+        // dark squares about as well as the target) crowded targets in plain
+        // view out, and the whole template alone ranks an occluded one low.
+        let mut candidates: Vec<(usize, usize)> = Vec::new();
+        if let Some(positions) = coarse_template.valid_positions(&coarse_image.bounds()) {
+            let suppress = coarse_template.width().min(coarse_template.height()) / 2;
+            let mut parts_map: Option<ScoreMap> = None;
+            for (k, (template, offset)) in level_parts(&self.parts, levels as usize) {
+                let shifted = Rect {
+                    x: positions.x + offset[0],
+                    y: positions.y + offset[1],
+                    ..positions
+                };
+                let Some(map) = score_map(coarse_image, template, shifted, &mut self.scratch)
+                else {
+                    continue;
+                };
+                let map = ScoreMap {
+                    positions,
+                    scores: map.scores,
+                };
+                if k == 0 {
+                    let peaks = map.local_maxima(
+                        self.settings.coarse_min_score,
+                        suppress,
+                        self.settings.coarse_candidates,
+                    );
+                    candidates.extend(peaks.iter().map(|c| (c.x, c.y)));
+                } else if let Some(best) = &mut parts_map {
+                    best.scores
+                        .iter_mut()
+                        .zip(&map.scores)
+                        .for_each(|(b, &s)| *b = b.max(s));
+                } else {
+                    parts_map = Some(map);
+                }
+            }
+            if let Some(map) = parts_map {
+                for c in map.local_maxima(
                     self.settings.coarse_min_score,
                     suppress,
                     self.settings.coarse_candidates,
-                )
-            })
-            .unwrap_or_default();
+                ) {
+                    if !candidates.contains(&(c.x, c.y)) {
+                        candidates.push((c.x, c.y));
+                    }
+                }
+            }
+        }
         // Down the pyramid: each candidate is searched again one level finer
         // within DESCENT_HALF_PX of where the coarser level put it (top-left
         // p on level l + 1 is top-left 2p on level l: the first template
-        // pixel stays on the first of the two pixels it averaged).
-        let mut peaks: Vec<(usize, usize)> = candidates.iter().map(|c| (c.x, c.y)).collect();
-        let mut best: Option<Match> = None;
+        // pixel stays on the first of the two pixels it averaged), with the
+        // whole template and with every part at its offset.
+        let mut peaks = candidates.clone();
+        let mut best = BestOfParts::default();
         for level in (0..levels as usize).rev() {
             let level_image = if level == 0 {
                 image
             } else {
                 pyramid[level - 1].view()
             };
-            let template = &self.levels[level];
-            let Some(valid) = template.valid_positions(&level_image.bounds()) else {
-                break;
-            };
             let mut refined: Vec<(f64, usize, usize)> = Vec::new();
             for &(x, y) in &peaks {
-                let around = [2.0 * x as f64, 2.0 * y as f64];
-                let Some(positions) =
-                    Rect::around(around, DESCENT_HALF_PX, DESCENT_HALF_PX, &valid)
-                else {
-                    continue;
-                };
-                if level == 0 {
-                    if let Some(m) =
-                        match_in_area_positions(level_image, template, positions, &mut self.scratch)
-                        && best.is_none_or(|b| m.score > b.score)
+                for (part_index, (template, offset)) in level_parts(&self.parts, level) {
+                    let Some(valid) = template.valid_positions(&level_image.bounds()) else {
+                        continue;
+                    };
+                    let around = [(2 * x + offset[0]) as f64, (2 * y + offset[1]) as f64];
+                    let Some(positions) =
+                        Rect::around(around, DESCENT_HALF_PX, DESCENT_HALF_PX, &valid)
+                    else {
+                        continue;
+                    };
+                    if level == 0 {
+                        if let Some(m) = match_in_area_positions(
+                            level_image,
+                            template,
+                            positions,
+                            &mut self.scratch,
+                        ) {
+                            best.offer(m, part_index);
+                        }
+                    } else if let Some(peak) =
+                        score_map(level_image, template, positions, &mut self.scratch)
+                            .and_then(|map| map.peak())
+                        && peak.x >= offset[0]
+                        && peak.y >= offset[1]
                     {
-                        best = Some(m);
+                        // Ranked by the best of the whole and the parts, kept
+                        // as the whole template's top-left.
+                        refined.push((peak.score, peak.x - offset[0], peak.y - offset[1]));
                     }
-                } else if let Some(peak) =
-                    score_map(level_image, template, positions, &mut self.scratch)
-                        .and_then(|map| map.peak())
-                {
-                    refined.push((peak.score, peak.x, peak.y));
                 }
             }
             refined.sort_by(|a, b| b.0.total_cmp(&a.0));
-            refined.dedup_by(|a, b| (a.1, a.2) == (b.1, b.2));
+            // The same top-left from several parts: keep its best score only.
+            let mut seen = Vec::new();
+            refined.retain(|r| {
+                let fresh = !seen.contains(&(r.1, r.2));
+                seen.push((r.1, r.2));
+                fresh
+            });
             refined.truncate(self.settings.fine_candidates.max(1));
             peaks = refined.iter().map(|r| (r.1, r.2)).collect();
         }
-        if levels == 0 {
-            best = candidates.first().and_then(|c| {
+        if levels == 0
+            && let Some(m) = candidates.first().and_then(|&(x, y)| {
                 let template = &self.levels[0];
                 let valid = template.valid_positions(&image.bounds())?;
-                let positions = Rect::around([c.x as f64, c.y as f64], 1.0, 1.0, &valid)?;
+                let positions = Rect::around([x as f64, y as f64], 1.0, 1.0, &valid)?;
                 match_in_area_positions(image, template, positions, &mut self.scratch)
-            });
+            })
+        {
+            best.offer(m, 0);
         }
         self.judge(image, best)
     }
 
-    /// The straightforward scan: direct NCC at every full-resolution position.
+    /// The straightforward scan: direct NCC of the whole template and of
+    /// every part at every full-resolution position, the best of them.
     pub fn detect_direct(&self, image: GreyImage<'_>) -> ScanOutcome {
-        let template = &self.levels[0];
-        let best = template
-            .valid_positions(&image.bounds())
-            .and_then(|positions| score_map_direct(image, template, positions))
-            .and_then(|map| best_of(&map, template));
+        let mut best = BestOfParts::default();
+        for (k, part) in self.parts.iter().enumerate() {
+            let template = &part.levels[0];
+            if let Some(m) = template
+                .valid_positions(&image.bounds())
+                .and_then(|positions| score_map_direct(image, template, positions))
+                .and_then(|map| best_of(&map, template))
+            {
+                best.offer(m, k);
+            }
+        }
         self.judge(image, best)
     }
 
-    fn judge(&self, image: GreyImage<'_>, best: Option<Match>) -> ScanOutcome {
-        let template = &self.levels[0];
-        let best_contrast_grey = best.map_or(0.0, |m| fitted_contrast(image, template, &m));
+    /// Detection or not, the contrast measured with the part that matched.
+    fn judge(&self, image: GreyImage<'_>, best: BestOfParts) -> ScanOutcome {
+        let chosen = best.choose(self.settings.part_margin);
+        let best_contrast_grey = chosen.map_or(0.0, |(m, k)| {
+            let template = self.parts.get(k).map_or(&self.levels[0], |p| &p.levels[0]);
+            fitted_contrast(image, template, &m)
+        });
+        let threshold = match chosen {
+            Some((_, 0)) | None => self.settings.detect_above,
+            Some(_) => self.settings.part_detect_above,
+        };
+        let best = chosen.map(|(m, _)| m);
         let found = best.filter(|m| {
-            m.score >= self.settings.detect_above
-                && best_contrast_grey >= self.settings.min_contrast_grey
+            m.score >= threshold && best_contrast_grey >= self.settings.min_contrast_grey
         });
         ScanOutcome {
             found,
@@ -292,6 +499,39 @@ mod tests {
             "{}",
             fast.best_contrast_grey
         );
+    }
+
+    #[test]
+    fn a_disc_half_hidden_on_one_side_is_found_where_it_is() {
+        // The ground-truth tests' disc: 11.5 px, 31 px template, 8 px strips.
+        let (w, h) = (200, 150);
+        let (cx, cy, r) = (91.4, 62.7, 11.5);
+        let mut pixels = disc_frame(w, h, cx, cy, r);
+        // A flat occluder from 0.7 r right of the centre, over the rim too.
+        for (k, p) in pixels.iter_mut().enumerate() {
+            let (u, v) = ((k % w) as f64, (k / w) as f64);
+            if u >= cx + 0.7 * r && u <= cx + 4.0 * r && (v - cy).abs() <= 2.0 * r {
+                *p = 200;
+            }
+        }
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let whole_only = DetectorSettings {
+            occlusion_strip_fraction: 0.0,
+            ..DetectorSettings::default()
+        };
+        let biased = ScanDetector::dark_disc(r, whole_only)
+            .unwrap()
+            .detect_direct(image)
+            .best
+            .unwrap();
+        let mut detector = ScanDetector::dark_disc(r, DetectorSettings::default()).unwrap();
+        let found = detector.detect(image).found.expect("found by a part");
+        let error = (found.x_px - cx).hypot(found.y_px - cy);
+        let whole_error = (biased.x_px - cx).hypot(biased.y_px - cy);
+        assert!(error < 0.3, "{found:?}");
+        assert!(whole_error > 2.0 * error, "{biased:?} against {found:?}");
+        let direct = detector.detect_direct(image).found.unwrap();
+        assert!((found.x_px - direct.x_px).abs() < 1e-9 && (found.y_px - direct.y_px).abs() < 1e-9);
     }
 
     #[test]
