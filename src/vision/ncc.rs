@@ -545,8 +545,9 @@ pub const MAX_TEMPLATE_PX: usize = (i32::MAX / (255 * 255)) as usize;
 /// S_TI of every position: `out[j * pw + i]` is the sum over the template of
 /// T times the region under it with its top-left corner at (i, j).
 ///
-/// Dispatches at run time to the AVX2 kernel where the CPU has it (16
-/// products per multiply-add instead of 8 with the SSE2 baseline). Both sum
+/// Dispatches at run time: on wide rows of positions to the row kernel, else
+/// to the AVX2 column kernel where the CPU has it (16 products per
+/// multiply-add instead of 8 with the SSE2 baseline). Both sum
 /// the same integer products exactly, so they give the same sums; the
 /// property tests compare whichever runs here with the direct oracle, and
 /// `portable_and_dispatched_kernels_agree` the two kernels.
@@ -560,14 +561,79 @@ fn correlate(
     out: &mut [i32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            unsafe { correlate_avx2(t, tw, region, rw, pw, ph, out) };
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    if pw >= BY_ROWS_FROM_POSITIONS {
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: the CPU supports AVX2, checked above.
+            unsafe { correlate_by_rows_avx2(t, tw, region, rw, pw, ph, out) };
             return;
         }
+        correlate_by_rows(t, tw, region, rw, pw, ph, out);
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: the CPU supports AVX2, checked above.
+        unsafe { correlate_avx2(t, tw, region, rw, pw, ph, out) };
+        return;
     }
     correlate_portable(t, tw, region, rw, pw, ph, out);
+}
+
+/// From this many positions in a row on, [`correlate`] vectorises across
+/// positions instead of across the template's columns: a template narrower
+/// than the 16 lanes of the column kernels (the coarse levels' 8x8) would
+/// otherwise run its products one at a time.
+const BY_ROWS_FROM_POSITIONS: usize = 16;
+
+/// The row kernel: each template pixel times a run of `pw` region pixels,
+/// added to the row of sums of those positions. Contiguous, so it vectorises
+/// at whatever width the target allows; the same exact integer sums as the
+/// column kernels.
+#[inline(always)]
+fn correlate_by_rows(
+    t: &[i16],
+    tw: usize,
+    region: &[i16],
+    rw: usize,
+    pw: usize,
+    ph: usize,
+    out: &mut [i32],
+) {
+    for (j, out_row) in out.chunks_exact_mut(pw).take(ph).enumerate() {
+        out_row.fill(0);
+        for (r, t_row) in t.chunks_exact(tw).enumerate() {
+            let base = (j + r) * rw;
+            for (c, &tv) in t_row.iter().enumerate() {
+                let tv = i32::from(tv);
+                let run = &region[base + c..base + c + pw];
+                for (o, &p) in out_row.iter_mut().zip(run) {
+                    *o += tv * i32::from(p);
+                }
+            }
+        }
+    }
+}
+
+/// [`correlate_by_rows`] compiled for AVX2 (8 i32 lanes instead of 4).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn correlate_by_rows_avx2(
+    t: &[i16],
+    tw: usize,
+    region: &[i16],
+    rw: usize,
+    pw: usize,
+    ph: usize,
+    out: &mut [i32],
+) {
+    correlate_by_rows(t, tw, region, rw, pw, ph, out);
 }
 
 /// The AVX2 kernel: `vpmaddwd` multiplies 16 i16 pairs and adds adjacent
@@ -735,6 +801,18 @@ mod tests {
         correlate(&t, tw, &region, rw, pw, ph, &mut a);
         correlate_portable(&t, tw, &region, rw, pw, ph, &mut b);
         assert_eq!(a, b);
+        // The row kernel, on a region wide enough for the dispatch to pick it.
+        let (tw8, rw8) = (8, 90);
+        let t8: Vec<i16> = (0..tw8 * th).map(|k| ((k * 53) % 256) as i16).collect();
+        let region8: Vec<i16> = (0..rw8 * rh).map(|k| ((k * 97) % 256) as i16).collect();
+        let pw8 = rw8 - tw8 + 1;
+        assert!(pw8 >= BY_ROWS_FROM_POSITIONS);
+        let (mut c, mut d, mut e) = (vec![0; pw8 * ph], vec![0; pw8 * ph], vec![0; pw8 * ph]);
+        correlate(&t8, tw8, &region8, rw8, pw8, ph, &mut c);
+        correlate_portable(&t8, tw8, &region8, rw8, pw8, ph, &mut d);
+        correlate_by_rows(&t8, tw8, &region8, rw8, pw8, ph, &mut e);
+        assert_eq!(c, d);
+        assert_eq!(e, d);
         let direct: i32 = (0..th)
             .flat_map(|r| (0..tw).map(move |k| (r, k)))
             .map(|(r, k)| i32::from(t[r * tw + k]) * i32::from(region[r * rw + k + 3]))

@@ -75,6 +75,13 @@ pub struct DetectorSettings {
     /// background's dark squares better than the whole does, up to 0.86 in
     /// the ground-truth tests; a 9 percent occluded target scored 0.92 or more).
     pub part_detect_above: f64,
+    /// [`ScanDetector::scan`] does not search a frame again whose coarsest
+    /// level differs from the last empty one's by at most this, grey levels
+    /// (default 12: averaging 4x4 pixels takes sensor noise of 3 grey levels
+    /// to 0.75, and the difference of two frames stays below 6 over a whole
+    /// 160x120 level; the target, at least `min_contrast_grey` darker and
+    /// wider than 4 px, changes the blocks it covers by 30 or more).
+    pub unchanged_below_grey: u8,
 }
 
 /// Half-size of the window a candidate is searched in one level finer, pixels.
@@ -92,6 +99,7 @@ impl Default for DetectorSettings {
             occlusion_strip_fraction: 0.25,
             part_margin: 0.03,
             part_detect_above: 0.9,
+            unchanged_below_grey: 12,
         }
     }
 }
@@ -214,6 +222,9 @@ pub struct ScanDetector {
     /// The whole template (first) and its parts.
     parts: Vec<Part>,
     scratch: NccScratch,
+    /// The coarsest level of the last frame [`ScanDetector::scan`] searched
+    /// and found nothing in, with that outcome.
+    last_empty: Option<(OwnedGreyImage, ScanOutcome)>,
 }
 
 impl ScanDetector {
@@ -235,6 +246,7 @@ impl ScanDetector {
             levels,
             parts,
             scratch: NccScratch::default(),
+            last_empty: None,
         })
     }
 
@@ -255,14 +267,52 @@ impl ScanDetector {
         &self.settings
     }
 
-    /// Scans a whole frame, coarse to fine.
-    pub fn detect(&mut self, image: GreyImage<'_>) -> ScanOutcome {
-        let levels = self.settings.pyramid_levels;
+    /// Scans a frame of a sequence: as [`ScanDetector::detect`], except that
+    /// a frame whose coarsest pyramid level differs nowhere by more than
+    /// `unchanged_below_grey` from that of the last frame searched without
+    /// a detection is not searched again: the last outcome is returned, and
+    /// the `bool` is false. On a head holding still over an empty region
+    /// (most of a scanning step) that is every frame after the first; the
+    /// comparison is with the last frame *searched*, so slow changes add up
+    /// until they trigger a search.
+    pub fn scan(&mut self, image: GreyImage<'_>) -> (ScanOutcome, bool) {
+        let pyramid = self.pyramid(image);
+        let coarse = pyramid.last().map_or(image, |p| p.view());
+        if let Some((last, outcome)) = &self.last_empty
+            && unchanged(last.view(), coarse, self.settings.unchanged_below_grey)
+        {
+            return (*outcome, false);
+        }
+        let outcome = self.detect_on(image, &pyramid);
+        self.last_empty = match (outcome.found, pyramid.last()) {
+            (None, Some(coarse)) => Some((coarse.clone(), outcome)),
+            _ => None,
+        };
+        (outcome, true)
+    }
+
+    /// Forgets the last empty frame: the next [`ScanDetector::scan`] searches.
+    pub fn forget(&mut self) {
+        self.last_empty = None;
+    }
+
+    fn pyramid(&self, image: GreyImage<'_>) -> Vec<OwnedGreyImage> {
         let mut pyramid: Vec<OwnedGreyImage> = Vec::new();
-        for _ in 0..levels {
+        for _ in 0..self.settings.pyramid_levels {
             let next = half_size(pyramid.last().map_or(image, |p| p.view()));
             pyramid.push(next);
         }
+        pyramid
+    }
+
+    /// Scans a whole frame, coarse to fine.
+    pub fn detect(&mut self, image: GreyImage<'_>) -> ScanOutcome {
+        let pyramid = self.pyramid(image);
+        self.detect_on(image, &pyramid)
+    }
+
+    fn detect_on(&mut self, image: GreyImage<'_>, pyramid: &[OwnedGreyImage]) -> ScanOutcome {
+        let levels = self.settings.pyramid_levels;
         let coarse_image = pyramid.last().map_or(image, |p| p.view());
         let coarse_template = &self.levels[levels as usize];
         // Candidates from two coarse maps: the whole template's, and at each
@@ -427,6 +477,17 @@ impl ScanDetector {
     }
 }
 
+/// Whether two images of the same size differ nowhere by more than `below`
+/// grey levels.
+fn unchanged(a: GreyImage<'_>, b: GreyImage<'_>, below: u8) -> bool {
+    a.width() == b.width()
+        && a.height() == b.height()
+        && a.pixels()
+            .iter()
+            .zip(b.pixels())
+            .all(|(&p, &q)| p.abs_diff(q) <= below)
+}
+
 /// The grey-level contrast a match implies: the slope b of the least-squares
 /// fit `patch = a + b template` at the match's integer position, times the
 /// template's range (max - min). For a dark disc template that is the
@@ -532,6 +593,31 @@ mod tests {
         assert!(whole_error > 2.0 * error, "{biased:?} against {found:?}");
         let direct = detector.detect_direct(image).found.unwrap();
         assert!((found.x_px - direct.x_px).abs() < 1e-9 && (found.y_px - direct.y_px).abs() < 1e-9);
+    }
+
+    #[test]
+    fn an_unchanged_empty_frame_is_not_searched_again_but_a_new_target_is() {
+        let (w, h) = (160, 120);
+        let empty = |seed: usize| -> Vec<u8> {
+            (0..w * h)
+                .map(|k| 120 + ((k * 7919) % 41) as u8 + ((k * 31 + seed * 17) % 3) as u8)
+                .collect()
+        };
+        let mut detector = ScanDetector::dark_disc(8.0, DetectorSettings::default()).unwrap();
+        let first = empty(0);
+        let (outcome, searched) = detector.scan(GreyImage::new(w, h, &first).unwrap());
+        assert!(searched && outcome.found.is_none());
+        // The same scene, other noise: not searched, the same outcome.
+        let second = empty(1);
+        let again = detector.scan(GreyImage::new(w, h, &second).unwrap());
+        assert_eq!(again, (outcome, false));
+        // The target appears: searched and found.
+        let with_target = disc_frame(w, h, 60.2, 70.9, 8.0);
+        let (found, searched) = detector.scan(GreyImage::new(w, h, &with_target).unwrap());
+        assert!(searched && found.found.is_some(), "{found:?}");
+        // A found target is never a reason to skip: the next frame is searched.
+        let (_, searched) = detector.scan(GreyImage::new(w, h, &with_target).unwrap());
+        assert!(searched);
     }
 
     #[test]

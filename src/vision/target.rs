@@ -116,6 +116,7 @@ impl TargetVision {
 
     /// Forgets the target: the next frame is scanned whole.
     pub fn reset(&mut self) {
+        self.detector.forget();
         self.track = None;
         self.prediction = None;
         self.tracker.release();
@@ -143,7 +144,7 @@ impl TargetVision {
                 }
             }
         }
-        let outcome = self.detector.detect(image);
+        let (outcome, _searched) = self.detector.scan(image);
         let detection = outcome.found.and_then(|found| {
             let at = [found.x_px, found.y_px];
             // Too near the border to cut a template: report it, scan again next frame.
