@@ -104,8 +104,12 @@ fn detect(c: &mut Criterion) {
     let (pixels, _) = frame();
     let image = GreyImage::new(W, H, &pixels).expect("sized");
     let template = Template::dark_disc(11.5, 32).expect("not flat");
-    let mut detector =
-        ScanDetector::new(template, DetectorSettings::default()).expect("survives the pyramid");
+    // With the four occlusion parts, as the ground-truth tests detect.
+    let settings = DetectorSettings {
+        occlusion_strip_fraction: 0.25,
+        ..DetectorSettings::default()
+    };
+    let mut detector = ScanDetector::new(template, settings).expect("survives the pyramid");
     let mut group = c.benchmark_group("detect_640x480_t32");
     group.bench_function("coarse_to_fine", |b| {
         b.iter(|| detector.detect(black_box(image)))

@@ -186,8 +186,14 @@ fn true_pixel(pose: &CameraPose, target: &Vector3<f64>) -> [f64; 2] {
         .expect("the target is in front")
 }
 
+/// The detector with its four occlusion parts (strips of a quarter of the
+/// template left out, `DetectorSettings::occlusion_strip_fraction`).
 fn detector() -> ScanDetector {
-    ScanDetector::dark_disc(target_radius_px(), DetectorSettings::default())
+    let settings = DetectorSettings {
+        occlusion_strip_fraction: 0.25,
+        ..DetectorSettings::default()
+    };
+    ScanDetector::dark_disc(target_radius_px(), settings)
         .expect("the disc template survives the pyramid")
 }
 

@@ -61,9 +61,15 @@ pub struct DetectorSettings {
     /// Candidates kept from the second-coarsest level down (default 4).
     pub fine_candidates: usize,
     /// Width of the strip each of the four partial templates leaves out, as a
-    /// fraction of the template's side (default 0.25: a disc template with a
-    /// third of the radius as surround then leaves out everything beyond 0.65
-    /// radii from the centre on that side; 0: no parts, the whole template only).
+    /// fraction of the template's side; 0 (the default): no parts, the whole
+    /// template only. 0.25 is what the ground-truth tests use: a disc
+    /// template with a third of the radius as surround then leaves out
+    /// everything beyond 0.65 radii from the centre on that side. Off by
+    /// default because on the default 320x240 configuration, where the
+    /// background's texture cells are as small as the disc's radius, a part
+    /// that leaves out a textured side beat the whole template on targets in
+    /// plain view and put them 0.5 to 1 px off (tests/head), against 0.5 px
+    /// allowed there.
     pub occlusion_strip_fraction: f64,
     /// A part wins over the whole template only if it scores this much more
     /// (default 0.03): on a target in plain view the parts score about as
@@ -96,7 +102,7 @@ impl Default for DetectorSettings {
             coarse_candidates: 24,
             coarse_min_score: 0.4,
             fine_candidates: 4,
-            occlusion_strip_fraction: 0.25,
+            occlusion_strip_fraction: 0.0,
             part_margin: 0.03,
             part_detect_above: 0.9,
             unchanged_below_grey: 12,
@@ -576,16 +582,17 @@ mod tests {
             }
         }
         let image = GreyImage::new(w, h, &pixels).unwrap();
-        let whole_only = DetectorSettings {
-            occlusion_strip_fraction: 0.0,
-            ..DetectorSettings::default()
-        };
+        let whole_only = DetectorSettings::default();
         let biased = ScanDetector::dark_disc(r, whole_only)
             .unwrap()
             .detect_direct(image)
             .best
             .unwrap();
-        let mut detector = ScanDetector::dark_disc(r, DetectorSettings::default()).unwrap();
+        let with_parts = DetectorSettings {
+            occlusion_strip_fraction: 0.25,
+            ..DetectorSettings::default()
+        };
+        let mut detector = ScanDetector::dark_disc(r, with_parts).unwrap();
         let found = detector.detect(image).found.expect("found by a part");
         let error = (found.x_px - cx).hypot(found.y_px - cy);
         let whole_error = (biased.x_px - cx).hypot(biased.y_px - cy);
