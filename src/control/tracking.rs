@@ -139,6 +139,8 @@ pub struct Tracker {
     frames_without_target: u32,
     /// Detections since reacquisition began.
     sightings: u32,
+    /// Frames exposed before this time are not used (the last saccade's end).
+    images_from_s: f64,
 }
 
 /// A side's laws and axis figures.
@@ -200,6 +202,7 @@ impl Tracker {
             mode_since_s: now_s,
             frames_without_target: 0,
             sightings: 1,
+            images_from_s: captured_s,
         }
     }
 
@@ -226,8 +229,10 @@ impl Tracker {
         }
         let mut transitions = Vec::new();
         let mut lost = None;
-        // During a saccade no image processing (6.4).
-        let seen = detection.filter(|_| self.mode != TrackMode::Saccade);
+        // During a saccade no image processing (6.4), and none of a frame
+        // exposed before it ended either (it arrives a frame late).
+        let seen = detection
+            .filter(|_| self.mode != TrackMode::Saccade && captured_s >= self.images_from_s);
         match seen {
             Some(d) => {
                 self.frames_without_target = 0;
@@ -334,6 +339,9 @@ impl Tracker {
         if to == TrackMode::Reacquire {
             self.frames_without_target = 0;
             self.sightings = 0;
+            if from == TrackMode::Saccade {
+                self.images_from_s = now_s;
+            }
         }
         Transition {
             at_s: now_s,

@@ -67,7 +67,14 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
         (margin..320.0 - margin).contains(&x) && (margin..240.0 - margin).contains(&y)
     };
     let (mut detections, mut missed_centre) = (0, 0);
+    let mut offsets = Vec::new();
+    // The mode of each side's previous cycle: a frame is exposed one frame
+    // before the cycle that uses it (sim.camera.latency_frames = 1).
+    let mut previous_mode: std::collections::HashMap<String, String> = Default::default();
     for cycle in &cycles {
+        let side = cycle["side"].as_str().unwrap_or_default().to_string();
+        let mode = cycle["mode"].as_str().unwrap_or_default().to_string();
+        let was = previous_mode.insert(side, mode.clone()).unwrap_or_default();
         let truth = &cycle["truth"]["target"]["pixel"];
         let truth = truth[0].as_f64().zip(truth[1].as_f64());
         let measured = &cycle["measurement"];
@@ -76,7 +83,17 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
             (Some((x, y)), Some((tx, ty))) if inside(tx, ty, WHOLE) => {
                 detections += 1;
                 let off = (x - tx).hypot(y - ty);
-                assert!(off < 0.5, "detection {off} px off the truth: {cycle}");
+                offsets.push(off);
+                // Frames taken while the head swings to a region are not used
+                // (thesis 6.4: no image processing during a saccade); every
+                // frame the controller does use is within half a pixel.
+                let swinging = |m: &str| matches!(m, "scan_saccade" | "saccade");
+                let moving = swinging(&mode) || swinging(&was);
+                assert!(
+                    moving || off < 0.5,
+                    "detection {off} px off the truth: {cycle}"
+                );
+                assert!(off < 1.5, "detection {off} px off the truth: {cycle}");
                 // The NCC detector reports its confidence.
                 let score = cycle["measurement"]["score"].as_f64().unwrap_or(0.0);
                 assert!(score >= 0.6, "score {score}: {cycle}");
@@ -90,6 +107,9 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
         }
     }
     assert!(detections > 30, "the Markov target was seen: {detections}");
+    offsets.sort_by(f64::total_cmp);
+    let median = offsets[offsets.len() / 2];
+    assert!(median < 0.25, "median detection error {median} px");
     assert_eq!(
         missed_centre, 0,
         "a target well inside the frame was missed"
