@@ -46,3 +46,40 @@ fn committed_tables_are_up_to_date() {
         Table::load(&file, Some(&raw)).unwrap();
     }
 }
+
+/// The head tables of `config/default.toml` (the ones compiled into the binary) are what the
+/// generator makes from it today, byte for byte, and load for that configuration.
+#[test]
+fn committed_head_tables_are_up_to_date() {
+    use chameleon::mpc::head::{HeadTables, distinct_problems, file_name};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let regenerate = std::env::var_os("MPC_REGENERATE").is_some();
+    let config = chameleon::config::Config::embedded_default().unwrap();
+    for raw in distinct_problems(&config).unwrap() {
+        let g = Table::generate(&raw).unwrap();
+        let file = root.join("mpc_tables").join(file_name(&raw));
+        eprintln!(
+            "{}: {} regions, {} laws, {:.2} s",
+            file.display(),
+            g.table.header.regions,
+            g.table.header.laws,
+            g.seconds
+        );
+        if regenerate {
+            g.table.write(&file).unwrap();
+            continue;
+        }
+        let committed = std::fs::read(&file).unwrap_or_else(|e| {
+            panic!("{}: {e}; regenerate with MPC_REGENERATE=1", file.display())
+        });
+        assert!(
+            committed == g.table.to_bytes(),
+            "{} is stale; regenerate with MPC_REGENERATE=1 cargo test --test mpc_tables_fresh",
+            file.display()
+        );
+    }
+    if !regenerate {
+        // The compiled-in copies are the committed files.
+        HeadTables::load(&config).unwrap();
+    }
+}

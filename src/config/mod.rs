@@ -34,6 +34,8 @@ pub struct Config {
     pub sides: Vec<SideConfig>,
     pub vision: VisionConfig,
     pub record: RecordConfig,
+    /// The explicit MPC tables of the low-level control (thesis ch. 6).
+    pub mpc: MpcConfig,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -264,6 +266,67 @@ pub enum VisionDetector {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordConfig {
     pub flush_every_lines: u32,
+}
+
+/// The cost norm of an explicit MPC table (the thesis' p = 1 or p = ∞).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpcNorm {
+    One,
+    Inf,
+}
+
+/// `[mpc]`: what the pursuit (6.2) and saccade (6.3) tables of every axis are made from.
+/// The model (6.1), sample time and unit limits come from `head` and each side's `ptu`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcConfig {
+    /// Where the head tables are read from; `None`: the default tables compiled in.
+    pub tables_dir: Option<std::path::PathBuf>,
+    pub pursuit: PursuitConfig,
+    pub saccade: SaccadeConfig,
+}
+
+/// `[mpc.pursuit]`: the closed-loop min-max MPC (6.2) on the error state (e, e').
+#[derive(Debug, Clone, PartialEq)]
+pub struct PursuitConfig {
+    pub horizon: usize,
+    pub norm: MpcNorm,
+    /// Half-width of the tracking window, |e| <= window.
+    pub window_pos: f64,
+    /// |e'| <= this (the partition's vertical range, Fig. 6.3).
+    pub error_rate_range_pos_s: f64,
+    /// w_max: the target acceleration pursuit must withstand, |w| <= w_max.
+    pub target_accel_max_pos_s2: f64,
+    /// Weights of |e| / window, |e'| / error-rate range and |u| / unit acceleration.
+    pub weight_error: f64,
+    pub weight_error_rate: f64,
+    pub weight_input: f64,
+}
+
+/// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3) and its fallback.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SaccadeConfig {
+    pub max_horizon: usize,
+    pub norm: MpcNorm,
+    /// |w̄| <= this: the known target accelerations the tables cover.
+    pub target_accel_range_pos_s2: f64,
+    /// T_set: the pursuit's robust invariant set computed inside this fraction of the
+    /// pursuit window (1: the largest; smaller ends saccades nearer the centre).
+    pub terminal_window_fraction: f64,
+    pub weight_error: f64,
+    pub weight_error_rate: f64,
+    pub weight_input: f64,
+    pub fallback: FallbackConfig,
+}
+
+/// `[mpc.saccade.fallback]`: (6.3) without terminal set, high weight on e.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FallbackConfig {
+    pub horizon: usize,
+    /// |e'| <= this in the fallback's domain (|e| is bounded by the axis' travel).
+    pub error_rate_range_pos_s: f64,
+    pub weight_error: f64,
+    pub weight_error_rate: f64,
+    pub weight_input: f64,
 }
 
 /// Why a configuration could not be had.

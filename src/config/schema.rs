@@ -38,8 +38,11 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
     let record = root
         .table("record", &mut problems)
         .and_then(|s| read_record(s, &mut problems));
+    let mpc = root
+        .table("mpc", &mut problems)
+        .and_then(|s| read_mpc(s, &mut problems));
     root.finish(&mut problems);
-    match (head, sim, regions, planner, sides, vision, record) {
+    match (head, sim, regions, planner, sides, vision, record, mpc) {
         (
             Some(head),
             Some(sim),
@@ -48,7 +51,9 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
             Some(sides),
             Some(vision),
             Some(record),
+            Some(mpc),
         ) if problems.is_empty() => Ok(Config {
+            mpc,
             head,
             sim,
             regions,
@@ -525,5 +530,96 @@ fn read_record(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RecordCon
     s.finish(p);
     Some(RecordConfig {
         flush_every_lines: flush_every_lines?,
+    })
+}
+
+fn read_mpc_norm(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<MpcNorm> {
+    s.choice("norm", &["1", "inf"], p)
+        .map(|n| match n.as_str() {
+            "1" => MpcNorm::One,
+            _ => MpcNorm::Inf,
+        })
+}
+
+fn read_mpc(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<MpcConfig> {
+    let tables_dir = s.optional(
+        "tables_dir",
+        None,
+        "a directory path (a string)",
+        p,
+        |v| match v {
+            toml::de::DeValue::String(d) if !d.is_empty() => {
+                Some(Some(std::path::PathBuf::from(d.as_ref())))
+            }
+            _ => None,
+        },
+    );
+    let pursuit = s.table("pursuit", p).and_then(|t| read_pursuit(t, p));
+    let saccade = s.table("saccade", p).and_then(|t| read_saccade(t, p));
+    s.finish(p);
+    Some(MpcConfig {
+        tables_dir: tables_dir?,
+        pursuit: pursuit?,
+        saccade: saccade?,
+    })
+}
+
+fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitConfig> {
+    let horizon = s.integer("horizon", 2, 4, p).map(|v| v as usize);
+    let norm = read_mpc_norm(&mut s, p);
+    let window_pos = s.number("window_pos", 1.0, 10_000.0, p);
+    let error_rate_range_pos_s = s.number("error_rate_range_pos_s", 1.0, 100_000.0, p);
+    let target_accel_max_pos_s2 = s.number("target_accel_max_pos_s2", 0.0, 1e6, p);
+    let weight_error = s.number("weight_error", 0.0, 1e6, p);
+    let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
+    let weight_input = s.number("weight_input", 0.0, 1e6, p);
+    s.finish(p);
+    Some(PursuitConfig {
+        horizon: horizon?,
+        norm: norm?,
+        window_pos: window_pos?,
+        error_rate_range_pos_s: error_rate_range_pos_s?,
+        target_accel_max_pos_s2: target_accel_max_pos_s2?,
+        weight_error: weight_error?,
+        weight_error_rate: weight_error_rate?,
+        weight_input: weight_input?,
+    })
+}
+
+fn read_saccade(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SaccadeConfig> {
+    let max_horizon = s.integer("max_horizon", 1, 12, p).map(|v| v as usize);
+    let norm = read_mpc_norm(&mut s, p);
+    let target_accel_range_pos_s2 = s.number("target_accel_range_pos_s2", 0.0, 1e6, p);
+    let terminal_window_fraction = s.number("terminal_window_fraction", 0.05, 1.0, p);
+    let weight_error = s.number("weight_error", 0.0, 1e6, p);
+    let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
+    let weight_input = s.number("weight_input", 0.0, 1e6, p);
+    let fallback = s.table("fallback", p).and_then(|t| read_fallback(t, p));
+    s.finish(p);
+    Some(SaccadeConfig {
+        max_horizon: max_horizon?,
+        norm: norm?,
+        target_accel_range_pos_s2: target_accel_range_pos_s2?,
+        terminal_window_fraction: terminal_window_fraction?,
+        weight_error: weight_error?,
+        weight_error_rate: weight_error_rate?,
+        weight_input: weight_input?,
+        fallback: fallback?,
+    })
+}
+
+fn read_fallback(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<FallbackConfig> {
+    let horizon = s.integer("horizon", 1, 6, p).map(|v| v as usize);
+    let error_rate_range_pos_s = s.number("error_rate_range_pos_s", 1.0, 100_000.0, p);
+    let weight_error = s.number("weight_error", 0.0, 1e6, p);
+    let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
+    let weight_input = s.number("weight_input", 0.0, 1e6, p);
+    s.finish(p);
+    Some(FallbackConfig {
+        horizon: horizon?,
+        error_rate_range_pos_s: error_rate_range_pos_s?,
+        weight_error: weight_error?,
+        weight_error_rate: weight_error_rate?,
+        weight_input: weight_input?,
     })
 }

@@ -19,11 +19,15 @@ use super::table::Table;
 /// The `tables` subcommands.
 #[derive(Debug, Clone, clap::Subcommand)]
 pub enum TablesCommand {
-    /// Solve an MPC problem file explicitly and write its table to `<out>/<name>.json`.
+    /// Solve an MPC problem file explicitly and write its table to `<out>/<name>.json`, or
+    /// every head table of a configuration to `<out>/<name>-<fingerprint>.json`.
     Generate {
         /// Problem file (TOML; see `config/problems/`).
+        #[arg(long, conflicts_with = "config", required_unless_present = "config")]
+        problem: Option<PathBuf>,
+        /// Configuration file: the pursuit and saccade tables of every side and axis.
         #[arg(long)]
-        problem: PathBuf,
+        config: Option<PathBuf>,
         /// Output directory.
         #[arg(long, default_value = "mpc_tables")]
         out: PathBuf,
@@ -79,7 +83,16 @@ pub enum TablesCommand {
 /// Runs one command.
 pub fn run(cmd: &TablesCommand) -> anyhow::Result<ExitCode> {
     match cmd {
-        TablesCommand::Generate { problem, out, json } => generate(problem, out, *json),
+        TablesCommand::Generate {
+            problem,
+            config,
+            out,
+            json,
+        } => match (problem, config) {
+            (Some(problem), _) => generate(problem, out, *json),
+            (None, Some(config)) => generate_head(config, out, *json),
+            (None, None) => bail!("give --problem FILE or --config FILE"),
+        },
         TablesCommand::Eval { table, state, json } => eval(table, state, *json),
         TablesCommand::Describe { table, json } => describe(table, *json),
         TablesCommand::Bench {
@@ -129,6 +142,57 @@ fn generate(problem: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCod
             g.seconds,
             file.display()
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn generate_head(config: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
+    use std::io::IsTerminal;
+    let config = crate::config::Config::load(config)?;
+    let problems = super::head::distinct_problems(&config)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let progress = !as_json && std::io::stderr().is_terminal();
+    let t0 = Instant::now();
+    let mut rows = Vec::new();
+    for (k, raw) in problems.iter().enumerate() {
+        if progress {
+            eprintln!(
+                "[{}/{}] {} (N = {}) ...",
+                k + 1,
+                problems.len(),
+                raw.name,
+                raw.horizon
+            );
+        }
+        let g = Table::generate(raw)?;
+        let file = out.join(super::head::file_name(raw));
+        g.table.write(&file)?;
+        rows.push(json!({
+            "table": file.display().to_string(),
+            "problem": raw.name,
+            "horizon": raw.horizon,
+            "regions": g.table.header.regions,
+            "laws": g.table.header.laws,
+            "tree_depth": g.table.law().depth(),
+            "seconds": g.seconds,
+        }));
+        if !as_json {
+            println!(
+                "{}: {} regions, {} laws, tree depth {}, {:.2} s -> {}",
+                raw.name,
+                g.table.header.regions,
+                g.table.header.laws,
+                g.table.law().depth(),
+                g.seconds,
+                file.display()
+            );
+        }
+    }
+    let total = t0.elapsed().as_secs_f64();
+    if as_json {
+        println!("{}", json!({ "tables": rows, "seconds": total }));
+    } else {
+        println!("{} tables in {total:.2} s", rows.len());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -39,8 +39,12 @@
 pub mod axis;
 pub mod cli;
 pub mod error;
+pub mod head;
+mod head_embedded;
+pub mod invariant;
 pub mod locate;
 pub mod lqr;
+pub mod minmax;
 pub mod mintime;
 pub mod mpqp;
 pub mod polytope;

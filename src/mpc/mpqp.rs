@@ -604,6 +604,8 @@ impl Mplp {
 
 /// Rows within this slack of equality are tight at a facet point.
 const TIGHT: f64 = 1e-7;
+/// The looser tightness of the second pass at start points (see `explore`).
+const START_TIGHT: f64 = 1e-4;
 /// Facet pieces thinner than this (ball radius inside the hyperplane) are covered.
 const PIECE_RADIUS: f64 = 1e-6;
 /// A region holds a facet point if no row is violated by more than this.
@@ -660,13 +662,26 @@ impl<'a> Prepared<'a> {
         seen: &HashSet<Vec<usize>>,
         all_subsets: bool,
     ) -> Result<Vec<(Vec<usize>, Region)>> {
+        self.regions_at_tol(theta, known, seen, all_subsets, TIGHT)
+    }
+
+    /// [`Self::regions_at`] with rows counted as tight within `tight_tol` (relative): every
+    /// candidate is checked exactly, so a looser tolerance only costs time.
+    fn regions_at_tol(
+        &self,
+        theta: &DVector<f64>,
+        known: Option<(DVector<f64>, Vec<usize>)>,
+        seen: &HashSet<Vec<usize>>,
+        all_subsets: bool,
+        tight_tol: f64,
+    ) -> Result<Vec<(Vec<usize>, Region)>> {
         let (z, strong) = match known {
             Some(k) => k,
             None => match self.qp_at(theta)? {
                 Outcome::Optimal { x, z_in, .. } => {
                     let scale = z_in.amax().max(1.0);
                     let strong = (0..z_in.len())
-                        .filter(|&i| z_in[i] > TIGHT * scale)
+                        .filter(|&i| z_in[i] > tight_tol * scale)
                         .collect();
                     (x, strong)
                 }
@@ -675,7 +690,7 @@ impl<'a> Prepared<'a> {
         };
         let slack = &self.w + &self.S * theta - &self.G * &z;
         let tight: Vec<usize> = (0..self.G.nrows())
-            .filter(|&i| slack[i] <= TIGHT * (1.0 + self.w[i].abs()))
+            .filter(|&i| slack[i] <= tight_tol * (1.0 + self.w[i].abs()))
             .collect();
         let strong: Vec<usize> = if all_subsets {
             Vec::new()
@@ -690,8 +705,11 @@ impl<'a> Prepared<'a> {
         let nz = self.G.ncols();
         if !strong.is_empty() && !self.licq(&strong) {
             // The law's own active set is independent, so this only happens with the
-            // solver's multipliers: let the caller retry without them.
-            return Ok(Vec::new());
+            // solver's multipliers: at a primal-degenerate optimum the multiplier set is not
+            // a point and an interior-point solver returns its relative interior, where
+            // more rows are positive than any independent active set has. The regions at
+            // θ are then among the independent subsets of the tight rows.
+            return self.regions_at_tol(theta, Some((z, Vec::new())), seen, true, tight_tol);
         }
         let mut out = Vec::new();
         let mut budget = MAX_LOCAL;
@@ -828,15 +846,20 @@ impl<'a> Prepared<'a> {
         let mut regions: Vec<Region> = Vec::new();
         let mut queue: Vec<usize> = Vec::new();
         let mut first = Vec::new();
-        for theta0 in &starts {
-            // A degenerate start (too many undecided rows) is skipped for the next one.
-            first = match self.regions_at(theta0, None, &seen, false) {
-                Ok(f) => f,
-                Err(MpcError::Exploration { .. }) => continue,
-                Err(e) => return Err(e),
-            };
-            if !first.is_empty() {
-                break;
+        // At a start point the active set comes from clarabel's solution alone; on the
+        // nearly-LP problems of the regulariser its slacks of degenerate rows are only
+        // accurate to about 1e-5, so looser tolerances are tried before giving up.
+        'starts: for tol in [TIGHT, START_TIGHT] {
+            for theta0 in &starts {
+                // A degenerate start (too many undecided rows) is skipped for the next one.
+                first = match self.regions_at_tol(theta0, None, &seen, false, tol) {
+                    Ok(f) => f,
+                    Err(MpcError::Exploration { .. }) => continue,
+                    Err(e) => return Err(e),
+                };
+                if !first.is_empty() {
+                    break 'starts;
+                }
             }
         }
         if first.is_empty() {
@@ -864,7 +887,7 @@ impl<'a> Prepared<'a> {
                 let mut guard = 0usize;
                 while let Some(Piece { piece }) = pieces.pop() {
                     guard += 1;
-                    if guard > 2_000 {
+                    if guard > 20_000 {
                         return Err(MpcError::NoConvergence {
                             what: "facet covering",
                             iterations: guard,

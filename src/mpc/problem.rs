@@ -52,6 +52,47 @@ pub enum TerminalKind {
     Lqr,
     /// The set `[terminal_set]` of the file; penalty `P` as given (default `Q`).
     Given,
+    /// The maximal robust control invariant set `C_∞` inside `X ∩ [terminal_set]` under the
+    /// disturbance `[invariant_disturbance]` (default `[disturbance]`): from every state of
+    /// it some input keeps the next state in it for every disturbance (see
+    /// [`crate::mpc::invariant`]). Penalty `P` as given (default `Q`).
+    #[serde(rename = "robust_invariant")]
+    RobustInvariant,
+}
+
+/// An unknown disturbance `x+ = A x + B u + E d` with `d` in the box `[min, max]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDisturbance {
+    pub E: Vec<Vec<f64>>,
+    pub min: Vec<f64>,
+    pub max: Vec<f64>,
+}
+
+/// A validated [`RawDisturbance`]: `E` is `n x n_d`, `lo <= hi` entry by entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Disturbance {
+    pub E: DMatrix<f64>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+}
+
+impl Disturbance {
+    /// The corners of the box, in a fixed order (bit `j` of the index picks `hi[j]`).
+    pub fn vertices(&self) -> Vec<DVector<f64>> {
+        let nd = self.lo.len();
+        (0..1usize << nd)
+            .map(|k| {
+                DVector::from_fn(nd, |j, _| {
+                    if k >> j & 1 == 1 {
+                        self.hi[j]
+                    } else {
+                        self.lo[j]
+                    }
+                })
+            })
+            .collect()
+    }
 }
 
 /// A set of the file: a box (`min`, `max`), half-spaces (`A x <= b`), or both (intersected).
@@ -90,6 +131,14 @@ pub struct RawProblem {
     /// The values of `w̄` the table covers (bounded); needed with `E`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub w: Option<RawSet>,
+    /// Unknown bounded disturbance: the problem becomes the closed-loop min-max MPC of the
+    /// seed's smooth pursuit (6.2): constraints for every disturbance sequence, worst-case
+    /// cost, inputs that may react to the disturbances seen so far (norm 1 or ∞ only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<RawDisturbance>,
+    /// The disturbance of `terminal = "robust_invariant"` when it is not `[disturbance]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub invariant_disturbance: Option<RawDisturbance>,
 }
 
 /// Default regulariser of the 1-/∞-norm problems: small enough that the LP cost moves by
@@ -115,6 +164,8 @@ pub struct MpcProblem {
     pub E: DMatrix<f64>,
     /// The set of `w̄` (dimension `n_w`).
     pub W: Polytope,
+    /// The unknown disturbance of the min-max problem, if any.
+    pub disturbance: Option<Disturbance>,
 }
 
 /// The multi-parametric program of a problem.
@@ -160,6 +211,36 @@ fn matrix(
         return Err(err(name, format!("{what} has a non-finite entry")));
     }
     Ok(DMatrix::from_fn(shape.0, shape.1, |i, j| rows[i][j]))
+}
+
+fn disturbance(name: &str, what: &str, raw: &RawDisturbance, n: usize) -> Result<Disturbance> {
+    let nd = raw.E.first().map_or(0, Vec::len);
+    if nd == 0 {
+        return Err(err(name, format!("{what}.E needs at least one column")));
+    }
+    let E = matrix(name, &format!("{what}.E"), &raw.E, (n, nd))?;
+    if raw.min.len() != nd || raw.max.len() != nd {
+        return Err(err(
+            name,
+            format!("{what}.min and {what}.max need {nd} entries each (the columns of E)"),
+        ));
+    }
+    if raw
+        .min
+        .iter()
+        .zip(&raw.max)
+        .any(|(l, h)| !(l.is_finite() && h.is_finite() && l <= h))
+    {
+        return Err(err(
+            name,
+            format!("{what}.min must be <= {what}.max entry by entry, all finite"),
+        ));
+    }
+    Ok(Disturbance {
+        E,
+        lo: raw.min.clone(),
+        hi: raw.max.clone(),
+    })
 }
 
 fn set(name: &str, what: &str, raw: &RawSet, n: usize) -> Result<Polytope> {
@@ -277,6 +358,30 @@ impl MpcProblem {
                     .ok_or_else(|| err(name, "terminal = \"given\" needs a [terminal_set]"))?;
                 (given_P, Some(set(name, "terminal_set", t, n)?))
             }
+            TerminalKind::RobustInvariant => {
+                let d = raw
+                    .invariant_disturbance
+                    .as_ref()
+                    .or(raw.disturbance.as_ref())
+                    .ok_or_else(|| {
+                        err(
+                            name,
+                            "terminal = \"robust_invariant\" needs [invariant_disturbance] or [disturbance]",
+                        )
+                    })?;
+                let d = disturbance(name, "invariant_disturbance", d, n)?;
+                let within = match &raw.terminal_set {
+                    Some(t) => X
+                        .intersect(&set(name, "terminal_set", t, n)?)
+                        .map_err(|e| err(name, e.to_string()))?,
+                    None => X.clone(),
+                };
+                let C = super::invariant::max_robust_control_invariant(
+                    &A, &B, &U, &within, &d.E, &d.lo, &d.hi,
+                )
+                .map_err(|e| err(name, format!("robust invariant terminal set: {e}")))?;
+                (given_P, Some(C))
+            }
             TerminalKind::Lqr => {
                 if raw.norm != Norm::Two {
                     return Err(err(name, "terminal = \"lqr\" needs norm = \"2\""));
@@ -293,12 +398,35 @@ impl MpcProblem {
                 (l.P, Some(O))
             }
         };
-        if raw.terminal != TerminalKind::Given && raw.terminal_set.is_some() {
+        if !matches!(
+            raw.terminal,
+            TerminalKind::Given | TerminalKind::RobustInvariant
+        ) && raw.terminal_set.is_some()
+        {
             return Err(err(
                 name,
-                "[terminal_set] is only read with terminal = \"given\"",
+                "[terminal_set] is only read with terminal = \"given\" or \"robust_invariant\"",
             ));
         }
+        let disturbance = match &raw.disturbance {
+            None => None,
+            Some(d) => {
+                if raw.norm == Norm::Two {
+                    return Err(err(
+                        name,
+                        "[disturbance] (the min-max problem) needs norm = \"1\" or \"inf\"",
+                    ));
+                }
+                let d = disturbance(name, "disturbance", d, n)?;
+                if d.lo.len() > 4 {
+                    return Err(err(
+                        name,
+                        "[disturbance] has more than 4 entries (the scenario tree has 2^n_d branches per step)",
+                    ));
+                }
+                Some(d)
+            }
+        };
         let (E, W) = match (&raw.E, &raw.w) {
             (None, None) => (DMatrix::zeros(n, 0), Polytope::universe(0)),
             (Some(E), Some(w)) => {
@@ -318,6 +446,7 @@ impl MpcProblem {
         Ok(Self {
             E,
             W,
+            disturbance,
             name: raw.name.clone(),
             A,
             B,
@@ -431,7 +560,10 @@ impl MpcProblem {
                     self.parameter_set()?,
                 )?))
             }
-            Norm::One | Norm::Inf => self.condense_lp(&pred, Gr, Sr, wr),
+            Norm::One | Norm::Inf => match &self.disturbance {
+                Some(d) => Ok(Condensed::Lp(super::minmax::condense(self, d)?)),
+                None => self.condense_lp(&pred, Gr, Sr, wr),
+            },
         }
     }
 

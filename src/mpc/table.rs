@@ -132,9 +132,12 @@ impl Table {
     pub fn generate(raw: &RawProblem) -> Result<Generated, TableError> {
         let t0 = Instant::now();
         let problem = MpcProblem::from_raw(raw)?;
-        let mpqp = problem.condense()?.mpqp(problem.rho)?;
-        let sol = mpqp.solve()?;
-        let law = ExplicitLaw::new(&sol.regions, problem.n_u())?;
+        let regions = match &problem.disturbance {
+            // The min-max problem (6.2): dynamic programming, one small mpLP per stage.
+            Some(d) => super::minmax::solve_dp(&problem, d)?.0,
+            None => problem.condense()?.mpqp(problem.rho)?.solve()?.regions,
+        };
+        let law = ExplicitLaw::new(&regions, problem.n_u())?;
         let body = Body {
             parameters: (0..problem.n_x())
                 .map(|i| format!("x0[{i}]"))

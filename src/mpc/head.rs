@@ -1,0 +1,527 @@
+//! The seed head's tables (thesis 6.2-6.3), made from the configuration, and the API the
+//! tracking controller uses ([`HeadTables`], [`AxisTables`]).
+//!
+//! Per side and axis, on the model (6.1) of [`crate::mpc::axis`] at `T = 1 / frame rate`:
+//! - **pursuit**: the closed-loop min-max MPC (6.2) on the error state `(e, e')`, window
+//!   `|e| <= window`, `|e'| <= error-rate range`, `|u| <= accel_pos_s2`, for every target
+//!   acceleration `|w| <= w_max`, with the terminal set `C_∞` (the maximal robust control
+//!   invariant set in the window, [`crate::mpc::invariant`]) so that its domain is robustly
+//!   invariant: a state in it stays in it under every admissible `w` (the thesis' (6.2)
+//!   has no terminal set; without one the N-step feasible set need not be invariant);
+//! - **saccades** `f_1..f_Nmax`: the CFTOC (6.3) on `(e, e')` with the known target
+//!   acceleration `w̄` as a parameter, terminal set `T_set` = the largest box of half-width
+//!   `terminal_window_fraction` of the window inside the pursuit's `C_∞` (so pursuit is
+//!   feasible when a saccade ends);
+//! - **fallback**: (6.3) without terminal set on `(p', e, e')` and `w̄`, a high weight on
+//!   `e` and the unit's speed bound, over the axis' whole travel.
+//!
+//! Reduced states, and why: the head position `p` is in none of the tables (the travel,
+//! thousands of positions, is far from a ±30-position window, and the driver never sends a
+//! target outside the soft limits); the head speed `p'` is not in the pursuit and `f_N`
+//! tables, whose errors are small, and their output is clamped to the unit's speed bound
+//! instead (where the clamp acts the table's guarantees do not hold: that is only at top
+//! speed). The fallback keeps `p'`, because long saccades do reach top speed. A robust
+//! invariant set with the speed bound in it would be empty: a target accelerating at
+//! `w_max` forever outruns any unit.
+//!
+//! Units: each table works in normalised units (errors over the window and the error-rate
+//! range, accelerations over the unit's acceleration; the fallback: speed over top speed,
+//! error over the travel) so that every number the LPs see is of order one (the generator's
+//! tolerances and regulariser assume it). The scale of each parameter is in the table's
+//! problem name table below and [`AxisTables`] converts; `chameleon tables describe` shows it.
+//!
+//! Table files are `<name>-<fingerprint>.json`: a configuration that changes a table's
+//! problem changes its file name, so stale tables are never picked up, and equal problems
+//! (the two sides of the default head) share one file.
+
+use std::path::{Path, PathBuf};
+
+use super::axis::AxisState;
+use super::error::MpcError;
+use super::locate::ExplicitLaw;
+use super::problem::MpcProblem;
+use super::problem::{Norm, RawDisturbance, RawProblem, RawSet, TerminalKind};
+use super::table::{Table, TableError, fingerprint};
+use crate::config::{Config, MpcNorm, SideConfig};
+use crate::messages::Axis;
+
+/// The command that regenerates the head tables of a configuration.
+pub const REGENERATE: &str =
+    "chameleon tables generate --config <FILE> --out <DIR> (and set mpc.tables_dir = \"<DIR>\")";
+
+/// The saccades' parameter box, in windows and error-rate ranges: larger than every `K_N`
+/// of the default (N <= 4 steps of 1/30 s cannot close more than a few windows); outside it
+/// the fallback answers.
+const SACCADE_ERROR_BOX: f64 = 10.0;
+const SACCADE_RATE_BOX: f64 = 4.0;
+
+/// The problems of one axis, in normalised units (module doc), with their scales.
+#[derive(Debug, Clone)]
+pub struct AxisProblems {
+    pub pursuit: RawProblem,
+    /// `saccades[k]` has horizon `k + 1`.
+    pub saccades: Vec<RawProblem>,
+    pub fallback: RawProblem,
+    pub scales: Scales,
+}
+
+/// What one unit of each normalised quantity is, in positions and seconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scales {
+    pub sample_time_s: f64,
+    /// Window half-width (pursuit and saccade `e`).
+    pub window_pos: f64,
+    /// Pursuit and saccade `e'`.
+    pub rate_pos_s: f64,
+    /// Inputs and `w̄`: the unit's acceleration.
+    pub accel_pos_s2: f64,
+    /// Pursuit disturbance: `w_max`.
+    pub w_max_pos_s2: f64,
+    /// Fallback `p'`: the unit's top speed.
+    pub speed_pos_s: f64,
+    /// Fallback `e`: the axis travel.
+    pub travel_pos: f64,
+    /// Fallback `e'`.
+    pub fallback_rate_pos_s: f64,
+}
+
+fn norm(n: MpcNorm) -> Norm {
+    match n {
+        MpcNorm::One => Norm::One,
+        MpcNorm::Inf => Norm::Inf,
+    }
+}
+
+fn boxed(lo: &[f64], hi: &[f64]) -> RawSet {
+    RawSet {
+        min: Some(lo.to_vec()),
+        max: Some(hi.to_vec()),
+        A: None,
+        b: None,
+    }
+}
+
+fn column(v: &[f64]) -> Vec<Vec<f64>> {
+    v.iter().map(|x| vec![*x]).collect()
+}
+
+fn diag(v: &[f64]) -> Vec<Vec<f64>> {
+    (0..v.len())
+        .map(|i| {
+            (0..v.len())
+                .map(|j| if i == j { v[i] } else { 0.0 })
+                .collect()
+        })
+        .collect()
+}
+
+/// The problems of one axis of one side (module doc).
+pub fn axis_problems(
+    config: &Config,
+    side: &SideConfig,
+    axis: Axis,
+) -> Result<AxisProblems, MpcError> {
+    let mpc = &config.mpc;
+    let (pc, sc, fc) = (&mpc.pursuit, &mpc.saccade, &mpc.saccade.fallback);
+    let t = 1.0 / config.head.frame_rate_hz;
+    let h = 0.5 * t * t;
+    let (lo, hi) = side.ptu.limits_pos(axis);
+    let s = Scales {
+        sample_time_s: t,
+        window_pos: pc.window_pos,
+        rate_pos_s: pc.error_rate_range_pos_s,
+        accel_pos_s2: f64::from(side.ptu.accel_pos_s2),
+        w_max_pos_s2: pc.target_accel_max_pos_s2,
+        speed_pos_s: f64::from(side.ptu.max_speed_pos_s),
+        travel_pos: f64::from(hi - lo),
+        fallback_rate_pos_s: fc.error_rate_range_pos_s,
+    };
+    let (we, wr, a) = (s.window_pos, s.rate_pos_s, s.accel_pos_s2);
+    // (6.1) on (e, e') in units of (window, rate): e+ = e + T e' + T²/2 (w - u).
+    let A2 = vec![vec![1.0, t * wr / we], vec![0.0, 1.0]];
+    let B2 = column(&[-h * a / we, -t * a / wr]);
+    let E_accel = column(&[h * a / we, t * a / wr]);
+    let E_wmax = column(&[h * s.w_max_pos_s2 / we, t * s.w_max_pos_s2 / wr]);
+    let unit_input = boxed(&[-1.0], &[1.0]);
+    let pursuit = RawProblem {
+        name: "pursuit".into(),
+        A: A2.clone(),
+        B: B2.clone(),
+        horizon: pc.horizon,
+        norm: norm(pc.norm),
+        Q: diag(&[pc.weight_error, pc.weight_error_rate]),
+        R: vec![vec![pc.weight_input]],
+        P: None,
+        terminal: TerminalKind::RobustInvariant,
+        x: boxed(&[-1.0, -1.0], &[1.0, 1.0]),
+        u: unit_input.clone(),
+        terminal_set: None,
+        regularization: None,
+        E: None,
+        w: None,
+        disturbance: Some(RawDisturbance {
+            E: E_wmax.clone(),
+            min: vec![-1.0],
+            max: vec![1.0],
+        }),
+        invariant_disturbance: None,
+    };
+    let w_range = sc.target_accel_range_pos_s2 / a;
+    let f = sc.terminal_window_fraction;
+    let r_f = terminal_rate(&pursuit, f)?;
+    // The saccades' errors may be anything the fallback hands over; their domains K_N are
+    // far smaller, this only bounds the parameter set.
+    let (e_box, r_box) = (SACCADE_ERROR_BOX, SACCADE_RATE_BOX);
+    let saccades = (1..=sc.max_horizon)
+        .map(|n| RawProblem {
+            name: format!("saccade_n{n}"),
+            A: A2.clone(),
+            B: B2.clone(),
+            horizon: n,
+            norm: norm(sc.norm),
+            Q: diag(&[sc.weight_error, sc.weight_error_rate]),
+            R: vec![vec![sc.weight_input]],
+            P: None,
+            terminal: TerminalKind::Given,
+            x: boxed(&[-e_box, -r_box], &[e_box, r_box]),
+            u: unit_input.clone(),
+            terminal_set: Some(boxed(&[-f, -r_f], &[f, r_f])),
+            regularization: None,
+            E: Some(E_accel.clone()),
+            w: Some(boxed(&[-w_range], &[w_range])),
+            disturbance: None,
+            invariant_disturbance: None,
+        })
+        .collect();
+    // Fallback on (e, e') in units of (travel, fallback rate).
+    let (es, rs) = (s.travel_pos, s.fallback_rate_pos_s);
+    let fallback = RawProblem {
+        name: format!("saccade_fallback_{}", axis_name(axis)),
+        A: vec![vec![1.0, t * rs / es], vec![0.0, 1.0]],
+        B: column(&[-h * a / es, -t * a / rs]),
+        horizon: fc.horizon,
+        norm: norm(sc.norm),
+        Q: diag(&[fc.weight_error, fc.weight_error_rate]),
+        R: vec![vec![fc.weight_input]],
+        P: None,
+        terminal: TerminalKind::None,
+        // |e| up to twice the travel: a target beyond the limits still gets a command.
+        x: boxed(&[-2.0, -1.0], &[2.0, 1.0]),
+        u: unit_input,
+        terminal_set: None,
+        regularization: None,
+        E: Some(column(&[h * a / es, t * a / rs])),
+        w: Some(boxed(&[-w_range], &[w_range])),
+        disturbance: None,
+        invariant_disturbance: None,
+    };
+    Ok(AxisProblems {
+        pursuit,
+        saccades,
+        fallback,
+        scales: s,
+    })
+}
+
+/// The half-height `r` of `T_set = { |e| <= f, |e'| <= r }` (normalised units): the largest
+/// with the box inside the pursuit's robust control invariant set `C_∞`, so that pursuit is
+/// feasible, and stays so, when a saccade ends there. A box rather than `C_∞` itself: its 4
+/// rows instead of `C_∞`'s 20 keep the saccade partitions small. Rounded down to 1e-6 so
+/// the problem (and the tables' fingerprints) do not depend on the last bits of the LPs.
+fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
+    let p = MpcProblem::from_raw(pursuit)?;
+    let c = p.X_f.ok_or(MpcError::Empty {
+        what: "pursuit terminal set",
+    })?;
+    let inside = |r: f64| {
+        [(f, r), (f, -r), (-f, r), (-f, -r)]
+            .iter()
+            .all(|&(e, q)| c.max_violation(&nalgebra::DVector::from_column_slice(&[e, q])) <= 0.0)
+    };
+    if !inside(0.0) {
+        return Err(MpcError::Empty {
+            what: "terminal box (the pursuit's invariant set does not reach this window fraction)",
+        });
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if inside(mid) { lo = mid } else { hi = mid }
+    }
+    Ok((lo * 1e6).floor() / 1e6)
+}
+
+pub fn axis_name(axis: Axis) -> &'static str {
+    match axis {
+        Axis::Pan => "pan",
+        Axis::Tilt => "tilt",
+    }
+}
+
+/// The file name of a problem's table: `<name>-<fingerprint>.json`.
+pub fn file_name(raw: &RawProblem) -> String {
+    format!("{}-{}.json", raw.name, fingerprint(raw))
+}
+
+/// Every distinct table problem of a configuration, in a fixed order (sides in file order,
+/// pan then tilt, pursuit, saccades by horizon, fallback), each once.
+pub fn distinct_problems(config: &Config) -> Result<Vec<RawProblem>, MpcError> {
+    let mut out: Vec<RawProblem> = Vec::new();
+    for side in &config.sides {
+        for axis in [Axis::Pan, Axis::Tilt] {
+            let p = axis_problems(config, side, axis)?;
+            for raw in std::iter::once(p.pursuit)
+                .chain(p.saccades)
+                .chain(std::iter::once(p.fallback))
+            {
+                if !out.iter().any(|q| file_name(q) == file_name(&raw)) {
+                    out.push(raw);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The tables of the default configuration, compiled in (see `mpc_tables/`).
+fn embedded(name: &str) -> Option<&'static [u8]> {
+    super::head_embedded::TABLES
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, b)| *b)
+}
+
+/// The tables of every side and axis.
+#[derive(Debug, Clone)]
+pub struct HeadTables {
+    axes: Vec<(String, Axis, AxisTables)>,
+}
+
+/// The pursuit and saccade laws of one axis, and what they need to be applied.
+#[derive(Debug, Clone)]
+pub struct AxisTables {
+    scales: Scales,
+    pursuit: ExplicitLaw,
+    /// `saccades[k]`: `f_{k+1}`.
+    saccades: Vec<ExplicitLaw>,
+    fallback: ExplicitLaw,
+    /// `T_set` in the saccades' normalised `(e, e')`: rows `a` (2 per row) and `b`.
+    terminal_a: Vec<f64>,
+    terminal_b: Vec<f64>,
+}
+
+/// One saccade step: the head acceleration and, from `f_N`, the steps left to `T_set`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SaccadeStep {
+    pub u_pos_s2: f64,
+    /// `Some(N)` from `f_N` (minimum time, 6.3); `None` from the fallback.
+    pub steps_to_go: Option<usize>,
+}
+
+fn load_table(raw: &RawProblem, dir: Option<&Path>) -> Result<Table, TableError> {
+    let name = file_name(raw);
+    let path = match dir {
+        Some(d) => d.join(&name),
+        None => PathBuf::from(format!("<embedded mpc_tables/{name}>")),
+    };
+    let missing = |why: String| TableError::Invalid {
+        path: path.clone(),
+        reason: why,
+        regenerate: REGENERATE.to_string(),
+    };
+    let bytes: std::borrow::Cow<'static, [u8]> = match dir {
+        Some(_) => std::fs::read(&path)
+            .map_err(|e| {
+                missing(format!(
+                    "no table for this configuration's {} problem ({e})",
+                    raw.name
+                ))
+            })?
+            .into(),
+        None => embedded(&name)
+            .ok_or_else(|| {
+                missing(format!(
+                    "the compiled-in tables are those of config/default.toml; this configuration's {} problem differs",
+                    raw.name
+                ))
+            })?
+            .into(),
+    };
+    Table::from_bytes(&bytes, &path, Some(raw)).map_err(|e| match e {
+        TableError::Invalid { path, reason, .. } => TableError::Invalid {
+            path,
+            reason,
+            regenerate: REGENERATE.to_string(),
+        },
+        other => other,
+    })
+}
+
+impl HeadTables {
+    /// Loads the tables for `config` (fingerprint-checked), from `config.mpc.tables_dir` if
+    /// set, else from the default tables compiled into the binary; refused with the
+    /// regenerate command if they do not match the configuration.
+    pub fn load(config: &Config) -> Result<HeadTables, TableError> {
+        let dir = config.mpc.tables_dir.as_deref();
+        let mut axes = Vec::new();
+        for side in &config.sides {
+            for axis in [Axis::Pan, Axis::Tilt] {
+                let p = axis_problems(config, side, axis)?;
+                let pursuit = load_table(&p.pursuit, dir)?;
+                let saccades = p
+                    .saccades
+                    .iter()
+                    .map(|r| load_table(r, dir))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let fallback = load_table(&p.fallback, dir)?;
+                axes.push((
+                    side.name.clone(),
+                    axis,
+                    AxisTables::from_tables(p.scales, &pursuit, &saccades, &fallback)?,
+                ));
+            }
+        }
+        Ok(HeadTables { axes })
+    }
+
+    pub fn axis(&self, side: &str, axis: Axis) -> Option<&AxisTables> {
+        self.axes
+            .iter()
+            .find(|(s, a, _)| s == side && *a == axis)
+            .map(|(_, _, t)| t)
+    }
+}
+
+impl AxisTables {
+    /// From loaded tables (checked against the problems of `scales`' axis by the caller).
+    pub fn from_tables(
+        scales: Scales,
+        pursuit: &Table,
+        saccades: &[Table],
+        fallback: &Table,
+    ) -> Result<AxisTables, TableError> {
+        let bad = |t: &Table, reason: &str| TableError::Invalid {
+            path: PathBuf::from(format!("<table {}>", t.header.problem.name)),
+            reason: reason.to_string(),
+            regenerate: REGENERATE.to_string(),
+        };
+        let first = saccades
+            .first()
+            .ok_or_else(|| bad(pursuit, "no saccade table (max_horizon >= 1)"))?;
+        let ts = first
+            .body
+            .terminal_set
+            .as_ref()
+            .ok_or_else(|| bad(first, "a saccade table without its terminal set"))?;
+        if ts.A.iter().any(|r| r.len() != 2) || ts.A.len() != ts.b.len() {
+            return Err(bad(first, "the terminal set is not in (e, e')"));
+        }
+        for (t, n) in [(pursuit, 2), (fallback, 3)]
+            .into_iter()
+            .chain(saccades.iter().map(|t| (t, 3)))
+        {
+            if t.law().n_theta() != n || t.law().n_out() != 1 {
+                return Err(bad(t, "unexpected parameter or output dimension"));
+            }
+        }
+        Ok(AxisTables {
+            scales,
+            pursuit: pursuit.law().clone(),
+            saccades: saccades.iter().map(|t| t.law().clone()).collect(),
+            fallback: fallback.law().clone(),
+            terminal_a: ts.A.iter().flatten().copied().collect(),
+            terminal_b: ts.b.clone(),
+        })
+    }
+
+    pub fn sample_time_s(&self) -> f64 {
+        self.scales.sample_time_s
+    }
+
+    pub fn window_pos(&self) -> f64 {
+        self.scales.window_pos
+    }
+
+    pub fn scales(&self) -> &Scales {
+        &self.scales
+    }
+
+    /// N_max.
+    pub fn max_horizon(&self) -> usize {
+        self.saccades.len()
+    }
+
+    /// The laws, for tests and benchmarks: pursuit, `f_1..f_Nmax`, fallback.
+    pub fn laws(&self) -> (&ExplicitLaw, &[ExplicitLaw], &ExplicitLaw) {
+        (&self.pursuit, &self.saccades, &self.fallback)
+    }
+
+    /// The pursuit and saccade parameters `(e, e')` in their normalised units.
+    fn error_params(&self, x: &AxisState) -> [f64; 2] {
+        [
+            x.e_pos / self.scales.window_pos,
+            x.e_rate_pos_s / self.scales.rate_pos_s,
+        ]
+    }
+
+    /// `u` limited so that the next speed stays within the unit's top speed (module doc).
+    fn clamp_to_speed(&self, x: &AxisState, u: f64) -> f64 {
+        let (t, v) = (self.scales.sample_time_s, self.scales.speed_pos_s);
+        let a = self.scales.accel_pos_s2;
+        let lo = ((-v - x.v_pos_s) / t).max(-a);
+        let hi = ((v - x.v_pos_s) / t).min(a);
+        if lo > hi {
+            u.clamp(-a, a)
+        } else {
+            u.clamp(lo, hi)
+        }
+    }
+
+    /// Pursuit (6.2): the head acceleration u (positions/s^2), or None when x is outside the
+    /// pursuit table's domain (infeasible: that is what triggers a saccade, 6.4). Uses `e`
+    /// and `e'`; `p'` only for the speed clamp (module doc). No allocation.
+    pub fn pursuit(&self, x: &AxisState) -> Option<f64> {
+        let theta = self.error_params(x);
+        let mut u = [0.0];
+        self.pursuit.evaluate(&theta, &mut u)?;
+        Some(self.clamp_to_speed(x, u[0] * self.scales.accel_pos_s2))
+    }
+
+    /// Saccade (6.3): u and the number of steps to T_set (Some(N) from f_N with the smallest
+    /// N whose domain holds (x, w̄); None from the fallback); None overall only outside the
+    /// fallback's domain too. No allocation.
+    pub fn saccade(&self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep> {
+        let s = &self.scales;
+        let [e, r] = self.error_params(x);
+        let w = target_accel_pos_s2 / s.accel_pos_s2;
+        let mut u = [0.0];
+        for (k, law) in self.saccades.iter().enumerate() {
+            if law.evaluate(&[e, r, w], &mut u).is_some() {
+                return Some(SaccadeStep {
+                    u_pos_s2: self.clamp_to_speed(x, u[0] * s.accel_pos_s2),
+                    steps_to_go: Some(k + 1),
+                });
+            }
+        }
+        let theta = [
+            x.e_pos / s.travel_pos,
+            x.e_rate_pos_s / s.fallback_rate_pos_s,
+            w,
+        ];
+        self.fallback.evaluate(&theta, &mut u)?;
+        Some(SaccadeStep {
+            u_pos_s2: self.clamp_to_speed(x, u[0] * s.accel_pos_s2),
+            steps_to_go: None,
+        })
+    }
+
+    /// Whether (x, w̄) is in T_set (the saccade is done). `T_set` does not depend on `w̄`:
+    /// it is a robust invariant set of the pursuit, for every `|w| <= w_max`.
+    pub fn in_terminal_set(&self, x: &AxisState, _target_accel_pos_s2: f64) -> bool {
+        let [e, r] = self.error_params(x);
+        self.terminal_b.iter().enumerate().all(|(i, b)| {
+            self.terminal_a[2 * i] * e + self.terminal_a[2 * i + 1] * r
+                <= b + super::locate::CONTAINS_TOL
+        })
+    }
+}

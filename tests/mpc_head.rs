@@ -1,0 +1,131 @@
+//! The seed head's tables through the API the tracking controller uses
+//! (`chameleon::mpc::head`): robust invariance of pursuit, minimum-time saccades, the
+//! fallback's coverage of large errors.
+
+use chameleon::config::Config;
+use chameleon::messages::Axis;
+use chameleon::mpc::axis::{AxisModel, AxisState};
+use chameleon::mpc::head::HeadTables;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn tables() -> (Config, HeadTables) {
+    let config = Config::embedded_default().expect("default configuration");
+    let tables = HeadTables::load(&config).expect("default head tables");
+    (config, tables)
+}
+
+fn error_state(e: f64, r: f64) -> AxisState {
+    AxisState {
+        p_pos: 0.0,
+        v_pos_s: 0.0,
+        e_pos: e,
+        e_rate_pos_s: r,
+    }
+}
+
+/// From random states of the pursuit's domain, 1,000 steps on the model (6.1) with
+/// worst-case (vertex) and random target accelerations |w| <= w_max: the state never leaves
+/// the domain, the window or the input bound. The head speed is held at zero for the law
+/// (pursuit reads only e and e'; the speed bound is a separate clamp, module doc of head.rs).
+#[test]
+fn pursuit_domain_is_robustly_invariant() {
+    let (config, tables) = tables();
+    let w_max = config.mpc.pursuit.target_accel_max_pos_s2;
+    let accel = f64::from(config.sides[0].ptu.accel_pos_s2);
+    for side in ["right", "left"] {
+        for axis in [Axis::Pan, Axis::Tilt] {
+            let t = tables
+                .axis(side, axis)
+                .expect("every side and axis has tables");
+            let model = AxisModel::new(t.sample_time_s());
+            let window = t.window_pos();
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let mut starts = 0;
+            while starts < 20 {
+                let x0 = error_state(
+                    rng.random_range(-window..window),
+                    rng.random_range(-500.0..500.0),
+                );
+                if t.pursuit(&x0).is_none() {
+                    continue;
+                }
+                starts += 1;
+                let mut x = x0;
+                for k in 0..1000 {
+                    let u = t.pursuit(&x).unwrap_or_else(|| {
+                        panic!("{side} {axis:?}: left the domain at step {k} from {x0:?}: {x:?}")
+                    });
+                    assert!(u.abs() <= accel * (1.0 + 1e-9), "input bound");
+                    let w = match (starts + k) % 3 {
+                        0 => w_max,
+                        1 => -w_max,
+                        _ => rng.random_range(-w_max..w_max),
+                    };
+                    let next = model.step(&x, u, w);
+                    x = error_state(next.e_pos, next.e_rate_pos_s);
+                    assert!(x.e_pos.abs() <= window * (1.0 + 1e-6), "window left: {x:?}");
+                }
+            }
+        }
+    }
+}
+
+/// From random (x, w̄) in K_1, the nominal model with w̄ reaches T_set in exactly one step.
+#[test]
+fn saccade_reaches_the_terminal_set_in_its_steps() {
+    let (config, tables) = tables();
+    let range = config.mpc.saccade.target_accel_range_pos_s2;
+    let t = tables.axis("right", Axis::Pan).expect("right pan");
+    let model = AxisModel::new(t.sample_time_s());
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut found = 0;
+    for _ in 0..20_000 {
+        let x = error_state(
+            rng.random_range(-90.0..90.0),
+            rng.random_range(-1500.0..1500.0),
+        );
+        let w = rng.random_range(-range..range);
+        let Some(step) = t.saccade(&x, w) else {
+            panic!("no command at {x:?}, w = {w}");
+        };
+        let Some(n) = step.steps_to_go else { continue };
+        found += 1;
+        let mut y = x;
+        let mut u = step.u_pos_s2;
+        for k in 0..n {
+            y = model.step(&y, u, w);
+            y.v_pos_s = 0.0;
+            if k + 1 < n {
+                let s = t.saccade(&y, w).expect("still in some K_N");
+                assert_eq!(s.steps_to_go, Some(n - k - 1));
+                u = s.u_pos_s2;
+            }
+        }
+        assert!(
+            t.in_terminal_set(&y, w),
+            "not in T_set after {n} steps from {x:?}: {y:?}"
+        );
+    }
+    assert!(found > 100, "only {found} samples in some K_N");
+}
+
+/// A saccade to a scanning region (a virtual target tens of degrees away, at rest) gets a
+/// command from the fallback, towards the target.
+#[test]
+fn large_errors_get_a_fallback_command() {
+    let (_, tables) = tables();
+    for axis in [Axis::Pan, Axis::Tilt] {
+        let t = tables.axis("left", axis).expect("left");
+        for e in [-1400.0, -700.0, 700.0, 1400.0] {
+            let step = t
+                .saccade(&error_state(e, 0.0), 0.0)
+                .unwrap_or_else(|| panic!("{axis:?}: no command at e = {e}"));
+            assert_eq!(step.steps_to_go, None);
+            assert!(
+                step.u_pos_s2 * e > 0.0,
+                "{axis:?}: accelerates away at e = {e}"
+            );
+        }
+    }
+}

@@ -1,0 +1,128 @@
+#![allow(non_snake_case)]
+//! Oracle for every committed head table: at 10,000 random parameters (uniform in a box
+//! around the domain) the table and clarabel solving the same problem online agree on
+//! feasibility (no holes, nothing claimed outside), and fixing u_0 to the table's value gives
+//! the online optimal cost to 1e-6 relative. For the pursuit the online problem is the
+//! vertex scenario tree of (6.2) (`minmax::condense`), independent of the dynamic
+//! programming that made the table.
+
+use chameleon::config::Config;
+use chameleon::mpc::head::distinct_problems;
+use chameleon::mpc::mpqp::Mplp;
+use chameleon::mpc::problem::{Condensed, MpcProblem};
+use chameleon::mpc::solve::{Outcome, lp};
+use chameleon::mpc::table::Table;
+use nalgebra::{DMatrix, DVector};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The LP at `theta` with `u_0 = u` (two extra rows), its optimal cost.
+fn cost_with_u0(lp_: &Mplp, theta: &DVector<f64>, u: f64) -> Option<f64> {
+    let nz = lp_.c.len();
+    let b = &lp_.w + &lp_.S * theta;
+    let r = lp_.G.nrows();
+    let mut G = lp_.G.clone().insert_rows(r, 2, 0.0);
+    let mut b = b.insert_rows(r, 2, 0.0);
+    G[(r, 0)] = 1.0;
+    b[r] = u + 1e-9;
+    G[(r + 1, 0)] = -1.0;
+    b[r + 1] = -u + 1e-9;
+    let _ = nz;
+    match lp(&lp_.c, &G, &b).ok()? {
+        Outcome::Optimal { objective, .. } => Some(objective),
+        _ => None,
+    }
+}
+
+#[test]
+fn every_head_table_agrees_with_clarabel_online() {
+    let config = Config::embedded_default().expect("default configuration");
+    for raw in distinct_problems(&config).expect("problems") {
+        let p = MpcProblem::from_raw(&raw).expect("problem");
+        let Condensed::Lp(online) = p.condense().expect("condense") else {
+            panic!("{}: the head tables are LPs", raw.name)
+        };
+        let table = Table::generate(&raw).expect("table").table;
+        let law = table.law();
+        let (lo, hi) = p.parameter_set().unwrap().bounding_box().unwrap();
+        // The domains are far smaller than the saccade boxes: sample around the domain.
+        let (mut dlo, mut dhi) = (vec![f64::MAX; lo.len()], vec![f64::MIN; lo.len()]);
+        for i in 0..law.n_regions() {
+            let (a, b) = law.region_rows(i);
+            let n = law.n_theta();
+            let P = chameleon::mpc::Polytope::new(
+                DMatrix::from_row_slice(b.len(), n, &a),
+                DVector::from_column_slice(&b),
+            )
+            .unwrap();
+            let (l, h) = P.bounding_box().unwrap();
+            for j in 0..n {
+                dlo[j] = dlo[j].min(l[j]);
+                dhi[j] = dhi[j].max(h[j]);
+            }
+        }
+        let (slo, shi): (Vec<f64>, Vec<f64>) = (0..lo.len())
+            .map(|j| {
+                let pad = 0.1 * (dhi[j] - dlo[j]);
+                (
+                    (dlo[j] - pad).max(lo[j] - pad),
+                    (dhi[j] + pad).min(hi[j] + pad),
+                )
+            })
+            .unzip();
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let (mut feasible, mut infeasible) = (0, 0);
+        for _ in 0..10_000 {
+            let theta: Vec<f64> = slo
+                .iter()
+                .zip(&shi)
+                .map(|(a, b)| rng.random_range(*a..*b))
+                .collect();
+            let th = DVector::from_column_slice(&theta);
+            let mut u = [0.0];
+            let explicit = law.evaluate(&theta, &mut u);
+            match online.solve_at(&th).expect("online LP") {
+                Outcome::Optimal { objective, .. } => {
+                    let inside = p.parameter_set().unwrap().contains(&th);
+                    if !inside {
+                        continue;
+                    }
+                    feasible += 1;
+                    assert!(explicit.is_some(), "{}: hole at {theta:?}", raw.name);
+                    let fixed = cost_with_u0(&online, &th, u[0]).unwrap_or_else(|| {
+                        panic!("{}: table's u_0 infeasible at {theta:?}", raw.name)
+                    });
+                    assert!(
+                        (fixed - objective).abs() <= 1e-6 * objective.abs().max(1.0),
+                        "{}: cost {fixed} with the table's u_0 != online {objective} at {theta:?}",
+                        raw.name
+                    );
+                }
+                Outcome::Infeasible => {
+                    infeasible += 1;
+                    if explicit.is_some() {
+                        // Only within the membership slack of the boundary.
+                        let m = chameleon::mpc::solve::feasibility_margin(
+                            &online.G,
+                            &(&online.w + &online.S * &th),
+                            None,
+                        )
+                        .unwrap()
+                        .unwrap_or(-1.0);
+                        assert!(
+                            m > -1e-6,
+                            "{}: table claims {theta:?}, margin {m}",
+                            raw.name
+                        );
+                    }
+                }
+                other => panic!("{}: online LP {other:?} at {theta:?}", raw.name),
+            }
+        }
+        eprintln!(
+            "{}: {feasible} feasible, {infeasible} infeasible samples",
+            raw.name
+        );
+        assert!(feasible > 1000, "{}: {feasible}", raw.name);
+    }
+}
