@@ -1,11 +1,15 @@
 //! Where a side's per-axis laws come from: the MPC tables or the PID baseline
 //! (`control.law` in the configuration).
 
+use std::sync::Arc;
+
 use crate::config::{PidConfig, PtuConfig};
-use crate::control::law::AxisLaw;
+use crate::control::law::{AxisLaw, SaccadeStep};
 use crate::control::pid::{PidLaw, PidSettings};
 use crate::control::side::LawSource;
 use crate::messages::Axis;
+use crate::mpc::AxisState;
+use crate::mpc::head::{AxisTables, HeadTables};
 
 /// The PID baseline with the same window and unit figures as the MPC tables.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,5 +40,75 @@ impl LawSource for PidSource {
 
     fn name(&self) -> &'static str {
         "pid"
+    }
+}
+
+/// The explicit MPC tables of chapter 6 for one side (pursuit 6.2, saccades 6.3).
+#[derive(Debug, Clone)]
+pub struct MpcSource {
+    pan: Arc<AxisTables>,
+    tilt: Arc<AxisTables>,
+}
+
+impl MpcSource {
+    /// The side's tables, or why they are missing.
+    pub fn new(tables: &HeadTables, side: &str) -> Result<Self, String> {
+        let axis = |axis: Axis| {
+            tables
+                .axis(side, axis)
+                .cloned()
+                .map(Arc::new)
+                .ok_or_else(|| format!("the MPC tables have no {axis:?} table for side \"{side}\""))
+        };
+        Ok(MpcSource {
+            pan: axis(Axis::Pan)?,
+            tilt: axis(Axis::Tilt)?,
+        })
+    }
+}
+
+impl LawSource for MpcSource {
+    fn law(&self, axis: Axis) -> Box<dyn AxisLaw + Send + Sync> {
+        let tables = match axis {
+            Axis::Pan => self.pan.clone(),
+            Axis::Tilt => self.tilt.clone(),
+        };
+        Box::new(TableLaw { tables })
+    }
+
+    fn name(&self) -> &'static str {
+        "mpc"
+    }
+}
+
+/// One axis' tables as a law: stateless, so the hooks do nothing.
+struct TableLaw {
+    tables: Arc<AxisTables>,
+}
+
+impl AxisLaw for TableLaw {
+    fn sample_time_s(&self) -> f64 {
+        self.tables.sample_time_s()
+    }
+
+    fn window_pos(&self) -> f64 {
+        self.tables.window_pos()
+    }
+
+    fn pursuit(&mut self, x: &AxisState) -> Option<f64> {
+        self.tables.pursuit(x)
+    }
+
+    fn saccade(&mut self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep> {
+        self.tables
+            .saccade(x, target_accel_pos_s2)
+            .map(|s| SaccadeStep {
+                u_pos_s2: s.u_pos_s2,
+                steps_to_go: s.steps_to_go,
+            })
+    }
+
+    fn in_terminal_set(&self, x: &AxisState, target_accel_pos_s2: f64) -> bool {
+        self.tables.in_terminal_set(x, target_accel_pos_s2)
     }
 }

@@ -26,7 +26,7 @@ use crate::config::{
     Config, PlannerKind, PtuPort, SideConfig, TrackingLaw, VisionConfig, VisionDetector,
 };
 use crate::control::estimator::EstimatorSettings;
-use crate::control::law_source::PidSource;
+use crate::control::law_source::{MpcSource, PidSource};
 use crate::control::scan::ScanController;
 use crate::control::side::{LawSource, SideController};
 use crate::control::task::{ControlStats, ControlTask};
@@ -34,6 +34,7 @@ use crate::control::tracking::TrackingSettings;
 use crate::daemon::operations::SideTap;
 use crate::daemon::service::Liveness;
 use crate::messages::{PtuFeedback, SideReport};
+use crate::mpc::head::HeadTables;
 use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
 use crate::planner::task::{PlannerStats, PlannerTask, ScanPolicy};
@@ -118,28 +119,43 @@ fn frame_vision(vision: &VisionConfig, intrinsics: Intrinsics) -> Result<FrameVi
 }
 
 /// The tracking laws of a side, from `control.law`.
-fn law_source(config: &Config, side: &SideConfig) -> Result<Arc<dyn LawSource>, GraphError> {
+fn law_source(
+    config: &Config,
+    side: &SideConfig,
+    tables: Option<&HeadTables>,
+) -> Result<Arc<dyn LawSource>, GraphError> {
     let sample_time_s = 1.0 / config.head.frame_rate_hz;
-    match config.control.law {
-        TrackingLaw::Pid => Ok(Arc::new(PidSource::new(
+    match (config.control.law, tables) {
+        (TrackingLaw::Pid, _) => Ok(Arc::new(PidSource::new(
             &config.control.pid,
             &side.ptu,
-            PID_WINDOW_POS,
+            tracking_window_pos(config),
             sample_time_s,
         ))),
-        TrackingLaw::Mpc => Err(GraphError::Laws(
-            "control.law = \"mpc\" needs the head's MPC tables, which this build does not have yet; use \"pid\"".into(),
+        (TrackingLaw::Mpc, Some(tables)) => Ok(Arc::new(
+            MpcSource::new(tables, &side.name).map_err(GraphError::Laws)?,
+        )),
+        (TrackingLaw::Mpc, None) => Err(GraphError::Laws(
+            "control.law = \"mpc\" but no MPC tables were loaded".into(),
         )),
     }
 }
 
-/// The tracking window, positions (Fig. 6.3: +-30).
-pub fn tracking_window_pos(_config: &Config) -> f64 {
-    PID_WINDOW_POS
+/// The tracking window, positions: the pursuit table's (`mpc.pursuit.window_pos`,
+/// Fig. 6.3: +-30), which the PID baseline shares so that both are judged alike.
+pub fn tracking_window_pos(config: &Config) -> f64 {
+    config.mpc.pursuit.window_pos
 }
 
-/// The tracking window of the PID baseline, positions (Fig. 6.3: +-30).
-const PID_WINDOW_POS: f64 = 30.0;
+/// The MPC tables the configuration needs (none for the PID baseline).
+fn load_tables(config: &Config) -> Result<Option<HeadTables>, GraphError> {
+    match config.control.law {
+        TrackingLaw::Pid => Ok(None),
+        TrackingLaw::Mpc => HeadTables::load(config)
+            .map(Some)
+            .map_err(GraphError::Tables),
+    }
+}
 
 fn tracking_settings(config: &Config) -> TrackingSettings {
     let c = &config.control;
@@ -167,6 +183,8 @@ pub enum GraphError {
     Planner(#[from] DpScanError),
     #[error("cannot set up tracking: {0}")]
     Laws(String),
+    #[error(transparent)]
+    Tables(crate::mpc::table::TableError),
 }
 
 /// Tells the supervisor that a task has ended, however it ended: it sends
@@ -208,6 +226,9 @@ pub fn spawn_sim(
     ended: &mpsc::UnboundedSender<String>,
     liveness: &Liveness,
 ) -> Result<Graph, GraphError> {
+    // The tables first: a configuration they do not match is refused before
+    // anything moves (the message says how to regenerate them).
+    let tables = load_tables(config)?;
     let mut scene = SimScene::new(config);
     let mut emulators = Vec::new();
     for (index, side) in config.sides.iter().enumerate() {
@@ -298,7 +319,7 @@ pub fn spawn_sim(
             clock,
             controller: SideController::new(
                 ScanController::new(side.mount_yaw_deg, side.ptu.clone()),
-                law_source(config, side)?,
+                law_source(config, side, tables.as_ref())?,
                 tracking_settings(config),
                 &side.ptu,
                 side.mount_yaw_deg,

@@ -120,6 +120,8 @@ pub struct TrackingMetrics {
     pub in_view: f64,
     pub window_deg: f64,
     pub saccades: usize,
+    /// When each saccade started (exposure time of its first cycle's frame), seconds.
+    pub saccade_starts_s: Vec<f64>,
     /// Each saccade's duration, seconds.
     pub saccade_durations_s: Vec<f64>,
     /// Times the target was lost (pursuit ended for want of the target).
@@ -150,6 +152,7 @@ pub fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMet
         in_view: 0.0,
         window_deg,
         saccades: 0,
+        saccade_starts_s: Vec::new(),
         saccade_durations_s: Vec::new(),
         losses: 0,
         reacquisition_s: Vec::new(),
@@ -199,6 +202,7 @@ fn count_episodes(tracked: &[CycleSample], m: &mut TrackingMetrics) {
         match (a.mode.as_str(), b.mode.as_str()) {
             (_, "saccade") => {
                 m.saccades += 1;
+                m.saccade_starts_s.push(b.t_s);
                 saccade_start = Some(b.t_s);
             }
             ("pursuit", "reacquire") => {
