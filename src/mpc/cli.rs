@@ -242,6 +242,7 @@ fn describe(table: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
         "terminal": p.terminal,
         "terminal_set": t.body.terminal_set,
         "known_disturbance": { "E": p.E, "w": p.w, "model": "x+ = A x + B u + E w, w constant over the horizon and a parameter" },
+        "unknown_disturbance": { "bound": p.disturbance, "model": "x+ = A x + B u + E d, d unknown in [min, max]: closed-loop min-max (6.2), constraints for every d, worst-case cost" },
         "parameters": t.body.parameters,
         "output": "u_0 (first input of the optimal sequence)",
         "regions": t.header.regions,
