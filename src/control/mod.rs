@@ -2,6 +2,7 @@
 //!
 //! `scan` is the pure core; `task` is the shell (measurement in, commands out).
 
+pub mod braking;
 pub mod estimator;
 pub mod head_model;
 pub mod law;

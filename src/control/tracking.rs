@@ -27,12 +27,18 @@
 
 use serde::Serialize;
 
+use crate::control::braking::braking_input;
 use crate::control::estimator::{EstimatorSettings, TargetEstimator};
 use crate::control::head_model::{AxisDynamics, HeadAxis};
 use crate::control::law::AxisLaw;
 use crate::messages::{Axis, Detection};
 use crate::mpc::AxisState;
 use crate::vision::geometry::{MeasuredErrors, global_from_measured};
+
+/// The saccade's `w̄` is kept within this fraction of the unit's
+/// acceleration: a target estimated to accelerate harder is an estimate's
+/// error more often than a target the head could not catch anyway.
+const MAX_SACCADE_ACCEL_FRACTION: f64 = 0.9;
 
 /// The tracking modes of 6.4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -237,13 +243,11 @@ impl Tracker {
             Some(d) => {
                 self.frames_without_target = 0;
                 if self.mode == TrackMode::Reacquire {
-                    if self.sightings == 0 {
-                        // What the estimator predicted through the saccade is
-                        // stale: start again from what is seen now.
-                        self.restart(captured_s, d);
-                    } else {
-                        self.measure(captured_s, d);
-                    }
+                    // The estimator was not updated through the saccade, so its
+                    // covariance has grown with the process noise over that
+                    // time: the first image after it weighs accordingly (a real
+                    // jump restarts the filter, see `TargetEstimator::update`).
+                    self.measure(captured_s, d);
                     self.sightings += 1;
                     if self.sightings >= self.settings.settle_frames {
                         let reason = format!("target seen in {} frames", self.sightings);
@@ -277,18 +281,29 @@ impl Tracker {
         let mut steps_to_go = [None; 2];
         if self.mode == TrackMode::Reacquire {
             // Looking for the target where it is expected while the estimate
-            // settles: pursuit where its table holds the state, else the head
-            // keeps its speed. A new saccade waits for a settled estimate.
+            // settles: pursuit where its table holds the state, else the
+            // braking approach. A new saccade waits for a settled estimate.
             for k in 0..2 {
-                u[k] = self.axes[k].law.pursuit(&state[k]).unwrap_or(0.0);
+                u[k] = match self.axes[k].law.pursuit(&state[k]) {
+                    Some(uk) => uk,
+                    // Outside the pursuit's domain: the braking approach.
+                    None => {
+                        let w = self.axes[k].target.predict_at(now_s).accel_pos_s2;
+                        let accel = self.axes[k].head.dynamics().accel_pos_s2;
+                        braking_input(&state[k], w, accel, self.axes[k].law.sample_time_s())
+                    }
+                };
             }
         } else if self.mode == TrackMode::Pursuit {
             match self.pursuit(&state) {
                 Ok(inputs) => u = inputs,
                 Err(axis) => {
-                    // w̄ of (6.3): the estimated target acceleration, fixed for the saccade.
+                    // w̄ of (6.3): the estimated target acceleration, fixed for
+                    // the saccade, within what the unit can out-accelerate.
                     for a in self.axes.iter_mut() {
-                        a.saccade_accel_pos_s2 = a.target.predict_at(now_s).accel_pos_s2;
+                        let bound = MAX_SACCADE_ACCEL_FRACTION * a.head.dynamics().accel_pos_s2;
+                        a.saccade_accel_pos_s2 =
+                            a.target.predict_at(now_s).accel_pos_s2.clamp(-bound, bound);
                     }
                     let x = &state[axis];
                     let reason = format!(
@@ -351,18 +366,6 @@ impl Tracker {
         }
     }
 
-    /// The estimates start again at a detection, speed and acceleration unknown.
-    fn restart(&mut self, captured_s: f64, detection: &Detection) {
-        let head = [
-            self.axes[0].head_at(captured_s),
-            self.axes[1].head_at(captured_s),
-        ];
-        let angles = target_angles_pos(detection, head, self.deg_per_pos);
-        for (axis, angle) in self.axes.iter_mut().zip(angles) {
-            axis.target = TargetEstimator::acquire(self.settings.estimator, captured_s, angle, 0.0);
-        }
-    }
-
     fn measure(&mut self, captured_s: f64, detection: &Detection) {
         let head = [
             self.axes[0].head_at(captured_s),
@@ -398,8 +401,8 @@ impl Tracker {
         Ok(u)
     }
 
-    /// The saccade input (6.3) on axis `k`; outside every table, full
-    /// acceleration towards reducing the error's stopping point.
+    /// The saccade input (6.3) on axis `k`: the law's, or outside its domain
+    /// the braking approach of [`braking_input`].
     fn saccade_input(&mut self, k: usize, x: &AxisState, w: f64) -> (f64, Option<usize>) {
         let accel = self.axes[k].head.dynamics().accel_pos_s2;
         let law = &mut self.axes[k].law;
@@ -409,10 +412,7 @@ impl Tracker {
         }
         match law.saccade(x, w) {
             Some(step) => (step.u_pos_s2, step.steps_to_go),
-            None => {
-                let stopping = x.e_pos + x.e_rate_pos_s * x.e_rate_pos_s.abs() / (2.0 * accel);
-                (accel * stopping.signum(), None)
-            }
+            None => (braking_input(x, w, accel, law.sample_time_s()), None),
         }
     }
 

@@ -7,19 +7,19 @@
 /// `(file name, bytes)` of every default head table.
 pub static TABLES: &[(&str, &[u8])] = &[
     (
-        "pursuit-05fc073ebc241a65.json",
-        include_bytes!("../../mpc_tables/pursuit-05fc073ebc241a65.json"),
+        "pursuit-503d231502969576.json",
+        include_bytes!("../../mpc_tables/pursuit-503d231502969576.json"),
     ),
     (
-        "saccade_fallback_pan-d2ca71bf3afc3443.json",
-        include_bytes!("../../mpc_tables/saccade_fallback_pan-d2ca71bf3afc3443.json"),
+        "saccade_fallback_pan-72511e3bcb360e79.json",
+        include_bytes!("../../mpc_tables/saccade_fallback_pan-72511e3bcb360e79.json"),
     ),
     (
-        "saccade_fallback_tilt-6f9e70f0cfde79dd.json",
-        include_bytes!("../../mpc_tables/saccade_fallback_tilt-6f9e70f0cfde79dd.json"),
+        "saccade_fallback_tilt-248aaa386267c959.json",
+        include_bytes!("../../mpc_tables/saccade_fallback_tilt-248aaa386267c959.json"),
     ),
     (
-        "saccade_n1-fb81b4d14184320b.json",
-        include_bytes!("../../mpc_tables/saccade_n1-fb81b4d14184320b.json"),
+        "saccade_n1-72309f959c090729.json",
+        include_bytes!("../../mpc_tables/saccade_n1-72309f959c090729.json"),
     ),
 ];
