@@ -242,20 +242,29 @@ impl<'m> Worker<'m> {
         total
     }
 
-    /// Sum of the C largest `d_j p_j` over the regions some camera can inspect.
+    /// An upper bound of what one step of C cameras can catch: the C largest marginal gains
+    /// over the regions some camera can inspect, where the k-th camera on region j adds
+    /// `d_j (1 - d_j)^(k-1) p_j` (5.9 with repeats: two cameras on one region catch
+    /// `(1 - (1 - d_j)^2) p_j`, more than `d_j p_j`). The gains fall with k, so the C largest
+    /// bound every multiset of C regions, whichever cameras reach them.
     fn best_catch(&self, p: &[f64]) -> f64 {
         let mut top = [0.0f64; 8];
         let c = self.model.cameras.len().min(top.len());
         let top = &mut top[..c];
         for &j in &self.inspectable {
-            let v = self.model.detection[j] * p[j];
-            if v > top[c - 1] {
+            let d = self.model.detection[j];
+            let mut v = d * p[j];
+            for _ in 0..c {
+                if v <= top[c - 1] {
+                    break; // later cameras on j add less still
+                }
                 let mut k = c - 1;
                 while k > 0 && top[k - 1] < v {
                     top[k] = top[k - 1];
                     k -= 1;
                 }
                 top[k] = v;
+                v *= 1.0 - d;
             }
         }
         // More than 8 cameras: the 8 largest, scaled up, still bound the catch from above.
