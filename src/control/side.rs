@@ -153,13 +153,7 @@ impl SideController {
         if self.scan.mode() == scan::Mode::Idle {
             // In view before the planner has said anything (a camera started
             // on the target): track it rather than look away.
-            if let Some(detection) = &measurement.detection {
-                self.acquire(
-                    now_s,
-                    feedback,
-                    measurement.captured.as_secs_f64(),
-                    detection,
-                );
+            if self.acquire(now_s, feedback, measurement) {
                 return SideCycle {
                     report: Some(SideReportKind::TargetInView),
                     ..SideCycle::default()
@@ -175,25 +169,17 @@ impl SideController {
             track: None,
         };
         if matches!(cycle.report, Some(SideReportKind::TargetInView)) {
-            if let Some(detection) = &measurement.detection {
-                self.acquire(
-                    now_s,
-                    feedback,
-                    measurement.captured.as_secs_f64(),
-                    detection,
-                );
-            }
+            self.acquire(now_s, feedback, measurement);
         }
         cycle
     }
 
-    fn acquire(
-        &mut self,
-        now_s: f64,
-        feedback: &PtuFeedback,
-        captured_s: f64,
-        detection: &crate::messages::Detection,
-    ) {
+    /// Starts tracking on the measurement's detection; false without one.
+    fn acquire(&mut self, now_s: f64, feedback: &PtuFeedback, measurement: &Measurement) -> bool {
+        let Some(detection) = &measurement.detection else {
+            return false;
+        };
+        let captured_s = measurement.captured.as_secs_f64();
         let head = [f64::from(feedback.pan_pos), f64::from(feedback.tilt_pos)];
         let axes = TrackerAxes {
             pan: (self.laws.law(Axis::Pan), self.dynamics[0]),
@@ -209,7 +195,8 @@ impl SideController {
             detection,
         ));
         self.sent_speed = [None; 2];
-        tracing::info!(law = self.laws.name(), "target in view: pursuit");
+        tracing::info!(law = self.laws.name(), "target in view: tracking");
+        true
     }
 
     fn track(&mut self, now_s: f64, feedback: &PtuFeedback, m: &Measurement) -> SideCycle {
