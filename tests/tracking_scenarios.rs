@@ -37,6 +37,44 @@ const ACCELERATIONS: [&str; 6] = [
 ];
 
 #[test]
+fn no_shipped_scenario_loses_the_target_and_it_stays_in_view() {
+    let sinusoids = [
+        "sinusoid_0.7hz",
+        "sinusoid_0.8hz",
+        "sinusoid_0.9hz",
+        "sinusoid_1.0hz",
+    ];
+    for name in sinusoids.iter().chain(&ACCELERATIONS) {
+        let m = run(name, TrackingLaw::Mpc);
+        assert!(m.tracking_at_end && m.handed_back == 0, "{name}: {m:#?}");
+        assert!(m.in_view > 0.99, "{name}: {m:#?}");
+    }
+}
+
+#[test]
+fn at_0_7_and_0_8_hz_pursuit_holds_the_target_after_the_start() {
+    // Saccades only in the first second, the start-up transient (the target
+    // starts at its top speed, the head at rest); pursuit alone after it.
+    for name in ["sinusoid_0.7hz", "sinusoid_0.8hz"] {
+        let m = run(name, TrackingLaw::Mpc);
+        assert!(m.in_window > 0.9, "{name}: {m:#?}");
+        assert!(
+            m.saccade_starts_s.iter().all(|&t| t < 1.0),
+            "{name}: {m:#?}"
+        );
+    }
+}
+
+#[test]
+fn constant_accelerations_to_120_deg_s2_are_held_by_pursuit_alone() {
+    for name in &ACCELERATIONS[..3] {
+        let m = run(name, TrackingLaw::Mpc);
+        assert_eq!(m.saccades, 0, "{name}: {m:#?}");
+        assert!(m.in_window > 0.99, "{name}: {m:#?}");
+    }
+}
+
+#[test]
 fn a_0_7_hz_sinusoid_stays_in_the_window_and_the_mpc_beats_the_pid_there() {
     let mpc = run("sinusoid_0.7hz", TrackingLaw::Mpc);
     let pid = run("sinusoid_0.7hz", TrackingLaw::Pid);

@@ -249,7 +249,10 @@ impl Tracker {
                     // jump restarts the filter, see `TargetEstimator::update`).
                     self.measure(captured_s, d);
                     self.sightings += 1;
-                    if self.sightings >= self.settings.settle_frames {
+                    // Pursuit once the estimate has settled and its table holds
+                    // the state; until then the approach goes on with images
+                    // (a new saccade would run blind on the same estimate).
+                    if self.sightings >= self.settings.settle_frames && self.pursuit_holds(now_s) {
                         let reason = format!("target seen in {} frames", self.sightings);
                         transitions.push(self.enter(now_s, TrackMode::Pursuit, reason));
                     }
@@ -390,6 +393,12 @@ impl Tracker {
             e_pos: target.angle_pos - p,
             e_rate_pos_s: target.speed_pos_s - v,
         }
+    }
+
+    /// Whether the pursuit table of every axis holds the state at `now_s`.
+    fn pursuit_holds(&mut self, now_s: f64) -> bool {
+        let state = [self.state(0, now_s), self.state(1, now_s)];
+        self.pursuit(&state).is_ok()
     }
 
     /// Both axes' pursuit inputs, or the first axis whose table is infeasible.

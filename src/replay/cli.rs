@@ -56,13 +56,19 @@ pub fn simulate(
     let temporary = record.is_none();
     let record_path = match record {
         Some(path) => path.to_path_buf(),
-        None => std::env::temp_dir().join(format!(
-            "chameleon-sim-{}-{}.jsonl",
-            std::process::id(),
-            scenario
+        None => {
+            // Unique per run: several runs in one process (the test harness'
+            // threads) must not share a file.
+            static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+            let run = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let name = scenario
                 .name
-                .replace(|c: char| !c.is_ascii_alphanumeric(), "_")
-        )),
+                .replace(|c: char| !c.is_ascii_alphanumeric(), "_");
+            std::env::temp_dir().join(format!(
+                "chameleon-sim-{}-{run}-{name}.jsonl",
+                std::process::id()
+            ))
+        }
     };
     let options = RunOptions {
         duration: Some(std::time::Duration::from_secs_f64(scenario.duration_s)),
