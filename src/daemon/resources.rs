@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::config::{Config, PtuPort};
+use crate::config::{Config, PtuPort, TrackingLaw};
 
 /// Exit code of `chameleon run` when a named resource is missing.
 pub const EXIT_MISSING: u8 = 3;
@@ -57,8 +57,21 @@ pub fn required(config: &Config) -> Vec<Resource> {
         // Cameras: `side.NAME.camera.source` is only "sim" today; a V4L2
         // source adds its device here (ResourceKind::Camera).
     }
-    // MPC tables: once `[mpc] tables_dir` exists, one line per table file the
-    // tracking controller loads (ResourceKind::Table).
+    // MPC tables read from a directory (the compiled-in ones cannot be
+    // missing): one line per table file the tracking controller loads. A
+    // configuration whose problems cannot even be built is left to the
+    // loader, which says why.
+    if let (TrackingLaw::Mpc, Some(dir)) = (config.control.law, &config.mpc.tables_dir) {
+        if let Ok(problems) = crate::mpc::head::distinct_problems(config) {
+            for raw in &problems {
+                list.push(Resource {
+                    kind: ResourceKind::Table,
+                    key: "mpc.tables_dir".to_string(),
+                    path: dir.join(crate::mpc::head::file_name(raw)),
+                });
+            }
+        }
+    }
     list
 }
 
@@ -128,6 +141,27 @@ mod tests {
             path: file,
         };
         assert!(problem(&resource).is_some_and(|p| p.ends_with("is not a character device")));
+    }
+
+    #[test]
+    fn every_table_of_a_tables_dir_is_named_when_missing() {
+        let text = DEFAULT_TOML.replacen(
+            "[mpc]\n",
+            "[mpc]\ntables_dir = \"/nonexistent/tables\"\n",
+            1,
+        );
+        let config = Config::from_toml(&text, "t.toml").unwrap();
+        let list = required(&config);
+        // The default head has four distinct tables (the sides share theirs).
+        assert_eq!(list.len(), 4);
+        let problems = missing(&list);
+        assert_eq!(problems.len(), 4);
+        assert!(
+            problems
+                .iter()
+                .all(|p| p.contains("/nonexistent/tables/") && p.contains("`mpc.tables_dir`")),
+            "{problems:?}"
+        );
     }
 
     #[test]
