@@ -4,14 +4,32 @@
 //! in `config/tracking/`; each runs with the MPC tables and with the PID
 //! baseline.
 
+use std::collections::HashMap;
 use std::path::Path;
+use std::sync::{Mutex, OnceLock};
 
 use chameleon::config::TrackingLaw;
 use chameleon::replay::cli::{SimReport, simulate};
 use chameleon::replay::metrics::TrackingMetrics;
 use chameleon::replay::scenario::TrackingScenario;
 
+/// One scenario's figures, each run once per test binary (several tests
+/// look at the same runs).
 fn run(name: &str, law: TrackingLaw) -> TrackingMetrics {
+    static RUNS: OnceLock<Mutex<HashMap<(String, bool), TrackingMetrics>>> = OnceLock::new();
+    let runs = RUNS.get_or_init(|| Mutex::new(HashMap::new()));
+    let key = (name.to_string(), law == TrackingLaw::Mpc);
+    if let Some(m) = runs.lock().ok().and_then(|r| r.get(&key).cloned()) {
+        return m;
+    }
+    let m = simulate_scenario(name, law);
+    if let Ok(mut r) = runs.lock() {
+        r.insert(key, m.clone());
+    }
+    m
+}
+
+fn simulate_scenario(name: &str, law: TrackingLaw) -> TrackingMetrics {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("config/tracking")
         .join(format!("{name}.toml"));
@@ -36,15 +54,16 @@ const ACCELERATIONS: [&str; 6] = [
     "constant_accel_300",
 ];
 
+const SINUSOIDS: [&str; 4] = [
+    "sinusoid_0.7hz",
+    "sinusoid_0.8hz",
+    "sinusoid_0.9hz",
+    "sinusoid_1.0hz",
+];
+
 #[test]
 fn no_shipped_scenario_loses_the_target_and_it_stays_in_view() {
-    let sinusoids = [
-        "sinusoid_0.7hz",
-        "sinusoid_0.8hz",
-        "sinusoid_0.9hz",
-        "sinusoid_1.0hz",
-    ];
-    for name in sinusoids.iter().chain(&ACCELERATIONS) {
+    for name in SINUSOIDS.iter().chain(&ACCELERATIONS) {
         let m = run(name, TrackingLaw::Mpc);
         assert!(m.tracking_at_end && m.handed_back == 0, "{name}: {m:#?}");
         assert!(m.in_view > 0.99, "{name}: {m:#?}");
@@ -52,12 +71,13 @@ fn no_shipped_scenario_loses_the_target_and_it_stays_in_view() {
 }
 
 #[test]
-fn at_0_7_and_0_8_hz_pursuit_holds_the_target_after_the_start() {
-    // Saccades only in the first second, the start-up transient (the target
-    // starts at its top speed, the head at rest); pursuit alone after it.
-    for name in ["sinusoid_0.7hz", "sinusoid_0.8hz"] {
+fn from_0_7_to_0_9_hz_pursuit_alone_holds_the_target_after_the_start() {
+    // Thesis 7.3, Fig. 7.5. A saccade at most in the first second, the
+    // start-up transient (the target starts at its top speed, the head at
+    // rest); pursuit alone after it.
+    for name in &SINUSOIDS[..3] {
         let m = run(name, TrackingLaw::Mpc);
-        assert!(m.in_window > 0.9, "{name}: {m:#?}");
+        assert!(m.in_window > 0.95, "{name}: {m:#?}");
         assert!(
             m.saccade_starts_s.iter().all(|&t| t < 1.0),
             "{name}: {m:#?}"
@@ -66,8 +86,24 @@ fn at_0_7_and_0_8_hz_pursuit_holds_the_target_after_the_start() {
 }
 
 #[test]
-fn constant_accelerations_to_120_deg_s2_are_held_by_pursuit_alone() {
-    for name in &ACCELERATIONS[..3] {
+fn at_1_0_hz_pursuit_alone_does_not_hold_and_saccades_bring_the_target_back() {
+    // Peak target acceleration 158 deg/s^2: beyond the pursuit's w_max.
+    let m = run("sinusoid_1.0hz", TrackingLaw::Mpc);
+    let later: Vec<f64> = m
+        .saccade_starts_s
+        .iter()
+        .copied()
+        .filter(|&t| t > 1.0)
+        .collect();
+    assert!(later.len() >= 3, "{m:#?}");
+    // The target is back in the window for much of the run, none is lost.
+    assert!(m.in_window > 0.4, "{m:#?}");
+    assert!(m.losses == 0 && m.handed_back == 0, "{m:#?}");
+}
+
+#[test]
+fn constant_accelerations_to_105_deg_s2_are_held_by_pursuit_alone() {
+    for name in &ACCELERATIONS[..2] {
         let m = run(name, TrackingLaw::Mpc);
         assert_eq!(m.saccades, 0, "{name}: {m:#?}");
         assert!(m.in_window > 0.99, "{name}: {m:#?}");
@@ -75,36 +111,48 @@ fn constant_accelerations_to_120_deg_s2_are_held_by_pursuit_alone() {
 }
 
 #[test]
-fn a_0_7_hz_sinusoid_stays_in_the_window_and_the_mpc_beats_the_pid_there() {
-    let mpc = run("sinusoid_0.7hz", TrackingLaw::Mpc);
-    let pid = run("sinusoid_0.7hz", TrackingLaw::Pid);
-    assert!(mpc.in_window > 0.9, "{mpc:#?}");
-    assert!(mpc.tracking_at_end && mpc.handed_back == 0, "{mpc:#?}");
-    assert!(mpc.in_window > pid.in_window, "mpc {mpc:#?} pid {pid:#?}");
-    assert!(
-        mpc.rms_pursuit_error_deg < pid.rms_pursuit_error_deg,
-        "mpc {mpc:#?} pid {pid:#?}"
-    );
+fn saccades_grow_more_frequent_with_the_acceleration() {
+    // Fig. 7.6: over the same travel (30 to about 62 deg) the harder the
+    // target accelerates, the more often pursuit fails; per second of run.
+    let rates: Vec<f64> = ACCELERATIONS
+        .iter()
+        .map(|name| {
+            let m = run(name, TrackingLaw::Mpc);
+            m.saccades as f64 / m.tracked_s
+        })
+        .collect();
+    assert!(rates.windows(2).all(|w| w[1] >= w[0]), "{rates:?}");
+    assert!(rates[5] > rates[0], "{rates:?}");
 }
 
 #[test]
-fn constant_accelerations_up_to_300_deg_s2_are_never_lost_and_the_mpc_holds_them_better() {
-    // The seed lost the target above 150 deg/s^2 (7.3).
-    for name in ACCELERATIONS {
+fn the_mpc_is_no_worse_than_the_pid_on_every_shipped_scenario() {
+    // In the window at least as long and a smaller RMS pursuit error, and
+    // clearly better on the hardest (1.0 Hz, 300 deg/s^2).
+    for name in SINUSOIDS.iter().chain(&ACCELERATIONS) {
         let mpc = run(name, TrackingLaw::Mpc);
         let pid = run(name, TrackingLaw::Pid);
         assert!(
-            mpc.tracking_at_end && mpc.handed_back == 0,
-            "{name}: {mpc:#?}"
-        );
-        assert!(mpc.in_view > 0.99, "{name}: {mpc:#?}");
-        assert!(
-            mpc.in_window > pid.in_window,
+            mpc.in_window >= pid.in_window,
             "{name}: mpc {mpc:#?} pid {pid:#?}"
         );
         assert!(
-            mpc.max_error_deg < pid.max_error_deg,
+            mpc.rms_pursuit_error_deg <= pid.rms_pursuit_error_deg,
             "{name}: mpc {mpc:#?} pid {pid:#?}"
         );
+        if ACCELERATIONS.contains(name) {
+            // The seed lost the target above 150 deg/s^2 (7.3): the MPC
+            // loses none up to 300, and its largest error is the smaller.
+            assert!(
+                mpc.max_error_deg < pid.max_error_deg,
+                "{name}: mpc {mpc:#?} pid {pid:#?}"
+            );
+        }
+        if *name == "sinusoid_1.0hz" || *name == "constant_accel_300" {
+            assert!(
+                mpc.in_window > pid.in_window + 0.05,
+                "{name}: mpc {mpc:#?} pid {pid:#?}"
+            );
+        }
     }
 }

@@ -5,10 +5,18 @@
 //! The error rate is steered onto the braking curve
 //! `e'_want = −sign(e) sqrt(2 a_b (|e| − c))`, the fastest approach that can
 //! still stop at `e = 0` with the deceleration `a_b` left after the target's
-//! own acceleration (`a_b = margin (A − |w̄|)`), joined smoothly to a linear
+//! own acceleration, joined smoothly to a linear
 //! approach `e'_want = −e / τ` near zero (value and slope match at
 //! `|e| = a_b τ²`, hence `c = a_b τ² / 2`). One step of (6.1) then asks for
 //! `u = w̄ − (e'_want − e') / T`, bounded by the unit's acceleration `A`.
+//!
+//! The braking is planned against the larger of `|w̄|` and the pursuit's
+//! disturbance bound `w_max` (`a_b = margin (A − max(|w̄|, w_max))`): the
+//! target's acceleration is an estimate that changes (a sinusoid's grows
+//! towards its turning points), and a curve planned on the acceleration of
+//! the moment overshoots when it grows during the approach. With `w_max` the
+//! curve reaches the pursuit's robust domain, where any admissible target
+//! acceleration is held.
 //!
 //! Why not the fallback table: generated with a horizon of one step (longer
 //! horizons do not generate yet, see `mpc::head`), it is greedy and overshoots
@@ -21,14 +29,26 @@ use crate::mpc::AxisState;
 /// absorbs the estimate's error and the frame of delay.
 pub const BRAKING_MARGIN: f64 = 0.7;
 
+/// What the braking curve is planned with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakingPlan {
+    /// The unit's acceleration `A`, positions/s^2.
+    pub accel_pos_s2: f64,
+    /// The target acceleration the approach must be able to absorb (the
+    /// pursuit's `w_max`; 0 for a law without one), positions/s^2.
+    pub disturbance_bound_pos_s2: f64,
+}
+
 /// The head acceleration of one step towards `e = 0`.
 pub fn braking_input(
     x: &AxisState,
     target_accel_pos_s2: f64,
-    accel_pos_s2: f64,
+    plan: BrakingPlan,
     sample_time_s: f64,
 ) -> f64 {
-    let a_b = BRAKING_MARGIN * (accel_pos_s2 - target_accel_pos_s2.abs()).max(0.1 * accel_pos_s2);
+    let accel_pos_s2 = plan.accel_pos_s2;
+    let against = target_accel_pos_s2.abs().max(plan.disturbance_bound_pos_s2);
+    let a_b = BRAKING_MARGIN * (accel_pos_s2 - against).max(0.1 * accel_pos_s2);
     // The linear zone spans two frames of approach.
     let tau = 2.0 * sample_time_s;
     let knee = a_b * tau * tau;
@@ -47,7 +67,25 @@ mod tests {
     use super::*;
     use crate::mpc::AxisModel;
 
+    fn plan(disturbance_bound_pos_s2: f64) -> BrakingPlan {
+        BrakingPlan {
+            accel_pos_s2: 4000.0,
+            disturbance_bound_pos_s2,
+        }
+    }
+
     fn settle(e0: f64, rate0: f64, w: f64) -> (usize, f64) {
+        settle_with(e0, rate0, |_| w, plan(0.0))
+    }
+
+    /// Steps to settle and overshoot on the model of (6.1), the target's
+    /// acceleration given per step.
+    fn settle_with(
+        e0: f64,
+        rate0: f64,
+        w: impl Fn(usize) -> f64,
+        plan: BrakingPlan,
+    ) -> (usize, f64) {
         let t = 1.0 / 30.0;
         let model = AxisModel::new(t);
         let mut x = AxisState {
@@ -61,8 +99,8 @@ mod tests {
             if x.e_pos.abs() < 2.0 && x.e_rate_pos_s.abs() < 30.0 {
                 return (k, overshoot);
             }
-            let u = braking_input(&x, w, 4000.0, t);
-            x = model.step(&x, u, w);
+            let u = braking_input(&x, w(k), plan, t);
+            x = model.step(&x, u, w(k));
             if x.e_pos.signum() != e0.signum() {
                 overshoot = overshoot.max(x.e_pos.abs());
             }
@@ -84,6 +122,21 @@ mod tests {
     }
 
     #[test]
+    fn planning_against_the_bound_absorbs_a_growing_target_acceleration() {
+        // The target's acceleration grows from 0 to 2500 pos/s^2 during the
+        // approach (a sinusoid nearing its turning point), against the head.
+        let w = |k: usize| -2500.0 * (k as f64 / 8.0).min(1.0);
+        let (_, naive) = settle_with(80.0, 300.0, w, plan(0.0));
+        let (steps, robust) = settle_with(80.0, 300.0, w, plan(2600.0));
+        assert!(steps < 60, "{steps} steps");
+        assert!(robust < 5.0, "overshoot {robust} planned against w_max");
+        assert!(
+            naive > 2.0 * robust.max(1.0),
+            "naive {naive}, robust {robust}"
+        );
+    }
+
+    #[test]
     fn the_curve_is_continuous_at_the_knee() {
         let t = 1.0 / 30.0;
         let a_b = BRAKING_MARGIN * 4000.0;
@@ -93,7 +146,15 @@ mod tests {
                 e_pos: e,
                 ..AxisState::default()
             };
-            braking_input(&x, 0.0, 1e9, t)
+            braking_input(
+                &x,
+                0.0,
+                BrakingPlan {
+                    accel_pos_s2: 1e9,
+                    disturbance_bound_pos_s2: 0.0,
+                },
+                t,
+            )
         };
         assert!((at(knee - 1e-6) - at(knee + 1e-6)).abs() < 1e-2);
     }

@@ -24,6 +24,11 @@ pub trait AxisLaw {
     fn sample_time_s(&self) -> f64;
     /// Half-width of the tracking window, positions.
     fn window_pos(&self) -> f64;
+    /// The target acceleration the pursuit holds for certain (`w_max` of
+    /// 6.2), positions/s^2; 0 for a law that guarantees none.
+    fn disturbance_bound_pos_s2(&self) -> f64 {
+        0.0
+    }
     /// Pursuit (6.2); `None` when `x` is outside its feasible set.
     fn pursuit(&mut self, x: &AxisState) -> Option<f64>;
     /// Saccade (6.3) with the target's constant acceleration `w̄`.

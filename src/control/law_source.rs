@@ -95,6 +95,10 @@ impl AxisLaw for TableLaw {
         self.tables.window_pos()
     }
 
+    fn disturbance_bound_pos_s2(&self) -> f64 {
+        self.tables.scales().w_max_pos_s2
+    }
+
     fn pursuit(&mut self, x: &AxisState) -> Option<f64> {
         self.tables.pursuit(x)
     }

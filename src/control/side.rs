@@ -216,6 +216,7 @@ impl SideController {
             axis_feedback(Axis::Pan, feedback.pan_pos),
             axis_feedback(Axis::Tilt, feedback.tilt_pos),
         ];
+        tracing::trace!(now_s, pan_applied = ?fb[0].applied_speed, read = ?fb[0].read_position, "feedback");
         let step = tracker.step(now_s, m.captured.as_secs_f64(), m.detection.as_ref(), fb);
         for t in &step.transitions {
             tracing::info!(from = ?t.from, to = ?t.to, reason = %t.reason, "tracking mode");

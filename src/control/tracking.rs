@@ -27,7 +27,7 @@
 
 use serde::Serialize;
 
-use crate::control::braking::braking_input;
+use crate::control::braking::{BrakingPlan, braking_input};
 use crate::control::estimator::{EstimatorSettings, TargetEstimator};
 use crate::control::head_model::{AxisDynamics, HeadAxis};
 use crate::control::law::AxisLaw;
@@ -75,6 +75,23 @@ impl Default for TrackingSettings {
             reacquire_frames: 10,
             max_saccade_s: 1.0,
             settle_frames: 3,
+        }
+    }
+}
+
+impl TrackingSettings {
+    /// The settings of the `[control]` section.
+    pub fn from_config(c: &crate::config::ControlConfig) -> TrackingSettings {
+        TrackingSettings {
+            estimator: EstimatorSettings {
+                jerk_density: c.target_jerk_density_pos2_s5,
+                measurement_std_pos: c.measurement_std_pos,
+                ..EstimatorSettings::default()
+            },
+            lost_after_frames: c.lost_after_frames,
+            reacquire_frames: c.reacquire_frames,
+            max_saccade_s: c.max_saccade_s,
+            settle_frames: c.settle_frames,
         }
     }
 }
@@ -292,8 +309,8 @@ impl Tracker {
                     // Outside the pursuit's domain: the braking approach.
                     None => {
                         let w = self.axes[k].target.predict_at(now_s).accel_pos_s2;
-                        let accel = self.axes[k].head.dynamics().accel_pos_s2;
-                        braking_input(&state[k], w, accel, self.axes[k].law.sample_time_s())
+                        let axis = &self.axes[k];
+                        braking_input(&state[k], w, axis.braking_plan(), axis.law.sample_time_s())
                     }
                 };
             }
@@ -413,7 +430,7 @@ impl Tracker {
     /// The saccade input (6.3) on axis `k`: the law's, or outside its domain
     /// the braking approach of [`braking_input`].
     fn saccade_input(&mut self, k: usize, x: &AxisState, w: f64) -> (f64, Option<usize>) {
-        let accel = self.axes[k].head.dynamics().accel_pos_s2;
+        let plan = self.axes[k].braking_plan();
         let law = &mut self.axes[k].law;
         if law.in_terminal_set(x, w) {
             // This axis is done; it holds the target with pursuit if it can.
@@ -421,7 +438,7 @@ impl Tracker {
         }
         match law.saccade(x, w) {
             Some(step) => (step.u_pos_s2, step.steps_to_go),
-            None => (braking_input(x, w, accel, law.sample_time_s()), None),
+            None => (braking_input(x, w, plan, law.sample_time_s()), None),
         }
     }
 
@@ -458,6 +475,13 @@ impl Tracker {
 }
 
 impl AxisTrack {
+    fn braking_plan(&self) -> BrakingPlan {
+        BrakingPlan {
+            accel_pos_s2: self.head.dynamics().accel_pos_s2,
+            disturbance_bound_pos_s2: self.law.disturbance_bound_pos_s2(),
+        }
+    }
+
     fn follow(&mut self, now_s: f64, fb: AxisFeedback) {
         if let Some((speed, at_s)) = fb.applied_speed {
             if self.last_applied_at_s != Some(at_s) {

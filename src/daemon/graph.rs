@@ -25,7 +25,6 @@ use crate::clock::Clock;
 use crate::config::{
     Config, PlannerKind, PtuPort, SideConfig, TrackingLaw, VisionConfig, VisionDetector,
 };
-use crate::control::estimator::EstimatorSettings;
 use crate::control::law_source::{MpcSource, PidSource};
 use crate::control::scan::ScanController;
 use crate::control::side::{LawSource, SideController};
@@ -158,18 +157,7 @@ fn load_tables(config: &Config) -> Result<Option<HeadTables>, GraphError> {
 }
 
 fn tracking_settings(config: &Config) -> TrackingSettings {
-    let c = &config.control;
-    TrackingSettings {
-        estimator: EstimatorSettings {
-            jerk_density: c.target_jerk_density_pos2_s5,
-            measurement_std_pos: c.measurement_std_pos,
-            ..EstimatorSettings::default()
-        },
-        lost_after_frames: c.lost_after_frames,
-        reacquire_frames: c.reacquire_frames,
-        max_saccade_s: c.max_saccade_s,
-        settle_frames: c.settle_frames,
-    }
+    TrackingSettings::from_config(&config.control)
 }
 
 /// Why the graph could not be built.

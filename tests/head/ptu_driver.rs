@@ -643,7 +643,7 @@ mod binary {
     use chameleon::ptu::binary::command::BinaryCommand;
     use chameleon::ptu::binary::reply::Datum;
     use chameleon::ptu::binary::status::Status;
-    use chameleon::ptu::driver::scheduler::Exchange;
+    use chameleon::ptu::driver::scheduler::{Exchange, POLL_EVERY_COMMANDS};
 
     fn without_binary() -> EmulatorLink {
         EmulatorLink::new(EmulatorSettings {
@@ -844,14 +844,16 @@ mod binary {
         // 3 s at 30 commands/s, less each command's own wire time at 9600
         // baud (6.25 ms for 234: the unit starts processing when it has
         // arrived) and the quiet waits of ambiguous-looking replies: about
-        // 74 exchanges, both axes' speeds in 3 of 4, all positions in the 4th.
+        // 74 exchanges; both axes' speeds in all but one of every
+        // POLL_EVERY_COMMANDS + 1, all positions in that one.
         let exchanges = d.went.len();
         assert!((70..=90).contains(&exchanges), "{exchanges}");
+        let per = POLL_EVERY_COMMANDS as usize + 1;
         assert!(
-            combined * 4 >= exchanges * 3 - 4,
+            combined * per >= exchanges * (per - 1) - per,
             "{combined} of {exchanges}"
         );
-        assert!(polls >= 17, "{polls}");
+        assert!(polls + 1 >= exchanges / per, "{polls} of {exchanges}");
         // The feedback says the rate the link really sustains.
         let rate = d.state.measured_commands_per_s;
         assert!((20.0..=30.0).contains(&rate), "{rate}");
@@ -865,8 +867,14 @@ mod binary {
             core.ptu().axis(Axis::Pan).commanded_velocity(),
             Some(f64::from(pan))
         );
-        // The feedback's position is the unit's, as of the last poll.
+        // The feedback's position is the unit's, as of the last poll: at
+        // most one poll period of travel at the speed in force behind.
         let read = d.state.pan_pos;
-        assert!((read - core.ptu().axis(Axis::Pan).position()).abs() < 300);
+        let poll_period_s = per as f64 / 30.0;
+        let behind = f64::from((read - core.ptu().axis(Axis::Pan).position()).abs());
+        assert!(
+            behind <= f64::from(pan.abs()) * poll_period_s + 10.0,
+            "{behind} positions behind at {pan} pos/s"
+        );
     }
 }

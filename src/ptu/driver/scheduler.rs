@@ -126,9 +126,14 @@ pub const DEADBAND_POS: i32 = 2;
 /// Positions/s a speed must change by to be sent again: 2 pos/s is 0.1
 /// deg/s on the seed's unit, below what a frame's error can tell.
 pub const DEADBAND_SPEED_POS_S: i32 = 2;
-/// A poll after at most three commands: in binary at 30 commands/s that is
-/// speeds for both axes at 22.5 Hz and all positions and speeds at 7.5 Hz.
-pub const POLL_EVERY_COMMANDS: u32 = 3;
+/// A poll after at most ten commands: in binary at 30 commands/s that is
+/// speeds for both axes at 27 Hz and all positions and speeds at 3 Hz. The
+/// controller integrates the speeds the unit accepted (`control::head_model`),
+/// so a poll only corrects that model's drift, while every slot a poll takes
+/// from a 30 Hz pursuit loses that frame's acceleration: with a poll every
+/// third command the 0.9 Hz sinusoid of 7.3 was not held by pursuit alone
+/// (README, tracking figures).
+pub const POLL_EVERY_COMMANDS: u32 = 10;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scheduler {
