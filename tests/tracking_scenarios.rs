@@ -156,3 +156,70 @@ fn the_mpc_is_no_worse_than_the_pid_on_every_shipped_scenario() {
         }
     }
 }
+
+/// The side's modes in the recording, each run of equal modes once, with the
+/// time it began.
+fn mode_runs(recording: &Path) -> Vec<(f64, String)> {
+    let text = match std::fs::read_to_string(recording) {
+        Ok(t) => t,
+        Err(e) => panic!("{}: {e}", recording.display()),
+    };
+    let mut runs: Vec<(f64, String)> = Vec::new();
+    for line in text.lines() {
+        let Ok(value) = serde_json::from_str::<serde_json::Value>(line) else {
+            panic!("not JSON: {line}");
+        };
+        if value["kind"] != "cycle" {
+            continue;
+        }
+        let (Some(t), Some(mode)) = (value["t_s"].as_f64(), value["mode"].as_str()) else {
+            panic!("a cycle without time or mode: {line}");
+        };
+        if runs.last().is_none_or(|(_, m)| m != mode) {
+            runs.push((t, mode.to_string()));
+        }
+    }
+    runs
+}
+
+#[test]
+fn the_whole_story_found_tracked_lost_on_a_dart_handed_back_and_found_again() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/tracking/whole_story.toml");
+    let scenario = match TrackingScenario::load(&path) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    };
+    let dir = match tempfile::tempdir() {
+        Ok(d) => d,
+        Err(e) => panic!("{e}"),
+    };
+    let recording = dir.path().join("whole_story.jsonl");
+    let report = match simulate(&scenario, Some(&recording), None) {
+        Ok(r) => r,
+        Err(e) => panic!("{e:#}"),
+    };
+    let m = &report.sides[0].metrics;
+    // Found by scanning, not in view at the start.
+    assert!(m.acquired_after_s.is_some_and(|t| t > 1.0), "{m:#?}");
+    // Lost once, on the dart, handed back once, tracking again at the end.
+    assert_eq!((m.losses, m.handed_back), (1, 1), "{m:#?}");
+    assert!(m.tracking_at_end, "{m:#?}");
+    let runs = mode_runs(&recording);
+    let modes: Vec<&str> = runs.iter().map(|(_, m)| m.as_str()).collect();
+    // scan saccade to a region ... pursuit ... reacquire (the dart at 3.5 s)
+    // ... scanning again (hand-back) ... scan saccade ... pursuit.
+    let at = |mode: &str, after: usize| {
+        modes
+            .iter()
+            .skip(after)
+            .position(|m| *m == mode)
+            .map(|i| i + after)
+    };
+    let first_saccade = at("scan_saccade", 0).unwrap_or_else(|| panic!("{runs:?}"));
+    let pursuit = at("pursuit", first_saccade).unwrap_or_else(|| panic!("{runs:?}"));
+    let lost = at("reacquire", pursuit).unwrap_or_else(|| panic!("{runs:?}"));
+    assert!(runs[lost].0 > 3.5 && runs[lost].0 < 3.8, "{runs:?}");
+    let scanning = at("inspect", lost).unwrap_or_else(|| panic!("{runs:?}"));
+    let again = at("scan_saccade", scanning).unwrap_or_else(|| panic!("{runs:?}"));
+    assert!(at("pursuit", again).is_some(), "{runs:?}");
+}
