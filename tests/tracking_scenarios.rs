@@ -86,8 +86,10 @@ fn from_0_7_to_0_9_hz_pursuit_alone_holds_the_target_after_the_start() {
 }
 
 #[test]
-fn at_1_0_hz_pursuit_alone_does_not_hold_and_saccades_bring_the_target_back() {
-    // Peak target acceleration 158 deg/s^2: beyond the pursuit's w_max.
+fn at_1_0_hz_saccades_fire_at_the_direction_changes_and_bring_the_target_back() {
+    // Peak target acceleration 158 deg/s^2, beyond the pursuit's w_max: after
+    // the start-up transient pursuit fails near the turning points of
+    // sin(2 pi t), at t = 0.25 + k / 2, where the acceleration peaks.
     let m = run("sinusoid_1.0hz", TrackingLaw::Mpc);
     let later: Vec<f64> = m
         .saccade_starts_s
@@ -95,9 +97,16 @@ fn at_1_0_hz_pursuit_alone_does_not_hold_and_saccades_bring_the_target_back() {
         .copied()
         .filter(|&t| t > 1.0)
         .collect();
-    assert!(later.len() >= 3, "{m:#?}");
-    // The target is back in the window for much of the run, none is lost.
-    assert!(m.in_window > 0.4, "{m:#?}");
+    assert!(later.len() >= 2, "{m:#?}");
+    for t in &later {
+        let from_turn = ((t - 0.25) * 2.0 - ((t - 0.25) * 2.0).round()).abs() / 2.0;
+        assert!(
+            from_turn < 0.15,
+            "saccade at {t} s, {from_turn} s from a turn: {m:#?}"
+        );
+    }
+    // ... and bring it back: in the window most of the time, never lost.
+    assert!(m.in_window > 0.85, "{m:#?}");
     assert!(m.losses == 0 && m.handed_back == 0, "{m:#?}");
 }
 

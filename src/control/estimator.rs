@@ -111,6 +111,12 @@ impl TargetEstimator {
         }
     }
 
+    /// Bounds the estimated acceleration to `|a| <= bound` (what a saccade
+    /// predicts the target with, 6.4).
+    pub fn limit_accel(&mut self, bound_pos_s2: f64) {
+        self.x[2] = self.x[2].clamp(-bound_pos_s2, bound_pos_s2);
+    }
+
     /// Standard deviation of the angle now, positions.
     pub fn angle_std_pos(&self) -> f64 {
         self.cov[(0, 0)].max(0.0).sqrt()
@@ -240,6 +246,17 @@ mod tests {
         let e = filter.estimate();
         assert_eq!(e.angle_pos, 200.0);
         assert!(e.speed_pos_s.abs() < 1.0 && e.accel_pos_s2 == 0.0, "{e:?}");
+    }
+
+    #[test]
+    fn a_limited_acceleration_is_what_the_prediction_runs_on() {
+        let mut filter = TargetEstimator::acquire(EstimatorSettings::default(), 0.0, 0.0, 100.0);
+        filter.x[2] = -3000.0;
+        filter.limit_accel(2000.0);
+        let ahead = filter.predict_at(0.1);
+        assert_eq!(ahead.accel_pos_s2, -2000.0);
+        assert!((ahead.speed_pos_s - (100.0 - 200.0)).abs() < 1e-9);
+        assert!((ahead.angle_pos - (10.0 - 10.0)).abs() < 1e-9);
     }
 
     #[test]

@@ -35,10 +35,17 @@ use crate::messages::{Axis, Detection};
 use crate::mpc::AxisState;
 use crate::vision::geometry::{MeasuredErrors, global_from_measured};
 
-/// The saccade's `w̄` is kept within this fraction of the unit's
-/// acceleration: a target estimated to accelerate harder is an estimate's
-/// error more often than a target the head could not catch anyway.
-const MAX_SACCADE_ACCEL_FRACTION: f64 = 0.9;
+/// The saccade's `w̄` (and the acceleration its blind prediction runs on) is
+/// kept within this fraction of the unit's acceleration, so that a saccade
+/// plans with at least half the unit's acceleration to spare and stays short:
+/// its duration grows as `1 / (A − |w̄|)`, and a blind saccade that lasts
+/// runs off with a target that turns (on the 1.0 Hz sinusoid of 7.3 the
+/// estimate at the first saccade said 3240 pos/s^2 where the target had
+/// 1810 and was turning: with 0.9 the saccade ran 8 frames the wrong way and
+/// left the target 19 deg behind; with 0.5 it reaches `T_set` in 2 frames).
+/// A target that really accelerates harder is caught after the saccade by
+/// the approach with images (`Reacquire`).
+const MAX_SACCADE_ACCEL_FRACTION: f64 = 0.5;
 
 /// The tracking modes of 6.4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -324,6 +331,9 @@ impl Tracker {
                         let bound = MAX_SACCADE_ACCEL_FRACTION * a.head.dynamics().accel_pos_s2;
                         a.saccade_accel_pos_s2 =
                             a.target.predict_at(now_s).accel_pos_s2.clamp(-bound, bound);
+                        // The saccade runs on the predicted state (6.4): predicted
+                        // with the w̄ of its model (6.3), not another.
+                        a.target.limit_accel(bound);
                     }
                     let x = &state[axis];
                     let reason = format!(
