@@ -265,6 +265,11 @@ pub enum PtuPort {
     Emulator,
     /// A serial device.
     Serial(String),
+    /// `port = "sim"` with `link = "emulator"`: the byte-level emulator over
+    /// an in-memory byte link, driven by the real driver session (ASCII or
+    /// binary, `ptu.protocol`) in the run's virtual time, deterministic
+    /// (`sim::ptu_emulated`).
+    VirtualEmulator,
 }
 
 #[derive(Debug, Clone, PartialEq)]

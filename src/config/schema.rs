@@ -459,6 +459,38 @@ fn read_ptu(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PtuConfig> {
         "emulator" => PtuPort::Emulator,
         _ => PtuPort::Serial(port),
     });
+    // `link`: how a simulated unit (`port = "sim"`) is reached; optional,
+    // "model" by default.
+    let link_emulator = s.optional(
+        "link",
+        false,
+        "\"model\" or \"emulator\" (the latter with port = \"sim\")",
+        p,
+        |v| match v {
+            toml::de::DeValue::String(text) => match text.as_ref() {
+                "model" => Some(false),
+                "emulator" => Some(true),
+                _ => None,
+            },
+            _ => None,
+        },
+    );
+    let port = match (port, link_emulator) {
+        (Some(PtuPort::Sim), Some(true)) => Some(PtuPort::VirtualEmulator),
+        (Some(other), Some(true)) => {
+            p.push(
+                s.span_of("link"),
+                &s.key_path("link"),
+                "link = \"emulator\" only with port = \"sim\" (port = \"emulator\" is the emulator on a pty, in wall time)",
+                match other {
+                    PtuPort::Serial(path) => format!("port = {path:?}"),
+                    _ => "port = \"emulator\"".to_string(),
+                },
+            );
+            None
+        }
+        (port, _) => port,
+    };
     let baud = s.required(
         "baud",
         "one of 600, 1200, 2400, 4800, 9600, 19200, 38400",

@@ -47,6 +47,7 @@ use crate::recorder::task::RecordSink;
 use crate::sim::camera::Renderer;
 use crate::sim::camera_task::{CameraStats, SimCameraTask};
 use crate::sim::link::SimLinkTask;
+use crate::sim::ptu_emulated::{EmulatedLinkTask, EmulatedUnit};
 use crate::sim::scene::{SharedScene, SimScene};
 use crate::vision::detector::DarkDiscDetector;
 use crate::vision::geometry::{CameraModel, Distortion, Intrinsics};
@@ -82,7 +83,10 @@ pub struct Graph {
 /// Whether any side is driven through the serial driver, which runs on the
 /// wall clock (real bytes on a real tty), so the whole run must too.
 pub fn needs_wall_clock(config: &Config) -> bool {
-    config.sides.iter().any(|s| s.ptu.port != PtuPort::Sim)
+    config
+        .sides
+        .iter()
+        .any(|s| !matches!(s.ptu.port, PtuPort::Sim | PtuPort::VirtualEmulator))
 }
 
 /// How long the daemon's emulated units home at power-up (a real D46 takes
@@ -179,6 +183,11 @@ pub enum GraphError {
     Vision(String),
     #[error(transparent)]
     Emulator(PtyError),
+    #[error("cannot prepare the emulated PTU of side {side} (ptu.link = \"emulator\"): {source}")]
+    EmulatedUnit {
+        side: String,
+        source: crate::ptu::driver::session::DriverError,
+    },
     #[error(transparent)]
     Planner(#[from] DpScanError),
     #[error("cannot set up tracking: {0}")]
@@ -246,13 +255,33 @@ pub fn spawn_sim(
             emulators.push((index, emulator));
         }
     }
+    // Emulated units in virtual time are initialised before the run starts,
+    // from where the model would stand (`sim.start_pointing`).
+    let mut emulated: Vec<Option<EmulatedUnit>> = Vec::new();
+    for (index, side) in config.sides.iter().enumerate() {
+        emulated.push(if side.ptu.port == PtuPort::VirtualEmulator {
+            let start = scene.positions(index, Duration::ZERO);
+            let (unit, track) = EmulatedUnit::prepare(&side.ptu, start).map_err(|source| {
+                GraphError::EmulatedUnit {
+                    side: side.name.clone(),
+                    source,
+                }
+            })?;
+            scene.track(index, track);
+            Some(unit)
+        } else {
+            None
+        });
+    }
     // Feedback channels first: a side on a serial port is rendered from them.
     let mut feedback_channels: Vec<_> = config
         .sides
         .iter()
-        .map(|side| {
+        .zip(&emulated)
+        .map(|(side, unit)| match unit {
+            Some(unit) => watch::channel(unit.feedback()),
             // The model link is there at once; a serial driver says when.
-            watch::channel(PtuFeedback::initial(side.ptu.port == PtuPort::Sim))
+            None => watch::channel(PtuFeedback::initial(side.ptu.port == PtuPort::Sim)),
         })
         .map(Some)
         .collect();
@@ -335,42 +364,58 @@ pub fn spawn_sim(
             cancel: cancel.clone(),
         };
         let serial_port = match &side.ptu.port {
-            PtuPort::Sim => None,
+            PtuPort::Sim | PtuPort::VirtualEmulator => None,
             PtuPort::Emulator => emulators
                 .iter()
                 .find(|(i, _)| *i == index)
                 .map(|(_, e)| e.path().display().to_string()),
             PtuPort::Serial(path) => Some(path.clone()),
         };
-        let link: std::pin::Pin<Box<dyn Future<Output = LinkStats> + Send>> = match serial_port {
-            Some(port) => Box::pin(
-                DriverTask {
-                    side: index,
-                    side_name: side.name.clone(),
-                    clock,
-                    port,
-                    unit: side.ptu.clone(),
-                    settings: SessionSettings::default(),
-                    commands: command_rx,
-                    feedback: feedback_tx,
-                    health: health_tx,
-                    cancel: cancel.clone(),
-                }
-                .run(),
-            ),
-            None => Box::pin(
-                SimLinkTask {
-                    side: index,
-                    clock,
-                    unit: side.ptu.clone(),
-                    scene: scene.clone(),
-                    commands: command_rx,
-                    feedback: feedback_tx,
-                    cancel: cancel.clone(),
-                }
-                .run(),
-            ),
-        };
+        let link: std::pin::Pin<Box<dyn Future<Output = LinkStats> + Send>> =
+            match (serial_port, emulated[index].take()) {
+                (_, Some(unit)) => Box::pin(
+                    EmulatedLinkTask {
+                        side: index,
+                        side_name: side.name.clone(),
+                        clock,
+                        config: side.ptu.clone(),
+                        unit,
+                        scene: scene.clone(),
+                        commands: command_rx,
+                        feedback: feedback_tx,
+                        health: health_tx,
+                        cancel: cancel.clone(),
+                    }
+                    .run(),
+                ),
+                (Some(port), None) => Box::pin(
+                    DriverTask {
+                        side: index,
+                        side_name: side.name.clone(),
+                        clock,
+                        port,
+                        unit: side.ptu.clone(),
+                        settings: SessionSettings::default(),
+                        commands: command_rx,
+                        feedback: feedback_tx,
+                        health: health_tx,
+                        cancel: cancel.clone(),
+                    }
+                    .run(),
+                ),
+                (None, None) => Box::pin(
+                    SimLinkTask {
+                        side: index,
+                        clock,
+                        unit: side.ptu.clone(),
+                        scene: scene.clone(),
+                        commands: command_rx,
+                        feedback: feedback_tx,
+                        cancel: cancel.clone(),
+                    }
+                    .run(),
+                ),
+            };
         let name = |task: &str| format!("{task}[{}]", side.name);
         sides.push(SideTasks {
             name: side.name.clone(),

@@ -164,6 +164,7 @@ impl Operations {
                     link: match &s.ptu.port {
                         PtuPort::Sim => "model".to_string(),
                         PtuPort::Emulator => "emulator".to_string(),
+                        PtuPort::VirtualEmulator => "emulator (virtual time)".to_string(),
                         PtuPort::Serial(path) => path.clone(),
                     },
                 })

@@ -44,6 +44,19 @@ pub struct SideReport {
     pub side: String,
     #[serde(flatten)]
     pub metrics: TrackingMetrics,
+    /// What the PTU link did (the run's own counts, not the recording's).
+    pub link: LinkFigures,
+}
+
+/// The PTU link's rates over the run.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct LinkFigures {
+    /// Commands the unit accepted per second of run time (speeds, positions,
+    /// halts; a combined binary command for both axes counts once): the
+    /// control rate.
+    pub commands_per_s: f64,
+    /// Position polls answered per second.
+    pub polls_per_s: f64,
 }
 
 /// Runs a scenario and returns its figures; the recording is written to
@@ -101,9 +114,21 @@ pub fn simulate(
                 draw_tracking(&samples, &title, window_deg, plot)?;
             }
         }
+        let per_s = |n: u64| {
+            if summary.run_s > 0.0 {
+                n as f64 / summary.run_s
+            } else {
+                0.0
+            }
+        };
+        let link = summary.sides.get(index).map(|s| s.link).unwrap_or_default();
         sides.push(SideReport {
             side: side.name.clone(),
             metrics: tracking_metrics(&samples, window_deg),
+            link: LinkFigures {
+                commands_per_s: per_s(link.commands_applied),
+                polls_per_s: per_s(link.polls),
+            },
         });
     }
     Ok(SimReport {
@@ -174,6 +199,10 @@ fn print_report(report: &SimReport) {
         println!(
             "    RMS pursuit error {:.3} deg, largest error {:.2} deg, tracking at the end: {}",
             m.rms_pursuit_error_deg, m.max_error_deg, m.tracking_at_end
+        );
+        println!(
+            "    PTU link: {:.1} commands/s accepted, {:.1} polls/s",
+            side.link.commands_per_s, side.link.polls_per_s
         );
     }
 }

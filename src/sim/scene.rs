@@ -16,6 +16,7 @@ use crate::config::{Config, StartPointing, wrap_deg};
 use crate::messages::{PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::emulator::pty::PtyEmulator;
 use crate::sim::ptu_axis::AxisRefusal;
+use crate::sim::ptu_emulated::MotionTrack;
 use crate::sim::ptu_unit::SimPtu;
 use crate::sim::target::SimTarget;
 use crate::sim::world::Background;
@@ -27,6 +28,9 @@ pub enum ScenePtu {
     Model(SimPtu),
     /// An emulated unit on a pty, commanded by the serial driver.
     Emulated(Arc<PtyEmulator>),
+    /// An emulated unit in virtual time, commanded by the driver session
+    /// (`sim::ptu_emulated`): its pose comes from the emulator's motion.
+    Track(MotionTrack),
     /// A unit on a serial port (an external emulator or a real unit): the
     /// only pose there is, is the one the driver last read.
     Reported {
@@ -104,6 +108,21 @@ impl SimScene {
         }
     }
 
+    /// Makes `side` an emulated unit in virtual time, seen through its motion track.
+    pub fn track(&mut self, side: SideIndex, track: MotionTrack) {
+        if let Some(slot) = self.ptus.get_mut(side) {
+            *slot = ScenePtu::Track(track);
+        }
+    }
+
+    /// Adds the emulator's latest motion copies to `side`'s track (a side
+    /// without one ignores them).
+    pub fn extend_track(&mut self, side: SideIndex, copies: Vec<SimPtu>) {
+        if let Some(ScenePtu::Track(track)) = self.ptus.get_mut(side) {
+            track.extend(copies);
+        }
+    }
+
     /// Makes `side` a unit known only by what its driver reports.
     pub fn report(
         &mut self,
@@ -128,6 +147,7 @@ impl SimScene {
             }
             // The emulator runs on the wall clock, as does a run that uses it.
             ScenePtu::Emulated(emulator) => emulator.with_core(|core| core.ptu().angles_deg()),
+            ScenePtu::Track(track) => track.at(t).angles_deg(),
             ScenePtu::Reported {
                 feedback,
                 deg_per_pos,
@@ -158,7 +178,7 @@ impl SimScene {
         match &mut self.ptus[side] {
             ScenePtu::Model(ptu) => ptu.apply(t, command),
             // Only the serial driver commands these.
-            ScenePtu::Emulated(_) | ScenePtu::Reported { .. } => Ok(()),
+            ScenePtu::Emulated(_) | ScenePtu::Track(_) | ScenePtu::Reported { .. } => Ok(()),
         }
     }
 
@@ -177,6 +197,7 @@ impl SimScene {
                 read(ptu)
             }
             ScenePtu::Emulated(emulator) => emulator.with_core(|core| read(core.ptu())),
+            ScenePtu::Track(track) => read(track.at(t)),
             ScenePtu::Reported { feedback, .. } => {
                 let f = *feedback.borrow();
                 (f.pan_pos, f.tilt_pos)

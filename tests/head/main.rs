@@ -2,6 +2,7 @@
 
 mod config_errors;
 mod determinism;
+mod emulated_link;
 mod ptu_driver;
 mod relay;
 mod run;

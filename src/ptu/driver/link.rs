@@ -116,6 +116,11 @@ impl EmulatorLink {
         &self.core
     }
 
+    /// The unit, to look at or record its motion; driving it is the link's job.
+    pub fn core_mut(&mut self) -> &mut EmulatorCore {
+        &mut self.core
+    }
+
     /// Injects `fault` when the clock reaches `at`.
     pub fn schedule(&mut self, at: Duration, fault: Fault) {
         self.faults.push((at, fault));

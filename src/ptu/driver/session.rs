@@ -190,6 +190,9 @@ pub struct Session<L: Link> {
     rebooted: bool,
     exchanges: u64,
     resyncs: u64,
+    /// When the unit processed the last command whose reply came, on the
+    /// link's clock (see [`Session::last_processed`]).
+    processed: Option<Duration>,
 }
 
 impl<L: Link> Session<L> {
@@ -209,6 +212,7 @@ impl<L: Link> Session<L> {
             rebooted: false,
             exchanges: 0,
             resyncs: 0,
+            processed: None,
         }
     }
 
@@ -230,6 +234,23 @@ impl<L: Link> Session<L> {
 
     pub fn resyncs(&self) -> u64 {
         self.resyncs
+    }
+
+    /// When the unit processed the last command that was answered, on the
+    /// link's clock: when the first bytes of its reply arrived, less their
+    /// wire time (a unit answers as it processes). A query's value is the
+    /// unit's state at that time, not when the reply was complete: a 223
+    /// reply is 8 bytes, 8 ms at 9600 baud, in which the head moves up to 0.4
+    /// degrees at 800 positions/s. `None` before any reply.
+    pub fn last_processed(&self) -> Option<Duration> {
+        self.processed
+    }
+
+    /// The first `n` bytes of a reply just arrived.
+    fn reply_began(&mut self, n: usize) {
+        let byte = Duration::from_secs_f64(10.0 / f64::from(self.soft.baud.max(1)));
+        let wire = byte * u32::try_from(n).unwrap_or(u32::MAX);
+        self.processed = Some(self.link.now().saturating_sub(wire));
     }
 
     /// Limit events seen since the last call.
@@ -412,6 +433,7 @@ impl<L: Link> Session<L> {
 
     /// Makes one exchange of the scheduler.
     pub fn perform(&mut self, exchange: Exchange) -> Result<Reading, DriverError> {
+        self.processed = None;
         if self.protocol == LinkProtocol::Binary {
             return self.perform_binary(exchange);
         }
@@ -481,6 +503,7 @@ impl<L: Link> Session<L> {
         self.link.send(&command.encode())?;
         let deadline = self.link.now() + timeout;
         let mut buf = [0u8; 256];
+        let mut replying = false;
         loop {
             let left = deadline.saturating_sub(self.link.now());
             if left.is_zero() {
@@ -491,6 +514,10 @@ impl<L: Link> Session<L> {
                 });
             }
             let n = self.link.receive(&mut buf, left)?;
+            if n > 0 && !replying {
+                replying = true;
+                self.reply_began(n);
+            }
             for &byte in &buf[..n] {
                 let Some(line) = self.parser.push(byte) else {
                     continue;
@@ -534,20 +561,30 @@ impl<L: Link> Session<L> {
         const BANNER: &[u8] = b"\nPan-Tilt Controller";
         self.stray.extend_from_slice(bytes);
         if self.stray.windows(BANNER.len()).any(|w| w == BANNER) {
-            if !self.rebooted {
-                tracing::warn!("the unit printed its power-up banner: it rebooted");
-            }
-            self.rebooted = true;
+            self.banner_seen();
             self.stray.clear();
         }
         let keep = self.stray.len().saturating_sub(BANNER.len());
         self.stray.drain(..keep);
     }
 
+    /// A power-up banner: a reboot once the unit was initialised; before
+    /// that, the power-up the initialisation waits out (not worth a warning).
+    fn banner_seen(&mut self) {
+        if self.rebooted {
+            return;
+        }
+        if self.info.is_some() {
+            tracing::warn!("the unit printed its power-up banner: it rebooted");
+        } else {
+            tracing::debug!("the unit's power-up banner");
+        }
+        self.rebooted = true;
+    }
+
     fn unsolicited(&mut self, text: &str) {
         if text.contains("Pan-Tilt Controller") {
-            tracing::warn!("the unit printed its power-up banner: it rebooted");
-            self.rebooted = true;
+            self.banner_seen();
         } else if !text.is_empty() {
             tracing::debug!(line = text, "unsolicited line from the unit");
         }

@@ -34,7 +34,7 @@ use crate::messages::{LinkProtocol, PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::LinkStats;
 use crate::ptu::ascii::command::{Command, UnitCommand};
 use crate::ptu::budget::CommandBudget;
-use crate::ptu::driver::link::SerialLink;
+use crate::ptu::driver::link::{Link, SerialLink};
 use crate::ptu::driver::scheduler::{Scheduler, SchedulerSettings};
 use crate::ptu::driver::session::{DriverError, Session, SessionSettings};
 use crate::ptu::feedback::{Outcome, account};
@@ -124,7 +124,9 @@ struct Worker {
 }
 
 /// When the unit processed an exchange sent at `sent` whose reply was
-/// complete at `replied`: its first reply byte left one byte time before.
+/// complete at `replied`, when the session could not tell
+/// (`Session::last_processed`): as if the reply were one byte, which it is
+/// for a set command's status.
 /// The unit's own rate limit counts from there, so the budget does too:
 /// counting from `sent` would keep a lag forever once the unit made one
 /// command wait; counting from `replied` would lose the reply's wire time
@@ -243,16 +245,24 @@ impl Worker {
                 continue;
             }
             let result = session.perform(exchange);
-            // The unit accepted it when its reply came (`at`).
+            // The reply is complete (`at`).
             let at = self.clock.now();
             let outcome = match &result {
                 Ok(reading) => Outcome::Done(*reading),
                 Err(e) if e.is_refusal() => Outcome::Refused,
                 Err(_) => Outcome::Failed,
             };
-            let processed = processed_at(now, at, self.unit.baud);
+            // The unit processed it (took the speeds, read the positions)
+            // when its reply began; the session measures that on the link's
+            // clock, how long ago is the same on the run's.
+            let processed = match session.last_processed() {
+                Some(p) => at
+                    .saturating_sub(session.link().now().saturating_sub(p))
+                    .clamp(now, at),
+                None => processed_at(now, at, self.unit.baud),
+            };
             scheduler.done(exchange, processed, matches!(outcome, Outcome::Done(_)));
-            account(exchange, seconds(at), outcome, state, stats);
+            account(exchange, seconds(processed), outcome, state, stats);
             state.measured_commands_per_s = scheduler.budget().measured_per_s().unwrap_or(0.0);
             for axis in session.take_events() {
                 stats.limit_events += 1;

@@ -168,6 +168,13 @@ pub struct EmulatorCore {
     step_scale: [f64; 2],
     /// Times `DS` wrote the EEPROM (it wears out: a driver must not loop on it).
     pub eeprom_writes: u64,
+    /// Copies of the motion model after every change (a processed command,
+    /// power-up, the end of a homing), when asked for with
+    /// [`EmulatorCore::record_motion`]. A driver in virtual time runs each
+    /// exchange to its end before the rest of the simulated head catches up;
+    /// the copies let the head see the unit's pose at any time in between
+    /// (`sim::ptu_emulated::MotionTrack`).
+    motion: Option<Vec<SimPtu>>,
 }
 
 impl EmulatorCore {
@@ -200,6 +207,7 @@ impl EmulatorCore {
             processed: 0,
             step_scale: [1.0, 1.0],
             eeprom_writes: 0,
+            motion: None,
         };
         core.power_up(at);
         core
@@ -218,8 +226,28 @@ impl EmulatorCore {
         self.processed
     }
 
+    /// From now on, keeps a copy of the motion model after every change
+    /// (the first copy is the model as it is now).
+    pub fn record_motion(&mut self) {
+        self.motion = Some(vec![self.ptu.clone()]);
+    }
+
+    /// The copies kept since the last call, in time order (each at its own
+    /// `SimPtu::time`); empty unless [`EmulatorCore::record_motion`] was called.
+    pub fn take_motion(&mut self) -> Vec<SimPtu> {
+        self.motion.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+
+    fn note_motion(&mut self) {
+        if let Some(motion) = &mut self.motion {
+            motion.push(self.ptu.clone());
+        }
+    }
+
     fn power_up(&mut self, at: Duration) {
         self.ptu = SimPtu::new(&self.settings.unit);
+        self.ptu.advance_to(at);
+        self.note_motion();
         self.modes = Modes {
             echo: self.settings.echo_at_power_up,
             verbose: self.settings.verbose_at_power_up,
@@ -362,6 +390,8 @@ impl EmulatorCore {
                 Some(Busy::Homing { until, reply }) if until <= t => {
                     self.ptu.advance_to(until);
                     self.ptu = SimPtu::new(&self.settings.unit);
+                    self.ptu.advance_to(until);
+                    self.note_motion();
                     self.busy = None;
                     self.ready_at = self.ready_at.max(until);
                     // Homing runs into both limits of both axes.
@@ -400,6 +430,7 @@ impl EmulatorCore {
                         Input::Ascii(text) => self.execute(start, &text),
                         Input::Binary(command) => self.execute_binary(start, command),
                     }
+                    self.note_motion();
                 }
             }
         }

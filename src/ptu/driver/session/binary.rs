@@ -166,6 +166,9 @@ impl<L: Link> Session<L> {
             let n = self
                 .link
                 .receive(&mut buf, left.min(self.settings.binary_quiet))?;
+            if received.is_empty() && n > 0 {
+                self.reply_began(n);
+            }
             received.extend_from_slice(&buf[..n]);
             if received.is_empty() {
                 continue;
