@@ -37,7 +37,7 @@ use crate::messages::{PtuFeedback, SideReport};
 use crate::mpc::head::HeadTables;
 use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
-use crate::planner::task::{PlannerStats, PlannerTask, ScanPolicy};
+use crate::planner::task::{BeliefReport, PlannerStats, PlannerTask, ScanPolicy};
 use crate::ptu::LinkStats;
 use crate::ptu::driver::session::SessionSettings;
 use crate::ptu::driver::task::DriverTask;
@@ -76,6 +76,8 @@ pub struct SideTasks {
 pub struct Graph {
     pub sides: Vec<SideTasks>,
     pub planner: JoinHandle<PlannerStats>,
+    /// The planner's belief, for the live status.
+    pub planner_belief: watch::Receiver<Option<BeliefReport>>,
     /// Emulated units (sides with `port = "emulator"`), alive until the graph is dropped.
     pub emulators: Vec<Arc<PtyEmulator>>,
 }
@@ -431,6 +433,7 @@ pub fn spawn_sim(
         PlannerKind::Sweep => ScanPolicy::Sweep(RegionSweep::new(config)),
         PlannerKind::MarkovDp(dp) => ScanPolicy::MarkovDp(Box::new(DpScan::new(config, dp)?)),
     };
+    let (beliefs, planner_belief) = watch::channel(None);
     let planner = PlannerTask {
         clock,
         policy,
@@ -438,10 +441,12 @@ pub fn spawn_sim(
         requests: request_txs,
         reports: report_rx,
         records: records.clone(),
+        beliefs,
         cancel: cancel.clone(),
     };
     Ok(Graph {
         sides,
+        planner_belief,
         planner: spawn_named("planner".to_string(), ended, planner.run()),
         emulators: emulators.into_iter().map(|(_, e)| e).collect(),
     })

@@ -22,8 +22,10 @@ use crate::daemon::socket::{self, SocketError};
 use crate::daemon::status::{
     EventKind, HeadPosition, PlannerStatus, PtuHealth, RateMeter, STATUS_VERSION, SideStatus,
     StatusBoard, StatusSnapshot, TargetEstimate, feedback_events, parse_health, status_line,
+    summarise_belief,
 };
 use crate::messages::{Frame, PtuFeedback};
+use crate::planner::task::BeliefReport;
 use crate::recorder::task::{RecordTap, RecorderSettings};
 
 /// How often the snapshot is rebuilt.
@@ -145,7 +147,13 @@ impl Operations {
     }
 
     /// Starts the publisher, the socket server and the notifications.
-    pub fn start(&mut self, config: &Config, clock: Clock, taps: Vec<SideTap>) {
+    pub fn start(
+        &mut self,
+        config: &Config,
+        clock: Clock,
+        taps: Vec<SideTap>,
+        belief: watch::Receiver<Option<BeliefReport>>,
+    ) {
         if !self.active {
             return;
         }
@@ -153,6 +161,7 @@ impl Operations {
             clock,
             board: self.board.clone(),
             taps,
+            belief,
             sides: config
                 .sides
                 .iter()
@@ -303,6 +312,7 @@ struct Publisher {
     clock: Clock,
     board: Arc<StatusBoard>,
     taps: Vec<SideTap>,
+    belief: watch::Receiver<Option<BeliefReport>>,
     sides: Vec<SideInfo>,
     meta: Arc<Mutex<Meta>>,
     snapshots: watch::Sender<StatusSnapshot>,
@@ -471,7 +481,11 @@ impl Publisher {
             sides,
             planner: PlannerStatus {
                 last_requests,
-                belief: None,
+                belief: self
+                    .belief
+                    .borrow()
+                    .as_ref()
+                    .and_then(|r| summarise_belief(&r.belief, &r.assigned)),
             },
         }
     }

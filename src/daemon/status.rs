@@ -109,7 +109,7 @@ pub struct PlannerStatus {
     /// The last request to each side: (side, step, region).
     pub last_requests: Vec<PlanRequest>,
     /// Summary of the planner's belief over the regions; `None` until the
-    /// planner publishes it (it records only its requests today).
+    /// planner publishes it, and always with `planner.kind = "sweep"` (no belief).
     pub belief: Option<BeliefSummary>,
 }
 
@@ -124,8 +124,46 @@ pub struct PlanRequest {
 pub struct BeliefSummary {
     /// Probability that the target is absent (region 0).
     pub absent: f64,
+    /// The region (1..=M) most likely to hold the target, and its probability.
     pub most_likely_region: usize,
     pub most_likely_probability: f64,
+    /// Shannon entropy of the belief over 0..=M, bits: 0 when the planner is
+    /// sure, log2(M + 1) when it knows nothing.
+    pub entropy_bits: f64,
+    /// Probability that the target is in a region some camera is assigned
+    /// to now (the regions of the planner's last requests, each counted once).
+    pub in_view: f64,
+}
+
+/// The summary of a belief over regions 0..=M (pure); `None` for a belief
+/// with no region besides 0.
+pub fn summarise_belief(belief: &[f64], assigned: &[Option<usize>]) -> Option<BeliefSummary> {
+    let absent = *belief.first()?;
+    let (most_likely_region, most_likely_probability) = belief
+        .iter()
+        .enumerate()
+        .skip(1)
+        // The first of equals: a stable answer for a uniform belief.
+        .fold(None, |best: Option<(usize, f64)>, (r, &p)| match best {
+            Some((_, q)) if q >= p => best,
+            _ => Some((r, p)),
+        })?;
+    let entropy_bits = -belief
+        .iter()
+        .filter(|&&p| p > 0.0)
+        .map(|&p| p * p.log2())
+        .sum::<f64>();
+    let mut regions: Vec<usize> = assigned.iter().flatten().copied().collect();
+    regions.sort_unstable();
+    regions.dedup();
+    let in_view = regions.iter().filter_map(|&r| belief.get(r)).sum();
+    Some(BeliefSummary {
+        absent,
+        most_likely_region,
+        most_likely_probability,
+        entropy_bits: entropy_bits.max(0.0),
+        in_view,
+    })
 }
 
 /// Something that happened.
@@ -441,6 +479,29 @@ impl RecordTap for StatusBoard {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_belief_is_summarised_by_hand_computed_figures() {
+        // 0: absent 0.5; regions 1..=3: 0.25, 0.125, 0.125; cameras on 2 and
+        // 3 (twice: counted once). Entropy by hand: 0.5*1 + 0.25*2 + 2*0.125*3.
+        let belief = [0.5, 0.25, 0.125, 0.125];
+        let s = summarise_belief(&belief, &[Some(2), Some(3), Some(3), None])
+            .expect("a belief with regions");
+        assert_eq!((s.most_likely_region, s.most_likely_probability), (1, 0.25));
+        assert_eq!(s.absent, 0.5);
+        assert!((s.entropy_bits - 1.75).abs() < 1e-12, "{}", s.entropy_bits);
+        assert!((s.in_view - 0.25).abs() < 1e-12, "{}", s.in_view);
+        // Certainty has no entropy; a uniform belief has log2(M + 1), and
+        // its most likely region is the first.
+        let sure = summarise_belief(&[0.0, 0.0, 1.0], &[]).expect("summary");
+        assert_eq!((sure.most_likely_region, sure.entropy_bits), (2, 0.0));
+        assert_eq!(sure.in_view, 0.0);
+        let uniform = summarise_belief(&[0.25; 4], &[Some(1)]).expect("summary");
+        assert_eq!(uniform.most_likely_region, 1);
+        assert!((uniform.entropy_bits - 2.0).abs() < 1e-12);
+        assert_eq!(summarise_belief(&[1.0], &[]), None);
+        assert_eq!(summarise_belief(&[], &[]), None);
+    }
 
     #[test]
     fn saccades_start_and_end_with_the_mode() {

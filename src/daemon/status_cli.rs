@@ -205,8 +205,12 @@ pub fn human(s: &StatusSnapshot) -> String {
             .belief
             .as_ref()
             .map_or("not published".to_string(), |b| format!(
-                "absent {:.2}, most likely region {} ({:.2})",
-                b.absent, b.most_likely_region, b.most_likely_probability
+                "most likely region {} ({:.2}), absent {:.2}, in view {:.2}, entropy {:.2} bits",
+                b.most_likely_region,
+                b.most_likely_probability,
+                b.absent,
+                b.in_view,
+                b.entropy_bits
             ))
     ));
     out

@@ -145,7 +145,12 @@ async fn supervise(
         operations.liveness(),
     )?;
     drop(ended_tx);
-    operations.start(config, clock, side_taps(&graph));
+    operations.start(
+        config,
+        clock,
+        side_taps(&graph),
+        graph.planner_belief.clone(),
+    );
     tracing::info!(sides = config.sides.len(), ?mode, "head running");
 
     let duration = sleep_for(clock, options.duration);

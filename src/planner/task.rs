@@ -2,7 +2,8 @@
 //!
 //! Channel policy: requests go to each side on a `watch` (a newer plan
 //! supersedes an older one, so keeping only the newest is right); reports
-//! from the sides come on one bounded `mpsc` and are never dropped.
+//! from the sides come on one bounded `mpsc` and are never dropped; the
+//! belief goes to the live status on a `watch` (only the newest matters).
 
 use std::time::Duration;
 
@@ -47,6 +48,24 @@ impl ScanPolicy {
             ScanPolicy::MarkovDp(d) => d.tick(now),
         }
     }
+
+    /// The belief over regions 0 (outside every region) ..= M, if the policy has one.
+    fn belief(&self) -> Option<&[f64]> {
+        match self {
+            ScanPolicy::Sweep(_) => None,
+            ScanPolicy::MarkovDp(d) => Some(d.belief()),
+        }
+    }
+}
+
+/// What the planner believes, for the live status (`chameleon status`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BeliefReport {
+    pub t_s: f64,
+    /// Probability of each region, 0 (outside every region) ..= M.
+    pub belief: Vec<f64>,
+    /// The region each side was last sent to (`None`: not yet), in side order.
+    pub assigned: Vec<Option<usize>>,
 }
 
 pub struct PlannerTask {
@@ -56,6 +75,8 @@ pub struct PlannerTask {
     pub requests: Vec<watch::Sender<Option<ScanRequest>>>,
     pub reports: mpsc::Receiver<SideReport>,
     pub records: RecordSink,
+    /// The belief after every step (never for the sweep, which has none).
+    pub beliefs: watch::Sender<Option<BeliefReport>>,
     pub cancel: CancellationToken,
 }
 
@@ -68,8 +89,9 @@ pub struct PlannerStats {
 impl PlannerTask {
     pub async fn run(mut self) -> PlannerStats {
         let mut stats = PlannerStats::default();
+        let mut assigned = vec![None; self.side_names.len()];
         let first = self.policy.start();
-        self.send(first, &mut stats);
+        self.send(first, &mut stats, &mut assigned);
         let mut next_tick = TICK;
         loop {
             tokio::select! {
@@ -87,12 +109,37 @@ impl PlannerTask {
                 }
             }
             let due = self.policy.tick(self.clock.now());
-            self.send(due, &mut stats);
+            self.send(due, &mut stats, &mut assigned);
         }
         stats
     }
 
-    fn send(&mut self, due: Vec<(usize, ScanRequest)>, stats: &mut PlannerStats) {
+    fn send(
+        &mut self,
+        due: Vec<(usize, ScanRequest)>,
+        stats: &mut PlannerStats,
+        assigned: &mut [Option<usize>],
+    ) {
+        if let Some(belief) = self.policy.belief() {
+            for (side, request) in &due {
+                if let Some(slot) = assigned.get_mut(*side) {
+                    *slot = Some(request.region);
+                }
+            }
+            // Only when it changed: the status reads it a few times a second.
+            let changed = self
+                .beliefs
+                .borrow()
+                .as_ref()
+                .is_none_or(|r| r.belief != belief || r.assigned != assigned);
+            if changed {
+                self.beliefs.send_replace(Some(BeliefReport {
+                    t_s: seconds(self.clock.now()),
+                    belief: belief.to_vec(),
+                    assigned: assigned.to_vec(),
+                }));
+            }
+        }
         for (side, request) in due {
             stats.requests += 1;
             self.records.record(Record::Plan(Plan {

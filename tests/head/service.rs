@@ -285,7 +285,30 @@ fn status_json_and_events_while_the_head_runs_on_emulated_units() {
             .is_some_and(|r| !r.is_empty()),
         "{snapshot}"
     );
-    // The human form names both sides.
+    // The planner's belief (the default planner is the chapter-5 one, over
+    // the ring's 10 regions): a distribution's figures, with the regions the
+    // cameras were sent to.
+    let belief = &snapshot["planner"]["belief"];
+    let figure = |key: &str| {
+        belief[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("belief.{key}: {snapshot}"))
+    };
+    let region = belief["most_likely_region"].as_u64().unwrap_or(0);
+    assert!((1..=10).contains(&region), "{snapshot}");
+    for key in ["absent", "most_likely_probability", "in_view"] {
+        assert!((0.0..=1.0).contains(&figure(key)), "{key}: {snapshot}");
+    }
+    assert!(
+        figure("absent") + figure("most_likely_probability") <= 1.0 + 1e-9,
+        "{snapshot}"
+    );
+    // Neither certain nor knowing nothing: 0 < H < log2(11) bits.
+    let entropy = figure("entropy_bits");
+    assert!(entropy > 0.0 && entropy < 11f64.log2(), "{snapshot}");
+    // Two cameras each on a region with some probability of the target.
+    assert!(figure("in_view") > 0.0, "{snapshot}");
+    // The human form names both sides and the belief.
     let human = binary()
         .args(["status", "--socket"])
         .arg(&socket)
@@ -294,6 +317,10 @@ fn status_json_and_events_while_the_head_runs_on_emulated_units() {
     let (human, _) = text(&human);
     assert!(
         human.contains("side right:") && human.contains("side left:"),
+        "{human}"
+    );
+    assert!(
+        human.contains("belief: most likely region") && human.contains("bits"),
         "{human}"
     );
     signal(&child, "TERM");
