@@ -9,8 +9,19 @@
 //! configuration's 320x240. One iteration is 30 frames (one camera-second):
 //! both cameras at 30 Hz cost twice the median per second.
 //!
+//! `scan_moving`: what scanning costs while the head moves: one scanning step
+//! of the default head (a saccade of one region, 36 deg of pan on the
+//! simulated PTU-D46 of `config/default.toml`, then the planner's 1 s
+//! dwell), 320x240 frames at 30 Hz with fresh noise, the target not there.
+//! `TargetVision::step_moving` with the head's speed from the frames' poses
+//! (frames exposed faster than `scan_max_head_speed_deg_s` are not searched
+//! whole) against `TargetVision::step`, which searches every changed frame
+//! whole (the path before). One iteration is the whole step; the per-frame
+//! cost is the median over the frame count, both cameras at 30 Hz cost 60
+//! of those a second.
+//!
 //! `cargo bench --bench vision_track`, or with a filter: `-- track`, `-- detect`,
-//! `-- scan_30hz`.
+//! `-- scan_30hz`, `-- scan_moving`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -19,14 +30,16 @@ use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use chameleon::config::RingRegions;
+use chameleon::config::{Config, RingRegions};
+use chameleon::messages::Axis;
 use chameleon::sim::camera::Renderer;
+use chameleon::sim::ptu_unit::SimPtu;
 use chameleon::sim::world::Background;
 use chameleon::vision::geometry::{CameraModel, CameraPose, Intrinsics, direction};
 use chameleon::vision::image::GreyImage;
 use chameleon::vision::ncc::{NccScratch, Template};
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
-use chameleon::vision::target::{TargetVision, TargetVisionSettings};
+use chameleon::vision::target::{HeadMotion, TargetVision, TargetVisionSettings};
 use chameleon::vision::tracker::{
     match_in_window, match_in_window_coarse_to_fine, match_in_window_direct,
 };
@@ -187,5 +200,116 @@ fn scan_30hz(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, track, detect, scan_30hz);
+/// One scanning step of the default head's right side: the frames (320x240,
+/// no target), their exposure times and the unit's pose at each.
+/// Exposure times with the unit's (pan, tilt), degrees.
+type Poses = Vec<(Duration, [f64; 2])>;
+
+fn scanning_step() -> (Vec<Vec<u8>>, Poses, CameraModel) {
+    let config = Config::embedded_default().expect("the default is valid");
+    let side = &config.sides[0];
+    let camera = &side.camera;
+    let intrinsics = Intrinsics {
+        fx_px: camera.fx_px,
+        fy_px: camera.fy_px,
+        cx_px: camera.cx_px,
+        cy_px: camera.cy_px,
+    };
+    let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
+    let deg_per_pos = side.ptu.deg_per_pos();
+    // From region 1 (forward) to region 2, 36 deg further right.
+    let from_deg = config.regions.azimuth_deg(1) - side.mount_yaw_deg;
+    let to_deg = config.regions.azimuth_deg(2) - side.mount_yaw_deg;
+    let mut unit = SimPtu::starting_at(&side.ptu, (from_deg / deg_per_pos).round() as i32, 0);
+    unit.axis_mut(Axis::Pan)
+        .set_target((to_deg / deg_per_pos).round() as i32)
+        .expect("inside the limits");
+    let mut renderer = Renderer::new(
+        camera.width_px,
+        camera.height_px,
+        intrinsics,
+        1.5,
+        15,
+        3.0,
+        7,
+    );
+    let background = Background::new(7, 1.5, &config.regions);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let (mut frames, mut poses) = (Vec::new(), Vec::new());
+    let mut settled_at = None;
+    for k in 0u32.. {
+        let t = period * k;
+        unit.advance_to(t);
+        let (pan_deg, tilt_deg) = unit.angles_deg();
+        let settled = unit.axis(Axis::Pan).is_settled();
+        if settled && settled_at.is_none() {
+            settled_at = Some(t);
+        }
+        if settled_at.is_some_and(|s| t >= s + Duration::from_secs_f64(config.planner.step_s)) {
+            break;
+        }
+        let pose = CameraPose {
+            mount_yaw_deg: side.mount_yaw_deg,
+            pan_deg,
+            tilt_deg,
+        };
+        let mut pixels = Vec::new();
+        renderer.render(&pose, None, &background, &mut rng, &mut pixels);
+        frames.push(pixels);
+        poses.push((t, [pan_deg, tilt_deg]));
+    }
+    (frames, poses, CameraModel::pinhole(intrinsics))
+}
+
+fn scan_moving(c: &mut Criterion) {
+    let (frames, poses, model) = scanning_step();
+    let (w, h) = (320, 240);
+    let images: Vec<GreyImage<'_>> = frames
+        .iter()
+        .map(|f| GreyImage::new(w, h, f).expect("sized"))
+        .collect();
+    let vision = TargetVision::new(model, TargetVisionSettings::default()).expect("valid");
+    let n = images.len();
+    let mut motion = HeadMotion::default();
+    let speeds: Vec<Option<f64>> = poses
+        .iter()
+        .map(|(t, pose)| motion.observe(*t, Some(*pose)))
+        .collect();
+    let fast = speeds
+        .iter()
+        .filter(|s| {
+            s.is_some_and(|s| s > TargetVisionSettings::default().scan_max_head_speed_deg_s)
+        })
+        .count();
+    eprintln!(
+        "scan_moving: {n} frames in the step, {fast} exposed above the speed limit, peak {:.0} deg/s",
+        speeds.iter().flatten().fold(0.0f64, |a, b| a.max(*b))
+    );
+    let mut group = c.benchmark_group("scan_moving_320x240");
+    group.bench_function(format!("{n}_frames_speed_gated"), |b| {
+        b.iter_batched(
+            || vision.clone(),
+            |mut v| {
+                for (image, speed) in images.iter().zip(&speeds) {
+                    black_box(v.step_moving(*image, *speed));
+                }
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.bench_function(format!("{n}_frames_every_frame_searched"), |b| {
+        b.iter_batched(
+            || vision.clone(),
+            |mut v| {
+                for image in &images {
+                    black_box(v.step(*image));
+                }
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group!(benches, track, detect, scan_30hz, scan_moving);
 criterion_main!(benches);

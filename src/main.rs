@@ -45,6 +45,10 @@ enum Command {
         /// Run the simulated head at wall-clock speed instead of as fast as possible.
         #[arg(long)]
         realtime: bool,
+        /// Write every camera's frames (PGM and timestamps.txt) to DIR/SIDE/,
+        /// replayable with `side.SIDE.camera.source = "recorded"`.
+        #[arg(long, value_name = "DIR")]
+        record_frames: Option<PathBuf>,
     },
     /// Validate a configuration file: exit 0, or 2 with every problem listed.
     CheckConfig {
@@ -92,7 +96,8 @@ fn main() -> ExitCode {
             duration,
             record,
             realtime,
-        } => run(config, duration, record, realtime),
+            record_frames,
+        } => run(config, duration, record, realtime, record_frames),
         Command::CheckConfig { file } => check_config(&file),
         Command::Tables(command) => report(chameleon::mpc::cli::run(&command)),
         Command::Vision(command) => report(chameleon::vision::cli::run(&command)),
@@ -182,6 +187,7 @@ fn run(
     duration: Option<Duration>,
     record: Option<PathBuf>,
     realtime: bool,
+    record_frames: Option<PathBuf>,
 ) -> ExitCode {
     let (config, origin, file) = match load(config.as_ref()) {
         Ok(loaded) => loaded,
@@ -196,6 +202,7 @@ fn run(
         realtime,
         config_origin: origin,
         config_file: file,
+        record_frames,
     };
     match daemon::run(&config, &options) {
         Ok(summary) => {
@@ -206,7 +213,12 @@ fn run(
                 ExitCode::FAILURE
             }
         }
-        Err(e @ daemon::RunError::Record { .. }) => {
+        Err(
+            e @ (daemon::RunError::Record { .. }
+            | daemon::RunError::Graph(daemon::graph::GraphError::Camera(
+                chameleon::vision::setup::SetupError::RecordFrames { .. },
+            ))),
+        ) => {
             eprintln!("chameleon: {e}");
             ExitCode::from(2)
         }

@@ -248,12 +248,66 @@ pub struct SideConfig {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraConfig {
+    /// `side.NAME.camera.source`: where the frames come from.
+    pub source: CameraSource,
     pub width_px: u32,
     pub height_px: u32,
     pub fx_px: f64,
     pub fy_px: f64,
     pub cx_px: f64,
     pub cy_px: f64,
+    /// Brown-Conrady lens distortion (`k1`, `k2`, `k3` radial, `p1`, `p2`
+    /// tangential; all 0 by default: an ideal lens).
+    pub k1: f64,
+    pub k2: f64,
+    pub k3: f64,
+    pub p1: f64,
+    pub p2: f64,
+}
+
+/// `side.NAME.camera.source`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraSource {
+    /// The simulated world's renderer.
+    Sim,
+    /// A folder written by `chameleon run --record-frames` (`recorded_dir`).
+    Recorded { dir: std::path::PathBuf },
+    /// A V4L2 device (the `camera` cargo feature).
+    V4l2(V4l2Source),
+}
+
+/// A V4L2 camera's keys (`device`, `frame_rate_hz`, `pixel_format`; the
+/// resolution is the camera's `width_px` x `height_px`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct V4l2Source {
+    pub device: V4l2DeviceName,
+    pub frame_rate_hz: u32,
+    pub pixel_format: V4l2Format,
+}
+
+/// `device`: an index (`/dev/videoN`) or a path.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum V4l2DeviceName {
+    Index(u32),
+    Path(String),
+}
+
+impl V4l2DeviceName {
+    /// The device file it names.
+    pub fn path(&self) -> std::path::PathBuf {
+        match self {
+            V4l2DeviceName::Index(i) => format!("/dev/video{i}").into(),
+            V4l2DeviceName::Path(p) => p.into(),
+        }
+    }
+}
+
+/// `pixel_format`: what the driver is asked for (frames become grey).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum V4l2Format {
+    Yuyv,
+    Mjpeg,
+    Grey,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -325,6 +379,25 @@ impl PtuConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisionConfig {
     pub detector: VisionDetector,
+    /// The windowed tracker's keys (`ncc` only).
+    pub tracker: VisionTrackerConfig,
+    /// `vision.occlusion_strip_fraction`: the scanning detector's occlusion
+    /// parts (0: none).
+    pub occlusion_strip_fraction: f64,
+    /// `vision.scan_max_head_speed_deg_s`: frames exposed while the head
+    /// turned faster than this are not searched whole.
+    pub scan_max_head_speed_deg_s: f64,
+}
+
+/// `[vision]` keys of the windowed NCC tracker (thesis 7.3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionTrackerConfig {
+    pub search_half_window_px: u32,
+    pub template_size_px: u32,
+    pub ncc_lost_below: f64,
+    pub anchor_lost_below: f64,
+    pub ncc_update_above: f64,
+    pub ncc_refresh_below: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]

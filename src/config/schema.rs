@@ -419,7 +419,7 @@ fn check_reachable(
 }
 
 fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraConfig> {
-    s.choice("source", &["sim"], p);
+    let source = read_camera_source(&mut s, p);
     let width_px = s.integer("width_px", 16, 8192, p).map(|v| v as u32);
     let height_px = s.integer("height_px", 16, 8192, p).map(|v| v as u32);
     let fx_px = s.number("fx_px", 1.0, 1e6, p);
@@ -438,8 +438,19 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
             }
         }
     }
+    // Lens distortion (Brown-Conrady, geometry.rs): optional, 0 = an ideal
+    // lens, as the simulated camera's; a real camera's come from calibration.
+    let mut coefficient = |key: &str| optional_number(&mut s, key, 0.0, -100.0, 100.0, p);
+    let (k1, k2, k3) = (coefficient("k1"), coefficient("k2"), coefficient("k3"));
+    let (p1, p2) = (coefficient("p1"), coefficient("p2"));
     s.finish(p);
     Some(CameraConfig {
+        source: source?,
+        k1: k1?,
+        k2: k2?,
+        k3: k3?,
+        p1: p1?,
+        p2: p2?,
         width_px: width_px?,
         height_px: height_px?,
         fx_px: fx_px?,
@@ -447,6 +458,91 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
         cx_px: cx_px?,
         cy_px: cy_px?,
     })
+}
+
+/// `source` and the keys that go with it: `recorded_dir` for "recorded";
+/// `device`, `frame_rate_hz`, `pixel_format` for "v4l2". A key of another
+/// source is an error, as is "v4l2" in a binary without the `camera` feature.
+fn read_camera_source(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraSource> {
+    let source = s.choice("source", &["sim", "recorded", "v4l2"], p);
+    let source = source.as_deref();
+    for (key, owner) in [
+        ("recorded_dir", "recorded"),
+        ("device", "v4l2"),
+        ("frame_rate_hz", "v4l2"),
+        ("pixel_format", "v4l2"),
+    ] {
+        if s.has(key) && source.is_some_and(|found| found != owner) {
+            let found = source.unwrap_or_default();
+            s.optional(
+                key,
+                (),
+                &format!("no `{key}` unless source = \"{owner}\" (source is \"{found}\")"),
+                p,
+                |_| None,
+            );
+        }
+    }
+    match source? {
+        "sim" => Some(CameraSource::Sim),
+        "recorded" => s
+            .string("recorded_dir", p)
+            .map(|dir| CameraSource::Recorded { dir: dir.into() }),
+        _ if !cfg!(feature = "camera") => {
+            p.push(
+                s.span_of("source"),
+                &s.key_path("source"),
+                "\"sim\" or \"recorded\": this binary was built without the `camera` \
+                 feature, which \"v4l2\" needs (build with `cargo build --features camera`)",
+                "the string \"v4l2\"".to_string(),
+            );
+            None
+        }
+        _ => {
+            let device = s.required(
+                "device",
+                "a device index (0 for /dev/video0) or a device path",
+                p,
+                |v| match v {
+                    toml::de::DeValue::String(path) if !path.is_empty() => {
+                        Some(V4l2DeviceName::Path(path.to_string()))
+                    }
+                    other => as_i64_value(other)
+                        .and_then(|i| u32::try_from(i).ok())
+                        .map(V4l2DeviceName::Index),
+                },
+            );
+            let frame_rate_hz = s.integer("frame_rate_hz", 1, 240, p).map(|v| v as u32);
+            let pixel_format = s
+                .choice("pixel_format", &["yuyv", "mjpeg", "grey"], p)
+                .map(|f| match f.as_str() {
+                    "mjpeg" => V4l2Format::Mjpeg,
+                    "grey" => V4l2Format::Grey,
+                    _ => V4l2Format::Yuyv,
+                });
+            Some(CameraSource::V4l2(V4l2Source {
+                device: device?,
+                frame_rate_hz: frame_rate_hz?,
+                pixel_format: pixel_format?,
+            }))
+        }
+    }
+}
+
+/// An optional number in `[min, max]`; absent gives `default`.
+fn optional_number(
+    s: &mut Section<'_, '_>,
+    key: &str,
+    default: f64,
+    min: f64,
+    max: f64,
+    p: &mut Problems<'_>,
+) -> Option<f64> {
+    if s.has(key) {
+        s.number(key, min, max, p)
+    } else {
+        s.optional(key, default, "", p, |_| None)
+    }
 }
 
 /// Baud rates the PTU-D46 is known to speak; a list, not a range, because a
@@ -556,9 +652,52 @@ fn read_vision(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<VisionCon
         }
         _ => None,
     };
+    // The windowed tracker and the scanning detector (thesis 7.3): optional,
+    // the defaults are `TrackerSettings::default()`'s and
+    // `DetectorSettings::default()`'s, where each is argued.
+    let mut tracker_integer = |key: &str, default: u32, min: i64, max: i64| {
+        if s.has(key) {
+            s.integer(key, min, max, p).map(|v| v as u32)
+        } else {
+            s.optional(key, default, "", p, |_| None)
+        }
+    };
+    let search_half_window_px = tracker_integer("search_half_window_px", 48, 2, 1024);
+    let template_size_px = tracker_integer("template_size_px", 32, 3, 256);
+    let mut score = |key: &str, default: f64| optional_number(&mut s, key, default, -1.0, 1.0, p);
+    let ncc_lost_below = score("ncc_lost_below", 0.6);
+    let anchor_lost_below = score("anchor_lost_below", 0.68);
+    let ncc_update_above = score("ncc_update_above", 0.85);
+    let ncc_refresh_below = score("ncc_refresh_below", 0.95);
+    if let (Some(lost), Some(update), Some(refresh)) =
+        (ncc_lost_below, ncc_update_above, ncc_refresh_below)
+    {
+        if !(lost <= update && update <= refresh) {
+            p.push(
+                s.span_of("ncc_update_above"),
+                &s.key_path("ncc_update_above"),
+                "ncc_lost_below <= ncc_update_above <= ncc_refresh_below",
+                format!("{lost}, {update}, {refresh}"),
+            );
+        }
+    }
+    let occlusion_strip_fraction =
+        optional_number(&mut s, "occlusion_strip_fraction", 0.0, 0.0, 0.45, p);
+    let scan_max_head_speed_deg_s =
+        optional_number(&mut s, "scan_max_head_speed_deg_s", 20.0, 0.0, 1e4, p);
     s.finish(p);
     Some(VisionConfig {
         detector: detector?,
+        tracker: VisionTrackerConfig {
+            search_half_window_px: search_half_window_px?,
+            template_size_px: template_size_px?,
+            ncc_lost_below: ncc_lost_below?,
+            anchor_lost_below: anchor_lost_below?,
+            ncc_update_above: ncc_update_above?,
+            ncc_refresh_below: ncc_refresh_below?,
+        },
+        occlusion_strip_fraction: occlusion_strip_fraction?,
+        scan_max_head_speed_deg_s: scan_max_head_speed_deg_s?,
     })
 }
 

@@ -15,16 +15,13 @@
 //! the supervisor (`daemon::supervisor`) owns the handles.
 
 use std::sync::Arc;
-use std::time::Duration;
 
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::config::{
-    Config, PlannerKind, PtuPort, SideConfig, TrackingLaw, VisionConfig, VisionDetector,
-};
+use crate::config::{Config, PlannerKind, PtuPort, SideConfig, TrackingLaw};
 use crate::control::estimator::EstimatorSettings;
 use crate::control::law_source::{MpcSource, PidSource};
 use crate::control::scan::ScanController;
@@ -44,16 +41,11 @@ use crate::ptu::driver::task::DriverTask;
 use crate::ptu::emulator::core::EmulatorSettings;
 use crate::ptu::emulator::pty::{PtyEmulator, PtyError};
 use crate::recorder::task::RecordSink;
-use crate::sim::camera::Renderer;
-use crate::sim::camera_task::{CameraStats, SimCameraTask};
+use crate::sim::camera_task::CameraStats;
 use crate::sim::link::SimLinkTask;
 use crate::sim::scene::{SharedScene, SimScene};
-use crate::vision::detector::DarkDiscDetector;
-use crate::vision::geometry::{CameraModel, Distortion, Intrinsics};
-use crate::vision::scan_detector::DetectorSettings;
-use crate::vision::target::{TargetVision, TargetVisionSettings};
-use crate::vision::task::{FrameVision, VisionStats, VisionTask};
-use crate::vision::tracker::TrackerSettings;
+use crate::vision::setup::{CameraInputs, SetupError, camera_model, camera_task, frame_vision};
+use crate::vision::task::{VisionStats, VisionTask};
 
 /// Capacities of the bounded channels. Small: a queue that grows hides a
 /// task that cannot keep up.
@@ -80,43 +72,16 @@ pub struct Graph {
 }
 
 /// Whether any side is driven through the serial driver, which runs on the
-/// wall clock (real bytes on a real tty), so the whole run must too.
+/// wall clock (real bytes on a real tty), or has a real camera, so the whole
+/// run must too.
 pub fn needs_wall_clock(config: &Config) -> bool {
     config.sides.iter().any(|s| s.ptu.port != PtuPort::Sim)
+        || crate::vision::setup::needs_wall_clock(config)
 }
 
 /// How long the daemon's emulated units home at power-up (a real D46 takes
 /// several seconds; this keeps test runs short while still exercising the wait).
 pub const EMULATOR_HOMING_S: f64 = 2.0;
-
-/// The vision a side runs, from the configuration.
-fn frame_vision(vision: &VisionConfig, intrinsics: Intrinsics) -> Result<FrameVision, GraphError> {
-    Ok(match vision.detector {
-        VisionDetector::DarkDisc {
-            dark_threshold_grey,
-            min_target_px,
-        } => FrameVision::DarkDisc(DarkDiscDetector {
-            dark_threshold_grey,
-            min_target_px,
-            intrinsics,
-        }),
-        VisionDetector::Ncc { target_radius_deg } => {
-            let model = CameraModel {
-                intrinsics,
-                distortion: Distortion::default(),
-            };
-            let settings = TargetVisionSettings {
-                target_radius_deg,
-                detector: DetectorSettings::default(),
-                tracker: TrackerSettings::default(),
-            };
-            FrameVision::Ncc(Box::new(
-                TargetVision::new(model, settings)
-                    .map_err(|e| GraphError::Vision(e.to_string()))?,
-            ))
-        }
-    })
-}
 
 /// The tracking laws of a side, from `control.law`.
 fn law_source(
@@ -178,6 +143,8 @@ pub enum GraphError {
     #[error("cannot set up vision: {0}")]
     Vision(String),
     #[error(transparent)]
+    Camera(#[from] SetupError),
+    #[error(transparent)]
     Emulator(PtyError),
     #[error(transparent)]
     Planner(#[from] DpScanError),
@@ -217,7 +184,8 @@ fn spawn_named<T: Send + 'static>(
 }
 
 /// Spawns the whole graph for the simulated head. Every task that ends sends
-/// its name on `ended`.
+/// its name on `ended`. With `record_frames`, each side's camera frames are
+/// written to `record_frames/NAME/` (`chameleon run --record-frames`).
 pub fn spawn_sim(
     config: &Config,
     clock: Clock,
@@ -225,6 +193,7 @@ pub fn spawn_sim(
     cancel: &CancellationToken,
     ended: &mpsc::UnboundedSender<String>,
     liveness: &Liveness,
+    record_frames: Option<&std::path::Path>,
 ) -> Result<Graph, GraphError> {
     // The tables first: a configuration they do not match is refused before
     // anything moves (the message says how to regenerate them).
@@ -262,17 +231,10 @@ pub fn spawn_sim(
         }
     }
     let scene = SharedScene::new(scene);
-    let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
     let (report_tx, report_rx) = mpsc::channel::<SideReport>(REPORT_QUEUE);
     let mut request_txs = Vec::new();
     let mut sides = Vec::new();
     for (index, side) in config.sides.iter().enumerate() {
-        let intrinsics = Intrinsics {
-            fx_px: side.camera.fx_px,
-            fy_px: side.camera.fy_px,
-            cx_px: side.camera.cx_px,
-            cy_px: side.camera.cy_px,
-        };
         let (frame_tx, frame_rx) = watch::channel(None);
         let (measurement_tx, measurement_rx) = mpsc::channel(MEASUREMENT_QUEUE);
         let (command_tx, command_rx) = mpsc::channel(COMMAND_QUEUE);
@@ -287,28 +249,19 @@ pub fn spawn_sim(
             feedback: feedback_rx.clone(),
             health: health_rx,
         };
-        let camera = SimCameraTask {
-            side: index,
+        let camera = camera_task(CameraInputs {
+            config,
+            index,
             clock,
-            period,
-            latency_frames: config.sim.camera.latency_frames,
-            renderer: Renderer::new(
-                side.camera.width_px,
-                side.camera.height_px,
-                intrinsics,
-                config.sim.target.radius_deg,
-                config.sim.target.grey,
-                config.sim.camera.noise_std_grey,
-                config.sim.seed,
-            ),
-            scene: scene.clone(),
-            seed: config.sim.seed,
+            scene: &scene,
+            feedback: feedback_rx.clone(),
             frames: frame_tx,
+            record_frames,
             cancel: cancel.clone(),
-        };
+        })?;
         let vision = VisionTask {
             side: index,
-            detector: frame_vision(&config.vision, intrinsics)?,
+            detector: frame_vision(&config.vision, camera_model(&side.camera))?,
             frames: frame_rx,
             measurements: measurement_tx,
             cancel: cancel.clone(),
@@ -374,7 +327,7 @@ pub fn spawn_sim(
         let name = |task: &str| format!("{task}[{}]", side.name);
         sides.push(SideTasks {
             name: side.name.clone(),
-            camera: spawn_named(name("camera"), ended, camera.run()),
+            camera: spawn_named(name("camera"), ended, camera),
             vision: spawn_named(name("vision"), ended, vision.run()),
             control: spawn_named(name("control"), ended, control.run()),
             link: spawn_named(name("ptu-link"), ended, link),

@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::config::{Config, PtuPort, TrackingLaw};
+use crate::config::{CameraSource, Config, PtuPort, TrackingLaw};
 
 /// Exit code of `chameleon run` when a named resource is missing.
 pub const EXIT_MISSING: u8 = 3;
@@ -29,6 +29,8 @@ pub enum ResourceKind {
     SerialPort,
     /// A V4L2 camera device.
     Camera,
+    /// A recorded camera's folder, with its timestamp file.
+    RecordedCamera,
     /// An explicit MPC table file.
     Table,
 }
@@ -38,6 +40,7 @@ impl ResourceKind {
         match self {
             ResourceKind::SerialPort => "serial port",
             ResourceKind::Camera => "camera",
+            ResourceKind::RecordedCamera => "recorded camera folder",
             ResourceKind::Table => "MPC table",
         }
     }
@@ -54,8 +57,19 @@ pub fn required(config: &Config) -> Vec<Resource> {
                 path: PathBuf::from(path),
             });
         }
-        // Cameras: `side.NAME.camera.source` is only "sim" today; a V4L2
-        // source adds its device here (ResourceKind::Camera).
+        match &side.camera.source {
+            CameraSource::Sim => {}
+            CameraSource::Recorded { dir } => list.push(Resource {
+                kind: ResourceKind::RecordedCamera,
+                key: format!("side.{}.camera.recorded_dir", side.name),
+                path: dir.clone(),
+            }),
+            CameraSource::V4l2(v4l2) => list.push(Resource {
+                kind: ResourceKind::Camera,
+                key: format!("side.{}.camera.device", side.name),
+                path: v4l2.device.path(),
+            }),
+        }
     }
     // MPC tables read from a directory (the compiled-in ones cannot be
     // missing): one line per table file the tracking controller loads. A
@@ -94,6 +108,16 @@ pub fn problem(resource: &Resource) -> Option<String> {
                     return None;
                 }
                 "is not a file".to_string()
+            }
+            ResourceKind::RecordedCamera => {
+                let timestamps = crate::vision::camera::TIMESTAMPS_FILE;
+                if !meta.is_dir() {
+                    "is not a folder".to_string()
+                } else if path.join(timestamps).is_file() {
+                    return None;
+                } else {
+                    format!("has no {timestamps}")
+                }
             }
         },
     };
@@ -161,6 +185,27 @@ mod tests {
                 .iter()
                 .all(|p| p.contains("/nonexistent/tables/") && p.contains("`mpc.tables_dir`")),
             "{problems:?}"
+        );
+    }
+
+    #[test]
+    fn camera_sources_name_their_folder_or_device() {
+        use crate::config::{V4l2DeviceName, V4l2Format, V4l2Source};
+        let mut config = Config::embedded_default().unwrap();
+        config.sides[0].camera.source = CameraSource::Recorded {
+            dir: "/nonexistent/rec/right".into(),
+        };
+        config.sides[1].camera.source = CameraSource::V4l2(V4l2Source {
+            device: V4l2DeviceName::Index(97),
+            frame_rate_hz: 30,
+            pixel_format: V4l2Format::Yuyv,
+        });
+        assert_eq!(
+            missing(&required(&config)),
+            [
+                "recorded camera folder /nonexistent/rec/right (`side.right.camera.recorded_dir`) does not exist",
+                "camera /dev/video97 (`side.left.camera.device`) does not exist",
+            ]
         );
     }
 

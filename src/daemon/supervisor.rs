@@ -32,6 +32,8 @@ pub struct RunOptions {
     pub config_origin: String,
     /// The file it was read from, if any: what SIGHUP reads again.
     pub config_file: Option<ConfigFile>,
+    /// Write every camera's frames here, one folder per side (`--record-frames`).
+    pub record_frames: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -143,6 +145,7 @@ async fn supervise(
         &cancel,
         &ended_tx,
         operations.liveness(),
+        options.record_frames.as_deref(),
     )?;
     drop(ended_tx);
     operations.start(config, clock, side_taps(&graph));

@@ -27,6 +27,10 @@ pub struct Frame {
     pub pixels: Arc<[u8]>,
     /// What the simulator knows to be true at exposure; `None` on real cameras.
     pub truth: Option<FrameTruth>,
+    /// The unit's (pan, tilt) at exposure as the camera side knows it, degrees:
+    /// the simulator's pose, a real unit's last feedback, a recording's
+    /// column; `None` if unknown. Vision measures the head's speed from it.
+    pub head_pose_deg: Option<[f64; 2]>,
 }
 
 /// Ground truth attached to a simulated frame.

@@ -76,6 +76,7 @@ pub fn simulate(
         realtime: false,
         config_origin: scenario.path.display().to_string(),
         config_file: None,
+        record_frames: None,
     };
     let summary = daemon::run(&scenario.config, &options)
         .with_context(|| format!("running scenario {}", scenario.path.display()))?;

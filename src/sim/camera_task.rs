@@ -7,6 +7,9 @@
 //! The frame exposed at time t is delivered `latency_frames` frames later, as
 //! on the seed's head (thesis 7.3: "the image arrives with a delay of almost
 //! one time step").
+//!
+//! With a [`FrameRecording`], every delivered frame is also written in the
+//! recorded-camera format (`chameleon run --record-frames`).
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -21,6 +24,55 @@ use crate::clock::Clock;
 use crate::messages::{Frame, FrameTruth, SideIndex, TargetTruth};
 use crate::sim::camera::Renderer;
 use crate::sim::scene::SharedScene;
+use crate::vision::camera::{CameraError, RecordingWriter};
+
+/// Writes the frames a camera delivers; the first failure is logged and
+/// stops the recording (the run goes on: frames are a by-product).
+#[derive(Debug)]
+pub struct FrameRecording {
+    writer: Option<RecordingWriter>,
+    side_name: String,
+}
+
+impl FrameRecording {
+    pub fn new(writer: RecordingWriter, side_name: &str) -> FrameRecording {
+        FrameRecording {
+            writer: Some(writer),
+            side_name: side_name.to_string(),
+        }
+    }
+
+    pub fn write(&mut self, frame: &Frame) {
+        let Some(writer) = self.writer.as_mut() else {
+            return;
+        };
+        let written = writer.write(
+            frame.index,
+            frame.captured,
+            frame.head_pose_deg,
+            frame.width as usize,
+            frame.height as usize,
+            &frame.pixels,
+        );
+        if let Err(e) = written {
+            self.fail(&e);
+        }
+    }
+
+    /// Flushes the timestamp file.
+    pub fn finish(&mut self) {
+        if let Some(writer) = self.writer.take() {
+            if let Err(e) = writer.finish() {
+                tracing::error!(side = %self.side_name, "frame recording: {e}");
+            }
+        }
+    }
+
+    fn fail(&mut self, e: &CameraError) {
+        tracing::error!(side = %self.side_name, "frame recording stopped: {e}");
+        self.writer = None;
+    }
+}
 
 pub struct SimCameraTask {
     pub side: SideIndex,
@@ -31,6 +83,8 @@ pub struct SimCameraTask {
     pub scene: SharedScene,
     pub seed: u64,
     pub frames: watch::Sender<Option<Frame>>,
+    /// Writes every delivered frame (`--record-frames`).
+    pub recording: Option<FrameRecording>,
     pub cancel: CancellationToken,
 }
 
@@ -38,6 +92,8 @@ pub struct SimCameraTask {
 pub struct CameraStats {
     pub frames_captured: u64,
     pub frames_delivered: u64,
+    /// Frames of another size than the configured one (polled cameras).
+    pub frames_refused: u64,
 }
 
 impl SimCameraTask {
@@ -56,10 +112,16 @@ impl SimCameraTask {
             stats.frames_captured += 1;
             if in_flight.len() > self.latency_frames as usize {
                 if let Some(frame) = in_flight.pop_front() {
+                    if let Some(recording) = self.recording.as_mut() {
+                        recording.write(&frame);
+                    }
                     self.frames.send_replace(Some(frame));
                     stats.frames_delivered += 1;
                 }
             }
+        }
+        if let Some(recording) = self.recording.as_mut() {
+            recording.finish();
         }
         stats
     }
@@ -107,6 +169,8 @@ impl SimCameraTask {
                 tilt_deg: truth.pose.tilt_deg,
                 target,
             }),
+            // The simulator's pose stands for the unit's encoders.
+            head_pose_deg: Some([truth.pose.pan_deg, truth.pose.tilt_deg]),
         }
     }
 }

@@ -15,9 +15,12 @@
 //! of the run): nothing here reads a clock.
 //!
 //! Recording layout (`timestamps.txt`, one line per frame, after a `#` header):
-//! `index captured_s file`, e.g. `17 0.566667 frame_000017.pgm`; indices grow,
-//! gaps are frames the camera dropped; captured_s is seconds since the start
-//! of the recording, at microsecond resolution.
+//! `index captured_s file [pan_deg tilt_deg]`, e.g.
+//! `17 0.566000 frame_000017.pgm 12.5 -3.25`; indices grow, gaps are frames
+//! the camera dropped; captured_s is seconds since the start of the
+//! recording, at microsecond resolution; the optional pan and tilt are the
+//! unit's pose at exposure (written in full precision, so a replay measures
+//! the head's speed exactly as the run did).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -34,6 +37,8 @@ pub struct CapturedFrame {
     /// Exposure time, since the start of the run (or recording).
     pub captured: Duration,
     pub image: OwnedGreyImage,
+    /// The unit's (pan, tilt) at exposure, degrees, if known.
+    pub head_pose_deg: Option<[f64; 2]>,
 }
 
 /// What a poll found.
@@ -78,6 +83,11 @@ pub trait Camera {
     fn poll(&mut self, now: Duration) -> CameraPoll;
     /// Counts so far.
     fn stats(&self) -> FrameStats;
+    /// When the next frame is due, if the backend knows (a recording does):
+    /// the caller may sleep until then instead of polling.
+    fn next_due(&self) -> Option<Duration> {
+        None
+    }
 }
 
 /// Late and dropped frames, counted from indices and capture times.
@@ -224,10 +234,13 @@ impl RecordingWriter {
         })
     }
 
+    /// Writes one frame; `head_pose_deg` is the unit's (pan, tilt) at
+    /// exposure, if known.
     pub fn write(
         &mut self,
         index: u64,
         captured: Duration,
+        head_pose_deg: Option<[f64; 2]>,
         width: usize,
         height: usize,
         pixels: &[u8],
@@ -240,10 +253,17 @@ impl RecordingWriter {
                 source,
             }
         })?;
+        let micros = captured.as_micros();
+        let pose = match head_pose_deg {
+            // `{}` writes the shortest text that reads back to the same f64.
+            Some([pan, tilt]) => format!(" {pan} {tilt}"),
+            None => String::new(),
+        };
         writeln!(
             self.timestamps,
-            "{index} {:.6} {name}",
-            captured.as_secs_f64()
+            "{index} {}.{:06} {name}{pose}",
+            micros / 1_000_000,
+            micros % 1_000_000
         )
         .map_err(|source| CameraError::Io {
             path: self.dir.join(TIMESTAMPS_FILE),
@@ -266,6 +286,7 @@ struct RecordedEntry {
     index: u64,
     captured: Duration,
     file: PathBuf,
+    head_pose_deg: Option<[f64; 2]>,
 }
 
 /// Replays a recording: each frame is delivered once `now` has reached its
@@ -321,10 +342,28 @@ fn parse_timestamps(
             continue;
         }
         let fields: Vec<&str> = line.split_whitespace().collect();
-        let [index, captured, file] = fields[..] else {
-            return Err(problem(format!(
-                "expected `index captured_s file`, found {line:?}"
-            )));
+        let (index, captured, file, pose) = match fields[..] {
+            [index, captured, file] => (index, captured, file, None),
+            [index, captured, file, pan, tilt] => (index, captured, file, Some([pan, tilt])),
+            _ => {
+                return Err(problem(format!(
+                    "expected `index captured_s file [pan_deg tilt_deg]`, found {line:?}"
+                )));
+            }
+        };
+        let head_pose_deg = match pose {
+            None => None,
+            Some(texts) => {
+                let mut pose = [0.0; 2];
+                for (value, text) in pose.iter_mut().zip(texts) {
+                    *value = text
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|x| x.is_finite())
+                        .ok_or_else(|| problem(format!("{text:?} is not an angle in degrees")))?;
+                }
+                Some(pose)
+            }
         };
         let index: u64 = index
             .parse()
@@ -339,7 +378,8 @@ fn parse_timestamps(
                 "file {file:?} must be a name inside the recording folder"
             )));
         }
-        let captured = Duration::from_secs_f64(captured_s);
+        // Microseconds, rounded: the file's resolution, read back exactly.
+        let captured = Duration::from_micros((captured_s * 1e6).round() as u64);
         if let Some(last) = entries.last() {
             if index <= last.index {
                 return Err(problem(format!(
@@ -357,6 +397,7 @@ fn parse_timestamps(
             index,
             captured,
             file: dir.join(file),
+            head_pose_deg,
         });
     }
     Ok(entries)
@@ -378,6 +419,7 @@ impl Camera for RecordedCamera {
                     index: entry.index,
                     captured: entry.captured,
                     image,
+                    head_pose_deg: entry.head_pose_deg,
                 })
             }
             // A missing or broken frame is reported and skipped: the next
@@ -391,6 +433,10 @@ impl Camera for RecordedCamera {
 
     fn stats(&self) -> FrameStats {
         self.counter.stats()
+    }
+
+    fn next_due(&self) -> Option<Duration> {
+        self.entries.get(self.next).map(|e| e.captured)
     }
 }
 
@@ -443,7 +489,8 @@ mod tests {
         let frames: Vec<Vec<u8>> = (0..3u8).map(|k| vec![k * 50; 12]).collect();
         // Index 2 is missing: a dropped frame.
         for (k, index) in [0u64, 1, 3].into_iter().enumerate() {
-            w.write(index, PERIOD * index as u32, 4, 3, &frames[k])
+            let pose = (index != 1).then_some([0.1 * index as f64, -1.0 / 3.0]);
+            w.write(index, PERIOD * index as u32, pose, 4, 3, &frames[k])
                 .unwrap();
         }
         w.finish().unwrap();
@@ -453,7 +500,9 @@ mod tests {
         let mut now = Duration::ZERO;
         loop {
             match camera.poll(now) {
-                CameraPoll::Frame(f) => got.push((f.index, f.captured, f.image.into_pixels())),
+                CameraPoll::Frame(f) => {
+                    got.push((f.index, f.captured, f.head_pose_deg, f.image.into_pixels()))
+                }
                 CameraPoll::Pending => now += Duration::from_millis(10),
                 CameraPoll::Ended => break,
                 CameraPoll::Unavailable { error, .. } => panic!("{error}"),
@@ -461,9 +510,12 @@ mod tests {
         }
         assert_eq!(got.len(), 3);
         assert_eq!(got[2].0, 3);
-        assert_eq!(got[1].2, frames[1]);
+        assert_eq!(got[1].3, frames[1]);
         // Microsecond resolution in the file.
         assert!(got[2].1.abs_diff(PERIOD * 3) <= Duration::from_micros(1));
+        // Poses read back exactly, and a frame without one has none.
+        assert_eq!(got[2].2, Some([0.1 * 3.0, -1.0 / 3.0]));
+        assert_eq!(got[1].2, None);
         assert_eq!(camera.stats().dropped, 1);
     }
 

@@ -7,7 +7,9 @@
 //! detection), `target` (scan, then track, then scan again: what a side runs
 //! per frame) and `detector` (the simple dark-disc detector). Shells: `task`
 //! runs a detector on every frame a camera delivers, `camera` is the camera
-//! interface with the recorded backend, `image_file` reads
+//! interface with the recorded backend, `polled` the camera task of a
+//! recorded or V4L2 side, `setup` what the daemon builds from
+//! `side.NAME.camera` and `[vision]`, `image_file` reads
 //! frames from files, `cli` is `chameleon vision ...`.
 
 pub mod camera;
@@ -17,7 +19,9 @@ pub mod geometry;
 pub mod image;
 pub mod image_file;
 pub mod ncc;
+pub mod polled;
 pub mod scan_detector;
+pub mod setup;
 pub mod target;
 pub mod task;
 pub mod tracker;

@@ -13,7 +13,17 @@
 //! the controller knows where the head moved). [`TargetVision::reset`]
 //! forgets the target (after a saccade, when the image has jumped).
 //!
+//! Frames exposed while the head turns fast are not searched whole
+//! ([`TargetVision::step_moving`]): the thesis does no image processing
+//! during saccades (6.4: the search "at the image centre" comes after the
+//! saccade), such frames are smeared on a real camera, and the whole-frame
+//! search is what vision's time goes on. The windowed tracker still runs on
+//! them: pursuit moves the head, and tracking is cheap. [`HeadMotion`]
+//! measures the speed from the unit's pose at consecutive frames.
+//!
 //! Pure: no I/O, no clock.
+
+use std::time::Duration;
 
 use crate::messages::Detection;
 use crate::vision::geometry::CameraModel;
@@ -30,6 +40,12 @@ pub struct TargetVisionSettings {
     pub target_radius_deg: f64,
     pub detector: DetectorSettings,
     pub tracker: TrackerSettings,
+    /// A frame exposed while the head turned faster than this is not
+    /// searched whole, deg/s (default 20: a frame exposed over its whole
+    /// 1/30 s is then smeared by 0.67 deg, under half the default target's
+    /// 1.5 deg radius; scanning dwells with the head still, so faster means
+    /// a saccade).
+    pub scan_max_head_speed_deg_s: f64,
 }
 
 impl Default for TargetVisionSettings {
@@ -38,7 +54,59 @@ impl Default for TargetVisionSettings {
             target_radius_deg: 1.5,
             detector: DetectorSettings::default(),
             tracker: TrackerSettings::default(),
+            scan_max_head_speed_deg_s: 20.0,
         }
+    }
+}
+
+/// The head's angular speed at a frame's exposure, from the unit's pose at
+/// the last three frames.
+///
+/// The pose difference over a frame interval is the mean speed over it,
+/// which is the speed at the interval's midpoint when the acceleration is
+/// constant (the PTU-D46 moves on constant-acceleration ramps): the rates
+/// at the last two midpoints, extrapolated linearly to this exposure, give
+/// the speed at it, exact on a ramp. The mean alone lags half an interval:
+/// the frame exposed just as the head stops would count as moving.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HeadMotion {
+    /// The last two frames' exposure times and (pan, tilt), newest last.
+    last: [Option<(Duration, [f64; 2])>; 2],
+}
+
+impl HeadMotion {
+    /// The speed at this frame's exposure, deg/s (the norm of the pan and
+    /// tilt rates); from two frames only, the mean over their interval.
+    /// `None` for the first frame, a frame without a pose (which forgets
+    /// the others), or one exposed no later than the previous.
+    pub fn observe(&mut self, captured: Duration, pose_deg: Option<[f64; 2]>) -> Option<f64> {
+        let Some(pose) = pose_deg else {
+            self.last = [None, None];
+            return None;
+        };
+        let [older, newer] = self.last;
+        let Some((t1, p1)) = newer else {
+            self.last = [None, Some((captured, pose))];
+            return None;
+        };
+        let dt1 = captured.checked_sub(t1)?.as_secs_f64();
+        if dt1 <= 0.0 {
+            return None;
+        }
+        self.last = [newer, Some((captured, pose))];
+        let rate1 = [(pose[0] - p1[0]) / dt1, (pose[1] - p1[1]) / dt1];
+        let Some((t0, p0)) = older else {
+            return Some(rate1[0].hypot(rate1[1]));
+        };
+        let dt0 = t1.saturating_sub(t0).as_secs_f64();
+        if dt0 <= 0.0 {
+            return Some(rate1[0].hypot(rate1[1]));
+        }
+        let rate0 = [(p1[0] - p0[0]) / dt0, (p1[1] - p0[1]) / dt0];
+        // Midpoints dt0/2 + dt1/2 apart; this exposure is dt1/2 after the last.
+        let ahead = (dt1 / 2.0) / ((dt0 + dt1) / 2.0);
+        let at = |axis: usize| rate1[axis] + (rate1[axis] - rate0[axis]) * ahead;
+        Some(at(0).hypot(at(1)))
     }
 }
 
@@ -58,6 +126,8 @@ pub enum TargetVisionError {
 pub enum VisionMode {
     Scanning,
     Tracking,
+    /// Not searched: exposed while the head turned too fast to scan.
+    NotSearched,
 }
 
 /// What one frame gave.
@@ -79,6 +149,7 @@ pub struct TargetVision {
     /// Last position and the one before, while tracking.
     track: Option<([f64; 2], Option<[f64; 2]>)>,
     prediction: Option<[f64; 2]>,
+    scan_max_head_speed_deg_s: f64,
 }
 
 impl TargetVision {
@@ -105,6 +176,7 @@ impl TargetVision {
             target_area_px: (std::f64::consts::PI * radius_px * radius_px).round() as u32,
             track: None,
             prediction: None,
+            scan_max_head_speed_deg_s: settings.scan_max_head_speed_deg_s,
         })
     }
 
@@ -122,7 +194,19 @@ impl TargetVision {
         self.tracker.release();
     }
 
+    /// One frame, the head's speed unknown: searched whole if need be.
     pub fn step(&mut self, image: GreyImage<'_>) -> VisionStep {
+        self.step_moving(image, None)
+    }
+
+    /// One frame exposed while the head turned at `head_speed_deg_s`: above
+    /// `scan_max_head_speed_deg_s` the frame is tracked in its window if the
+    /// target is held, never searched whole.
+    pub fn step_moving(
+        &mut self,
+        image: GreyImage<'_>,
+        head_speed_deg_s: Option<f64>,
+    ) -> VisionStep {
         let prediction = self.prediction.take();
         if let Some((last, before)) = self.track {
             let predicted = prediction.unwrap_or(match before {
@@ -143,6 +227,13 @@ impl TargetVision {
                     self.reset();
                 }
             }
+        }
+        if head_speed_deg_s.is_some_and(|speed| speed > self.scan_max_head_speed_deg_s) {
+            return VisionStep {
+                detection: None,
+                mode: VisionMode::NotSearched,
+                best: None,
+            };
         }
         let (outcome, _searched) = self.detector.scan(image);
         let detection = outcome.found.and_then(|found| {

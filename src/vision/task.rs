@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 use crate::messages::{Detection, Frame, Measurement, SideIndex};
 use crate::vision::detector::DarkDiscDetector;
 use crate::vision::image::GreyImage;
-use crate::vision::target::TargetVision;
+use crate::vision::target::{HeadMotion, TargetVision};
 
 /// What a side's vision runs on every frame.
 #[derive(Debug, Clone)]
@@ -21,14 +21,19 @@ pub enum FrameVision {
 }
 
 impl FrameVision {
-    /// The detection and the best score of one frame.
-    fn look(&mut self, frame: &Frame) -> (Option<Detection>, Option<f64>) {
+    /// The detection and the best score of one frame; `head_speed_deg_s`
+    /// is the head's speed at its exposure, if known.
+    fn look(
+        &mut self,
+        frame: &Frame,
+        head_speed_deg_s: Option<f64>,
+    ) -> (Option<Detection>, Option<f64>) {
         match self {
             FrameVision::DarkDisc(d) => (d.detect(frame.width, frame.height, &frame.pixels), None),
             FrameVision::Ncc(v) => {
                 match GreyImage::new(frame.width as usize, frame.height as usize, &frame.pixels) {
                     Ok(image) => {
-                        let step = v.step(image);
+                        let step = v.step_moving(image, head_speed_deg_s);
                         (step.detection, step.best.map(|m| m.score))
                     }
                     Err(e) => {
@@ -60,6 +65,7 @@ impl VisionTask {
     pub async fn run(mut self) -> VisionStats {
         let mut stats = VisionStats::default();
         let mut next_index = 0u64;
+        let mut motion = HeadMotion::default();
         loop {
             tokio::select! {
                 biased;
@@ -71,7 +77,8 @@ impl VisionTask {
             };
             stats.frames_dropped += frame.index.saturating_sub(next_index);
             next_index = frame.index + 1;
-            let (detection, best_score) = self.detector.look(&frame);
+            let head_speed = motion.observe(frame.captured, frame.head_pose_deg);
+            let (detection, best_score) = self.detector.look(&frame, head_speed);
             stats.frames_processed += 1;
             stats.detections += u64::from(detection.is_some());
             let measurement = Measurement {

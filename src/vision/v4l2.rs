@@ -15,11 +15,17 @@
 //! delivering without an error (a stall, or unplugged mid-`frame()`) is
 //! reported by the [`StallWatch`] on the polling side; the thread cannot
 //! interrupt a blocked `frame()` and reopens when the driver returns an error.
-//! On drop the thread is told to stop; it ends after its current `frame()`.
+//! On drop the thread is told to stop and joined: a thread waiting out its
+//! backoff wakes at once; one streaming ends after its current `frame()`
+//! (a frame period). Only a driver blocked in `frame()` for longer than
+//! [`JOIN_WAIT`] is left behind, with a warning: a thread cannot be
+//! interrupted inside a system call.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+use std::sync::mpsc::{
+    Receiver, RecvTimeoutError, SyncSender, TryRecvError, TrySendError, sync_channel,
+};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -89,11 +95,34 @@ enum Event {
     Failed { message: String, retry_at: Duration },
 }
 
+/// How long dropping a camera waits for its capture thread to end.
+pub const JOIN_WAIT: Duration = Duration::from_secs(2);
+
+/// Tells the capture thread to stop: dropped (disconnected) or sent to.
+type StopSignal = Receiver<()>;
+
+/// True while a stop was asked for (a sent message or a dropped sender).
+fn stop_asked(stop: &StopSignal) -> bool {
+    !matches!(stop.try_recv(), Err(TryRecvError::Empty))
+}
+
+/// Sets its flag when the capture thread ends, however it ends.
+struct EndedFlag(Arc<AtomicBool>);
+
+impl Drop for EndedFlag {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
 /// A V4L2 camera polled without blocking (see the module doc).
 pub struct V4l2Camera {
     events: Receiver<Event>,
-    stop: Arc<AtomicBool>,
+    /// Dropping it tells the thread to stop.
+    stop: Option<SyncSender<()>>,
     thread: Option<JoinHandle<()>>,
+    /// Set by the thread as it ends.
+    ended: Arc<AtomicBool>,
     counter: FrameCounter,
     stall: StallWatch,
     /// Time of the reconnection the thread announced, while it is failing.
@@ -105,21 +134,26 @@ impl V4l2Camera {
     /// timeline starts (frames are stamped and `poll`'s `now` measured from it).
     pub fn start(settings: V4l2Settings, origin: Instant) -> Result<V4l2Camera, CameraError> {
         let (tx, events) = sync_channel(2);
-        let stop = Arc::new(AtomicBool::new(false));
+        let (stop, stop_rx) = sync_channel(1);
+        let ended = Arc::new(AtomicBool::new(false));
         let period = Duration::from_secs_f64(1.0 / f64::from(settings.frame_rate_hz.max(1)));
         let stall_after = Duration::from_secs_f64(settings.stall_after_s.max(0.0));
-        let thread_stop = Arc::clone(&stop);
+        let flag = EndedFlag(Arc::clone(&ended));
         let thread = std::thread::Builder::new()
             .name("v4l2-capture".into())
-            .spawn(move || capture_loop(&settings, origin, &tx, &thread_stop))
+            .spawn(move || {
+                let _flag = flag;
+                capture_loop(&settings, origin, &tx, &stop_rx);
+            })
             .map_err(|source| CameraError::Io {
                 path: "v4l2-capture thread".into(),
                 source,
             })?;
         Ok(V4l2Camera {
             events,
-            stop,
+            stop: Some(stop),
             thread: Some(thread),
+            ended,
             counter: FrameCounter::new(period, period / 2),
             stall: StallWatch::new(stall_after, origin.elapsed()),
             retry_at: None,
@@ -176,11 +210,39 @@ impl Camera for V4l2Camera {
     }
 }
 
+impl V4l2Camera {
+    /// Whether the capture thread has ended (after a drop it has, unless the
+    /// driver held it longer than [`JOIN_WAIT`]).
+    pub fn ended_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.ended)
+    }
+}
+
 impl Drop for V4l2Camera {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        // Not joined: the thread may sit in a blocked frame(); it ends by itself.
-        drop(self.thread.take());
+        // Disconnecting the stop channel wakes a thread waiting out a backoff.
+        drop(self.stop.take());
+        let Some(thread) = self.thread.take() else {
+            return;
+        };
+        let asked = Instant::now();
+        while !thread.is_finished() && asked.elapsed() < JOIN_WAIT {
+            // Frames still queued would not stop it; the thread exits at its
+            // next check of the stop channel.
+            while self.events.try_recv().is_ok() {}
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        if thread.is_finished() {
+            if thread.join().is_err() {
+                tracing::warn!("the V4L2 capture thread panicked");
+            }
+        } else {
+            tracing::warn!(
+                "the V4L2 capture thread is blocked in the driver after {:.1} s; left to end \
+                 when the driver returns",
+                JOIN_WAIT.as_secs_f64()
+            );
+        }
     }
 }
 
@@ -203,14 +265,14 @@ fn capture_loop(
     settings: &V4l2Settings,
     origin: Instant,
     tx: &SyncSender<Event>,
-    stop: &AtomicBool,
+    stop: &StopSignal,
 ) {
     let mut backoff = Backoff::new(
         Duration::from_secs_f64(settings.retry_initial_s.max(0.0)),
         Duration::from_secs_f64(settings.retry_max_s.max(0.0)),
     );
     let mut index = 0u64;
-    while !stop.load(Ordering::Relaxed) {
+    while !stop_asked(stop) {
         let error = match stream(settings, origin, tx, stop, &mut index, &mut backoff) {
             Ok(()) => return, // stopped, or the receiver is gone
             Err(message) => message,
@@ -226,7 +288,11 @@ fn capture_loop(
         {
             return;
         }
-        std::thread::sleep(retry_at.saturating_sub(now));
+        // The backoff, cut short by a stop.
+        match stop.recv_timeout(retry_at.saturating_sub(now)) {
+            Err(RecvTimeoutError::Timeout) => {}
+            Ok(()) | Err(RecvTimeoutError::Disconnected) => return,
+        }
     }
 }
 
@@ -236,7 +302,7 @@ fn stream(
     settings: &V4l2Settings,
     origin: Instant,
     tx: &SyncSender<Event>,
-    stop: &AtomicBool,
+    stop: &StopSignal,
     index: &mut u64,
     backoff: &mut Backoff,
 ) -> Result<(), String> {
@@ -250,7 +316,7 @@ fn stream(
         .open_stream()
         .map_err(|e| format!("cannot start streaming {:?}: {e}", settings.device))?;
     backoff.succeeded();
-    while !stop.load(Ordering::Relaxed) {
+    while !stop_asked(stop) {
         let buffer = camera.frame().map_err(|e| format!("frame: {e}"))?;
         let captured = origin.elapsed();
         let grey = buffer
@@ -262,6 +328,8 @@ fn stream(
             index: *index,
             captured,
             image,
+            // The polling side knows the unit's pose (its feedback).
+            head_pose_deg: None,
         };
         *index += 1;
         match tx.try_send(Event::Frame(frame)) {
@@ -302,5 +370,15 @@ mod tests {
         );
         assert!(retry_at > Duration::ZERO);
         assert_eq!(camera.stats().frames, 0);
+        // The thread now waits out its backoff: a drop wakes and joins it.
+        let ended = camera.ended_flag();
+        assert!(!ended.load(Ordering::Acquire));
+        let dropped = Instant::now();
+        drop(camera);
+        assert!(
+            ended.load(Ordering::Acquire),
+            "the capture thread still runs"
+        );
+        assert!(dropped.elapsed() < Duration::from_millis(500));
     }
 }

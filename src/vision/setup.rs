@@ -1,0 +1,284 @@
+//! What the daemon's graph builds for the vision side of one camera, from
+//! the configuration: the camera task of `side.NAME.camera.source` (the
+//! simulated renderer, a recording, or a V4L2 device) with its optional
+//! frame recording (`--record-frames DIR` writes `DIR/NAME/`), and the
+//! vision a side runs on every frame (`[vision]`).
+//!
+//! The graph calls [`camera_task`] and [`frame_vision`]; everything about
+//! cameras stays here.
+
+use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::time::Duration;
+
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
+
+use crate::clock::Clock;
+use crate::config::{CameraConfig, CameraSource, Config, VisionConfig, VisionDetector};
+use crate::messages::{Frame, PtuFeedback, SideIndex};
+use crate::sim::camera::Renderer;
+use crate::sim::camera_task::{CameraStats, FrameRecording, SimCameraTask};
+use crate::sim::scene::SharedScene;
+use crate::vision::camera::{Camera, CameraError, RecordedCamera, RecordingWriter};
+use crate::vision::detector::DarkDiscDetector;
+use crate::vision::geometry::{CameraModel, Distortion, Intrinsics};
+use crate::vision::polled::{PolledCameraTask, PoseSource};
+use crate::vision::scan_detector::DetectorSettings;
+use crate::vision::target::{TargetVision, TargetVisionSettings};
+use crate::vision::task::FrameVision;
+use crate::vision::tracker::TrackerSettings;
+
+/// Why a side's camera or vision could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SetupError {
+    #[error("`side.{side}.camera.recorded_dir`: {source}")]
+    Recorded { side: String, source: CameraError },
+    #[error("`side.{side}.camera`: {source}")]
+    V4l2 { side: String, source: CameraError },
+    #[error(
+        "`side.{side}.camera.source` is \"v4l2\", but this binary was built without the \
+         `camera` feature (build with `cargo build --features camera`)"
+    )]
+    NoCameraFeature { side: String },
+    #[error("`side.{side}.camera`: the lens distortion cannot be rendered: {0}", .source)]
+    Distortion {
+        side: String,
+        source: crate::vision::geometry::GeometryError,
+    },
+    #[error("--record-frames {}: {source}", .path.display())]
+    RecordFrames { path: PathBuf, source: CameraError },
+    #[error("`[vision]`: {0}")]
+    Vision(String),
+}
+
+/// The camera model of a configured camera: its intrinsics and distortion.
+pub fn camera_model(camera: &CameraConfig) -> CameraModel {
+    CameraModel {
+        intrinsics: Intrinsics {
+            fx_px: camera.fx_px,
+            fy_px: camera.fy_px,
+            cx_px: camera.cx_px,
+            cy_px: camera.cy_px,
+        },
+        distortion: Distortion {
+            k1: camera.k1,
+            k2: camera.k2,
+            k3: camera.k3,
+            p1: camera.p1,
+            p2: camera.p2,
+        },
+    }
+}
+
+/// The vision a side runs on every frame.
+pub fn frame_vision(vision: &VisionConfig, model: CameraModel) -> Result<FrameVision, SetupError> {
+    Ok(match vision.detector {
+        VisionDetector::DarkDisc {
+            dark_threshold_grey,
+            min_target_px,
+        } => FrameVision::DarkDisc(DarkDiscDetector {
+            dark_threshold_grey,
+            min_target_px,
+            intrinsics: model.intrinsics,
+        }),
+        VisionDetector::Ncc { target_radius_deg } => {
+            let t = &vision.tracker;
+            let settings = TargetVisionSettings {
+                target_radius_deg,
+                detector: DetectorSettings {
+                    occlusion_strip_fraction: vision.occlusion_strip_fraction,
+                    ..DetectorSettings::default()
+                },
+                tracker: TrackerSettings {
+                    search_half_window_px: t.search_half_window_px,
+                    template_size_px: t.template_size_px,
+                    ncc_lost_below: t.ncc_lost_below,
+                    anchor_lost_below: t.anchor_lost_below,
+                    ncc_update_above: t.ncc_update_above,
+                    ncc_refresh_below: t.ncc_refresh_below,
+                    ..TrackerSettings::default()
+                },
+                scan_max_head_speed_deg_s: vision.scan_max_head_speed_deg_s,
+            };
+            FrameVision::Ncc(Box::new(
+                TargetVision::new(model, settings)
+                    .map_err(|e| SetupError::Vision(e.to_string()))?,
+            ))
+        }
+    })
+}
+
+/// A camera task, whichever its source.
+pub type CameraFuture = Pin<Box<dyn Future<Output = CameraStats> + Send>>;
+
+/// What a side's camera task is built from.
+pub struct CameraInputs<'a> {
+    pub config: &'a Config,
+    pub index: SideIndex,
+    pub clock: Clock,
+    pub scene: &'a SharedScene,
+    /// The side's PTU feedback (the pose a real camera's frames carry).
+    pub feedback: watch::Receiver<PtuFeedback>,
+    pub frames: watch::Sender<Option<Frame>>,
+    /// `--record-frames DIR`: this side's frames go to `DIR/NAME/`.
+    pub record_frames: Option<&'a Path>,
+    pub cancel: CancellationToken,
+}
+
+/// How often a V4L2 camera is polled: an eighth of a frame period keeps the
+/// added latency under 5 ms at 30 Hz for about 240 cheap wake-ups a second.
+const V4L2_POLLS_PER_FRAME: f64 = 8.0;
+
+/// Builds the camera task of side `inputs.index` from its `camera.source`.
+pub fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError> {
+    let config = inputs.config;
+    let side = &config.sides[inputs.index];
+    let recording = match inputs.record_frames {
+        Some(dir) => {
+            let path = dir.join(&side.name);
+            let writer = RecordingWriter::create(&path)
+                .map_err(|source| SetupError::RecordFrames { path, source })?;
+            Some(FrameRecording::new(writer, &side.name))
+        }
+        None => None,
+    };
+    let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
+    let model = camera_model(&side.camera);
+    let polled = |camera: Box<dyn Camera + Send>,
+                  poll_every: Duration,
+                  recording: Option<FrameRecording>| PolledCameraTask {
+        side: inputs.index,
+        side_name: side.name.clone(),
+        clock: inputs.clock,
+        camera,
+        poll_every,
+        pose: PoseSource {
+            feedback: inputs.feedback.clone(),
+            deg_per_pos: side.ptu.deg_per_pos(),
+        },
+        frames: inputs.frames.clone(),
+        recording,
+        expected_size: (
+            side.camera.width_px as usize,
+            side.camera.height_px as usize,
+        ),
+        cancel: inputs.cancel.clone(),
+    };
+    match &side.camera.source {
+        CameraSource::Sim => {
+            let (w, h) = (side.camera.width_px, side.camera.height_px);
+            let target = &config.sim.target;
+            let noise = config.sim.camera.noise_std_grey;
+            let seed = config.sim.seed;
+            let renderer = if model.distortion == Distortion::default() {
+                // The pinhole path: the frames of configurations without
+                // distortion stay byte-identical to what they were.
+                Renderer::new(
+                    w,
+                    h,
+                    model.intrinsics,
+                    target.radius_deg,
+                    target.grey,
+                    noise,
+                    seed,
+                )
+            } else {
+                Renderer::with_model(w, h, model, target.radius_deg, target.grey, noise, seed)
+                    .map_err(|source| SetupError::Distortion {
+                        side: side.name.clone(),
+                        source,
+                    })?
+            };
+            Ok(Box::pin(
+                SimCameraTask {
+                    side: inputs.index,
+                    clock: inputs.clock,
+                    period,
+                    latency_frames: config.sim.camera.latency_frames,
+                    renderer,
+                    scene: inputs.scene.clone(),
+                    seed,
+                    frames: inputs.frames,
+                    recording,
+                    cancel: inputs.cancel,
+                }
+                .run(),
+            ))
+        }
+        CameraSource::Recorded { dir } => {
+            let camera =
+                RecordedCamera::open(dir, period).map_err(|source| SetupError::Recorded {
+                    side: side.name.clone(),
+                    source,
+                })?;
+            tracing::info!(side = %side.name, dir = %dir.display(), frames = camera.len(),
+                "recorded camera");
+            // The recording says when each frame is due: the period is only
+            // the fallback pace.
+            Ok(Box::pin(polled(Box::new(camera), period, recording).run()))
+        }
+        CameraSource::V4l2(source) => v4l2_task(side, source, inputs.clock, |camera| {
+            polled(camera, period.div_f64(V4L2_POLLS_PER_FRAME), recording)
+        }),
+    }
+}
+
+#[cfg(feature = "camera")]
+fn v4l2_task(
+    side: &crate::config::SideConfig,
+    source: &crate::config::V4l2Source,
+    clock: Clock,
+    task: impl FnOnce(Box<dyn Camera + Send>) -> PolledCameraTask,
+) -> Result<CameraFuture, SetupError> {
+    use crate::config::{V4l2DeviceName, V4l2Format};
+    use crate::vision::v4l2::{V4l2Camera, V4l2Device, V4l2PixelFormat, V4l2Settings};
+    let settings = V4l2Settings {
+        device: match &source.device {
+            V4l2DeviceName::Index(i) => V4l2Device::Index(*i),
+            V4l2DeviceName::Path(p) => V4l2Device::Path(p.clone()),
+        },
+        width_px: side.camera.width_px,
+        height_px: side.camera.height_px,
+        frame_rate_hz: source.frame_rate_hz,
+        pixel_format: match source.pixel_format {
+            V4l2Format::Yuyv => V4l2PixelFormat::Yuyv,
+            V4l2Format::Mjpeg => V4l2PixelFormat::Mjpeg,
+            V4l2Format::Grey => V4l2PixelFormat::Grey,
+        },
+        ..V4l2Settings::default()
+    };
+    // The capture thread stamps frames on the std clock: the run's origin
+    // on it (the wall clock: a V4L2 side makes the run go at wall speed).
+    let origin = std::time::Instant::now()
+        .checked_sub(clock.now())
+        .unwrap_or_else(std::time::Instant::now);
+    let camera = V4l2Camera::start(settings, origin).map_err(|source| SetupError::V4l2 {
+        side: side.name.clone(),
+        source,
+    })?;
+    Ok(Box::pin(task(Box::new(camera)).run()))
+}
+
+#[cfg(not(feature = "camera"))]
+fn v4l2_task(
+    side: &crate::config::SideConfig,
+    _source: &crate::config::V4l2Source,
+    _clock: Clock,
+    _task: impl FnOnce(Box<dyn Camera + Send>) -> PolledCameraTask,
+) -> Result<CameraFuture, SetupError> {
+    // The configuration refuses "v4l2" in such a binary already; this is for
+    // a `Config` built in code.
+    Err(SetupError::NoCameraFeature {
+        side: side.name.clone(),
+    })
+}
+
+/// Whether a side's camera needs the wall clock (a real device does).
+pub fn needs_wall_clock(config: &Config) -> bool {
+    config
+        .sides
+        .iter()
+        .any(|s| matches!(s.camera.source, CameraSource::V4l2(_)))
+}
