@@ -31,6 +31,7 @@ use crate::control::scan::ScanController;
 use crate::control::side::{LawSource, SideController};
 use crate::control::task::{ControlStats, ControlTask};
 use crate::control::tracking::TrackingSettings;
+use crate::daemon::fault;
 use crate::daemon::operations::SideTap;
 use crate::daemon::service::Liveness;
 use crate::messages::{PtuFeedback, SideReport};
@@ -196,6 +197,8 @@ pub enum GraphError {
     Laws(String),
     #[error(transparent)]
     Tables(crate::mpc::table::TableError),
+    #[error(transparent)]
+    Fault(#[from] fault::FaultError),
 }
 
 /// Tells the supervisor that a task has ended, however it ended: it sends
@@ -240,6 +243,7 @@ pub fn spawn_sim(
     // The tables first: a configuration they do not match is refused before
     // anything moves (the message says how to regenerate them).
     let tables = load_tables(config)?;
+    let stall = fault::StallControl::from_env()?;
     let mut scene = SimScene::new(config);
     let mut emulators = Vec::new();
     for (index, side) in config.sides.iter().enumerate() {
@@ -305,7 +309,19 @@ pub fn spawn_sim(
             cy_px: side.camera.cy_px,
         };
         let (frame_tx, frame_rx) = watch::channel(None);
-        let (measurement_tx, measurement_rx) = mpsc::channel(MEASUREMENT_QUEUE);
+        let (measurement_tx, mut measurement_rx) = mpsc::channel(MEASUREMENT_QUEUE);
+        if let Some(stall) = stall.as_ref().filter(|s| s.side == side.name) {
+            // The test-only hook (`daemon::fault`): a relay that starves the loop.
+            let (relay_tx, relay_rx) = mpsc::channel(MEASUREMENT_QUEUE);
+            tokio::spawn(fault::stall_after(
+                clock,
+                stall.at,
+                side.name.clone(),
+                std::mem::replace(&mut measurement_rx, relay_rx),
+                relay_tx,
+                cancel.clone(),
+            ));
+        }
         let (command_tx, command_rx) = mpsc::channel(COMMAND_QUEUE);
         let (request_tx, request_rx) = watch::channel(None);
         let Some((feedback_tx, feedback_rx)) = feedback_channels[index].take() else {

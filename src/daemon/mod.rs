@@ -11,6 +11,7 @@
 //! `chameleon status`: `status_cli`), systemd notifications and the watchdog
 //! (`service`), SIGHUP reloads (`reload`).
 
+pub mod fault;
 pub mod graph;
 pub mod operations;
 pub mod reload;

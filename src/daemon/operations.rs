@@ -376,7 +376,9 @@ impl Publisher {
                 watchdog.check(&self.liveness.counts());
                 continue;
             }
-            if ready && last_check.elapsed() >= watchdog_period {
+            // Checks run on the publish ticks: one due within half a tick
+            // runs on this one, or a 0.5 s period would ping every 0.75 s.
+            if ready && last_check.elapsed() + PUBLISH_PERIOD / 2 >= watchdog_period {
                 last_check = Instant::now();
                 match watchdog.check(&self.liveness.counts()) {
                     Verdict::Alive => {

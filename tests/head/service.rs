@@ -529,3 +529,117 @@ fn sigterm_while_the_units_still_home_does_not_wait_for_them() {
     assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
     assert!(stop_ms < 300.0, "stopping took {stop_ms:.0} ms: {stderr}");
 }
+
+/// `WatchdogSec` of the shipped unit file.
+fn unit_watchdog() -> Duration {
+    let unit = include_str!("../../config/chameleon.service");
+    let seconds = unit
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("WatchdogSec="))
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .expect("the unit file sets WatchdogSec in seconds");
+    Duration::from_secs_f64(seconds)
+}
+
+#[test]
+fn a_stalled_control_loop_stops_the_watchdog_pings_while_the_process_lives() {
+    use std::os::unix::net::UnixDatagram;
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let notify = dir.path().join("notify.sock");
+    let listener = UnixDatagram::bind(&notify).expect("a datagram socket");
+    listener
+        .set_read_timeout(Some(Duration::from_millis(50)))
+        .expect("a timeout");
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &DEFAULT.replace("status_socket = \"auto\"", "status_socket = \"off\""),
+    );
+    // A 1 s watchdog (the unit file's, scaled down so the test is short):
+    // pings every 0.5 s while the loops cycle.
+    let watchdog = Duration::from_secs(1);
+    let stall_at_s = 3.0;
+    let mut child = binary()
+        .args(["run", "--realtime", "--config"])
+        .arg(&config)
+        .env("NOTIFY_SOCKET", &notify)
+        .env("WATCHDOG_USEC", watchdog.as_micros().to_string())
+        .env_remove("WATCHDOG_PID")
+        // The test-only hook (`daemon::fault`): the right side's loop starves.
+        .env(
+            chameleon::daemon::fault::STALL_CONTROL,
+            format!("right@{stall_at_s}"),
+        )
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    let mut ready_at = None;
+    let mut pings = Vec::new();
+    let mut buffer = [0u8; 4096];
+    let until = Instant::now() + Duration::from_secs(20);
+    // Listen until the pings have been gone for three watchdog periods.
+    while Instant::now() < until {
+        if let Ok(n) = listener.recv(&mut buffer) {
+            let message = String::from_utf8_lossy(&buffer[..n]).into_owned();
+            if message.contains("READY=1") && ready_at.is_none() {
+                ready_at = Some(Instant::now());
+            }
+            if message.contains("WATCHDOG=1") {
+                pings.push(Instant::now());
+            }
+        }
+        if let (Some(ready), Some(last)) = (ready_at, pings.last()) {
+            if ready.elapsed().as_secs_f64() > stall_at_s && last.elapsed() > watchdog * 3 {
+                break;
+            }
+        }
+    }
+    // Still alive: only systemd would end it now.
+    let alive = child.try_wait().expect("the child can be polled").is_none();
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    let (_, stderr) = text(&output);
+    assert!(alive, "the process ended by itself: {stderr}");
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    let ready = ready_at.expect("READY came");
+    let after = |t: &Instant| t.duration_since(ready).as_secs_f64();
+    let times: Vec<f64> = pings.iter().map(after).collect();
+    println!("WATCHDOG=1 pings, seconds after READY: {times:?}");
+    // Pings while the loops ran, about every half watchdog period...
+    let before: Vec<f64> = times.iter().copied().filter(|&t| t < stall_at_s).collect();
+    assert!(before.len() >= 4, "pings {times:?}");
+    let mut gaps: Vec<f64> = before.windows(2).map(|w| w[1] - w[0]).collect();
+    gaps.sort_by(f64::total_cmp);
+    let median_gap = gaps[gaps.len() / 2];
+    let half = watchdog.as_secs_f64() / 2.0;
+    assert!(
+        (0.8 * half..1.3 * half).contains(&median_gap),
+        "median ping interval {median_gap} s against {half} s: {times:?}"
+    );
+    // ...and none once the right loop stalled, but the check that follows
+    // the stall (it still sees the cycles before it). READY came within a
+    // publish period (0.25 s) of the run's start.
+    let last = times.last().copied().unwrap_or(0.0);
+    assert!(
+        last < stall_at_s + half + 0.35,
+        "a ping after the stall: {times:?}"
+    );
+    assert!(
+        stderr.contains("control loop stalled") && stderr.contains("right"),
+        "{stderr}"
+    );
+    // Under the unit file's WatchdogSec the same holds: pings every half
+    // period, so a healthy loop is never killed, and a stalled one is killed
+    // at most 1.5 periods after it stalled.
+    let unit = unit_watchdog();
+    let period = chameleon::daemon::service::check_period(Some(unit));
+    assert!(
+        period * 2 <= unit,
+        "{period:?} against WatchdogSec {unit:?}"
+    );
+    assert!(
+        unit >= Duration::from_secs(1),
+        "WatchdogSec {unit:?} leaves a loaded machine no slack"
+    );
+}
