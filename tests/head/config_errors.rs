@@ -226,3 +226,27 @@ fn an_unwritable_recording_is_refused_before_the_head_moves() {
             .contains("cannot create the recording /nonexistent/dir/run.jsonl")
     );
 }
+
+#[test]
+fn the_emulator_link_needs_the_simulated_port_and_a_known_word() {
+    // `link = "emulator"` runs the emulator in virtual time: not with a device.
+    let on_device = default_with("port = \"sim\"\n# For", "port = \"/dev/ttyUSB0\"\n# For")
+        .replacen("link = \"model\"", "link = \"emulator\"", 1);
+    let (code, stderr) = check(&on_device);
+    assert_eq!(code, 2, "{stderr}");
+    let line = line_of(&on_device, "link = \"emulator\"");
+    assert!(
+        stderr.contains(&format!("FILE:{line}:8: `side.right.ptu.link`: expected link = \"emulator\" only with port = \"sim\"")),
+        "{stderr}"
+    );
+    assert!(stderr.contains("found port = \"/dev/ttyUSB0\""), "{stderr}");
+    let (code, stderr) = check(&default_with("link = \"model\"", "link = \"wire\""));
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("`side.right.ptu.link`: expected \"model\" or \"emulator\""),
+        "{stderr}"
+    );
+    // Without the key the model link is meant.
+    let (code, stderr) = check(&DEFAULT.replace("link = \"model\"\n", ""));
+    assert_eq!(code, 0, "{stderr}");
+}
