@@ -111,8 +111,9 @@ fn at_1_0_hz_saccades_fire_at_the_direction_changes_and_bring_the_target_back() 
 }
 
 #[test]
-fn constant_accelerations_to_105_deg_s2_are_held_by_pursuit_alone() {
-    for name in &ACCELERATIONS[..2] {
+fn constant_accelerations_to_150_deg_s2_are_held_by_pursuit_alone() {
+    // The seed needed saccades from 60 deg/s^2 on and lost the target above 150.
+    for name in &ACCELERATIONS[..4] {
         let m = run(name, TrackingLaw::Mpc);
         assert_eq!(m.saccades, 0, "{name}: {m:#?}");
         assert!(m.in_window > 0.99, "{name}: {m:#?}");

@@ -47,6 +47,11 @@ use crate::vision::geometry::{MeasuredErrors, global_from_measured};
 /// the approach with images (`Reacquire`).
 const MAX_SACCADE_ACCEL_FRACTION: f64 = 0.5;
 
+/// The running mean of the intervals between accepted speeds: its gain, and
+/// the longest interval (in frames) that counts as the link's rate.
+const COMMAND_INTERVAL_GAIN: f64 = 0.2;
+const MAX_COMMAND_INTERVAL_FRAMES: f64 = 3.0;
+
 /// The tracking modes of 6.4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -154,6 +159,9 @@ struct AxisTrack {
     head: HeadAxis,
     target: TargetEstimator,
     last_applied_at_s: Option<f64>,
+    /// How long a speed the unit accepted stays in force, seconds: a running
+    /// mean of the intervals between accepted speeds (see `speed_wish`).
+    command_interval_s: f64,
     last_read_at_s: Option<f64>,
     /// The saccade's target acceleration w̄ (6.3), fixed at its start.
     saccade_accel_pos_s2: f64,
@@ -215,6 +223,7 @@ impl Tracker {
         let angles = target_angles_pos(detection, head_pos, deg_per_pos);
         let make =
             |(law, dynamics): (Box<dyn AxisLaw + Send + Sync>, AxisDynamics), k: usize| AxisTrack {
+                command_interval_s: law.sample_time_s(),
                 law,
                 head: HeadAxis::new(dynamics, now_s, head_pos[k]),
                 target: TargetEstimator::acquire(settings.estimator, captured_s, angles[k], 0.0),
@@ -471,10 +480,17 @@ impl Tracker {
 
     /// `p'_{k+1} = p'_k + T u_k`, bounded by the unit's speed and by what
     /// can still stop before a limit.
+    ///
+    /// `T` is the time the speed will be in force: a frame when the link
+    /// takes a command every frame, longer when it cannot (the binary link
+    /// through the emulator accepts about 22 speeds a second, 9600 baud and
+    /// the unit's own interval): a speed stepped by a frame's `T u` and then
+    /// held for 1.4 frames realises only 0.7 of the acceleration the law
+    /// asked for, which at 0.9 Hz is less than the target's.
     fn speed_wish(&self, k: usize, u: f64) -> f64 {
         let axis = &self.axes[k];
         let d = axis.head.dynamics();
-        let t = axis.law.sample_time_s();
+        let t = axis.command_interval_s;
         let wish = (axis.head.speed_pos_s() + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
         let p = axis.head.position_pos();
         let room_up = (d.max_pos - p).max(0.0);
@@ -485,6 +501,20 @@ impl Tracker {
 }
 
 impl AxisTrack {
+    /// One more interval between accepted speeds. Intervals beyond
+    /// `MAX_COMMAND_INTERVAL_FRAMES` frames are not the link's rate but a
+    /// wish that did not change (the shell's deadband) or a mode change.
+    fn learn_command_interval(&mut self, interval_s: f64) {
+        let t = self.law.sample_time_s();
+        if interval_s > 0.0 && interval_s <= MAX_COMMAND_INTERVAL_FRAMES * t {
+            self.command_interval_s +=
+                COMMAND_INTERVAL_GAIN * (interval_s - self.command_interval_s);
+            self.command_interval_s = self
+                .command_interval_s
+                .clamp(t, MAX_COMMAND_INTERVAL_FRAMES * t);
+        }
+    }
+
     fn braking_plan(&self) -> BrakingPlan {
         BrakingPlan {
             accel_pos_s2: self.head.dynamics().accel_pos_s2,
@@ -495,6 +525,9 @@ impl AxisTrack {
     fn follow(&mut self, now_s: f64, fb: AxisFeedback) {
         if let Some((speed, at_s)) = fb.applied_speed {
             if self.last_applied_at_s != Some(at_s) {
+                if let Some(before) = self.last_applied_at_s {
+                    self.learn_command_interval(at_s - before);
+                }
                 self.last_applied_at_s = Some(at_s);
                 self.head.commanded(at_s.max(self.head.time_s()), speed);
             }
@@ -695,6 +728,45 @@ mod tests {
         assert!(transitions[2].reason.contains("T_set"));
         assert!(transitions[3].reason.contains("seen in 3 frames"));
         assert!(errors.last().is_some_and(|e| e.abs() < 3.0), "{errors:?}");
+    }
+
+    #[test]
+    fn a_link_that_takes_every_other_speed_gets_speeds_stepped_for_two_frames() {
+        let first = detection([0.0, 0.0], [0.0, 0.0]);
+        let mut tracker = Tracker::acquire(
+            TrackingSettings::default(),
+            DEG_PER_POS,
+            axes(),
+            0.0,
+            0.0,
+            [0.0, 0.0],
+            &first,
+        );
+        let mut applied = (0.0, 0.0);
+        let mut last = None;
+        // Fourteen intervals: the running mean is within 5 % of two frames.
+        for k in 1..=30 {
+            let now = k as f64 * T;
+            let fb = AxisFeedback {
+                applied_speed: Some(applied),
+                read_position: None,
+            };
+            let step = tracker.step(now, now - T, None, [fb, AxisFeedback::default()]);
+            if k % 2 == 0 {
+                // The link accepts the wish of every other frame.
+                applied = (step.speed_pos_s[0], now);
+            }
+            last = Some(step);
+        }
+        let interval = tracker.axes[0].command_interval_s;
+        assert!((interval - 2.0 * T).abs() < 0.1 * T, "{interval}");
+        let step = last.unwrap_or_else(|| panic!("no step"));
+        let v = tracker.axes[0].head.speed_pos_s();
+        let realised = step.speed_pos_s[0] - v;
+        assert!(
+            (realised - interval * step.u_pos_s2[0]).abs() < 1e-6,
+            "{realised}"
+        );
     }
 
     #[test]
