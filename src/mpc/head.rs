@@ -40,7 +40,7 @@ use super::axis::AxisState;
 use super::error::MpcError;
 use super::locate::ExplicitLaw;
 use super::problem::MpcProblem;
-use super::problem::{Norm, RawDisturbance, RawProblem, RawSet, TerminalKind};
+use super::problem::{Method, Norm, RawDisturbance, RawProblem, RawSet, TerminalKind};
 use super::table::{Table, TableError, fingerprint};
 use crate::config::{Config, MpcNorm, SideConfig};
 use crate::messages::Axis;
@@ -165,6 +165,7 @@ pub fn axis_problems(
             max: vec![1.0],
         }),
         invariant_disturbance: None,
+        method: None,
     };
     let w_range = sc.target_accel_range_pos_s2 / a;
     let f = sc.terminal_window_fraction;
@@ -191,6 +192,9 @@ pub fn axis_problems(
             w: Some(boxed(&[-w_range], &[w_range])),
             disturbance: None,
             invariant_disturbance: None,
+            // By stages: the batch mpLP of the ∞-norm CFTOC has 3N variables and its
+            // exploration meets facet points with a dozen degenerate rows (mpqp.rs).
+            method: Some(Method::Dp),
         })
         .collect();
     // Fallback on (e, e') in units of (travel, fallback rate).
@@ -214,6 +218,7 @@ pub fn axis_problems(
         w: Some(boxed(&[-w_range], &[w_range])),
         disturbance: None,
         invariant_disturbance: None,
+        method: None,
     };
     Ok(AxisProblems {
         pursuit,

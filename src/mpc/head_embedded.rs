@@ -19,7 +19,15 @@ pub static TABLES: &[(&str, &[u8])] = &[
         include_bytes!("../../mpc_tables/saccade_fallback_tilt-248aaa386267c959.json"),
     ),
     (
-        "saccade_n1-72309f959c090729.json",
-        include_bytes!("../../mpc_tables/saccade_n1-72309f959c090729.json"),
+        "saccade_n1-eee61c6d86372c5c.json",
+        include_bytes!("../../mpc_tables/saccade_n1-eee61c6d86372c5c.json"),
+    ),
+    (
+        "saccade_n2-aa33bdb79c759270.json",
+        include_bytes!("../../mpc_tables/saccade_n2-aa33bdb79c759270.json"),
+    ),
+    (
+        "saccade_n3-94339073887c34ac.json",
+        include_bytes!("../../mpc_tables/saccade_n3-94339073887c34ac.json"),
     ),
 ];

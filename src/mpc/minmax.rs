@@ -265,7 +265,14 @@ struct Piece {
 /// the cost convex. Returns the regions of stage 0 (`z = (u_0, ...)`) and that stage's mpLP
 /// (its online solution is the same problem; the vertex tree of [`condense`] is the
 /// independent oracle). The known constant disturbance `w̄` (if any) rides along in `θ`.
-pub fn solve_dp(p: &MpcProblem, d: &Disturbance) -> Result<(Vec<super::mpqp::Region>, Mplp)> {
+///
+/// Without an unknown disturbance (`d = None`) this is the nominal CFTOC (the saccades of
+/// (6.3)): one "vertex" `v = 0`, and `X_k = X ∩ Pre(X_{k+1})` the nominal controllable
+/// sets, so the domain of stage 0 is the N-step controllable set `K_N`.
+pub fn solve_dp(
+    p: &MpcProblem,
+    d: Option<&Disturbance>,
+) -> Result<(Vec<super::mpqp::Region>, Mplp)> {
     let (n, m, N) = (p.n_x(), p.n_u(), p.N);
     let nt = p.n_theta();
     let nw = nt - n;
@@ -279,9 +286,15 @@ pub fn solve_dp(p: &MpcProblem, d: &Disturbance) -> Result<(Vec<super::mpqp::Reg
     }
     let mut Bt = DMatrix::zeros(nt, m);
     Bt.view_mut((0, 0), (n, m)).copy_from(&p.B);
-    let mut Et = DMatrix::zeros(nt, d.E.ncols());
-    Et.view_mut((0, 0), (n, d.E.ncols())).copy_from(&d.E);
-    let verts = d.vertices();
+    let nd = d.map_or(0, |d| d.E.ncols());
+    let mut Et = DMatrix::zeros(nt, nd);
+    let verts = match d {
+        Some(d) => {
+            Et.view_mut((0, 0), (n, nd)).copy_from(&d.E);
+            d.vertices()
+        }
+        None => vec![DVector::zeros(0)],
+    };
     let theta_set = p.parameter_set()?;
     // X_N and J_N.
     let mut next_set = match &p.X_f {
@@ -320,7 +333,7 @@ pub fn solve_dp(p: &MpcProblem, d: &Disturbance) -> Result<(Vec<super::mpqp::Reg
         }
         pieces = next;
         // X_k = X ∩ Pre(X_{k+1}) in θ (w̄ constant, so Pre acts on the x part).
-        let pre = next_set.pre(&At, &Bt, &p.U, Some((&Et, &d.lo, &d.hi)))?;
+        let pre = next_set.pre(&At, &Bt, &p.U, d.map(|d| (&Et, &d.lo[..], &d.hi[..])))?;
         next_set = theta_set.intersect(&pre)?.minimal()?;
     }
     unreachable!("the loop returns at k = 0")

@@ -139,6 +139,23 @@ pub struct RawProblem {
     /// The disturbance of `terminal = "robust_invariant"` when it is not `[disturbance]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub invariant_disturbance: Option<RawDisturbance>,
+    /// How the explicit solution is computed (default: [`Method::Batch`] for a nominal
+    /// problem, [`Method::Dp`] for the min-max problem, whose batch form is its oracle).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub method: Option<Method>,
+}
+
+/// How a problem is solved explicitly; both are exact and give an optimal first input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// One mpQP / mpLP over the whole input sequence (condensed, BBM 2017 ch. 10-11).
+    Batch,
+    /// Dynamic programming, one small mpLP per stage with the convex piecewise-affine
+    /// cost-to-go as a maximum of affine pieces (1- and ∞-norm only; see
+    /// [`crate::mpc::minmax::solve_dp`]). The stage LPs have a few variables where the
+    /// batch LP has `3 N`, which keeps the exploration's degenerate points small.
+    Dp,
 }
 
 /// Default regulariser of the 1-/∞-norm problems: small enough that the LP cost moves by
@@ -166,6 +183,8 @@ pub struct MpcProblem {
     pub W: Polytope,
     /// The unknown disturbance of the min-max problem, if any.
     pub disturbance: Option<Disturbance>,
+    /// How the explicit solution is computed (resolved default of [`RawProblem::method`]).
+    pub method: Method,
 }
 
 /// The multi-parametric program of a problem.
@@ -443,7 +462,19 @@ impl MpcProblem {
             }
             _ => return Err(err(name, "E and [w] go together")),
         };
+        let method = match raw.method {
+            Some(m) => m,
+            None if disturbance.is_some() => Method::Dp,
+            None => Method::Batch,
+        };
+        if method == Method::Dp && raw.norm == Norm::Two {
+            return Err(err(
+                name,
+                "method = \"dp\" needs norm = \"1\" or \"inf\" (the cost-to-go as a maximum of affine pieces)",
+            ));
+        }
         Ok(Self {
+            method,
             E,
             W,
             disturbance,

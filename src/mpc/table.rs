@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::locate::ExplicitLaw;
-use super::problem::{MpcProblem, RawProblem};
+use super::problem::{Method, MpcProblem, RawProblem};
 
 pub const FORMAT: &str = "chameleon-mpc-table";
 pub const VERSION: u32 = 1;
@@ -132,10 +132,11 @@ impl Table {
     pub fn generate(raw: &RawProblem) -> Result<Generated, TableError> {
         let t0 = Instant::now();
         let problem = MpcProblem::from_raw(raw)?;
-        let regions = match &problem.disturbance {
-            // The min-max problem (6.2): dynamic programming, one small mpLP per stage.
-            Some(d) => super::minmax::solve_dp(&problem, d)?.0,
-            None => problem.condense()?.mpqp(problem.rho)?.solve()?.regions,
+        let regions = match problem.method {
+            // The min-max problem (6.2) and the saccades (6.3): dynamic programming, one
+            // small mpLP per stage.
+            Method::Dp => super::minmax::solve_dp(&problem, problem.disturbance.as_ref())?.0,
+            Method::Batch => problem.condense()?.mpqp(problem.rho)?.solve()?.regions,
         };
         let law = ExplicitLaw::new(&regions, problem.n_u())?;
         let body = Body {
