@@ -151,18 +151,22 @@ fn generate_head(config: &Path, out: &Path, as_json: bool) -> anyhow::Result<Exi
     let config = crate::config::Config::load(config)?;
     let problems = super::head::distinct_problems(&config)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let progress = !as_json && std::io::stderr().is_terminal();
+    // A bar on stderr only when a person watches it; never in --json or a pipe.
+    let bar = (!as_json && std::io::stderr().is_terminal()).then(|| {
+        let bar = indicatif::ProgressBar::new(problems.len() as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "[{elapsed_precise}] {bar:30} {pos}/{len} tables, now {msg}",
+        ) {
+            bar.set_style(style);
+        }
+        bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        bar
+    });
     let t0 = Instant::now();
     let mut rows = Vec::new();
-    for (k, raw) in problems.iter().enumerate() {
-        if progress {
-            eprintln!(
-                "[{}/{}] {} (N = {}) ...",
-                k + 1,
-                problems.len(),
-                raw.name,
-                raw.horizon
-            );
+    for raw in &problems {
+        if let Some(bar) = &bar {
+            bar.set_message(format!("{} (N = {})", raw.name, raw.horizon));
         }
         let g = Table::generate(raw)?;
         let file = out.join(super::head::file_name(raw));
@@ -177,7 +181,7 @@ fn generate_head(config: &Path, out: &Path, as_json: bool) -> anyhow::Result<Exi
             "seconds": g.seconds,
         }));
         if !as_json {
-            println!(
+            let line = format!(
                 "{}: {} regions, {} laws, tree depth {}, {:.2} s -> {}",
                 raw.name,
                 g.table.header.regions,
@@ -186,7 +190,18 @@ fn generate_head(config: &Path, out: &Path, as_json: bool) -> anyhow::Result<Exi
                 g.seconds,
                 file.display()
             );
+            match &bar {
+                // Printed above the bar, not through it.
+                Some(bar) => bar.suspend(|| println!("{line}")),
+                None => println!("{line}"),
+            }
         }
+        if let Some(bar) = &bar {
+            bar.inc(1);
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
     }
     let total = t0.elapsed().as_secs_f64();
     if as_json {
