@@ -80,6 +80,8 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
     let model = AxisModel::new(t.sample_time_s());
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let mut found = 0;
+    // Samples per steps_to_go N: every f_N must be exercised, not only f_1.
+    let mut per_n = vec![0usize; t.max_horizon() + 1];
     for _ in 0..20_000 {
         let x = error_state(
             rng.random_range(-90.0..90.0),
@@ -91,6 +93,7 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
         };
         let Some(n) = step.steps_to_go else { continue };
         found += 1;
+        per_n[n] += 1;
         let mut y = x;
         let mut u = step.u_pos_s2;
         for k in 0..n {
@@ -108,6 +111,13 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
         );
     }
     assert!(found > 100, "only {found} samples in some K_N");
+    for n in 1..=t.max_horizon() {
+        assert!(
+            per_n[n] >= 20,
+            "only {} samples with N = {n}: {per_n:?}",
+            per_n[n]
+        );
+    }
 }
 
 /// A saccade to a scanning region (a virtual target tens of degrees away, at rest) gets a
