@@ -111,6 +111,7 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
         );
     }
     assert!(found > 100, "only {found} samples in some K_N");
+    eprintln!("samples per steps_to_go (index N): {per_n:?}");
     for n in 1..=t.max_horizon() {
         assert!(
             per_n[n] >= 20,
