@@ -285,29 +285,38 @@ fn scan_moving(c: &mut Criterion) {
         "scan_moving: {n} frames in the step, {fast} exposed above the speed limit, peak {:.0} deg/s",
         speeds.iter().flatten().fold(0.0f64, |a, b| a.max(*b))
     );
+    // The whole step, and its saccade alone (up to the first frame exposed
+    // with the head settled): what a head in motion costs per frame.
+    let moving = poses
+        .windows(2)
+        .position(|w| w[0].1 == w[1].1)
+        .map_or(n, |k| k + 1);
     let mut group = c.benchmark_group("scan_moving_320x240");
-    group.bench_function(format!("{n}_frames_speed_gated"), |b| {
-        b.iter_batched(
-            || vision.clone(),
-            |mut v| {
-                for (image, speed) in images.iter().zip(&speeds) {
-                    black_box(v.step_moving(*image, *speed));
-                }
-            },
-            BatchSize::SmallInput,
-        )
-    });
-    group.bench_function(format!("{n}_frames_every_frame_searched"), |b| {
-        b.iter_batched(
-            || vision.clone(),
-            |mut v| {
-                for image in &images {
-                    black_box(v.step(*image));
-                }
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    for (what, count) in [("step", n), ("saccade", moving)] {
+        let (images, speeds) = (&images[..count], &speeds[..count]);
+        group.bench_function(format!("{what}_{count}_frames_speed_gated"), |b| {
+            b.iter_batched(
+                || vision.clone(),
+                |mut v| {
+                    for (image, speed) in images.iter().zip(speeds) {
+                        black_box(v.step_moving(*image, *speed));
+                    }
+                },
+                BatchSize::SmallInput,
+            )
+        });
+        group.bench_function(format!("{what}_{count}_frames_every_frame_searched"), |b| {
+            b.iter_batched(
+                || vision.clone(),
+                |mut v| {
+                    for image in images {
+                        black_box(v.step(*image));
+                    }
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
     group.finish();
 }
 

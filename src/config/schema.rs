@@ -682,7 +682,7 @@ fn read_vision(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<VisionCon
         }
     }
     let occlusion_strip_fraction =
-        optional_number(&mut s, "occlusion_strip_fraction", 0.0, 0.0, 0.45, p);
+        optional_number(&mut s, "occlusion_strip_fraction", 0.25, 0.0, 0.45, p);
     let scan_max_head_speed_deg_s =
         optional_number(&mut s, "scan_max_head_speed_deg_s", 20.0, 0.0, 1e4, p);
     s.finish(p);

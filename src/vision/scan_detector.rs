@@ -21,7 +21,9 @@
 //! by four *parts* of the template, each leaving out a strip of
 //! `occlusion_strip_fraction` of its width or height on one side (left,
 //! right, top, bottom), on every level; the whole template's match wins
-//! unless a part scores `part_margin` more (then the part's must reach
+//! if it scores `parts_below_whole` or more (the target is in plain view:
+//! the whole template, seeing both edges on every axis, locates it best), or
+//! else unless a part scores `part_margin` more (then the part's must reach
 //! `part_detect_above` to be a detection). A
 //! part reports where the whole template's centre is, so an occluder inside
 //! the left-out strip changes neither its score nor its position.
@@ -61,16 +63,22 @@ pub struct DetectorSettings {
     /// Candidates kept from the second-coarsest level down (default 4).
     pub fine_candidates: usize,
     /// Width of the strip each of the four partial templates leaves out, as a
-    /// fraction of the template's side; 0 (the default): no parts, the whole
-    /// template only. 0.25 is what the ground-truth tests use: a disc
-    /// template with a third of the radius as surround then leaves out
-    /// everything beyond 0.65 radii from the centre on that side. Off by
-    /// default because on the default 320x240 configuration, where the
-    /// background's texture cells are as small as the disc's radius, a part
-    /// that leaves out a textured side beat the whole template on targets in
-    /// plain view and put them 0.5 to 1 px off (tests/head), against 0.5 px
-    /// allowed there.
+    /// fraction of the template's side; 0: no parts, the whole template only.
+    /// Default 0.25: a disc template with a third of the radius as surround
+    /// then leaves out everything beyond 0.65 radii from the centre on that
+    /// side.
     pub occlusion_strip_fraction: f64,
+    /// The parts are weighed only when the whole template's best match scores
+    /// below this (default 0.93): a higher score says the target is in plain
+    /// view, where the whole template locates it best. In the ground-truth
+    /// tests every target a part located better scored below 0.93 whole
+    /// (occluded 0.76 to 0.92, clutter or brightness change next to it 0.915
+    /// to 0.928), and targets in plain view 0.93 to 0.98 but for one at
+    /// 0.926. Without this gate, on the default 320x240 configuration, where
+    /// the background's texture cells are as small as the disc's radius, a
+    /// part that left out a textured side beat the whole on targets in
+    /// plain view and put them 0.5 to 1 px off (tests/head).
+    pub parts_below_whole: f64,
     /// A part wins over the whole template only if it scores this much more
     /// (default 0.03): on a target in plain view the parts score about as
     /// the whole does, and the whole, seeing both edges on every axis,
@@ -102,7 +110,8 @@ impl Default for DetectorSettings {
             coarse_candidates: 24,
             coarse_min_score: 0.4,
             fine_candidates: 4,
-            occlusion_strip_fraction: 0.0,
+            occlusion_strip_fraction: 0.25,
+            parts_below_whole: 0.93,
             part_margin: 0.03,
             part_detect_above: 0.9,
             unchanged_below_grey: 12,
@@ -196,14 +205,17 @@ impl BestOfParts {
         }
     }
 
-    /// The whole template's match unless a part beats it by `margin`.
-    fn choose(&self, margin: f64) -> Option<(Match, usize)> {
+    /// The whole template's match if it scores `plain_above` or more, else
+    /// unless a part beats it by `margin`.
+    fn choose(&self, margin: f64, plain_above: f64) -> Option<(Match, usize)> {
         match (self.whole, self.part) {
-            (Some(w), Some((p, k))) => Some(if p.score > w.score + margin {
-                (p, k)
-            } else {
-                (w, 0)
-            }),
+            (Some(w), Some((p, k))) => {
+                Some(if w.score < plain_above && p.score > w.score + margin {
+                    (p, k)
+                } else {
+                    (w, 0)
+                })
+            }
             (Some(w), None) => Some((w, 0)),
             (None, part) => part,
         }
@@ -462,7 +474,7 @@ impl ScanDetector {
 
     /// Detection or not, the contrast measured with the part that matched.
     fn judge(&self, image: GreyImage<'_>, best: BestOfParts) -> ScanOutcome {
-        let chosen = best.choose(self.settings.part_margin);
+        let chosen = best.choose(self.settings.part_margin, self.settings.parts_below_whole);
         let best_contrast_grey = chosen.map_or(0.0, |(m, k)| {
             let template = self.parts.get(k).map_or(&self.levels[0], |p| &p.levels[0]);
             fitted_contrast(image, template, &m)
@@ -582,7 +594,10 @@ mod tests {
             }
         }
         let image = GreyImage::new(w, h, &pixels).unwrap();
-        let whole_only = DetectorSettings::default();
+        let whole_only = DetectorSettings {
+            occlusion_strip_fraction: 0.0,
+            ..DetectorSettings::default()
+        };
         let biased = ScanDetector::dark_disc(r, whole_only)
             .unwrap()
             .detect_direct(image)
@@ -600,6 +615,38 @@ mod tests {
         assert!(whole_error > 2.0 * error, "{biased:?} against {found:?}");
         let direct = detector.detect_direct(image).found.unwrap();
         assert!((found.x_px - direct.x_px).abs() < 1e-9 && (found.y_px - direct.y_px).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_disc_in_plain_view_is_located_by_the_whole_template() {
+        let (w, h) = (200, 150);
+        let (cx, cy, r) = (91.4, 62.7, 11.5);
+        let image_pixels = disc_frame(w, h, cx, cy, r);
+        let image = GreyImage::new(w, h, &image_pixels).unwrap();
+        let whole_only = DetectorSettings {
+            occlusion_strip_fraction: 0.0,
+            ..DetectorSettings::default()
+        };
+        let whole = ScanDetector::dark_disc(r, whole_only)
+            .unwrap()
+            .detect(image);
+        let found = whole.found.expect("found");
+        assert!(found.score >= DetectorSettings::default().parts_below_whole);
+        // With the parts (the default), and with the gate taken away.
+        let gated = ScanDetector::dark_disc(r, DetectorSettings::default())
+            .unwrap()
+            .detect(image);
+        assert_eq!(gated.found, whole.found);
+        let ungated = DetectorSettings {
+            parts_below_whole: 1.1,
+            part_margin: -1.0,
+            ..DetectorSettings::default()
+        };
+        let by_a_part = ScanDetector::dark_disc(r, ungated).unwrap().detect(image);
+        assert_ne!(
+            by_a_part.found, whole.found,
+            "a part chosen without the gate"
+        );
     }
 
     #[test]
