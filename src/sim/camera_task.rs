@@ -94,6 +94,8 @@ pub struct CameraStats {
     pub frames_delivered: u64,
     /// Frames of another size than the configured one (polled cameras).
     pub frames_refused: u64,
+    /// Polls that found the camera failing (polled cameras).
+    pub failures: u64,
 }
 
 impl SimCameraTask {

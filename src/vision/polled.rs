@@ -24,7 +24,18 @@ use tokio_util::sync::CancellationToken;
 use crate::clock::Clock;
 use crate::messages::{Frame, PtuFeedback, SideIndex};
 use crate::sim::camera_task::{CameraStats, FrameRecording};
-use crate::vision::camera::{Camera, CameraPoll, CapturedFrame};
+use crate::vision::camera::{Camera, CameraError, CameraPoll, CapturedFrame};
+
+/// What a failure is, for reporting it once: a stall's message counts the
+/// silent seconds, and would otherwise be logged on every poll.
+fn failure_kind(error: &CameraError) -> String {
+    match error {
+        CameraError::Stalled { stall_after_s, .. } => {
+            format!("no frame for more than {stall_after_s:.2} s (stalled)")
+        }
+        other => other.to_string(),
+    }
+}
 
 /// The unit's feedback and its degrees per position, for the frames' pose.
 pub struct PoseSource {
@@ -99,7 +110,9 @@ impl PolledCameraTask {
                         stats.frames_refused += 1;
                         continue;
                     }
-                    last_failure = None;
+                    if last_failure.take().is_some() {
+                        tracing::info!(side = %self.side_name, "camera delivering again");
+                    }
                     let frame = self.frame(captured);
                     if let Some(recording) = self.recording.as_mut() {
                         recording.write(&frame);
@@ -118,11 +131,12 @@ impl PolledCameraTask {
                     ended = true;
                 }
                 CameraPoll::Unavailable { error, retry_at } => {
-                    let message = error.to_string();
-                    if last_failure.as_deref() != Some(message.as_str()) {
-                        tracing::warn!(side = %self.side_name, "camera unavailable: {message}");
-                        last_failure = Some(message);
+                    let kind = failure_kind(&error);
+                    if last_failure.as_deref() != Some(kind.as_str()) {
+                        tracing::warn!(side = %self.side_name, "camera unavailable: {error}");
+                        last_failure = Some(kind);
                     }
+                    stats.failures += 1;
                     wake_at = retry_at.max(now + self.poll_every).min(now + RECHECK_MAX);
                 }
             }
@@ -154,3 +168,136 @@ impl PolledCameraTask {
 /// A failing camera is looked at again at least this often, whatever its
 /// backoff says, so a stall that ends is noticed within a second.
 const RECHECK_MAX: Duration = Duration::from_secs(1);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::TimeMode;
+    use crate::vision::camera::FrameStats;
+    use crate::vision::image::OwnedGreyImage;
+
+    /// Fails (stalled) until `recovers_at`, then delivers a frame per poll.
+    struct Flaky {
+        recovers_at: Duration,
+        delivered: u64,
+    }
+
+    impl Camera for Flaky {
+        fn poll(&mut self, now: Duration) -> CameraPoll {
+            if now < self.recovers_at {
+                return CameraPoll::Unavailable {
+                    error: CameraError::Stalled {
+                        silent_s: now.as_secs_f64(),
+                        stall_after_s: 0.5,
+                    },
+                    retry_at: now + Duration::from_millis(200),
+                };
+            }
+            self.delivered += 1;
+            CameraPoll::Frame(CapturedFrame {
+                index: self.delivered - 1,
+                captured: now,
+                image: OwnedGreyImage::new(4, 3, vec![7; 12]).expect("sized"),
+                head_pose_deg: None,
+            })
+        }
+
+        fn stats(&self) -> FrameStats {
+            FrameStats {
+                frames: self.delivered,
+                ..FrameStats::default()
+            }
+        }
+    }
+
+    #[test]
+    fn a_failing_camera_is_retried_at_its_backoff_and_frames_flow_once_it_recovers() {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .start_paused(true)
+            .build()
+            .expect("a runtime");
+        runtime.block_on(async {
+            let clock = Clock::start(TimeMode::Virtual);
+            let (frames, mut received) = watch::channel(None);
+            let (_feedback_tx, feedback) = watch::channel(PtuFeedback::initial(true));
+            let cancel = CancellationToken::new();
+            let task = PolledCameraTask {
+                side: 0,
+                side_name: "right".into(),
+                clock,
+                camera: Box::new(Flaky {
+                    recovers_at: Duration::from_secs(1),
+                    delivered: 0,
+                }),
+                poll_every: Duration::from_millis(10),
+                pose: PoseSource {
+                    feedback,
+                    deg_per_pos: 0.05,
+                },
+                frames,
+                recording: None,
+                expected_size: (4, 3),
+                cancel: cancel.clone(),
+            };
+            let handle = tokio::spawn(task.run());
+            // Nothing while failing; the first frame once it recovers.
+            received.changed().await.expect("a frame");
+            let first = received.borrow_and_update().clone().expect("a frame");
+            assert!(
+                first.captured >= Duration::from_secs(1),
+                "{:?}",
+                first.captured
+            );
+            assert_eq!(first.head_pose_deg, Some([0.0, 0.0]), "the feedback's pose");
+            clock.sleep_until(Duration::from_millis(1500)).await;
+            cancel.cancel();
+            let stats = handle.await.expect("the task ends");
+            // Polled at the backoff's 200 ms while failing: 5 times in 1 s,
+            // not every 10 ms.
+            assert!((5..=6).contains(&stats.failures), "{stats:?}");
+            // Then every 10 ms: about 50 frames in 0.5 s.
+            assert!((45..=52).contains(&stats.frames_delivered), "{stats:?}");
+        });
+    }
+
+    #[test]
+    fn a_frame_of_another_size_is_refused() {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .start_paused(true)
+            .build()
+            .expect("a runtime");
+        runtime.block_on(async {
+            let clock = Clock::start(TimeMode::Virtual);
+            let (frames, received) = watch::channel(None);
+            let (_feedback_tx, feedback) = watch::channel(PtuFeedback::initial(true));
+            let cancel = CancellationToken::new();
+            let task = PolledCameraTask {
+                side: 0,
+                side_name: "right".into(),
+                clock,
+                camera: Box::new(Flaky {
+                    recovers_at: Duration::ZERO,
+                    delivered: 0,
+                }),
+                poll_every: Duration::from_millis(10),
+                pose: PoseSource {
+                    feedback,
+                    deg_per_pos: 0.05,
+                },
+                frames,
+                recording: None,
+                expected_size: (320, 240),
+                cancel: cancel.clone(),
+            };
+            let handle = tokio::spawn(task.run());
+            clock.sleep_until(Duration::from_millis(100)).await;
+            cancel.cancel();
+            let stats = handle.await.expect("the task ends");
+            assert_eq!(stats.frames_delivered, 0);
+            assert!(stats.frames_refused >= 9, "{stats:?}");
+            assert!(received.borrow().is_none());
+        });
+    }
+}
