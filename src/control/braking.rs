@@ -18,8 +18,8 @@
 //! curve reaches the pursuit's robust domain, where any admissible target
 //! acceleration is held.
 //!
-//! Why not the fallback table: generated with a horizon of one step (longer
-//! horizons do not generate yet, see `mpc::head`), it is greedy and overshoots
+//! Why not the fallback table: it has a horizon of one step (the saccade
+//! tables reach `N_max = 3`, see `mpc::head`), so it is greedy and overshoots
 //! by hundreds of positions on large errors; the braking curve is the
 //! minimum-time solution's switching curve and does not.
 
