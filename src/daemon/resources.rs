@@ -176,10 +176,13 @@ mod tests {
         );
         let config = Config::from_toml(&text, "t.toml").unwrap();
         let list = required(&config);
-        // The default head has four distinct tables (the sides share theirs).
-        assert_eq!(list.len(), 4);
+        // One file per distinct table of the default head (the sides share
+        // theirs): pursuit, f_1..f_N_max and a fallback per axis.
+        let tables = crate::mpc::head::distinct_problems(&config).unwrap().len();
+        assert_eq!(tables, config.mpc.saccade.max_horizon + 3);
+        assert_eq!(list.len(), tables);
         let problems = missing(&list);
-        assert_eq!(problems.len(), 4);
+        assert_eq!(problems.len(), tables);
         assert!(
             problems
                 .iter()
