@@ -152,10 +152,13 @@ mod tests {
         );
         let config = Config::from_toml(&text, "t.toml").unwrap();
         let list = required(&config);
-        // The default head has four distinct tables (the sides share theirs).
-        assert_eq!(list.len(), 4);
+        // The default head's distinct tables (the sides share theirs): the pursuit,
+        // f_1..f_Nmax and the two fallbacks.
+        let n = crate::mpc::head::distinct_problems(&config).unwrap().len();
+        assert_eq!(n, 3 + config.mpc.saccade.max_horizon);
+        assert_eq!(list.len(), n);
         let problems = missing(&list);
-        assert_eq!(problems.len(), 4);
+        assert_eq!(problems.len(), n);
         assert!(
             problems
                 .iter()
