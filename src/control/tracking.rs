@@ -647,6 +647,21 @@ mod tests {
         }
     }
 
+    /// A tracker that has just seen the target at `target_pan_pos`, the head
+    /// at rest at 0, at t = 0.
+    fn acquired_at_rest(target_pan_pos: f64) -> Tracker {
+        let first = detection([target_pan_pos, 0.0], [0.0, 0.0]);
+        Tracker::acquire(
+            TrackingSettings::default(),
+            DEG_PER_POS,
+            axes(),
+            0.0,
+            0.0,
+            [0.0, 0.0],
+            &first,
+        )
+    }
+
     /// Closed loop: the simulated unit (pan only moves), frames one step late,
     /// the target given per frame; `visible(k)` says whether vision sees it.
     fn run(
@@ -655,16 +670,7 @@ mod tests {
         visible: impl Fn(usize) -> bool,
     ) -> (Vec<TrackStep>, Vec<f64>) {
         let mut pan = unit();
-        let first = detection([target(0.0), 0.0], [0.0, 0.0]);
-        let mut tracker = Tracker::acquire(
-            TrackingSettings::default(),
-            DEG_PER_POS,
-            axes(),
-            0.0,
-            0.0,
-            [0.0, 0.0],
-            &first,
-        );
+        let mut tracker = acquired_at_rest(target(0.0));
         let mut steps = Vec::new();
         let mut errors = Vec::new();
         let mut exposed = (0.0, pan.exact_position());
@@ -732,16 +738,7 @@ mod tests {
 
     #[test]
     fn a_link_that_takes_every_other_speed_gets_speeds_stepped_for_two_frames() {
-        let first = detection([0.0, 0.0], [0.0, 0.0]);
-        let mut tracker = Tracker::acquire(
-            TrackingSettings::default(),
-            DEG_PER_POS,
-            axes(),
-            0.0,
-            0.0,
-            [0.0, 0.0],
-            &first,
-        );
+        let mut tracker = acquired_at_rest(0.0);
         let mut applied = (0.0, 0.0);
         let mut last = None;
         // Fourteen intervals: the running mean is within 5 % of two frames.
