@@ -88,11 +88,12 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
                 // (thesis 6.4: no image processing during a saccade).
                 let swinging = |m: &str| matches!(m, "scan_saccade" | "saccade");
                 let moving = swinging(&mode) || swinging(&was);
-                // Within a pixel: the tracker's template, re-cut at its own
-                // match when the score sags, carries that match's error on
-                // (measured: up to 0.93 px on a still target for about a
-                // second after a reacquisition at 53 s; a known drift of the
-                // tracker, not fixed yet). The median is asserted below.
+                // Within a pixel: the tracker's drift-free anchor is cut from
+                // the frame at acquisition, so it keeps the acquiring
+                // detection's error for as long as the track lasts (measured:
+                // 0.5 to 0.93 px on a still target for about a second after a
+                // reacquisition at 53 s; not fixed yet). The median is
+                // asserted below.
                 assert!(
                     moving || off < 1.0,
                     "detection {off} px off the truth: {cycle}"
