@@ -20,7 +20,8 @@
 //! 3. updates the per-axis target estimator ([`TargetEstimator`]) at the
 //!    exposure time, and predicts it to now (the image delay of 7.3);
 //! 4. forms `x = [p, p', e, e']` and asks the law for `u`;
-//! 5. wishes the speed `p'_{k+1} = p'_k + T u_k` (see `mpc::axis`).
+//! 5. wishes the speed `p'_{k+1} = p'_k + T u_k` (see `mpc::axis`), `T` the
+//!    time the speed will be in force (`Tracker::speed_wish`).
 //!
 //! The modes change for a reason that is given with the transition (the
 //! recording and the log carry it).
@@ -337,12 +338,12 @@ impl Tracker {
                     // w̄ of (6.3): the estimated target acceleration, fixed for
                     // the saccade, within what the unit can out-accelerate.
                     for a in self.axes.iter_mut() {
-                        let bound = MAX_SACCADE_ACCEL_FRACTION * a.head.dynamics().accel_pos_s2;
-                        a.saccade_accel_pos_s2 =
-                            a.target.predict_at(now_s).accel_pos_s2.clamp(-bound, bound);
                         // The saccade runs on the predicted state (6.4): predicted
-                        // with the w̄ of its model (6.3), not another.
+                        // with the w̄ of its model (6.3), not another, so the
+                        // bound goes into the estimate and w̄ is read from it.
+                        let bound = MAX_SACCADE_ACCEL_FRACTION * a.head.dynamics().accel_pos_s2;
                         a.target.limit_accel(bound);
+                        a.saccade_accel_pos_s2 = a.target.estimate().accel_pos_s2;
                     }
                     let x = &state[axis];
                     let reason = format!(
