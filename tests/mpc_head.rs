@@ -140,3 +140,68 @@ fn large_errors_get_a_fallback_command() {
         }
     }
 }
+
+/// The measurement behind `mpc.saccade.max_horizon` (thesis 6.3: a wider K_N against more
+/// regions): the fraction of the tracking window box (|e| <= window, |e'| <= error-rate
+/// range, |w̄| <= its range; in the tables' normalised units the cube [-1, 1]³) that
+/// K_1 ∪ ... ∪ K_N holds, on a 41³ grid, for every `saccade_n*` table in a directory.
+/// `CHAMELEON_SACCADE_TABLES=DIR cargo test --test mpc_head saccade_coverage -- --ignored
+/// --nocapture` (DIR from `chameleon tables generate` with a larger max_horizon).
+#[test]
+#[ignore = "measurement for the README (needs CHAMELEON_SACCADE_TABLES)"]
+fn saccade_coverage_of_the_tracking_window() {
+    use chameleon::mpc::table::Table;
+    let Ok(dir) = std::env::var("CHAMELEON_SACCADE_TABLES") else {
+        panic!("set CHAMELEON_SACCADE_TABLES to a directory of generated tables");
+    };
+    let mut files: Vec<(usize, std::path::PathBuf)> = std::fs::read_dir(&dir)
+        .expect("tables directory")
+        .filter_map(|e| {
+            let path = e.ok()?.path();
+            let name = path.file_name()?.to_str()?.to_owned();
+            let n = name
+                .strip_prefix("saccade_n")?
+                .split('-')
+                .next()?
+                .parse()
+                .ok()?;
+            Some((n, path))
+        })
+        .collect();
+    files.sort();
+    let laws: Vec<Table> = files
+        .iter()
+        .map(|(_, p)| Table::load(p, None).expect("table"))
+        .collect();
+    const K: usize = 41;
+    let grid = |i: usize| -1.0 + 2.0 * i as f64 / (K - 1) as f64;
+    let mut held = vec![0usize; laws.len()];
+    let mut u = [0.0];
+    for i in 0..K {
+        for j in 0..K {
+            for k in 0..K {
+                let theta = [grid(i), grid(j), grid(k)];
+                if let Some(n) = laws
+                    .iter()
+                    .position(|t| t.law().evaluate(&theta, &mut u).is_some())
+                {
+                    for h in held.iter_mut().skip(n) {
+                        *h += 1;
+                    }
+                }
+            }
+        }
+    }
+    let total = (K * K * K) as f64;
+    for ((n, _), h) in files.iter().zip(&held) {
+        eprintln!(
+            "N = {n}: K_1..K_N hold {:.1} % of the tracking window box ({} regions in f_{n})",
+            100.0 * *h as f64 / total,
+            laws[n - 1].law().n_regions()
+        );
+    }
+    // A longer horizon reaches T_set from more states.
+    for w in held.windows(2) {
+        assert!(w[1] > w[0], "coverage did not grow: {held:?}");
+    }
+}

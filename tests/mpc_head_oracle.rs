@@ -1,14 +1,17 @@
 #![allow(non_snake_case)]
-//! Oracle for every committed head table: at 10,000 random parameters (uniform in a box
-//! around the domain) the table and clarabel solving the same problem online agree on
+//! Oracle for every committed head table: at 10,000 random parameters (half uniform in a box
+//! around the domain, half within 1e-7..1e-3 of a region's boundary, on either side: the
+//! outer boundary and the facets between regions) the table and clarabel solving the same
+//! problem online agree on
 //! feasibility (no holes, nothing claimed outside), and fixing u_0 to the table's value gives
 //! the online optimal cost to 1e-6 relative. For the pursuit the online problem is the
 //! vertex scenario tree of (6.2) (`minmax::condense`), independent of the dynamic
 //! programming that made the table.
 
 use chameleon::config::Config;
-use chameleon::mpc::head::distinct_problems;
+use chameleon::mpc::head::{distinct_problems, file_name};
 use chameleon::mpc::mpqp::Mplp;
+use chameleon::mpc::polytope::Chebyshev;
 use chameleon::mpc::problem::{Condensed, MpcProblem};
 use chameleon::mpc::solve::{Outcome, lp};
 use chameleon::mpc::table::Table;
@@ -34,6 +37,33 @@ fn cost_with_u0(lp_: &Mplp, theta: &DVector<f64>, u: f64) -> Option<f64> {
     }
 }
 
+/// `min ‖θ' - θ‖_∞` over the parameters where the LP is feasible (an LP in `(z, θ', s)`).
+fn distance_to_feasible(lp_: &Mplp, theta: &DVector<f64>) -> f64 {
+    let (m, nz) = lp_.G.shape();
+    let nt = theta.len();
+    let n = nz + nt + 1;
+    let mut A = DMatrix::zeros(m + 2 * nt, n);
+    let mut b = DVector::zeros(m + 2 * nt);
+    A.view_mut((0, 0), (m, nz)).copy_from(&lp_.G);
+    A.view_mut((0, nz), (m, nt)).copy_from(&(-&lp_.S));
+    b.rows_mut(0, m).copy_from(&lp_.w);
+    for j in 0..nt {
+        // θ'_j - s <= θ_j and -θ'_j - s <= -θ_j
+        A[(m + 2 * j, nz + j)] = 1.0;
+        A[(m + 2 * j, n - 1)] = -1.0;
+        b[m + 2 * j] = theta[j];
+        A[(m + 2 * j + 1, nz + j)] = -1.0;
+        A[(m + 2 * j + 1, n - 1)] = -1.0;
+        b[m + 2 * j + 1] = -theta[j];
+    }
+    let mut c = DVector::zeros(n);
+    c[n - 1] = 1.0;
+    match lp(&c, &A, &b) {
+        Ok(Outcome::Optimal { objective, .. }) => objective,
+        other => panic!("distance LP: {other:?}"),
+    }
+}
+
 #[test]
 fn every_head_table_agrees_with_clarabel_online() {
     let config = Config::embedded_default().expect("default configuration");
@@ -42,14 +72,19 @@ fn every_head_table_agrees_with_clarabel_online() {
         let Condensed::Lp(online) = p.condense().expect("condense") else {
             panic!("{}: the head tables are LPs", raw.name)
         };
-        let table = Table::generate(&raw).expect("table").table;
+        // The committed file (tests/mpc_tables_fresh.rs checks it is what the generator makes).
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("mpc_tables")
+            .join(file_name(&raw));
+        let table = Table::load(&file, Some(&raw)).expect("committed table");
         let law = table.law();
         let (lo, hi) = p.parameter_set().unwrap().bounding_box().unwrap();
         // The domains are far smaller than the saccade boxes: sample around the domain.
         let (mut dlo, mut dhi) = (vec![f64::MAX; lo.len()], vec![f64::MIN; lo.len()]);
+        let n = law.n_theta();
+        let mut polytopes = Vec::new();
         for i in 0..law.n_regions() {
             let (a, b) = law.region_rows(i);
-            let n = law.n_theta();
             let P = chameleon::mpc::Polytope::new(
                 DMatrix::from_row_slice(b.len(), n, &a),
                 DVector::from_column_slice(&b),
@@ -60,6 +95,10 @@ fn every_head_table_agrees_with_clarabel_online() {
                 dlo[j] = dlo[j].min(l[j]);
                 dhi[j] = dhi[j].max(h[j]);
             }
+            let Chebyshev::Ball { center, .. } = P.chebyshev().unwrap() else {
+                panic!("{}: region {i} has no interior", raw.name);
+            };
+            polytopes.push((P, center));
         }
         let (slo, shi): (Vec<f64>, Vec<f64>) = (0..lo.len())
             .map(|j| {
@@ -72,12 +111,27 @@ fn every_head_table_agrees_with_clarabel_online() {
             .unzip();
         let mut rng = ChaCha8Rng::seed_from_u64(17);
         let (mut feasible, mut infeasible) = (0, 0);
-        for _ in 0..10_000 {
-            let theta: Vec<f64> = slo
-                .iter()
-                .zip(&shi)
-                .map(|(a, b)| rng.random_range(*a..*b))
-                .collect();
+        for sample in 0..10_000 {
+            let theta: Vec<f64> = if sample % 2 == 0 {
+                slo.iter()
+                    .zip(&shi)
+                    .map(|(a, b)| rng.random_range(*a..*b))
+                    .collect()
+            } else {
+                // From a random region's centre along a random direction to its boundary,
+                // then 10^U(-7, -3) further out or back in.
+                let (P, c) = &polytopes[rng.random_range(0..polytopes.len())];
+                let d = DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0)).normalize();
+                let Ad = P.A() * &d;
+                let slack = P.b() - P.A() * c;
+                let t = (0..P.n_rows())
+                    .filter(|&k| Ad[k] > 1e-12)
+                    .map(|k| slack[k] / Ad[k])
+                    .fold(f64::INFINITY, f64::min);
+                let off = 10f64.powf(rng.random_range(-7.0..-3.0))
+                    * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                (c + d * (t + off)).iter().copied().collect()
+            };
             let th = DVector::from_column_slice(&theta);
             let mut u = [0.0];
             let explicit = law.evaluate(&theta, &mut u);
@@ -101,17 +155,12 @@ fn every_head_table_agrees_with_clarabel_online() {
                 Outcome::Infeasible => {
                     infeasible += 1;
                     if explicit.is_some() {
-                        // Only within the membership slack of the boundary.
-                        let m = chameleon::mpc::solve::feasibility_margin(
-                            &online.G,
-                            &(&online.w + &online.S * &th),
-                            None,
-                        )
-                        .unwrap()
-                        .unwrap_or(-1.0);
+                        // Only within the membership slack of the boundary (tol::CONTAINS =
+                        // 2e-7 in θ): the distance to the feasible parameter set is tiny.
+                        let d = distance_to_feasible(&online, &th);
                         assert!(
-                            m > -1e-6,
-                            "{}: table claims {theta:?}, margin {m}",
+                            d <= 1e-6,
+                            "{}: table claims {theta:?}, {d} from the feasible set",
                             raw.name
                         );
                     }

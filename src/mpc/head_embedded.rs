@@ -30,4 +30,8 @@ pub static TABLES: &[(&str, &[u8])] = &[
         "saccade_n3-94339073887c34ac.json",
         include_bytes!("../../mpc_tables/saccade_n3-94339073887c34ac.json"),
     ),
+    (
+        "saccade_n4-2b96c2d65f686b18.json",
+        include_bytes!("../../mpc_tables/saccade_n4-2b96c2d65f686b18.json"),
+    ),
 ];

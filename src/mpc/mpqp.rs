@@ -1,4 +1,4 @@
-//! Exact multi-parametric quadratic (and, through a regulariser, linear) programming.
+//! Exact multi-parametric quadratic (and, as the limit of a regulariser, linear) programming.
 //!
 //! Problem (notation of Bemporad, Morari, Dua, Pistikopoulos 2002, eq. (9), with the linear
 //! term of Tøndel, Johansen, Bemporad 2003):
@@ -51,6 +51,22 @@
 //!   (`a` the facet's outward normal) must have `t* = 0`, otherwise a region was missed and
 //!   the generator reports it as an error rather than leaving a hole.
 //!
+//! - where the multipliers at `θ_f` still leave no neighbour, the optimiser a step of
+//!   1e-5 across the facet (for an mpLP the least-norm LP optimiser: an LP for the cost,
+//!   then `min |z|²` on the optimal face) names the rows tight on the far side, and the
+//!   independent subsets of the rows tight on both sides are tried (`regions_across`).
+//!
+//! # Laws by QR, and mpLPs in the limit ρ -> 0+
+//!
+//! Each active set's law comes from a thin QR factorisation of its rows (in the metric of
+//! `H`), never from the normal equations `G_𝒜 H⁻¹ G_𝒜'`. For an mpLP the regularised
+//! problem `H = ρ I` is not solved at ρ = 1e-7 but in the limit (see [`ActiveLaw`]): the
+//! optimiser is the least-norm LP optimiser `G_𝒜⁺ b_𝒜(θ)`, and the multipliers split into
+//! the LP's own `λ₀` and the tie-breaking `λ₁`, both of order one. Formed at ρ = 1e-7, the
+//! normal equations multiplied rounding of `λ₀` by `1/ρ`: facets moved by 1e-7..1e-6, the
+//! laws missed their own active rows by as much, and the exploration misidentified
+//! neighbours (tests/mpc_regression.rs).
+//!
 //! It is an invariant of [`MpqpSolution`] that every region is full-dimensional, in minimal
 //! H-representation, and carries `z(θ) = Z θ + ζ` valid (optimal) on all of it.
 
@@ -74,6 +90,11 @@ pub struct Mpqp {
     pub S: DMatrix<f64>,
     /// The parameter set (bounded: it is where the partition is computed).
     pub Theta: Polytope,
+    /// `H = ρ I` is the regulariser of an mpLP ([`Mplp::regularized`]): the laws are those of
+    /// the limit `ρ -> 0+`, the least-norm LP optimiser, computed without `1/ρ` (see
+    /// [`ActiveLaw`]). The partition is the same as for any `ρ` below the exact-regularisation
+    /// threshold (Mangasarian and Meyer 1979), but no quantity of order `1/ρ` is ever formed.
+    pub lp_limit: bool,
 }
 
 /// One critical region and its affine optimiser.
@@ -175,6 +196,7 @@ impl Mpqp {
             w,
             S,
             Theta,
+            lp_limit: false,
         })
     }
 
@@ -236,7 +258,8 @@ impl Mpqp {
 /// can never be active.
 struct Prepared<'a> {
     p: &'a Mpqp,
-    Hinv: DMatrix<f64>,
+    /// `L⁻¹` of the Cholesky factor `H = L L'` (unused in the LP limit).
+    Linv: DMatrix<f64>,
     G: DMatrix<f64>,
     w: DVector<f64>,
     S: DMatrix<f64>,
@@ -250,13 +273,18 @@ struct Prepared<'a> {
 impl<'a> Prepared<'a> {
     fn new(p: &'a Mpqp) -> Result<Self> {
         let (nz, nt) = (p.n_z(), p.n_theta());
-        let Hinv =
+        let Lc =
             p.H.clone()
                 .cholesky()
                 .ok_or(MpcError::NotPositiveDefinite {
                     what: "mpQP Hessian H",
                 })?
-                .inverse();
+                .unpack();
+        let Linv = Lc
+            .solve_lower_triangular(&DMatrix::identity(nz, nz))
+            .ok_or(MpcError::NotPositiveDefinite {
+                what: "mpQP Hessian H",
+            })?;
         // Normalise each row of [G, -S | w] by the norm of [G, -S]; rows without z go to Θ.
         let mut theta_rows = Vec::new();
         let mut rows = Vec::new();
@@ -292,7 +320,7 @@ impl<'a> Prepared<'a> {
         }
         let mut me = Self {
             p,
-            Hinv,
+            Linv,
             G,
             w,
             S,
@@ -406,34 +434,30 @@ impl<'a> Prepared<'a> {
     /// [`Self::region`], but `None` at once (before any LP) if the region misses `at`.
     fn region_holding(&self, set: &[usize], at: Option<&DVector<f64>>) -> Result<Option<Region>> {
         let (nz, nt) = (self.G.ncols(), self.S.ncols());
-        let Ft = self.p.F.transpose(); // n_z x n_θ
-        let (Z, zeta, lam) = if set.is_empty() {
-            (-&self.Hinv * &Ft, -&self.Hinv * &self.p.f, None)
-        } else {
-            let GA = self.G.select_rows(set.iter());
-            let SA = self.S.select_rows(set.iter());
-            let wA = self.w.select_rows(set.iter());
-            let K = &GA * &self.Hinv * GA.transpose();
-            let Kinv = K.try_inverse().ok_or(MpcError::NotPositiveDefinite {
-                what: "G_A H^-1 G_A'",
-            })?;
-            // λ = L θ + l  (BMDP 2002, eq. (14))
-            let L = -&Kinv * (&SA + &GA * &self.Hinv * &Ft);
-            let l = -&Kinv * (&wA + &GA * &self.Hinv * &self.p.f);
-            // z = Z θ + ζ  (eq. (15))
-            let Z = -&self.Hinv * (&Ft + GA.transpose() * &L);
-            let zeta = -&self.Hinv * (&self.p.f + GA.transpose() * &l);
-            (Z, zeta, Some((L, l)))
+        let Some(law) = self.active_law(set) else {
+            return Ok(None);
         };
+        // λ(θ) >= 0 (eq. (16)), one row per active row (module doc of [`ActiveLaw`]).
+        let mut dual_rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        for i in 0..set.len() {
+            let (Lrow, l) = law.dual_row(i);
+            if Lrow.amax() <= tol::ZERO_COEFF * (1.0 + l.abs()) {
+                if l < -DUAL_ZERO * law.dual_scale {
+                    return Ok(None); // a negative constant multiplier: no region
+                }
+                continue; // a positive constant multiplier: the row always holds
+            }
+            dual_rows.push((-Lrow, l));
+        }
+        let (Z, zeta) = (law.Z, law.zeta);
         let inactive: Vec<usize> = (0..self.G.nrows()).filter(|i| !set.contains(i)).collect();
-        let n_lam = set.len();
+        let n_lam = dual_rows.len();
         let rows = n_lam + inactive.len() + self.Theta.n_rows();
         let mut A = DMatrix::zeros(rows, nt);
         let mut b = DVector::zeros(rows);
-        if let Some((L, l)) = &lam {
-            // λ(θ) >= 0  ->  -L θ <= l
-            A.rows_mut(0, n_lam).copy_from(&(-L));
-            b.rows_mut(0, n_lam).copy_from(l);
+        for (k, (a, c)) in dual_rows.iter().enumerate() {
+            A.set_row(k, &a.transpose());
+            b[k] = *c;
         }
         // G_ℐ (Z θ + ζ) <= w_ℐ + S_ℐ θ  ->  (G_ℐ Z - S_ℐ) θ <= w_ℐ - G_ℐ ζ
         for (k, &i) in inactive.iter().enumerate() {
@@ -578,7 +602,7 @@ impl Mplp {
             });
         }
         let n = self.c.len();
-        Mpqp::new(
+        let mut qp = Mpqp::new(
             DMatrix::identity(n, n) * rho,
             self.c.clone(),
             self.C.clone(),
@@ -586,7 +610,9 @@ impl Mplp {
             self.w.clone(),
             self.S.clone(),
             self.Theta.clone(),
-        )
+        )?;
+        qp.lp_limit = true;
+        Ok(qp)
     }
 
     /// The LP at one parameter, solved online by clarabel.
@@ -613,6 +639,55 @@ const HOLDS: f64 = 1e-6;
 /// At most this many candidate active sets are tried at one facet point.
 const MAX_LOCAL: usize = 200_000;
 
+/// The cost's residual outside the span of the active rows (relative) below which it is
+/// rounding (LP limit): the data are of order one, a genuine residual is too.
+const NULL_RESIDUAL: f64 = 1e-9;
+/// A constant multiplier below this (relative to the set's largest) is zero: it is a fixed
+/// number of the LP data, not a function of θ, so rounding is the only way it is near zero.
+const DUAL_ZERO: f64 = 1e-9;
+
+/// `z(θ) = Z θ + ζ` and `λ(θ) = L θ + l` of one independent active set.
+///
+/// In the LP limit ([`Mpqp::lp_limit`]) the regularised multiplier is `λ₀(θ) + ρ λ₁(θ)`; a row
+/// with `λ₀ᵢ ≢ 0` is decided by `λ₀ᵢ` alone (for `ρ` small enough), a row with `λ₀ᵢ ≡ 0`
+/// (dual degeneracy: a tie between LP optimisers) by `λ₁ᵢ(θ) >= 0`, the condition for the
+/// least-norm optimiser. Both are formed with numbers of order one: no `1/ρ` anywhere.
+struct ActiveLaw {
+    Z: DMatrix<f64>,
+    zeta: DVector<f64>,
+    /// First-order multipliers (the only ones outside the LP limit).
+    L: DMatrix<f64>,
+    l: DVector<f64>,
+    /// Second-order multipliers, used on the rows where `tie` is set.
+    L1: DMatrix<f64>,
+    l1: DVector<f64>,
+    tie: Vec<bool>,
+    /// The largest first-order multiplier coefficient (at least 1), for relative tests.
+    dual_scale: f64,
+}
+
+impl ActiveLaw {
+    /// The multiplier that decides active row `i`, as `(L_i, l_i)` with `λ_i(θ) = L_i θ + l_i`.
+    fn dual_row(&self, i: usize) -> (DVector<f64>, f64) {
+        if self.tie[i] {
+            (self.L1.row(i).transpose(), self.l1[i])
+        } else {
+            (self.L.row(i).transpose(), self.l[i])
+        }
+    }
+}
+
+/// Regions found at a point, each with its active set in prepared rows.
+type Found = Vec<(Vec<usize>, Region)>;
+
+/// The step across a facet at which [`Prepared::regions_across`] looks at the optimiser.
+const ACROSS_STEP: f64 = 1e-5;
+/// Rows within this slack of equality are tight at the optimiser across (computed by
+/// clarabel, so looser than [`TIGHT`]; every candidate is checked exactly).
+const ACROSS_TIGHT: f64 = 1e-6;
+/// The optimal face of the least-norm problem: cost within this (relative) of the LP's.
+const OPTIMAL_FACE: f64 = 1e-9;
+
 /// A piece of a facet: the points of `piece` on the hyperplane `a'θ = c`.
 struct Piece {
     piece: Polytope,
@@ -632,20 +707,129 @@ impl<'a> Prepared<'a> {
         })
     }
 
-    /// The multipliers of an independent active set at `θ` (BMDP 2002, eq. (14)).
+    /// The multipliers of an independent active set at `θ` (BMDP 2002, eq. (14)); in the LP
+    /// limit, the rows whose first-order multiplier vanishes carry the second-order one
+    /// (its sign is what decides, see [`ActiveLaw`]).
     fn lambda_at(&self, set: &[usize], theta: &DVector<f64>) -> Result<DVector<f64>> {
         if set.is_empty() {
             return Ok(DVector::zeros(0));
         }
-        let GA = self.G.select_rows(set.iter());
-        let rhs = self.w.select_rows(set.iter())
-            + self.S.select_rows(set.iter()) * theta
-            + &GA * &self.Hinv * (&self.p.f + self.p.F.transpose() * theta);
-        let K = &GA * &self.Hinv * GA.transpose();
-        let Kinv = K.try_inverse().ok_or(MpcError::NotPositiveDefinite {
-            what: "G_A H^-1 G_A'",
+        let law = self.active_law(set).ok_or(MpcError::Exploration {
+            reason: "a region's own active set has no affine law",
+            theta: theta.iter().copied().collect(),
         })?;
-        Ok(-Kinv * rhs)
+        Ok(DVector::from_fn(set.len(), |i, _| {
+            let (L, l) = law.dual_row(i);
+            L.dot(theta) + l
+        }))
+    }
+
+    /// The affine optimiser and multipliers of an independent active set by a QR
+    /// factorisation of its rows (never the normal equations `G_𝒜 H⁻¹ G_𝒜'`, whose condition
+    /// is the square of the rows' and, with `H = ρ I`, carries `1/ρ`). `None` when the set
+    /// has no law: in the LP limit, when the cost is not in the span of the active rows (the
+    /// least-norm optimiser would be of order `1/ρ`, which no feasible set allows).
+    fn active_law(&self, set: &[usize]) -> Option<ActiveLaw> {
+        let (nz, nt) = (self.G.ncols(), self.S.ncols());
+        let k = set.len();
+        let Ft = self.p.F.transpose(); // n_z x n_θ
+        let f = &self.p.f;
+        let GA = self.G.select_rows(set.iter());
+        let SA = self.S.select_rows(set.iter());
+        let wA = self.w.select_rows(set.iter());
+        // In the LP limit the rows are G_𝒜 itself; otherwise G_𝒜 L⁻ᵀ (y = L'z makes H = I).
+        let Mt = if self.p.lp_limit {
+            GA.transpose()
+        } else {
+            &self.Linv * GA.transpose()
+        };
+        // M' = Q₁ R₁ (thin QR, n_z x k), so range(M') = range(Q₁), and P = I - Q₁Q₁'
+        // projects on the null space of the active rows.
+        let (Q1, R1) = if k == 0 {
+            (DMatrix::zeros(nz, 0), DMatrix::zeros(0, 0))
+        } else {
+            let qr = Mt.qr();
+            let R1 = qr.r();
+            let d = R1.diagonal().amax();
+            if (0..k).any(|i| R1[(i, i)].abs() <= 1e-12 * d.max(1e-300)) {
+                return None; // dependent rows (the callers check LICQ first)
+            }
+            (qr.q(), R1)
+        };
+        // R₁⁻ᵀ X and R₁⁻¹ X by triangular solves.
+        let rt = |X: &DMatrix<f64>| -> DMatrix<f64> {
+            if k == 0 {
+                return DMatrix::zeros(0, X.ncols());
+            }
+            R1.transpose()
+                .solve_lower_triangular(X)
+                .unwrap_or_else(|| DMatrix::zeros(k, X.ncols()))
+        };
+        let ri = |X: &DMatrix<f64>| -> DMatrix<f64> {
+            if k == 0 {
+                return DMatrix::zeros(0, X.ncols());
+            }
+            R1.solve_upper_triangular(X)
+                .unwrap_or_else(|| DMatrix::zeros(k, X.ncols()))
+        };
+        let proj_null = |X: &DMatrix<f64>| -> DMatrix<f64> { X - &Q1 * (Q1.transpose() * X) };
+        // Affine data as [θ-part | constant] columns: b_𝒜(θ) = [S_𝒜 | w_𝒜], q(θ) = [F' | f].
+        let mut bA = DMatrix::zeros(k, nt + 1);
+        bA.view_mut((0, 0), (k, nt)).copy_from(&SA);
+        bA.set_column(nt, &wA);
+        let mut q = DMatrix::zeros(nz, nt + 1);
+        q.view_mut((0, 0), (nz, nt)).copy_from(&Ft);
+        q.set_column(nt, f);
+        let RtB = rt(&bA); // R₁⁻ᵀ b_𝒜(θ)
+        let split = |X: DMatrix<f64>| -> (DMatrix<f64>, DVector<f64>) {
+            (X.columns(0, nt).into_owned(), X.column(nt).into_owned())
+        };
+        if self.p.lp_limit {
+            // ρz + q + G_𝒜'λ = 0, G_𝒜 z = b_𝒜 as ρ -> 0+: q ∈ range(G_𝒜'), z = G_𝒜⁺ b_𝒜
+            // (least norm), λ = λ₀ + ρ λ₁ with λ₀ = -R₁⁻¹Q₁'q, λ₁ = -R₁⁻¹R₁⁻ᵀ b_𝒜.
+            let residual = proj_null(&q);
+            if residual.amax() > NULL_RESIDUAL * q.amax().max(1.0) {
+                return None;
+            }
+            let (Z, zeta) = split(&Q1 * &RtB);
+            let (L0, l0) = split(-ri(&(Q1.transpose() * &q)));
+            let (L1, l1) = split(-ri(&RtB));
+            let dual_scale = l0.amax().max(L0.amax()).max(1.0);
+            // λ₀ᵢ vanishing identically: the tie is broken by λ₁ᵢ (the least-norm choice).
+            let tie = (0..k)
+                .map(|i| {
+                    L0.row(i).amax() <= DUAL_ZERO * dual_scale
+                        && l0[i].abs() <= DUAL_ZERO * dual_scale
+                })
+                .collect();
+            Some(ActiveLaw {
+                Z,
+                zeta,
+                L: L0,
+                l: l0,
+                L1,
+                l1,
+                tie,
+                dual_scale,
+            })
+        } else {
+            // y = L'z: y = Q₁R₁⁻ᵀ b_𝒜 - P L⁻¹ q, λ = -R₁⁻¹(R₁⁻ᵀ b_𝒜 + Q₁'L⁻¹ q).
+            let Lq = &self.Linv * &q;
+            let y = &Q1 * &RtB - proj_null(&Lq);
+            let (Z, zeta) = split(self.Linv.transpose() * y);
+            let (L, l) = split(-ri(&(&RtB + Q1.transpose() * &Lq)));
+            let dual_scale = l.amax().max(L.amax()).max(1.0);
+            Some(ActiveLaw {
+                Z,
+                zeta,
+                L,
+                l,
+                L1: DMatrix::zeros(k, nt),
+                l1: DVector::zeros(k),
+                tie: vec![false; k],
+                dual_scale,
+            })
+        }
     }
 
     /// The regions holding `θ` whose active sets lie between the strongly active and the
@@ -831,6 +1015,112 @@ impl<'a> Prepared<'a> {
         })
     }
 
+    /// The optimiser at `θ`: the least-norm LP optimiser in the LP limit (an LP for the
+    /// optimal cost, then the well-conditioned QP `min |z|²` on the optimal face), the QP's
+    /// otherwise.
+    fn optimiser_at(&self, theta: &DVector<f64>) -> Result<Option<DVector<f64>>> {
+        let b = &self.w + &self.S * theta;
+        let q = &self.p.f + self.p.F.transpose() * theta;
+        if !self.p.lp_limit {
+            return Ok(match self.qp_at(theta)? {
+                Outcome::Optimal { x, .. } => Some(x),
+                _ => None,
+            });
+        }
+        let Outcome::Optimal { objective, .. } = super::solve::lp(&q, &self.G, &b)? else {
+            return Ok(None);
+        };
+        let nz = self.G.ncols();
+        let A = self.G.clone().insert_row(self.G.nrows(), 0.0);
+        let mut A = A;
+        A.row_mut(self.G.nrows()).copy_from(&q.transpose());
+        let bb = b.insert_row(
+            self.G.nrows(),
+            objective + OPTIMAL_FACE * (1.0 + objective.abs()),
+        );
+        let I = DMatrix::identity(nz, nz);
+        Ok(
+            match solve(Problem {
+                P: Some(&I),
+                q: &DVector::zeros(nz),
+                A_in: &A,
+                b_in: &bb,
+                eq: None,
+            })? {
+                Outcome::Optimal { x, .. } => Some(x),
+                _ => None,
+            },
+        )
+    }
+
+    /// The regions holding the facet point `θ_f` of `region` (facet `a'θ = c`) that reach
+    /// beyond the facet, among the independent subsets of the rows tight both at `θ_f` (under
+    /// `region`'s law) and at the optimiser a small step across; and, when there are none,
+    /// why each candidate was refused (for the log).
+    fn regions_across(
+        &self,
+        region: &Region,
+        theta_f: &DVector<f64>,
+        a: &DVector<f64>,
+        c: f64,
+    ) -> Result<(Found, String)> {
+        let step = (0.5 * self.extent_beyond(theta_f, a)?).min(ACROSS_STEP);
+        let theta_p = theta_f + a * step;
+        let Some(z_p) = self.optimiser_at(&theta_p)? else {
+            return Ok((Vec::new(), format!("no optimiser at {step} across")));
+        };
+        let z_f = region.z(theta_f);
+        let slack_f = &self.w + &self.S * theta_f - &self.G * &z_f;
+        let slack_p = &self.w + &self.S * &theta_p - &self.G * &z_p;
+        let rows: Vec<usize> = (0..self.G.nrows())
+            .filter(|&i| {
+                let s = 1.0 + self.w[i].abs();
+                slack_f[i] <= TIGHT * s && slack_p[i] <= ACROSS_TIGHT * s
+            })
+            .collect();
+        let beyond = Polytope::halfspace(&(-a), -c)?;
+        let nz = self.G.ncols();
+        let mut out = Vec::new();
+        let mut why = format!("rows tight at both {rows:?}; ");
+        let mut stack: Vec<(Vec<usize>, usize)> = vec![(Vec::new(), 0)];
+        let mut budget = MAX_LOCAL;
+        while let Some((set, next)) = stack.pop() {
+            budget = budget.checked_sub(1).ok_or_else(|| MpcError::Exploration {
+                reason: "too many degenerate rows across a facet",
+                theta: theta_f.iter().copied().collect(),
+            })?;
+            let verdict = if self.active_law(&set).is_none() {
+                "no law"
+            } else {
+                match self.region(&set)? {
+                    None => "no full-dimensional region",
+                    Some(r) if r.polytope.max_violation(theta_f) > HOLDS => "misses the point",
+                    Some(r) if !r.polytope.intersect(&beyond)?.is_full_dimensional()? => {
+                        "not beyond"
+                    }
+                    Some(r) => {
+                        out.push((set.clone(), r));
+                        "ok"
+                    }
+                }
+            };
+            if out.is_empty() && why.len() < 4000 {
+                why.push_str(&format!("{set:?}: {verdict}; "));
+            }
+            if set.len() == nz {
+                continue;
+            }
+            for k in next..rows.len() {
+                let mut child = set.clone();
+                child.push(rows[k]);
+                if self.licq(&child) {
+                    stack.push((child, k + 1));
+                }
+            }
+        }
+        Ok((out, why))
+    }
+
     fn explore(&self) -> Result<MpqpSolution> {
         let mut stats = Stats {
             rows_kept: self.G.nrows(),
@@ -909,6 +1199,7 @@ impl<'a> Prepared<'a> {
                         .map(|(i, _)| *i)
                         .collect();
                     let z_f = regions[ri].z(&theta_f);
+                    let active_ri = local[ri].clone();
                     // Regions on the far side of the facet that hold θ_f cover a piece of it:
                     // first the known ones, then new ones between 𝒮 and T, then (degenerate
                     // points only) any independent subset of T.
@@ -950,6 +1241,21 @@ impl<'a> Prepared<'a> {
                     if covering.is_empty() && self.extent_beyond(&theta_f, &a)? > TIGHT {
                         let found =
                             self.regions_at(&theta_f, Some((z_f, Vec::new())), &seen, true)?;
+                        adopt(found, &mut covering, &mut regions, &mut seen)?;
+                    }
+                    // Still nothing: the optimiser just across the facet (least-norm LP
+                    // optimiser, or the QP's) names the rows that stay tight on the far side,
+                    // and the neighbour's active set is among their independent subsets.
+                    if covering.is_empty() && self.extent_beyond(&theta_f, &a)? > TIGHT {
+                        let (found, why) = self.regions_across(&regions[ri], &theta_f, &a, c)?;
+                        if found.is_empty() {
+                            tracing::warn!(
+                                active = ?active_ri,
+                                theta = ?theta_f.as_slice(),
+                                why,
+                                "no neighbour across a facet"
+                            );
+                        }
                         adopt(found, &mut covering, &mut regions, &mut seen)?;
                     }
                     if covering.is_empty() {
