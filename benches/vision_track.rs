@@ -2,6 +2,10 @@
 //! +-48 px window and whole-frame detection, each against the straightforward
 //! implementation (direct NCC) in the same run.
 //!
+//! `track` also times the whole [`Tracker::step`] as the daemon runs it (the
+//! detector's disc as the anchor, its occlusion parts weighed on an occluded
+//! frame).
+//!
 //! `scan_30hz`: what scanning costs per camera while a side dwells on an empty
 //! region (30 frames of one pose, fresh sensor noise each): `TargetVision`,
 //! which does not search a frame that has not changed, against the full
@@ -41,7 +45,8 @@ use chameleon::vision::ncc::{NccScratch, Template};
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
 use chameleon::vision::target::{HeadMotion, TargetVision, TargetVisionSettings};
 use chameleon::vision::tracker::{
-    match_in_window, match_in_window_coarse_to_fine, match_in_window_direct,
+    Tracker, TrackerSettings, match_in_window, match_in_window_coarse_to_fine,
+    match_in_window_direct,
 };
 
 const W: usize = 640;
@@ -110,6 +115,42 @@ fn track(c: &mut Criterion) {
     group.bench_function("direct", |b| {
         b.iter(|| match_in_window_direct(black_box(image), &template, predicted, 48.0))
     });
+    // The whole tracking step as the daemon runs it: the current template
+    // coarse to fine in the window, then the anchor (the detector's disc)
+    // aligned within 2 px, on the plain frame (the whole anchor scores above
+    // the gate) and with a grey occluder over the disc's right side (the
+    // four occlusion parts and their strips are weighed too).
+    let radius_px = 879.2 * 0.75f64.to_radians().tan();
+    let detector = ScanDetector::dark_disc(radius_px, DetectorSettings::default())
+        .expect("the disc template survives the pyramid");
+    let mut occluded = pixels.clone();
+    for (k, p) in occluded.iter_mut().enumerate() {
+        let (u, v) = ((k % W) as f64, (k / W) as f64);
+        if u >= at[0] + 0.7 * radius_px
+            && u <= at[0] + 3.7 * radius_px
+            && (v - at[1]).abs() <= 2.0 * radius_px
+        {
+            *p = 140;
+        }
+    }
+    for (what, frame) in [("plain", &pixels), ("occluded", &occluded)] {
+        let image = GreyImage::new(W, H, frame).expect("sized");
+        let mut tracker = Tracker::new(TrackerSettings::default()).expect("valid settings");
+        tracker
+            .acquire_with_model(
+                GreyImage::new(W, H, &pixels).expect("sized"),
+                at,
+                detector.template(),
+            )
+            .expect("inside");
+        group.bench_function(format!("tracker_step_model_anchor_{what}"), |b| {
+            b.iter_batched_ref(
+                || tracker.clone(),
+                |t| t.step(black_box(image), predicted),
+                BatchSize::SmallInput,
+            )
+        });
+    }
     group.finish();
 }
 

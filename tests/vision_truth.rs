@@ -293,8 +293,41 @@ fn no_false_detection_on_target_free_frames() {
     assert_eq!(false_detections, 0);
 }
 
-#[test]
-fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
+/// How the tracker's anchor is made at acquisition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum AnchorFrom {
+    /// Cut from the acquiring frame ([`Tracker::acquire`]: a target known
+    /// only from the frame).
+    Frame,
+    /// The detector's synthetic exact-centre disc
+    /// ([`Tracker::acquire_with_model`]: what `TargetVision` does).
+    Model,
+}
+
+fn acquire(
+    tracker: &mut Tracker,
+    image: GreyImage<'_>,
+    at: [f64; 2],
+    anchor: AnchorFrom,
+    detector: &ScanDetector,
+) {
+    match anchor {
+        AnchorFrom::Frame => tracker.acquire(image, at),
+        AnchorFrom::Model => tracker.acquire_with_model(image, at, detector.template()),
+    }
+    .expect("the acquired target is inside the frame");
+}
+
+/// Tracking errors on ten sequences of 40 frames: (unoccluded, occluded),
+/// pixels, and the template updates (all, while occluded).
+struct TrackingFigures {
+    clear: Vec<f64>,
+    occluded: Vec<f64>,
+    updates: usize,
+    occluded_updates: usize,
+}
+
+fn track_sequences(settings: TrackerSettings, anchor: AnchorFrom) -> TrackingFigures {
     let mut scene = Scene::new(31);
     let mut rng = ChaCha8Rng::seed_from_u64(17);
     let mut detector = detector();
@@ -302,7 +335,7 @@ fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
     let mut occluded_updates = 0;
     for sequence in 0..10 {
         let pose = random_pose(&mut rng);
-        let mut tracker = Tracker::new(TrackerSettings::default()).unwrap();
+        let mut tracker = Tracker::new(settings).unwrap();
         // Constant camera-frame angular velocity: 2.5 to 8 px per frame.
         let (mut dpsi, mut dtheta) = (rng.random_range(-3.0..3.0), rng.random_range(-2.0..2.0));
         let (vpsi, vtheta) = (
@@ -331,7 +364,13 @@ fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
             match last {
                 None => {
                     let found = detector.detect(image).found.expect("acquired");
-                    tracker.acquire(image, [found.x_px, found.y_px]).unwrap();
+                    acquire(
+                        &mut tracker,
+                        image,
+                        [found.x_px, found.y_px],
+                        anchor,
+                        &detector,
+                    );
                     last = Some([found.x_px, found.y_px]);
                 }
                 Some(p) => {
@@ -361,21 +400,112 @@ fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
             dtheta += vtheta;
         }
     }
-    let worst = errors.iter().cloned().fold(0.0, f64::max);
-    let worst_occluded = occluded_errors.iter().cloned().fold(0.0, f64::max);
-    let all = median(errors.iter().chain(&occluded_errors).cloned().collect());
-    let (clear_n, occluded_n) = (errors.len(), occluded_errors.len());
-    let median_px = median(errors);
-    let median_occluded = median(occluded_errors);
+    let _ = frames;
+    TrackingFigures {
+        clear: errors,
+        occluded: occluded_errors,
+        updates,
+        occluded_updates,
+    }
+}
+
+fn report(what: &str, f: &TrackingFigures) -> (f64, f64, f64, f64) {
+    let worst = f.clear.iter().cloned().fold(0.0, f64::max);
+    let worst_occluded = f.occluded.iter().cloned().fold(0.0, f64::max);
+    let all = median(f.clear.iter().chain(&f.occluded).cloned().collect());
+    let median_px = median(f.clear.clone());
+    let median_occluded = median(f.occluded.clone());
     eprintln!(
-        "tracking: {frames} frames, median error {all:.3} px; unoccluded {clear_n}: median \
-         {median_px:.3} px, worst {worst:.3} px; occluded {occluded_n}: median \
-         {median_occluded:.3} px, worst {worst_occluded:.3} px; template updates {updates} \
-         ({occluded_updates} while occluded)"
+        "tracking, {what}: {} frames, median error {all:.3} px; unoccluded {}: median \
+         {median_px:.3} px, worst {worst:.3} px; occluded {}: median \
+         {median_occluded:.3} px, worst {worst_occluded:.3} px; template updates {} \
+         ({} while occluded)",
+        f.clear.len() + f.occluded.len(),
+        f.clear.len(),
+        f.occluded.len(),
+        f.updates,
+        f.occluded_updates
     );
+    (all, median_px, worst, median_occluded)
+}
+
+#[test]
+fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
+    // As the daemon tracks: the detector's disc is the anchor.
+    let figures = track_sequences(TrackerSettings::default(), AnchorFrom::Model);
+    let (all, median_px, worst, median_occluded) = report("anchor the model", &figures);
     assert!(all < 0.25, "median {all}");
     assert!(median_px < 0.25, "median {median_px}");
     assert!(worst < 1.0, "worst {worst}");
+    assert!(median_occluded < 0.25, "occluded median {median_occluded}");
+}
+
+#[test]
+fn tracking_with_an_anchor_cut_from_the_frame_follows_through_occlusion_too() {
+    // A target known only from the frame (a real camera's arbitrary target):
+    // the anchor and its occlusion parts are cut from the acquiring frame.
+    let figures = track_sequences(TrackerSettings::default(), AnchorFrom::Frame);
+    let (all, median_px, worst, median_occluded) = report("anchor cut from the frame", &figures);
+    assert!(all < 0.25, "median {all}");
+    assert!(median_px < 0.25, "median {median_px}");
+    assert!(worst < 1.0, "worst {worst}");
+    assert!(median_occluded < 0.25, "occluded median {median_occluded}");
+}
+
+#[test]
+fn without_occlusion_parts_the_tracker_is_pulled_by_the_occluder() {
+    // The same sequences with the anchor's parts off: what the parts buy.
+    let whole_only = TrackerSettings {
+        occlusion_strip_fraction: 0.0,
+        ..TrackerSettings::default()
+    };
+    let without = report(
+        "whole anchor only",
+        &track_sequences(whole_only, AnchorFrom::Model),
+    );
+    let with = report(
+        "anchor the model",
+        &track_sequences(TrackerSettings::default(), AnchorFrom::Model),
+    );
+    assert!(
+        without.3 > 2.0 * with.3,
+        "occluded median {} against {}",
+        without.3,
+        with.3
+    );
+}
+
+#[test]
+fn after_an_acquisition_the_model_anchor_keeps_no_bias_of_the_acquiring_detection() {
+    let before = reacquisition_errors(TrackerSettings::default(), AnchorFrom::Frame);
+    let after = reacquisition_errors(TrackerSettings::default(), AnchorFrom::Model);
+    for (what, r) in [
+        ("anchor cut from the frame", before),
+        ("anchor the model", after),
+    ] {
+        eprintln!(
+            "first second after acquisition, {what}: acquiring detections median {:.3} px, max \
+             {:.3} px; tracked frames median {:.3} px, max {:.3} px; the detector alone on the \
+             same frames median {:.3} px, max {:.3} px",
+            r.acquired_median,
+            r.acquired_max,
+            r.tracked_median,
+            r.tracked_max,
+            r.detector_median,
+            r.detector_max
+        );
+    }
+    assert!(after.tracked_median < 0.25, "{after:?}");
+    assert!(
+        after.tracked_median < before.tracked_median,
+        "{after:?} against {before:?}"
+    );
+    assert!(
+        after.tracked_max < before.tracked_max,
+        "{after:?} against {before:?}"
+    );
+    // The model-anchored tracker is as accurate as detecting every frame anew.
+    assert!(after.tracked_max <= after.detector_max + 0.05, "{after:?}");
 }
 
 #[test]
@@ -529,5 +659,96 @@ proptest! {
         let back = direction(90.0 + pan + global.delta_pan_deg, tilt + global.delta_tilt_deg);
         let angle_deg = back.dot(&target).clamp(-1.0, 1.0).acos().to_degrees();
         prop_assert!(angle_deg < 0.1, "{angle_deg} deg");
+    }
+}
+
+/// The default configuration's camera (`config/default.toml`): 320x240 over
+/// 40 deg, no distortion, the target's radius 1.5 deg (11.5 px), texture
+/// cells of 1.5 deg: cells as large as the disc's radius, the case where the
+/// detector's occlusion parts sometimes misplace a target in plain view.
+fn default_camera() -> (Renderer, CameraModel) {
+    let model = CameraModel::pinhole(Intrinsics {
+        fx_px: 439.6,
+        fy_px: 439.6,
+        cx_px: 159.5,
+        cy_px: 119.5,
+    });
+    let renderer = Renderer::with_model(320, 240, model, 1.5, 15, 3.0, 71)
+        .expect("a pinhole lens is invertible");
+    (renderer, model)
+}
+
+/// Errors over the first second (30 frames) after an acquisition, pixels.
+#[derive(Debug, Clone, Copy)]
+struct ReacquisitionErrors {
+    acquired_median: f64,
+    acquired_max: f64,
+    tracked_median: f64,
+    tracked_max: f64,
+    /// The detector run on each tracked frame on its own.
+    detector_median: f64,
+    detector_max: f64,
+}
+
+/// The tracker's error over the first second (30 frames) after an
+/// acquisition, on still targets with the head still, for 60 acquisitions.
+fn reacquisition_errors(settings: TrackerSettings, anchor: AnchorFrom) -> ReacquisitionErrors {
+    let (mut renderer, model) = default_camera();
+    let ring = RingRegions {
+        count: 10,
+        elevation_deg: 0.0,
+    };
+    let background = Background::new(71, 1.5, &ring);
+    let mut rng = ChaCha8Rng::seed_from_u64(73);
+    let radius_px = model.intrinsics.fx_px * 1.5f64.to_radians().tan();
+    let mut detector = ScanDetector::dark_disc(radius_px, DetectorSettings::default())
+        .expect("the disc template survives the pyramid");
+    let (mut acquired, mut tracked, mut detected) = (Vec::new(), Vec::new(), Vec::new());
+    let mut frame = Vec::new();
+    for _ in 0..60 {
+        let pose = random_pose(&mut rng);
+        let (dpsi, dtheta) = (rng.random_range(-15.0..15.0), rng.random_range(-11.0..11.0));
+        let target = target_at(&pose, dpsi, dtheta);
+        let truth = model
+            .project(&pose.to_camera(&target))
+            .expect("the target is in front");
+        renderer.render(&pose, Some(target), &background, &mut rng, &mut frame);
+        let image = GreyImage::new(320, 240, &frame).unwrap();
+        let found = detector.detect(image).found.expect("acquired");
+        acquired.push((found.x_px - truth[0]).hypot(found.y_px - truth[1]));
+        let mut tracker = Tracker::new(TrackerSettings {
+            template_size_px: 32,
+            ..settings
+        })
+        .unwrap();
+        acquire(
+            &mut tracker,
+            image,
+            [found.x_px, found.y_px],
+            anchor,
+            &detector,
+        );
+        let mut last = [found.x_px, found.y_px];
+        for k in 0..30 {
+            renderer.render(&pose, Some(target), &background, &mut rng, &mut frame);
+            let image = GreyImage::new(320, 240, &frame).unwrap();
+            let outcome = tracker.step(image, last);
+            let TrackOutcome::Tracked { found, .. } = outcome else {
+                panic!("frame {k} after acquisition at {truth:?}: {outcome:?}");
+            };
+            tracked.push((found.x_px - truth[0]).hypot(found.y_px - truth[1]));
+            last = [found.x_px, found.y_px];
+            let alone = detector.detect(image).found.expect("detected");
+            detected.push((alone.x_px - truth[0]).hypot(alone.y_px - truth[1]));
+        }
+    }
+    let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+    ReacquisitionErrors {
+        acquired_median: median(acquired.clone()),
+        acquired_max: max(&acquired),
+        tracked_median: median(tracked.clone()),
+        tracked_max: max(&tracked),
+        detector_median: median(detected.clone()),
+        detector_max: max(&detected),
     }
 }

@@ -161,28 +161,61 @@ impl Part {
     }
 }
 
+/// One of a template's four occlusion parts (the module doc): the template
+/// with a strip on one side left out, and that strip.
+#[derive(Debug, Clone)]
+pub struct OcclusionPart {
+    /// The part, its reference point the whole template's.
+    pub part: Template,
+    /// Top-left of the part in the whole template.
+    pub offset: [usize; 2],
+    /// The strip left out, its reference point the whole template's too
+    /// (`None` if it is flat: it cannot be scored).
+    pub strip: Option<Template>,
+}
+
+/// The four occlusion parts of `template` (left, right, top and bottom strip
+/// left out), each strip `strip_fraction` of the side rounded to a multiple
+/// of `unit_px` (so that the parts halve exactly `log2 unit_px` times); parts
+/// that would be empty or flat are skipped.
+pub fn occlusion_parts(
+    template: &Template,
+    strip_fraction: f64,
+    unit_px: usize,
+) -> Vec<OcclusionPart> {
+    let (w, h) = (template.width(), template.height());
+    let unit = unit_px.max(1);
+    let strip = |side: usize| unit * (side as f64 * strip_fraction / unit as f64).round() as usize;
+    let (sx, sy) = (strip(w), strip(h));
+    // [part x, y, width, height], [strip x, y, width, height].
+    let mut rects = Vec::new();
+    if sx > 0 && sx < w {
+        rects.push(([0, 0, w - sx, h], [w - sx, 0, sx, h])); // the right strip left out
+        rects.push(([sx, 0, w - sx, h], [0, 0, sx, h])); // the left strip left out
+    }
+    if sy > 0 && sy < h {
+        rects.push(([0, 0, w, h - sy], [0, h - sy, w, sy])); // the bottom strip left out
+        rects.push(([0, sy, w, h - sy], [0, 0, w, sy])); // the top strip left out
+    }
+    rects
+        .into_iter()
+        .filter_map(|([x, y, pw, ph], [qx, qy, qw, qh])| {
+            Some(OcclusionPart {
+                part: template.crop(x, y, pw, ph).ok()?,
+                offset: [x, y],
+                strip: template.crop(qx, qy, qw, qh).ok(),
+            })
+        })
+        .collect()
+}
+
 /// The whole template and its four parts with one side left out (the module
 /// doc); parts that would be empty or flat are skipped.
 fn parts_of(template: &Template, strip_fraction: f64, pyramid_levels: u32) -> Vec<Part> {
     let mut parts = vec![Part::new(template.clone(), [0, 0], pyramid_levels)];
-    let (w, h) = (template.width(), template.height());
     // Rounded to whole coarse pixels, so that the parts halve exactly.
-    let unit = 1usize << pyramid_levels;
-    let strip = |side: usize| unit * (side as f64 * strip_fraction / unit as f64).round() as usize;
-    let (sx, sy) = (strip(w), strip(h));
-    let mut rects = Vec::new();
-    if sx > 0 && sx < w {
-        rects.push([0, 0, w - sx, h]); // the right strip left out
-        rects.push([sx, 0, w - sx, h]); // the left strip left out
-    }
-    if sy > 0 && sy < h {
-        rects.push([0, 0, w, h - sy]); // the bottom strip left out
-        rects.push([0, sy, w, h - sy]); // the top strip left out
-    }
-    for [x, y, pw, ph] in rects {
-        if let Ok(level0) = template.crop(x, y, pw, ph) {
-            parts.push(Part::new(level0, [x, y], pyramid_levels));
-        }
+    for p in occlusion_parts(template, strip_fraction, 1usize << pyramid_levels) {
+        parts.push(Part::new(p.part, p.offset, pyramid_levels));
     }
     parts
 }

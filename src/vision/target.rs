@@ -169,6 +169,11 @@ impl TargetVision {
         tracker_settings.template_size_px = tracker_settings
             .template_size_px
             .max(detector.template().width() as u32);
+        // One model of the target, one occlusion gate: the tracker's anchor
+        // is the detector's disc, weighed as the detector weighs it.
+        tracker_settings.occlusion_strip_fraction = settings.detector.occlusion_strip_fraction;
+        tracker_settings.parts_below_whole = settings.detector.parts_below_whole;
+        tracker_settings.part_margin = settings.detector.part_margin;
         Ok(TargetVision {
             model,
             detector,
@@ -239,7 +244,10 @@ impl TargetVision {
         let detection = outcome.found.and_then(|found| {
             let at = [found.x_px, found.y_px];
             // Too near the border to cut a template: report it, scan again next frame.
-            if self.tracker.acquire(image, at).is_ok() {
+            // The detector's disc, exact-centred, is the drift-free anchor:
+            // the acquiring detection's error lasts this one frame.
+            let model = self.detector.template();
+            if self.tracker.acquire_with_model(image, at, model).is_ok() {
                 self.track = Some((at, None));
             }
             self.detection(&found)

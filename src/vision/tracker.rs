@@ -7,14 +7,31 @@
 //! the confidence, and its quadratic-fit vertex the sub-pixel position.
 //!
 //! Two templates, after Matthews, Ishikawa and Baker (2004, "The template
-//! update problem"): the *anchor*, cut from the frame at acquisition around
-//! the acquired sub-pixel position and never changed, and the *current* one.
+//! update problem"): the *anchor*, never changed during a track, and the
+//! *current* one. Where the target's appearance is known (the detector's
+//! synthetic disc, exact-centred: [`Tracker::acquire_with_model`]) the anchor
+//! is that model: every frame is then located against the exact centre, and
+//! an error of the acquiring detection lasts one frame. Where it is known only
+//! from the frame ([`Tracker::acquire`], a real camera's arbitrary target),
+//! the anchor is cut from the frame around the acquired sub-pixel position,
+//! and it keeps the acquiring detection's error for the whole track: nothing
+//! in the frames says where the centre of an arbitrary patch is.
 //! The current template finds the target in the window; the anchor is then
 //! aligned within `anchor_half_window_px` of that match. If the two agree
 //! within `drift_max_px`, the anchor's position is reported (it has no
 //! accumulated error), and the current template may be re-cut there. A
 //! template re-cut at its own match on every good frame would random-walk away
 //! from the target by the sub-pixel error of each match (the classic drift).
+//!
+//! Partial occlusion: as the scanning detector does
+//! ([`scan_detector`](crate::vision::scan_detector), module doc), the anchor
+//! is aligned by the whole template and by four parts of it that each leave a
+//! strip on one side out; a part is used only when the whole scores below
+//! `parts_below_whole` (the target is not in plain view), the part beats it by
+//! `part_margin`, and the strip it leaves out does not look like the target's
+//! (scores below `strip_occluded_below` where the part put it): in plain view
+//! the strip holds the target's rim and the whole template, seeing both edges
+//! on every axis, locates it best.
 //!
 //! The current template is re-cut only when the match is confident (current
 //! and anchor both score at least `ncc_update_above`) *and* no longer
@@ -31,6 +48,7 @@
 
 use crate::vision::image::{GreyImage, Rect, crop, half_size};
 use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map};
+use crate::vision::scan_detector::{OcclusionPart, occlusion_parts};
 
 /// Tracker settings, with their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,7 +75,10 @@ pub struct TrackerSettings {
     /// template's match, pixels (default 2).
     pub anchor_half_window_px: u32,
     /// The anchor and the current template agree if their matches are at
-    /// most this far apart, pixels (default 1).
+    /// most this far apart, pixels (default 2: an occluder pulls the current
+    /// template's match, which learnt no occlusion parts, up to 1.4 px away
+    /// in the ground-truth tests, and within 1 px the anchor was overruled
+    /// there: occluded median 0.43 px against 0.19 px).
     pub drift_max_px: f64,
     /// Search the window coarse to fine (default true): exhaustively at half
     /// resolution, then at full resolution within 3 px of the best
@@ -68,6 +89,25 @@ pub struct TrackerSettings {
     pub coarse_to_fine: bool,
     /// Coarse maxima refined at full resolution (default 3).
     pub coarse_candidates: usize,
+    /// Width of the strip each of the anchor's four occlusion parts leaves
+    /// out, as a fraction of its side; 0: the whole anchor only (default
+    /// 0.25, the scanning detector's).
+    pub occlusion_strip_fraction: f64,
+    /// The parts are weighed only when the whole anchor scores below this
+    /// (default 0.93, the scanning detector's `parts_below_whole`).
+    pub parts_below_whole: f64,
+    /// A part wins only if it scores this much more than the whole (default
+    /// 0.03, the scanning detector's `part_margin`).
+    pub part_margin: f64,
+    /// ... and only if the strip it leaves out scores below this where the
+    /// part put the target (default 0.6: the strip of a target in plain
+    /// view holds its rim and scores higher; an occluder over it does not
+    /// look like the rim). In the ground-truth tests (tests/vision_truth.rs)
+    /// without the test a part put a target in plain view 0.92 px off; at
+    /// 0.5 it refused parts on occluded targets (occluded median 0.43 px
+    /// against 0.19 px at 0.6); at 0.7 it let the 0.92 px case through
+    /// again. 1: no such test.
+    pub strip_occluded_below: f64,
 }
 
 impl Default for TrackerSettings {
@@ -80,9 +120,13 @@ impl Default for TrackerSettings {
             ncc_update_above: 0.85,
             ncc_refresh_below: 0.95,
             anchor_half_window_px: 2,
-            drift_max_px: 1.0,
+            drift_max_px: 2.0,
             coarse_to_fine: true,
             coarse_candidates: 3,
+            occlusion_strip_fraction: 0.25,
+            parts_below_whole: 0.93,
+            part_margin: 0.03,
+            strip_occluded_below: 0.6,
         }
     }
 }
@@ -101,6 +145,14 @@ pub enum TrackerSettingsError {
     },
     #[error("template_size_px must be at least 3, found {0}")]
     TemplateSize(u32),
+    #[error(
+        "need 0 <= occlusion_strip_fraction <= 0.45 and -1 <= parts_below_whole, strip_occluded_below <= 1, found {fraction}, {below}, {strip}"
+    )]
+    Occlusion {
+        fraction: f64,
+        below: f64,
+        strip: f64,
+    },
 }
 
 impl TrackerSettings {
@@ -124,6 +176,22 @@ impl TrackerSettings {
         }
         if self.template_size_px < 3 {
             return Err(TrackerSettingsError::TemplateSize(self.template_size_px));
+        }
+        let (fraction, below, strip) = (
+            self.occlusion_strip_fraction,
+            self.parts_below_whole,
+            self.strip_occluded_below,
+        );
+        if !((0.0..=0.45).contains(&fraction)
+            && (-1.0..=1.0).contains(&below)
+            && (-1.0..=1.0).contains(&strip)
+            && self.part_margin.is_finite())
+        {
+            return Err(TrackerSettingsError::Occlusion {
+                fraction,
+                below,
+                strip,
+            });
         }
         Ok(())
     }
@@ -155,11 +223,86 @@ pub enum TrackOutcome {
     NotAcquired,
 }
 
+/// The drift-free model of the target: the whole template and its occlusion
+/// parts.
+#[derive(Debug, Clone)]
+struct Anchor {
+    whole: Template,
+    parts: Vec<OcclusionPart>,
+}
+
+/// Where the anchor matched.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct AnchorMatch {
+    /// The whole template's match (its score says whether the target is there).
+    whole: Match,
+    /// The position chosen: the whole's, or an occlusion part's (module doc).
+    located: Match,
+}
+
+impl Anchor {
+    fn new(whole: Template, strip_fraction: f64) -> Anchor {
+        let parts = if strip_fraction > 0.0 {
+            occlusion_parts(&whole, strip_fraction, 1)
+        } else {
+            Vec::new()
+        };
+        Anchor { whole, parts }
+    }
+
+    /// Aligns the anchor within `half_window_px` of `around`.
+    fn align(
+        &self,
+        image: GreyImage<'_>,
+        around: [f64; 2],
+        half_window_px: f64,
+        s: &TrackerSettings,
+        scratch: &mut NccScratch,
+    ) -> Option<AnchorMatch> {
+        let whole = match_in_window(image, &self.whole, around, half_window_px, scratch)?;
+        let mut located = whole;
+        if whole.score < s.parts_below_whole {
+            for p in &self.parts {
+                let Some(m) = match_in_window(image, &p.part, around, half_window_px, scratch)
+                else {
+                    continue;
+                };
+                if m.score <= located.score.max(whole.score + s.part_margin) {
+                    continue;
+                }
+                // The strip the part leaves out must not show the target's rim.
+                let rim_seen = p.strip.as_ref().is_some_and(|strip| {
+                    strip_score(image, strip, [m.x_px, m.y_px], scratch)
+                        .is_none_or(|score| score >= s.strip_occluded_below)
+                });
+                if !rim_seen {
+                    located = m;
+                }
+            }
+        }
+        Some(AnchorMatch { whole, located })
+    }
+}
+
+/// The best score of `strip` with its reference point at the integer
+/// positions nearest `at` (the strip's own sub-pixel fit would be meaningless).
+fn strip_score(
+    image: GreyImage<'_>,
+    strip: &Template,
+    at: [f64; 2],
+    scratch: &mut NccScratch,
+) -> Option<f64> {
+    let positions = strip.positions_around(&image.bounds(), at, 0.5)?;
+    score_map(image, strip, positions, scratch)?
+        .peak()
+        .map(|p| p.score)
+}
+
 #[derive(Debug, Clone)]
 pub struct Tracker {
     settings: TrackerSettings,
-    /// The acquisition template, never changed until the next acquisition.
-    anchor: Option<Template>,
+    /// The drift-free model, never changed until the next acquisition.
+    anchor: Option<Anchor>,
     template: Option<Template>,
     /// The current template at half resolution, for the coarse search
     /// (`None` if it is flat at that level: the search is exhaustive then).
@@ -188,8 +331,10 @@ impl Tracker {
     }
 
     /// Takes the template around the acquired sub-pixel position `at` (from
-    /// the detector). An error (too close to the border, flat patch) leaves
-    /// the tracker as it was.
+    /// the detector), as anchor and current: for a target known only from
+    /// the frame (the anchor keeps the acquisition's error, module doc). An
+    /// error (too close to the border, flat patch) leaves the tracker as it
+    /// was.
     pub fn acquire(&mut self, image: GreyImage<'_>, at: [f64; 2]) -> Result<(), TemplateError> {
         let size = self.settings.template_size_px as usize;
         let template = Template::cut(image, at, size, size)?;
@@ -197,10 +342,33 @@ impl Tracker {
         Ok(())
     }
 
+    /// Acquires a target whose appearance is known: `model` (for instance
+    /// the detector's synthetic disc, its reference point the exact centre)
+    /// is the anchor, and the current template is cut from the frame at `at`.
+    /// An error (too close to the border) leaves the tracker as it was.
+    pub fn acquire_with_model(
+        &mut self,
+        image: GreyImage<'_>,
+        at: [f64; 2],
+        model: &Template,
+    ) -> Result<(), TemplateError> {
+        let size = self.settings.template_size_px as usize;
+        let current = Template::cut(image, at, size, size)?;
+        self.anchor = Some(Anchor::new(
+            model.clone(),
+            self.settings.occlusion_strip_fraction,
+        ));
+        self.set_current(current);
+        Ok(())
+    }
+
     /// Uses a given template, as anchor and current (for instance the
     /// detector's synthetic disc).
     pub fn set_template(&mut self, template: Template) {
-        self.anchor = Some(template.clone());
+        self.anchor = Some(Anchor::new(
+            template.clone(),
+            self.settings.occlusion_strip_fraction,
+        ));
         self.set_current(template);
     }
 
@@ -244,34 +412,35 @@ impl Tracker {
         let Some(current) = best.filter(|m| m.score >= s.ncc_lost_below) else {
             return TrackOutcome::Lost { best };
         };
-        let anchor_match = match_in_window(
+        let anchor_match = anchor.align(
             image,
-            anchor,
             [current.x_px, current.y_px],
             f64::from(s.anchor_half_window_px),
+            &s,
             &mut self.scratch,
         );
         // The anchor is the drift-free model of the target: if it does not
         // match where the current template does, the current template has
         // locked onto what it learnt around the target (a static background
         // keeps matching after the target left), and the target is lost.
-        if anchor_match.is_none_or(|a| a.score < s.anchor_lost_below) {
+        if anchor_match.is_none_or(|a| a.whole.score < s.anchor_lost_below) {
             return TrackOutcome::Lost {
                 best: Some(current),
             };
         }
-        let anchored = anchor_match
-            .filter(|a| (a.x_px - current.x_px).hypot(a.y_px - current.y_px) <= s.drift_max_px);
+        let anchored = anchor_match.filter(|a| {
+            (a.located.x_px - current.x_px).hypot(a.located.y_px - current.y_px) <= s.drift_max_px
+        });
         let found = match anchored {
             Some(a) => Match {
                 score: current.score,
-                ..a
+                ..a.located
             },
             None => current,
         };
         let mut template_updated = false;
         let confident = current.score >= s.ncc_update_above
-            && anchored.is_some_and(|a| a.score >= s.ncc_update_above);
+            && anchored.is_some_and(|a| a.whole.score >= s.ncc_update_above);
         if confident && current.score < s.ncc_refresh_below {
             let size = s.template_size_px as usize;
             // Near the border the cut fails: keep the old template then.

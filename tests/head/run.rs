@@ -88,14 +88,14 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
                 // (thesis 6.4: no image processing during a saccade).
                 let swinging = |m: &str| matches!(m, "scan_saccade" | "saccade");
                 let moving = swinging(&mode) || swinging(&was);
-                // Within a pixel: the tracker's drift-free anchor is cut from
-                // the frame at acquisition, so it keeps the acquiring
-                // detection's error for as long as the track lasts (measured:
-                // 0.5 to 0.93 px on a still target for about a second after a
-                // reacquisition at 53 s; not fixed yet). The median is
-                // asserted below.
+                // Within half a pixel: the tracker's drift-free anchor is the
+                // detector's exact-centre disc, so an acquiring detection's
+                // error lasts that one frame (with an anchor cut from the
+                // frame it lasted the whole track: 0.5 to 0.93 px for a
+                // second after a reacquisition at 53 s; now at most 0.24 px
+                // on every frame of this run). The median is asserted below.
                 assert!(
-                    moving || off < 1.0,
+                    moving || off < 0.5,
                     "detection {off} px off the truth: {cycle}"
                 );
                 assert!(off < 1.5, "detection {off} px off the truth: {cycle}");
