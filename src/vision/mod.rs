@@ -8,11 +8,13 @@
 //! per frame) and `detector` (the simple dark-disc detector). Shells: `task`
 //! runs a detector on every frame a camera delivers, `camera` is the camera
 //! interface with the recorded backend, `polled` the camera task of a
-//! recorded or V4L2 side, `setup` what the daemon builds from
+//! recorded or V4L2 side, `capture_thread` the never-blocking capture thread
+//! of a V4L2 camera (over a device trait, tested with a fake device), `setup` what the daemon builds from
 //! `side.NAME.camera` and `[vision]`, `image_file` reads
 //! frames from files, `cli` is `chameleon vision ...`.
 
 pub mod camera;
+pub mod capture_thread;
 pub mod cli;
 pub mod detector;
 pub mod geometry;

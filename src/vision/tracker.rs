@@ -626,6 +626,107 @@ mod tests {
         assert!(tracker.template().is_some());
     }
 
+    /// A dark disc of radius 8 on a mid-grey ramp, centred at (cx, cy), each
+    /// pixel its area coverage (as [`Template::dark_disc`] draws it).
+    fn disc(w: usize, h: usize, cx: f64, cy: f64) -> Vec<u8> {
+        const SUB: usize = 8;
+        (0..w * h)
+            .map(|k| {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                let mut inside = 0;
+                for sy in 0..SUB {
+                    for sx in 0..SUB {
+                        let dx = u - 0.5 + (sx as f64 + 0.5) / SUB as f64 - cx;
+                        let dy = v - 0.5 + (sy as f64 + 0.5) / SUB as f64 - cy;
+                        inside += usize::from(dx * dx + dy * dy <= 64.0);
+                    }
+                }
+                let surround = 150.0 + 0.2 * u;
+                let c = inside as f64 / (SUB * SUB) as f64;
+                (surround * (1.0 - c) + 20.0 * c).round() as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_acquisition_error_lasts_the_whole_track_with_a_frame_anchor_and_one_frame_with_the_model()
+    {
+        let (w, h) = (80, 60);
+        let truth = [40.3, 29.6];
+        let first = disc(w, h, truth[0], truth[1]);
+        let image = GreyImage::new(w, h, &first).unwrap();
+        // The acquiring detection 0.7 px off in x.
+        let acquired = [truth[0] - 0.7, truth[1]];
+        let settings = TrackerSettings {
+            search_half_window_px: 6,
+            ..TrackerSettings::default()
+        };
+        let model = Template::dark_disc(8.0, 23).unwrap();
+        let mut from_frame = Tracker::new(settings).unwrap();
+        from_frame.acquire(image, acquired).unwrap();
+        let mut from_model = Tracker::new(settings).unwrap();
+        from_model
+            .acquire_with_model(image, acquired, &model)
+            .unwrap();
+        let moved = [truth[0] + 2.2, truth[1] - 1.4];
+        let next = disc(w, h, moved[0], moved[1]);
+        let next = GreyImage::new(w, h, &next).unwrap();
+        let error = |t: &mut Tracker| match t.step(next, acquired) {
+            TrackOutcome::Tracked { found, .. } => {
+                (found.x_px - moved[0]).hypot(found.y_px - moved[1])
+            }
+            other => panic!("{other:?}"),
+        };
+        let (frame_error, model_error) = (error(&mut from_frame), error(&mut from_model));
+        assert!((frame_error - 0.7).abs() < 0.1, "{frame_error}");
+        assert!(model_error < 0.1, "{model_error}");
+    }
+
+    #[test]
+    fn an_occluded_side_is_left_out_by_a_part_of_the_anchor() {
+        let (w, h) = (80, 60);
+        let truth = [40.3, 29.6];
+        let mut pixels = disc(w, h, truth[0], truth[1]);
+        // A flat grey occluder from 0.85 radii right of the centre: clear of the
+        // part that leaves the right strip out (5.5 px) and of its
+        // neighbours in the sub-pixel fit.
+        for (k, p) in pixels.iter_mut().enumerate() {
+            let (u, v) = ((k % w) as f64, (k / w) as f64);
+            if u >= truth[0] + 6.8 && u <= truth[0] + 25.0 && (v - truth[1]).abs() <= 16.0 {
+                *p = 90;
+            }
+        }
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let model = Template::dark_disc(8.0, 23).unwrap();
+        let error = |fraction: f64| {
+            let settings = TrackerSettings {
+                search_half_window_px: 6,
+                occlusion_strip_fraction: fraction,
+                // The whole scores above the gate on this clean frame:
+                // weigh the parts whatever the whole and the strip score
+                // (the gate and the strip test are measured on rendered
+                // frames with noise and texture, tests/vision_truth.rs).
+                parts_below_whole: 1.0,
+                strip_occluded_below: 1.0,
+                ..TrackerSettings::default()
+            };
+            let mut tracker = Tracker::new(settings).unwrap();
+            tracker.set_template(model.clone());
+            match tracker.step(image, truth) {
+                TrackOutcome::Tracked { found, .. } => {
+                    (found.x_px - truth[0]).hypot(found.y_px - truth[1])
+                }
+                other => panic!("{other:?}"),
+            }
+        };
+        let (whole_only, with_parts) = (error(0.0), error(0.25));
+        assert!(with_parts < 0.2, "{with_parts}");
+        assert!(
+            whole_only > 2.0 * with_parts,
+            "{whole_only} against {with_parts}"
+        );
+    }
+
     #[test]
     fn contradictory_thresholds_are_refused() {
         let s = TrackerSettings {

@@ -1,32 +1,14 @@
 //! V4L2 cameras through nokhwa (cargo feature `camera`; needs libclang to
 //! build).
 //!
-//! A capture thread owns the device (nokhwa's camera is not `Send`, and its
-//! `frame()` blocks until the driver delivers): it opens the device, converts
-//! every frame to 8-bit grey, stamps it with the time it was returned
-//! (`Instant` since the `origin` the caller gave, so on the caller's
-//! timeline), and offers it on a channel of two. [`V4l2Camera::poll`] only
-//! `try_recv`s: it never blocks the control loop. A full channel drops the
-//! frame (counted downstream from the index gap).
-//!
-//! Failures: a device that cannot be opened or errors while streaming is
-//! reported (`Unavailable`, with the time of the next attempt) and reopened
-//! by the thread after an exponential [`Backoff`]. A device that stops
-//! delivering without an error (a stall, or unplugged mid-`frame()`) is
-//! reported by the [`StallWatch`] on the polling side; the thread cannot
-//! interrupt a blocked `frame()` and reopens when the driver returns an error.
-//! On drop the thread is told to stop and joined: a thread waiting out its
-//! backoff wakes at once; one streaming ends after its current `frame()`
-//! (a frame period). Only a driver blocked in `frame()` for longer than
-//! [`JOIN_WAIT`] is left behind, with a warning: a thread cannot be
-//! interrupted inside a system call.
+//! The device runs on the capture thread of
+//! [`capture_thread`](crate::vision::capture_thread) (its module doc says how
+//! failures, stalls and drops are handled, never blocking the control loop);
+//! this module opens it through nokhwa, asks for the configured format and
+//! converts every frame to 8-bit grey.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{
-    Receiver, RecvTimeoutError, SyncSender, TryRecvError, TrySendError, sync_channel,
-};
-use std::thread::JoinHandle;
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use nokhwa::pixel_format::LumaFormat;
@@ -34,9 +16,9 @@ use nokhwa::utils::{
     CameraFormat, CameraIndex, FrameFormat, RequestedFormat, RequestedFormatType, Resolution,
 };
 
-use crate::vision::camera::{
-    Backoff, Camera, CameraError, CameraPoll, CapturedFrame, FrameCounter, FrameStats, StallWatch,
-};
+use crate::vision::camera::{Camera, CameraError, CameraPoll, FrameStats};
+pub use crate::vision::capture_thread::JOIN_WAIT;
+use crate::vision::capture_thread::{CaptureDevice, CaptureTiming, DeviceOpener, ThreadedCamera};
 use crate::vision::image::OwnedGreyImage;
 
 /// Which device.
@@ -90,159 +72,36 @@ impl Default for V4l2Settings {
     }
 }
 
-enum Event {
-    Frame(CapturedFrame),
-    Failed { message: String, retry_at: Duration },
-}
-
-/// How long dropping a camera waits for its capture thread to end.
-pub const JOIN_WAIT: Duration = Duration::from_secs(2);
-
-/// Tells the capture thread to stop: dropped (disconnected) or sent to.
-type StopSignal = Receiver<()>;
-
-/// True while a stop was asked for (a sent message or a dropped sender).
-fn stop_asked(stop: &StopSignal) -> bool {
-    !matches!(stop.try_recv(), Err(TryRecvError::Empty))
-}
-
-/// Sets its flag when the capture thread ends, however it ends.
-struct EndedFlag(Arc<AtomicBool>);
-
-impl Drop for EndedFlag {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::Release);
-    }
-}
-
 /// A V4L2 camera polled without blocking (see the module doc).
-pub struct V4l2Camera {
-    events: Receiver<Event>,
-    /// Dropping it tells the thread to stop.
-    stop: Option<SyncSender<()>>,
-    thread: Option<JoinHandle<()>>,
-    /// Set by the thread as it ends.
-    ended: Arc<AtomicBool>,
-    counter: FrameCounter,
-    stall: StallWatch,
-    /// Time of the reconnection the thread announced, while it is failing.
-    retry_at: Option<Duration>,
-}
+pub struct V4l2Camera(ThreadedCamera);
 
 impl V4l2Camera {
     /// Starts the capture thread. `origin` is the instant the caller's
     /// timeline starts (frames are stamped and `poll`'s `now` measured from it).
     pub fn start(settings: V4l2Settings, origin: Instant) -> Result<V4l2Camera, CameraError> {
-        let (tx, events) = sync_channel(2);
-        let (stop, stop_rx) = sync_channel(1);
-        let ended = Arc::new(AtomicBool::new(false));
-        let period = Duration::from_secs_f64(1.0 / f64::from(settings.frame_rate_hz.max(1)));
-        let stall_after = Duration::from_secs_f64(settings.stall_after_s.max(0.0));
-        let flag = EndedFlag(Arc::clone(&ended));
-        let thread = std::thread::Builder::new()
-            .name("v4l2-capture".into())
-            .spawn(move || {
-                let _flag = flag;
-                capture_loop(&settings, origin, &tx, &stop_rx);
-            })
-            .map_err(|source| CameraError::Io {
-                path: "v4l2-capture thread".into(),
-                source,
-            })?;
-        Ok(V4l2Camera {
-            events,
-            stop: Some(stop),
-            thread: Some(thread),
-            ended,
-            counter: FrameCounter::new(period, period / 2),
-            stall: StallWatch::new(stall_after, origin.elapsed()),
-            retry_at: None,
-        })
+        let timing = CaptureTiming {
+            frame_period: Duration::from_secs_f64(1.0 / f64::from(settings.frame_rate_hz.max(1))),
+            stall_after: Duration::from_secs_f64(settings.stall_after_s.max(0.0)),
+            retry_initial: Duration::from_secs_f64(settings.retry_initial_s.max(0.0)),
+            retry_max: Duration::from_secs_f64(settings.retry_max_s.max(0.0)),
+        };
+        ThreadedCamera::start("v4l2", NokhwaOpener(settings), timing, origin).map(V4l2Camera)
+    }
+
+    /// Whether the capture thread has ended (after a drop it has, unless the
+    /// driver held it longer than [`JOIN_WAIT`]).
+    pub fn ended_flag(&self) -> Arc<AtomicBool> {
+        self.0.ended_flag()
     }
 }
 
 impl Camera for V4l2Camera {
     fn poll(&mut self, now: Duration) -> CameraPoll {
-        // The newest frame wins: older ones still queued are dropped here.
-        let mut newest = None;
-        loop {
-            match self.events.try_recv() {
-                Ok(Event::Frame(frame)) => newest = Some(frame),
-                Ok(Event::Failed { message, retry_at }) => {
-                    self.retry_at = Some(retry_at);
-                    return CameraPoll::Unavailable {
-                        error: CameraError::Io {
-                            path: "v4l2".into(),
-                            source: std::io::Error::other(message),
-                        },
-                        retry_at,
-                    };
-                }
-                Err(TryRecvError::Empty) => break,
-                Err(TryRecvError::Disconnected) => {
-                    return CameraPoll::Unavailable {
-                        error: CameraError::Io {
-                            path: "v4l2".into(),
-                            source: std::io::Error::other("the capture thread ended"),
-                        },
-                        retry_at: Duration::MAX,
-                    };
-                }
-            }
-        }
-        if let Some(frame) = newest {
-            self.retry_at = None;
-            self.stall.frame_at(now);
-            self.counter.observe(frame.index, frame.captured);
-            return CameraPoll::Frame(frame);
-        }
-        match self.stall.check(now) {
-            Ok(()) => CameraPoll::Pending,
-            Err(error) => CameraPoll::Unavailable {
-                error,
-                retry_at: self.retry_at.unwrap_or(now),
-            },
-        }
+        self.0.poll(now)
     }
 
     fn stats(&self) -> FrameStats {
-        self.counter.stats()
-    }
-}
-
-impl V4l2Camera {
-    /// Whether the capture thread has ended (after a drop it has, unless the
-    /// driver held it longer than [`JOIN_WAIT`]).
-    pub fn ended_flag(&self) -> Arc<AtomicBool> {
-        Arc::clone(&self.ended)
-    }
-}
-
-impl Drop for V4l2Camera {
-    fn drop(&mut self) {
-        // Disconnecting the stop channel wakes a thread waiting out a backoff.
-        drop(self.stop.take());
-        let Some(thread) = self.thread.take() else {
-            return;
-        };
-        let asked = Instant::now();
-        while !thread.is_finished() && asked.elapsed() < JOIN_WAIT {
-            // Frames still queued would not stop it; the thread exits at its
-            // next check of the stop channel.
-            while self.events.try_recv().is_ok() {}
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        if thread.is_finished() {
-            if thread.join().is_err() {
-                tracing::warn!("the V4L2 capture thread panicked");
-            }
-        } else {
-            tracing::warn!(
-                "the V4L2 capture thread is blocked in the driver after {:.1} s; left to end \
-                 when the driver returns",
-                JOIN_WAIT.as_secs_f64()
-            );
-        }
+        self.0.stats()
     }
 }
 
@@ -260,91 +119,50 @@ fn requested(settings: &V4l2Settings) -> RequestedFormat<'static> {
     RequestedFormat::new::<LumaFormat>(RequestedFormatType::Closest(wanted))
 }
 
-/// The capture thread: open, stream, reopen after a backoff on failure.
-fn capture_loop(
-    settings: &V4l2Settings,
-    origin: Instant,
-    tx: &SyncSender<Event>,
-    stop: &StopSignal,
-) {
-    let mut backoff = Backoff::new(
-        Duration::from_secs_f64(settings.retry_initial_s.max(0.0)),
-        Duration::from_secs_f64(settings.retry_max_s.max(0.0)),
-    );
-    let mut index = 0u64;
-    while !stop_asked(stop) {
-        let error = match stream(settings, origin, tx, stop, &mut index, &mut backoff) {
-            Ok(()) => return, // stopped, or the receiver is gone
-            Err(message) => message,
+/// Opens the configured device through nokhwa, on the capture thread.
+struct NokhwaOpener(V4l2Settings);
+
+impl DeviceOpener for NokhwaOpener {
+    fn open(&mut self) -> Result<Box<dyn CaptureDevice>, String> {
+        let settings = &self.0;
+        let device = match &settings.device {
+            V4l2Device::Index(i) => CameraIndex::Index(*i),
+            V4l2Device::Path(p) => CameraIndex::String(p.clone()),
         };
-        let now = origin.elapsed();
-        let retry_at = backoff.failed(now);
-        if tx
-            .try_send(Event::Failed {
-                message: error,
-                retry_at,
-            })
-            .is_err_and(|e| matches!(e, TrySendError::Disconnected(_)))
-        {
-            return;
-        }
-        // The backoff, cut short by a stop.
-        match stop.recv_timeout(retry_at.saturating_sub(now)) {
-            Err(RecvTimeoutError::Timeout) => {}
-            Ok(()) | Err(RecvTimeoutError::Disconnected) => return,
-        }
+        let mut camera = nokhwa::Camera::new(device, requested(settings))
+            .map_err(|e| format!("cannot open {:?}: {e}", settings.device))?;
+        camera
+            .open_stream()
+            .map_err(|e| format!("cannot start streaming {:?}: {e}", settings.device))?;
+        Ok(Box::new(NokhwaDevice(camera)))
     }
 }
 
-/// Opens the device and streams until an error (returned as text), a stop,
-/// or the receiver going away (both `Ok`).
-fn stream(
-    settings: &V4l2Settings,
-    origin: Instant,
-    tx: &SyncSender<Event>,
-    stop: &StopSignal,
-    index: &mut u64,
-    backoff: &mut Backoff,
-) -> Result<(), String> {
-    let device = match &settings.device {
-        V4l2Device::Index(i) => CameraIndex::Index(*i),
-        V4l2Device::Path(p) => CameraIndex::String(p.clone()),
-    };
-    let mut camera = nokhwa::Camera::new(device, requested(settings))
-        .map_err(|e| format!("cannot open {:?}: {e}", settings.device))?;
-    camera
-        .open_stream()
-        .map_err(|e| format!("cannot start streaming {:?}: {e}", settings.device))?;
-    backoff.succeeded();
-    while !stop_asked(stop) {
-        let buffer = camera.frame().map_err(|e| format!("frame: {e}"))?;
-        let captured = origin.elapsed();
+/// A streaming nokhwa camera (not `Send`: it lives on the capture thread).
+struct NokhwaDevice(nokhwa::Camera);
+
+impl CaptureDevice for NokhwaDevice {
+    fn next_frame(&mut self) -> Result<(Instant, OwnedGreyImage), String> {
+        let buffer = self.0.frame().map_err(|e| format!("frame: {e}"))?;
+        let returned = Instant::now();
         let grey = buffer
             .decode_image::<LumaFormat>()
             .map_err(|e| format!("cannot convert a frame to grey: {e}"))?;
         let (w, h) = (grey.width() as usize, grey.height() as usize);
         let image = OwnedGreyImage::new(w, h, grey.into_raw()).map_err(|e| e.to_string())?;
-        let frame = CapturedFrame {
-            index: *index,
-            captured,
-            image,
-            // The polling side knows the unit's pose (its feedback).
-            head_pose_deg: None,
-        };
-        *index += 1;
-        match tx.try_send(Event::Frame(frame)) {
-            Ok(()) | Err(TrySendError::Full(_)) => {}
-            Err(TrySendError::Disconnected(_)) => return Ok(()),
-        }
+        Ok((returned, image))
     }
-    // Best effort: the device is released when `camera` drops anyway.
-    let _ = camera.stop_stream();
-    Ok(())
+
+    fn stop(&mut self) {
+        // Best effort: the device is released when the camera drops anyway.
+        let _ = self.0.stop_stream();
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::atomic::Ordering;
 
     #[test]
     fn a_missing_device_is_reported_without_blocking_and_retried_later() {
