@@ -6,6 +6,10 @@
 //! Targets on the 2-core machine: under 100 ns median per evaluation, at least
 //! 1,000 times faster than the online solve, all tables in under a minute.
 //!
+//! The online baseline is [`OnlineMpc`]: the table's own problem (the LP for
+//! 1- and ∞-norm costs), clarabel's default settings, set up once and only
+//! `q(θ)`, `b(θ)` written per state.
+//!
 //! `cargo bench --bench mpc_head -- head_explicit` (evaluation only),
 //! `-- head_online` (clarabel), `-- head_generate` (ten generations of all
 //! tables: several minutes).
@@ -17,11 +21,10 @@ use std::time::Duration;
 use chameleon::config::Config;
 use chameleon::mpc::ExplicitLaw;
 use chameleon::mpc::head::{distinct_problems, file_name};
-use chameleon::mpc::mpqp::Mpqp;
+use chameleon::mpc::online::OnlineMpc;
 use chameleon::mpc::problem::MpcProblem;
 use chameleon::mpc::table::Table;
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::DVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -31,7 +34,7 @@ const STATES: usize = 1024;
 struct Case {
     name: String,
     law: ExplicitLaw,
-    mpqp: Mpqp,
+    online: OnlineMpc,
     states: Vec<Vec<f64>>,
 }
 
@@ -62,7 +65,7 @@ fn cases() -> Vec<Case> {
                 Ok(p) => p,
                 Err(e) => panic!("{e}"),
             };
-            let mpqp = match problem.condense().and_then(|c| c.mpqp(problem.rho)) {
+            let online = match OnlineMpc::new(&problem) {
                 Ok(m) => m,
                 Err(e) => panic!("{e}"),
             };
@@ -85,16 +88,11 @@ fn cases() -> Vec<Case> {
             }
             // The names carry the horizon already (`saccade_n2`, `pursuit`).
             let name = raw.name.clone();
-            eprintln!(
-                "{name}: {} regions, {} laws, tree depth {}",
-                law.n_regions(),
-                law.n_laws(),
-                law.depth()
-            );
+            eprintln!("{name}: {:?}", law.stats());
             Case {
                 name,
                 law,
-                mpqp,
+                online,
                 states,
             }
         })
@@ -102,7 +100,7 @@ fn cases() -> Vec<Case> {
 }
 
 fn evaluation(c: &mut Criterion) {
-    let cases = cases();
+    let mut cases = cases();
     let mut g = c.benchmark_group("head_explicit");
     for case in &cases {
         let mut k = 0usize;
@@ -117,13 +115,13 @@ fn evaluation(c: &mut Criterion) {
     g.finish();
     let mut g = c.benchmark_group("head_online_clarabel");
     g.sample_size(20).measurement_time(Duration::from_secs(3));
-    for case in &cases {
+    for case in &mut cases {
         let mut k = 0usize;
+        let mut u = vec![0.0; case.law.n_out()];
         g.bench_function(&case.name, |b| {
             b.iter(|| {
                 k = (k + 1) % STATES;
-                let x = DVector::from_column_slice(&case.states[k]);
-                match case.mpqp.solve_at(&x) {
+                match case.online.solve(black_box(&case.states[k]), &mut u) {
                     Ok(s) => black_box(s),
                     Err(e) => panic!("{e}"),
                 };

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use chameleon::mpc::problem::RawProblem;
-use chameleon::mpc::table::{Table, TableError};
+use chameleon::mpc::table::{Table, TableError, VERSION};
 
 fn raw(file: &str) -> RawProblem {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -68,11 +68,13 @@ fn damaged_tables_are_refused() {
     refused(&bytes[..nl / 2], None, "truncated");
     refused(b"", None, "truncated");
     refused(b"\x00\xff garbage\n", None, "UTF-8");
-    let other_version =
-        String::from_utf8(bytes.clone())
-            .unwrap()
-            .replacen("\"version\":1", "\"version\":2", 1);
-    refused(other_version.as_bytes(), None, "version 2");
+    let (this, next) = (VERSION, VERSION + 1);
+    let other_version = String::from_utf8(bytes.clone()).unwrap().replacen(
+        &format!("\"version\":{this}"),
+        &format!("\"version\":{next}"),
+        1,
+    );
+    refused(other_version.as_bytes(), None, &format!("version {next}"));
     let mut other = p.clone();
     other.horizon = 4;
     refused(&bytes, Some(&other), "fingerprint");

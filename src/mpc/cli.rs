@@ -8,11 +8,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use nalgebra::DVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
+use super::online::OnlineMpc;
 use super::problem::MpcProblem;
 use super::table::Table;
 
@@ -287,7 +287,6 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 fn bench(table: &Path, samples: usize, as_json: bool) -> anyhow::Result<ExitCode> {
     let t = Table::load(table, None)?;
     let problem = MpcProblem::from_raw(&t.header.problem)?;
-    let mpqp = problem.condense()?.mpqp(problem.rho)?;
     let (lo, hi) = problem.parameter_set()?.bounding_box()?;
     let law = t.law();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -321,34 +320,63 @@ fn bench(table: &Path, samples: usize, as_json: bool) -> anyhow::Result<ExitCode
             t0.elapsed().as_nanos() as f64 / f64::from(BATCH)
         })
         .collect();
+    // The fair baseline (online.rs): the same problem, clarabel's defaults, set up once.
+    let mut solver = OnlineMpc::new(&problem)?;
     let mut online: Vec<f64> = Vec::new();
+    let (mut u_on, mut agree) = (vec![0.0; law.n_out()], 0usize);
     for x in states.iter().take(500) {
-        let theta = DVector::from_column_slice(x);
         let t0 = Instant::now();
-        std::hint::black_box(mpqp.solve_at(&theta)?);
+        let feasible = std::hint::black_box(solver.solve(x, &mut u_on)?);
         online.push(t0.elapsed().as_nanos() as f64);
+        law.evaluate(x, &mut u);
+        // Degenerate LPs may have other optimal inputs; counted, not required.
+        if feasible && u.iter().zip(&u_on).all(|(a, b)| (a - b).abs() <= 1e-6) {
+            agree += 1;
+        }
     }
     explicit.sort_by(f64::total_cmp);
     online.sort_by(f64::total_cmp);
     let (em, ep) = (percentile(&explicit, 0.5), percentile(&explicit, 0.99));
     let (om, op) = (percentile(&online, 0.5), percentile(&online, 0.99));
+    let stats = law.stats();
+    let bytes = std::fs::metadata(table).map(|m| m.len()).unwrap_or(0);
     if as_json {
         println!(
             "{}",
             json!({
                 "table": table.display().to_string(),
+                "file_bytes": bytes,
+                "tree": stats,
                 "states": states.len(),
                 "explicit_ns": { "median": em, "p99": ep },
-                "online_ns": { "median": om, "p99": op, "states": online.len() },
+                "online_ns": { "median": om, "p99": op, "states": online.len(), "same_u": agree },
                 "ratio_median": om / em,
             })
         );
     } else {
         println!(
-            "{} states: explicit {em:.0} ns median, {ep:.0} ns p99; clarabel online {:.1} us median, {:.1} us p99; {:.0}x",
+            "{}: {} regions, {} laws, {} bytes; tree: {} splits, {} leaves, depth {} max {:.1} mean; primary regions per leaf {} max {:.2} mean, their rows {} max {:.2} mean; fallback regions {} max {:.1} mean",
+            table.display(),
+            stats.regions,
+            stats.laws,
+            bytes,
+            stats.splits,
+            stats.leaves,
+            stats.depth_max,
+            stats.depth_mean,
+            stats.primary_max,
+            stats.primary_mean,
+            stats.primary_rows_max,
+            stats.primary_rows_mean,
+            stats.fallback_max,
+            stats.fallback_mean
+        );
+        println!(
+            "{} states: explicit {em:.0} ns median, {ep:.0} ns p99; clarabel online {:.1} us median, {:.1} us p99 (same u_0 at {agree} of {}); {:.0}x",
             states.len(),
             om / 1e3,
             op / 1e3,
+            online.len(),
             om / em
         );
     }

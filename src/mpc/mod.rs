@@ -14,6 +14,7 @@
 //! - [`solve`]: the one place that calls clarabel (dense LPs and QPs).
 //! - [`locate`]: [`ExplicitLaw`], online evaluation by a binary search tree that keeps the
 //!   outer boundary; no allocation.
+//! - [`online`]: the online baseline (clarabel at one state) the benchmarks compare with.
 //! - [`mintime`]: minimum-time control from the family f_1..f_Nmax (saccade, 6.3).
 //! - [`table`]: versioned, checked, deterministic table files.
 //! - [`cli`]: the `chameleon tables ...` commands ([`cli::TablesCommand`], [`cli::run`]).
@@ -47,6 +48,7 @@ pub mod lqr;
 pub mod minmax;
 pub mod mintime;
 pub mod mpqp;
+pub mod online;
 pub mod polytope;
 pub mod problem;
 pub mod solve;

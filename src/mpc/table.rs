@@ -3,7 +3,7 @@
 //! Layout (UTF-8, two lines):
 //!
 //! ```text
-//! {"format":"chameleon-mpc-table","version":1,...,"checksum":"<fnv1a-64 of line 2>"}\n
+//! {"format":"chameleon-mpc-table","version":2,...,"checksum":"<fnv1a-64 of line 2>"}\n
 //! {"parameters":[...],"terminal_set":...,"law":{...}}\n
 //! ```
 //!
@@ -28,7 +28,8 @@ use super::locate::ExplicitLaw;
 use super::problem::{Method, MpcProblem, RawProblem};
 
 pub const FORMAT: &str = "chameleon-mpc-table";
-pub const VERSION: u32 = 1;
+/// 2: the search tree with primary and fallback leaf lists, leaf rows by index (locate.rs).
+pub const VERSION: u32 = 2;
 
 /// Line 1 of a table file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
