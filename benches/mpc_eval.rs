@@ -1,5 +1,6 @@
 //! Online evaluation time of explicit laws (target: < 100 ns median on the 2-core machine),
-//! next to clarabel solving the same QP/LP online at the same states.
+//! next to clarabel solving the same QP/LP online at the same states ([`OnlineMpc`]: the
+//! problem itself, default settings, set up once).
 //!
 //! `cargo bench --bench mpc_eval`
 
@@ -8,10 +9,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use chameleon::mpc::ExplicitLaw;
-use chameleon::mpc::mpqp::Mpqp;
+use chameleon::mpc::online::OnlineMpc;
 use chameleon::mpc::problem::MpcProblem;
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::DVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -24,7 +24,7 @@ const PROBLEMS: [&str; 3] = [
 struct Case {
     name: &'static str,
     law: ExplicitLaw,
-    mpqp: Mpqp,
+    online: OnlineMpc,
     states: Vec<[f64; 2]>,
 }
 
@@ -35,6 +35,7 @@ fn case(name: &'static str) -> Case {
     let p = MpcProblem::from_file(&path).expect("problem file");
     let mpqp = p.condense().expect("condense").mpqp(p.rho).expect("mpqp");
     let sol = mpqp.solve().expect("explicit solution");
+    let online = OnlineMpc::new(&p).expect("online solver");
     let law = ExplicitLaw::new(&sol.regions, p.n_u()).expect("law");
     // Random states in the domain (rejection sampling in the state box).
     let mut rng = ChaCha8Rng::seed_from_u64(42);
@@ -45,22 +46,17 @@ fn case(name: &'static str) -> Case {
             states.push(x);
         }
     }
-    eprintln!(
-        "{name}: {} regions, {} laws, tree depth {}",
-        law.n_regions(),
-        law.n_laws(),
-        law.depth()
-    );
+    eprintln!("{name}: {:?}", law.stats());
     Case {
         name,
         law,
-        mpqp,
+        online,
         states,
     }
 }
 
 fn bench(c: &mut Criterion) {
-    let cases: Vec<Case> = PROBLEMS.iter().map(|n| case(n)).collect();
+    let mut cases: Vec<Case> = PROBLEMS.iter().map(|n| case(n)).collect();
     let mut g = c.benchmark_group("explicit");
     for cs in &cases {
         let mut k = 0usize;
@@ -75,13 +71,17 @@ fn bench(c: &mut Criterion) {
     g.finish();
     let mut g = c.benchmark_group("online_clarabel");
     g.sample_size(20).measurement_time(Duration::from_secs(3));
-    for cs in &cases {
+    for cs in &mut cases {
         let mut k = 0usize;
+        let mut u = [0.0];
         g.bench_function(cs.name, |b| {
             b.iter(|| {
                 k = (k + 1) & 1023;
-                let x = DVector::from_column_slice(&cs.states[k]);
-                black_box(cs.mpqp.solve_at(&x).expect("online solve"));
+                black_box(
+                    cs.online
+                        .solve(black_box(&cs.states[k]), &mut u)
+                        .expect("online solve"),
+                );
             })
         });
     }
