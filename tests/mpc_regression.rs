@@ -115,10 +115,10 @@ fn assert_active_rows_hold(
     );
 }
 
-/// The same on every stage of the dynamic programme of a saccade table with N = 4 (the
-/// default head's problem, in its normalised units): the exploration must not stop, and the
-/// laws must be exact on their active rows. Before the fix the stage mpLPs of N >= 2 fell
-/// back to the exhaustive method.
+/// The same on the batch ∞-norm CFTOC of a saccade table with N = 2 (the shape of the default
+/// head's problem in its normalised units): before the fix the exploration stopped on it
+/// ("a facet point with the feasible set beyond it but no neighbouring region"); now it
+/// finishes and every law is exact on its active rows.
 #[test]
 fn saccade_stage_laws_are_exact_on_their_active_rows() {
     let text = r#"
