@@ -19,7 +19,7 @@
 //! acceleration is held.
 //!
 //! Why not the fallback table: it has a horizon of one step (the saccade
-//! tables reach `N_max = 3`, see `mpc::head`), so it is greedy and overshoots
+//! tables reach `N_max = 4`, see `mpc::head`), so it is greedy and overshoots
 //! by hundreds of positions on large errors; the braking curve is the
 //! minimum-time solution's switching curve and does not.
 

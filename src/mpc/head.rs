@@ -192,8 +192,8 @@ pub fn axis_problems(
             w: Some(boxed(&[-w_range], &[w_range])),
             disturbance: None,
             invariant_disturbance: None,
-            // By stages: the batch mpLP of the ∞-norm CFTOC has 3N variables and its
-            // exploration meets facet points with a dozen degenerate rows (mpqp.rs).
+            // By stages: one stage mpLP of 4 variables per step instead of the batch
+            // mpLP of 3N, and one sweep's stage n is f_n (README, MPC section).
             method: Some(Method::Dp),
         })
         .collect();
