@@ -299,7 +299,8 @@ enum AnchorFrom {
     /// Cut from the acquiring frame ([`Tracker::acquire`]: a target known
     /// only from the frame).
     Frame,
-    /// The detector's synthetic exact-centre disc
+    /// Cut from the acquiring frame centred where the detector's synthetic
+    /// exact-centre disc puts the target on it
     /// ([`Tracker::acquire_with_model`]: what `TargetVision` does).
     Model,
 }
@@ -431,9 +432,10 @@ fn report(what: &str, f: &TrackingFigures) -> (f64, f64, f64, f64) {
 
 #[test]
 fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
-    // As the daemon tracks: the detector's disc is the anchor.
+    // As the daemon tracks: the anchor cut where the detector's disc puts the target.
     let figures = track_sequences(TrackerSettings::default(), AnchorFrom::Model);
-    let (all, median_px, worst, median_occluded) = report("anchor the model", &figures);
+    let (all, median_px, worst, median_occluded) =
+        report("anchor cut where the model puts the target", &figures);
     assert!(all < 0.25, "median {all}");
     assert!(median_px < 0.25, "median {median_px}");
     assert!(worst < 1.0, "worst {worst}");
@@ -464,7 +466,7 @@ fn without_occlusion_parts_the_tracker_is_pulled_by_the_occluder() {
         &track_sequences(whole_only, AnchorFrom::Model),
     );
     let with = report(
-        "anchor the model",
+        "anchor cut where the model puts the target",
         &track_sequences(TrackerSettings::default(), AnchorFrom::Model),
     );
     assert!(
@@ -481,7 +483,7 @@ fn after_an_acquisition_the_model_anchor_keeps_no_bias_of_the_acquiring_detectio
     let after = reacquisition_errors(TrackerSettings::default(), AnchorFrom::Model);
     for (what, r) in [
         ("anchor cut from the frame", before),
-        ("anchor the model", after),
+        ("anchor cut where the model puts the target", after),
     ] {
         eprintln!(
             "first second after acquisition, {what}: acquiring detections median {:.3} px, max \

@@ -244,8 +244,8 @@ impl TargetVision {
         let detection = outcome.found.and_then(|found| {
             let at = [found.x_px, found.y_px];
             // Too near the border to cut a template: report it, scan again next frame.
-            // The detector's disc, exact-centred, is the drift-free anchor:
-            // the acquiring detection's error lasts this one frame.
+            // The anchor is cut where the detector's exact-centre disc puts
+            // the target on this frame (Tracker::acquire_with_model).
             let model = self.detector.template();
             if self.tracker.acquire_with_model(image, at, model).is_ok() {
                 self.track = Some((at, None));

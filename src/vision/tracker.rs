@@ -7,15 +7,18 @@
 //! the confidence, and its quadratic-fit vertex the sub-pixel position.
 //!
 //! Two templates, after Matthews, Ishikawa and Baker (2004, "The template
-//! update problem"): the *anchor*, never changed during a track, and the
-//! *current* one. Where the target's appearance is known (the detector's
-//! synthetic disc, exact-centred: [`Tracker::acquire_with_model`]) the anchor
-//! is that model: every frame is then located against the exact centre, and
-//! an error of the acquiring detection lasts one frame. Where it is known only
-//! from the frame ([`Tracker::acquire`], a real camera's arbitrary target),
-//! the anchor is cut from the frame around the acquired sub-pixel position,
-//! and it keeps the acquiring detection's error for the whole track: nothing
-//! in the frames says where the centre of an arbitrary patch is.
+//! update problem"): the *anchor*, cut from the frame at acquisition and
+//! never changed during a track, and the *current* one. The anchor's
+//! reference point is where the track's positions come from, so its error
+//! lasts the whole track. Where the target's appearance is known (the
+//! detector's synthetic disc, exact-centred: [`Tracker::acquire_with_model`])
+//! the model is aligned on the acquiring frame first, with the occlusion
+//! parts and their strip test below, and the anchor is cut centred there:
+//! an acquiring detection misplaced by a part (0.68 px in the head run)
+//! does not carry over. Where it is known only from the frame
+//! ([`Tracker::acquire`], a real camera's arbitrary target), the anchor is
+//! cut around the acquired position and keeps that detection's error:
+//! nothing in the frames says where the centre of an arbitrary patch is.
 //! The current template finds the target in the window; the anchor is then
 //! aligned within `anchor_half_window_px` of that match. If the two agree
 //! within `drift_max_px`, the anchor's position is reported (it has no
@@ -78,7 +81,8 @@ pub struct TrackerSettings {
     /// most this far apart, pixels (default 2: an occluder pulls the current
     /// template's match, which learnt no occlusion parts, up to 1.4 px away
     /// in the ground-truth tests, and within 1 px the anchor was overruled
-    /// there: occluded median 0.43 px against 0.19 px).
+    /// there: occluded median 0.43 px against 0.19 px, measured with the
+    /// detector's disc itself as the anchor).
     pub drift_max_px: f64,
     /// Search the window coarse to fine (default true): exhaustively at half
     /// resolution, then at full resolution within 3 px of the best
@@ -102,8 +106,9 @@ pub struct TrackerSettings {
     /// ... and only if the strip it leaves out scores below this where the
     /// part put the target (default 0.6: the strip of a target in plain
     /// view holds its rim and scores higher; an occluder over it does not
-    /// look like the rim). In the ground-truth tests (tests/vision_truth.rs)
-    /// without the test a part put a target in plain view 0.92 px off; at
+    /// look like the rim). In the ground-truth tests (tests/vision_truth.rs,
+    /// the detector's disc itself as the anchor) without the test a part put
+    /// a target in plain view 0.92 px off; at
     /// 0.5 it refused parts on occluded targets (occluded median 0.43 px
     /// against 0.19 px at 0.6); at 0.7 it let the 0.92 px case through
     /// again. 1: no such test.
@@ -344,22 +349,31 @@ impl Tracker {
 
     /// Acquires a target whose appearance is known: `model` (for instance
     /// the detector's synthetic disc, its reference point the exact centre)
-    /// is the anchor, and the current template is cut from the frame at `at`.
-    /// An error (too close to the border) leaves the tracker as it was.
+    /// is aligned on this frame within `anchor_half_window_px` of `at`, with
+    /// its occlusion parts and their strip test, and the anchor and the
+    /// current template are cut from the frame centred on where it put the
+    /// target: the track keeps that refinement's error instead of the
+    /// acquiring detection's. (The model itself as the anchor lost targets
+    /// far off the image centre, where the disc is no longer round:
+    /// tests/tracking_scenarios.rs.) An error (too close to the border, flat
+    /// patch) leaves the tracker as it was.
     pub fn acquire_with_model(
         &mut self,
         image: GreyImage<'_>,
         at: [f64; 2],
         model: &Template,
     ) -> Result<(), TemplateError> {
-        let size = self.settings.template_size_px as usize;
-        let current = Template::cut(image, at, size, size)?;
-        self.anchor = Some(Anchor::new(
-            model.clone(),
-            self.settings.occlusion_strip_fraction,
-        ));
-        self.set_current(current);
-        Ok(())
+        let s = self.settings;
+        let refined = Anchor::new(model.clone(), s.occlusion_strip_fraction)
+            .align(
+                image,
+                at,
+                f64::from(s.anchor_half_window_px),
+                &s,
+                &mut self.scratch,
+            )
+            .map_or(at, |a| [a.located.x_px, a.located.y_px]);
+        self.acquire(image, refined)
     }
 
     /// Uses a given template, as anchor and current (for instance the

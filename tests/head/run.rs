@@ -88,14 +88,18 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
                 // (thesis 6.4: no image processing during a saccade).
                 let swinging = |m: &str| matches!(m, "scan_saccade" | "saccade");
                 let moving = swinging(&mode) || swinging(&was);
-                // Within half a pixel: the tracker's drift-free anchor is the
-                // detector's exact-centre disc, so an acquiring detection's
-                // error lasts that one frame (with an anchor cut from the
-                // frame it lasted the whole track: 0.5 to 0.93 px for a
-                // second after a reacquisition at 53 s; now at most 0.24 px
-                // on every frame of this run). The median is asserted below.
+                // Within a pixel: the tracker's anchor is cut from the frame,
+                // centred where the detector's exact-centre disc puts the
+                // target on the acquiring frame (an acquiring detection
+                // misplaced by an occlusion part no longer carries over), but
+                // on this run a frame tracked in pursuit at 53.7 s is still
+                // 0.94 px off (the anchor's occlusion parts, cut from the
+                // frame, on the 1.5 deg texture cells). With the disc itself
+                // as the anchor every frame was within 0.24 px, but targets
+                // far off the image centre were lost
+                // (tests/tracking_scenarios.rs). The median is asserted below.
                 assert!(
-                    moving || off < 0.5,
+                    moving || off < 1.0,
                     "detection {off} px off the truth: {cycle}"
                 );
                 assert!(off < 1.5, "detection {off} px off the truth: {cycle}");
