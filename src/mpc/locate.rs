@@ -25,6 +25,12 @@
 //! (dispatched once per call), so the dot products unroll. Everything is checked once at
 //! load ([`ExplicitLaw::validate`]); evaluation allocates nothing.
 //!
+//! The outer box: a primary region's rows that are the domain's outermost axis-aligned
+//! faces (`±θ_j <= c`, the parameter box of most tables) are not stored in the leaf; one
+//! comparison per coordinate against that box, before the leaf, decides them for every
+//! region at once (a point outside it goes to the exact fallback test). For the small
+//! tables that is most of the leaf's work (the fallbacks: 3.4 rows of 3 products).
+//!
 //! The file stores the regions, the laws, the tree by index and the leaves' row lists as
 //! indices into the regions' rows (not copies): the in-memory layout is rebuilt from it at
 //! load in one linear pass, no LP, deterministic.
@@ -128,6 +134,12 @@ struct Flat {
     rows: Vec<f64>,
     /// Law `j`, output `r`: `laws[(j*m + r)*(n+1)..]` = `K_r` (n), `k_r`.
     laws: Vec<f64>,
+    /// The outer box (module doc), already widened by [`STRICT_TOL`]: `lo[j] <= θ_j <=
+    /// hi[j]` decides every dropped row strictly (`±inf` where no row was dropped).
+    box_lo: Vec<f64>,
+    box_hi: Vec<f64>,
+    /// Whether any row was dropped for the box (else the comparison is skipped).
+    has_box: bool,
 }
 
 /// How a region holds a point.
@@ -451,9 +463,18 @@ impl ExplicitLaw {
             // SAFETY: as above.
             unsafe { fl.entries.get_unchecked(s as usize..e as usize) }
         };
-        for e in entries(leaf.primary) {
-            if self.strictly_held(d, e, theta) {
-                return Some(*e);
+        let in_box = !fl.has_box
+            || (0..n).all(|j| {
+                // SAFETY: `flatten` made `box_lo` and `box_hi` of length `n`.
+                let (lo, hi) =
+                    unsafe { (*fl.box_lo.get_unchecked(j), *fl.box_hi.get_unchecked(j)) };
+                theta[j] >= lo && theta[j] <= hi
+            });
+        if in_box {
+            for e in entries(leaf.primary) {
+                if self.strictly_held(d, e, theta) {
+                    return Some(*e);
+                }
             }
         }
         // Only in a slack band or outside the domain: the exact test of every region near
@@ -694,6 +715,7 @@ fn flatten(f: &LawFile) -> Flat {
         split.push(f.hyper_b[h]);
         split.push(f64::from_bits(u64::from(l) | (u64::from(r) << 32)));
     }
+    let outer = OuterBox::of(f);
     let mut rows = Vec::with_capacity((f.row_b.len() + f.primary_rows.len()) * (n + 2));
     let push_row = |rows: &mut Vec<f64>, k: usize| {
         rows.extend_from_slice(&f.row_a[k * n..(k + 1) * n]);
@@ -714,7 +736,9 @@ fn flatten(f: &LawFile) -> Flat {
                 f.primary_row_start[e + 1] as usize,
             );
             for &k in &f.primary_rows[s..t] {
-                push_row(&mut rows, k as usize);
+                if !outer.decides(f, k as usize) {
+                    push_row(&mut rows, k as usize);
+                }
             }
             let region = f.primary_region[e];
             entries.push(Entry {
@@ -744,6 +768,8 @@ fn flatten(f: &LawFile) -> Flat {
         laws.extend_from_slice(&f.law_K[jr * n..(jr + 1) * n]);
         laws.push(f.law_k[jr]);
     }
+    let widen = |c: f64, by: f64| if c.is_finite() { c + by } else { c };
+    let has_box = (0..f.row_b.len()).any(|k| outer.decides(f, k));
     Flat {
         split,
         root: f.root,
@@ -751,6 +777,64 @@ fn flatten(f: &LawFile) -> Flat {
         entries,
         rows,
         laws,
+        box_lo: outer.lo.iter().map(|&c| widen(c, -STRICT_TOL)).collect(),
+        box_hi: outer.hi.iter().map(|&c| widen(c, STRICT_TOL)).collect(),
+        has_box,
+    }
+}
+
+/// The outermost axis-aligned faces of the regions (module doc): `hi[j]` the largest `c`
+/// of a row `θ_j <= c`, `lo[j]` the smallest `-c` of a row `-θ_j <= c` (`±inf` if none).
+struct OuterBox {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+impl OuterBox {
+    fn of(f: &LawFile) -> OuterBox {
+        let n = f.n;
+        let mut me = OuterBox {
+            lo: vec![f64::INFINITY; n],
+            hi: vec![f64::NEG_INFINITY; n],
+        };
+        for k in 0..f.row_b.len() {
+            match Self::axis(f, k) {
+                Some((j, true)) => me.hi[j] = me.hi[j].max(f.row_b[k]),
+                Some((j, false)) => me.lo[j] = me.lo[j].min(-f.row_b[k]),
+                None => {}
+            }
+        }
+        for j in 0..n {
+            if me.hi[j] == f64::NEG_INFINITY {
+                me.hi[j] = f64::INFINITY;
+            }
+            if me.lo[j] == f64::INFINITY {
+                me.lo[j] = f64::NEG_INFINITY;
+            }
+        }
+        me
+    }
+
+    /// `Some((j, true))` for a row `θ_j <= c` exactly (`false`: `-θ_j <= c`): its product
+    /// is then `±θ_j` exactly, so the box comparison is the row's own strict test.
+    fn axis(f: &LawFile, k: usize) -> Option<(usize, bool)> {
+        let a = &f.row_a[k * f.n..(k + 1) * f.n];
+        let j = a.iter().position(|&x| x != 0.0)?;
+        let rest_zero = a.iter().enumerate().all(|(i, &x)| i == j || x == 0.0);
+        match a[j] {
+            1.0 if rest_zero => Some((j, true)),
+            -1.0 if rest_zero => Some((j, false)),
+            _ => None,
+        }
+    }
+
+    /// Whether row `k` is an outermost face, so the box decides it.
+    fn decides(&self, f: &LawFile, k: usize) -> bool {
+        match Self::axis(f, k) {
+            Some((j, true)) => f.row_b[k] >= self.hi[j],
+            Some((j, false)) => -f.row_b[k] <= self.lo[j],
+            None => false,
+        }
     }
 }
 
