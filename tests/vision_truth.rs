@@ -434,12 +434,20 @@ fn report(what: &str, f: &TrackingFigures) -> (f64, f64, f64, f64) {
 fn tracking_follows_a_moving_target_through_brightness_change_and_occlusion() {
     // As the daemon tracks: the anchor cut where the detector's disc puts the target.
     let figures = track_sequences(TrackerSettings::default(), AnchorFrom::Model);
-    let (all, median_px, worst, median_occluded) =
-        report("anchor cut where the model puts the target", &figures);
-    assert!(all < 0.25, "median {all}");
-    assert!(median_px < 0.25, "median {median_px}");
-    assert!(worst < 1.0, "worst {worst}");
-    assert!(median_occluded < 0.25, "occluded median {median_occluded}");
+    assert_tracking_holds("anchor cut where the model puts the target", &figures);
+}
+
+/// The accuracy on tracked frames: medians under 0.25 px overall, in plain view and
+/// occluded, and no frame a pixel off.
+fn assert_tracking_holds(label: &str, figures: &TrackingFigures) {
+    let (all, median_px, worst, median_occluded) = report(label, figures);
+    assert!(all < 0.25, "{label}: median {all}");
+    assert!(median_px < 0.25, "{label}: median {median_px}");
+    assert!(worst < 1.0, "{label}: worst {worst}");
+    assert!(
+        median_occluded < 0.25,
+        "{label}: occluded median {median_occluded}"
+    );
 }
 
 #[test]
@@ -447,11 +455,7 @@ fn tracking_with_an_anchor_cut_from_the_frame_follows_through_occlusion_too() {
     // A target known only from the frame (a real camera's arbitrary target):
     // the anchor and its occlusion parts are cut from the acquiring frame.
     let figures = track_sequences(TrackerSettings::default(), AnchorFrom::Frame);
-    let (all, median_px, worst, median_occluded) = report("anchor cut from the frame", &figures);
-    assert!(all < 0.25, "median {all}");
-    assert!(median_px < 0.25, "median {median_px}");
-    assert!(worst < 1.0, "worst {worst}");
-    assert!(median_occluded < 0.25, "occluded median {median_occluded}");
+    assert_tracking_holds("anchor cut from the frame", &figures);
 }
 
 #[test]
