@@ -21,12 +21,10 @@ use std::time::Duration;
 use chameleon::config::Config;
 use chameleon::mpc::ExplicitLaw;
 use chameleon::mpc::head::{distinct_problems, file_name};
-use chameleon::mpc::online::OnlineMpc;
+use chameleon::mpc::online::{OnlineMpc, domain_states};
 use chameleon::mpc::problem::MpcProblem;
 use chameleon::mpc::table::Table;
 use criterion::{Criterion, criterion_group, criterion_main};
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 /// Random states in a table's domain, cycled through by the benches.
 const STATES: usize = 1024;
@@ -74,18 +72,13 @@ fn cases() -> Vec<Case> {
                 Err(e) => panic!("{e}"),
             };
             let law = table.law().clone();
-            let mut rng = ChaCha8Rng::seed_from_u64(7);
-            let mut states = Vec::with_capacity(STATES);
-            while states.len() < STATES {
-                let x: Vec<f64> = lo
-                    .iter()
-                    .zip(&hi)
-                    .map(|(a, b)| rng.random_range(*a..=*b))
-                    .collect();
-                if law.locate(&x).is_some() {
-                    states.push(x);
-                }
-            }
+            let states = domain_states(&law, &lo, &hi, STATES, 7);
+            assert_eq!(
+                states.len(),
+                STATES,
+                "{}: domain too thin to sample",
+                raw.name
+            );
             // The names carry the horizon already (`saccade_n2`, `pursuit`).
             let name = raw.name.clone();
             eprintln!("{name}: {:?}", law.stats());

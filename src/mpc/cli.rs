@@ -8,8 +8,6 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 use super::online::OnlineMpc;
@@ -289,20 +287,7 @@ fn bench(table: &Path, samples: usize, as_json: bool) -> anyhow::Result<ExitCode
     let problem = MpcProblem::from_raw(&t.header.problem)?;
     let (lo, hi) = problem.parameter_set()?.bounding_box()?;
     let law = t.law();
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut states: Vec<Vec<f64>> = Vec::new();
-    let mut tries = 0usize;
-    while states.len() < samples.max(1) && tries < 1000 * samples.max(1) {
-        tries += 1;
-        let x: Vec<f64> = lo
-            .iter()
-            .zip(&hi)
-            .map(|(a, b)| rng.random_range(*a..=*b))
-            .collect();
-        if law.locate(&x).is_some() {
-            states.push(x);
-        }
-    }
+    let states = crate::mpc::online::domain_states(law, &lo, &hi, samples.max(1), 1);
     if states.is_empty() {
         bail!("no state of the constraint box lies in the table's domain");
     }

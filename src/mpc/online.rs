@@ -125,3 +125,32 @@ impl OnlineMpc {
         }
     }
 }
+
+/// Up to `count` states drawn uniformly from the box `lo..=hi` that `law` locates (the
+/// states `tables bench` and the benches time both sides on), from `seed`, giving up after
+/// `1000 * count` draws.
+pub fn domain_states(
+    law: &super::locate::ExplicitLaw,
+    lo: &[f64],
+    hi: &[f64],
+    count: usize,
+    seed: u64,
+) -> Vec<Vec<f64>> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut states = Vec::with_capacity(count);
+    for _ in 0..1000 * count {
+        if states.len() == count {
+            break;
+        }
+        let x: Vec<f64> = lo
+            .iter()
+            .zip(hi)
+            .map(|(a, b)| rng.random_range(*a..=*b))
+            .collect();
+        if law.locate(&x).is_some() {
+            states.push(x);
+        }
+    }
+    states
+}
