@@ -1,9 +1,12 @@
 //! The belief P_k = p(x_k | y_[1..k-1]) over regions 0..=M and its updates (5.1)-(5.7), (5.9).
 //!
 //! - Prediction (5.1): `P <- A P`.
-//! - No detection in region i (after (5.5)): `T_i(P)_j = P_j / (1 - d_i P_i)` for j != i and
-//!   `T_i(P)_i = (1 - d_i) P_i / (1 - d_i P_i)`; the normaliser `1 - d_i P_i` is the probability
-//!   of that no-detection.
+//! - No detection in region i (after (5.5)): `T_i(P)_j = K P_j` for j != i and
+//!   `T_i(P)_i = K (1 - d_i) P_i`. (5.5)'s K is the factor that makes the result sum to 1; for
+//!   an exact P it is `1 / (1 - d_i P_i)`, the inverse of the probability of that
+//!   no-detection. The code takes K from the actual sum, never from the closed form: with the
+//!   closed form a rounding error e in the mass becomes e / P_f at the next step and grows
+//!   geometrically (the belief of a daemon that scans for hours drifts to 0 or past 1).
 //! - Detection in region i (5.7): P collapses onto i (false negatives only, (5.2), (5.3)).
 //! - Several cameras (5.9): `P <- A T_j1(T_j2(... T_jC(P)))`; the probability P_f that every
 //!   camera fails is the product of the successive normalisers. The T's are conditionings on
@@ -11,7 +14,8 @@
 //!   ascending region order, which fixes the floating-point result whatever the cameras' order.
 //!
 //! It is an invariant of [`Belief`] that its entries are finite, non-negative and sum to 1
-//! (within 1e-9).
+//! (within 1e-9 on entry; every update renormalises by the actual sum, so the mass stays within
+//! a few ulps of 1 however many steps are taken).
 
 use super::transition::TransitionMatrix;
 use thiserror::Error;
@@ -37,17 +41,34 @@ pub enum BeliefError {
     BadLikelihood { here: f64, elsewhere: f64 },
 }
 
-/// No-detection update T_i in place; returns the normaliser `1 - d_i P_i`. When it is 0 the
-/// observation is impossible and `p` is left as it is.
-pub fn no_detection_in_place(p: &mut [f64], i: usize, d: f64) -> f64 {
-    let k = 1.0 - d * p[i];
-    if k <= 0.0 {
+/// Scales `p` so that it sums to 1 and returns the sum it had; a sum that is not positive and
+/// finite leaves `p` as it is and returns 0.
+fn normalise_in_place(p: &mut [f64]) -> f64 {
+    let sum: f64 = p.iter().sum();
+    if !(sum > 0.0 && sum.is_finite()) {
         return 0.0;
     }
-    let inv = 1.0 / k;
+    let inv = 1.0 / sum;
     p.iter_mut().for_each(|x| *x *= inv);
+    sum
+}
+
+/// No-detection update T_i in place; returns the probability of that no-detection, the mass
+/// left after removing what region i would have shown (`1 - d_i P_i` for a normalised P).
+/// K of (5.5) is the inverse of that actual mass, so the result sums to 1 up to rounding
+/// whatever small error the input carried. When the mass is 0 the observation is impossible
+/// and `p` is left as it is.
+pub fn no_detection_in_place(p: &mut [f64], i: usize, d: f64) -> f64 {
+    if 1.0 - d * p[i] <= 0.0 {
+        return 0.0;
+    }
+    let before = p[i];
     p[i] *= 1.0 - d;
-    k
+    let mass = normalise_in_place(p);
+    if mass == 0.0 {
+        p[i] = before;
+    }
+    mass
 }
 
 /// (5.9) without the prediction: applies T for every region of `inspected` (any order, with
@@ -112,11 +133,19 @@ impl Belief {
         self.p.is_empty()
     }
 
-    /// (5.1): `P <- A P`.
+    /// (5.1): `P <- A P`, renormalised by the actual sum so that A's rounding (its columns sum
+    /// to 1 only up to rounding) cannot accumulate over days of steps.
     pub fn predict(&mut self, a: &TransitionMatrix) {
         let mut next = vec![0.0; self.p.len()];
         a.predict_into(&self.p, &mut next);
-        self.p = next;
+        if normalise_in_place(&mut next) > 0.0 {
+            self.p = next;
+        }
+    }
+
+    /// The sum of the entries (1 up to rounding).
+    pub fn mass(&self) -> f64 {
+        self.p.iter().sum()
     }
 
     fn check_region(&self, region: usize) -> Result<(), BeliefError> {
@@ -157,13 +186,18 @@ impl Belief {
         if !(here.is_finite() && elsewhere.is_finite() && here >= 0.0 && elsewhere >= 0.0) {
             return Err(BeliefError::BadLikelihood { here, elsewhere });
         }
-        let k = here * self.p[region] + elsewhere * (1.0 - self.p[region]);
-        if k <= 0.0 {
+        let mut next: Vec<f64> = self
+            .p
+            .iter()
+            .enumerate()
+            .map(|(j, &x)| x * if j == region { here } else { elsewhere })
+            .collect();
+        // The evidence p(score) is the actual sum (not `here P_i + elsewhere (1 - P_i)`, which
+        // would let a rounding error in the mass grow from step to step).
+        if normalise_in_place(&mut next) == 0.0 {
             return Err(BeliefError::BadLikelihood { here, elsewhere });
         }
-        for (j, x) in self.p.iter_mut().enumerate() {
-            *x *= if j == region { here } else { elsewhere } / k;
-        }
+        self.p = next;
         Ok(())
     }
 }
@@ -222,6 +256,155 @@ mod tests {
         lik.observe_likelihood(1, 0.3, 1.0).unwrap();
         for (a, b) in yes_no.as_slice().iter().zip(lik.as_slice()) {
             assert!((a - b).abs() < 1e-15);
+        }
+    }
+
+    /// The belief after `steps` no-detection steps of (5.9) then (5.1), each camera moving to a
+    /// reachable region drawn from a seeded stream; asserts the mass after every step. A
+    /// no-detection the model calls impossible is a detection there (5.7), as on the head.
+    fn run_without_detection(
+        model: &crate::planner::ScanModel,
+        mut belief: Belief,
+        steps: usize,
+        seed: u64,
+    ) -> Belief {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut positions = model.start_positions();
+        let mut worst: f64 = 0.0;
+        for step in 0..steps {
+            for (cam, pos) in model.cameras.iter().zip(positions.iter_mut()) {
+                let moves = cam.moves_from(*pos);
+                *pos = moves[rng.random_range(0..moves.len())].0;
+                if belief.observe(*pos, model.detection[*pos], false).is_err() {
+                    belief = Belief::certain(*pos, belief.len());
+                }
+            }
+            belief.predict(&model.transition);
+            let error = (belief.mass() - 1.0).abs();
+            worst = worst.max(error);
+            assert!(
+                error < 1e-12,
+                "step {step}: the belief sums to {}",
+                belief.mass()
+            );
+        }
+        assert!(worst < 1e-12);
+        belief
+    }
+
+    fn shipped_scenarios() -> Vec<std::path::PathBuf> {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("scan_") && n.ends_with(".toml"))
+            })
+            .collect();
+        files.sort();
+        files
+    }
+
+    #[test]
+    fn a_million_steps_keep_every_shipped_belief_a_probability() {
+        let files = shipped_scenarios();
+        assert!(files.len() >= 5, "{files:?}");
+        for file in files {
+            let scenario = crate::planner::Scenario::from_file(&file).unwrap();
+            let start = scenario.initial_belief.belief(&scenario.model).unwrap();
+            let end = run_without_detection(&scenario.model, start, 1_000_000, 7);
+            assert!(end.as_slice().iter().all(|x| x.is_finite() && *x >= 0.0));
+        }
+    }
+
+    /// The issue's two-region case: with the closed-form normaliser the mass grew until `plan`
+    /// refused a no-detection with P_i = 1.73 within 60 steps.
+    const GROWING_MASS: &str = r#"
+reward = 10.0
+horizon = 1
+detection = 1.0
+initial_belief = "uniform"
+[regions]
+ring = 2
+[transition]
+matrix = [[0.5,0.1,0.1],[0.25,0.9,0.0],[0.25,0.0,0.9]]
+[[camera]]
+name = "only"
+reachable = [1,2]
+start = 1
+cost = { kind = "matrix", matrix = [[inf,inf,inf],[inf,1.0,1.0],[inf,1.0,1.0]] }
+"#;
+
+    #[test]
+    fn the_planner_keeps_planning_where_the_closed_form_grew_the_mass() {
+        let scenario = crate::planner::Scenario::from_toml(GROWING_MASS).unwrap();
+        let planner = crate::planner::Planner::from_scenario(&scenario);
+        let mut belief = scenario.initial_belief.belief(&scenario.model).unwrap();
+        let mut positions = scenario.model.start_positions();
+        for step in 0..10_000 {
+            let plan = planner.plan(&belief, &positions).unwrap();
+            planner
+                .advance_without_detection(&mut belief, &plan.action)
+                .unwrap_or_else(|e| panic!("step {step}: {e}"));
+            positions = plan.action.0.clone();
+            assert!((belief.mass() - 1.0).abs() < 1e-12, "step {step}");
+        }
+    }
+
+    #[test]
+    fn a_belief_off_by_rounding_comes_back_to_one() {
+        let mut p = vec![0.1, 0.5, 0.4 + 1e-10];
+        let mass = no_detection_in_place(&mut p, 1, 0.8);
+        assert!((mass - (1.0 + 1e-10 - 0.4)).abs() < 1e-15);
+        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        let mut b = Belief {
+            p: vec![0.3, 0.3, 0.4 + 1e-10],
+        };
+        b.observe_likelihood(2, 0.5, 1.0).unwrap();
+        assert!((b.mass() - 1.0).abs() < 1e-15);
+    }
+
+    mod random_matrices {
+        use super::*;
+        use crate::planner::{Camera, CostKind, Regions, ScanModel};
+        use proptest::prelude::*;
+
+        /// A random column-stochastic A over a ring of `m` regions, random d_i, one camera
+        /// that reaches every region.
+        fn model(m: usize, raw: &[f64], detection: &[f64]) -> ScanModel {
+            let size = m + 1;
+            let mut rows = vec![vec![0.0; size]; size];
+            for j in 0..size {
+                let column = &raw[j * size..(j + 1) * size];
+                let total: f64 = column.iter().sum();
+                for i in 0..size {
+                    rows[i][j] = column[i] / total;
+                }
+            }
+            let transition = TransitionMatrix::try_new(m, rows).unwrap();
+            let regions = Regions::ring(m).unwrap();
+            let reachable: Vec<usize> = (1..=m).collect();
+            let camera =
+                Camera::try_new("any", &regions, &reachable, 1, &CostKind::QuadraticSteps).unwrap();
+            ScanModel::try_new(regions, transition, &detection[..m], vec![camera], 10.0, 1).unwrap()
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 6, ..ProptestConfig::default() })]
+            #[test]
+            fn a_million_steps_on_a_random_matrix_keep_the_sum_at_one(
+                m in 2usize..7,
+                raw in proptest::collection::vec(0.01f64..1.0, 64),
+                detection in proptest::collection::vec(0.05f64..1.0, 8),
+                seed in any::<u64>(),
+            ) {
+                let model = model(m, &raw, &detection);
+                let uniform = Belief { p: vec![1.0 / (m + 1) as f64; m + 1] };
+                run_without_detection(&model, uniform, 1_000_000, seed);
+            }
         }
     }
 }
