@@ -32,8 +32,8 @@ use chameleon::control::side::{LawSource, SideController};
 use chameleon::control::tracking::TrackingSettings;
 use chameleon::messages::{Measurement, PtuCommand, PtuFeedback};
 use chameleon::mpc::head::HeadTables;
+use chameleon::ptu::motion::axis::{AxisLimits, SimAxis};
 use chameleon::sim::camera::Renderer;
-use chameleon::sim::ptu_axis::{AxisLimits, SimAxis};
 use chameleon::sim::world::Background;
 use chameleon::vision::geometry::{CameraModel, CameraPose, Distortion, Intrinsics, direction};
 use chameleon::vision::image::GreyImage;
@@ -211,7 +211,6 @@ fn run_cycle(
         detection: detection.detection,
         best_score: detection.best.map(|m| m.score),
         frames_dropped: 0,
-        truth: None,
     };
     let commands = control
         .step(cycle.now_s, None, &cycle.feedback, &measurement)

@@ -36,8 +36,8 @@ use rand_chacha::ChaCha8Rng;
 
 use chameleon::config::{Config, RingRegions};
 use chameleon::messages::Axis;
+use chameleon::ptu::motion::unit::SimPtu;
 use chameleon::sim::camera::Renderer;
-use chameleon::sim::ptu_unit::SimPtu;
 use chameleon::sim::world::Background;
 use chameleon::vision::geometry::{CameraModel, CameraPose, Intrinsics, direction};
 use chameleon::vision::image::GreyImage;

@@ -43,9 +43,10 @@ fn double_integrator_without_terminal_set_has_21_regions() {
     );
 }
 
-/// The 1-/∞-norm problems of `config/problems`: the region counts the exhaustive method
-/// finds (it visits every independent feasible active set; minutes, so only the cheaper
-/// ∞-norm one runs by default) must be what the exploration finds.
+/// The ∞-norm problem of `config/problems`: the region count the exhaustive method finds
+/// (it visits every independent feasible active set) must be what the exploration finds.
+/// About a minute even for this, the cheaper of the two LP problems, so it is ignored by
+/// default (`cargo test --test mpc_counts -- --ignored`); the 1-norm problem is not compared.
 #[test]
 #[ignore = "about a minute: the exhaustive method visits ~230k active sets; run with --ignored"]
 fn lp_problems_geometric_matches_combinatorial() {

@@ -73,8 +73,13 @@ pub struct PidConfig {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
-    /// Simulated PTUs, cameras and target in virtual time.
+    /// The simulated world: a target, a background, rendered cameras and
+    /// modelled or emulated units (any side may still use a serial unit or a
+    /// recorded camera).
     Sim,
+    /// The real head: units on serial ports (or emulated on ptys) and
+    /// recorded or V4L2 cameras; the graph holds no simulated world.
+    Hardware,
 }
 
 #[derive(Debug, Clone, PartialEq)]

@@ -29,9 +29,10 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
     let planner = root
         .table("planner", &mut problems)
         .and_then(|s| read_planner(s, &mut problems));
-    let sides = root
-        .table("side", &mut problems)
-        .and_then(|s| read_sides(s, regions.as_ref(), &mut problems));
+    let sides = root.table("side", &mut problems).and_then(|s| {
+        let backend = head.as_ref().map(|h| h.backend);
+        read_sides(s, regions.as_ref(), backend, &mut problems)
+    });
     let vision = root
         .table("vision", &mut problems)
         .and_then(|s| read_vision(s, &mut problems));
@@ -82,7 +83,12 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
 }
 
 fn read_head(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<HeadConfig> {
-    let backend = s.choice("backend", &["sim"], p).map(|_| Backend::Sim);
+    let backend =
+        s.choice("backend", &["sim", "hardware"], p)
+            .map(|backend| match backend.as_str() {
+                "hardware" => Backend::Hardware,
+                _ => Backend::Sim,
+            });
     let frame_rate_hz = s.number("frame_rate_hz", 1.0, 240.0, p);
     s.finish(p);
     Some(HeadConfig {
@@ -320,6 +326,7 @@ fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPl
 fn read_sides(
     mut s: Section<'_, '_>,
     regions: Option<&RingRegions>,
+    backend: Option<Backend>,
     p: &mut Problems<'_>,
 ) -> Option<Vec<SideConfig>> {
     let span = s.span();
@@ -336,7 +343,7 @@ fn read_sides(
     let mut sides = Vec::new();
     let mut all_ok = true;
     for (name, section) in named {
-        match read_side(name, section, regions, p) {
+        match read_side(name, section, regions, backend, p) {
             Some(side) => sides.push(side),
             None => all_ok = false,
         }
@@ -349,6 +356,7 @@ fn read_side(
     name: String,
     mut s: Section<'_, '_>,
     ring: Option<&RingRegions>,
+    backend: Option<Backend>,
     p: &mut Problems<'_>,
 ) -> Option<SideConfig> {
     let max_region = ring.map_or(360, |r| r.count as i64);
@@ -361,6 +369,30 @@ fn read_side(
         .map(|v| v as usize);
     let camera = s.table("camera", p).and_then(|c| read_camera(c, p));
     let ptu = s.table("ptu", p).and_then(|t| read_ptu(t, p));
+    if backend == Some(Backend::Hardware) {
+        // The real head's graph holds no simulated world: nothing of a side
+        // may need one.
+        if let Some(ptu) = &ptu {
+            if matches!(ptu.port, PtuPort::Sim | PtuPort::VirtualEmulator) {
+                p.push(
+                    s.span_of("ptu"),
+                    &format!("{}.port", s.key_path("ptu")),
+                    "a serial device or \"emulator\" (a pty) with head.backend = \"hardware\"",
+                    "port = \"sim\"".to_string(),
+                );
+            }
+        }
+        if let Some(camera) = &camera {
+            if camera.source == CameraSource::Sim {
+                p.push(
+                    s.span_of("camera"),
+                    &format!("{}.source", s.key_path("camera")),
+                    "\"recorded\" or \"v4l2\" with head.backend = \"hardware\"",
+                    "source = \"sim\"".to_string(),
+                );
+            }
+        }
+    }
     if let (Some(regions), Some(start)) = (&regions, start_region) {
         if !regions.contains(&start) {
             p.push(

@@ -8,7 +8,7 @@
 //! driver says it applied, and pulls it onto every position the link reads.
 //!
 //! The model follows the PTU-D46's stepper behaviour (`ptu-d46.md`, and
-//! `sim::ptu_axis` which the simulated unit runs): speeds within the base speed
+//! `ptu::motion::axis` which the simulated unit runs): speeds within the base speed
 //! are reached at once, above it the unit ramps at its acceleration.
 
 use std::collections::VecDeque;
@@ -154,7 +154,7 @@ impl HeadAxis {
         self.history.push_back((self.t_s, self.p_pos, self.v_pos_s));
     }
 
-    /// One step of the unit's velocity mode (the rules of `sim::ptu_axis`).
+    /// One step of the unit's velocity mode (the rules of `ptu::motion::axis`).
     fn step(&mut self, dt: f64) {
         let AxisDynamics {
             base_speed_pos_s: base,
@@ -190,7 +190,7 @@ impl HeadAxis {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::ptu_axis::{AxisLimits, SimAxis};
+    use crate::ptu::motion::axis::{AxisLimits, SimAxis};
 
     fn dynamics() -> AxisDynamics {
         AxisDynamics {

@@ -7,19 +7,64 @@
 //! never dropped; if the driver is behind, the cycle waits for room. The send
 //! is made after `select!` has returned, never inside it, where cancelling a
 //! branch could lose the message.
+//!
+//! Each cycle is handed to a [`CycleSink`] (the recorder's, in the daemon):
+//! the task says what it did, the sink decides whether and where it is kept.
+//! Simulation truth is not the control loop's to see: the recorder joins it
+//! to the cycle by side and frame.
 
+use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::control::side::{SideController, SideMode};
 use crate::control::tracking::TrackStep;
-use crate::daemon::service::LivenessTick;
 use crate::messages::{
-    Measurement, PtuCommand, PtuFeedback, ScanRequest, SideIndex, SideReport, SideReportKind,
+    Detection, FrameTruth, LivenessTick, Measurement, PtuCommand, PtuFeedback, ScanRequest,
+    SideIndex, SideReport, SideReportKind,
 };
-use crate::recorder::format::{Cycle, HeadState, Record};
-use crate::recorder::task::RecordSink;
+
+/// Where the control task's cycles go.
+pub trait CycleSink: Send + Sync {
+    /// Whether cycles are wanted at all: the task skips building them otherwise.
+    fn wants_cycles(&self) -> bool;
+    /// Takes one cycle; must be cheap and never block (it runs in the loop).
+    fn cycle(&self, cycle: Cycle);
+}
+
+/// One control cycle of one side, as the recording's `cycle` line has it
+/// (`recorder::format`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Cycle {
+    pub t_s: f64,
+    pub side: String,
+    pub frame: u64,
+    pub captured_s: f64,
+    pub mode: SideMode,
+    pub region: Option<usize>,
+    pub head: HeadState,
+    pub commands: Vec<PtuCommand>,
+    pub measurement: Option<Detection>,
+    pub frames_dropped: u64,
+    /// The simulator's truth of this frame: always `None` here; the recorder
+    /// fills it in from the simulated camera's own report.
+    pub truth: Option<FrameTruth>,
+    /// While tracking: the state each axis' law saw, its input, the speeds
+    /// wished, the saccade's steps to go and the mode changes with their reasons.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track: Option<Box<TrackStep>>,
+}
+
+/// What the PTU link last read of the unit, as a cycle saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HeadState {
+    /// False while the PTU link is down (positions are then the last known).
+    pub available: bool,
+    pub pan_pos: i32,
+    pub tilt_pos: i32,
+    pub read_at_s: f64,
+}
 
 pub struct ControlTask {
     pub side: SideIndex,
@@ -31,7 +76,7 @@ pub struct ControlTask {
     pub feedback: watch::Receiver<PtuFeedback>,
     pub commands: mpsc::Sender<PtuCommand>,
     pub reports: mpsc::Sender<SideReport>,
-    pub records: RecordSink,
+    pub records: std::sync::Arc<dyn CycleSink>,
     /// Ticked once per cycle: the service's watchdog is pinged only while it moves.
     pub liveness: LivenessTick,
     pub cancel: CancellationToken,
@@ -50,8 +95,6 @@ pub struct ControlStats {
     pub cycles_pursuit: u64,
     /// Times tracking handed back to scanning.
     pub targets_lost: u64,
-    /// Cycles whose frame truly showed the target (simulation only).
-    pub cycles_target_truly_in_frame: u64,
     pub frames_dropped: u64,
 }
 
@@ -95,11 +138,6 @@ impl ControlTask {
         }
         stats.cycles_target_in_view += u64::from(mode.is_tracking());
         stats.cycles_pursuit += u64::from(mode == SideMode::Pursuit);
-        let truly_in_frame = measurement
-            .truth
-            .and_then(|t| t.target)
-            .is_some_and(|t| t.pixel.is_some());
-        stats.cycles_target_truly_in_frame += u64::from(truly_in_frame);
         if mode != was {
             tracing::debug!(side = %self.side_name, from = ?was, to = ?mode, "mode change");
         }
@@ -151,10 +189,10 @@ impl ControlTask {
         mode: SideMode,
         track: Option<&TrackStep>,
     ) {
-        if !self.records.is_enabled() {
+        if !self.records.wants_cycles() {
             return;
         }
-        self.records.record(Record::Cycle(Cycle {
+        self.records.cycle(Cycle {
             t_s: seconds(self.clock.now()),
             side: self.side_name.clone(),
             frame: m.frame_index,
@@ -170,8 +208,8 @@ impl ControlTask {
             commands: commands.to_vec(),
             measurement: m.detection,
             frames_dropped: m.frames_dropped,
-            truth: m.truth,
+            truth: None,
             track: track.cloned().map(Box::new),
-        }));
+        });
     }
 }

@@ -568,7 +568,7 @@ pub fn axis_of(k: usize) -> Axis {
 mod tests {
     use super::*;
     use crate::control::law::SaccadeStep;
-    use crate::sim::ptu_axis::{AxisLimits, SimAxis};
+    use crate::ptu::motion::axis::{AxisLimits, SimAxis};
     use crate::vision::geometry::{GlobalErrors, measured_from_global};
 
     const T: f64 = 1.0 / 30.0;

@@ -1,4 +1,4 @@
-//! Building the task graph of the head.
+//! Building the task graph of the head: one graph, whatever drives it.
 //!
 //! ```text
 //!                   +-------------------- planner --------------------+
@@ -7,9 +7,20 @@
 //!  camera --frames (watch)--> vision --measurements (mpsc)--> control --commands (mpsc)--> PTU link
 //!    ^                                                          ^   feedback (watch)        |
 //!    |                                                          +---------------------------+
-//!    +---- simulated scene (pose, target) <------------------------ applied to the unit ----+
-//!  (one such chain per side)                  every task --records (mpsc, try_send)--> recorder
+//!    +---- simulated world (pose, target) <------------------------ applied to the unit ----+
+//!    |                                                                  (simulation only)
+//!    +---- truth by side and frame (simulation only) ----> recorder <-- records (mpsc, try_send)
+//!  (one such chain per side)
 //! ```
+//!
+//! The graph is the same on the simulated and on the real head; what differs
+//! is the [`Backends`] it is given, chosen from the configuration
+//! ([`Backends::from_config`]): which PTU link each side has (the model, the
+//! emulator in virtual time, or the serial driver on a port or a pty), which
+//! camera (rendered, recorded or V4L2), the clock, and where the simulator's
+//! truth goes. `head.backend = "hardware"` builds no simulated world at all:
+//! the simulated camera and links take the world as an argument, so without
+//! one they cannot be built.
 //!
 //! Every task is spawned on the current runtime and returns its statistics;
 //! the supervisor (`daemon::supervisor`) owns the handles.
@@ -22,7 +33,7 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::config::{Config, PlannerKind, PtuPort, SideConfig, TrackingLaw};
+use crate::config::{Backend, CameraSource, Config, PlannerKind, PtuPort, SideConfig, TrackingLaw};
 use crate::control::law_source::{MpcSource, PidSource};
 use crate::control::scan::ScanController;
 use crate::control::side::{LawSource, SideController};
@@ -30,8 +41,7 @@ use crate::control::task::{ControlStats, ControlTask};
 use crate::control::tracking::TrackingSettings;
 use crate::daemon::fault;
 use crate::daemon::operations::SideTap;
-use crate::daemon::service::Liveness;
-use crate::messages::{PtuFeedback, SideReport};
+use crate::messages::{CameraStats, Liveness, PtuFeedback, SideIndex, SideReport};
 use crate::mpc::head::HeadTables;
 use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
@@ -42,11 +52,13 @@ use crate::ptu::driver::task::DriverTask;
 use crate::ptu::emulator::core::EmulatorSettings;
 use crate::ptu::emulator::pty::{PtyEmulator, PtyError};
 use crate::recorder::task::RecordSink;
-use crate::sim::camera_task::CameraStats;
+use crate::sim::camera_task::{SimCameraInputs, SimCameraTask};
 use crate::sim::link::SimLinkTask;
 use crate::sim::ptu_emulated::{EmulatedLinkTask, EmulatedUnit};
 use crate::sim::scene::{SharedScene, SimScene};
-use crate::vision::setup::{CameraInputs, SetupError, camera_model, camera_task, frame_vision};
+use crate::vision::setup::{
+    CameraInputs, SetupError, camera_model, camera_task, frame_recording, frame_vision,
+};
 use crate::vision::task::{VisionStats, VisionTask};
 
 /// Capacities of the bounded channels. Small: a queue that grows hides a
@@ -73,6 +85,8 @@ pub struct Graph {
     pub planner_belief: watch::Receiver<Option<BeliefReport>>,
     /// Emulated units (sides with `port = "emulator"`), alive until the graph is dropped.
     pub emulators: Vec<Arc<PtyEmulator>>,
+    /// Whether the graph holds a simulated world (`head.backend = "sim"`).
+    pub simulated_world: bool,
 }
 
 /// Whether any side is driven through the serial driver, which runs on the
@@ -153,8 +167,10 @@ pub enum GraphError {
     Laws(String),
     #[error(transparent)]
     Tables(crate::mpc::table::TableError),
-    #[error(transparent)]
-    Fault(#[from] fault::FaultError),
+    #[error(
+        "side {side}: its PTU link is simulated (`ptu.port = \"sim\"`), but head.backend is \"hardware\""
+    )]
+    NoWorld { side: String },
 }
 
 /// Tells the supervisor that a task has ended, however it ended: it sends
@@ -186,57 +202,131 @@ fn spawn_named<T: Send + 'static>(
     })
 }
 
-/// Spawns the whole graph for the simulated head. Every task that ends sends
-/// its name on `ended`. With `record_frames`, each side's camera frames are
-/// written to `record_frames/NAME/` (`chameleon run --record-frames`).
-pub fn spawn_sim(
-    config: &Config,
-    clock: Clock,
-    records: &RecordSink,
-    cancel: &CancellationToken,
-    ended: &mpsc::UnboundedSender<String>,
-    liveness: &Liveness,
-    record_frames: Option<&std::path::Path>,
-) -> Result<Graph, GraphError> {
+/// The parts of the head the configuration chooses, built before any task
+/// runs: the graph is wired the same way whichever they are.
+pub struct Backends {
+    /// The run's clock: virtual (paused tokio time) or the wall clock.
+    pub clock: Clock,
+    /// The simulated world, with `head.backend = "sim"` only.
+    pub world: Option<SimWorld>,
+    /// Emulated units on ptys (`ptu.port = "emulator"`), by side.
+    pub emulators: Vec<(SideIndex, Arc<PtyEmulator>)>,
+    /// Where the simulator's truth of every frame goes (the recorder).
+    pub truth: RecordSink,
+    /// A test-only fault to inject (`daemon::fault`); the supervisor reads it
+    /// from the environment, the graph only wires it.
+    pub stall: Option<fault::StallControl>,
+}
+
+/// What `head.backend = "sim"` adds: the scene (units, target, background)
+/// and the emulated units in virtual time (`ptu.link = "emulator"`).
+pub struct SimWorld {
+    scene: SimScene,
+    emulated: Vec<Option<EmulatedUnit>>,
+}
+
+impl Backends {
+    /// The backends `config` asks for.
+    pub fn from_config(
+        config: &Config,
+        clock: Clock,
+        truth: &RecordSink,
+        stall: Option<fault::StallControl>,
+    ) -> Result<Backends, GraphError> {
+        let mut scene = match config.head.backend {
+            Backend::Sim => Some(SimScene::new(config)),
+            Backend::Hardware => None,
+        };
+        let mut emulators = Vec::new();
+        for (index, side) in config.sides.iter().enumerate() {
+            if side.ptu.port == PtuPort::Emulator {
+                let settings = EmulatorSettings {
+                    baud: side.ptu.baud,
+                    commands_per_s: side.ptu.command_budget_per_s,
+                    homing_s: EMULATOR_HOMING_S,
+                    ..EmulatorSettings::d46(side.ptu.clone())
+                };
+                let emulator =
+                    Arc::new(PtyEmulator::spawn(settings, None).map_err(GraphError::Emulator)?);
+                tracing::info!(side = %side.name, port = %emulator.path().display(), "emulated PTU-D46");
+                if let Some(scene) = scene.as_mut() {
+                    scene.emulate(index, emulator.clone());
+                }
+                emulators.push((index, emulator));
+            }
+        }
+        let world = match scene {
+            Some(mut scene) => {
+                // Emulated units in virtual time are initialised before the
+                // run starts, from where the model would stand
+                // (`sim.start_pointing`).
+                let mut emulated = Vec::new();
+                for (index, side) in config.sides.iter().enumerate() {
+                    emulated.push(if side.ptu.port == PtuPort::VirtualEmulator {
+                        let start = scene.positions(index, Duration::ZERO);
+                        let (unit, track) =
+                            EmulatedUnit::prepare(&side.ptu, start).map_err(|source| {
+                                GraphError::EmulatedUnit {
+                                    side: side.name.clone(),
+                                    source,
+                                }
+                            })?;
+                        scene.track(index, track);
+                        Some(unit)
+                    } else {
+                        None
+                    });
+                }
+                Some(SimWorld { scene, emulated })
+            }
+            None => None,
+        };
+        Ok(Backends {
+            clock,
+            world,
+            emulators,
+            truth: truth.clone(),
+            stall,
+        })
+    }
+}
+
+/// What ties the graph to the run around it.
+pub struct Wiring<'a> {
+    /// Every record the tasks make.
+    pub records: &'a RecordSink,
+    pub cancel: &'a CancellationToken,
+    /// Every task that ends sends its name here.
+    pub ended: &'a mpsc::UnboundedSender<String>,
+    pub liveness: &'a Liveness,
+    /// `--record-frames DIR`: each side's camera frames go to `DIR/NAME/`.
+    pub record_frames: Option<&'a std::path::Path>,
+}
+
+/// Spawns the whole graph on `backends`.
+pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<Graph, GraphError> {
+    let Wiring {
+        records,
+        cancel,
+        ended,
+        liveness,
+        record_frames,
+    } = wiring;
+    let Backends {
+        clock,
+        world,
+        emulators,
+        truth,
+        stall,
+    } = backends;
     // The tables first: a configuration they do not match is refused before
     // anything moves (the message says how to regenerate them).
     let tables = load_tables(config)?;
-    let stall = fault::StallControl::from_env()?;
-    let mut scene = SimScene::new(config);
-    let mut emulators = Vec::new();
-    for (index, side) in config.sides.iter().enumerate() {
-        if side.ptu.port == PtuPort::Emulator {
-            let settings = EmulatorSettings {
-                baud: side.ptu.baud,
-                commands_per_s: side.ptu.command_budget_per_s,
-                homing_s: EMULATOR_HOMING_S,
-                ..EmulatorSettings::d46(side.ptu.clone())
-            };
-            let emulator =
-                Arc::new(PtyEmulator::spawn(settings, None).map_err(GraphError::Emulator)?);
-            tracing::info!(side = %side.name, port = %emulator.path().display(), "emulated PTU-D46");
-            scene.emulate(index, emulator.clone());
-            emulators.push((index, emulator));
-        }
-    }
-    // Emulated units in virtual time are initialised before the run starts,
-    // from where the model would stand (`sim.start_pointing`).
-    let mut emulated: Vec<Option<EmulatedUnit>> = Vec::new();
-    for (index, side) in config.sides.iter().enumerate() {
-        emulated.push(if side.ptu.port == PtuPort::VirtualEmulator {
-            let start = scene.positions(index, Duration::ZERO);
-            let (unit, track) = EmulatedUnit::prepare(&side.ptu, start).map_err(|source| {
-                GraphError::EmulatedUnit {
-                    side: side.name.clone(),
-                    source,
-                }
-            })?;
-            scene.track(index, track);
-            Some(unit)
-        } else {
-            None
-        });
-    }
+    let (mut scene, mut emulated) = match world {
+        Some(SimWorld { scene, emulated }) => (Some(scene), emulated),
+        None => (None, Vec::new()),
+    };
+    emulated.resize_with(config.sides.len(), || None);
     // Feedback channels first: a side on a serial port is rendered from them.
     let mut feedback_channels: Vec<_> = config
         .sides
@@ -249,12 +339,16 @@ pub fn spawn_sim(
         })
         .map(Some)
         .collect();
-    for (index, side) in config.sides.iter().enumerate() {
-        if let (PtuPort::Serial(_), Some((_, rx))) = (&side.ptu.port, &feedback_channels[index]) {
-            scene.report(index, rx.clone(), side.ptu.deg_per_pos());
+    if let Some(scene) = scene.as_mut() {
+        for (index, side) in config.sides.iter().enumerate() {
+            if let (PtuPort::Serial(_), Some((_, rx))) = (&side.ptu.port, &feedback_channels[index])
+            {
+                scene.report(index, rx.clone(), side.ptu.deg_per_pos());
+            }
         }
     }
-    let scene = SharedScene::new(scene);
+    let scene = scene.map(SharedScene::new);
+    let simulated_world = scene.is_some();
     let (report_tx, report_rx) = mpsc::channel::<SideReport>(REPORT_QUEUE);
     let mut request_txs = Vec::new();
     let mut sides = Vec::new();
@@ -285,16 +379,40 @@ pub fn spawn_sim(
             feedback: feedback_rx.clone(),
             health: health_rx,
         };
-        let camera = camera_task(CameraInputs {
-            config,
-            index,
-            clock,
-            scene: &scene,
-            feedback: feedback_rx.clone(),
-            frames: frame_tx,
-            record_frames,
-            cancel: cancel.clone(),
-        })?;
+        let recording = frame_recording(&side.name, record_frames)?;
+        let camera: std::pin::Pin<Box<dyn Future<Output = CameraStats> + Send>> =
+            match (&side.camera.source, &scene) {
+                (CameraSource::Sim, Some(scene)) => Box::pin(
+                    SimCameraTask::from_config(
+                        config,
+                        SimCameraInputs {
+                            index,
+                            clock,
+                            scene: scene.clone(),
+                            frames: frame_tx,
+                            recording,
+                            truth: truth.clone(),
+                            cancel: cancel.clone(),
+                        },
+                    )
+                    .map_err(|source| SetupError::Distortion {
+                        side: side.name.clone(),
+                        source,
+                    })?
+                    .run(),
+                ),
+                // A real camera, or (refused by the configuration already) a
+                // simulated one without a world: `camera_task` says which.
+                _ => camera_task(CameraInputs {
+                    config,
+                    index,
+                    clock,
+                    feedback: feedback_rx.clone(),
+                    frames: frame_tx,
+                    recording,
+                    cancel: cancel.clone(),
+                })?,
+            };
         let vision = VisionTask {
             side: index,
             detector: frame_vision(&config.vision, camera_model(&side.camera))?,
@@ -319,7 +437,7 @@ pub fn spawn_sim(
             feedback: feedback_rx,
             commands: command_tx,
             reports: report_tx.clone(),
-            records: records.clone(),
+            records: Arc::new(records.clone()),
             liveness: liveness.tick_handle(index),
             cancel: cancel.clone(),
         };
@@ -332,23 +450,8 @@ pub fn spawn_sim(
             PtuPort::Serial(path) => Some(path.clone()),
         };
         let link: std::pin::Pin<Box<dyn Future<Output = LinkStats> + Send>> =
-            match (serial_port, emulated[index].take()) {
-                (_, Some(unit)) => Box::pin(
-                    EmulatedLinkTask {
-                        side: index,
-                        side_name: side.name.clone(),
-                        clock,
-                        config: side.ptu.clone(),
-                        unit,
-                        scene: scene.clone(),
-                        commands: command_rx,
-                        feedback: feedback_tx,
-                        health: health_tx,
-                        cancel: cancel.clone(),
-                    }
-                    .run(),
-                ),
-                (Some(port), None) => Box::pin(
+            match (serial_port, emulated[index].take(), &scene) {
+                (Some(port), _, _) => Box::pin(
                     DriverTask {
                         side: index,
                         side_name: side.name.clone(),
@@ -363,7 +466,22 @@ pub fn spawn_sim(
                     }
                     .run(),
                 ),
-                (None, None) => Box::pin(
+                (None, Some(unit), Some(scene)) => Box::pin(
+                    EmulatedLinkTask {
+                        side: index,
+                        side_name: side.name.clone(),
+                        clock,
+                        config: side.ptu.clone(),
+                        unit,
+                        scene: scene.clone(),
+                        commands: command_rx,
+                        feedback: feedback_tx,
+                        health: health_tx,
+                        cancel: cancel.clone(),
+                    }
+                    .run(),
+                ),
+                (None, None, Some(scene)) => Box::pin(
                     SimLinkTask {
                         side: index,
                         clock,
@@ -375,6 +493,11 @@ pub fn spawn_sim(
                     }
                     .run(),
                 ),
+                (None, _, None) => {
+                    return Err(GraphError::NoWorld {
+                        side: side.name.clone(),
+                    });
+                }
             };
         let name = |task: &str| format!("{task}[{}]", side.name);
         sides.push(SideTasks {
@@ -407,5 +530,6 @@ pub fn spawn_sim(
         planner_belief,
         planner: spawn_named("planner".to_string(), ended, planner.run()),
         emulators: emulators.into_iter().map(|(_, e)| e).collect(),
+        simulated_world,
     })
 }

@@ -471,7 +471,7 @@ impl RecordTap for StatusBoard {
                     }
                 }
             }
-            Record::Header(_) | Record::End(_) => {}
+            Record::Header(_) | Record::End(_) | Record::Truth(_) => {}
         }
     }
 }

@@ -4,10 +4,10 @@ use std::fmt;
 use std::path::PathBuf;
 
 use crate::control::task::ControlStats;
+use crate::messages::CameraStats;
 use crate::planner::task::PlannerStats;
 use crate::ptu::LinkStats;
 use crate::recorder::task::RecorderStats;
-use crate::sim::camera_task::CameraStats;
 use crate::vision::task::VisionStats;
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -57,6 +57,8 @@ pub struct Summary {
     pub recording: Option<RecordingSummary>,
     /// Tasks that panicked, with their message.
     pub failures: Vec<String>,
+    /// Whether the graph held a simulated world (`head.backend = "sim"`).
+    pub simulated_world: bool,
 }
 
 impl Summary {
@@ -88,14 +90,14 @@ impl fmt::Display for Summary {
             writeln!(
                 f,
                 "side {}: {} frames ({} dropped), {} cycles, {} saccades, target in view {} cycles \
-                 (truly in frame {}), {} commands applied ({} refused), {} position polls, {}",
+                 (target truly in {} frames), {} commands applied ({} refused), {} position polls, {}",
                 side.name,
                 side.camera.frames_captured,
                 side.vision.frames_dropped,
                 c.cycles,
                 c.saccades,
                 c.cycles_target_in_view,
-                c.cycles_target_truly_in_frame,
+                side.camera.frames_target_truly_in_frame,
                 side.link.commands_applied,
                 side.link.commands_refused,
                 side.link.polls,
@@ -106,6 +108,15 @@ impl fmt::Display for Summary {
                 },
             )?;
         }
+        writeln!(
+            f,
+            "world: {}",
+            if self.simulated_world {
+                "simulated"
+            } else {
+                "none (hardware backends)"
+            }
+        )?;
         writeln!(
             f,
             "planner: {} requests, {} reports",

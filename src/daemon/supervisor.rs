@@ -9,7 +9,8 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, TimeMode, seconds};
 use crate::config::Config;
-use crate::daemon::graph::{Graph, needs_wall_clock, spawn_sim};
+use crate::daemon::fault;
+use crate::daemon::graph::{self, Backends, Graph, Wiring, needs_wall_clock};
 use crate::daemon::operations::{ConfigFile, Operations, SideTap};
 use crate::daemon::resources;
 use crate::daemon::signals::{SignalRequest, Signals};
@@ -52,6 +53,8 @@ pub enum RunError {
     Missing(Vec<String>),
     #[error(transparent)]
     Socket(#[from] SocketError),
+    #[error(transparent)]
+    Fault(#[from] fault::FaultError),
 }
 
 /// Runs the head described by `config` until it should stop.
@@ -138,14 +141,19 @@ async fn supervise(
         },
     }));
     let (ended_tx, mut ended_rx) = mpsc::unbounded_channel();
-    let graph = spawn_sim(
+    // The test-only fault hook is read here, never by the graph's builder.
+    let stall = fault::StallControl::from_env()?;
+    let backends = Backends::from_config(config, clock, &records, stall)?;
+    let graph = graph::spawn(
         config,
-        clock,
-        &records,
-        &cancel,
-        &ended_tx,
-        operations.liveness(),
-        options.record_frames.as_deref(),
+        backends,
+        Wiring {
+            records: &records,
+            cancel: &cancel,
+            ended: &ended_tx,
+            liveness: operations.liveness(),
+            record_frames: options.record_frames.as_deref(),
+        },
     )?;
     drop(ended_tx);
     operations.start(
@@ -178,6 +186,7 @@ async fn supervise(
     }
     cancel.cancel();
     let run_s = seconds(clock.now());
+    let simulated_world = graph.simulated_world;
     let (sides, planner, failures) = collect(graph).await;
     records.record(Record::End(End {
         t_s: run_s,
@@ -211,6 +220,7 @@ async fn supervise(
         planner,
         recording,
         failures,
+        simulated_world,
     })
 }
 

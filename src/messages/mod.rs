@@ -3,6 +3,14 @@
 //! Producers and consumers depend on these types, never on each other. Every
 //! message carries the time it refers to (time since the start of the run, on
 //! the run's [`Clock`](crate::clock::Clock)).
+//!
+//! It is an invariant that this module depends on nothing else in the crate
+//! but the clock: the types several parts share live here, so the arrows
+//! between the parts point one way.
+
+mod liveness;
+
+pub use liveness::{Liveness, LivenessTick};
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -25,15 +33,16 @@ pub struct Frame {
     pub height: u32,
     /// Row-major, one byte per pixel.
     pub pixels: Arc<[u8]>,
-    /// What the simulator knows to be true at exposure; `None` on real cameras.
-    pub truth: Option<FrameTruth>,
     /// The unit's (pan, tilt) at exposure as the camera side knows it, degrees:
     /// the simulator's pose, a real unit's last feedback, a recording's
     /// column; `None` if unknown. Vision measures the head's speed from it.
     pub head_pose_deg: Option<[f64; 2]>,
 }
 
-/// Ground truth attached to a simulated frame.
+/// What the simulator knows to be true when a frame was exposed. It never
+/// travels with the frame: the simulated camera hands it to the recorder
+/// (keyed by side and frame), so vision and control only ever see what a
+/// real head would.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FrameTruth {
     /// The head's true pan and tilt at exposure, degrees.
@@ -62,7 +71,6 @@ pub struct Measurement {
     pub best_score: Option<f64>,
     /// Frames this camera produced that vision never saw, up to this one.
     pub frames_dropped: u64,
-    pub truth: Option<FrameTruth>,
 }
 
 /// A target seen in a frame.
@@ -229,4 +237,17 @@ pub enum SideReportKind {
     /// in `region` (thesis 6.4: "back to scanning, starting with the area where
     /// the target is expected").
     TargetLost { region: usize },
+}
+
+/// What a camera task did over the run, whichever its source.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CameraStats {
+    pub frames_captured: u64,
+    pub frames_delivered: u64,
+    /// Frames of another size than the configured one (polled cameras).
+    pub frames_refused: u64,
+    /// Polls that found the camera failing (polled cameras).
+    pub failures: u64,
+    /// Delivered frames that truly showed the target (simulated cameras only).
+    pub frames_target_truly_in_frame: u64,
 }

@@ -12,6 +12,7 @@ pub mod cli;
 pub mod driver;
 pub mod emulator;
 pub mod feedback;
+pub mod motion;
 
 /// What a PTU link did during a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

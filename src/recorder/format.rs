@@ -22,9 +22,8 @@
 
 use serde::Serialize;
 
-use crate::control::side::SideMode;
-use crate::control::tracking::TrackStep;
-use crate::messages::{Detection, FrameTruth, PtuCommand};
+pub use crate::control::task::{Cycle, HeadState};
+use crate::messages::FrameTruth;
 
 pub const FORMAT: &str = "chameleon-record";
 pub const VERSION: u32 = 1;
@@ -36,6 +35,20 @@ pub enum Record {
     Cycle(Cycle),
     Plan(Plan),
     End(End),
+    /// The simulator's truth of one frame, from the simulated camera. Never
+    /// written as a line of its own: the recorder puts it into the `truth` of
+    /// the cycle that used that frame (`recorder::task`).
+    #[serde(skip)]
+    Truth(FrameTruthRecord),
+}
+
+/// What the simulated camera knew of one frame it delivered.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameTruthRecord {
+    /// The side's name, as its cycles carry it.
+    pub side: String,
+    pub frame: u64,
+    pub truth: FrameTruth,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -47,34 +60,6 @@ pub struct Header {
     pub sides: Vec<String>,
     pub frame_rate_hz: f64,
     pub time: &'static str,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Cycle {
-    pub t_s: f64,
-    pub side: String,
-    pub frame: u64,
-    pub captured_s: f64,
-    pub mode: SideMode,
-    pub region: Option<usize>,
-    pub head: HeadState,
-    pub commands: Vec<PtuCommand>,
-    pub measurement: Option<Detection>,
-    pub frames_dropped: u64,
-    pub truth: Option<FrameTruth>,
-    /// While tracking: the state each axis' law saw, its input, the speeds
-    /// wished, the saccade's steps to go and the mode changes with their reasons.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub track: Option<Box<TrackStep>>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct HeadState {
-    /// False while the PTU link is down (positions are then the last known).
-    pub available: bool,
-    pub pan_pos: i32,
-    pub tilt_pos: i32,
-    pub read_at_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -104,7 +89,8 @@ pub fn to_line(record: &Record) -> Result<String, serde_json::Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::Axis;
+    use crate::control::side::SideMode;
+    use crate::messages::{Axis, PtuCommand};
 
     #[test]
     fn a_cycle_line_names_every_field() {

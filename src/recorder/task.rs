@@ -9,15 +9,24 @@
 //! The file rotates by size ([`RotatingFile`]); the flush interval and the
 //! rotation can change while it runs (a configuration reload).
 //!
+//! Simulation truth reaches the recorder straight from the simulated camera
+//! ([`RecordSink::truth`], one record per delivered frame, before any cycle
+//! that uses the frame: both go through the one queue, in order). The task
+//! keeps it by side and frame and writes it into the `truth` of the cycle
+//! that used that frame; truths of frames no cycle used are dropped.
+//!
 //! A sink may also carry a [`RecordTap`]: something that sees every record
 //! as it is made (the live status), whether or not a file is written.
 
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::recorder::format::{Record, to_line};
+use crate::control::task::{Cycle, CycleSink};
+use crate::messages::FrameTruth;
+use crate::recorder::format::{FrameTruthRecord, Record, to_line};
 use crate::recorder::rotate::{RotatingFile, Rotation};
 
 /// Sees every record as it is made, on the producer's task: must be cheap
@@ -82,6 +91,31 @@ impl RecordSink {
 
     pub fn lost(&self) -> u64 {
         self.lost.load(Ordering::Relaxed)
+    }
+
+    /// Whether a file is written (the truth only matters there).
+    pub fn writes_file(&self) -> bool {
+        self.sender.is_some()
+    }
+
+    /// The simulator's truth of a frame, for the file only (the live status
+    /// shows what the head knows, not what the simulator knows).
+    pub fn truth(&self, record: FrameTruthRecord) {
+        if let Some(sender) = &self.sender {
+            if sender.try_send(Record::Truth(record)).is_err() {
+                self.lost.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+impl CycleSink for RecordSink {
+    fn wants_cycles(&self) -> bool {
+        self.is_enabled()
+    }
+
+    fn cycle(&self, cycle: Cycle) {
+        self.record(Record::Cycle(cycle));
     }
 }
 
@@ -148,7 +182,16 @@ pub fn recorder(
 impl RecorderTask {
     pub async fn run(mut self) -> RecorderStats {
         let mut stats = RecorderStats::default();
-        while let Some(record) = self.records.recv().await {
+        let mut truths = Truths::default();
+        while let Some(mut record) = self.records.recv().await {
+            match &mut record {
+                Record::Truth(truth) => {
+                    truths.keep(truth);
+                    continue;
+                }
+                Record::Cycle(cycle) => cycle.truth = truths.take(&cycle.side, cycle.frame),
+                Record::Header(_) | Record::Plan(_) | Record::End(_) => {}
+            }
             if self.settings.has_changed().unwrap_or(false) {
                 let new = *self.settings.borrow_and_update();
                 self.flush_every_lines = new.flush_every_lines.max(1);
@@ -183,5 +226,29 @@ impl RecorderTask {
                 .map_err(|e| format!("cannot flush the recording: {e}"))?;
         }
         Ok(())
+    }
+}
+
+/// The simulator's truths of frames no cycle has used yet, per side.
+#[derive(Debug, Default)]
+struct Truths {
+    by_side: HashMap<String, Vec<(u64, FrameTruth)>>,
+}
+
+impl Truths {
+    fn keep(&mut self, record: &FrameTruthRecord) {
+        self.by_side
+            .entry(record.side.clone())
+            .or_default()
+            .push((record.frame, record.truth));
+    }
+
+    /// The truth of `frame`, forgetting it and every earlier frame of the
+    /// side (frames only go forward; vision may skip some).
+    fn take(&mut self, side: &str, frame: u64) -> Option<FrameTruth> {
+        let kept = self.by_side.get_mut(side)?;
+        let found = kept.iter().find(|(f, _)| *f == frame).map(|(_, t)| *t);
+        kept.retain(|(f, _)| *f > frame);
+        found
     }
 }

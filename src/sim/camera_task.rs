@@ -10,6 +10,11 @@
 //!
 //! With a [`FrameRecording`], every delivered frame is also written in the
 //! recorded-camera format (`chameleon run --record-frames`).
+//!
+//! What the simulator knows of each delivered frame (the head's true pose,
+//! the target's direction and pixel) goes to the recorder, keyed by side and
+//! frame ([`RecordSink::truth`]), never with the frame: vision and control
+//! see what they would see on the real head.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -21,61 +26,19 @@ use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
-use crate::messages::{Frame, FrameTruth, SideIndex, TargetTruth};
+use crate::config::Config;
+use crate::messages::{CameraStats, Frame, FrameTruth, SideIndex, TargetTruth};
+use crate::recorder::format::FrameTruthRecord;
+use crate::recorder::task::RecordSink;
 use crate::sim::camera::Renderer;
 use crate::sim::scene::SharedScene;
-use crate::vision::camera::{CameraError, RecordingWriter};
-
-/// Writes the frames a camera delivers; the first failure is logged and
-/// stops the recording (the run goes on: frames are a by-product).
-#[derive(Debug)]
-pub struct FrameRecording {
-    writer: Option<RecordingWriter>,
-    side_name: String,
-}
-
-impl FrameRecording {
-    pub fn new(writer: RecordingWriter, side_name: &str) -> FrameRecording {
-        FrameRecording {
-            writer: Some(writer),
-            side_name: side_name.to_string(),
-        }
-    }
-
-    pub fn write(&mut self, frame: &Frame) {
-        let Some(writer) = self.writer.as_mut() else {
-            return;
-        };
-        let written = writer.write(
-            frame.index,
-            frame.captured,
-            frame.head_pose_deg,
-            frame.width as usize,
-            frame.height as usize,
-            &frame.pixels,
-        );
-        if let Err(e) = written {
-            self.fail(&e);
-        }
-    }
-
-    /// Flushes the timestamp file.
-    pub fn finish(&mut self) {
-        if let Some(writer) = self.writer.take() {
-            if let Err(e) = writer.finish() {
-                tracing::error!(side = %self.side_name, "frame recording: {e}");
-            }
-        }
-    }
-
-    fn fail(&mut self, e: &CameraError) {
-        tracing::error!(side = %self.side_name, "frame recording stopped: {e}");
-        self.writer = None;
-    }
-}
+use crate::vision::frame_recording::FrameRecording;
+use crate::vision::geometry::{Distortion, GeometryError};
+use crate::vision::setup::camera_model;
 
 pub struct SimCameraTask {
     pub side: SideIndex,
+    pub side_name: String,
     pub clock: Clock,
     pub period: Duration,
     pub latency_frames: u32,
@@ -85,24 +48,70 @@ pub struct SimCameraTask {
     pub frames: watch::Sender<Option<Frame>>,
     /// Writes every delivered frame (`--record-frames`).
     pub recording: Option<FrameRecording>,
+    /// Where the truth of every delivered frame goes.
+    pub truth: RecordSink,
     pub cancel: CancellationToken,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct CameraStats {
-    pub frames_captured: u64,
-    pub frames_delivered: u64,
-    /// Frames of another size than the configured one (polled cameras).
-    pub frames_refused: u64,
-    /// Polls that found the camera failing (polled cameras).
-    pub failures: u64,
+/// What a simulated camera is built from, beyond the configuration.
+pub struct SimCameraInputs {
+    pub index: SideIndex,
+    pub clock: Clock,
+    pub scene: SharedScene,
+    pub frames: watch::Sender<Option<Frame>>,
+    pub recording: Option<FrameRecording>,
+    pub truth: RecordSink,
+    pub cancel: CancellationToken,
 }
 
 impl SimCameraTask {
+    /// The simulated camera of side `inputs.index` (`camera.source = "sim"`):
+    /// its renderer from the side's camera model and `[sim]`.
+    pub fn from_config(
+        config: &Config,
+        inputs: SimCameraInputs,
+    ) -> Result<SimCameraTask, GeometryError> {
+        let side = &config.sides[inputs.index];
+        let model = camera_model(&side.camera);
+        let (w, h) = (side.camera.width_px, side.camera.height_px);
+        let target = &config.sim.target;
+        let noise = config.sim.camera.noise_std_grey;
+        let seed = config.sim.seed;
+        let renderer = if model.distortion == Distortion::default() {
+            // The pinhole path: the frames of configurations without
+            // distortion stay byte-identical to what they were.
+            Renderer::new(
+                w,
+                h,
+                model.intrinsics,
+                target.radius_deg,
+                target.grey,
+                noise,
+                seed,
+            )
+        } else {
+            Renderer::with_model(w, h, model, target.radius_deg, target.grey, noise, seed)?
+        };
+        Ok(SimCameraTask {
+            side: inputs.index,
+            side_name: side.name.clone(),
+            clock: inputs.clock,
+            period: Duration::from_secs_f64(1.0 / config.head.frame_rate_hz),
+            latency_frames: config.sim.camera.latency_frames,
+            renderer,
+            scene: inputs.scene,
+            seed,
+            frames: inputs.frames,
+            recording: inputs.recording,
+            truth: inputs.truth,
+            cancel: inputs.cancel,
+        })
+    }
+
     pub async fn run(mut self) -> CameraStats {
         let mut stats = CameraStats::default();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ (0x6361_6d00 + self.side as u64));
-        let mut in_flight: VecDeque<Frame> = VecDeque::new();
+        let mut in_flight: VecDeque<(Frame, FrameTruth)> = VecDeque::new();
         for index in 0u64.. {
             let exposure = self.period * u32::try_from(index).unwrap_or(u32::MAX);
             tokio::select! {
@@ -113,10 +122,19 @@ impl SimCameraTask {
             in_flight.push_back(self.capture(index, &mut rng));
             stats.frames_captured += 1;
             if in_flight.len() > self.latency_frames as usize {
-                if let Some(frame) = in_flight.pop_front() {
+                if let Some((frame, truth)) = in_flight.pop_front() {
                     if let Some(recording) = self.recording.as_mut() {
                         recording.write(&frame);
                     }
+                    let truly_in_frame = truth.target.is_some_and(|t| t.pixel.is_some());
+                    stats.frames_target_truly_in_frame += u64::from(truly_in_frame);
+                    // Before the frame: the cycle that uses it comes after
+                    // the truth in the recorder's queue.
+                    self.truth.truth(FrameTruthRecord {
+                        side: self.side_name.clone(),
+                        frame: frame.index,
+                        truth,
+                    });
                     self.frames.send_replace(Some(frame));
                     stats.frames_delivered += 1;
                 }
@@ -128,7 +146,7 @@ impl SimCameraTask {
         stats
     }
 
-    fn capture(&mut self, index: u64, rng: &mut ChaCha8Rng) -> Frame {
+    fn capture(&mut self, index: u64, rng: &mut ChaCha8Rng) -> (Frame, FrameTruth) {
         let captured = self.clock.now();
         let mut pixels = Vec::new();
         let truth = {
@@ -159,20 +177,21 @@ impl SimCameraTask {
                 pixel,
             }
         });
-        Frame {
+        let frame = Frame {
             side: self.side,
             index,
             captured,
             width: self.renderer.width,
             height: self.renderer.height,
             pixels: Arc::from(pixels),
-            truth: Some(FrameTruth {
-                pan_deg: truth.pose.pan_deg,
-                tilt_deg: truth.pose.tilt_deg,
-                target,
-            }),
             // The simulator's pose stands for the unit's encoders.
             head_pose_deg: Some([truth.pose.pan_deg, truth.pose.tilt_deg]),
-        }
+        };
+        let truth = FrameTruth {
+            pan_deg: truth.pose.pan_deg,
+            tilt_deg: truth.pose.tilt_deg,
+            target,
+        };
+        (frame, truth)
     }
 }

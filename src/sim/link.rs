@@ -15,7 +15,7 @@
 //!
 //! On stop the link halts the unit (`H`), as the real driver does.
 //!
-//! [`SimPtu`]: crate::sim::ptu_unit::SimPtu
+//! [`SimPtu`]: crate::ptu::motion::unit::SimPtu
 
 use std::time::Duration;
 

@@ -1,17 +1,20 @@
-//! The simulated head: PTU-D46 units, cameras, background and target.
+//! The simulated head: the world (background, target), the rendered cameras,
+//! and the stand-ins for the PTU links.
 //!
-//! The cores (`ptu_axis`, `ptu_unit`, `target`, `world`, `camera`) are pure and
-//! deterministic: state changes only through calls that carry a time. The
-//! shells (`link`, `camera_task`) are the tasks that stand in, on the simulated
-//! head, for the PTU drivers and the camera backends; `ptu_emulated` runs the
-//! real driver session against the byte-level emulator in virtual time.
+//! The cores (`target`, `world`, `camera`) are pure and deterministic: state
+//! changes only through calls that carry a time. The unit's motion model is
+//! the PTU's own (`ptu::motion`), shared with the emulator. The shells
+//! (`link`, `camera_task`) are the tasks that stand in, on the simulated head,
+//! for the PTU drivers and the camera backends; `ptu_emulated` runs the real
+//! driver session against the byte-level emulator in virtual time.
+//!
+//! Only `head.backend = "sim"` builds anything from here: the graph of the
+//! real head holds no simulated world.
 
 pub mod camera;
 pub mod camera_task;
 pub mod link;
-pub mod ptu_axis;
 pub mod ptu_emulated;
-pub mod ptu_unit;
 pub mod scene;
 pub mod target;
 pub mod world;

@@ -45,7 +45,7 @@ use crate::ptu::driver::session::{DriverError, Session, SessionSettings};
 use crate::ptu::driver::task::processed_at;
 use crate::ptu::emulator::core::EmulatorSettings;
 use crate::ptu::feedback::{Outcome, Reading, account};
-use crate::sim::ptu_unit::SimPtu;
+use crate::ptu::motion::unit::SimPtu;
 use crate::sim::scene::SharedScene;
 
 /// Homing time of the emulated unit at power-up, seconds of the emulator's

@@ -17,6 +17,7 @@ pub mod camera;
 pub mod capture_thread;
 pub mod cli;
 pub mod detector;
+pub mod frame_recording;
 pub mod geometry;
 pub mod image;
 pub mod image_file;

@@ -22,9 +22,10 @@ use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
+use crate::messages::CameraStats;
 use crate::messages::{Frame, PtuFeedback, SideIndex};
-use crate::sim::camera_task::{CameraStats, FrameRecording};
 use crate::vision::camera::{Camera, CameraError, CameraPoll, CapturedFrame};
+use crate::vision::frame_recording::FrameRecording;
 
 /// What a failure is, for reporting it once: a stall's message counts the
 /// silent seconds, and would otherwise be logged on every poll.
@@ -160,7 +161,6 @@ impl PolledCameraTask {
             height: u32::try_from(height).unwrap_or(u32::MAX),
             head_pose_deg: captured.head_pose_deg.or_else(|| self.pose.pose_deg()),
             pixels: Arc::from(captured.image.into_pixels()),
-            truth: None,
         }
     }
 }

@@ -1,11 +1,12 @@
 //! What the daemon's graph builds for the vision side of one camera, from
-//! the configuration: the camera task of `side.NAME.camera.source` (the
-//! simulated renderer, a recording, or a V4L2 device) with its optional
-//! frame recording (`--record-frames DIR` writes `DIR/NAME/`), and the
-//! vision a side runs on every frame (`[vision]`).
+//! the configuration: the camera task of a real camera
+//! (`side.NAME.camera.source`: a recording or a V4L2 device), the optional
+//! frame recording of any camera (`--record-frames DIR` writes `DIR/NAME/`),
+//! and the vision a side runs on every frame (`[vision]`).
 //!
-//! The graph calls [`camera_task`] and [`frame_vision`]; everything about
-//! cameras stays here.
+//! The graph calls [`camera_task`], [`frame_recording`] and [`frame_vision`].
+//! The simulated camera is the simulator's (`sim::camera_task`): nothing here
+//! knows of a simulated world.
 
 use std::path::{Path, PathBuf};
 use std::pin::Pin;
@@ -16,12 +17,10 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::Clock;
 use crate::config::{CameraConfig, CameraSource, Config, VisionConfig, VisionDetector};
-use crate::messages::{Frame, PtuFeedback, SideIndex};
-use crate::sim::camera::Renderer;
-use crate::sim::camera_task::{CameraStats, FrameRecording, SimCameraTask};
-use crate::sim::scene::SharedScene;
+use crate::messages::{CameraStats, Frame, PtuFeedback, SideIndex};
 use crate::vision::camera::{Camera, CameraError, RecordedCamera, RecordingWriter};
 use crate::vision::detector::DarkDiscDetector;
+use crate::vision::frame_recording::FrameRecording;
 use crate::vision::geometry::{CameraModel, Distortion, Intrinsics};
 use crate::vision::polled::{PolledCameraTask, PoseSource};
 use crate::vision::scan_detector::DetectorSettings;
@@ -42,6 +41,10 @@ pub enum SetupError {
          `camera` feature (build with `cargo build --features camera`)"
     )]
     NoCameraFeature { side: String },
+    #[error(
+        "`side.{side}.camera.source` is \"sim\": a simulated camera needs `head.backend = \"sim\"`"
+    )]
+    SimulatedCamera { side: String },
     #[error("`side.{side}.camera`: the lens distortion cannot be rendered: {0}", .source)]
     Distortion {
         side: String,
@@ -118,34 +121,41 @@ pub struct CameraInputs<'a> {
     pub config: &'a Config,
     pub index: SideIndex,
     pub clock: Clock,
-    pub scene: &'a SharedScene,
     /// The side's PTU feedback (the pose a real camera's frames carry).
     pub feedback: watch::Receiver<PtuFeedback>,
     pub frames: watch::Sender<Option<Frame>>,
-    /// `--record-frames DIR`: this side's frames go to `DIR/NAME/`.
-    pub record_frames: Option<&'a Path>,
+    /// The side's frame recording ([`frame_recording`]).
+    pub recording: Option<FrameRecording>,
     pub cancel: CancellationToken,
+}
+
+/// `--record-frames DIR`: side `side_name`'s frames go to `DIR/NAME/`.
+pub fn frame_recording(
+    side_name: &str,
+    record_frames: Option<&Path>,
+) -> Result<Option<FrameRecording>, SetupError> {
+    match record_frames {
+        Some(dir) => {
+            let path = dir.join(side_name);
+            let writer = RecordingWriter::create(&path)
+                .map_err(|source| SetupError::RecordFrames { path, source })?;
+            Ok(Some(FrameRecording::new(writer, side_name)))
+        }
+        None => Ok(None),
+    }
 }
 
 /// How often a V4L2 camera is polled: an eighth of a frame period keeps the
 /// added latency under 5 ms at 30 Hz for about 240 cheap wake-ups a second.
 const V4L2_POLLS_PER_FRAME: f64 = 8.0;
 
-/// Builds the camera task of side `inputs.index` from its `camera.source`.
+/// Builds the camera task of side `inputs.index` from its `camera.source`
+/// (a real camera: a recording or a V4L2 device).
 pub fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError> {
     let config = inputs.config;
     let side = &config.sides[inputs.index];
-    let recording = match inputs.record_frames {
-        Some(dir) => {
-            let path = dir.join(&side.name);
-            let writer = RecordingWriter::create(&path)
-                .map_err(|source| SetupError::RecordFrames { path, source })?;
-            Some(FrameRecording::new(writer, &side.name))
-        }
-        None => None,
-    };
+    let recording = inputs.recording;
     let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
-    let model = camera_model(&side.camera);
     let polled = |camera: Box<dyn Camera + Send>,
                   poll_every: Duration,
                   recording: Option<FrameRecording>| PolledCameraTask {
@@ -167,46 +177,9 @@ pub fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError>
         cancel: inputs.cancel.clone(),
     };
     match &side.camera.source {
-        CameraSource::Sim => {
-            let (w, h) = (side.camera.width_px, side.camera.height_px);
-            let target = &config.sim.target;
-            let noise = config.sim.camera.noise_std_grey;
-            let seed = config.sim.seed;
-            let renderer = if model.distortion == Distortion::default() {
-                // The pinhole path: the frames of configurations without
-                // distortion stay byte-identical to what they were.
-                Renderer::new(
-                    w,
-                    h,
-                    model.intrinsics,
-                    target.radius_deg,
-                    target.grey,
-                    noise,
-                    seed,
-                )
-            } else {
-                Renderer::with_model(w, h, model, target.radius_deg, target.grey, noise, seed)
-                    .map_err(|source| SetupError::Distortion {
-                        side: side.name.clone(),
-                        source,
-                    })?
-            };
-            Ok(Box::pin(
-                SimCameraTask {
-                    side: inputs.index,
-                    clock: inputs.clock,
-                    period,
-                    latency_frames: config.sim.camera.latency_frames,
-                    renderer,
-                    scene: inputs.scene.clone(),
-                    seed,
-                    frames: inputs.frames,
-                    recording,
-                    cancel: inputs.cancel,
-                }
-                .run(),
-            ))
-        }
+        CameraSource::Sim => Err(SetupError::SimulatedCamera {
+            side: side.name.clone(),
+        }),
         CameraSource::Recorded { dir } => {
             let camera =
                 RecordedCamera::open(dir, period).map_err(|source| SetupError::Recorded {

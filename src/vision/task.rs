@@ -88,7 +88,6 @@ impl VisionTask {
                 detection,
                 best_score,
                 frames_dropped: stats.frames_dropped,
-                truth: frame.truth,
             };
             if self.measurements.send(measurement).await.is_err() {
                 break;

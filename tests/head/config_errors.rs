@@ -87,7 +87,9 @@ fn a_word_outside_the_choices_lists_them() {
     let (code, stderr) = check(&default_with("backend = \"sim\"", "backend = \"real\""));
     assert_eq!(code, 2);
     assert!(
-        stderr.contains("`head.backend`: expected one of \"sim\", found the string \"real\""),
+        stderr.contains(
+            "`head.backend`: expected one of \"sim\", \"hardware\", found the string \"real\""
+        ),
         "{stderr}"
     );
 }

@@ -5,6 +5,8 @@ use std::time::Duration;
 use chameleon::config::Config;
 use chameleon::daemon::{RunOptions, run};
 
+use crate::support::cycles;
+
 fn record(config: &Config, seconds: u64) -> Vec<u8> {
     let dir = tempfile::tempdir().expect("a temporary directory");
     let path = dir.path().join("run.jsonl");
@@ -36,5 +38,11 @@ fn another_seed_gives_another_recording() {
     let config = Config::embedded_default().expect("valid default");
     let mut other = config.clone();
     other.sim.seed = 2;
-    assert_ne!(record(&config, 5), record(&other, 5));
+    // Long enough for the target to appear: until it does (5 s on the
+    // default seed), what the head does depends on no random choice.
+    let (one, two) = (record(&config, 10), record(&other, 10));
+    let (one, two) = (cycles(&one), cycles(&two));
+    assert!(one.len() > 100, "a real run: {} cycles", one.len());
+    // The cycles, not the files: the header carries the seed.
+    assert!(one != two, "another seed, the same cycles");
 }

@@ -8,7 +8,7 @@ use chameleon::config::{PtuPort, PtuProtocol};
 use chameleon::replay::cli::{SideReport, simulate};
 use chameleon::replay::scenario::TrackingScenario;
 
-use crate::support::{binary, text, write};
+use crate::support::{binary, cycles, text, write};
 
 /// A shipped scenario with every side on the emulator in virtual time,
 /// speaking `protocol`.
@@ -79,15 +79,16 @@ fn same_scenario_and_seed_same_recording_through_the_emulator() {
         "a real recording: {} bytes",
         recordings[0].len()
     );
-    assert!(
-        recordings[0] == recordings[1],
-        "two runs through the emulator differ"
+    // The cycles, not the files: the header names the scenario file.
+    let (a, b, model) = (
+        cycles(&recordings[0]),
+        cycles(&recordings[1]),
+        cycles(&recordings[2]),
     );
+    assert!(a.len() > 80, "a real run: {} cycles", a.len());
+    assert!(a == b, "two runs through the emulator differ");
     // The key took effect: the emulated unit's timing is not the model's.
-    assert!(
-        recordings[0] != recordings[2],
-        "the emulator run is the model run"
-    );
+    assert!(a != model, "the emulator run is the model run");
 }
 
 #[test]
@@ -136,9 +137,11 @@ const SHIPPED: [&str; 10] = [
     "constant_accel_300",
 ];
 
-/// The README's table: `cargo test --test head ptu_protocol_table -- --ignored --nocapture`.
+/// The README's table, and its claim that binary beats ASCII on every shipped
+/// scenario (more commands a second, the target longer in the window):
+/// `cargo test --test head ptu_protocol_table -- --ignored --nocapture`.
 #[test]
-#[ignore = "prints the README's ASCII/binary table (all shipped scenarios, about a minute)"]
+#[ignore = "prints and checks the README's ASCII/binary table (all shipped scenarios, about a minute)"]
 fn ptu_protocol_table() {
     println!(
         "| scenario | ASCII commands/s | ASCII RMS pursuit | ASCII outside window | ASCII losses / hand-backs | binary commands/s | binary RMS pursuit | binary outside window | binary losses / hand-backs |"
@@ -147,8 +150,10 @@ fn ptu_protocol_table() {
     for name in SHIPPED {
         let title = scenario(name, PtuProtocol::Ascii).name;
         let mut row = format!("| {title} |");
+        let mut figures = Vec::new();
         for protocol in [PtuProtocol::Ascii, PtuProtocol::Binary] {
             let side = run(name, protocol);
+            figures.push((side.link.commands_per_s, side.metrics.in_window));
             let m = &side.metrics;
             // No pursuit cycle at all: there is no pursuit error to give.
             let rms = if m.rms_pursuit_error_deg > 0.0 {
@@ -165,5 +170,10 @@ fn ptu_protocol_table() {
             );
         }
         println!("{row}");
+        let [(ascii_rate, ascii_in), (binary_rate, binary_in)] = figures[..] else {
+            unreachable!("two protocols")
+        };
+        assert!(binary_rate > ascii_rate, "{name}: commands/s {row}");
+        assert!(binary_in > ascii_in, "{name}: in window {row}");
     }
 }

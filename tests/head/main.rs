@@ -3,6 +3,7 @@
 mod config_errors;
 mod determinism;
 mod emulated_link;
+mod hardware;
 mod ptu_driver;
 mod relay;
 mod run;

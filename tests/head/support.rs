@@ -35,3 +35,13 @@ pub fn line_of(text: &str, needle: &str) -> usize {
         .map(|i| i + 1)
         .unwrap_or_else(|| panic!("{needle:?} not found"))
 }
+
+/// The `cycle` lines of a recording: what the head did, without the header
+/// (which names the configuration file and the seed, so two runs from
+/// different files or seeds always differ there).
+pub fn cycles(recording: &[u8]) -> Vec<&str> {
+    let text = std::str::from_utf8(recording).expect("a recording is UTF-8");
+    text.lines()
+        .filter(|line| line.starts_with("{\"kind\":\"cycle\""))
+        .collect()
+}

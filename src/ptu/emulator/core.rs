@@ -26,7 +26,7 @@
 //! Time is given by the caller (`Duration` since the emulator was made);
 //! nothing here reads a clock.
 //!
-//! [`SimPtu`]: crate::sim::ptu_unit::SimPtu
+//! [`SimPtu`]: crate::ptu::motion::unit::SimPtu
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -37,7 +37,7 @@ use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::ascii::error::{UnitError, axis_word};
 use crate::ptu::binary::command::{BinaryCommand, DecodeError, argument_len};
 use crate::ptu::binary::status::Status;
-use crate::sim::ptu_unit::SimPtu;
+use crate::ptu::motion::unit::SimPtu;
 
 /// How the emulated unit behaves.
 #[derive(Debug, Clone, PartialEq)]
@@ -501,7 +501,7 @@ impl EmulatorCore {
             UnitCommand::ControlIndependent => {
                 modes.velocity_control = false;
                 // An axis still driven by a speed halts (the manual does
-                // not say; see sim::ptu_unit).
+                // not say; see ptu::motion::unit).
                 self.ptu.set_velocity_mode(false);
                 None
             }

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use crate::config::PtuConfig;
 use crate::messages::{Axis, PtuCommand};
-use crate::sim::ptu_axis::{AxisLimits, AxisRefusal, STEP_S, SimAxis};
+use crate::ptu::motion::axis::{AxisLimits, AxisRefusal, STEP_S, SimAxis};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimPtu {
