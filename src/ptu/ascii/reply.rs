@@ -85,9 +85,12 @@ pub fn classify(text: &str) -> Line {
     while i < bytes.len() {
         match bytes[i] {
             b'*' => {
+                // An event can also come inside the reply (`* 12!P34`):
+                // taken out, the reply is whole again and the event kept.
+                let rest = strip_events(&text[i + 1..], &mut events);
                 return Line {
                     events,
-                    reply: LineReply::Ok(text[i + 1..].trim().to_string()),
+                    reply: LineReply::Ok(rest.trim().to_string()),
                 };
             }
             b'!' => match bytes.get(i + 1) {
@@ -115,6 +118,28 @@ pub fn classify(text: &str) -> Line {
         events,
         reply: LineReply::Other(text.trim().to_string()),
     }
+}
+
+/// `text` without the `!P` / `!T` events in it, which go to `events`.
+fn strip_events(text: &str, events: &mut Vec<Axis>) -> String {
+    let mut rest = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c == '!' {
+            let axis = match chars.peek() {
+                Some('P' | 'p') => Some(Axis::Pan),
+                Some('T' | 't') => Some(Axis::Tilt),
+                _ => None,
+            };
+            if let Some(axis) = axis {
+                events.push(axis);
+                chars.next();
+                continue;
+            }
+        }
+        rest.push(c);
+    }
+    rest
 }
 
 /// The value of a query reply: the terse form is the number itself; the
@@ -176,6 +201,18 @@ mod tests {
         let only = lines(b"!P\r\n");
         assert_eq!(only[0].events, vec![Axis::Pan]);
         assert!(matches!(only[0].reply, LineReply::Other(_)));
+    }
+
+    /// Issue 19, point 6: a `!P` inside a reply made it rejected and lost the event.
+    #[test]
+    fn a_limit_event_inside_a_reply_is_kept_and_the_reply_read() {
+        for bytes in [&b"* -1!P234\r\n"[..], b"* !P-1234\r\n", b"* -1234!T\r\n"] {
+            let got = lines(bytes);
+            assert_eq!(got[0].reply, LineReply::Ok("-1234".into()), "{bytes:?}");
+            assert_eq!(got[0].events.len(), 1);
+            assert_eq!(integer_value("-1234"), Some(-1234));
+        }
+        assert_eq!(lines(b"* -1!P234\r\n")[0].events, vec![Axis::Pan]);
     }
 
     #[test]

@@ -12,7 +12,14 @@
 //!   a reading stands only if it accounts for every byte received, data or
 //!   event. When readings with different values remain, the reply is
 //!   [`Decode::Ambiguous`] and the caller asks again: a value is never
-//!   guessed.
+//!   guessed;
+//! - a reading that stands only by taking a byte between the two bytes of a
+//!   value for an event is ambiguous too: a noise byte after a value whose
+//!   low byte is 220-239 fits it just as well (pan -1050 is `FB E6`; `FB`,
+//!   event 230, then a noise byte as the low byte reads 12 degrees off), and
+//!   a binary reply has no checksum to tell them apart. The limit events
+//!   such readings found are still reported with the ambiguity (a lost limit
+//!   event hides a limit hit; a doubtful one costs a warning).
 //!
 //! Whether more bytes may still come is the caller's to say (`quiet`: the
 //! line has been quiet long enough); until then a reading that more bytes
@@ -62,8 +69,12 @@ pub enum Decode {
     /// More bytes are needed (or quiet, to be sure no more come).
     Incomplete,
     Done(Decoded),
-    /// Readings with different values fit the bytes: ask again.
-    Ambiguous,
+    /// Readings with different values fit the bytes, or the only readings
+    /// that fit took a byte inside a value for an event: ask again. The
+    /// limit events those readings found (they may be real).
+    Ambiguous {
+        events: Vec<Event>,
+    },
     /// No reading fits: the line is out of step (resynchronise).
     Invalid,
 }
@@ -78,6 +89,8 @@ struct Reading {
     high: Option<u8>,
     data: Vec<Datum>,
     events: Vec<Event>,
+    /// An event byte was taken from between the two bytes of a value.
+    stripped_inside: bool,
 }
 
 /// Whether some value in `min..=max` has `high` as its first byte.
@@ -99,21 +112,25 @@ pub fn decode(shape: &[Field], bytes: &[u8], quiet: bool) -> Decode {
         high: None,
         data: Vec::new(),
         events: Vec::new(),
+        stripped_inside: false,
     }];
     for &byte in bytes {
         let mut next: Vec<Reading> = Vec::new();
         for reading in readings {
             let mut push = |r: Reading| {
-                if !next
-                    .iter()
-                    .any(|n| n.field == r.field && n.high == r.high && n.data == r.data)
-                {
+                if !next.iter().any(|n| {
+                    n.field == r.field
+                        && n.high == r.high
+                        && n.data == r.data
+                        && n.stripped_inside == r.stripped_inside
+                }) {
                     next.push(r);
                 }
             };
             if let Some(event) = Event::from_byte(byte) {
                 let mut as_event = reading.clone();
                 as_event.events.push(event);
+                as_event.stripped_inside |= reading.high.is_some();
                 push(as_event);
             }
             let Some(field) = shape.get(reading.field) else {
@@ -150,7 +167,7 @@ pub fn decode(shape: &[Field], bytes: &[u8], quiet: bool) -> Decode {
             return Decode::Invalid;
         }
         if next.len() > MAX_READINGS {
-            return Decode::Ambiguous;
+            return Decode::Ambiguous { events: Vec::new() };
         }
         readings = next;
     }
@@ -164,13 +181,22 @@ pub fn decode(shape: &[Field], bytes: &[u8], quiet: bool) -> Decode {
         return Decode::Incomplete;
     }
     let first = &complete[0];
-    if complete.iter().any(|r| r.data != first.data) {
-        return Decode::Ambiguous;
+    let clean = complete.iter().find(|r| !r.stripped_inside);
+    match clean {
+        Some(clean) if complete.iter().all(|r| r.data == first.data) => Decode::Done(Decoded {
+            data: clean.data.clone(),
+            events: clean.events.clone(),
+        }),
+        _ => {
+            let mut events: Vec<Event> = Vec::new();
+            for event in complete.iter().flat_map(|r| &r.events) {
+                if matches!(event, Event::Limit(_)) && !events.contains(event) {
+                    events.push(*event);
+                }
+            }
+            Decode::Ambiguous { events }
+        }
     }
-    Decode::Done(Decoded {
-        data: first.data.clone(),
-        events: first.events.clone(),
-    })
 }
 
 #[cfg(test)]
@@ -214,11 +240,14 @@ mod tests {
     }
 
     #[test]
-    fn an_event_in_the_middle_of_a_value_is_stripped() {
-        // 1234 = 0x04D2; the vendor's library would read 0x04DC = 1244.
+    fn an_event_in_the_middle_of_a_value_is_ambiguous_and_its_limit_event_kept() {
+        // 1234 = 0x04D2; the vendor's library would read 0x04DC = 1244. The
+        // bytes equally fit 0x04DC followed by a noise byte: ask again.
         assert_eq!(
             values(&[0x04, 220, 0xD2], &[POSITION]),
-            done(vec![Datum::Value(1234)], vec![Event::Limit(Axis::Pan)])
+            Decode::Ambiguous {
+                events: vec![Event::Limit(Axis::Pan)]
+            }
         );
         // Not yet quiet: 0x04DC could be the value or 0x04 then an event.
         assert_eq!(decode(&[POSITION], &[0x04, 220], false), Decode::Incomplete);
@@ -229,10 +258,40 @@ mod tests {
         );
     }
 
+    /// Issue 19's case: pan -1050 is `FB E6`, and E6 (230) is an event byte.
+    /// A noise byte after it made the old decoder read pan -1280 (`FB 00`)
+    /// and a shifted tilt. (A noise byte before the value shifts every
+    /// field and can fit: the session's plausibility check is for that.)
+    #[test]
+    fn a_noise_byte_after_a_low_byte_that_looks_like_an_event_is_never_read_as_a_value() {
+        let clean = encode_four([-1050, 63, 0, 0]);
+        let truth: Vec<Datum> = [-1050, 63, 0, 0].into_iter().map(Datum::Value).collect();
+        for at in 2..=clean.len() {
+            for noise in 0..=255u8 {
+                let mut bytes = clean.clone();
+                bytes.insert(at, noise);
+                if let Decode::Done(d) = decode(&FOUR, &bytes, true) {
+                    assert_eq!(d.data, truth, "noise {noise:#04x} at {at}");
+                }
+            }
+        }
+        let mut issue = clean.clone();
+        issue.insert(2, 0x00);
+        assert_eq!(
+            decode(&FOUR, &issue, true),
+            Decode::Ambiguous { events: vec![] }
+        );
+    }
+
     #[test]
     fn a_value_whose_low_byte_looks_like_an_event_and_an_event_after_it_is_ambiguous() {
         // 0x04DC then event 221, or 0x04 + event 220 + low byte 221.
-        assert_eq!(values(&[0x04, 220, 221], &[POSITION]), Decode::Ambiguous);
+        assert_eq!(
+            values(&[0x04, 220, 221], &[POSITION]),
+            Decode::Ambiguous {
+                events: vec![Event::Limit(Axis::Pan), Event::Limit(Axis::Tilt)]
+            }
+        );
         // The same event twice is not: the value is 0x04DC either way.
         assert_eq!(
             values(&[0x04, 220, 220], &[POSITION]),
@@ -278,7 +337,15 @@ mod tests {
                     prop_assert_eq!(d.data, truth);
                     prop_assert_eq!(d.events, vec![Event::from_byte(event).unwrap_or(Event::Other(event))]);
                 }
-                Decode::Ambiguous => {}
+                Decode::Ambiguous { events } => {
+                    // Only an event between a value's two bytes is ambiguous,
+                    // unless a value's own byte looks like an event too.
+                    let lookalike = bytes.iter().filter(|b| is_event(**b)).count() > 1;
+                    prop_assert!(at % 2 == 1 || lookalike, "event at {} of {:?}", at, bytes);
+                    if at % 2 == 1 && (220..=221).contains(&event) {
+                        prop_assert!(events.contains(&Event::from_byte(event).unwrap_or(Event::Other(event))));
+                    }
+                }
                 other => prop_assert!(false, "{:?}", other),
             }
         }
@@ -310,11 +377,15 @@ mod tests {
         for at in 0..=clean.len() {
             let mut bytes = clean.clone();
             bytes.insert(at, 222);
-            assert_eq!(
-                decode(&shape, &bytes, true),
-                done(truth.clone(), vec![Event::CableDisconnected]),
-                "event at {at}"
-            );
+            // Between the two bytes of a value (offsets 2, 4, 6, 8 after the
+            // status byte) it is ambiguous; anywhere else it is stripped.
+            let inside = at >= 2 && at % 2 == 0 && at < clean.len();
+            let expected = if inside {
+                Decode::Ambiguous { events: vec![] }
+            } else {
+                done(truth.clone(), vec![Event::CableDisconnected])
+            };
+            assert_eq!(decode(&shape, &bytes, true), expected, "event at {at}");
         }
     }
 }

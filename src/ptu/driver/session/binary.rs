@@ -179,7 +179,10 @@ impl<L: Link> Session<L> {
                     self.note_events(&decoded.events);
                     return self.check_statuses(commands, decoded.data, &name);
                 }
-                Decode::Ambiguous => return Err(DriverError::AmbiguousReply { command: name }),
+                Decode::Ambiguous { events } => {
+                    self.note_events(&events);
+                    return Err(DriverError::AmbiguousReply { command: name });
+                }
                 Decode::Invalid => {
                     self.read_as_ascii(&received);
                     self.binary_resync()?;
