@@ -10,9 +10,14 @@
 //! - takes its time: commands are processed no faster than
 //!   `commands_per_s` (about 10 ASCII commands per second on the D-series)
 //!   and every byte out takes 10 bit times at the baud;
-//! - faults on demand ([`Fault`]): lost or garbled reply bytes, an
-//!   unsolicited `!P`, a late reply, a power cycle, binary event bytes (also
-//!   inside the next binary reply);
+//! - faults on demand ([`Fault`]): lost or garbled reply bytes, bytes
+//!   (noise, `!P`, event bytes) at a chosen offset of the next reply, an
+//!   unsolicited `!P`, a late reply of a chosen length, a unit that goes
+//!   silent (power off, the USB adapter still there) and comes back with a
+//!   homing of a chosen length, binary event bytes;
+//! - speed bounds, base speed and acceleration as registers (`PU`, `PL`,
+//!   `PB`, `PA`): power-up loads the saved values (`unit`), a set is
+//!   checked against the hardware's range and the motion uses it;
 //! - the binary protocol on the same link (`ptu::binary`): a byte >= 128
 //!   where no ASCII command is being typed is an opcode, followed by its
 //!   fixed-size arguments; binary commands are processed no faster than
@@ -61,12 +66,23 @@ pub struct EmulatorSettings {
     /// Echo and verbose feedback at power-up (the driver must turn them off).
     pub echo_at_power_up: bool,
     pub verbose_at_power_up: bool,
+    /// The range `PU`, `PL` and `PA` accept: the highest upper speed bound,
+    /// the lowest lower speed bound (the manual's `PL20` -> "cannot be less
+    /// than 31"), the highest acceleration.
+    pub hardware_max_speed_pos_s: u32,
+    pub hardware_min_speed_pos_s: u32,
+    pub hardware_max_accel_pos_s2: u32,
 }
 
 impl EmulatorSettings {
     /// The example unit of ptu-d46.md at 9600 baud.
     pub fn d46(unit: PtuConfig) -> EmulatorSettings {
         let binary_commands_per_s = unit.binary_command_budget_per_s;
+        let (unit_max, unit_min, unit_accel) = (
+            unit.max_speed_pos_s,
+            unit.min_speed_pos_s,
+            unit.accel_pos_s2,
+        );
         EmulatorSettings {
             unit,
             baud: 9600,
@@ -81,6 +97,11 @@ impl EmulatorSettings {
             temperature_f: 86.0,
             echo_at_power_up: true,
             verbose_at_power_up: true,
+            // The manual's example unit: 2902 and 31 (ptu-d46.md); its
+            // highest acceleration is not given: *unconfirmed*.
+            hardware_max_speed_pos_s: unit_max.max(2902),
+            hardware_min_speed_pos_s: unit_min.min(31),
+            hardware_max_accel_pos_s2: unit_accel.max(8000),
         }
     }
 
@@ -107,6 +128,12 @@ pub enum Fault {
     EventByte(u8),
     /// A binary event byte inside the next binary reply, after `after` of its bytes.
     EventInNextReply { byte: u8, after: usize },
+    /// `bytes` inside the next reply (ASCII or binary), after `after` of
+    /// its bytes: a noise byte, a `!P` inside a line, an event byte.
+    InsertInNextReply { bytes: &'static [u8], after: usize },
+    /// Power off for `off` (the USB adapter stays: the port is there, the
+    /// unit silent), then on with a homing of `homing`.
+    PowerOff { off: Duration, homing: Duration },
 }
 
 /// A complete command waiting to be processed.
@@ -148,6 +175,12 @@ pub struct EmulatorCore {
     binary_partial: Option<(u8, Vec<u8>, Duration)>,
     /// An event byte to put inside the next binary reply.
     event_in_next_reply: Option<(u8, usize)>,
+    /// Bytes to put inside the next reply.
+    insert_in_next_reply: Option<(&'static [u8], usize)>,
+    /// Powered off until then, then homing for the given time.
+    off: Option<(Duration, Duration)>,
+    /// `PU` and `PL` of each axis (pan, tilt).
+    speed_bounds: [(i32, i32); 2],
     /// Output bytes and the time each leaves the unit, in order.
     out: VecDeque<(Duration, u8)>,
     /// The next command may be processed from this time.
@@ -195,6 +228,9 @@ impl EmulatorCore {
             pending: VecDeque::new(),
             binary_partial: None,
             event_in_next_reply: None,
+            insert_in_next_reply: None,
+            off: None,
+            speed_bounds: [(0, 0); 2],
             out: VecDeque::new(),
             ready_at: at,
             busy: None,
@@ -245,7 +281,18 @@ impl EmulatorCore {
     }
 
     fn power_up(&mut self, at: Duration) {
+        self.power_up_homing(at, Duration::from_secs_f64(self.settings.homing_s));
+    }
+
+    /// Power-up with a homing of `homing`: the saved settings are loaded.
+    fn power_up_homing(&mut self, at: Duration, homing: Duration) {
         self.ptu = SimPtu::new(&self.settings.unit);
+        let unit = &self.settings.unit;
+        let bounds = (
+            i32::try_from(unit.max_speed_pos_s).unwrap_or(i32::MAX),
+            i32::try_from(unit.min_speed_pos_s).unwrap_or(i32::MAX),
+        );
+        self.speed_bounds = [bounds; 2];
         self.ptu.advance_to(at);
         self.note_motion();
         self.modes = Modes {
@@ -262,7 +309,7 @@ impl EmulatorCore {
         self.out.clear();
         let banner = format!("\r\n{}\r\n", self.settings.version);
         self.emit(at, banner.as_bytes());
-        let until = at + Duration::from_secs_f64(self.settings.homing_s);
+        let until = at + homing;
         self.busy = Some(Busy::Homing {
             until,
             reply: false,
@@ -274,7 +321,7 @@ impl EmulatorCore {
     /// on the wire, so the last arrives `bytes.len()` byte times later.
     pub fn receive(&mut self, t: Duration, bytes: &[u8]) {
         self.advance(t);
-        if matches!(self.busy, Some(Busy::Homing { .. })) {
+        if self.off.is_some() || matches!(self.busy, Some(Busy::Homing { .. })) {
             return; // the unit does not listen while it homes
         }
         let byte_time = self.settings.byte_time();
@@ -353,6 +400,20 @@ impl EmulatorCore {
             Fault::EventInNextReply { byte, after } => {
                 self.event_in_next_reply = Some((byte, after));
             }
+            Fault::InsertInNextReply { bytes, after } => {
+                self.insert_in_next_reply = Some((bytes, after));
+            }
+            Fault::PowerOff { off, homing } => {
+                // What was on the wire is lost with the power; the motion stops.
+                self.out.clear();
+                self.pending.clear();
+                self.typed.clear();
+                self.binary_partial = None;
+                self.busy = None;
+                self.ptu.axis_mut(Axis::Pan).halt();
+                self.ptu.axis_mut(Axis::Tilt).halt();
+                self.off = Some((t + off, homing));
+            }
         }
     }
 
@@ -372,6 +433,9 @@ impl EmulatorCore {
     /// pending command or wait ends. `None` when idle.
     pub fn next_event(&self) -> Option<Duration> {
         let output = self.out.front().map(|&(at, _)| at);
+        if let Some((on, _)) = self.off {
+            return Some(on);
+        }
         let work = match self.busy {
             Some(Busy::Homing { until, .. }) => Some(until),
             Some(Busy::Awaiting) => Some(self.now + Duration::from_millis(1)),
@@ -385,11 +449,30 @@ impl EmulatorCore {
 
     /// Runs the unit up to time `t`.
     pub fn advance(&mut self, t: Duration) {
+        if let Some((on, homing)) = self.off {
+            if on > t {
+                self.ptu.advance_to(t);
+                self.now = self.now.max(t);
+                return;
+            }
+            self.off = None;
+            self.ptu.advance_to(on);
+            self.power_up_homing(on, homing);
+        }
         loop {
             match self.busy {
                 Some(Busy::Homing { until, reply }) if until <= t => {
                     self.ptu.advance_to(until);
+                    // Homing finds the axes' zero; the registers (`PA`,
+                    // `PB`, the move speed) stay as they were set.
+                    let kept = [Axis::Pan, Axis::Tilt].map(|a| *self.ptu.axis(a).limits());
                     self.ptu = SimPtu::new(&self.settings.unit);
+                    for (axis, limits) in [Axis::Pan, Axis::Tilt].into_iter().zip(kept) {
+                        let simulated = self.ptu.axis_mut(axis);
+                        simulated.set_max_speed(limits.max_speed_pos_s);
+                        simulated.set_base_speed(limits.base_speed_pos_s);
+                        simulated.set_accel(limits.accel_pos_s2);
+                    }
                     self.ptu.advance_to(until);
                     self.note_motion();
                     self.busy = None;
@@ -602,8 +685,12 @@ impl EmulatorCore {
             AxisItem::CurrentSpeed => (simulated.speed().round() as i64).to_string(),
             AxisItem::Acceleration => (limits.accel_pos_s2.round() as i64).to_string(),
             AxisItem::BaseSpeed => (limits.base_speed_pos_s.round() as i64).to_string(),
-            AxisItem::UpperSpeed => unit.max_speed_pos_s.to_string(),
-            AxisItem::LowerSpeed => unit.min_speed_pos_s.to_string(),
+            AxisItem::UpperSpeed => self.speed_bounds[usize::from(axis == Axis::Tilt)]
+                .0
+                .to_string(),
+            AxisItem::LowerSpeed => self.speed_bounds[usize::from(axis == Axis::Tilt)]
+                .1
+                .to_string(),
             AxisItem::MinPosition => min.to_string(),
             AxisItem::MaxPosition => max.to_string(),
             AxisItem::Resolution => format!(
@@ -645,9 +732,43 @@ impl EmulatorCore {
                 return Err(UnitError::PositionBelowMin { axis, limit: min });
             }
         }
+        let (upper, lower) = self.speed_bounds[usize::from(axis == Axis::Tilt)];
+        let hardware = &self.settings;
+        let hardware_max = i32::try_from(hardware.hardware_max_speed_pos_s).unwrap_or(i32::MAX);
+        let hardware_min = i32::try_from(hardware.hardware_min_speed_pos_s).unwrap_or(i32::MAX);
+        match item {
+            AxisItem::UpperSpeed if value > hardware_max => {
+                return Err(UnitError::SpeedAboveMax {
+                    axis,
+                    limit: hardware_max,
+                });
+            }
+            AxisItem::LowerSpeed if value < hardware_min => {
+                return Err(UnitError::SpeedBelowMin {
+                    limit: hardware_min,
+                });
+            }
+            AxisItem::UpperSpeed | AxisItem::LowerSpeed | AxisItem::BaseSpeed
+                if value < 0 || value > hardware_max =>
+            {
+                return Err(UnitError::Other(format!(
+                    "{} speed must lie in 0..{hardware_max} positions/sec",
+                    axis_word(axis)
+                )));
+            }
+            AxisItem::Acceleration
+                if value <= 0
+                    || i64::from(value) > i64::from(hardware.hardware_max_accel_pos_s2) =>
+            {
+                return Err(UnitError::Other(format!(
+                    "{} acceleration must lie in 1..{} positions/sec^2",
+                    axis_word(axis),
+                    hardware.hardware_max_accel_pos_s2
+                )));
+            }
+            _ => {}
+        }
         if item == AxisItem::Speed {
-            let upper = unit.max_speed_pos_s as i32;
-            let lower = unit.min_speed_pos_s as i32;
             if value.unsigned_abs() > upper as u32 {
                 return Err(UnitError::SpeedAboveMax { axis, limit: upper });
             }
@@ -689,8 +810,8 @@ impl EmulatorCore {
             AxisItem::Speed => simulated.set_max_speed(v),
             AxisItem::Acceleration => simulated.set_accel(v.max(1.0)),
             AxisItem::BaseSpeed => simulated.set_base_speed(v.max(0.0)),
-            // Speed bounds are accepted and kept as they are configured.
-            AxisItem::UpperSpeed | AxisItem::LowerSpeed => {}
+            AxisItem::UpperSpeed => self.speed_bounds[usize::from(axis == Axis::Tilt)].0 = value,
+            AxisItem::LowerSpeed => self.speed_bounds[usize::from(axis == Axis::Tilt)].1 = value,
             AxisItem::CurrentSpeed
             | AxisItem::MinPosition
             | AxisItem::MaxPosition
@@ -811,6 +932,10 @@ impl EmulatorCore {
     }
 
     fn reply_bytes(&mut self, at: Duration, mut bytes: Vec<u8>) {
+        if let Some((inserted, after)) = self.insert_in_next_reply.take() {
+            let at = after.min(bytes.len());
+            bytes.splice(at..at, inserted.iter().copied());
+        }
         let at = at + std::mem::take(&mut self.delay_next);
         if std::mem::take(&mut self.garble_next) {
             if let Some(first) = bytes.first_mut() {
@@ -1203,6 +1328,69 @@ mod tests {
         assert_eq!(
             exchange(&mut core, ms(4000), "PP ", ms(4100)),
             "PP * Current pan position is 0\r\n"
+        );
+    }
+
+    #[test]
+    fn inserted_bytes_silence_and_a_chosen_homing() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        core.inject(
+            ms(1600),
+            Fault::InsertInNextReply {
+                bytes: b"!P",
+                after: 3,
+            },
+        );
+        assert_eq!(exchange(&mut core, ms(1600), "PP ", ms(1800)), "* 0!P\r\n");
+        // Off: the unit hears nothing and says nothing, then boots and homes
+        // for the chosen time.
+        core.inject(
+            ms(2000),
+            Fault::PowerOff {
+                off: ms(3000),
+                homing: ms(2000),
+            },
+        );
+        assert_eq!(exchange(&mut core, ms(2100), "PP ", ms(4900)), "");
+        let boot = String::from_utf8_lossy(&core.take_output(ms(5100))).into_owned();
+        assert!(boot.contains("Pan-Tilt Controller"), "{boot}");
+        assert_eq!(exchange(&mut core, ms(6000), "FT PP ", ms(6900)), "");
+        let homed = String::from_utf8_lossy(&core.take_output(ms(7100))).into_owned();
+        assert_eq!(homed, "!T!T!P!P\r\n");
+    }
+
+    #[test]
+    fn speed_bounds_and_acceleration_are_registers_checked_against_the_hardware() {
+        let mut core = ready();
+        exchange(&mut core, ms(1200), "ED FT ", ms(1500));
+        let unit = settings().unit;
+        assert_eq!(
+            exchange(&mut core, ms(1600), "PA ", ms(1800)),
+            format!("* {}\r\n", unit.accel_pos_s2)
+        );
+        assert_eq!(exchange(&mut core, ms(1800), "PA2000 ", ms(2000)), "*\r\n");
+        assert_eq!(exchange(&mut core, ms(2000), "PA ", ms(2200)), "* 2000\r\n");
+        assert_eq!(core.ptu().axis(Axis::Pan).limits().accel_pos_s2, 2000.0);
+        assert_eq!(
+            exchange(&mut core, ms(2200), "PL20 ", ms(2400)),
+            "! Motor speed cannot be less than 31 pos/sec\r\n"
+        );
+        assert_eq!(exchange(&mut core, ms(2400), "PU2000 ", ms(2600)), "*\r\n");
+        assert_eq!(exchange(&mut core, ms(2600), "PU ", ms(2800)), "* 2000\r\n");
+        // The new upper bound is enforced.
+        assert_eq!(
+            exchange(&mut core, ms(2800), "PS2500 ", ms(3000)),
+            "! Pan speed cannot exceed 2000 positions/sec\r\n"
+        );
+        assert_eq!(
+            exchange(&mut core, ms(3000), "PU3000 ", ms(3200)),
+            "! Pan speed cannot exceed 2902 positions/sec\r\n"
+        );
+        // Tilt kept its own.
+        assert_eq!(
+            exchange(&mut core, ms(3200), "TU ", ms(3400)),
+            format!("* {}\r\n", unit.max_speed_pos_s)
         );
     }
 }
