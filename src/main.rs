@@ -20,7 +20,9 @@ use chameleon::daemon::{self, RunOptions};
     after_help = "Exit codes: 0 success; 1 a run or a tool that failed; 2 bad input \
                   (arguments, configuration, scenario, an unwritable --record path); \
                   3 a serial port, camera or MPC table named in the configuration is \
-                  missing at start-up (the head does not start).\n\
+                  missing at start-up (the head does not start). MPC tables made for \
+                  another configuration: exit 2 from `run` and `check-config`, with the \
+                  keys that changed and the `tables generate` command.\n\
                   Signals to `run`: SIGTERM or SIGINT stop it (units halted, recording \
                   closed, exit 0); SIGHUP reloads the configuration file."
 )]
@@ -171,7 +173,7 @@ fn load(config: Option<&PathBuf>) -> Result<Loaded, ConfigError> {
                 path: origin.clone(),
                 source,
             })?;
-            let config = Config::from_toml(&text, &origin)?;
+            let config = Config::from_file_text(&text, path)?;
             let file = daemon::operations::ConfigFile {
                 path: path.clone(),
                 text,
@@ -189,6 +191,9 @@ fn run(
     realtime: bool,
     record_frames: Option<PathBuf>,
 ) -> ExitCode {
+    let config_path = config
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("config/default.toml"));
     let (config, origin, file) = match load(config.as_ref()) {
         Ok(loaded) => loaded,
         Err(e) => {
@@ -222,6 +227,15 @@ fn run(
             eprintln!("chameleon: {e}");
             ExitCode::from(2)
         }
+        // A stale table never reaches the controller: the loader refused it; say which
+        // keys changed and how to make the right tables. Exit 2: restarting cannot help.
+        Err(daemon::RunError::Graph(daemon::graph::GraphError::Tables(e))) => {
+            match chameleon::mpc::inputs::check(&config, &config_path) {
+                Err(stale) => eprintln!("chameleon: not starting: {stale}"),
+                Ok(()) => eprintln!("chameleon: not starting: {e}"),
+            }
+            ExitCode::from(chameleon::mpc::inputs::EXIT_STALE)
+        }
         Err(daemon::RunError::Missing(missing)) => {
             eprintln!("chameleon: not starting, missing at start-up:");
             for line in &missing {
@@ -236,12 +250,20 @@ fn run(
     }
 }
 
+/// The configuration, then the MPC tables it needs: exit 2 when either is wrong, the
+/// tables with the keys that changed and the command that makes them.
 fn check_config(file: &Path) -> ExitCode {
     match Config::load(file) {
-        Ok(config) => {
-            println!("{}: ok ({} sides)", file.display(), config.sides.len());
-            ExitCode::SUCCESS
-        }
+        Ok(config) => match chameleon::mpc::inputs::check(&config, file) {
+            Ok(()) => {
+                println!("{}: ok ({} sides)", file.display(), config.sides.len());
+                ExitCode::SUCCESS
+            }
+            Err(stale) => {
+                eprintln!("{}: {stale}", file.display());
+                ExitCode::from(chameleon::mpc::inputs::EXIT_STALE)
+            }
+        },
         Err(e) => {
             eprintln!("{e}");
             ExitCode::from(2)

@@ -547,7 +547,21 @@ impl Config {
             path: path.display().to_string(),
             source,
         })?;
-        Config::from_toml(&text, &path.display().to_string())
+        Config::from_file_text(&text, path)
+    }
+
+    /// Validates the text of the file at `path`: as [`Config::from_toml`], and a relative
+    /// `mpc.tables_dir` is taken relative to the file's folder (not to the working
+    /// directory, which under systemd is `/`).
+    pub fn from_file_text(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let mut config = Config::from_toml(text, &path.display().to_string())?;
+        if let Some(dir) = &config.mpc.tables_dir
+            && dir.is_relative()
+        {
+            let base = path.parent().unwrap_or(Path::new(""));
+            config.mpc.tables_dir = Some(base.join(dir));
+        }
+        Ok(config)
     }
 
     /// Validates a document; `origin` names it in messages.
@@ -579,6 +593,19 @@ mod tests {
         }
         assert_eq!(ring.nearest(-46.0), 2);
         assert_eq!(ring.nearest(179.0), 6);
+    }
+
+    #[test]
+    fn a_relative_tables_dir_is_relative_to_the_configuration_file() {
+        let text = DEFAULT_TOML.replacen("[mpc]\n", "[mpc]\ntables_dir = \"tables\"\n", 1);
+        let config = Config::from_file_text(&text, Path::new("/etc/chameleon/head.toml")).unwrap();
+        assert_eq!(
+            config.mpc.tables_dir.as_deref(),
+            Some(Path::new("/etc/chameleon/tables"))
+        );
+        let text = DEFAULT_TOML.replacen("[mpc]\n", "[mpc]\ntables_dir = \"/var/t\"\n", 1);
+        let config = Config::from_file_text(&text, Path::new("/etc/chameleon/head.toml")).unwrap();
+        assert_eq!(config.mpc.tables_dir.as_deref(), Some(Path::new("/var/t")));
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub enum ReloadOutcome {
 /// Decides on `new_text` (read from `origin`) against the running
 /// configuration's text (pure: no file is read here).
 pub fn decide(running_text: &str, new_text: &str, origin: &str) -> ReloadOutcome {
-    let config = match Config::from_toml(new_text, origin) {
+    let config = match Config::from_file_text(new_text, std::path::Path::new(origin)) {
         Ok(config) => config,
         Err(ConfigError::Invalid(problems)) => {
             return ReloadOutcome::Refused {

@@ -144,9 +144,9 @@ fn generate(problem: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCod
     Ok(ExitCode::SUCCESS)
 }
 
-fn generate_head(config: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
+fn generate_head(config_path: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
     use std::io::IsTerminal;
-    let config = crate::config::Config::load(config)?;
+    let config = crate::config::Config::load(config_path)?;
     let problems = super::head::distinct_problems(&config)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     // A bar on stderr only when a person watches it; never in --json or a pipe.
@@ -201,6 +201,16 @@ fn generate_head(config: &Path, out: &Path, as_json: bool) -> anyhow::Result<Exi
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
+    // What the tables were made from, so that `check-config` can name the keys that
+    // change later (mpc/inputs.rs).
+    let manifest = super::inputs::Manifest::of(
+        &config,
+        &std::path::absolute(config_path).unwrap_or_else(|_| config_path.to_path_buf()),
+    );
+    let manifest_path = out.join(super::inputs::MANIFEST_FILE);
+    let text = serde_json::to_string_pretty(&manifest).context("formatting the manifest")?;
+    std::fs::write(&manifest_path, text + "\n")
+        .with_context(|| format!("writing {}", manifest_path.display()))?;
     let total = t0.elapsed().as_secs_f64();
     if as_json {
         println!("{}", json!({ "tables": rows, "seconds": total }));

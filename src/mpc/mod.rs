@@ -42,6 +42,7 @@ pub mod cli;
 pub mod error;
 pub mod head;
 mod head_embedded;
+pub mod inputs;
 pub mod invariant;
 pub mod locate;
 pub mod lqr;

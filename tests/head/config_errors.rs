@@ -250,3 +250,28 @@ fn the_emulator_link_needs_the_simulated_port_and_a_known_word() {
     let (code, stderr) = check(&DEFAULT.replace("link = \"model\"\n", ""));
     assert_eq!(code, 0, "{stderr}");
 }
+
+#[test]
+fn a_unit_that_differs_from_the_tables_exits_2_with_the_keys_and_the_command() {
+    // A slower unit and a lower frame rate: the compiled-in tables (those of the default)
+    // do not fit; check-config must say so before `run` refuses them.
+    let config = default_with("accel_pos_s2 = 4000", "accel_pos_s2 = 3000").replacen(
+        "frame_rate_hz = 30.0",
+        "frame_rate_hz = 25.0",
+        1,
+    );
+    let (code, stderr) = check(&config);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("side.right.ptu.accel_pos_s2: tables 4000, configuration 3000"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("head.frame_rate_hz: tables 30, configuration 25"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("make them with: chameleon tables generate --config FILE --out "),
+        "{stderr}"
+    );
+}
