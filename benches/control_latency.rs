@@ -63,6 +63,7 @@ fn vision(config: &Config) -> TargetVision {
     let model = CameraModel {
         intrinsics: intrinsics(&config.sides[0]),
         distortion: Distortion::default(),
+        mount: chameleon::vision::geometry::CameraMount::default(),
     };
     match TargetVision::new(model, TargetVisionSettings::default()) {
         Ok(v) => v,

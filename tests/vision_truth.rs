@@ -48,6 +48,7 @@ fn model() -> CameraModel {
             p1: 0.0004,
             p2: -0.0002,
         },
+        mount: chameleon::vision::geometry::CameraMount::default(),
     }
 }
 

@@ -263,6 +263,15 @@ pub struct CameraConfig {
     pub k3: f64,
     pub p1: f64,
     pub p2: f64,
+    /// The camera's rotation on its unit (`roll_deg`, `pitch_deg`, `yaw_deg`;
+    /// `vision::geometry::CameraMount`), 0 by default.
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub yaw_deg: f64,
+    /// `sim_roll_deg`, `sim_pitch_deg`, `sim_yaw_deg`: how the simulated
+    /// camera really sits on its unit, when it differs from the configured
+    /// rotation (an uncalibrated head); `None`: as configured.
+    pub sim_mount_deg: Option<[f64; 3]>,
 }
 
 /// `side.NAME.camera.source`.

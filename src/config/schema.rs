@@ -443,8 +443,33 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
     let mut coefficient = |key: &str| optional_number(&mut s, key, 0.0, -100.0, 100.0, p);
     let (k1, k2, k3) = (coefficient("k1"), coefficient("k2"), coefficient("k3"));
     let (p1, p2) = (coefficient("p1"), coefficient("p2"));
+    // The camera's rotation on its unit (geometry.rs CameraMount), from
+    // `chameleon calibrate`; optional, 0 = a perfect mount. Beyond 10 degrees
+    // the camera is not on its unit the way this program assumes.
+    let mut angle = |key: &str| optional_number(&mut s, key, 0.0, -10.0, 10.0, p);
+    let (roll_deg, pitch_deg, yaw_deg) = (angle("roll_deg"), angle("pitch_deg"), angle("yaw_deg"));
+    // How the *simulated* camera really sits (what calibrate must find, and
+    // what an uncalibrated configuration gets wrong); default: as configured.
+    let sim_mount = if ["sim_roll_deg", "sim_pitch_deg", "sim_yaw_deg"]
+        .iter()
+        .any(|k| s.has(k))
+    {
+        let mut angle = |key: &str| optional_number(&mut s, key, 0.0, -10.0, 10.0, p);
+        let (r, q, y) = (
+            angle("sim_roll_deg"),
+            angle("sim_pitch_deg"),
+            angle("sim_yaw_deg"),
+        );
+        Some(Some([r?, q?, y?]))
+    } else {
+        Some(None)
+    };
     s.finish(p);
     Some(CameraConfig {
+        roll_deg: roll_deg?,
+        pitch_deg: pitch_deg?,
+        yaw_deg: yaw_deg?,
+        sim_mount_deg: sim_mount?,
         source: source?,
         k1: k1?,
         k2: k2?,

@@ -239,34 +239,77 @@ impl Distortion {
     }
 }
 
-/// A camera's full model: pinhole intrinsics and lens distortion.
+/// How the camera sits on its unit: the rotation from the camera's own frame
+/// to the frame the unit turns (the "unit frame": where a perfectly mounted
+/// camera's frame would be), degrees. `unit_from_camera = Rz(yaw) *
+/// Ry(-pitch) * Rx(roll)`: yaw positive to the left, pitch positive up (as
+/// pan and tilt), roll positive clockwise as the camera sees it (about its
+/// optical axis, X). A real camera bolted on a PTU is off by a degree or two
+/// in each, which is the whole tracking window; `chameleon calibrate` measures
+/// them. The default is the perfect mount.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CameraMount {
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub yaw_deg: f64,
+}
+
+impl CameraMount {
+    pub fn is_identity(&self) -> bool {
+        *self == CameraMount::default()
+    }
+
+    /// Rotation taking camera-frame vectors to the unit frame.
+    pub fn unit_from_camera(&self) -> Rotation3<f64> {
+        Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw_deg.to_radians())
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), -self.pitch_deg.to_radians())
+            * Rotation3::from_axis_angle(&Vector3::x_axis(), self.roll_deg.to_radians())
+    }
+}
+
+/// A camera's full model: pinhole intrinsics, lens distortion and its
+/// rotation on the unit. Rays are given in the *unit frame* (the camera frame
+/// of a perfectly mounted camera), so that everything downstream (measured
+/// errors, the IK of 6.1) sees the mount corrected.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraModel {
     pub intrinsics: Intrinsics,
     pub distortion: Distortion,
+    pub mount: CameraMount,
 }
 
 impl CameraModel {
-    /// A model without distortion.
+    /// A model without distortion, perfectly mounted.
     pub fn pinhole(intrinsics: Intrinsics) -> CameraModel {
         CameraModel {
             intrinsics,
             distortion: Distortion::default(),
+            mount: CameraMount::default(),
         }
     }
 
-    /// The camera-frame ray (x = 1) seen at pixel (u, v) of the distorted image.
+    /// The unit-frame ray seen at pixel (u, v) of the distorted image (x = 1
+    /// for a perfectly mounted camera; not normalised).
     pub fn ray(&self, u: f64, v: f64) -> Result<Vector3<f64>, GeometryError> {
         let i = &self.intrinsics;
         let [x, y] = self
             .distortion
             .undistort((u - i.cx_px) / i.fx_px, (v - i.cy_px) / i.fy_px)?;
-        Ok(Vector3::new(1.0, -x, -y))
+        let ray = Vector3::new(1.0, -x, -y);
+        if self.mount.is_identity() {
+            return Ok(ray);
+        }
+        Ok(self.mount.unit_from_camera() * ray)
     }
 
-    /// The pixel of the distorted image a camera-frame ray lands on; `None`
+    /// The pixel of the distorted image a unit-frame ray lands on; `None`
     /// behind the camera.
     pub fn project(&self, ray: &Vector3<f64>) -> Option<[f64; 2]> {
+        let ray = if self.mount.is_identity() {
+            *ray
+        } else {
+            self.mount.unit_from_camera().inverse() * ray
+        };
         (ray.x > 1e-9).then(|| {
             let i = &self.intrinsics;
             let [x_d, y_d] = self.distortion.distort(-ray.y / ray.x, -ray.z / ray.x);
@@ -415,6 +458,35 @@ mod tests {
     }
 
     #[test]
+    fn mount_angles_turn_the_optical_axis_as_pan_and_tilt_do() {
+        // Yaw left and pitch up move the optical axis left and up; roll keeps it.
+        let axis = |m: CameraMount| azimuth_elevation(&(m.unit_from_camera() * Vector3::x()));
+        let (az, el) = axis(CameraMount {
+            yaw_deg: 2.0,
+            ..CameraMount::default()
+        });
+        assert!((az - 2.0).abs() < 1e-12 && el.abs() < 1e-12);
+        let (az, el) = axis(CameraMount {
+            pitch_deg: 1.5,
+            ..CameraMount::default()
+        });
+        assert!(az.abs() < 1e-12 && (el - 1.5).abs() < 1e-12);
+        let (az, el) = axis(CameraMount {
+            roll_deg: 3.0,
+            ..CameraMount::default()
+        });
+        assert!(az.abs() < 1e-12 && el.abs() < 1e-12);
+        // Roll clockwise as the camera sees it: the image's right (-Y) goes down.
+        let right = CameraMount {
+            roll_deg: 10.0,
+            ..CameraMount::default()
+        }
+        .unit_from_camera()
+            * -Vector3::y();
+        assert!(right.z < 0.0, "{right}");
+    }
+
+    #[test]
     fn undistortion_reports_a_point_outside_the_invertible_region() {
         // Strong barrel distortion folds over at r^2 = -1 / (3 k1): no
         // undistorted point reaches distorted radius 2.
@@ -454,9 +526,24 @@ mod tests {
             let model = CameraModel {
                 intrinsics: Intrinsics { fx_px: 879.2, fy_px: 879.2, cx_px: 319.5, cy_px: 239.5 },
                 distortion: d,
+                mount: CameraMount::default(),
             };
             let p = model.project(&model.ray(u, v).unwrap()).unwrap();
             prop_assert!((p[0] - u).abs() < 1e-7 && (p[1] - v).abs() < 1e-7, "{p:?}");
+        }
+
+        #[test]
+        fn a_rotated_camera_projects_its_own_rays_back(
+            roll in -3.0..3.0f64, pitch in -3.0..3.0f64, yaw in -3.0..3.0f64,
+            u in 0.0..320.0f64, v in 0.0..240.0f64) {
+            let mount = CameraMount { roll_deg: roll, pitch_deg: pitch, yaw_deg: yaw };
+            let model = CameraModel { mount, ..CameraModel::pinhole(INTRINSICS) };
+            let p = model.project(&model.ray(u, v).unwrap()).unwrap();
+            prop_assert!((p[0] - u).abs() < 1e-8 && (p[1] - v).abs() < 1e-8, "{p:?}");
+            // The unit-frame ray is the perfectly mounted camera's ray turned by the mount.
+            let straight = CameraModel::pinhole(INTRINSICS).ray(u, v).unwrap();
+            let turned = mount.unit_from_camera() * straight;
+            prop_assert!((model.ray(u, v).unwrap() - turned).norm() < 1e-12);
         }
 
         #[test]

@@ -69,6 +69,11 @@ pub fn camera_model(camera: &CameraConfig) -> CameraModel {
             p1: camera.p1,
             p2: camera.p2,
         },
+        mount: crate::vision::geometry::CameraMount {
+            roll_deg: camera.roll_deg,
+            pitch_deg: camera.pitch_deg,
+            yaw_deg: camera.yaw_deg,
+        },
     }
 }
 
@@ -172,7 +177,17 @@ pub fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError>
             let target = &config.sim.target;
             let noise = config.sim.camera.noise_std_grey;
             let seed = config.sim.seed;
-            let renderer = if model.distortion == Distortion::default() {
+            // The renderer draws the camera as it really sits on its unit.
+            let mut model = model;
+            if let Some([roll_deg, pitch_deg, yaw_deg]) = side.camera.sim_mount_deg {
+                model.mount = crate::vision::geometry::CameraMount {
+                    roll_deg,
+                    pitch_deg,
+                    yaw_deg,
+                };
+            }
+            let renderer = if model.distortion == Distortion::default() && model.mount.is_identity()
+            {
                 // The pinhole path: the frames of configurations without
                 // distortion stay byte-identical to what they were.
                 Renderer::new(
