@@ -268,6 +268,15 @@ pub struct CameraConfig {
     pub k3: f64,
     pub p1: f64,
     pub p2: f64,
+    /// The camera's rotation on its unit (`roll_deg`, `pitch_deg`, `yaw_deg`;
+    /// `vision::geometry::CameraMount`), 0 by default.
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub yaw_deg: f64,
+    /// `sim_roll_deg`, `sim_pitch_deg`, `sim_yaw_deg`: how the simulated
+    /// camera really sits on its unit, when it differs from the configured
+    /// rotation (an uncalibrated head); `None`: as configured.
+    pub sim_mount_deg: Option<[f64; 3]>,
 }
 
 /// `side.NAME.camera.source`.
@@ -552,7 +561,21 @@ impl Config {
             path: path.display().to_string(),
             source,
         })?;
-        Config::from_toml(&text, &path.display().to_string())
+        Config::from_file_text(&text, path)
+    }
+
+    /// Validates the text of the file at `path`: as [`Config::from_toml`], and a relative
+    /// `mpc.tables_dir` is taken relative to the file's folder (not to the working
+    /// directory, which under systemd is `/`).
+    pub fn from_file_text(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let mut config = Config::from_toml(text, &path.display().to_string())?;
+        if let Some(dir) = &config.mpc.tables_dir
+            && dir.is_relative()
+        {
+            let base = path.parent().unwrap_or(Path::new(""));
+            config.mpc.tables_dir = Some(base.join(dir));
+        }
+        Ok(config)
     }
 
     /// Validates a document; `origin` names it in messages.
@@ -584,6 +607,19 @@ mod tests {
         }
         assert_eq!(ring.nearest(-46.0), 2);
         assert_eq!(ring.nearest(179.0), 6);
+    }
+
+    #[test]
+    fn a_relative_tables_dir_is_relative_to_the_configuration_file() {
+        let text = DEFAULT_TOML.replacen("[mpc]\n", "[mpc]\ntables_dir = \"tables\"\n", 1);
+        let config = Config::from_file_text(&text, Path::new("/etc/chameleon/head.toml")).unwrap();
+        assert_eq!(
+            config.mpc.tables_dir.as_deref(),
+            Some(Path::new("/etc/chameleon/tables"))
+        );
+        let text = DEFAULT_TOML.replacen("[mpc]\n", "[mpc]\ntables_dir = \"/var/t\"\n", 1);
+        let config = Config::from_file_text(&text, Path::new("/etc/chameleon/head.toml")).unwrap();
+        assert_eq!(config.mpc.tables_dir.as_deref(), Some(Path::new("/var/t")));
     }
 
     #[test]

@@ -33,7 +33,7 @@ use crate::recorder::task::RecordSink;
 use crate::sim::camera::Renderer;
 use crate::sim::scene::SharedScene;
 use crate::vision::frame_recording::FrameRecording;
-use crate::vision::geometry::{Distortion, GeometryError};
+use crate::vision::geometry::{CameraMount, Distortion, GeometryError};
 use crate::vision::setup::camera_model;
 
 pub struct SimCameraTask {
@@ -72,12 +72,20 @@ impl SimCameraTask {
         inputs: SimCameraInputs,
     ) -> Result<SimCameraTask, GeometryError> {
         let side = &config.sides[inputs.index];
-        let model = camera_model(&side.camera);
+        let mut model = camera_model(&side.camera);
         let (w, h) = (side.camera.width_px, side.camera.height_px);
         let target = &config.sim.target;
         let noise = config.sim.camera.noise_std_grey;
         let seed = config.sim.seed;
-        let renderer = if model.distortion == Distortion::default() {
+        // The renderer draws the camera as it really sits on its unit.
+        if let Some([roll_deg, pitch_deg, yaw_deg]) = side.camera.sim_mount_deg {
+            model.mount = CameraMount {
+                roll_deg,
+                pitch_deg,
+                yaw_deg,
+            };
+        }
+        let renderer = if model.distortion == Distortion::default() && model.mount.is_identity() {
             // The pinhole path: the frames of configurations without
             // distortion stay byte-identical to what they were.
             Renderer::new(

@@ -72,6 +72,11 @@ pub fn camera_model(camera: &CameraConfig) -> CameraModel {
             p1: camera.p1,
             p2: camera.p2,
         },
+        mount: crate::vision::geometry::CameraMount {
+            roll_deg: camera.roll_deg,
+            pitch_deg: camera.pitch_deg,
+            yaw_deg: camera.yaw_deg,
+        },
     }
 }
 
