@@ -21,20 +21,14 @@ const STEP_S: f64 = 0.001;
 /// a few frames' worth at 30 Hz.
 const HISTORY: usize = 16;
 
-/// The velocity-mode figures of one axis.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AxisDynamics {
-    pub base_speed_pos_s: f64,
-    pub accel_pos_s2: f64,
-    pub max_speed_pos_s: f64,
-    pub min_pos: f64,
-    pub max_pos: f64,
-}
+// The figures of one axis are the unit's own (`AxisLimits`): one type for the
+// unit, the emulator and the controller's model of it, and one ramp rule.
+use crate::ptu::motion::axis::{AxisLimits, ramp_speed};
 
 /// One axis' position and speed over time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeadAxis {
-    dynamics: AxisDynamics,
+    dynamics: AxisLimits,
     t_s: f64,
     p_pos: f64,
     v_pos_s: f64,
@@ -44,7 +38,7 @@ pub struct HeadAxis {
 }
 
 impl HeadAxis {
-    pub fn new(dynamics: AxisDynamics, t_s: f64, p_pos: f64) -> HeadAxis {
+    pub fn new(dynamics: AxisLimits, t_s: f64, p_pos: f64) -> HeadAxis {
         let mut axis = HeadAxis {
             dynamics,
             t_s,
@@ -73,7 +67,7 @@ impl HeadAxis {
         self.t_s
     }
 
-    pub fn dynamics(&self) -> &AxisDynamics {
+    pub fn dynamics(&self) -> &AxisLimits {
         &self.dynamics
     }
 
@@ -156,24 +150,16 @@ impl HeadAxis {
 
     /// One step of the unit's velocity mode (the rules of `ptu::motion::axis`).
     fn step(&mut self, dt: f64) {
-        let AxisDynamics {
+        let AxisLimits {
             base_speed_pos_s: base,
             accel_pos_s2: a,
-            min_pos,
-            max_pos,
             ..
         } = self.dynamics;
-        let (v, wanted) = (self.v_pos_s, self.wanted_pos_s);
-        let dv = a * dt;
-        let v_new = if (wanted - v).abs() <= dv || (v.abs() <= base && wanted.abs() <= base) {
-            wanted
-        } else if v.abs() < base && wanted.signum() != v.signum() && v != 0.0 {
-            0.0
-        } else if v == 0.0 {
-            wanted.signum() * base.min(wanted.abs())
-        } else {
-            v + dv * (wanted - v).signum()
-        };
+        let (min_pos, max_pos) = (
+            f64::from(self.dynamics.min_pos),
+            f64::from(self.dynamics.max_pos),
+        );
+        let v_new = ramp_speed(self.v_pos_s, self.wanted_pos_s, base, a, dt);
         self.v_pos_s = v_new;
         self.p_pos += v_new * dt;
         if self.p_pos <= min_pos || self.p_pos >= max_pos {
@@ -192,19 +178,20 @@ mod tests {
     use super::*;
     use crate::ptu::motion::axis::{AxisLimits, SimAxis};
 
-    fn dynamics() -> AxisDynamics {
-        AxisDynamics {
+    fn dynamics() -> AxisLimits {
+        AxisLimits {
             base_speed_pos_s: 1000.0,
             accel_pos_s2: 2000.0,
             max_speed_pos_s: 2902.0,
-            min_pos: -3090.0,
-            max_pos: 3090.0,
+            min_pos: -3090,
+            max_pos: 3090,
         }
     }
 
     #[test]
     fn the_model_follows_the_simulated_unit_in_velocity_mode() {
-        // The simulated unit is an independent implementation of the same rules.
+        // Both run the one ramp rule (`ramp_speed`, checked against its closed
+        // form there); this checks the model's own integration and limits.
         let limits = AxisLimits {
             min_pos: -3090,
             max_pos: 3090,

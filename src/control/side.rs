@@ -10,13 +10,13 @@
 use serde::Serialize;
 
 use crate::config::{RingRegions, wrap_deg};
-use crate::control::head_model::AxisDynamics;
 use crate::control::law::AxisLaw;
 use crate::control::scan::{self, ScanController};
 use crate::control::tracking::{
     AxisFeedback, TrackMode, TrackStep, Tracker, TrackerAxes, TrackingSettings,
 };
 use crate::messages::{Axis, Measurement, PtuCommand, PtuFeedback, ScanRequest, SideReportKind};
+use crate::ptu::motion::axis::AxisLimits;
 
 /// The side's mode, as recorded and reported.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -78,7 +78,7 @@ pub struct SideController {
     scan: ScanController,
     laws: std::sync::Arc<dyn LawSource>,
     settings: TrackingSettings,
-    dynamics: [AxisDynamics; 2],
+    dynamics: [AxisLimits; 2],
     deg_per_pos: f64,
     mount_yaw_deg: f64,
     regions: RingRegions,
@@ -98,12 +98,12 @@ impl SideController {
     ) -> SideController {
         let dynamics = |axis: Axis| {
             let (min_pos, max_pos) = ptu.limits_pos(axis);
-            AxisDynamics {
+            AxisLimits {
                 base_speed_pos_s: f64::from(ptu.base_speed_pos_s),
                 accel_pos_s2: f64::from(ptu.accel_pos_s2),
                 max_speed_pos_s: f64::from(ptu.max_speed_pos_s),
-                min_pos: f64::from(min_pos),
-                max_pos: f64::from(max_pos),
+                min_pos,
+                max_pos,
             }
         };
         SideController {

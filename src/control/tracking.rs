@@ -30,10 +30,11 @@ use serde::Serialize;
 
 use crate::control::braking::{BrakingPlan, braking_input};
 use crate::control::estimator::{EstimatorSettings, TargetEstimator};
-use crate::control::head_model::{AxisDynamics, HeadAxis};
+use crate::control::head_model::HeadAxis;
 use crate::control::law::AxisLaw;
 use crate::messages::{Axis, Detection};
 use crate::mpc::AxisState;
+use crate::ptu::motion::axis::AxisLimits;
 use crate::vision::geometry::{MeasuredErrors, global_from_measured};
 
 /// The saccade's `w̄` (and the acceleration its blind prediction runs on) is
@@ -184,8 +185,8 @@ pub struct Tracker {
 
 /// A side's laws and axis figures.
 pub struct TrackerAxes {
-    pub pan: (Box<dyn AxisLaw + Send + Sync>, AxisDynamics),
-    pub tilt: (Box<dyn AxisLaw + Send + Sync>, AxisDynamics),
+    pub pan: (Box<dyn AxisLaw + Send + Sync>, AxisLimits),
+    pub tilt: (Box<dyn AxisLaw + Send + Sync>, AxisLimits),
 }
 
 /// The measured target angle per axis from a detection and the head at
@@ -223,7 +224,7 @@ impl Tracker {
     ) -> Tracker {
         let angles = target_angles_pos(detection, head_pos, deg_per_pos);
         let make =
-            |(law, dynamics): (Box<dyn AxisLaw + Send + Sync>, AxisDynamics), k: usize| AxisTrack {
+            |(law, dynamics): (Box<dyn AxisLaw + Send + Sync>, AxisLimits), k: usize| AxisTrack {
                 command_interval_s: law.sample_time_s(),
                 law,
                 head: HeadAxis::new(dynamics, now_s, head_pos[k]),
@@ -494,8 +495,8 @@ impl Tracker {
         let t = axis.command_interval_s;
         let wish = (axis.head.speed_pos_s() + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
         let p = axis.head.position_pos();
-        let room_up = (d.max_pos - p).max(0.0);
-        let room_down = (p - d.min_pos).max(0.0);
+        let room_up = (f64::from(d.max_pos) - p).max(0.0);
+        let room_down = (p - f64::from(d.min_pos)).max(0.0);
         let stoppable = |room: f64| (2.0 * d.accel_pos_s2 * room).sqrt().max(0.0);
         wish.clamp(-stoppable(room_down), stoppable(room_up))
     }
@@ -601,13 +602,13 @@ mod tests {
         }
     }
 
-    fn dynamics() -> AxisDynamics {
-        AxisDynamics {
+    fn dynamics() -> AxisLimits {
+        AxisLimits {
             base_speed_pos_s: 1000.0,
             accel_pos_s2: 4000.0,
             max_speed_pos_s: 2902.0,
-            min_pos: -3090.0,
-            max_pos: 3090.0,
+            min_pos: -3090,
+            max_pos: 3090,
         }
     }
 

@@ -252,3 +252,40 @@ impl Truths {
         found
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth(pan_deg: f64) -> FrameTruth {
+        FrameTruth {
+            pan_deg,
+            tilt_deg: 0.0,
+            target: None,
+        }
+    }
+
+    fn record(side: &str, frame: u64, pan_deg: f64) -> FrameTruthRecord {
+        FrameTruthRecord {
+            side: side.to_string(),
+            frame,
+            truth: truth(pan_deg),
+        }
+    }
+
+    #[test]
+    fn a_cycle_gets_the_truth_of_its_own_side_and_frame() {
+        let mut truths = Truths::default();
+        for (side, frame, pan) in [("right", 0, 1.0), ("left", 0, 2.0), ("right", 1, 3.0)] {
+            truths.keep(&record(side, frame, pan));
+        }
+        assert_eq!(truths.take("right", 1), Some(truth(3.0)));
+        // Frame 0 of the right side was skipped by vision: forgotten with it.
+        assert_eq!(truths.take("right", 0), None);
+        assert_eq!(truths.take("left", 0), Some(truth(2.0)));
+        // Taken once.
+        assert_eq!(truths.take("left", 0), None);
+        // A side the simulator never reported (a real camera): no truth.
+        assert_eq!(truths.take("front", 7), None);
+    }
+}

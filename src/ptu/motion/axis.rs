@@ -17,6 +17,25 @@
 /// Fixed integration step, seconds.
 pub const STEP_S: f64 = 0.001;
 
+/// The speed after one step `dt_s` of pure velocity mode, from speed `v`
+/// towards the signed desired speed `wanted` (positions/s): the one ramp rule
+/// of the unit, which the emulator, the simulator and the controller's own
+/// model of the head (`control::head_model`) all run. Within the base speed a
+/// stepper starts, stops and reverses at once; above it the speed ramps at
+/// `accel` (ptu-d46.md), and a reversal from below the base speed stops first.
+pub fn ramp_speed(v: f64, wanted: f64, base: f64, accel: f64, dt_s: f64) -> f64 {
+    let dv = accel * dt_s;
+    if (wanted - v).abs() <= dv || (v.abs() <= base && wanted.abs() <= base) {
+        wanted
+    } else if v.abs() < base && wanted.signum() != v.signum() && v != 0.0 {
+        0.0
+    } else if v == 0.0 {
+        wanted.signum() * base.min(wanted.abs())
+    } else {
+        v + dv * (wanted - v).signum()
+    }
+}
+
 /// The limits and speed figures of one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisLimits {
@@ -229,20 +248,7 @@ impl SimAxis {
 
     fn step_velocity(&mut self, wanted: f64) {
         let (base, a) = (self.limits.base_speed_pos_s, self.limits.accel_pos_s2);
-        let v = self.speed;
-        let dv = a * STEP_S;
-        self.speed = if (wanted - v).abs() <= dv {
-            wanted
-        } else if v.abs() <= base && wanted.abs() <= base {
-            // Below the base speed a stepper starts and stops at once.
-            wanted
-        } else if v.abs() < base && wanted.signum() != v.signum() && v != 0.0 {
-            0.0
-        } else if v == 0.0 {
-            wanted.signum() * base.min(wanted.abs())
-        } else {
-            v + dv * (wanted - v).signum()
-        };
+        self.speed = ramp_speed(self.speed, wanted, base, a, STEP_S);
         self.pos += self.speed * STEP_S;
     }
 
@@ -304,6 +310,42 @@ mod tests {
 
     fn steps(seconds: f64) -> u64 {
         (seconds / STEP_S).round() as u64
+    }
+
+    /// The ramp rule against the closed form of a stepper's velocity mode
+    /// (ptu-d46.md): from rest it jumps to the base speed, then gains
+    /// `accel * t` until the desired speed; a desired speed within the base
+    /// speed is reached at once; a reversal from above the base speed slows
+    /// at `accel` first.
+    #[test]
+    fn the_ramp_rule_is_the_closed_form_of_velocity_mode() {
+        let (base, accel) = (PAN.base_speed_pos_s, PAN.accel_pos_s2);
+        let run = |from: f64, wanted: f64, seconds: f64| {
+            let mut v = from;
+            for _ in 0..steps(seconds) {
+                v = ramp_speed(v, wanted, base, accel, STEP_S);
+            }
+            v
+        };
+        // From rest to 2500: base at once, then 2000 pos/s^2.
+        for t in [0.001, 0.1, 0.5, 0.75] {
+            let expected = (base + accel * (t - STEP_S)).min(2500.0);
+            let got = run(0.0, 2500.0, t);
+            assert!((got - expected).abs() < 1e-6, "t {t}: {got} vs {expected}");
+        }
+        assert_eq!(run(0.0, 2500.0, 1.0), 2500.0);
+        // Within the base speed: at once, either way.
+        assert_eq!(run(0.0, 400.0, 0.001), 400.0);
+        assert_eq!(run(400.0, -300.0, 0.001), -300.0);
+        // From 2500 to -2500: down at accel to the base speed, then through
+        // zero at once (both within the base speed), then up at accel.
+        let expected_at = |t: f64| 2500.0 - accel * t;
+        for t in [0.1, 0.5] {
+            let got = run(2500.0, -2500.0, t);
+            assert!((got - expected_at(t)).abs() < 1e-6, "t {t}: {got}");
+        }
+        let settled = run(2500.0, -2500.0, 3.0);
+        assert_eq!(settled, -2500.0);
     }
 
     #[test]
