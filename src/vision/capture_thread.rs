@@ -374,14 +374,17 @@ mod tests {
     /// What polling every millisecond for `for_how_long` saw, in order:
     /// 'F' a frame, 'S' a stall, 'U' a failure report (with its retry time),
     /// and the longest a poll took.
-    fn poll_for(
+    /// Polls until `enough` holds of what was seen (or a cap that only a hung thread
+    /// reaches): the test waits for the events, not for a time a loaded machine may need more
+    /// than.
+    fn poll_until(
         camera: &mut ThreadedCamera,
         origin: Instant,
-        for_how_long: Duration,
+        enough: impl Fn(&[(char, Duration)]) -> bool,
     ) -> (Vec<(char, Duration)>, Duration) {
         let (mut seen, mut slowest) = (Vec::new(), Duration::ZERO);
         let start = Instant::now();
-        while start.elapsed() < for_how_long {
+        while !enough(&seen) && start.elapsed() < ms(20_000) {
             let before = Instant::now();
             let poll = camera.poll(origin.elapsed());
             slowest = slowest.max(before.elapsed());
@@ -431,7 +434,9 @@ mod tests {
         // A stall watch longer than the backoffs (20 + 40 + 80 ms): only the
         // failures are reported before the first frame.
         let mut camera = ThreadedCamera::start("fake", opener, timing(ms(400)), origin).unwrap();
-        let (seen, slowest) = poll_for(&mut camera, origin, ms(600));
+        let (seen, slowest) = poll_until(&mut camera, origin, |seen| {
+            seen.iter().filter(|e| e.0 == 'F').count() > 20
+        });
         // Three failures reported, then frames.
         let failures: Vec<Duration> = seen.iter().filter(|e| e.0 == 'U').map(|e| e.1).collect();
         assert_eq!(failures.len(), 3, "{seen:?}");
@@ -442,7 +447,9 @@ mod tests {
         assert!(seen.iter().filter(|e| e.0 == 'F').count() > 20, "{seen:?}");
         assert_eq!(*attempts.lock().unwrap(), 4);
         // Polling never waited on the device.
-        assert!(slowest < ms(20), "a poll took {slowest:?}");
+        // A poll that waited on the device would take the stall (400 ms); 100 ms leaves room
+        // for a loaded machine descheduling the test thread.
+        assert!(slowest < ms(100), "a poll took {slowest:?}");
         let ended = camera.ended_flag();
         let dropped = Instant::now();
         drop(camera);
@@ -466,7 +473,10 @@ mod tests {
         };
         let origin = Instant::now();
         let mut camera = ThreadedCamera::start("fake", opener, timing(ms(150)), origin).unwrap();
-        let (seen, slowest) = poll_for(&mut camera, origin, ms(700));
+        let (seen, slowest) = poll_until(&mut camera, origin, |seen| {
+            let k = kinds(seen);
+            k.starts_with("FSU") && seen.iter().filter(|e| e.0 == 'F').count() > 25
+        });
         // Frames, the stall (the driver blocked 400 ms, reported after
         // 150), the error the driver returns at last, frames again (the
         // stall watch may speak again during the 20 ms backoff).
@@ -476,7 +486,9 @@ mod tests {
             "{k}: {seen:?}"
         );
         assert_eq!(*attempts.lock().unwrap(), 2, "{seen:?}");
-        assert!(slowest < ms(20), "a poll took {slowest:?}");
+        // A poll that waited on the device would take the stall (400 ms); 100 ms leaves room
+        // for a loaded machine descheduling the test thread.
+        assert!(slowest < ms(100), "a poll took {slowest:?}");
         // Frames are counted on across the reconnection.
         assert!(camera.stats().frames > 20);
     }
