@@ -209,6 +209,9 @@ fn run(
             print!("{summary}");
             if summary.is_clean() {
                 ExitCode::SUCCESS
+            } else if summary.sides.iter().any(|s| s.link.configuration_refused) {
+                // The unit does not match the configuration (logged): bad input.
+                ExitCode::from(2)
             } else {
                 ExitCode::FAILURE
             }

@@ -99,10 +99,12 @@ impl fmt::Display for Summary {
                 side.link.commands_applied,
                 side.link.commands_refused,
                 side.link.polls,
-                if side.link.halted_on_stop {
+                if side.link.configuration_refused {
+                    "the unit does not match the configuration (see the log)"
+                } else if side.link.halted_on_stop {
                     "halted on stop"
                 } else {
-                    "NOT halted on stop"
+                    "halt NOT acknowledged on stop"
                 },
             )?;
         }

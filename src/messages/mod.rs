@@ -145,6 +145,9 @@ pub struct PtuFeedback {
     /// Commands per second the link really sustained lately while busy
     /// (wire time included); 0 until measured.
     pub measured_commands_per_s: f64,
+    /// Limit events (`!P` / `!T`, binary 220 / 221) the unit reported since
+    /// the start, per axis (pan, tilt).
+    pub limit_events: [u64; 2],
 }
 
 impl PtuFeedback {
@@ -165,6 +168,7 @@ impl PtuFeedback {
             protocol: LinkProtocol::Unknown,
             commands_per_s: 0.0,
             measured_commands_per_s: 0.0,
+            limit_events: [0; 2],
         }
     }
 

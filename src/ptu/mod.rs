@@ -28,4 +28,12 @@ pub struct LinkStats {
     /// Failed attempts to open the port or initialise the unit.
     pub connect_failures: u64,
     pub halted_on_stop: bool,
+    /// The unit does not match the configuration (or lacks the binary
+    /// protocol `ptu.protocol = "binary"` requires): the link gave up, and
+    /// the run exits 2.
+    pub configuration_refused: bool,
+    /// Times the unit answered nothing for longer than the silence bound.
+    pub silences: u64,
+    /// Position readings not used (ambiguous, or implausible for the motion).
+    pub rejected_readings: u64,
 }

@@ -426,11 +426,89 @@ fn a_configuration_that_does_not_describe_the_unit_is_refused() {
         }
         other => panic!("{other:?}"),
     }
+    // The driver sets the unit's upper speed bound to the configured one;
+    // the unit refuses a bound above its hardware's: the error names the key.
     let mut fast = unit();
     fast.max_speed_pos_s = 4000;
+    let mut refusing = session(emulator(), fast);
+    match &refusing.initialise() {
+        Err(
+            e @ DriverError::SettingRefused {
+                key: "max_speed_pos_s",
+                value: 4000,
+                ..
+            },
+        ) => {
+            assert!(e.is_configuration());
+            assert!(e.to_string().contains("side.*.ptu.max_speed_pos_s"), "{e}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+/// Issue 15: the unit's acceleration, speed bounds and base speed are set to
+/// the configured values at start-up (read back), and the motion uses them.
+#[test]
+fn the_units_acceleration_and_speeds_are_set_to_the_configured_ones() {
+    // A unit whose saved settings are the manual's example (acceleration
+    // 2000, base 1000), configured for another acceleration and base speed.
+    let mut saved = unit();
+    saved.accel_pos_s2 = 2000;
+    saved.base_speed_pos_s = 1000;
+    saved.max_speed_pos_s = 2902;
+    let link = EmulatorLink::new(EmulatorSettings {
+        homing_s: 1.0,
+        ..EmulatorSettings::d46(saved.clone())
+    });
+    let mut configured = unit();
+    configured.accel_pos_s2 = 2700;
+    configured.base_speed_pos_s = 500;
+    configured.max_speed_pos_s = 2400;
+    configured.min_speed_pos_s = 40;
+    let mut s = session(link, configured);
+    let info = s.initialise().expect("initialised").clone();
+    let initialised = s.exchanges();
+    for axis in [info.pan, info.tilt] {
+        assert_eq!(
+            (
+                axis.accel_pos_s2,
+                axis.base_speed_pos_s,
+                axis.upper_speed_pos_s,
+                axis.lower_speed_pos_s
+            ),
+            (2700, 500, 2400, 40)
+        );
+    }
+    let motion = s.link().core().ptu().axis(Axis::Tilt).limits();
+    assert_eq!(
+        (motion.accel_pos_s2, motion.base_speed_pos_s),
+        (2700.0, 500.0)
+    );
+    // The unit now refuses a speed above the configured bound itself.
     assert!(matches!(
-        session(emulator(), fast).initialise(),
-        Err(DriverError::SpeedAboveUnit { unit: 2902, .. })
+        s.execute(Command::Set(Axis::Pan, AxisItem::Speed, 2500)),
+        Err(DriverError::Unit { .. })
+    ));
+    // A unit that already has the configured values is not written to:
+    // the four differing settings of each axis cost a set and a read back.
+    let mut matching = session(
+        EmulatorLink::new(EmulatorSettings {
+            homing_s: 1.0,
+            ..EmulatorSettings::d46(saved.clone())
+        }),
+        saved,
+    );
+    matching.initialise().expect("initialised");
+    assert_eq!(initialised, matching.exchanges() + 2 * 4 * 2);
+    // An acceleration the hardware does not have is refused, naming the key.
+    let mut wild = unit();
+    wild.accel_pos_s2 = 100_000;
+    assert!(matches!(
+        session(emulator(), wild).initialise(),
+        Err(DriverError::SettingRefused {
+            key: "accel_pos_s2",
+            ..
+        })
     ));
 }
 

@@ -144,7 +144,7 @@ fn sigterm_stops_the_head_halts_both_units_and_exits_0() {
     assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
     assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
     assert_eq!(stdout.matches("halted on stop").count(), 2, "{stdout}");
-    assert!(!stdout.contains("NOT halted"), "{stdout}");
+    assert!(!stdout.contains("NOT acknowledged"), "{stdout}");
 }
 
 #[test]

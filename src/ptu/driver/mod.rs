@@ -2,6 +2,7 @@
 //! inside the command budget, and the task that runs them.
 
 pub mod link;
+pub mod plausible;
 pub mod scheduler;
 pub mod session;
 pub mod task;

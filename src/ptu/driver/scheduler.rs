@@ -240,6 +240,19 @@ impl Scheduler {
         bounded
     }
 
+    /// Forgets the speeds the controller wanted (a halt and position
+    /// targets stay wanted): after the link was lost, a speed wished for a
+    /// unit that could not be heard must not drive it when it comes back
+    /// (the tracking controller wishes again every frame); a position
+    /// target is inside the soft limits, and the scan controller waits for it.
+    pub fn drop_speed_wishes(&mut self) {
+        for wish in &mut self.wanted {
+            if matches!(wish, Some(Wish::Velocity(_))) {
+                *wish = None;
+            }
+        }
+    }
+
     /// Forgets what the unit was sent: after a reconnection or a reboot the
     /// unit has been initialised again (in `CI`), so wanted targets go again.
     pub fn forget_sent(&mut self) {

@@ -19,9 +19,22 @@
 //!   then; a stale version string arriving later is recognised and skipped;
 //! - at start-up it waits out the banner and homing instead of failing,
 //!   sets echo, feedback, control, execution and limit modes explicitly
-//!   (each reply read), reads what the unit is (resolution, limits, speed
-//!   bounds, acceleration, version) and refuses configured soft limits that
-//!   lie outside the unit's;
+//!   (each reply read), sets the unit's speed bounds, base speed and
+//!   acceleration to the configured ones where they differ (`PU`, `PL`,
+//!   `PB`, `PA`, each read back; a value the unit refuses or does not keep
+//!   is an error naming the key), reads what the unit is (resolution,
+//!   limits, speed bounds, acceleration, version) and refuses configured
+//!   soft limits that lie outside the unit's;
+//! - bytes read past a reply (a `!T` in the same read) are kept for the
+//!   next read, never dropped;
+//! - every position reading is checked against the motion the unit can have
+//!   made since the last one (`plausible`) and asked again when it cannot
+//!   be true; an ambiguous binary reply is asked again too;
+//! - with a silence bound set ([`Session::set_silence_bound`]), a unit that
+//!   answers nothing for that long is a lost link ([`DriverError::Silent`]);
+//! - with an interrupt set ([`Session::set_interrupt`]), every wait ends
+//!   within [`INTERRUPT_POLL`] of a stop, abandoning the exchange in flight,
+//!   and [`Session::stop`] halts the unit at once (`session/stop.rs`);
 //! - it never sends a position outside the soft limits ([`Session::move_to`])
 //!   nor a speed above the configured upper speed;
 //! - at the end of initialisation it chooses the protocol of the exchanges
@@ -30,6 +43,7 @@
 //!
 //! On stop the owner halts the unit (`Session::halt`).
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use crate::config::PtuConfig;
@@ -40,10 +54,25 @@ use crate::ptu::ascii::error::UnitError;
 use crate::ptu::ascii::reply::{LineReply, ReplyParser, decimal_value, integer_value};
 use crate::ptu::binary::status::Status;
 use crate::ptu::driver::link::{Link, LinkError};
+use crate::ptu::driver::plausible::MotionEnvelope;
 use crate::ptu::driver::scheduler::{ControlMode, Exchange};
 use crate::ptu::feedback::Reading;
 
 mod binary;
+mod stop;
+
+pub use stop::HaltReport;
+
+/// A stop asked for, as seen at a time on the link's clock (the serial
+/// driver's flag ignores the time; a test in virtual time uses it).
+pub type Interrupt = Arc<dyn Fn(Duration) -> bool + Send + Sync>;
+
+/// With an interrupt set, no wait on the link is longer than this.
+pub const INTERRUPT_POLL: Duration = Duration::from_millis(10);
+
+/// Times a position is read before the reading is given up (an ambiguous
+/// or implausible reading is asked again).
+pub const READ_ATTEMPTS: usize = 3;
 
 /// Timing of a session.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,6 +91,10 @@ pub struct SessionSettings {
     /// byte where a value's low byte is due) is read once the line has been
     /// quiet this long. USB serial adapters deliver in chunks up to 16 ms apart.
     pub binary_quiet: Duration,
+    /// Set the unit's speed bounds, base speed and acceleration to the
+    /// configured ones at initialisation (the daemon); the bench tool only
+    /// reads them.
+    pub set_motion: bool,
 }
 
 impl Default for SessionSettings {
@@ -74,6 +107,7 @@ impl Default for SessionSettings {
             ready_timeout: Duration::from_secs(60),
             quiet: Duration::from_millis(60),
             binary_quiet: Duration::from_millis(20),
+            set_motion: true,
         }
     }
 }
@@ -111,8 +145,13 @@ impl UnitInfo {
 pub enum DriverError {
     #[error(transparent)]
     Link(#[from] LinkError),
-    #[error("no reply to `{command}` within {waited:?}")]
-    Timeout { command: String, waited: Duration },
+    #[error("no reply to `{command}` within {waited:?}{heard}")]
+    Timeout {
+        command: String,
+        waited: Duration,
+        /// What came instead, if anything (`; the unit sent ...`).
+        heard: String,
+    },
     #[error("the unit refused `{command}`: {error}")]
     Unit { command: String, error: UnitError },
     #[error("unexpected reply to `{command}`: {reply:?}")]
@@ -155,12 +194,56 @@ pub enum DriverError {
         position: i32,
         limits: (i32, i32),
     },
+    /// A stop was asked for: the exchange in flight was abandoned.
+    #[error("stopping: the exchange in flight was abandoned")]
+    Interrupted,
+    #[error("the unit has answered nothing for {silent_for:?} (powered off, or its cable out)")]
+    Silent { silent_for: Duration },
+    #[error(
+        "{axis:?} read at {position} where it was at {last} and could have moved {allowed_pos:.0} positions at most; not used"
+    )]
+    Implausible {
+        axis: Axis,
+        position: i32,
+        last: i32,
+        allowed_pos: f64,
+    },
+    #[error("the unit refused {axis:?} {key} = {value} ({error}): fix side.*.ptu.{key}")]
+    SettingRefused {
+        key: &'static str,
+        axis: Axis,
+        value: i32,
+        error: UnitError,
+    },
+    #[error(
+        "the unit kept {axis:?} {key} at {unit} after being set to {wanted}: fix side.*.ptu.{key}"
+    )]
+    SettingNotKept {
+        key: &'static str,
+        axis: Axis,
+        wanted: i32,
+        unit: i32,
+    },
 }
 
 impl DriverError {
     /// Whether the link itself failed (reconnect) rather than one exchange.
     pub fn is_link_lost(&self) -> bool {
-        matches!(self, DriverError::Link(_))
+        matches!(self, DriverError::Link(_) | DriverError::Silent { .. })
+    }
+
+    /// Whether the configuration does not describe the unit: retrying
+    /// cannot help, the daemon exits 2 with this error.
+    pub fn is_configuration(&self) -> bool {
+        matches!(
+            self,
+            DriverError::BinaryUnavailable(_)
+                | DriverError::LimitsOutsideUnit { .. }
+                | DriverError::ResolutionMismatch { .. }
+                | DriverError::SpeedAboveUnit { .. }
+                | DriverError::SettingRefused { .. }
+                | DriverError::SettingNotKept { .. }
+        )
     }
 
     /// Whether the command was refused (by the unit, or by the driver
@@ -193,6 +276,25 @@ pub struct Session<L: Link> {
     /// When the unit processed the last command whose reply came, on the
     /// link's clock (see [`Session::last_processed`]).
     processed: Option<Duration>,
+    /// Bytes read past a reply, for the next read.
+    backlog: Vec<u8>,
+    interrupt: Option<Interrupt>,
+    silence_bound: Option<Duration>,
+    /// When the first command went that has not been answered yet.
+    unanswered_since: Option<Duration>,
+    /// What the exchange in flight still owes, for a stop that abandons it.
+    in_flight: Option<InFlight>,
+    envelope: Option<MotionEnvelope>,
+    rejected_readings: u64,
+}
+
+/// The reply an abandoned exchange still owes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum InFlight {
+    /// An ASCII command; `bare`: its reply is a bare `*` (or a `!`).
+    Ascii { bare: bool },
+    /// Binary commands; this many reply bytes not yet received.
+    Binary { owed: usize },
 }
 
 impl<L: Link> Session<L> {
@@ -213,7 +315,76 @@ impl<L: Link> Session<L> {
             exchanges: 0,
             resyncs: 0,
             processed: None,
+            backlog: Vec::new(),
+            interrupt: None,
+            silence_bound: None,
+            unanswered_since: None,
+            in_flight: None,
+            envelope: None,
+            rejected_readings: 0,
         }
+    }
+
+    /// From now on every wait checks `interrupt` (a stop).
+    pub fn set_interrupt(&mut self, interrupt: Interrupt) {
+        self.interrupt = Some(interrupt);
+    }
+
+    /// A unit that answers nothing for `bound` once initialised is a lost
+    /// link (initialisation waits out a homing whatever this says).
+    pub fn set_silence_bound(&mut self, bound: Duration) {
+        self.silence_bound = Some(bound);
+    }
+
+    /// Readings not used: ambiguous, or implausible for the unit's motion.
+    pub fn rejected_readings(&self) -> u64 {
+        self.rejected_readings
+    }
+
+    fn interrupted(&self) -> bool {
+        self.interrupt
+            .as_ref()
+            .is_some_and(|stop| stop(self.link.now()))
+    }
+
+    /// Sends bytes, noting when the unit began to owe an answer.
+    fn send(&mut self, bytes: &[u8]) -> Result<(), DriverError> {
+        if self.unanswered_since.is_none() {
+            self.unanswered_since = Some(self.link.now());
+        }
+        self.link.send(bytes)?;
+        Ok(())
+    }
+
+    /// The unit answered.
+    fn heard(&mut self) {
+        self.unanswered_since = None;
+    }
+
+    /// Reads what has arrived (the backlog first), waiting at most
+    /// `timeout`, ending early for a stop or a silence beyond the bound.
+    fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, DriverError> {
+        if !self.backlog.is_empty() {
+            let n = self.backlog.len().min(buf.len());
+            buf[..n].copy_from_slice(&self.backlog[..n]);
+            self.backlog.drain(..n);
+            return Ok(n);
+        }
+        if self.interrupted() {
+            return Err(DriverError::Interrupted);
+        }
+        let mut wait = timeout;
+        if let (Some(bound), Some(since)) = (self.silence_bound, self.unanswered_since) {
+            let silent = self.link.now().saturating_sub(since);
+            if silent >= bound {
+                return Err(DriverError::Silent { silent_for: silent });
+            }
+            wait = wait.min(bound - silent);
+        }
+        if self.interrupt.is_some() {
+            wait = wait.min(INTERRUPT_POLL);
+        }
+        Ok(self.link.receive(buf, wait)?)
     }
 
     pub fn link(&self) -> &L {
@@ -265,6 +436,19 @@ impl<L: Link> Session<L> {
 
     /// Waits for the unit, sets its modes, reads what it is, checks the soft limits.
     pub fn initialise(&mut self) -> Result<&UnitInfo, DriverError> {
+        // Initialisation waits out a homing: silence is expected.
+        let silence = self.silence_bound.take();
+        let result = self.initialise_unit();
+        self.silence_bound = silence;
+        self.unanswered_since = None;
+        result?;
+        self.info
+            .as_ref()
+            .ok_or(DriverError::NotReady(Duration::ZERO))
+    }
+
+    fn initialise_unit(&mut self) -> Result<(), DriverError> {
+        self.envelope = None;
         self.wait_ready()?;
         self.rebooted = false;
         for mode in [
@@ -277,30 +461,99 @@ impl<L: Link> Session<L> {
             self.execute(Command::Unit(mode))?;
         }
         let version = self.execute(Command::Unit(UnitCommand::Version))?;
+        if self.settings.set_motion {
+            for axis in [Axis::Pan, Axis::Tilt] {
+                self.set_motion(axis)?;
+            }
+        }
         let pan = self.read_axis(Axis::Pan)?;
         let tilt = self.read_axis(Axis::Tilt)?;
         let info = UnitInfo { version, pan, tilt };
         self.check_against_unit(&info)?;
+        let move_speed = f64::from(info.pan.upper_speed_pos_s.max(info.tilt.upper_speed_pos_s));
+        let accel = [info.pan.accel_pos_s2, info.tilt.accel_pos_s2].map(f64::from);
+        self.envelope = Some(MotionEnvelope::new(move_speed, accel, self.link.now()));
         self.info = Some(info);
         self.protocol = LinkProtocol::Ascii;
         self.protocol = self.choose_protocol(self.soft.protocol)?;
-        self.info
-            .as_ref()
-            .ok_or(DriverError::NotReady(Duration::ZERO))
+        Ok(())
+    }
+
+    /// The configured speed bounds, base speed and acceleration of an axis
+    /// go into the unit where they differ (upper bound first, so that the
+    /// others fit under it), each read back. The manual: these must not
+    /// change while the unit moves (it recomputes its tables), so this is
+    /// done here, once, never in the loop.
+    fn set_motion(&mut self, axis: Axis) -> Result<(), DriverError> {
+        let soft = &self.soft;
+        let wanted = [
+            (
+                AxisItem::UpperSpeed,
+                "max_speed_pos_s",
+                soft.max_speed_pos_s,
+            ),
+            (
+                AxisItem::LowerSpeed,
+                "min_speed_pos_s",
+                soft.min_speed_pos_s,
+            ),
+            (
+                AxisItem::BaseSpeed,
+                "base_speed_pos_s",
+                soft.base_speed_pos_s,
+            ),
+            (AxisItem::Acceleration, "accel_pos_s2", soft.accel_pos_s2),
+        ];
+        for (item, key, value) in wanted {
+            let value = i32::try_from(value).unwrap_or(i32::MAX);
+            let before = self.query(axis, item)?;
+            if before == value {
+                continue;
+            }
+            match self.execute(Command::Set(axis, item, value)) {
+                Err(DriverError::Unit { error, .. }) => {
+                    return Err(DriverError::SettingRefused {
+                        key,
+                        axis,
+                        value,
+                        error,
+                    });
+                }
+                other => other?,
+            };
+            let after = self.query(axis, item)?;
+            if after != value {
+                return Err(DriverError::SettingNotKept {
+                    key,
+                    axis,
+                    wanted: value,
+                    unit: after,
+                });
+            }
+            tracing::info!(?axis, key, before, after, "PTU set to the configured value");
+        }
+        Ok(())
     }
 
     /// Waits until the unit answers the resynchronisation barrier: a unit
     /// that is booting or homing ignores input, so this is also the wait.
     fn wait_ready(&mut self) -> Result<(), DriverError> {
+        let bound = self.settings.ready_timeout;
+        self.wait_answering(bound)
+    }
+
+    /// Repeats the barrier until the unit answers it or `bound` passes
+    /// (a unit that is homing ignores input for seconds).
+    pub fn wait_answering(&mut self, bound: Duration) -> Result<(), DriverError> {
         let start = self.link.now();
         loop {
             match self.resync() {
                 Ok(()) => return Ok(()),
-                Err(DriverError::Link(e)) => return Err(DriverError::Link(e)),
+                Err(e @ (DriverError::Link(_) | DriverError::Interrupted)) => return Err(e),
                 Err(e) => tracing::debug!("unit not ready yet: {e}"),
             }
-            if self.link.now().saturating_sub(start) >= self.settings.ready_timeout {
-                return Err(DriverError::NotReady(self.settings.ready_timeout));
+            if self.link.now().saturating_sub(start) >= bound {
+                return Err(DriverError::NotReady(bound));
             }
         }
     }
@@ -431,8 +684,136 @@ impl<L: Link> Session<L> {
         self.protocol
     }
 
-    /// Makes one exchange of the scheduler.
+    /// Makes one exchange of the scheduler. Position readings are checked
+    /// (`plausible`) and asked again up to [`READ_ATTEMPTS`] times.
     pub fn perform(&mut self, exchange: Exchange) -> Result<Reading, DriverError> {
+        if matches!(exchange, Exchange::Poll(_) | Exchange::PollAll) {
+            return self.poll_checked(exchange);
+        }
+        let at = self.link.now();
+        if let Some(envelope) = &mut self.envelope {
+            match exchange {
+                Exchange::Speed(axis, speed) => envelope.speed_sent(axis, speed, at),
+                Exchange::Speeds {
+                    pan_pos_s,
+                    tilt_pos_s,
+                } => {
+                    envelope.speed_sent(Axis::Pan, pan_pos_s, at);
+                    envelope.speed_sent(Axis::Tilt, tilt_pos_s, at);
+                }
+                Exchange::Move(axis, _) => envelope.target_sent(axis, at),
+                _ => {}
+            }
+        }
+        let result = self.perform_once(exchange);
+        let at = self.processed.unwrap_or_else(|| self.link.now());
+        if let (Ok(_), Some(envelope)) = (&result, &mut self.envelope) {
+            match exchange {
+                Exchange::Speed(axis, speed) => envelope.speed_taken(axis, speed, at),
+                Exchange::Speeds {
+                    pan_pos_s,
+                    tilt_pos_s,
+                } => {
+                    envelope.speed_taken(Axis::Pan, pan_pos_s, at);
+                    envelope.speed_taken(Axis::Tilt, tilt_pos_s, at);
+                }
+                Exchange::Halt | Exchange::Mode(ControlMode::Independent) => envelope.halted(at),
+                _ => {}
+            }
+        }
+        result
+    }
+
+    /// A position poll whose readings the unit's motion can explain: an
+    /// ambiguous or implausible one is asked again; two readings in a row
+    /// that agree with each other are the unit, wherever the last accepted
+    /// reading was (it moved without being told, or that reading was bad).
+    fn poll_checked(&mut self, exchange: Exchange) -> Result<Reading, DriverError> {
+        let mut previous: Option<Vec<(Axis, i32, Duration)>> = None;
+        let mut last_error = None;
+        for _ in 0..READ_ATTEMPTS {
+            let readings = match self.poll_once(exchange) {
+                Ok(readings) => readings,
+                Err(e @ DriverError::AmbiguousReply { .. }) => {
+                    self.rejected_readings += 1;
+                    tracing::debug!("asking again: {e}");
+                    last_error = Some(e);
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            let Some(envelope) = &mut self.envelope else {
+                return Ok(reading_of(&readings));
+            };
+            let implausible = readings
+                .iter()
+                .find_map(|&(axis, position, at)| envelope.check(axis, position, at).err());
+            let agreed = previous.as_ref().is_some_and(|before| {
+                before.len() == readings.len()
+                    && before
+                        .iter()
+                        .zip(&readings)
+                        .all(|(a, b)| a.0 == b.0 && envelope.agree((a.1, a.2), (b.1, b.2)))
+            });
+            match implausible {
+                Some(why) if !agreed => {
+                    self.rejected_readings += 1;
+                    tracing::warn!("PTU reading asked again: {why:?}");
+                    last_error = Some(DriverError::Implausible {
+                        axis: why.axis,
+                        position: why.position,
+                        last: why.last,
+                        allowed_pos: why.allowed_pos,
+                    });
+                    previous = Some(readings);
+                }
+                _ => {
+                    if implausible.is_some() {
+                        tracing::warn!(
+                            ?readings,
+                            "PTU readings agree twice where the unit was not expected: taken"
+                        );
+                    }
+                    for &(axis, position, at) in &readings {
+                        envelope.accept(axis, position, at);
+                    }
+                    return Ok(reading_of(&readings));
+                }
+            }
+        }
+        Err(last_error.unwrap_or(DriverError::NotReady(Duration::ZERO)))
+    }
+
+    /// One poll, unchecked: each axis read and when the unit took it.
+    fn poll_once(&mut self, exchange: Exchange) -> Result<Vec<(Axis, i32, Duration)>, DriverError> {
+        let mut readings = Vec::with_capacity(2);
+        if self.protocol == LinkProtocol::Binary {
+            let reading = self.perform_once(exchange)?;
+            let at = self.processed.unwrap_or_else(|| self.link.now());
+            if let Some(p) = reading.pan_pos {
+                readings.push((Axis::Pan, p, at));
+            }
+            if let Some(p) = reading.tilt_pos {
+                readings.push((Axis::Tilt, p, at));
+            }
+            return Ok(readings);
+        }
+        let axes: &[Axis] = match exchange {
+            Exchange::Poll(Axis::Pan) => &[Axis::Pan],
+            Exchange::Poll(Axis::Tilt) => &[Axis::Tilt],
+            _ => &[Axis::Pan, Axis::Tilt],
+        };
+        for &axis in axes {
+            self.processed = None;
+            let position = self.query(axis, AxisItem::Position)?;
+            let at = self.processed.unwrap_or_else(|| self.link.now());
+            readings.push((axis, position, at));
+        }
+        Ok(readings)
+    }
+
+    /// One exchange, its readings unchecked.
+    fn perform_once(&mut self, exchange: Exchange) -> Result<Reading, DriverError> {
         self.processed = None;
         if self.protocol == LinkProtocol::Binary {
             return self.perform_binary(exchange);
@@ -494,61 +875,98 @@ impl<L: Link> Session<L> {
 
     /// Sends one command and returns the text of its `*` reply.
     pub fn execute(&mut self, command: Command) -> Result<String, DriverError> {
+        self.in_flight = Some(InFlight::Ascii {
+            bare: !command.expects_value(),
+        });
+        let result = self.execute_ascii(command);
+        if !matches!(result, Err(DriverError::Interrupted)) {
+            self.in_flight = None;
+        }
+        result
+    }
+
+    fn execute_ascii(&mut self, command: Command) -> Result<String, DriverError> {
         let timeout = if command.is_long() {
             self.settings.long_timeout
         } else {
             self.settings.command_timeout
         };
         self.exchanges += 1;
-        self.link.send(&command.encode())?;
+        self.send(&command.encode())?;
         let deadline = self.link.now() + timeout;
         let mut buf = [0u8; 256];
         let mut replying = false;
+        // Lines that came instead of the reply, to say what happened.
+        let mut instead: Vec<String> = Vec::new();
         loop {
             let left = deadline.saturating_sub(self.link.now());
             if left.is_zero() {
+                if self.parser.is_mid_line() {
+                    instead.push("(a line without its end)".to_string());
+                }
                 self.resync()?;
                 return Err(DriverError::Timeout {
                     command: command.to_string(),
                     waited: timeout,
+                    heard: if instead.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; the unit sent {instead:?} instead")
+                    },
                 });
             }
-            let n = self.link.receive(&mut buf, left)?;
+            let n = self.read(&mut buf, left)?;
             if n > 0 && !replying {
                 replying = true;
                 self.reply_began(n);
             }
-            for &byte in &buf[..n] {
+            for (i, &byte) in buf[..n].iter().enumerate() {
                 let Some(line) = self.parser.push(byte) else {
                     continue;
                 };
                 self.events.extend(&line.events);
-                match line.reply {
+                let answer = match line.reply {
                     LineReply::Ok(text) if command != VERSION && is_version(&text) => {
                         tracing::debug!("stale version reply from a resynchronisation skipped");
+                        None
                     }
                     // A value where a bare `*` is due: the late reply to an
                     // earlier query. Skipping it realigns the pairs at once.
                     LineReply::Ok(text) if !command.expects_value() && !text.is_empty() => {
                         tracing::debug!(%command, stale = %text, "stale reply skipped");
+                        instead.push(format!("* {text}"));
+                        None
                     }
                     // A bare `*` where a value is due: cannot tell which
                     // reply is whose, so resynchronise.
                     LineReply::Ok(text) if command.expects_value() && text.is_empty() => {
+                        self.heard();
+                        self.backlog.extend_from_slice(&buf[i + 1..n]);
                         self.resync()?;
                         return Err(DriverError::BadReply {
                             command: command.to_string(),
-                            reply: text,
+                            reply: "*".to_string(),
                         });
                     }
-                    LineReply::Ok(text) => return Ok(text),
-                    LineReply::Error(error) => {
-                        return Err(DriverError::Unit {
-                            command: command.to_string(),
-                            error,
-                        });
+                    LineReply::Ok(text) => Some(Ok(text)),
+                    LineReply::Error(error) => Some(Err(DriverError::Unit {
+                        command: command.to_string(),
+                        error,
+                    })),
+                    LineReply::Other(text) => {
+                        self.unsolicited(&text);
+                        if !text.is_empty() {
+                            instead.push(text);
+                        }
+                        None
                     }
-                    LineReply::Other(text) => self.unsolicited(&text),
+                };
+                if let Some(answer) = answer {
+                    // What came after the reply in the same read (a `!T`)
+                    // is the next read's.
+                    self.backlog.extend_from_slice(&buf[i + 1..n]);
+                    self.heard();
+                    return answer;
                 }
             }
         }
@@ -594,22 +1012,26 @@ impl<L: Link> Session<L> {
     /// discards every line until the version string comes back.
     pub fn resync(&mut self) -> Result<(), DriverError> {
         self.resyncs += 1;
-        self.link.send(b"   ")?;
+        self.send(b"   ")?;
         self.parser.clear();
-        self.link.send(&VERSION.encode())?;
+        self.send(&VERSION.encode())?;
         let deadline = self.link.now() + self.settings.command_timeout * 4;
         let mut buf = [0u8; 256];
         while self.link.now() < deadline {
             let left = deadline.saturating_sub(self.link.now());
-            let n = self.link.receive(&mut buf, left)?;
+            let n = self.read(&mut buf, left)?;
             self.note_stray(&buf[..n]);
-            for &byte in &buf[..n] {
+            for (i, &byte) in buf[..n].iter().enumerate() {
                 let Some(line) = self.parser.push(byte) else {
                     continue;
                 };
                 self.events.extend(&line.events);
                 match &line.reply {
-                    LineReply::Ok(text) if is_version(text) => return Ok(()),
+                    LineReply::Ok(text) if is_version(text) => {
+                        self.backlog.extend_from_slice(&buf[i + 1..n]);
+                        self.heard();
+                        return Ok(());
+                    }
                     LineReply::Other(text) => self.unsolicited(text),
                     _ => {} // a late reply to an abandoned command
                 }
@@ -618,8 +1040,21 @@ impl<L: Link> Session<L> {
         Err(DriverError::Timeout {
             command: "V (resynchronisation)".to_string(),
             waited: self.settings.command_timeout * 4,
+            heard: String::new(),
         })
     }
+}
+
+/// The readings of a poll as the feedback takes them.
+fn reading_of(readings: &[(Axis, i32, Duration)]) -> Reading {
+    let mut reading = Reading::default();
+    for &(axis, position, _) in readings {
+        match axis {
+            Axis::Pan => reading.pan_pos = Some(position),
+            Axis::Tilt => reading.tilt_pos = Some(position),
+        }
+    }
+    reading
 }
 
 const VERSION: Command = Command::Unit(UnitCommand::Version);

@@ -11,11 +11,17 @@
 //!   that changed most, then position polls); publishes, after every
 //!   exchange, what the unit actually accepted and when, the speeds in
 //!   force, the positions it read, the protocol and its budget;
-//! - on a lost link (unplugged cable, vanished device, power cycle) reports
-//!   the head unavailable, reconnects, re-initialises and sends the wanted
-//!   targets again; on a reboot seen on the line it re-initialises;
+//! - on a lost link (unplugged cable, vanished device, power cycle, a unit
+//!   silent beyond [`silence_bound`]) reports the head unavailable, drops
+//!   the controller's wishes (it must not get a speed it sent to a unit it
+//!   could not hear), reconnects and re-initialises; on a reboot seen on
+//!   the line it reports the head unavailable and re-initialises;
+//! - a configuration the unit does not match is not retried: the task ends
+//!   with `configuration_refused` (the run exits 2) and says why;
 //! - never sends a target outside the soft limits (the session refuses it);
-//! - on stop halts the unit.
+//! - on stop halts the unit at once, abandoning the exchange in flight
+//!   (`Session::stop`, within [`HALT_BOUND`]), and says when the halt was
+//!   not acknowledged.
 //!
 //! Channel policy: commands cross to the thread on an unbounded std channel
 //! and are coalesced by the scheduler (counted, never silently lost);
@@ -37,7 +43,7 @@ use crate::ptu::budget::CommandBudget;
 use crate::ptu::driver::link::{Link, SerialLink};
 use crate::ptu::driver::scheduler::{Scheduler, SchedulerSettings};
 use crate::ptu::driver::session::{DriverError, Session, SessionSettings};
-use crate::ptu::feedback::{Outcome, account};
+use crate::ptu::feedback::{Outcome, account, note_limit_events};
 
 pub struct DriverTask {
     pub side: SideIndex,
@@ -109,6 +115,28 @@ impl DriverTask {
 /// How long a stop waits for a worker that is still initialising the unit.
 pub const STOP_WHILE_INITIALISING: Duration = Duration::from_millis(100);
 
+/// How long the stop repeats the halt waiting for an acknowledgement: the
+/// daemon must exit within 200 ms whatever the link does (systemd's
+/// `TimeoutStopSec` must never be what stops a moving unit), and the rest of
+/// the stop (tasks, the recording) takes the remainder.
+pub const HALT_BOUND: Duration = Duration::from_millis(150);
+
+/// How long a unit may answer nothing, once initialised, before the link
+/// counts as lost: one command timeout (a reply can be that late and still
+/// come) plus four command slots of the protocol in use (0.73 s in binary at
+/// 30 commands/s, 1.0 s in ASCII at 10).
+pub fn silence_bound(commands_per_s: f64, command_timeout: Duration) -> Duration {
+    command_timeout + Duration::from_secs_f64(4.0 / commands_per_s.max(1.0))
+}
+
+/// How a connection attempt ended.
+enum Connected {
+    Ready(Box<Session<SerialLink>>),
+    Retry,
+    /// The configuration does not describe the unit: retrying cannot help.
+    Refused,
+}
+
 struct Worker {
     side_name: String,
     clock: Clock,
@@ -149,10 +177,20 @@ impl Worker {
         );
         let mut backoff = BACKOFF_START;
         while !self.stopping() {
-            let Some(mut session) = self.connect(&mut backoff, &mut stats) else {
-                continue;
+            let mut session = match self.connect(&mut backoff, &mut stats) {
+                Connected::Ready(session) => *session,
+                Connected::Retry => continue,
+                Connected::Refused => {
+                    stats.configuration_refused = true;
+                    break;
+                }
             };
             backoff = BACKOFF_START;
+            // Speeds wished while the unit could not be heard are not for now.
+            while let Ok(command) = self.commands.try_recv() {
+                scheduler.want(command);
+            }
+            scheduler.drop_speed_wishes();
             // The homing runs into every limit: expected, not worth a warning.
             let homing = session.take_events();
             tracing::debug!(side = %self.side_name, ?homing, "limit events during initialisation");
@@ -164,17 +202,33 @@ impl Worker {
             self.in_session.store(true, Ordering::Relaxed);
             let stopping =
                 self.exchange_until_lost(&mut session, &mut scheduler, &mut state, &mut stats);
+            stats.rejected_readings += session.rejected_readings();
             if stopping {
-                // Stopping: halt the unit.
-                stats.halted_on_stop = session.halt().is_ok();
+                stats.halted_on_stop = self.halt_on_stop(&mut session);
                 break;
             }
             self.in_session.store(false, Ordering::Relaxed);
             state.available = false;
             self.feedback.send_replace(state);
+            scheduler.drop_speed_wishes();
             stats.reconnects += 1;
         }
         stats
+    }
+
+    /// The stop: the halt goes at once, whatever the link was doing.
+    fn halt_on_stop(&self, session: &mut Session<SerialLink>) -> bool {
+        let report = session.stop(HALT_BOUND);
+        if report.acknowledged {
+            tracing::info!(side = %self.side_name, took = ?report.took, "PTU halted");
+        } else {
+            tracing::error!(
+                side = %self.side_name,
+                halts_sent = report.sent,
+                "PTU halt NOT acknowledged within {HALT_BOUND:?}: the unit may still be moving"
+            );
+        }
+        report.acknowledged
     }
 
     fn stopping(&self) -> bool {
@@ -191,26 +245,33 @@ impl Worker {
         }
     }
 
-    fn connect(
-        &self,
-        backoff: &mut Duration,
-        stats: &mut LinkStats,
-    ) -> Option<Session<SerialLink>> {
+    fn connect(&self, backoff: &mut Duration, stats: &mut LinkStats) -> Connected {
         let outcome = SerialLink::open(&self.port, self.unit.baud)
             .map_err(DriverError::from)
             .and_then(|link| {
                 let mut session = Session::new(link, self.unit.clone(), self.settings.clone());
+                let stop = self.stop.clone();
+                session.set_interrupt(Arc::new(move |_| stop.load(Ordering::Relaxed)));
                 session.initialise()?;
+                let per_s = self
+                    .unit
+                    .budget_per_s(session.protocol() == LinkProtocol::Binary);
+                session.set_silence_bound(silence_bound(per_s, self.settings.command_timeout));
                 Ok(session)
             });
         match outcome {
-            Ok(session) => Some(session),
+            Ok(session) => Connected::Ready(Box::new(session)),
+            Err(DriverError::Interrupted) => Connected::Retry,
+            Err(e) if e.is_configuration() => {
+                tracing::error!(side = %self.side_name, port = %self.port, "PTU configuration refused: {e}");
+                Connected::Refused
+            }
             Err(e) => {
                 stats.connect_failures += 1;
                 tracing::warn!(side = %self.side_name, port = %self.port, retry_in = ?*backoff, "PTU unavailable: {e}");
                 self.pause(*backoff);
                 *backoff = (*backoff * 2).min(BACKOFF_MAX);
-                None
+                Connected::Retry
             }
         }
     }
@@ -264,12 +325,19 @@ impl Worker {
             scheduler.done(exchange, processed, matches!(outcome, Outcome::Done(_)));
             account(exchange, seconds(processed), outcome, state, stats);
             state.measured_commands_per_s = scheduler.budget().measured_per_s().unwrap_or(0.0);
-            for axis in session.take_events() {
-                stats.limit_events += 1;
+            let events = session.take_events();
+            for axis in &events {
                 tracing::warn!(side = %self.side_name, ?axis, "PTU limit hit");
             }
+            note_limit_events(&events, state, stats);
             self.feedback.send_replace(*state);
             match result {
+                Err(DriverError::Interrupted) => return true,
+                Err(e @ DriverError::Silent { .. }) => {
+                    stats.silences += 1;
+                    tracing::warn!(side = %self.side_name, "PTU link lost: {e}");
+                    return false;
+                }
                 Err(e) if e.is_link_lost() => {
                     tracing::warn!(side = %self.side_name, "PTU link lost: {e}");
                     return false;
@@ -279,12 +347,26 @@ impl Worker {
             }
             if session.rebooted() {
                 tracing::warn!(side = %self.side_name, "PTU rebooted: initialising again");
-                if let Err(e) = session.initialise() {
-                    tracing::warn!(side = %self.side_name, "PTU initialisation failed: {e}");
-                    return false;
+                // Homing: the unit cannot be commanded, and says nothing.
+                state.available = false;
+                self.feedback.send_replace(*state);
+                scheduler.drop_speed_wishes();
+                match session.initialise() {
+                    Ok(_) => {}
+                    Err(DriverError::Interrupted) => return true,
+                    Err(e) => {
+                        tracing::warn!(side = %self.side_name, "PTU initialisation failed: {e}");
+                        return false;
+                    }
                 }
                 let _ = session.take_events();
+                while let Ok(command) = self.commands.try_recv() {
+                    scheduler.want(command);
+                }
+                scheduler.drop_speed_wishes();
                 self.link_ready(session, scheduler, state);
+                state.available = true;
+                self.feedback.send_replace(*state);
             }
         }
     }

@@ -24,15 +24,19 @@ use crate::ptu::ascii::command::AxisItem;
 use crate::ptu::ascii::reply::LineReply;
 use crate::ptu::binary::command::{BinaryCommand, ReplyKind};
 use crate::ptu::binary::reply::{Datum, Decode, Field, decode};
-use crate::ptu::binary::status::{Event, Status};
+use crate::ptu::binary::status::{Event, Status, is_event};
 use crate::ptu::driver::link::Link;
 use crate::ptu::driver::scheduler::{ControlMode, Exchange};
 use crate::ptu::feedback::Reading;
 
-use super::{DriverError, Session};
+use super::{DriverError, InFlight, Session};
 
 /// Positions a probe's answer may differ from `PP` by (the unit may creep).
 const PROBE_TOLERANCE_POS: i32 = 50;
+
+/// Times the probe (`PP`, then 145) is tried before the unit is said not
+/// to have the binary protocol: one noise hit must not decide the session.
+pub const PROBE_ATTEMPTS: usize = 3;
 
 /// The major version in a firmware string like `Pan-Tilt Controller v2.12.1d1(C14/E), ...`.
 pub fn firmware_major(version: &str) -> Option<u32> {
@@ -67,7 +71,26 @@ impl<L: Link> Session<L> {
         let unsupported = match firmware_major(&version) {
             None => Some(format!("firmware version {version:?} not recognised")),
             Some(major) if major < 2 => Some(format!("firmware v{major} ({version:?})")),
-            Some(_) => self.probe_binary().err(),
+            Some(_) => {
+                let mut failed = None;
+                for attempt in 1..=PROBE_ATTEMPTS {
+                    match self.probe_binary() {
+                        Ok(()) => {
+                            failed = None;
+                            break;
+                        }
+                        Err(DriverError::Link(e)) => return Err(DriverError::Link(e)),
+                        Err(DriverError::Interrupted) => return Err(DriverError::Interrupted),
+                        Err(e) => {
+                            tracing::debug!(attempt, "binary probe failed: {e}");
+                            failed = Some(format!(
+                                "the binary probe (PP, then 145) failed {PROBE_ATTEMPTS} times, last: {e}"
+                            ));
+                        }
+                    }
+                }
+                failed
+            }
         };
         match unsupported {
             None => {
@@ -88,18 +111,15 @@ impl<L: Link> Session<L> {
     }
 
     /// The harmless probe: binary 145 must answer what ASCII `PP` says.
-    fn probe_binary(&mut self) -> Result<(), String> {
-        let ascii = self
-            .query(Axis::Pan, AxisItem::Position)
-            .map_err(|e| format!("ASCII PP before the probe failed: {e}"))?;
-        match self.binary(&[BinaryCommand::QueryPosition(Axis::Pan)]) {
-            Ok(data) => match data.as_slice() {
-                [Datum::Value(v)] if (i32::from(*v) - ascii).abs() <= PROBE_TOLERANCE_POS => Ok(()),
-                other => Err(format!(
-                    "the binary probe (145) answered {other:?} where PP says {ascii}"
-                )),
-            },
-            Err(e) => Err(format!("the binary probe (145): {e}")),
+    fn probe_binary(&mut self) -> Result<(), DriverError> {
+        let ascii = self.query(Axis::Pan, AxisItem::Position)?;
+        let data = self.binary(&[BinaryCommand::QueryPosition(Axis::Pan)])?;
+        match data.as_slice() {
+            [Datum::Value(v)] if (i32::from(*v) - ascii).abs() <= PROBE_TOLERANCE_POS => Ok(()),
+            other => Err(DriverError::BadReply {
+                command: "the binary probe (145)".to_string(),
+                reply: format!("{other:?} where PP says {ascii}"),
+            }),
         }
     }
 
@@ -148,7 +168,24 @@ impl<L: Link> Session<L> {
         let shape: Vec<Field> = commands.iter().flat_map(|c| self.fields(c)).collect();
         let bytes: Vec<u8> = commands.iter().flat_map(BinaryCommand::encode).collect();
         self.exchanges += commands.len() as u64;
-        self.link.send(&bytes)?;
+        let expected: usize = shape.iter().map(Field::len).sum();
+        self.in_flight = Some(InFlight::Binary { owed: expected });
+        let result = self.binary_exchange(commands, &shape, &bytes, &name);
+        if !matches!(result, Err(DriverError::Interrupted)) {
+            self.in_flight = None;
+        }
+        result
+    }
+
+    fn binary_exchange(
+        &mut self,
+        commands: &[BinaryCommand],
+        shape: &[Field],
+        bytes: &[u8],
+        name: &str,
+    ) -> Result<Vec<Datum>, DriverError> {
+        let name = name.to_string();
+        self.send(bytes)?;
         let timeout = self.settings.command_timeout;
         let deadline = self.link.now() + timeout;
         let mut received = Vec::new();
@@ -161,25 +198,34 @@ impl<L: Link> Session<L> {
                 return Err(DriverError::Timeout {
                     command: name,
                     waited: timeout,
+                    heard: if received.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; the unit sent {received:?}, no reply of that shape")
+                    },
                 });
             }
-            let n = self
-                .link
-                .receive(&mut buf, left.min(self.settings.binary_quiet))?;
+            let n = self.read(&mut buf, left.min(self.settings.binary_quiet))?;
             if received.is_empty() && n > 0 {
                 self.reply_began(n);
             }
             received.extend_from_slice(&buf[..n]);
+            if let Some(InFlight::Binary { owed }) = &mut self.in_flight {
+                let data = buf[..n].iter().filter(|b| !is_event(**b)).count();
+                *owed = owed.saturating_sub(data);
+            }
             if received.is_empty() {
                 continue;
             }
-            match decode(&shape, &received, n == 0) {
+            match decode(shape, &received, n == 0) {
                 Decode::Incomplete => {}
                 Decode::Done(decoded) => {
+                    self.heard();
                     self.note_events(&decoded.events);
                     return self.check_statuses(commands, decoded.data, &name);
                 }
                 Decode::Ambiguous { events } => {
+                    self.heard();
                     self.note_events(&events);
                     return Err(DriverError::AmbiguousReply { command: name });
                 }
@@ -209,7 +255,7 @@ impl<L: Link> Session<L> {
         }
     }
 
-    fn note_events(&mut self, events: &[Event]) {
+    pub(super) fn note_events(&mut self, events: &[Event]) {
         for event in events {
             match event {
                 Event::Limit(axis) => self.events.push(*axis),
@@ -250,7 +296,7 @@ impl<L: Link> Session<L> {
         let mut buf = [0u8; 256];
         while self.link.now() < until {
             let left = until.saturating_sub(self.link.now());
-            let n = self.link.receive(&mut buf, left)?;
+            let n = self.read(&mut buf, left)?;
             self.read_as_ascii(&buf[..n]);
         }
         self.resync()
