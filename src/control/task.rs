@@ -166,6 +166,7 @@ impl ControlTask {
                 pan_pos: feedback.pan_pos,
                 tilt_pos: feedback.tilt_pos,
                 read_at_s: feedback.read_at_s,
+                limit_events: feedback.limit_events,
             },
             commands: commands.to_vec(),
             measurement: m.detection,

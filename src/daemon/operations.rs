@@ -24,7 +24,7 @@ use crate::daemon::status::{
     StatusBoard, StatusSnapshot, TargetEstimate, feedback_events, parse_health, status_line,
     summarise_belief,
 };
-use crate::messages::{Frame, PtuFeedback};
+use crate::messages::{Frame, LinkProtocol, PtuFeedback};
 use crate::planner::task::BeliefReport;
 use crate::recorder::task::{RecordTap, RecorderSettings};
 
@@ -457,7 +457,12 @@ impl Publisher {
                 frame_rate_hz: memory.frame_rate.sample(t_s, frames),
                 frames,
                 command_rate_per_s: memory.command_rate.sample(t_s, feedback.commands_applied),
-                command_budget_per_s: info.budget,
+                // The budget of the protocol in force, once the link says it.
+                command_budget_per_s: if feedback.commands_per_s > 0.0 {
+                    feedback.commands_per_s
+                } else {
+                    info.budget
+                },
                 control_cycles: self.liveness.counts().get(index).copied().unwrap_or(0),
                 ptu: PtuHealth {
                     link: info.link.clone(),
@@ -465,6 +470,14 @@ impl Publisher {
                     commands_applied: feedback.commands_applied,
                     commands_refused: feedback.commands_refused,
                     link_losses: memory.link_losses,
+                    protocol: match feedback.protocol {
+                        LinkProtocol::Binary => "binary",
+                        LinkProtocol::Ascii => "ascii",
+                        LinkProtocol::Unknown => "unknown",
+                    }
+                    .to_string(),
+                    measured_commands_per_s: feedback.measured_commands_per_s,
+                    limit_events: feedback.limit_events,
                     supply_v: health.map(|h| h.0),
                     temperature_f: health.map(|h| h.1),
                 },

@@ -60,7 +60,7 @@ pub struct SideStatus {
     pub frame_rate_hz: f64,
     pub frames: u64,
     /// Commands the unit accepted per second, over the same window, and
-    /// what the link may spend.
+    /// what the link may spend in the protocol in force.
     pub command_rate_per_s: f64,
     pub command_budget_per_s: f64,
     pub control_cycles: u64,
@@ -98,6 +98,16 @@ pub struct PtuHealth {
     pub commands_refused: u64,
     /// Times the link was lost since the start.
     pub link_losses: u64,
+    /// The protocol in force ("binary", "ascii"; "unknown" until the unit
+    /// is initialised) and the commands per second the link measured while
+    /// busy (wire time included).
+    #[serde(default)]
+    pub protocol: String,
+    #[serde(default)]
+    pub measured_commands_per_s: f64,
+    /// Limit events the unit reported since the start (pan, tilt).
+    #[serde(default)]
+    pub limit_events: [u64; 2],
     /// The unit's `O` reply (supply voltage, temperature), when the driver
     /// has read it; `None` on the model and until then.
     pub supply_v: Option<f64>,
@@ -197,6 +207,11 @@ pub enum EventKind {
     TargetLost,
     PtuConnected,
     PtuLinkLost,
+    /// The unit reported limit events (count since the previous event).
+    PtuLimitHit {
+        axis: String,
+        count: u64,
+    },
     /// The unit refused commands (count since the previous event).
     PtuCommandRefused {
         count: u64,
@@ -287,6 +302,14 @@ pub fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKi
     }
     if before.available && !after.available {
         events.push(EventKind::PtuLinkLost);
+    }
+    for (axis, i) in [("pan", 0), ("tilt", 1)] {
+        if after.limit_events[i] > before.limit_events[i] {
+            events.push(EventKind::PtuLimitHit {
+                axis: axis.to_string(),
+                count: after.limit_events[i] - before.limit_events[i],
+            });
+        }
     }
     if after.commands_refused > before.commands_refused {
         events.push(EventKind::PtuCommandRefused {
@@ -568,6 +591,17 @@ mod tests {
             vec![EventKind::PtuCommandRefused { count: 2 }]
         );
         assert!(feedback_events(&up, &up).is_empty());
+        let hit = PtuFeedback {
+            limit_events: [0, 3],
+            ..up
+        };
+        assert_eq!(
+            feedback_events(&up, &hit),
+            vec![EventKind::PtuLimitHit {
+                axis: "tilt".into(),
+                count: 3
+            }]
+        );
     }
 
     #[test]

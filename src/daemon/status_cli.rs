@@ -178,12 +178,16 @@ pub fn human(s: &StatusSnapshot) -> String {
             side.command_budget_per_s
         ));
         out.push_str(&format!(
-            "  PTU {}: {}, {} applied, {} refused, {} link losses, supply {}, temperature {}\n",
+            "  PTU {}: {}, {} protocol (link measured {:.1} commands/s), {} applied, {} refused, {} link losses, limit events pan {} tilt {}, supply {}, temperature {}\n",
             side.ptu.link,
             if side.ptu.available { "up" } else { "DOWN" },
+            side.ptu.protocol,
+            side.ptu.measured_commands_per_s,
             side.ptu.commands_applied,
             side.ptu.commands_refused,
             side.ptu.link_losses,
+            side.ptu.limit_events[0],
+            side.ptu.limit_events[1],
             opt(side.ptu.supply_v, "V"),
             opt(side.ptu.temperature_f, "degF"),
         ));

@@ -75,6 +75,14 @@ pub struct HeadState {
     pub pan_pos: i32,
     pub tilt_pos: i32,
     pub read_at_s: f64,
+    /// Limit events the unit reported since the start (pan, tilt); left out
+    /// of the line while there are none.
+    #[serde(skip_serializing_if = "no_limit_events")]
+    pub limit_events: [u64; 2],
+}
+
+fn no_limit_events(events: &[u64; 2]) -> bool {
+    *events == [0, 0]
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -120,6 +128,7 @@ mod tests {
                 pan_pos: 10,
                 tilt_pos: -2,
                 read_at_s: 0.4,
+                limit_events: [0, 0],
             },
             commands: vec![PtuCommand::Position {
                 axis: Axis::Pan,
