@@ -64,6 +64,14 @@ pub struct HeadState {
     pub pan_pos: i32,
     pub tilt_pos: i32,
     pub read_at_s: f64,
+    /// Limit events the unit reported since the start (pan, tilt); left out
+    /// of the line while there are none.
+    #[serde(skip_serializing_if = "no_limit_events")]
+    pub limit_events: [u64; 2],
+}
+
+fn no_limit_events(events: &[u64; 2]) -> bool {
+    *events == [0, 0]
 }
 
 pub struct ControlTask {
@@ -204,6 +212,7 @@ impl ControlTask {
                 pan_pos: feedback.pan_pos,
                 tilt_pos: feedback.tilt_pos,
                 read_at_s: feedback.read_at_s,
+                limit_events: feedback.limit_events,
             },
             commands: commands.to_vec(),
             measurement: m.detection,

@@ -106,6 +106,7 @@ mod tests {
                 pan_pos: 10,
                 tilt_pos: -2,
                 read_at_s: 0.4,
+                limit_events: [0, 0],
             },
             commands: vec![PtuCommand::Position {
                 axis: Axis::Pan,
