@@ -2,7 +2,8 @@
 
 use chameleon::planner::joint::TIE_TOLERANCE;
 use chameleon::planner::{
-    Camera, CostKind, Regions, ScanModel, SearchSettings, TransitionMatrix, exhaustive, search,
+    Camera, CheckBudget, CostKind, NoDeadline, Regions, ScanModel, SearchSettings,
+    TransitionMatrix, exhaustive, search,
 };
 use proptest::prelude::*;
 
@@ -107,6 +108,88 @@ proptest! {
             }
         }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, failure_persistence: None, .. ProptestConfig::default() })]
+
+    /// The anytime search: with time to spare it is the exact answer of the full horizon; cut
+    /// short by a budget of `checks` deadline checks, it is the exact answer of the horizon it
+    /// reports (the oracle's over that horizon), never less than 1, and a larger budget never
+    /// reaches a shorter horizon.
+    #[test]
+    fn the_anytime_search_is_exact_for_the_horizon_it_reached(inst in instance(), checks in 0u64..40) {
+        let settings = SearchSettings::serial();
+        let full = search::plan_anytime(&inst.model, &inst.belief, &inst.positions, &settings, &NoDeadline).unwrap();
+        let exact = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
+        prop_assert_eq!(full.horizon, inst.model.horizon);
+        prop_assert!(full.complete);
+        prop_assert_eq!(&full.plan, &exact);
+        let mut reached = 0;
+        for budget in [checks, checks + 20, checks * 4 + 50] {
+            let cut = search::plan_anytime(&inst.model, &inst.belief, &inst.positions, &settings, &CheckBudget::new(budget)).unwrap();
+            prop_assert!(cut.horizon >= 1 && cut.horizon <= inst.model.horizon);
+            prop_assert!(cut.horizon >= reached, "budget {budget}: horizon {} after {reached}", cut.horizon);
+            reached = cut.horizon;
+            prop_assert_eq!(cut.complete, cut.horizon == inst.model.horizon);
+            let shorter = inst.model.with_horizon(cut.horizon).unwrap();
+            let oracle = exhaustive::plan(&shorter, &inst.belief, &inst.positions).unwrap();
+            prop_assert!((cut.plan.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
+                "horizon {}: value {} vs oracle {}", cut.horizon, cut.plan.value, oracle.value);
+            let values: Vec<f64> = exhaustive::first_action_values(&shorter, &inst.belief, &inst.positions)
+                .unwrap().into_iter().map(|(_, v)| v).collect();
+            if !tie_threshold_is_ambiguous(&values) {
+                prop_assert_eq!(&cut.plan.action, &oracle.action);
+            }
+        }
+    }
+}
+
+/// On the four-camera seed case at N = 4 a budget of deadline checks stops the deepening at a
+/// shorter horizon, and the search still answers with that horizon's exact plan; an expired
+/// deadline leaves N = 1, which always finishes.
+#[test]
+fn a_deadline_on_a_big_case_returns_the_deepest_finished_horizon() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scan_1d_four_cameras.toml");
+    let scenario = chameleon::planner::Scenario::from_file(&path).unwrap();
+    let model = scenario.model.with_horizon(4).unwrap();
+    let belief = scenario.initial_belief.belief(&model).unwrap();
+    let positions = model.start_positions();
+    let settings = SearchSettings::serial();
+    let expired = || true;
+    let one =
+        search::plan_anytime(&model, belief.as_slice(), &positions, &settings, &expired).unwrap();
+    assert_eq!((one.horizon, one.complete), (1, false));
+    let n1 = search::plan(
+        &model.with_horizon(1).unwrap(),
+        belief.as_slice(),
+        &positions,
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(one.plan, n1);
+    let some = search::plan_anytime(
+        &model,
+        belief.as_slice(),
+        &positions,
+        &settings,
+        &CheckBudget::new(50),
+    )
+    .unwrap();
+    assert!(
+        some.horizon >= 2 && some.horizon < 4,
+        "horizon {}",
+        some.horizon
+    );
+    let exact = search::plan(
+        &model.with_horizon(some.horizon).unwrap(),
+        belief.as_slice(),
+        &positions,
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(some.plan, exact);
 }
 
 #[test]

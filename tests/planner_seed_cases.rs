@@ -131,3 +131,67 @@ fn with_a_target_the_run_reports_when_it_was_found() {
     let out = render(&a, &scenario, &trace).unwrap();
     assert!(out.contains(&format!("\"found_at_step\": {step}")), "{out}");
 }
+
+/// The sweep of R and N behind `docs/planner.md`: writes `docs/planner_sweep_*.svg` and prints
+/// the figures. `cargo test --release --test planner_seed_cases -- --ignored --nocapture`
+#[test]
+#[ignore = "minutes in a debug build; run in release to redraw the docs' plots"]
+fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
+    use chameleon::planner::Scenario;
+    use chameleon::planner::pattern_sweep::{Pattern, draw, holding_range, sweep};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let rewards: Vec<f64> = (0..=24).map(|k| 10.0 * 2f64.powf(k as f64 / 4.0)).collect();
+    let cases = [
+        (
+            "scan_1d_two_cameras.toml",
+            Pattern::NegativeCorrelation,
+            "case1",
+            vec![1, 2, 3, 4],
+            100,
+        ),
+        (
+            "scan_1d_front_weighted.toml",
+            Pattern::FrontAndSide,
+            "case2",
+            vec![1, 2, 3, 4],
+            100,
+        ),
+        (
+            "scan_2d_hemisphere.toml",
+            Pattern::NegativeCorrelation,
+            "case4",
+            vec![1, 2, 3],
+            200,
+        ),
+    ];
+    for (file, pattern, label, horizons, steps) in cases {
+        let scenario = Scenario::from_file(&root.join("config").join(file)).unwrap();
+        let points = sweep(&scenario, pattern, &rewards, &horizons, steps).unwrap();
+        println!("{label} ({file}):");
+        for p in &points {
+            println!(
+                "  N={} R={:8.2} corr={:>6} above90={:.2} one_front={:.2} side={:.2} handovers={} holds={}",
+                p.horizon,
+                p.reward,
+                p.forward_correlation
+                    .map_or("-".to_string(), |c| format!("{c:.2}")),
+                p.angle_above_90_fraction,
+                p.one_on_front_fraction,
+                p.side_coverage,
+                p.front_handovers,
+                p.holds
+            );
+        }
+        for &n in &horizons {
+            println!("  N={n}: holds for R in {:?}", holding_range(&points, n));
+        }
+        let title = format!("{} against R", scenario.name);
+        draw(
+            &title,
+            pattern,
+            &points,
+            &root.join("docs").join(format!("planner_sweep_{label}.svg")),
+        )
+        .unwrap();
+    }
+}

@@ -221,6 +221,11 @@ pub enum PlannerKind {
     MarkovDp(DpPlannerConfig),
 }
 
+/// The share of `planner.step_s` one planning step may take when
+/// `deadline_s` is not given: the cameras move on when the step ends, so the
+/// plan must be ready well before.
+pub const DEFAULT_DEADLINE_FRACTION: f64 = 0.25;
+
 /// The chapter-5 planner's model: a ring target model as in thesis 7.2
 /// (case 1), the reward R for a capture and the horizon N of (5.10).
 #[derive(Debug, Clone, PartialEq)]
@@ -229,6 +234,11 @@ pub struct DpPlannerConfig {
     /// those that can reach its region go and look at it too.
     pub others_look_at_target: bool,
     pub horizon: usize,
+    /// Seconds the search of one step may take (`deadline_s`; default
+    /// [`DEFAULT_DEADLINE_FRACTION`] of `step_s`): the planner deepens N = 1,
+    /// 2, ... up to `horizon` and sends the answer of the deepest horizon it
+    /// finished in that time.
+    pub deadline_s: f64,
     pub reward: f64,
     pub detection: f64,
     pub appear_prob: f64,

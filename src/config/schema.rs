@@ -285,7 +285,7 @@ fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerC
     let step_s = s.number("step_s", 0.05, 3600.0, p);
     let kind = match s.choice("kind", &["sweep", "markov_dp"], p).as_deref() {
         Some("sweep") => Some(PlannerKind::Sweep),
-        Some("markov_dp") => read_dp_planner(&mut s, p).map(PlannerKind::MarkovDp),
+        Some("markov_dp") => read_dp_planner(&mut s, step_s, p).map(PlannerKind::MarkovDp),
         _ => None,
     };
     s.finish(p);
@@ -295,11 +295,21 @@ fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerC
     })
 }
 
-fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPlannerConfig> {
+fn read_dp_planner(
+    s: &mut Section<'_, '_>,
+    step_s: Option<f64>,
+    p: &mut Problems<'_>,
+) -> Option<DpPlannerConfig> {
     let others_look_at_target = s
         .choice("on_detection", &["others_keep_scanning", "others_look"], p)
         .map(|c| c == "others_look");
     let horizon = s.integer("horizon", 1, 6, p).map(|v| v as usize);
+    // Optional: a fraction of the step by default.
+    let deadline_s = if s.has("deadline_s") {
+        s.number("deadline_s", 1e-4, 3600.0, p)
+    } else {
+        step_s.map(|step| step * crate::config::DEFAULT_DEADLINE_FRACTION)
+    };
     let reward = s.number("reward", 0.0, 1e9, p);
     let detection = s.number("detection", 0.0, 1.0, p);
     let appear_prob = s.number("appear_prob", 0.0, 1.0, p);
@@ -309,6 +319,7 @@ fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPl
     Some(DpPlannerConfig {
         others_look_at_target: others_look_at_target?,
         horizon: horizon?,
+        deadline_s: deadline_s?,
         reward: reward?,
         detection: detection?,
         appear_prob: appear_prob?,

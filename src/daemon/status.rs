@@ -118,6 +118,11 @@ pub struct PlanRequest {
     pub side: String,
     pub step: u64,
     pub region: usize,
+    /// The horizon the planner's search reached for this request (the
+    /// configured N unless the step's deadline cut it short); `None` for the
+    /// sweep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -467,6 +472,7 @@ impl RecordTap for StatusBoard {
                             side: plan.side.clone(),
                             step: plan.step,
                             region: plan.region,
+                            horizon: plan.horizon,
                         });
                     }
                 }

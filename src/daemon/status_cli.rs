@@ -192,7 +192,13 @@ pub fn human(s: &StatusSnapshot) -> String {
         .planner
         .last_requests
         .iter()
-        .map(|r| format!("{} to region {} (step {})", r.side, r.region, r.step))
+        .map(|r| match r.horizon {
+            Some(n) => format!(
+                "{} to region {} (step {}, horizon {n})",
+                r.side, r.region, r.step
+            ),
+            None => format!("{} to region {} (step {})", r.side, r.region, r.step),
+        })
         .collect();
     out.push_str(&format!(
         "planner: {}; belief: {}",

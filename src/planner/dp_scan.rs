@@ -18,8 +18,8 @@ use std::time::Duration;
 use crate::config::{Config, DpPlannerConfig, RingRegions};
 use crate::messages::{ScanRequest, SideIndex, SideReportKind};
 use crate::planner::{
-    Belief, Camera, CostKind, InitialBelief, ModelError, Observation, Planner, Regions, ScanModel,
-    TransitionError, TransitionParams,
+    Belief, Camera, CostKind, Deadline, InitialBelief, ModelError, NoDeadline, Observation,
+    Planner, Regions, ScanModel, TransitionError, TransitionParams,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -48,6 +48,11 @@ pub struct DpScan {
     steps: u64,
     /// Value of the last plan, for the record.
     last_value: Option<f64>,
+    /// The horizon the last plan looked ahead (the configured N unless the deadline cut the
+    /// deepening short).
+    last_horizon: Option<usize>,
+    /// How long one step's search may take.
+    deadline: Duration,
     others_look: bool,
     reachable: Vec<Vec<usize>>,
     /// Sides sent to look at a target another side has in view.
@@ -110,6 +115,8 @@ impl DpScan {
             ring: config.regions.clone(),
             steps: 0,
             last_value: None,
+            last_horizon: None,
+            deadline: Duration::from_secs_f64(dp.deadline_s),
             others_look: dp.others_look_at_target,
             reachable: config.sides.iter().map(|s| s.regions.clone()).collect(),
             looks: Vec::new(),
@@ -124,6 +131,26 @@ impl DpScan {
         self.last_value
     }
 
+    /// The horizon the last plan reached (`None` before the first plan).
+    pub fn last_horizon(&self) -> Option<usize> {
+        self.last_horizon
+    }
+
+    /// How long the search of one step may take (`planner.deadline_s`).
+    pub fn deadline(&self) -> Duration {
+        self.deadline
+    }
+
+    /// Where each side is (the region it was last sent to).
+    pub fn positions(&self) -> &[usize] {
+        &self.positions
+    }
+
+    /// The planner the scan uses.
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
     fn scanning(&self) -> Vec<usize> {
         (0..self.tracking.len())
             .filter(|&s| !self.tracking[s])
@@ -131,22 +158,26 @@ impl DpScan {
     }
 
     /// Plans for the scanning sides and returns their requests.
-    fn plan(&mut self) -> Vec<(SideIndex, ScanRequest)> {
+    fn plan(&mut self, deadline: &dyn Deadline) -> Vec<(SideIndex, ScanRequest)> {
         let active = self.scanning();
         if active.is_empty() {
             return Vec::new();
         }
-        let plan = match self
-            .planner
-            .plan_for(&self.belief, &self.positions, &active)
-        {
-            Ok(plan) => plan,
-            Err(e) => {
-                // Cannot happen with a validated model; holding still is safe.
-                tracing::error!("the planner failed: {e}; the sides hold");
-                return Vec::new();
-            }
-        };
+        let plan =
+            match self
+                .planner
+                .plan_for_within(&self.belief, &self.positions, &active, deadline)
+            {
+                Ok(anytime) => {
+                    self.last_horizon = Some(anytime.horizon);
+                    anytime.plan
+                }
+                Err(e) => {
+                    // Cannot happen with a validated model; holding still is safe.
+                    tracing::error!("the planner failed: {e}; the sides hold");
+                    return Vec::new();
+                }
+            };
         self.last_value = Some(plan.value);
         let mut requests = Vec::new();
         for (&side, &region) in active.iter().zip(&plan.action.0) {
@@ -175,9 +206,14 @@ impl DpScan {
         requests
     }
 
-    /// The first joint action.
+    /// The first joint action, searched to the full horizon.
     pub fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
-        self.plan()
+        self.plan(&NoDeadline)
+    }
+
+    /// The first joint action, the search cut short by `deadline`.
+    pub fn start_within(&mut self, deadline: &dyn Deadline) -> Vec<(SideIndex, ScanRequest)> {
+        self.plan(deadline)
     }
 
     pub fn report(&mut self, side: SideIndex, at: Duration, kind: SideReportKind) {
@@ -228,8 +264,18 @@ impl DpScan {
     }
 
     /// The requests due at `now`: a new step once every scanning side has
-    /// looked and dwelt `step_s`.
+    /// looked and dwelt `step_s`, searched to the full horizon.
     pub fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
+        self.tick_within(now, &NoDeadline)
+    }
+
+    /// [`DpScan::tick`], the search cut short by `deadline` (the anytime step: the answer of
+    /// the deepest horizon finished).
+    pub fn tick_within(
+        &mut self,
+        now: Duration,
+        deadline: &dyn Deadline,
+    ) -> Vec<(SideIndex, ScanRequest)> {
         if !self.looks.is_empty() {
             return self.send_looks();
         }
@@ -254,7 +300,7 @@ impl DpScan {
             }
         }
         self.planner.predict(&mut self.belief);
-        self.plan()
+        self.plan(deadline)
     }
 }
 
@@ -269,6 +315,57 @@ mod tests {
         };
         let scan = DpScan::new(&config, dp).unwrap();
         (config, scan)
+    }
+
+    /// Issue 16: a virtual day of the default daemon's scanning (86,400 steps of `step_s` =
+    /// 1 s) with sides that never see the target. At every step the daemon's own policy plans
+    /// exactly what a fresh planner started from its belief plans, and the belief sums to 1
+    /// within 1e-12 (with the closed-form normaliser it had drifted to 0.10 by step 300).
+    #[test]
+    fn a_virtual_day_of_the_default_daemon_plans_as_a_fresh_planner_would() {
+        let (config, mut scan) = dp();
+        let crate::config::PlannerKind::MarkovDp(dp) = &config.planner.kind else {
+            panic!("the default uses the DP planner");
+        };
+        let model = model_from_config(&config, dp).unwrap();
+        let step = Duration::from_secs_f64(config.planner.step_s);
+        let steps = (86_400.0 / config.planner.step_s).round() as u64;
+        assert_eq!(steps, 86_400, "the default step is one second");
+        let mut now = Duration::ZERO;
+        let mut requests = scan.start();
+        let mut regions_seen = std::collections::BTreeSet::new();
+        for k in 0..steps {
+            // Each side arrives, inspects its region and sees nothing.
+            for (side, request) in &requests {
+                scan.report(
+                    *side,
+                    now,
+                    SideReportKind::Inspected {
+                        region: request.region,
+                        score: None,
+                    },
+                );
+            }
+            now += step;
+            let positions = scan.positions().to_vec();
+            requests = scan.tick(now);
+            assert_eq!(requests.len(), config.sides.len(), "step {k}");
+            let mass: f64 = scan.belief().iter().sum();
+            assert!(
+                (mass - 1.0).abs() < 1e-12,
+                "step {k}: the belief sums to {mass}"
+            );
+            let belief = Belief::try_new(scan.belief().to_vec(), model.size()).unwrap();
+            let fresh = Planner::new(model.clone())
+                .plan(&belief, &positions)
+                .unwrap();
+            let daemon: Vec<usize> = requests.iter().map(|(_, r)| r.region).collect();
+            assert_eq!(daemon, fresh.action.0, "step {k}");
+            assert_eq!(scan.last_horizon(), Some(dp.horizon), "step {k}");
+            regions_seen.extend(daemon);
+        }
+        // Still scanning, not repeating one joint action.
+        assert!(regions_seen.len() >= 6, "{regions_seen:?}");
     }
 
     #[test]

@@ -122,6 +122,52 @@ mod tests {
         assert!((a.get(0, 0) - 0.8).abs() < 1e-12);
     }
 
+    /// Issue 16, the learned A over a virtual day (86,400 one-second steps): the learner is fed
+    /// the filtered beliefs of a camera that scans without ever detecting, refreshed at every
+    /// step, and the belief is predicted with the learned A. The counts only accumulate and
+    /// `learned` divides each column by its actual sum, so no error compounds: every column
+    /// sums to 1 within 1e-12 and the belief stays a probability throughout.
+    #[test]
+    fn a_day_of_learning_keeps_a_stochastic_matrix_and_a_normalised_belief() {
+        use crate::planner::Belief;
+        let prior = prior();
+        let mut learner = TransitionLearner::new(&prior, 20.0).unwrap();
+        let mut belief = Belief::try_new(vec![0.2, 0.4, 0.4], 3).unwrap();
+        let mut a = prior.clone();
+        let mut previous: Option<Vec<f64>> = None;
+        for step in 0..86_400usize {
+            // Inspect region 1 or 2 in turn, never detect (T_i with d = 0.9).
+            let region = 1 + step % 2;
+            belief.observe(region, 0.9, false).unwrap();
+            let filtered = belief.as_slice().to_vec();
+            if let Some(before) = &previous {
+                learner.observe(before, &filtered);
+                learner.refresh().unwrap();
+            }
+            previous = Some(filtered);
+            a = learner.learned().unwrap();
+            for j in 0..3 {
+                let s: f64 = (0..3).map(|i| a.get(i, j)).sum();
+                assert!(
+                    (s - 1.0).abs() < 1e-12,
+                    "step {step}: column {j} sums to {s}"
+                );
+            }
+            belief.predict(&a);
+            assert!(
+                (belief.mass() - 1.0).abs() < 1e-12,
+                "step {step}: {}",
+                belief.mass()
+            );
+        }
+        // It learned something: A moved away from the prior.
+        assert!(
+            (a.get(0, 0) - prior.get(0, 0)).abs() > 1e-3,
+            "{:?}",
+            a.rows()
+        );
+    }
+
     #[test]
     fn soft_observations_keep_a_valid_matrix_and_move_towards_the_data() {
         let mut l = TransitionLearner::new(&prior(), 5.0).unwrap();

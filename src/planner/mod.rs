@@ -25,6 +25,7 @@
 //! - [`scenario`]: TOML scenario files; [`simulate`]: the scanning loop; [`summary`]: the
 //!   figures of section 7.2; [`baselines`]: sweep and random scanners; [`plot`]: SVG;
 //!   [`cli`]: `chameleon plan`; [`quality`]: mean steps to detection against the baselines.
+//! - [`pattern_sweep`]: the seed's patterns against R and N (`docs/planner.md`).
 //! - [`dp_scan`]: this planner driving the head's sides; [`region_sweep`]: the raster scan
 //!   baseline; [`task`]: the planner's task shell in the daemon.
 //! - Off by default (chapter 8): [`score`], a likelihood from the tracker's score instead of
@@ -59,6 +60,7 @@ pub mod exhaustive;
 pub mod joint;
 pub mod learning;
 pub mod model;
+pub mod pattern_sweep;
 pub mod plot;
 pub mod quality;
 pub mod region_sweep;
@@ -76,7 +78,7 @@ pub use joint::{JointAction, Plan, PlanError};
 pub use model::{Camera, CostKind, ModelError, ScanModel};
 pub use regions::{Direction, Regions};
 pub use scenario::{InitialBelief, Scenario, ScenarioError};
-pub use search::SearchSettings;
+pub use search::{AnytimePlan, CheckBudget, Deadline, NoDeadline, SearchSettings};
 pub use transition::{TransitionError, TransitionMatrix, TransitionParams};
 
 /// What a camera side reports after inspecting its region.
@@ -177,6 +179,51 @@ impl Planner {
         positions: &[usize],
         active: &[usize],
     ) -> Result<Plan, PlanError> {
+        let (model, sub_positions) = self.active_model(positions, active)?;
+        search::plan(&model, belief.as_slice(), &sub_positions, &self.settings)
+    }
+
+    /// The anytime step: the best joint action of the deepest horizon (1 up to N) the search
+    /// finished before `deadline` expired; exactly [`Planner::plan`]'s when it reached N.
+    pub fn plan_within(
+        &self,
+        belief: &Belief,
+        positions: &[usize],
+        deadline: &dyn Deadline,
+    ) -> Result<AnytimePlan, PlanError> {
+        search::plan_anytime(
+            &self.model,
+            belief.as_slice(),
+            positions,
+            &self.settings,
+            deadline,
+        )
+    }
+
+    /// [`Planner::plan_for`] under a deadline, as [`Planner::plan_within`].
+    pub fn plan_for_within(
+        &self,
+        belief: &Belief,
+        positions: &[usize],
+        active: &[usize],
+        deadline: &dyn Deadline,
+    ) -> Result<AnytimePlan, PlanError> {
+        let (model, sub_positions) = self.active_model(positions, active)?;
+        search::plan_anytime(
+            &model,
+            belief.as_slice(),
+            &sub_positions,
+            &self.settings,
+            deadline,
+        )
+    }
+
+    /// The model of the cameras `active` and their positions.
+    fn active_model(
+        &self,
+        positions: &[usize],
+        active: &[usize],
+    ) -> Result<(ScanModel, Vec<usize>), PlanError> {
         if positions.len() != self.model.cameras.len() {
             return Err(PlanError::PositionCount {
                 expected: self.model.cameras.len(),
@@ -195,7 +242,7 @@ impl Planner {
                 cameras: self.model.cameras.len(),
             })?;
         let sub_positions: Vec<usize> = active.iter().map(|&l| positions[l]).collect();
-        search::plan(&model, belief.as_slice(), &sub_positions, &self.settings)
+        Ok((model, sub_positions))
     }
 
     /// The same answer by plain exhaustive recursion (slow; the oracle).

@@ -40,7 +40,7 @@ use super::joint::{
 use super::model::ScanModel;
 use std::collections::HashMap;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
 /// Failure probabilities below this count as a certain capture (changes values by < 1e-12 R).
 const CERTAIN_CAPTURE: f64 = 1e-12;
@@ -105,6 +105,70 @@ impl SearchStats {
         self.last_steps += o.last_steps;
         self.memo_hits += o.memo_hits;
     }
+}
+
+/// Whether the time for this step is up. The search never reads a clock: it asks this between
+/// pieces of work (every [`CHECK_EVERY`] nodes), so the daemon's shell passes its clock and tests
+/// pass a node budget and stay deterministic.
+pub trait Deadline: Sync {
+    fn expired(&self) -> bool;
+}
+
+/// Any `Fn() -> bool` (true: time is up) is a deadline.
+impl<F: Fn() -> bool + Sync> Deadline for F {
+    fn expired(&self) -> bool {
+        self()
+    }
+}
+
+/// No deadline: every pass runs to the end.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoDeadline;
+
+impl Deadline for NoDeadline {
+    fn expired(&self) -> bool {
+        false
+    }
+}
+
+/// Expires after a fixed number of checks: a deterministic stand-in for the clock (with one
+/// thread the checks come in a fixed order).
+#[derive(Debug)]
+pub struct CheckBudget {
+    left: AtomicU64,
+}
+
+impl CheckBudget {
+    pub fn new(checks: u64) -> Self {
+        CheckBudget {
+            left: AtomicU64::new(checks),
+        }
+    }
+}
+
+impl Deadline for CheckBudget {
+    fn expired(&self) -> bool {
+        // Saturates at 0: once expired, stays expired.
+        self.left
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1))
+            .is_err()
+    }
+}
+
+/// Interior nodes and last steps between two deadline checks (a last step takes microseconds,
+/// so a check every 16 keeps the overshoot far below a millisecond).
+pub const CHECK_EVERY: u64 = 16;
+
+/// The answer of the anytime search: the plan of the deepest horizon whose pass finished.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnytimePlan {
+    pub plan: Plan,
+    /// The horizon that plan looked ahead: the model's N when `complete`, else less (>= 1).
+    pub horizon: usize,
+    /// Whether the pass over the model's full horizon finished before the deadline.
+    pub complete: bool,
+    /// What the finished passes did, summed.
+    pub stats: SearchStats,
 }
 
 /// The inspected multiset of a joint action: distinct regions with `delta_j` (the mass caught).
@@ -173,11 +237,19 @@ struct Worker<'m> {
     /// Scratch for the last-step search: per camera (term, region, cost), sorted by term.
     lists: Vec<Vec<(f64, usize, f64)>>,
     stats: SearchStats,
+    deadline: &'m dyn Deadline,
+    /// Nodes visited since the start, for the check every [`CHECK_EVERY`].
+    work: u64,
+    /// The deadline passed: every value computed since is garbage and nothing is memoised.
+    expired: bool,
 }
 
 impl<'m> Worker<'m> {
-    fn new(model: &'m ScanModel, settings: &SearchSettings) -> Self {
+    fn new(model: &'m ScanModel, settings: &SearchSettings, deadline: &'m dyn Deadline) -> Self {
         Worker {
+            deadline,
+            work: 0,
+            expired: false,
             model,
             cheapest_step: model.cameras.iter().map(|c| c.cheapest_move()).sum(),
             memo: settings.memoise.then(HashMap::new),
@@ -342,8 +414,23 @@ impl<'m> Worker<'m> {
         }
     }
 
-    /// V with `s` steps left.
+    /// Counts one node and, every [`CHECK_EVERY`], asks the deadline.
+    fn out_of_time(&mut self) -> bool {
+        if !self.expired {
+            // The first node asks too: an expired deadline stops the pass at once.
+            if self.work % CHECK_EVERY == 0 && self.deadline.expired() {
+                self.expired = true;
+            }
+            self.work += 1;
+        }
+        self.expired
+    }
+
+    /// V with `s` steps left (garbage once [`Worker::expired`]).
     fn value(&mut self, p: &[f64], positions: &[usize], s: usize) -> f64 {
+        if s > 0 && self.out_of_time() {
+            return 0.0;
+        }
         match s {
             0 => 0.0,
             1 => self.last_step(p, positions, self.model.reward),
@@ -418,6 +505,9 @@ impl<'m> Worker<'m> {
             }
             self.stats.expanded += 1;
             let v = self.action_value(p, &q, action, *cost, s);
+            if self.expired {
+                return 0.0;
+            }
             best = best.min(v);
         }
         if let (Some(memo), Some(k)) = (&mut self.memo, key) {
@@ -445,88 +535,195 @@ pub fn plan_with_stats(
     settings: &SearchSettings,
 ) -> Result<(Plan, SearchStats), PlanError> {
     check_inputs(model, p, positions)?;
-    let no_move = PlanError::NoMove {
+    let pass = Pass {
+        model,
+        p,
+        positions,
+        settings,
+        deadline: &NoDeadline,
+        hint: None,
+    };
+    pass.solve()?.ok_or_else(|| no_move(positions))
+}
+
+/// The anytime step: solves N = 1 exactly, then N = 2, ... up to the model's horizon, each pass
+/// trying the previous pass's answer first (its value is the first incumbent, so the pass
+/// prunes from its first action on), and returns the answer of the deepest pass that finished
+/// before `deadline` expired. A pass the deadline interrupts is thrown away whole, so whenever
+/// the full horizon finishes the answer is exactly [`plan`]'s.
+pub fn plan_anytime(
+    model: &ScanModel,
+    p: &[f64],
+    positions: &[usize],
+    settings: &SearchSettings,
+    deadline: &dyn Deadline,
+) -> Result<AnytimePlan, PlanError> {
+    check_inputs(model, p, positions)?;
+    let mut best: Option<AnytimePlan> = None;
+    for horizon in 1..=model.horizon {
+        let shorter;
+        let pass_model = if horizon == model.horizon {
+            model
+        } else {
+            shorter = model
+                .with_horizon(horizon)
+                .map_err(|_| no_move(positions))?;
+            &shorter
+        };
+        let pass = Pass {
+            model: pass_model,
+            p,
+            positions,
+            settings,
+            // N = 1 always finishes: there is always an answer.
+            deadline: if horizon == 1 { &NoDeadline } else { deadline },
+            hint: best.as_ref().map(|b| &b.plan.action),
+        };
+        let Some((plan, stats)) = pass.solve()? else {
+            break;
+        };
+        let mut total = best.as_ref().map(|b| b.stats).unwrap_or_default();
+        total.add(&stats);
+        best = Some(AnytimePlan {
+            plan,
+            horizon,
+            complete: horizon == model.horizon,
+            stats: total,
+        });
+    }
+    best.ok_or_else(|| no_move(positions))
+}
+
+fn no_move(positions: &[usize]) -> PlanError {
+    PlanError::NoMove {
         camera: 0,
         region: positions.first().copied().unwrap_or(0),
-    };
-    let n = model.horizon;
-    if n == 1 {
-        let mut candidates = Vec::new();
-        for_each_joint_action(model, positions, |action, cost| {
-            let c = caught(model, p, action);
-            candidates.push((JointAction(action.to_vec()), cost + c.pf * model.reward));
-        });
-        let stats = SearchStats {
-            bounds: candidates.len() as u64,
+    }
+}
+
+/// One pass of the search over the model's horizon.
+struct Pass<'a> {
+    model: &'a ScanModel,
+    p: &'a [f64],
+    positions: &'a [usize],
+    settings: &'a SearchSettings,
+    deadline: &'a dyn Deadline,
+    /// Tried first (a shorter horizon's answer): a good first incumbent.
+    hint: Option<&'a JointAction>,
+}
+
+impl Pass<'_> {
+    /// The plan, or `None` when the deadline expired first. Inputs are checked.
+    fn solve(&self) -> Result<Option<(Plan, SearchStats)>, PlanError> {
+        let Pass {
+            model,
+            p,
+            positions,
+            settings,
+            deadline,
+            hint,
+        } = *self;
+        let n = model.horizon;
+        if n == 1 {
+            let mut candidates = Vec::new();
+            for_each_joint_action(model, positions, |action, cost| {
+                let c = caught(model, p, action);
+                candidates.push((JointAction(action.to_vec()), cost + c.pf * model.reward));
+            });
+            let stats = SearchStats {
+                bounds: candidates.len() as u64,
+                ..SearchStats::default()
+            };
+            return choose(&candidates)
+                .map(|p| Some((p, stats)))
+                .ok_or_else(|| no_move(positions));
+        }
+        let probe = Worker::new(model, settings, deadline);
+        let (mut actions, q) = probe.bounded_actions(p, positions, n);
+        // Bound order, then lexicographic, so the serial schedule is fixed.
+        actions.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+        // The hint goes first; the rest stay in bound order, which is all the scan below needs.
+        if let Some(hint) = hint {
+            if let Some(k) = actions.iter().position(|a| a.2 == hint.0) {
+                actions[..=k].rotate_right(1);
+            }
+        }
+        // The first action (the hint, or the best bound) serially: its value is the incumbent
+        // every worker starts from, so no thread wastes time on actions it would prune.
+        let mut first = Worker::new(model, settings, deadline);
+        let Some((_, cost0, action0)) = actions.first() else {
+            return Err(no_move(positions));
+        };
+        let v0 = first.action_value(p, &q, action0, *cost0, n).max(0.0);
+        if first.expired {
+            return Ok(None);
+        }
+        // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
+        let incumbent = AtomicU64::new(v0.to_bits());
+        let next = AtomicUsize::new(1);
+        let expired = AtomicBool::new(false);
+        let mut root_stats = SearchStats {
+            bounds: actions.len() as u64,
+            expanded: 1,
             ..SearchStats::default()
         };
-        return choose(&candidates).map(|p| (p, stats)).ok_or(no_move);
-    }
-    let probe = Worker::new(model, settings);
-    let (mut actions, q) = probe.bounded_actions(p, positions, n);
-    // Bound order, then lexicographic, so the serial schedule is fixed.
-    actions.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
-    // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
-    // The first action (best bound) serially: its value is the incumbent every worker starts
-    // from, so no thread wastes time on actions it would prune.
-    let mut first = Worker::new(model, settings);
-    let Some((_, cost0, action0)) = actions.first() else {
-        return Err(no_move);
-    };
-    let v0 = first.action_value(p, &q, action0, *cost0, n).max(0.0);
-    // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
-    let incumbent = AtomicU64::new(v0.to_bits());
-    let next = AtomicUsize::new(1);
-    let mut root_stats = SearchStats {
-        bounds: actions.len() as u64,
-        expanded: 1,
-        ..SearchStats::default()
-    };
-    let results: Mutex<(Vec<(JointAction, f64)>, SearchStats)> = Mutex::new((
-        vec![(JointAction(action0.clone()), v0)],
-        SearchStats::default(),
-    ));
-    let work = |mut worker: Worker| {
-        let mut mine = Vec::new();
-        loop {
-            let k = next.fetch_add(1, Ordering::Relaxed);
-            let Some((bound, cost, action)) = actions.get(k) else {
-                break;
-            };
-            if *bound > f64::from_bits(incumbent.load(Ordering::Relaxed)) + TIE_TOLERANCE {
-                break;
+        let results: Mutex<(Vec<(JointAction, f64)>, SearchStats)> = Mutex::new((
+            vec![(JointAction(action0.clone()), v0)],
+            SearchStats::default(),
+        ));
+        let open_from = 1;
+        let work = |mut worker: Worker| {
+            let mut mine = Vec::new();
+            loop {
+                if expired.load(Ordering::Relaxed) {
+                    break;
+                }
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                let Some((bound, cost, action)) = actions.get(k) else {
+                    break;
+                };
+                if *bound > f64::from_bits(incumbent.load(Ordering::Relaxed)) + TIE_TOLERANCE {
+                    break;
+                }
+                let v = worker.action_value(p, &q, action, *cost, n).max(0.0);
+                if worker.expired {
+                    expired.store(true, Ordering::Relaxed);
+                    break;
+                }
+                incumbent.fetch_min(v.to_bits(), Ordering::Relaxed);
+                mine.push((JointAction(action.clone()), v));
             }
-            let v = worker.action_value(p, &q, action, *cost, n).max(0.0);
-            incumbent.fetch_min(v.to_bits(), Ordering::Relaxed);
-            mine.push((JointAction(action.clone()), v));
-        }
-        if let Ok(mut all) = results.lock() {
-            all.1.expanded += mine.len() as u64;
-            all.0.extend(mine);
-            all.1.add(&worker.stats);
-        }
-    };
-    // Threads only when the root is big and enough first actions are still open.
-    let open = actions[1..].partition_point(|a| a.0 <= v0 + TIE_TOLERANCE);
-    let threads =
-        if actions.len() < settings.parallel_min_actions || open < settings.parallel_min_open {
-            1
-        } else {
-            settings.threads.max(1)
+            if let Ok(mut all) = results.lock() {
+                all.1.expanded += mine.len() as u64;
+                all.0.extend(mine);
+                all.1.add(&worker.stats);
+            }
         };
-    if threads == 1 {
-        work(first);
-    } else {
-        std::thread::scope(|scope| {
-            scope.spawn(|| work(first));
-            for _ in 1..threads {
-                scope.spawn(|| work(Worker::new(model, settings)));
-            }
-        });
+        // Threads only when the root is big and enough first actions are still open.
+        let open = actions[open_from..].partition_point(|a| a.0 <= v0 + TIE_TOLERANCE);
+        let threads =
+            if actions.len() < settings.parallel_min_actions || open < settings.parallel_min_open {
+                1
+            } else {
+                settings.threads.max(1)
+            };
+        if threads == 1 {
+            work(first);
+        } else {
+            std::thread::scope(|scope| {
+                scope.spawn(|| work(first));
+                for _ in 1..threads {
+                    scope.spawn(|| work(Worker::new(model, settings, deadline)));
+                }
+            });
+        }
+        if expired.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        let (candidates, stats) = results
+            .into_inner()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        root_stats.add(&stats);
+        Ok(choose(&candidates).map(|p| (p, root_stats)))
     }
-    let (candidates, stats) = results
-        .into_inner()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
-    root_stats.add(&stats);
-    choose(&candidates).map(|p| (p, root_stats)).ok_or(no_move)
 }

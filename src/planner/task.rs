@@ -12,6 +12,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::messages::{ScanRequest, SideReport};
+use crate::planner::Deadline;
 use crate::planner::dp_scan::DpScan;
 use crate::planner::region_sweep::RegionSweep;
 use crate::recorder::format::{Plan, Record};
@@ -28,10 +29,10 @@ pub enum ScanPolicy {
 }
 
 impl ScanPolicy {
-    fn start(&mut self) -> Vec<(usize, ScanRequest)> {
+    fn start(&mut self, deadline: &dyn Deadline) -> Vec<(usize, ScanRequest)> {
         match self {
             ScanPolicy::Sweep(s) => s.start(),
-            ScanPolicy::MarkovDp(d) => d.start(),
+            ScanPolicy::MarkovDp(d) => d.start_within(deadline),
         }
     }
 
@@ -42,10 +43,26 @@ impl ScanPolicy {
         }
     }
 
-    fn tick(&mut self, now: Duration) -> Vec<(usize, ScanRequest)> {
+    fn tick(&mut self, now: Duration, deadline: &dyn Deadline) -> Vec<(usize, ScanRequest)> {
         match self {
             ScanPolicy::Sweep(s) => s.tick(now),
-            ScanPolicy::MarkovDp(d) => d.tick(now),
+            ScanPolicy::MarkovDp(d) => d.tick_within(now, deadline),
+        }
+    }
+
+    /// How long one step's search may take (`None`: the sweep does not search).
+    fn deadline(&self) -> Option<Duration> {
+        match self {
+            ScanPolicy::Sweep(_) => None,
+            ScanPolicy::MarkovDp(d) => Some(d.deadline()),
+        }
+    }
+
+    /// The horizon the last plan reached, if the policy plans over one.
+    fn last_horizon(&self) -> Option<usize> {
+        match self {
+            ScanPolicy::Sweep(_) => None,
+            ScanPolicy::MarkovDp(d) => d.last_horizon(),
         }
     }
 
@@ -90,7 +107,10 @@ impl PlannerTask {
     pub async fn run(mut self) -> PlannerStats {
         let mut stats = PlannerStats::default();
         let mut assigned = vec![None; self.side_names.len()];
-        let first = self.policy.start();
+        let first = {
+            let deadline = self.step_deadline();
+            self.policy.start(&deadline)
+        };
         self.send(first, &mut stats, &mut assigned);
         let mut next_tick = TICK;
         loop {
@@ -108,10 +128,23 @@ impl PlannerTask {
                     next_tick += TICK;
                 }
             }
-            let due = self.policy.tick(self.clock.now());
+            let deadline = self.step_deadline();
+            let due = self.policy.tick(self.clock.now(), &deadline);
             self.send(due, &mut stats, &mut assigned);
         }
         stats
+    }
+
+    /// The deadline of a search starting now, on the run's clock: wall time on the real head;
+    /// on the simulated head virtual time, which stands still while the search runs, so every
+    /// search finishes its full horizon and recordings stay deterministic.
+    fn step_deadline(&self) -> impl Deadline + use<> {
+        let clock = self.clock;
+        let until = self
+            .policy
+            .deadline()
+            .map(|d| clock.now().saturating_add(d));
+        move || until.is_some_and(|until| clock.now() >= until)
     }
 
     fn send(
@@ -147,6 +180,7 @@ impl PlannerTask {
                 side: self.side_names[side].clone(),
                 step: request.step,
                 region: request.region,
+                horizon: self.policy.last_horizon(),
                 azimuth_deg: request.azimuth_deg,
                 elevation_deg: request.elevation_deg,
             }));

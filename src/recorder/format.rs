@@ -85,6 +85,11 @@ pub struct Plan {
     pub region: usize,
     pub azimuth_deg: f64,
     pub elevation_deg: f64,
+    /// The horizon the chapter-5 planner's search reached for this plan (its
+    /// configured N unless the step's deadline cut the deepening short);
+    /// absent for the sweep.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
