@@ -1,52 +1,85 @@
-//! Planning time per step on the seed's cases, the fast solver against the plain exhaustive
-//! recursion in the same run. The state is the one after 10 `--no-target` steps (the belief
-//! is no longer the symmetric prior), the same every run.
+//! Planning time per step on the seed's cases: the current fast solver against the solver of
+//! commit b06f60e (`planner_baseline/search.rs`, the baseline) and, where it is affordable, the
+//! plain exhaustive recursion, all in the same run.
 //!
-//! `cargo bench --bench planner_step`
+//! Two measurements:
+//! - criterion, on one state per case (the one after 10 `--no-target` steps: the belief is no
+//!   longer the symmetric prior, the same every run);
+//! - 50 states per case (steps 1..=50 of a `--no-target` run), each planned once by both solvers
+//!   on one thread: the median and the slowest step, printed as a table (criterion's statistics
+//!   are for one input; the issue's targets are about the median and the worst state).
+//!
+//! `cargo bench --bench planner_step` (set `PLANNER_STEP_STATES=0` to skip the table).
+
+#[path = "planner_baseline/search.rs"]
+mod baseline;
 
 use chameleon::planner::simulate::{RunOptions, planner_scanner, run};
-use chameleon::planner::{Belief, Planner, Scenario, SearchSettings};
+use chameleon::planner::{Belief, Planner, Scenario, SearchSettings, search};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-fn state_after_ten_steps(file: &str, horizon: usize) -> (Planner, Belief, Vec<usize>) {
+/// The states after steps 1..=count of a `--no-target` run (planned at N = 2, which is quick
+/// and gives the same kind of beliefs), each with the positions it is planned from.
+fn states(file: &str, count: usize) -> (Scenario, Vec<(Belief, Vec<usize>)>) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("config")
         .join(file);
     let scenario = Scenario::from_file(&path).expect("scenario loads");
     let mut scanner =
-        planner_scanner(&scenario, Some(horizon), SearchSettings::default()).expect("model");
+        planner_scanner(&scenario, Some(2), SearchSettings::default()).expect("model");
     let trace = run(
         &scenario,
         &mut scanner,
         &RunOptions {
-            steps: 11,
+            steps: count + 1,
             seed: 0,
             with_target: false,
         },
     )
     .expect("run");
-    let last = &trace.steps[10];
-    let previous = &trace.steps[9];
-    let belief = Belief::try_new(last.belief.clone(), scenario.model.size()).expect("belief");
-    (scanner.planner, belief, previous.action.clone())
+    let out = (1..=count)
+        .map(|k| {
+            let belief =
+                Belief::try_new(trace.steps[k].belief.clone(), scenario.model.size()).expect("b");
+            (belief, trace.steps[k - 1].action.clone())
+        })
+        .collect();
+    (scenario, out)
 }
 
 fn bench_case(c: &mut Criterion, label: &str, file: &str, horizon: usize, exhaustive: bool) {
-    let (planner, belief, positions) = state_after_ten_steps(file, horizon);
+    let (scenario, states) = states(file, 10);
+    let (belief, positions) = states[9].clone();
+    let model = scenario.model.with_horizon(horizon).expect("horizon");
+    let planner = Planner::with_settings(model.clone(), SearchSettings::serial());
     let fast = planner.plan(&belief, &positions).expect("plan");
-    let serial = Planner::with_settings(planner.model().clone(), SearchSettings::serial());
+    let old = baseline::plan(
+        &model,
+        belief.as_slice(),
+        &positions,
+        &baseline::SearchSettings::serial(),
+    )
+    .expect("plan");
+    assert_eq!(old.action, fast.action, "{label}: baseline and new differ");
     let mut group = c.benchmark_group(label);
     group.sample_size(10);
-    group.warm_up_time(Duration::from_millis(500));
-    group.measurement_time(Duration::from_secs(3));
-    group.bench_function("fast, 2 threads", |b| {
+    group.warm_up_time(Duration::from_millis(300));
+    group.measurement_time(Duration::from_secs(2));
+    group.bench_function("new, 1 thread", |b| {
         b.iter(|| planner.plan(black_box(&belief), black_box(&positions)))
     });
-    group.bench_function("fast, 1 thread", |b| {
-        b.iter(|| serial.plan(black_box(&belief), black_box(&positions)))
+    group.bench_function("baseline b06f60e, 1 thread", |b| {
+        b.iter(|| {
+            baseline::plan(
+                &model,
+                black_box(belief.as_slice()),
+                black_box(&positions),
+                &baseline::SearchSettings::serial(),
+            )
+        })
     });
     if exhaustive {
         let oracle = planner.plan_exhaustive(&belief, &positions).expect("plan");
@@ -61,6 +94,37 @@ fn bench_case(c: &mut Criterion, label: &str, file: &str, horizon: usize, exhaus
     group.finish();
 }
 
+fn median_and_max(mut v: Vec<Duration>) -> (Duration, Duration) {
+    v.sort();
+    (v[v.len() / 2], v[v.len() - 1])
+}
+
+/// Both solvers on `count` states, one plan each, one thread; prints median and slowest.
+fn fifty_states(label: &str, file: &str, horizon: usize, count: usize) {
+    let (scenario, states) = states(file, count);
+    let model = scenario.model.with_horizon(horizon).expect("horizon");
+    let settings = SearchSettings::serial();
+    let old_settings = baseline::SearchSettings::serial();
+    let (mut new_t, mut old_t) = (Vec::new(), Vec::new());
+    for (belief, positions) in &states {
+        let t = Instant::now();
+        let new = search::plan(&model, belief.as_slice(), positions, &settings).expect("plan");
+        new_t.push(t.elapsed());
+        let t = Instant::now();
+        let old =
+            baseline::plan(&model, belief.as_slice(), positions, &old_settings).expect("plan");
+        old_t.push(t.elapsed());
+        assert_eq!(new.action, old.action, "{label}: baseline and new differ");
+    }
+    let (nm, nx) = median_and_max(new_t);
+    let (om, ox) = median_and_max(old_t);
+    println!(
+        "{label} N={horizon}, {count} states: new median {nm:?} slowest {nx:?}; \
+         baseline median {om:?} slowest {ox:?}; median ratio {:.2}",
+        om.as_secs_f64() / nm.as_secs_f64()
+    );
+}
+
 fn planner_step(c: &mut Criterion) {
     bench_case(c, "1d_two_cameras_h3", "scan_1d_two_cameras.toml", 3, true);
     bench_case(
@@ -70,7 +134,6 @@ fn planner_step(c: &mut Criterion) {
         3,
         true,
     );
-    bench_case(c, "2d_28_per_camera_h2", "scan_2d_hemisphere.toml", 2, true);
     bench_case(
         c,
         "2d_28_per_camera_h3",
@@ -78,6 +141,14 @@ fn planner_step(c: &mut Criterion) {
         3,
         false,
     );
+    let count: usize = std::env::var("PLANNER_STEP_STATES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50);
+    if count > 0 {
+        fifty_states("1d_four_cameras", "scan_1d_four_cameras.toml", 4, count);
+        fifty_states("2d_28_per_camera", "scan_2d_hemisphere.toml", 4, count);
+    }
 }
 
 criterion_group!(benches, planner_step);

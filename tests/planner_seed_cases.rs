@@ -195,3 +195,26 @@ fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
         .unwrap();
     }
 }
+
+/// Case 1's pattern at two values of R inside the range the sweep finds for the shipped model
+/// at N = 3 (R = 80 ... 113, docs/planner.md), and the mirror-image sweep just outside it.
+#[test]
+fn case_1_is_negatively_correlated_inside_its_r_range_and_mirrored_outside() {
+    use chameleon::planner::Scenario;
+    use chameleon::planner::pattern_sweep::{Pattern, run_case};
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/scan_1d_two_cameras.toml");
+    let scenario = Scenario::from_file(&path).unwrap();
+    let at = |reward: f64| {
+        let mut case = scenario.clone();
+        case.model.reward = reward;
+        run_case(&case, Pattern::NegativeCorrelation, 3, 100).unwrap()
+    };
+    for reward in [80.0, 95.0] {
+        let p = at(reward);
+        assert!(p.holds, "R = {reward}: {p:?}");
+    }
+    // Outside: the cameras sweep as mirror images, in step.
+    let p = at(160.0);
+    assert!(!p.holds, "{p:?}");
+    assert!(p.forward_correlation.is_some_and(|c| c > 0.9), "{p:?}");
+}
