@@ -5,6 +5,7 @@
 //! (no I/O, no clock, no tokio) in the folder of the part it belongs to; the
 //! `daemon` wires the cores into a tokio task graph.
 
+pub mod calibrate;
 pub mod clock;
 pub mod config;
 pub mod control;

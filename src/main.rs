@@ -57,6 +57,8 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
+    /// Self-calibrate a side's camera with its pan-tilt unit as the rotation stage.
+    Calibrate(chameleon::calibrate::cli::CalibrateArgs),
     /// Explicit MPC tables: generate, evaluate, describe, benchmark, plot.
     #[command(subcommand)]
     Tables(chameleon::mpc::cli::TablesCommand),
@@ -90,7 +92,7 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 }
 
 fn main() -> ExitCode {
-    init_logging();
+    daemon::service::init_logging();
     let cli = Cli::parse();
     match cli.command {
         Command::Run {
@@ -101,6 +103,7 @@ fn main() -> ExitCode {
             record_frames,
         } => run(config, duration, record, realtime, record_frames),
         Command::CheckConfig { file } => check_config(&file),
+        Command::Calibrate(args) => report(chameleon::calibrate::cli::run(&args)),
         Command::Tables(command) => report(chameleon::mpc::cli::run(&command)),
         Command::Vision(command) => report(chameleon::vision::cli::run(&command)),
         Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
@@ -146,22 +149,6 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
     }
 }
 
-/// Plain lines on stderr, filtered by RUST_LOG (default: info). Under
-/// systemd (JOURNAL_STREAM is set) the timestamp is left to journald.
-fn init_logging() {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(false);
-    if std::env::var_os("JOURNAL_STREAM").is_some() {
-        builder.without_time().init();
-    } else {
-        builder.init();
-    }
-}
-
 type Loaded = (Config, String, Option<daemon::operations::ConfigFile>);
 
 /// The configuration, its origin, and the file and text SIGHUP compares with.
@@ -197,7 +184,7 @@ fn run(
     let (config, origin, file) = match load(config.as_ref()) {
         Ok(loaded) => loaded,
         Err(e) => {
-            eprintln!("chameleon: {e}");
+            daemon::service::report_error(&format!("chameleon: {e}"));
             return ExitCode::from(2);
         }
     };
@@ -224,27 +211,30 @@ fn run(
                 chameleon::vision::setup::SetupError::RecordFrames { .. },
             ))),
         ) => {
-            eprintln!("chameleon: {e}");
+            daemon::service::report_error(&format!("chameleon: {e}"));
             ExitCode::from(2)
         }
         // A stale table never reaches the controller: the loader refused it; say which
         // keys changed and how to make the right tables. Exit 2: restarting cannot help.
         Err(daemon::RunError::Graph(daemon::graph::GraphError::Tables(e))) => {
             match chameleon::mpc::inputs::check(&config, &config_path) {
-                Err(stale) => eprintln!("chameleon: not starting: {stale}"),
-                Ok(()) => eprintln!("chameleon: not starting: {e}"),
+                Err(stale) => {
+                    daemon::service::report_error(&format!("chameleon: not starting: {stale}"))
+                }
+                Ok(()) => daemon::service::report_error(&format!("chameleon: not starting: {e}")),
             }
             ExitCode::from(chameleon::mpc::inputs::EXIT_STALE)
         }
         Err(daemon::RunError::Missing(missing)) => {
-            eprintln!("chameleon: not starting, missing at start-up:");
+            let mut text = "chameleon: not starting, missing at start-up:".to_string();
             for line in &missing {
-                eprintln!("  {line}");
+                text.push_str(&format!("\n  {line}"));
             }
+            daemon::service::report_error(&text);
             ExitCode::from(daemon::resources::EXIT_MISSING)
         }
         Err(e) => {
-            eprintln!("chameleon: {e}");
+            daemon::service::report_error(&format!("chameleon: {e}"));
             ExitCode::FAILURE
         }
     }

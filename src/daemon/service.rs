@@ -190,6 +190,81 @@ impl Notifier {
     }
 }
 
+/// Whether `JOURNAL_STREAM` (systemd's `"DEVICE:INODE"` of the stream it connected to
+/// stdout and stderr) names the stream stderr is: then stderr is the journal.
+pub fn journal_stream_matches(journal_stream: &str, device: u64, inode: u64) -> bool {
+    let mut parts = journal_stream.trim().splitn(2, ':');
+    match (
+        parts.next().and_then(|d| d.parse::<u64>().ok()),
+        parts.next().and_then(|i| i.parse::<u64>().ok()),
+    ) {
+        (Some(d), Some(i)) => d == device && i == inode,
+        _ => false,
+    }
+}
+
+/// Whether this process' stderr is the journal (started by systemd, not redirected).
+pub fn stderr_is_journal() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    let Some(var) = std::env::var_os("JOURNAL_STREAM") else {
+        return false;
+    };
+    match std::fs::metadata("/proc/self/fd/2") {
+        Ok(meta) => journal_stream_matches(&var.to_string_lossy(), meta.dev(), meta.ino()),
+        Err(_) => false,
+    }
+}
+
+/// Logging, filtered by RUST_LOG (default: info). Under systemd, with stderr the journal,
+/// events go to journald natively (tracing-journald): each with its priority (error 3,
+/// warn 4, info 6, debug 7: `journalctl -p err` finds the errors) and one entry per event,
+/// a multi-line message included. Elsewhere, plain lines on stderr.
+pub fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    let filter = || EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    if stderr_is_journal() {
+        match tracing_journald::layer() {
+            Ok(layer) => {
+                let layer = layer.with_syslog_identifier("chameleon".to_string());
+                if tracing_subscriber::registry()
+                    .with(filter())
+                    .with(layer)
+                    .try_init()
+                    .is_ok()
+                {
+                    return;
+                }
+            }
+            // No journal socket (a container's systemd): lines on stderr, no timestamp.
+            Err(e) => eprintln!("<4>chameleon: journald not reachable ({e}), logging to stderr"),
+        }
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter())
+            .with_writer(std::io::stderr)
+            .with_ansi(false)
+            .without_time()
+            .try_init();
+        return;
+    }
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter())
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .try_init();
+}
+
+/// An error for the person or the journal: one journal entry at priority err (multi-line
+/// text and all) when stderr is the journal, else the text on stderr.
+pub fn report_error(text: &str) {
+    if stderr_is_journal() {
+        tracing::error!("{text}");
+    } else {
+        eprintln!("{text}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -220,6 +295,15 @@ mod tests {
         let liveness = Liveness::new(1);
         liveness.tick_handle(5).tick();
         assert_eq!(liveness.counts(), vec![0]);
+    }
+
+    #[test]
+    fn the_journal_is_stderr_only_when_the_stream_is_the_same() {
+        assert!(journal_stream_matches("8:12345", 8, 12345));
+        assert!(!journal_stream_matches("8:12345", 8, 12346));
+        assert!(!journal_stream_matches("8:12345", 9, 12345));
+        assert!(!journal_stream_matches("garbage", 8, 12345));
+        assert!(!journal_stream_matches("8:", 8, 0));
     }
 
     #[test]

@@ -463,6 +463,16 @@ mod tests {
     }
 
     #[test]
+    fn the_committed_tables_manifest_is_the_default_configurations() {
+        // mpc_tables/inputs.json ships with the tables (the Debian package's
+        // /usr/share/chameleon/mpc_tables): it must say what they were made from.
+        let text = include_str!("../../mpc_tables/inputs.json");
+        let manifest: Manifest = serde_json::from_str(text).unwrap();
+        let base = Config::embedded_default().unwrap();
+        assert_eq!(manifest.inputs, Manifest::of(&base, Path::new("x")).inputs);
+    }
+
+    #[test]
     fn the_pid_baseline_needs_no_tables() {
         let text = DEFAULT_TOML
             .replacen("law = \"mpc\"", "law = \"pid\"", 1)

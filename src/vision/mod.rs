@@ -27,5 +27,6 @@ pub mod setup;
 pub mod target;
 pub mod task;
 pub mod tracker;
+pub mod triangulate;
 #[cfg(feature = "camera")]
 pub mod v4l2;
