@@ -327,8 +327,7 @@ impl Problem {
             let j = CAMERA_PARAMS + 2 * o.patch;
             let (az, el) = (full[j].to_radians(), full[j + 1].to_radians());
             let d_az = Vector3::new(-el.cos() * az.sin(), el.cos() * az.cos(), 0.0) * per_deg;
-            let d_el =
-                Vector3::new(-el.sin() * az.cos(), -el.sin() * az.sin(), el.cos()) * per_deg;
+            let d_el = Vector3::new(-el.sin() * az.cos(), -el.sin() * az.sin(), el.cos()) * per_deg;
             let to_camera = camera_from_unit * self.rotations[o.pose].inverse();
             for (k, dd) in [(j, d_az), (j + 1, d_el)] {
                 let Some(col) = patch_column[k] else { continue };
@@ -541,7 +540,7 @@ pub fn fit(input: &FitInput, accept: &Acceptance) -> Result<Calibration, Calibra
         (11, accept.max_rotation_std_deg, "deg"),
     ] {
         let std = std_of(k);
-        if !(std <= limit) {
+        if std.is_nan() || std > limit {
             return Err(CalibrationError::PoorConditioning {
                 parameter: NAMES[k],
                 std,

@@ -274,7 +274,7 @@ impl Patch {
                 }
             }
             let det = h11 * h22 - h12 * h12;
-            if !(det.abs() > 1e-9) {
+            if det.is_nan() || det.abs() <= 1e-9 {
                 return None;
             }
             let du = (h22 * b1 - h12 * b2) / det;
