@@ -277,3 +277,24 @@ fn a_unit_that_differs_from_the_tables_exits_2_with_the_keys_and_the_command() {
         "{stderr}"
     );
 }
+
+#[test]
+fn run_refuses_tables_made_for_another_unit_with_exit_2() {
+    // A stale table never reaches the controller, and exit 2 keeps systemd from
+    // restarting a service that a restart cannot fix (RestartPreventExitStatus=2).
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let config = default_with("accel_pos_s2 = 4000", "accel_pos_s2 = 3000");
+    let path = write(dir.path(), "head.toml", &config);
+    let output = binary()
+        .args(["run", "--duration", "1", "--config"])
+        .arg(&path)
+        .output()
+        .expect("the binary runs");
+    let (_, stderr) = text(&output);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("side.right.ptu.accel_pos_s2: tables 4000, configuration 3000"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("chameleon tables generate --config"), "{stderr}");
+}
