@@ -9,6 +9,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod live;
 pub mod messages;
 pub mod mpc;
 pub mod planner;

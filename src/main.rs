@@ -39,7 +39,8 @@ enum Command {
         /// Stop after this many seconds of run time (virtual on the simulated head).
         #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
         duration: Option<Duration>,
-        /// Record every control cycle as JSON lines.
+        /// Record every control cycle: MCAP (frames included, for Foxglove)
+        /// when FILE ends in .mcap, else JSON lines (docs/recording.md).
         #[arg(long, value_name = "FILE")]
         record: Option<PathBuf>,
         /// Run the simulated head at wall-clock speed instead of as fast as possible.
@@ -90,6 +91,9 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 fn main() -> ExitCode {
     init_logging();
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Run { .. } | Command::PtuEmulator(_)) {
+        quiet_broken_pipe();
+    }
     match cli.command {
         Command::Run {
             config,
@@ -107,6 +111,32 @@ fn main() -> ExitCode {
         Command::Sim(args) => report(chameleon::replay::cli::run(&args)),
         Command::Status(args) => report(chameleon::daemon::status_cli::run(&args)),
         Command::Plot(args) => report(chameleon::recorder::plot::run(&args)),
+    }
+}
+
+/// A tool whose reader has gone (`chameleon tables describe | head`) ends as
+/// command-line tools do, killed by SIGPIPE (exit status 141 in a shell),
+/// instead of panicking in `println!` on the broken pipe: the Rust runtime
+/// ignores SIGPIPE, this restores the default. Not for `run` and
+/// `ptu-emulator`, which talk to sockets and terminals and handle a peer
+/// that has gone themselves; `run` prints its summary with `print_quietly`.
+fn quiet_broken_pipe() {
+    use nix::sys::signal::{SigHandler, Signal, signal};
+    // SAFETY: SIG_DFL installs no handler, so no code runs in signal context;
+    // this runs before any other thread is started.
+    if let Err(e) = unsafe { signal(Signal::SIGPIPE, SigHandler::SigDfl) } {
+        tracing::debug!("cannot restore SIGPIPE: {e}");
+    }
+}
+
+/// Writes `text` on stdout; a reader that has gone is not an error.
+fn print_quietly(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("chameleon: cannot write the summary: {e}");
+        }
     }
 }
 
@@ -203,10 +233,11 @@ fn run(
         config_origin: origin,
         config_file: file,
         record_frames,
+        start_unix_s: source_date_epoch(),
     };
     match daemon::run(&config, &options) {
         Ok(summary) => {
-            print!("{summary}");
+            print_quietly(&summary.to_string());
             if summary.is_clean() {
                 ExitCode::SUCCESS
             } else {
@@ -215,6 +246,7 @@ fn run(
         }
         Err(
             e @ (daemon::RunError::Record { .. }
+            | daemon::RunError::Live(chameleon::live::LiveError::Mcap { .. })
             | daemon::RunError::Graph(daemon::graph::GraphError::Camera(
                 chameleon::vision::setup::SetupError::RecordFrames { .. },
             ))),
@@ -232,6 +264,19 @@ fn run(
         Err(e) => {
             eprintln!("chameleon: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// `SOURCE_DATE_EPOCH` (the reproducible-builds convention), if set: the
+/// start time written in the recording, so that a rerun is the same bytes.
+fn source_date_epoch() -> Option<f64> {
+    let text = std::env::var("SOURCE_DATE_EPOCH").ok()?;
+    match text.trim().parse::<u64>() {
+        Ok(seconds) => Some(seconds as f64),
+        Err(_) => {
+            tracing::warn!("SOURCE_DATE_EPOCH={text:?} is not a number of seconds; ignored");
+            None
         }
     }
 }

@@ -51,3 +51,87 @@ fn generate_eval_describe_bench_plot() {
     let err = call(&["eval", "--table", "/nonexistent/t.json", "--state", "0,0"]).unwrap_err();
     assert!(err.to_string().contains("/nonexistent/t.json"));
 }
+
+#[test]
+fn the_pursuit_table_is_drawn_in_positions_with_a_legend_of_laws() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let pursuit = std::fs::read_dir(root.join("mpc_tables"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("pursuit-"))
+        })
+        .expect("the default's pursuit table is committed");
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("pursuit.svg");
+    call(&[
+        "plot",
+        "--table",
+        pursuit.to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+    ])
+    .unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    let t = Table::load(&pursuit, None).unwrap();
+    assert_eq!(text.matches("<polygon").count(), t.header.regions);
+    // Fig. 6.3: error (positions) against error speed (positions/s), +-30 positions.
+    for needle in [
+        "tracking error (positions)",
+        "tracking error speed (positions/s)",
+        "law 0",
+        "infeasible",
+        "\n30\n",
+        "\n-30\n",
+    ] {
+        assert!(text.contains(needle), "{needle} missing");
+    }
+    assert!(!text.contains("hsl("));
+}
+
+/// Runs the binary with its stdout a pipe nobody reads (the read end closed
+/// before it starts): every write fails with EPIPE.
+fn with_closed_stdout(args: &[&str]) -> std::process::Output {
+    use std::os::fd::OwnedFd;
+    let (read_end, write_end): (OwnedFd, OwnedFd) = nix::unistd::pipe().unwrap();
+    drop(read_end);
+    std::process::Command::new(env!("CARGO_BIN_EXE_chameleon"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::from(write_end))
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_reader_that_has_gone_ends_the_tools_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    for args in [
+        &[
+            "tables",
+            "describe",
+            "--table",
+            "mpc_tables/double_integrator_lqr.json",
+        ][..],
+        &[
+            "plan",
+            "--scenario",
+            "config/scan_1d_two_cameras.toml",
+            "--steps",
+            "5",
+        ],
+        &["check-config", "config/default.toml"],
+    ] {
+        let output = with_closed_stdout(args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(
+            output.status.success() || output.status.signal() == Some(13),
+            "{args:?}: {:?} {stderr}",
+            output.status
+        );
+    }
+}

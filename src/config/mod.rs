@@ -431,6 +431,9 @@ pub struct RecordConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServiceConfig {
     pub status_socket: StatusSocket,
+    /// Where the Foxglove live view listens (`live_view = "127.0.0.1:8765"`);
+    /// `None` (the default, or `"off"`): no live view.
+    pub live_view: Option<std::net::SocketAddr>,
 }
 
 /// Where `chameleon status` finds the running head.

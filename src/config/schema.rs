@@ -45,6 +45,7 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
         Some(s) => read_service(s, &mut problems),
         None => Some(ServiceConfig {
             status_socket: StatusSocket::Auto,
+            live_view: None,
         }),
     };
     let mpc = root
@@ -784,9 +785,21 @@ fn read_service(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<ServiceC
             _ => None,
         },
     );
+    let live_view = s.optional(
+        "live_view",
+        None,
+        "\"off\" or an address such as \"127.0.0.1:8765\"",
+        p,
+        |v| match v {
+            toml::de::DeValue::String(text) if text.as_ref() == "off" => Some(None),
+            toml::de::DeValue::String(text) => text.parse().ok().map(Some),
+            _ => None,
+        },
+    );
     s.finish(p);
     Some(ServiceConfig {
         status_socket: status_socket?,
+        live_view: live_view?,
     })
 }
 

@@ -114,9 +114,14 @@ impl fmt::Display for Summary {
         if let Some(r) = &self.recording {
             write!(
                 f,
-                "recording: {} ({} lines",
+                "recording: {} ({} {}",
                 r.path.display(),
-                r.stats.lines
+                r.stats.lines,
+                if crate::daemon::supervisor::is_mcap(&r.path) {
+                    "messages"
+                } else {
+                    "lines"
+                }
             )?;
             if r.lost > 0 {
                 write!(f, ", {} records LOST", r.lost)?;

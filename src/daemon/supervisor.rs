@@ -34,6 +34,22 @@ pub struct RunOptions {
     pub config_file: Option<ConfigFile>,
     /// Write every camera's frames here, one folder per side (`--record-frames`).
     pub record_frames: Option<PathBuf>,
+    /// When the run starts, seconds since the Unix epoch, for the recording's
+    /// header and message times; `None`: the wall clock now. A fixed start
+    /// makes two runs of one configuration and seed the same bytes.
+    pub start_unix_s: Option<f64>,
+}
+
+/// Whether `--record` asks for MCAP (`.mcap`) rather than JSON lines.
+pub fn is_mcap(path: &std::path::Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+}
+
+fn now_unix_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -52,6 +68,8 @@ pub enum RunError {
     Missing(Vec<String>),
     #[error(transparent)]
     Socket(#[from] SocketError),
+    #[error(transparent)]
+    Live(#[from] crate::live::LiveError),
 }
 
 /// Runs the head described by `config` until it should stop.
@@ -60,7 +78,11 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
     if wall && !(options.realtime || config.sim.realtime) {
         tracing::info!("a side uses the serial driver: the run goes at wall-clock speed");
     }
-    let mode = if wall || options.realtime || config.sim.realtime {
+    let live_view = config.service.live_view;
+    if live_view.is_some() && !(wall || options.realtime || config.sim.realtime) {
+        tracing::info!("the live view is on: the run goes at wall-clock speed");
+    }
+    let mode = if wall || options.realtime || config.sim.realtime || live_view.is_some() {
         TimeMode::Wall
     } else {
         TimeMode::Virtual
@@ -72,7 +94,18 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
     }
     // Open the recording before anything moves: a bad path is refused up front.
     let settings = RecorderSettings::from_config(&config.record);
-    let record_file = match &options.record {
+    let start_unix_s = options.start_unix_s.unwrap_or_else(now_unix_s);
+    let mcap = options.record.as_deref().filter(|p| is_mcap(p));
+    let live = match (live_view, mcap) {
+        (None, None) => None,
+        (listen, mcap) => Some(crate::live::LiveView::open(
+            config,
+            listen,
+            mcap,
+            start_unix_s,
+        )?),
+    };
+    let record_file = match options.record.as_ref().filter(|p| !is_mcap(p)) {
         Some(path) => Some(
             RotatingFile::create(path, settings.rotation).map_err(|source| RunError::Record {
                 path: path.clone(),
@@ -89,10 +122,21 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<Summary, RunError> {
         .build()
         .map_err(RunError::Runtime)?;
     let wall_start = Instant::now();
-    let outcome = runtime.block_on(supervise(config, options, mode, record_file));
+    let mut live = live;
+    let outcome = runtime.block_on(supervise(
+        config,
+        options,
+        mode,
+        record_file,
+        live.as_mut(),
+        start_unix_s,
+    ));
     // A PTU worker abandoned while it initialised a unit must not hold the
     // exit (dropping the runtime would wait for its thread).
     runtime.shutdown_timeout(Duration::from_millis(10));
+    if let Some(live) = live {
+        live.stop();
+    }
     let mut summary = outcome?;
     summary.wall_s = wall_start.elapsed().as_secs_f64();
     Ok(summary)
@@ -103,6 +147,8 @@ async fn supervise(
     options: &RunOptions,
     mode: TimeMode,
     record_file: Option<RotatingFile>,
+    mut live: Option<&mut crate::live::LiveView>,
+    start_unix_s: f64,
 ) -> Result<Summary, RunError> {
     let clock = Clock::start(mode);
     let cancel = CancellationToken::new();
@@ -125,12 +171,28 @@ async fn supervise(
         Some(tap) => records.with_tap(tap),
         None => records,
     };
+    // The live view and MCAP recording see what the JSON recorder sees.
+    let records = match live.as_ref().and_then(|l| l.tap()) {
+        Some(tap) => records.with_tap(tap),
+        None => records,
+    };
     records.record(Record::Header(Header {
         format: FORMAT,
         version: VERSION,
+        chameleon_version: env!("CARGO_PKG_VERSION").to_string(),
+        start_unix_s,
         seed: config.sim.seed,
         config: options.config_origin.clone(),
+        config_text: match &options.config_file {
+            Some(file) => file.text.clone(),
+            None if options.config_origin == crate::config::DEFAULT_ORIGIN => {
+                crate::config::DEFAULT_TOML.to_string()
+            }
+            None => String::new(),
+        },
+        config_resolved: format!("{config:#?}"),
         sides: config.sides.iter().map(|s| s.name.clone()).collect(),
+        mount_yaw_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),
         frame_rate_hz: config.head.frame_rate_hz,
         time: match mode {
             TimeMode::Virtual => "virtual",
@@ -148,6 +210,12 @@ async fn supervise(
         options.record_frames.as_deref(),
     )?;
     drop(ended_tx);
+    let live_task = live.as_mut().and_then(|l| {
+        l.spawn(
+            graph.sides.iter().map(|s| s.tap.frames.clone()).collect(),
+            graph.planner_belief.clone(),
+        )
+    });
     operations.start(
         config,
         clock,
@@ -187,7 +255,23 @@ async fn supervise(
     let lost = records.lost();
     drop(records);
     operations.shutdown().await;
+    let live_stats = match live_task {
+        Some(task) => Some(task.await.unwrap_or_else(|e| crate::live::LiveStats {
+            error: Some(format!("the live view failed: {e}")),
+            ..Default::default()
+        })),
+        None => None,
+    };
     let recording = match (recorder_task, &options.record) {
+        (None, Some(path)) if is_mcap(path) => live_stats.map(|live| RecordingSummary {
+            path: path.clone(),
+            stats: RecorderStats {
+                lines: live.messages,
+                rotations: 0,
+                error: live.error,
+            },
+            lost: lost + live.lost,
+        }),
         (Some(task), Some(path)) => Some(RecordingSummary {
             path: path.clone(),
             stats: task.await.unwrap_or_else(|e| RecorderStats {

@@ -64,15 +64,21 @@ pub enum TablesCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Draw a 2-D cut of the partition as SVG, regions coloured by law.
+    /// Draw a 2-D cut of the partition as SVG (Fig. 6.3), regions coloured by law, in
+    /// physical units for the head tables.
     Plot {
         #[arg(long)]
         table: PathBuf,
         #[arg(long)]
         out: PathBuf,
-        /// Fix the other parameters: `--fix 2=0 --fix 3=0` (index into the parameters).
+        /// Fix the other parameters: `--fix 2=0 --fix 3=0` (index into the
+        /// parameters; values in the table's own, normalised, units).
         #[arg(long)]
         fix: Vec<String>,
+        /// The configuration whose head tables give the physical units (positions,
+        /// positions/s); without it the embedded default's.
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -102,8 +108,9 @@ pub fn run(cmd: &TablesCommand) -> anyhow::Result<ExitCode> {
             table,
             out,
             fix,
+            config,
             json,
-        } => plot(table, out, fix, *json),
+        } => plot(table, out, fix, config.as_deref(), *json),
     }
 }
 
@@ -409,7 +416,13 @@ fn polygon(A: &[[f64; 2]], b: &[f64]) -> Vec<[f64; 2]> {
     v
 }
 
-fn plot(table: &Path, out: &Path, fix: &[String], as_json: bool) -> anyhow::Result<ExitCode> {
+fn plot(
+    table: &Path,
+    out: &Path,
+    fix: &[String],
+    config: Option<&Path>,
+    as_json: bool,
+) -> anyhow::Result<ExitCode> {
     let t = Table::load(table, None)?;
     let law = t.law();
     let n = law.n_theta();
@@ -455,47 +468,42 @@ fn plot(table: &Path, out: &Path, fix: &[String], as_json: bool) -> anyhow::Resu
             polys.push((law.region_law(i), p));
         }
     }
-    let pts = polys.iter().flat_map(|(_, p)| p.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in pts {
-        x0 = x0.min(p[0]);
-        x1 = x1.max(p[0]);
-        y0 = y0.min(p[1]);
-        y1 = y1.max(p[1]);
-    }
     if polys.is_empty() {
         bail!("the cut meets no region");
     }
-    let (w, h) = (800.0, 600.0);
-    let sx = |x: f64| 40.0 + (x - x0) / (x1 - x0).max(1e-12) * (w - 80.0);
-    let sy = |y: f64| h - 40.0 - (y - y0) / (y1 - y0).max(1e-12) * (h - 80.0);
-    let mut svg = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
-    );
-    for (j, p) in &polys {
-        // Golden-angle hues: neighbouring law indices get distinct colours.
-        let hue = (*j as f64 * 137.508) % 360.0;
-        let pts: Vec<String> = p
-            .iter()
-            .map(|q| format!("{:.2},{:.2}", sx(q[0]), sy(q[1])))
-            .collect();
-        svg.push_str(&format!(
-            "<polygon points=\"{}\" fill=\"hsl({hue:.0},65%,65%)\" stroke=\"black\" stroke-width=\"0.6\"/>\n",
-            pts.join(" ")
-        ));
-    }
     let names = &t.body.parameters;
-    svg.push_str(&format!(
-        "<text x=\"{}\" y=\"{}\" font-size=\"14\">{} in [{x0:.3}, {x1:.3}]</text>\n<text x=\"10\" y=\"20\" font-size=\"14\">{} in [{y0:.3}, {y1:.3}]; {} regions, {} laws ({})</text>\n</svg>\n",
-        w / 2.0 - 80.0,
-        h - 10.0,
-        names[free[0]],
-        names[free[1]],
-        polys.len(),
-        law.n_laws(),
-        t.header.problem.name
-    ));
-    std::fs::write(out, svg).with_context(|| format!("writing {}", out.display()))?;
+    let config = match config {
+        Some(path) => crate::config::Config::load(path)?,
+        None => crate::config::Config::embedded_default()?,
+    };
+    let physical = super::plot::physical_parameters(&config, &t.header);
+    let axis = |k: usize| match &physical {
+        Some(axes) if k < axes.len() => axes[k].clone(),
+        _ => super::plot::ParameterAxis {
+            label: names
+                .get(k)
+                .cloned()
+                .unwrap_or_else(|| format!("parameter {k}")),
+            scale: 1.0,
+        },
+    };
+    let problem = MpcProblem::from_raw(&t.header.problem)?;
+    let (lo, hi) = problem.parameter_set()?.bounding_box()?;
+    let fixed_text: Vec<String> = fix.iter().map(|f| format!("--fix {f}")).collect();
+    let cut = super::plot::PartitionCut {
+        title: format!(
+            "{} ({} laws{}{})",
+            t.header.problem.name,
+            law.n_laws(),
+            if fixed_text.is_empty() { "" } else { "; " },
+            fixed_text.join(", ")
+        ),
+        regions: polys.clone(),
+        laws: law.n_laws(),
+        axes: [axis(free[0]), axis(free[1])],
+        domain: [[lo[free[0]], hi[free[0]]], [lo[free[1]], hi[free[1]]]],
+    };
+    super::plot::draw(&cut, out)?;
     if as_json {
         println!(
             "{}",

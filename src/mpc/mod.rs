@@ -49,6 +49,7 @@ pub mod minmax;
 pub mod mintime;
 pub mod mpqp;
 pub mod online;
+pub mod plot;
 pub mod polytope;
 pub mod problem;
 pub mod solve;

@@ -3,8 +3,11 @@
 //! A recording is a text file with one JSON object per line; `"kind"` says
 //! what the line is:
 //! - `header` (first line): `format` = `"chameleon-record"`, `version` = 1,
-//!   the seed, the configuration's origin, the sides, the frame rate and the
-//!   time mode (`"virtual"` or `"wall"`).
+//!   `chameleon_version`, `start_unix_s`, the seed, the configuration's
+//!   origin (`config`), its text (`config_text`) and the whole validated
+//!   configuration (`config_resolved`), the sides and their `mount_yaw_deg`,
+//!   the frame rate and the
+//!   time mode (`"virtual"` or `"wall"`). docs/recording.md has the rest.
 //! - `cycle`: one control cycle of one side: `t_s` (when the cycle ran),
 //!   `side`, `frame`, `captured_s` (exposure of the frame it used), `mode`,
 //!   `region`, `head` (what the PTU driver last read: `available`, `pan_pos`,
@@ -42,9 +45,21 @@ pub enum Record {
 pub struct Header {
     pub format: &'static str,
     pub version: u32,
+    /// The binary's version (`CARGO_PKG_VERSION`).
+    pub chameleon_version: String,
+    /// When the run started, seconds since the Unix epoch (`RunOptions::start_unix_s`).
+    pub start_unix_s: f64,
     pub seed: u64,
+    /// Where the configuration came from.
     pub config: String,
+    /// The configuration file as read (the embedded default's text without `--config`).
+    pub config_text: String,
+    /// The whole validated configuration, defaults filled in (Rust debug notation).
+    pub config_resolved: String,
     pub sides: Vec<String>,
+    /// Each side's mount yaw, degrees, in `sides` order: the target's head-frame
+    /// azimuth minus it is the pan that would look at it.
+    pub mount_yaw_deg: Vec<f64>,
     pub frame_rate_hz: f64,
     pub time: &'static str,
 }

@@ -6,8 +6,13 @@
 //! own), so new modes need no change here: each distinct word gets a colour,
 //! in order of first appearance. Angles are the head position the driver
 //! read (`head.pan_pos`, `head.tilt_pos`) converted with the unit's
-//! resolution, and in simulation also the true angle at exposure
-//! (`truth.pan_deg`, `truth.tilt_deg`).
+//! resolution, in simulation also the true angle at exposure
+//! (`truth.pan_deg`, `truth.tilt_deg`) and the target's direction as the
+//! pan and tilt that would look at it (`truth.target`, less the side's
+//! mount yaw), broken where it wraps at +-180 degrees.
+//!
+//! A recording is either format (docs/recording.md): JSON lines, or MCAP,
+//! whose `/chameleon/record` topic holds the same lines.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -19,7 +24,8 @@ pub const D46_ARCSEC_PER_POS: f64 = 185.1428;
 
 #[derive(Debug, clap::Args)]
 pub struct PlotArgs {
-    /// A recording (`chameleon run --record`), or one of its rotated files.
+    /// A recording (`chameleon run --record`: JSON lines or MCAP), or one of
+    /// its rotated files.
     #[arg(long, value_name = "FILE")]
     pub record: PathBuf,
     /// The SVG to write.
@@ -50,6 +56,46 @@ pub enum PlotInputError {
     Empty { path: String },
     #[error("--arcsec-per-pos must be a positive number, found {0}")]
     Resolution(f64),
+    #[error("{path}: not a readable MCAP recording: {why}")]
+    Mcap { path: String, why: String },
+}
+
+/// The first bytes of every MCAP file.
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+/// The MCAP topic that carries the JSON-lines records (`live::topics::RECORD_TOPIC`).
+const RECORD_TOPIC: &str = crate::live::topics::RECORD_TOPIC;
+
+/// A recording's JSON lines, from either format.
+pub fn recording_text(bytes: &[u8], origin: &str) -> Result<String, PlotInputError> {
+    if !bytes.starts_with(MCAP_MAGIC) {
+        return String::from_utf8(bytes.to_vec()).map_err(|e| PlotInputError::BadLine {
+            path: origin.to_string(),
+            line: 0,
+            why: format!("not text: {e}"),
+        });
+    }
+    let bad = |why: String| PlotInputError::Mcap {
+        path: origin.to_string(),
+        why,
+    };
+    let mut lines: Vec<(u64, String)> = Vec::new();
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| bad(e.to_string()))?;
+    for message in stream {
+        let message = message.map_err(|e| bad(e.to_string()))?;
+        if message.channel.topic != RECORD_TOPIC {
+            continue;
+        }
+        let line = String::from_utf8(message.data.into_owned())
+            .map_err(|e| bad(format!("a {RECORD_TOPIC} message is not text: {e}")))?;
+        lines.push((message.log_time, line));
+    }
+    // Chunks are in log order already; a stable sort keeps equal times as written.
+    lines.sort_by_key(|(t, _)| *t);
+    Ok(lines
+        .into_iter()
+        .map(|(_, line)| line)
+        .collect::<Vec<_>>()
+        .join("\n"))
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +113,10 @@ pub struct SideTrace {
     pub head: Vec<(f64, f64, f64)>,
     /// (t, pan deg, tilt deg) true at exposure (simulation only).
     pub truth: Vec<(f64, f64, f64)>,
+    /// (t, pan deg, tilt deg) that would look at the target (simulation only,
+    /// and only if the header gives the mount yaw).
+    pub target: Vec<(f64, f64, f64)>,
+    pub mount_yaw_deg: Option<f64>,
     /// Runs of one mode: (from, to, mode).
     pub modes: Vec<(f64, f64, String)>,
 }
@@ -98,11 +148,14 @@ pub fn traces(
                 });
             }
             if let Some(names) = value["sides"].as_array() {
+                let yaws = value["mount_yaw_deg"].as_array();
                 sides = names
                     .iter()
                     .filter_map(|n| n.as_str())
-                    .map(|name| SideTrace {
+                    .enumerate()
+                    .map(|(i, name)| SideTrace {
                         name: name.to_string(),
+                        mount_yaw_deg: yaws.and_then(|y| y.get(i)).and_then(|y| y.as_f64()),
                         ..SideTrace::default()
                     })
                     .collect();
@@ -144,6 +197,13 @@ pub fn traces(
         ) {
             side.truth.push((t, p, q));
         }
+        if let (Some(yaw), Some(az), Some(el)) = (
+            side.mount_yaw_deg,
+            value["truth"]["target"]["azimuth_deg"].as_f64(),
+            value["truth"]["target"]["elevation_deg"].as_f64(),
+        ) {
+            side.target.push((t, crate::config::wrap_deg(az - yaw), el));
+        }
         match side.modes.last_mut() {
             Some((_, to, last)) if *last == mode => *to = t,
             Some((_, to, _)) => {
@@ -184,6 +244,87 @@ const MODE_COLOURS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+/// A series cut where it jumps by more than `max_jump` between neighbours
+/// (an angle wrapping at +-180 degrees), so the jump is drawn as a break
+/// rather than a line across the plot.
+pub fn broken_at_jumps(points: &[(f64, f64)], max_jump: f64) -> Vec<Vec<(f64, f64)>> {
+    let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
+    for &point in points {
+        match runs.last_mut() {
+            Some(run)
+                if run
+                    .last()
+                    .is_some_and(|last| (point.1 - last.1).abs() <= max_jump) =>
+            {
+                run.push(point)
+            }
+            _ => runs.push(vec![point]),
+        }
+    }
+    runs
+}
+
+/// A jump larger than this between two cycles is a wrap, not a motion.
+const WRAP_JUMP_DEG: f64 = 180.0;
+const TARGET_COLOUR: RGBColor = RGBColor(31, 119, 180);
+const TRUTH_COLOUR: RGBColor = RGBColor(214, 39, 40);
+
+/// Where the legend goes: a column right of the panels, never on the data.
+pub const LEGEND_WIDTH: u32 = 220;
+
+/// One entry of a legend drawn beside the panels.
+pub enum LegendEntry {
+    Swatch(String, RGBAColor),
+    Line(String, RGBColor, u32),
+    Dashed(String, RGBColor),
+    Marker(String, RGBColor),
+}
+
+/// Draws `entries` top-down in `area` (a column beside the panels).
+pub fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    entries: &[LegendEntry],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    area.draw(&Text::new(title.to_string(), (10, 16), ("sans-serif", 15)))?;
+    for (k, entry) in entries.iter().enumerate() {
+        let y = 44 + 22 * k as i32;
+        let (label, x) = match entry {
+            LegendEntry::Swatch(label, colour) => {
+                area.draw(&Rectangle::new([(10, y - 7), (34, y + 7)], colour.filled()))?;
+                (label, 42)
+            }
+            LegendEntry::Line(label, colour, width) => {
+                area.draw(&PathElement::new(
+                    vec![(10, y), (34, y)],
+                    colour.stroke_width(*width),
+                ))?;
+                (label, 42)
+            }
+            LegendEntry::Dashed(label, colour) => {
+                for x0 in [10, 20, 30] {
+                    area.draw(&PathElement::new(
+                        vec![(x0, y), (x0 + 5, y)],
+                        colour.stroke_width(2),
+                    ))?;
+                }
+                (label, 42)
+            }
+            LegendEntry::Marker(label, colour) => {
+                area.draw(&TriangleMarker::new((22, y), 6, colour.filled()))?;
+                (label, 42)
+            }
+        };
+        area.draw(&Text::new(label.clone(), (x, y - 7), ("sans-serif", 13)))?;
+    }
+    Ok(())
+}
+
+/// The colour of the `index`-th mode, as shaded behind the data.
+pub fn mode_colour(index: usize) -> RGBAColor {
+    MODE_COLOURS[index % MODE_COLOURS.len()].mix(0.18)
+}
+
 /// Draws the traces to `path`.
 pub fn draw(sides: &[SideTrace], path: &Path) -> Result<(), PlotDrawError> {
     let err = |e: &dyn std::fmt::Display| PlotDrawError {
@@ -192,22 +333,27 @@ pub fn draw(sides: &[SideTrace], path: &Path) -> Result<(), PlotDrawError> {
     };
     let modes = mode_names(sides);
     let rows = sides.len() * 2;
-    let root = SVGBackend::new(path, (1000, 240 * rows as u32)).into_drawing_area();
+    let root = SVGBackend::new(path, (1000 + LEGEND_WIDTH, 240 * rows as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let areas = root.split_evenly((rows, 1));
+    let (panels, legend) = root.split_horizontally(1000);
+    let areas = panels.split_evenly((rows, 1));
     let t_end = sides
         .iter()
         .filter_map(|s| s.head.last().map(|h| h.0))
         .fold(0.0_f64, f64::max)
         .max(1e-3);
+    let any_truth = sides.iter().any(|s| !s.truth.is_empty());
+    let any_target = sides.iter().any(|s| !s.target.is_empty());
     for (k, side) in sides.iter().enumerate() {
         for (axis, area) in [(0usize, &areas[2 * k]), (1, &areas[2 * k + 1])] {
             let pick = |p: &(f64, f64, f64)| (p.0, if axis == 0 { p.1 } else { p.2 });
             let head: Vec<(f64, f64)> = side.head.iter().map(pick).collect();
             let truth: Vec<(f64, f64)> = side.truth.iter().map(pick).collect();
+            let target: Vec<(f64, f64)> = side.target.iter().map(pick).collect();
             let (lo, hi) = head
                 .iter()
                 .chain(&truth)
+                .chain(&target)
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
                     (lo.min(p.1), hi.max(p.1))
                 });
@@ -231,44 +377,58 @@ pub fn draw(sides: &[SideTrace], path: &Path) -> Result<(), PlotDrawError> {
                 .draw()
                 .map_err(|e| err(&e))?;
             for (m, mode) in modes.iter().enumerate() {
-                let colour = MODE_COLOURS[m % MODE_COLOURS.len()];
-                let runs: Vec<(f64, f64)> = side
-                    .modes
-                    .iter()
-                    .filter(|(_, _, name)| name == mode)
-                    .map(|(a, b, _)| (*a, *b))
-                    .collect();
+                let colour = mode_colour(m);
                 chart
-                    .draw_series(runs.into_iter().map(|(a, b)| {
-                        Rectangle::new([(a, lo), (b, hi)], colour.mix(0.18).filled())
-                    }))
-                    .map_err(|e| err(&e))?
-                    .label(mode.as_str())
-                    .legend(move |(x, y)| {
-                        Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.mix(0.4).filled())
-                    });
+                    .draw_series(
+                        side.modes
+                            .iter()
+                            .filter(|(_, _, name)| name == mode)
+                            .map(|(a, b, _)| Rectangle::new([(*a, lo), (*b, hi)], colour.filled())),
+                    )
+                    .map_err(|e| err(&e))?;
+            }
+            for run in broken_at_jumps(&target, WRAP_JUMP_DEG) {
+                chart
+                    .draw_series(LineSeries::new(run, TARGET_COLOUR.stroke_width(1)))
+                    .map_err(|e| err(&e))?;
             }
             chart
                 .draw_series(LineSeries::new(head, BLACK.stroke_width(2)))
-                .map_err(|e| err(&e))?
-                .label("head (read by the driver)")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-            if !truth.is_empty() {
-                chart
-                    .draw_series(LineSeries::new(truth, RED))
-                    .map_err(|e| err(&e))?
-                    .label("true (simulation)")
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
                 .map_err(|e| err(&e))?;
+            for run in broken_at_jumps(&truth, WRAP_JUMP_DEG) {
+                chart
+                    .draw_series(LineSeries::new(run, TRUTH_COLOUR))
+                    .map_err(|e| err(&e))?;
+            }
         }
     }
+    let mut entries: Vec<LegendEntry> = modes
+        .iter()
+        .enumerate()
+        .map(|(m, mode)| {
+            LegendEntry::Swatch(mode.clone(), MODE_COLOURS[m % MODE_COLOURS.len()].mix(0.4))
+        })
+        .collect();
+    entries.push(LegendEntry::Line(
+        "head (read by the driver)".into(),
+        BLACK,
+        2,
+    ));
+    if any_truth {
+        entries.push(LegendEntry::Line(
+            "head, true (simulation)".into(),
+            TRUTH_COLOUR,
+            1,
+        ));
+    }
+    if any_target {
+        entries.push(LegendEntry::Line(
+            "target direction (simulation)".into(),
+            TARGET_COLOUR,
+            1,
+        ));
+    }
+    draw_legend(&legend, "modes (shaded)", &entries).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
@@ -278,10 +438,11 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<ExitCode> {
         return Err(PlotInputError::Resolution(args.arcsec_per_pos).into());
     }
     let origin = args.record.display().to_string();
-    let text = std::fs::read_to_string(&args.record).map_err(|source| PlotInputError::Read {
+    let bytes = std::fs::read(&args.record).map_err(|source| PlotInputError::Read {
         path: origin.clone(),
         source,
     })?;
+    let text = recording_text(&bytes, &origin)?;
     let sides = traces(&text, &origin, args.arcsec_per_pos / 3600.0)?;
     draw(&sides, &args.out)?;
     let cycles: usize = sides.iter().map(|s| s.head.len()).sum();
@@ -376,5 +537,68 @@ mod tests {
         ] {
             assert!(svg.contains(label), "{label} missing");
         }
+    }
+
+    #[test]
+    fn a_wrap_is_a_break_not_a_line_across() {
+        let runs = broken_at_jumps(
+            &[(0.0, 170.0), (0.1, 179.0), (0.2, -179.0), (0.3, -170.0)],
+            180.0,
+        );
+        assert_eq!(
+            runs,
+            vec![
+                vec![(0.0, 170.0), (0.1, 179.0)],
+                vec![(0.2, -179.0), (0.3, -170.0)]
+            ]
+        );
+        assert_eq!(broken_at_jumps(&[], 180.0), Vec::<Vec<(f64, f64)>>::new());
+    }
+
+    #[test]
+    fn the_target_is_drawn_as_the_pan_that_would_look_at_it() {
+        let header = "{\"kind\":\"header\",\"format\":\"chameleon-record\",\"version\":1,\
+                      \"sides\":[\"right\"],\"mount_yaw_deg\":[-90.0]}";
+        let line = "{\"kind\":\"cycle\",\"t_s\":0.5,\"side\":\"right\",\"mode\":\"pursuit\",\
+                    \"head\":{\"pan_pos\":0,\"tilt_pos\":0},\"truth\":{\"pan_deg\":0.0,\"tilt_deg\":0.0,\
+                    \"target\":{\"azimuth_deg\":-80.0,\"elevation_deg\":5.0,\"pixel\":null}}}";
+        let sides = traces(&format!("{header}\n{line}"), "r", 0.05).unwrap();
+        assert_eq!(sides[0].target, vec![(0.5, 10.0, 5.0)]);
+    }
+
+    #[test]
+    fn an_mcap_recording_gives_its_record_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        let lines = [HEADER.to_string(), cycle(0.0, "right", "idle", 0)];
+        {
+            let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+            let mut writer = mcap::Writer::new(file).unwrap();
+            let channel = writer
+                .add_channel(0, RECORD_TOPIC, "json", &std::collections::BTreeMap::new())
+                .unwrap();
+            for (k, line) in lines.iter().enumerate() {
+                writer
+                    .write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: channel,
+                            sequence: k as u32,
+                            log_time: k as u64,
+                            publish_time: k as u64,
+                        },
+                        line.as_bytes(),
+                    )
+                    .unwrap();
+            }
+            writer.finish().unwrap();
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(recording_text(&bytes, "r.mcap").unwrap(), lines.join("\n"));
+        let mut broken = bytes.clone();
+        broken.truncate(40);
+        assert!(matches!(
+            recording_text(&broken, "r.mcap"),
+            Err(PlotInputError::Mcap { .. })
+        ));
     }
 }

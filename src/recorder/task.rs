@@ -9,8 +9,9 @@
 //! The file rotates by size ([`RotatingFile`]); the flush interval and the
 //! rotation can change while it runs (a configuration reload).
 //!
-//! A sink may also carry a [`RecordTap`]: something that sees every record
-//! as it is made (the live status), whether or not a file is written.
+//! A sink may also carry [`RecordTap`]s: things that see every record as it
+//! is made (the live status, the Foxglove live view and MCAP recording),
+//! whether or not a JSON-lines file is written.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -33,7 +34,7 @@ pub const QUEUE_LEN: usize = 4096;
 #[derive(Clone)]
 pub struct RecordSink {
     sender: Option<mpsc::Sender<Record>>,
-    tap: Option<Arc<dyn RecordTap>>,
+    taps: Vec<Arc<dyn RecordTap>>,
     lost: Arc<AtomicU64>,
 }
 
@@ -41,7 +42,7 @@ impl std::fmt::Debug for RecordSink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RecordSink")
             .field("file", &self.sender.is_some())
-            .field("tap", &self.tap.is_some())
+            .field("taps", &self.taps.len())
             .field("lost", &self.lost())
             .finish()
     }
@@ -52,25 +53,26 @@ impl RecordSink {
     pub fn disabled() -> RecordSink {
         RecordSink {
             sender: None,
-            tap: None,
+            taps: Vec::new(),
             lost: Arc::new(AtomicU64::new(0)),
         }
     }
 
-    /// The same sink, every record also shown to `tap`.
+    /// The same sink, every record also shown to `tap` (after the taps
+    /// already there).
     pub fn with_tap(mut self, tap: Arc<dyn RecordTap>) -> RecordSink {
-        self.tap = Some(tap);
+        self.taps.push(tap);
         self
     }
 
     /// Whether records are wanted at all (a file or a tap): producers skip
     /// building them otherwise.
     pub fn is_enabled(&self) -> bool {
-        self.sender.is_some() || self.tap.is_some()
+        self.sender.is_some() || !self.taps.is_empty()
     }
 
     pub fn record(&self, record: Record) {
-        if let Some(tap) = &self.tap {
+        for tap in &self.taps {
             tap.observe(&record);
         }
         if let Some(sender) = &self.sender {
@@ -130,7 +132,7 @@ pub fn recorder(
     let (sender, records) = mpsc::channel(QUEUE_LEN);
     let sink = RecordSink {
         sender: Some(sender),
-        tap: None,
+        taps: Vec::new(),
         lost: Arc::new(AtomicU64::new(0)),
     };
     let first = *settings.borrow_and_update();

@@ -90,6 +90,7 @@ pub fn simulate(
         config_origin: scenario.path.display().to_string(),
         config_file: None,
         record_frames: None,
+        start_unix_s: None,
     };
     let summary = daemon::run(&scenario.config, &options)
         .with_context(|| format!("running scenario {}", scenario.path.display()))?;

@@ -11,6 +11,8 @@ fn record(config: &Config, seconds: u64) -> Vec<u8> {
     let options = RunOptions {
         duration: Some(Duration::from_secs(seconds)),
         record: Some(path.clone()),
+        // The start time is in the header: the same start, the same bytes.
+        start_unix_s: Some(1.8e9),
         ..RunOptions::default()
     };
     let summary = run(config, &options).expect("the run starts");

@@ -3,6 +3,7 @@
 mod config_errors;
 mod determinism;
 mod emulated_link;
+mod live_view;
 mod ptu_driver;
 mod relay;
 mod run;
