@@ -7,8 +7,9 @@ set -eu
 seconds=${1:-20}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-cargo build --quiet --bin chameleon
-bin=target/debug/chameleon
+# CHAMELEON=path: a binary already built.
+bin=${CHAMELEON:-target/debug/chameleon}
+[ -n "${CHAMELEON:-}" ] || cargo build --quiet --bin chameleon
 # The same start time for both: the two runs are then the same records.
 export SOURCE_DATE_EPOCH=1800000000
 "$bin" run --duration "$seconds" --record "$work/run.mcap" >/dev/null

@@ -7,8 +7,9 @@ command -v rsvg-convert >/dev/null || {
     echo "rsvg-convert is missing: apt-get install librsvg2-bin" >&2
     exit 1
 }
-cargo build --quiet --bin chameleon
-bin=target/debug/chameleon
+# CHAMELEON=path: a binary already built.
+bin=${CHAMELEON:-target/debug/chameleon}
+[ -n "${CHAMELEON:-}" ] || cargo build --quiet --bin chameleon
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 export SOURCE_DATE_EPOCH=1800000000

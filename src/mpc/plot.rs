@@ -85,9 +85,9 @@ pub struct PartitionCut {
     pub domain: [[f64; 2]; 2],
 }
 
-/// Twelve colours a reader can tell apart (Tableau 20's first ten, then two
-/// more), written as RGB: renderers that do not know `hsl()` draw them right.
-const LAW_COLOURS: [RGBColor; 12] = [
+/// Tableau 20, the ten strong colours first: twenty laws a reader can tell
+/// apart, written as RGB (renderers that do not know `hsl()` draw them black).
+const LAW_COLOURS: [RGBColor; 20] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -100,6 +100,14 @@ const LAW_COLOURS: [RGBColor; 12] = [
     RGBColor(23, 190, 207),
     RGBColor(174, 199, 232),
     RGBColor(255, 187, 120),
+    RGBColor(152, 223, 138),
+    RGBColor(255, 152, 150),
+    RGBColor(197, 176, 213),
+    RGBColor(196, 156, 148),
+    RGBColor(247, 182, 210),
+    RGBColor(199, 199, 199),
+    RGBColor(219, 219, 141),
+    RGBColor(158, 218, 229),
 ];
 const INFEASIBLE: RGBColor = RGBColor(235, 235, 235);
 

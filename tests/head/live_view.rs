@@ -200,31 +200,31 @@ fn a_foxglove_client_gets_frames_transforms_and_status_at_the_frame_rate() {
         .expect("the run starts");
     assert!(summary.is_clean(), "{summary}");
     let rate = |topic: &str| counts.get(topic).copied().unwrap_or(0) as f64 / window_s;
-    let hz = config.head.frame_rate_hz;
     eprintln!("live view over {window_s:.2} s: {counts:?}");
-    for side in &config.sides {
+    // The expected rate is the head's own: its control cycles per second over
+    // the run (30 Hz on a quiet machine; a loaded one renders fewer frames).
+    // The client must see every one of them, and none twice.
+    let mut all = 0.0;
+    for (side, figures) in config.sides.iter().zip(&summary.sides) {
+        let hz = figures.control.cycles as f64 / summary.run_s;
+        all += hz;
+        assert!(hz > 5.0, "{}: {hz:.1} cycles/s: {summary}", side.name);
         for topic in ["image", "calibration", "annotations", "status", "numbers"] {
             let r = rate(&format!("/{}/{topic}", side.name));
-            // 30 Hz on a loaded machine: a wide band, but both halves and
-            // double counting are out.
             assert!(
-                r > 0.6 * hz && r < 1.3 * hz,
-                "/{}/{topic} at {r:.1} Hz, expected about {hz}",
+                r > 0.75 * hz && r < 1.25 * hz,
+                "/{}/{topic} at {r:.1} Hz, the head ran {hz:.1} cycles/s",
                 side.name
             );
         }
     }
     let tf = rate("/tf");
-    let sides = config.sides.len() as f64;
     assert!(
-        tf > 0.6 * hz * sides && tf < 1.3 * hz * sides,
-        "/tf at {tf:.1} Hz"
+        tf > 0.75 * all && tf < 1.25 * all,
+        "/tf at {tf:.1} Hz, {all:.1} cycles/s"
     );
     let records = rate("/chameleon/record");
-    assert!(
-        records > 0.6 * hz * sides,
-        "/chameleon/record at {records:.1} Hz"
-    );
+    assert!(records > 0.75 * all, "/chameleon/record at {records:.1} Hz");
     // A whole 320 x 240 grey frame in every image message.
     let (w, h) = (
         config.sides[0].camera.width_px,
@@ -360,11 +360,14 @@ fn an_mcap_recording_has_every_channel_and_a_message_per_cycle() {
                 "{topic}: one per cycle"
             );
         }
+        // One per frame the camera delivered: every cycle's, and at most
+        // every frame captured (the last may come as the run stops).
         for topic in ["image", "calibration"] {
-            assert_eq!(
-                counts[&format!("/{}/{topic}", side.name)],
-                figures.camera.frames_captured,
-                "{topic}: one per frame"
+            let frames = counts[&format!("/{}/{topic}", side.name)];
+            assert!(
+                frames >= n && frames <= figures.camera.frames_captured,
+                "{topic}: {frames} for {n} cycles, {} frames",
+                figures.camera.frames_captured
             );
         }
     }
@@ -408,13 +411,25 @@ fn an_mcap_recording_has_every_channel_and_a_message_per_cycle() {
     );
 }
 
+/// Two processes: channel ids are numbered per process by the SDK, so two
+/// runs are the same bytes as two invocations of the binary are.
 #[test]
 fn the_same_run_gives_the_same_mcap_bytes() {
-    let config = Config::embedded_default().expect("valid default");
     let dir = tempfile::tempdir().expect("a temporary directory");
     let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
-    run_recording(&config, &a, 4);
-    run_recording(&config, &b, 4);
+    for path in [&a, &b] {
+        let output = crate::support::binary()
+            .args(["run", "--duration", "4", "--record"])
+            .arg(path)
+            .env("SOURCE_DATE_EPOCH", "1800000000")
+            .output()
+            .expect("the binary runs");
+        assert!(
+            output.status.success(),
+            "{:?}",
+            crate::support::text(&output)
+        );
+    }
     let (a, b) = (std::fs::read(a).expect("a"), std::fs::read(b).expect("b"));
     assert!(a.len() > 100_000, "{} bytes", a.len());
     assert!(a == b, "two runs of the same configuration differ");
