@@ -296,5 +296,8 @@ fn run_refuses_tables_made_for_another_unit_with_exit_2() {
         stderr.contains("side.right.ptu.accel_pos_s2: tables 4000, configuration 3000"),
         "{stderr}"
     );
-    assert!(stderr.contains("chameleon tables generate --config"), "{stderr}");
+    assert!(
+        stderr.contains("chameleon tables generate --config"),
+        "{stderr}"
+    );
 }

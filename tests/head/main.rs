@@ -4,6 +4,7 @@ mod config_errors;
 mod determinism;
 mod emulated_link;
 mod hardware;
+mod live_view;
 mod ptu_driver;
 mod relay;
 mod run;
