@@ -24,8 +24,11 @@
 //! cost is the median over the frame count, both cameras at 30 Hz cost 60
 //! of those a second.
 //!
+//! `ncc_search`: the score map and its peak on the search areas of
+//! benches/opencv_compare.py, with every kernel this CPU has.
+//!
 //! `cargo bench --bench vision_track`, or with a filter: `-- track`, `-- detect`,
-//! `-- scan_30hz`, `-- scan_moving`.
+//! `-- scan_30hz`, `-- scan_moving`, `-- ncc_search`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -40,8 +43,9 @@ use chameleon::sim::camera::Renderer;
 use chameleon::sim::ptu_unit::SimPtu;
 use chameleon::sim::world::Background;
 use chameleon::vision::geometry::{CameraModel, CameraPose, Intrinsics, direction};
-use chameleon::vision::image::GreyImage;
+use chameleon::vision::image::{GreyImage, Rect};
 use chameleon::vision::ncc::{NccScratch, Template};
+use chameleon::vision::ncc_kernels::Kernel;
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
 use chameleon::vision::target::{HeadMotion, TargetVision, TargetVisionSettings};
 use chameleon::vision::tracker::{
@@ -361,5 +365,42 @@ fn scan_moving(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, track, detect, scan_30hz, scan_moving);
+/// The NCC search itself (issue 20) on the areas of the OpenCV comparison
+/// (benches/opencv_compare.py), a 32x32 template cut from the frame: the
+/// score map and its peak with every kernel this CPU has, warm scratch.
+fn ncc_search(c: &mut Criterion) {
+    let (pixels, at) = frame();
+    let image = GreyImage::new(W, H, &pixels).expect("sized");
+    let template = Template::cut(image, at, 32, 32).expect("inside");
+    let mut group = c.benchmark_group("ncc_search_t32");
+    for (w, h) in [
+        (64, 64),
+        (96, 96),
+        (128, 128),
+        (192, 192),
+        (320, 240),
+        (640, 480),
+    ] {
+        let area = Rect {
+            x: (W - w) / 2,
+            y: (H - h) / 2,
+            width: w,
+            height: h,
+        };
+        let positions = template.valid_positions(&area).expect("fits");
+        for kernel in Kernel::available() {
+            let mut scratch = NccScratch::with_kernel(kernel);
+            group.bench_function(format!("{w}x{h}/{}", kernel.name()), |b| {
+                b.iter(|| {
+                    scratch
+                        .score_map(black_box(image), &template, positions)
+                        .and_then(|m| m.peak())
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, track, detect, scan_30hz, scan_moving, ncc_search);
 criterion_main!(benches);

@@ -758,3 +758,83 @@ fn reacquisition_errors(settings: TrackerSettings, anchor: AnchorFrom) -> Reacqu
         detector_max: max(&detected),
     }
 }
+
+/// Pixel locking (issue 20): a dark disc of the target's radius rendered by
+/// area coverage (the fraction of each pixel inside it, 32 x 32 samples a
+/// pixel; the simulator's renderer samples each pixel's centre only, so its
+/// disc is aliased and has no sub-pixel truth finer than its staircase) on
+/// a light, smoothly shaded background with sensor noise, its centre at
+/// fractions 0.1 .. 0.9 of a pixel on both axes (40 spots each); matched
+/// with the detector's model disc. The mean error at every fraction stays
+/// under 0.02 px. The 3x3 quadratic fit alone, on the same frames, is
+/// printed for comparison.
+#[test]
+fn sub_pixel_matches_are_not_locked_to_pixels() {
+    let radius = target_radius_px();
+    let template = Template::dark_disc(radius, 32).unwrap();
+    let (w, h) = (72usize, 72usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(20);
+    let mut scratch = NccScratch::default();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mut worst, mut worst_quadratic) = (0.0f64, 0.0f64);
+    const SUB: usize = 32;
+    for k in 1..=9 {
+        let f = f64::from(k) / 10.0;
+        let (mut err, mut err_quadratic) = (Vec::new(), Vec::new());
+        for spot in 0..40 {
+            let (u, v) = (
+                34.0 + f64::from(spot % 3) + f,
+                33.0 + f64::from(spot % 4) + f,
+            );
+            let (gx, gy) = (rng.random_range(-0.4..0.4), rng.random_range(-0.4..0.4));
+            let frame: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f64, (i / w) as f64);
+                    let mut inside = 0usize;
+                    for sy in 0..SUB {
+                        for sx in 0..SUB {
+                            let dx = x - 0.5 + (sx as f64 + 0.5) / SUB as f64 - u;
+                            let dy = y - 0.5 + (sy as f64 + 0.5) / SUB as f64 - v;
+                            inside += usize::from(dx * dx + dy * dy <= radius * radius);
+                        }
+                    }
+                    let cover = inside as f64 / (SUB * SUB) as f64;
+                    let light = 190.0 + gx * (x - 36.0) + gy * (y - 36.0);
+                    let grey = light * (1.0 - cover) + 20.0 * cover;
+                    (grey + rng.random_range(-2.0..2.0))
+                        .round()
+                        .clamp(0.0, 255.0)
+                })
+                .map(|g| g as u8)
+                .collect();
+            let image = GreyImage::new(w, h, &frame).unwrap();
+            let predicted = [u.round() + 2.0, v.round() - 1.0];
+            let m = chameleon::vision::tracker::match_in_window(
+                image,
+                &template,
+                predicted,
+                6.0,
+                &mut scratch,
+            )
+            .unwrap();
+            err.push([m.x_px - u, m.y_px - v]);
+            let positions = template
+                .positions_around(&image.bounds(), predicted, 6.0)
+                .unwrap();
+            let map = scratch.score_map(image, &template, positions).unwrap();
+            let q = map.refine(&map.peak().unwrap());
+            let c = template.centre();
+            err_quadratic.push([q[0] + c[0] - u, q[1] + c[1] - v]);
+        }
+        let axis = |e: &[[f64; 2]], a: usize| mean(&e.iter().map(|p| p[a]).collect::<Vec<_>>());
+        let (bx, by) = (axis(&err, 0), axis(&err, 1));
+        let (qx, qy) = (axis(&err_quadratic, 0), axis(&err_quadratic, 1));
+        println!(
+            "fraction {f:.1}: bias x {bx:+.4} y {by:+.4} px (3x3 quadratic fit: x {qx:+.4} y {qy:+.4})"
+        );
+        worst = worst.max(bx.abs()).max(by.abs());
+        worst_quadratic = worst_quadratic.max(qx.abs()).max(qy.abs());
+    }
+    println!("worst bias {worst:.4} px (quadratic fit {worst_quadratic:.4} px)");
+    assert!(worst < 0.02, "worst bias {worst} px");
+}

@@ -1,12 +1,22 @@
 //! `chameleon vision ...`: the vision cores on any picture.
 //!
-//! `vision match --template FILE --image FILE [--window X,Y,W,H] [--json]`
-//! prints where the template matches best (zero-mean NCC, sub-pixel), with
-//! `{"x", "y", "score", "micros"}` in JSON: x and y are the image position of
-//! the template's centre ((w - 1) / 2, (h - 1) / 2 in template pixels; pixel
-//! centres at integers), `micros` the time the match took. The window is the
+//! `vision match --template FILE --image FILE [--window X,Y,W,H] [--json]
+//! [--repeat N] [--max-image-px P] [--max-work W]` prints where the template
+//! matches best (zero-mean NCC, sub-pixel), with `{"matched", "x", "y",
+//! "score", "micros", "cold_micros", "repeat"}` in JSON: x and y are the image
+//! position of the template's centre ((w - 1) / 2, (h - 1) / 2 in template
+//! pixels; pixel centres at integers). `cold_micros` is the first search
+//! (buffers not yet grown, caches cold), `micros` the median of `repeat`
+//! further warm searches of the same window (the first one's time with no
+//! `--repeat`): the figure to compare with other tools. The window is the
 //! image rectangle the template must lie inside (default: the whole image).
-//! Exit codes: 0 matched, 2 bad input (files, window).
+//!
+//! Exit codes: 0 matched; 1 no match (every patch of the window is flat:
+//! NCC has no evidence anywhere; JSON `matched` false, x, y, score null);
+//! 2 bad input: files, window, a template that is flat, smaller than 3x3 or
+//! over `MAX_TEMPLATE_PX`, an image over `--max-image-px` (checked before it
+//! is decoded) or a search over `--max-work` (positions times template
+//! pixels).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -15,9 +25,9 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::vision::image::Rect;
-use crate::vision::image_file::read_grey;
+use crate::vision::image_file::read_grey_bounded;
 use crate::vision::ncc::{NccScratch, Template};
-use crate::vision::tracker::match_in_area;
+use crate::vision::tracker::best_of;
 
 #[derive(Debug, Clone, PartialEq, Eq, clap::Subcommand)]
 pub enum VisionCommand {
@@ -32,19 +42,55 @@ pub enum VisionCommand {
         /// Search only inside this rectangle of the image, pixels.
         #[arg(long, value_name = "X,Y,W,H")]
         window: Option<String>,
-        /// Print {"x", "y", "score", "micros"} as JSON.
+        /// Print {"matched", "x", "y", "score", "micros", "cold_micros", "repeat"} as JSON.
         #[arg(long)]
         json: bool,
+        /// Time this many warm searches after the first and report their median.
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        repeat: u32,
+        /// Refuse images with more pixels than this (before decoding them).
+        #[arg(long, value_name = "PIXELS", default_value_t = MatchBounds::default().max_image_px)]
+        max_image_px: u64,
+        /// Refuse searches of more than this many products (positions x template pixels).
+        #[arg(long, value_name = "PRODUCTS", default_value_t = MatchBounds::default().max_work)]
+        max_work: u64,
     },
 }
 
 /// The answer of `vision match`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MatchReport {
-    pub x: f64,
-    pub y: f64,
-    pub score: f64,
+    /// False if every patch of the window is flat.
+    pub matched: bool,
+    pub x: Option<f64>,
+    pub y: Option<f64>,
+    pub score: Option<f64>,
+    /// Median of the warm searches (the cold one's time if there were none).
     pub micros: u64,
+    pub cold_micros: u64,
+    /// Warm searches behind `micros`.
+    pub repeat: u32,
+}
+
+/// What `vision match` refuses to start on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatchBounds {
+    /// Pixels an image may have (default 16 Mpx: 4096 x 4096; a 16000 x
+    /// 16000 picture is 256 MB decoded before any search).
+    pub max_image_px: u64,
+    /// Products of a search: positions times template pixels (default 4e9,
+    /// about 0.1 s with the AVX-512 kernel: a 1920 x 1080 frame with a 32 x
+    /// 32 template is 2.0e9).
+    pub max_work: u64,
+}
+
+impl Default for MatchBounds {
+    fn default() -> Self {
+        MatchBounds {
+            max_image_px: 1 << 24,
+            max_work: 4_000_000_000,
+        }
+    }
 }
 
 /// A `--window` that is not four non-negative integers, or does not fit.
@@ -66,6 +112,17 @@ pub enum WindowError {
         text: String,
         template_w: usize,
         template_h: usize,
+    },
+    #[error(
+        "--window {text:?}: {positions} positions of a {template_w}x{template_h} template are {work} products, over the bound --max-work {max_work}"
+    )]
+    OverWorkBound {
+        text: String,
+        positions: u64,
+        template_w: usize,
+        template_h: usize,
+        work: u64,
+        max_work: u64,
     },
 }
 
@@ -96,33 +153,50 @@ pub fn run(cmd: &VisionCommand) -> anyhow::Result<ExitCode> {
             image,
             window,
             json,
+            repeat,
+            max_image_px,
+            max_work,
         } => {
-            let report = match_files(template, image, window.as_deref())?;
+            let bounds = MatchBounds {
+                max_image_px: *max_image_px,
+                max_work: *max_work,
+            };
+            let report = match_files(template, image, window.as_deref(), *repeat, &bounds)?;
             if *json {
                 println!("{}", serde_json::to_string(&report)?);
-            } else {
+            } else if let (Some(x), Some(y), Some(score)) = (report.x, report.y, report.score) {
                 println!(
-                    "x {:.3} y {:.3} score {:.4} ({} us)",
-                    report.x, report.y, report.score, report.micros
+                    "x {x:.3} y {y:.3} score {score:.4} ({} us warm median of {}, {} us cold)",
+                    report.micros, report.repeat, report.cold_micros
                 );
+            } else {
+                println!("no match: every patch of the searched area is flat");
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(if report.matched {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
     }
 }
 
-/// `vision match` without the printing.
+/// `vision match` without the printing: one cold search, then `repeat` warm
+/// ones of the same window.
 pub fn match_files(
     template_path: &std::path::Path,
     image_path: &std::path::Path,
     window: Option<&str>,
+    repeat: u32,
+    bounds: &MatchBounds,
 ) -> anyhow::Result<MatchReport> {
-    let template_image = read_grey(template_path)?;
-    let image = read_grey(image_path)?;
+    let template_image = read_grey_bounded(template_path, bounds.max_image_px)?;
+    let image = read_grey_bounded(image_path, bounds.max_image_px)?;
     let t = template_image.view();
     let template = Template::centred(t.width(), t.height(), t.pixels().to_vec())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", template_path.display()))?;
+        .map_err(|e| anyhow::Error::new(e).context(template_path.display().to_string()))?;
     let view = image.view();
+    let window_text = window.unwrap_or("(whole image)").to_string();
     let area = match window {
         None => view.bounds(),
         Some(text) => parse_window(text)?
@@ -133,19 +207,51 @@ pub fn match_files(
                 height: view.height(),
             })?,
     };
-    let started = Instant::now();
-    let found = match_in_area(view, &template, &area, &mut NccScratch::default());
-    let micros = u64::try_from(started.elapsed().as_micros()).unwrap_or(u64::MAX);
-    let found = found.ok_or_else(|| WindowError::TooSmall {
-        text: window.unwrap_or("(whole image)").to_string(),
-        template_w: template.width(),
-        template_h: template.height(),
-    })?;
+    let positions = template
+        .valid_positions(&area)
+        .ok_or_else(|| WindowError::TooSmall {
+            text: window_text.clone(),
+            template_w: template.width(),
+            template_h: template.height(),
+        })?;
+    let count = (positions.width as u64) * (positions.height as u64);
+    let work = count.saturating_mul((template.width() * template.height()) as u64);
+    if work > bounds.max_work {
+        return Err(WindowError::OverWorkBound {
+            text: window_text,
+            positions: count,
+            template_w: template.width(),
+            template_h: template.height(),
+            work,
+            max_work: bounds.max_work,
+        }
+        .into());
+    }
+    let mut scratch = NccScratch::default();
+    let mut search = || {
+        let started = Instant::now();
+        let found = scratch
+            .score_map_and_subpixel(view, &template, positions)
+            .and_then(|(map, subpixel)| {
+                (map.flat_positions < map.scores.len())
+                    .then(|| best_of(view, map, &template, subpixel))
+            })
+            .flatten();
+        let micros = u64::try_from(started.elapsed().as_micros()).unwrap_or(u64::MAX);
+        (found, micros)
+    };
+    let (found, cold_micros) = search();
+    let mut warm: Vec<u64> = (0..repeat).map(|_| search().1).collect();
+    warm.sort_unstable();
+    let micros = warm.get(warm.len() / 2).copied().unwrap_or(cold_micros);
     Ok(MatchReport {
-        x: found.x_px,
-        y: found.y_px,
-        score: found.score,
+        matched: found.is_some(),
+        x: found.map(|m| m.x_px),
+        y: found.map(|m| m.y_px),
+        score: found.map(|m| m.score),
         micros,
+        cold_micros,
+        repeat,
     })
 }
 

@@ -24,6 +24,13 @@ pub enum ImageFileError {
         width: u32,
         height: u32,
     },
+    #[error("{path}: {width}x{height} is over the bound of {max_pixels} pixels")]
+    OverPixelBound {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+        max_pixels: u64,
+    },
 }
 
 /// Images wider or taller than this are refused rather than decoded.
@@ -31,16 +38,31 @@ pub const MAX_IMAGE_SIDE_PX: u32 = 16_384;
 
 /// Reads an image file as 8-bit grey.
 pub fn read_grey(path: &Path) -> Result<OwnedGreyImage, ImageFileError> {
+    read_grey_bounded(path, u64::MAX)
+}
+
+/// [`read_grey`], refusing an image of more than `max_pixels` pixels before
+/// decoding it (from the size in its header).
+pub fn read_grey_bounded(path: &Path, max_pixels: u64) -> Result<OwnedGreyImage, ImageFileError> {
     let bytes = std::fs::read(path).map_err(|source| ImageFileError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    decode_grey(&bytes, path)
+    decode_grey_bounded(&bytes, path, max_pixels)
 }
 
 /// Decodes image bytes (PNG or PNM, told apart by their content) as 8-bit grey;
 /// `path` only names the source in errors.
 pub fn decode_grey(bytes: &[u8], path: &Path) -> Result<OwnedGreyImage, ImageFileError> {
+    decode_grey_bounded(bytes, path, u64::MAX)
+}
+
+/// [`decode_grey`], refusing more than `max_pixels` pixels before decoding.
+pub fn decode_grey_bounded(
+    bytes: &[u8],
+    path: &Path,
+    max_pixels: u64,
+) -> Result<OwnedGreyImage, ImageFileError> {
     let decode = |message: String| ImageFileError::Decode {
         path: path.to_path_buf(),
         message,
@@ -56,6 +78,14 @@ pub fn decode_grey(bytes: &[u8], path: &Path) -> Result<OwnedGreyImage, ImageFil
             path: path.to_path_buf(),
             width,
             height,
+        });
+    }
+    if u64::from(width) * u64::from(height) > max_pixels {
+        return Err(ImageFileError::OverPixelBound {
+            path: path.to_path_buf(),
+            width,
+            height,
+            max_pixels,
         });
     }
     let decoded = image::ImageReader::new(std::io::Cursor::new(bytes))

@@ -24,6 +24,8 @@
 //! It is an invariant of [`Template`] that it is not flat (n S_TT > S_T^2).
 
 use crate::vision::image::{GreyImage, Rect};
+use crate::vision::ncc_kernels::{self, GROUP, Kernel, ROWS, Shape};
+use crate::vision::subpixel::SubpixelScratch;
 
 /// A template and where its reference point (the target's centre) lies in it.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,8 +33,9 @@ pub struct Template {
     width: usize,
     height: usize,
     pixels: Vec<u8>,
-    /// The pixels widened once, so that the inner product vectorises.
-    wide: Vec<i16>,
+    /// The pixels minus 128 as i8, four a u32, rows padded to whole quads:
+    /// the signed operand of the cross-term kernels ([`ncc_kernels`]).
+    signed_quads: Vec<u32>,
     /// Template coordinates of the reference point (pixel centres at integers).
     centre: [f64; 2],
     sum: i64,
@@ -96,12 +99,23 @@ impl Template {
         if spread == 0 {
             return Err(TemplateError::Flat { grey: pixels[0] });
         }
-        let wide = pixels.iter().map(|&p| i16::from(p)).collect();
+        let quads_per_row = width.div_ceil(4);
+        let signed_quads = pixels
+            .chunks_exact(width)
+            .flat_map(|row| {
+                (0..quads_per_row).map(move |q| {
+                    u32::from_le_bytes(std::array::from_fn(|b| {
+                        // p - 128 as i8 is p with its top bit flipped.
+                        row.get(4 * q + b).map_or(0, |&p| p ^ 0x80)
+                    }))
+                })
+            })
+            .collect();
         Ok(Template {
             width,
             height,
             pixels,
-            wide,
+            signed_quads,
             centre,
             sum,
             spread,
@@ -276,6 +290,9 @@ impl Template {
 pub struct ScoreMap {
     pub positions: Rect,
     pub scores: Vec<f64>,
+    /// Positions whose image patch is flat (score 0 by definition: no
+    /// evidence either way).
+    pub flat_positions: usize,
 }
 
 /// The best position in a score map, top-left coordinates, and its score.
@@ -428,6 +445,7 @@ pub fn score_map_direct(
     let n = (tw * th) as f64;
     let t_mean = template.pixels.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
     let mut scores = Vec::with_capacity(positions.width * positions.height);
+    let mut flat_positions = 0;
     for y in positions.y..positions.y + positions.height {
         for x in positions.x..positions.x + positions.width {
             let patch = |k: usize| f64::from(image.at(x + k % tw, y + k / tw));
@@ -440,296 +458,327 @@ pub fn score_map_direct(
                 i_var += di * di;
             }
             scores.push(if i_var == 0.0 {
+                flat_positions += 1;
                 0.0
             } else {
                 cross / (t_var * i_var).sqrt()
             });
         }
     }
-    Some(ScoreMap { positions, scores })
+    Some(ScoreMap {
+        positions,
+        scores,
+        flat_positions,
+    })
 }
 
-/// Reusable buffers of [`score_map`]: a tracker calls it every frame.
+/// Reusable buffers of the fast path, and the score map it fills: a tracker
+/// searches every frame, and a warm search allocates nothing.
 #[derive(Debug, Clone, Default)]
 pub struct NccScratch {
-    region: Vec<i16>,
-    sum: Vec<i64>,
-    sum_sq: Vec<i64>,
+    /// The region as quads ([`ncc_kernels`] module doc).
+    quads: Vec<u32>,
+    /// One region row padded with zeros, for building its quads.
+    row_bytes: Vec<u8>,
+    /// sum (T - 128) I per position, rows of `groups * GROUP`.
     cross: Vec<i32>,
+    /// Sums and sums of squares of each region column over the template's rows.
+    column_sum: Vec<u32>,
+    column_sq: Vec<u32>,
+    /// Prefix sums along a row of the column sums, and the window sums.
+    prefix_sum: Vec<u32>,
+    prefix_sq: Vec<u32>,
+    window_sum: Vec<i32>,
+    window_sq: Vec<i32>,
+    /// The kernel, if not the best the CPU has (tests and benches).
+    kernel: Option<Kernel>,
+    map: ScoreMap,
+    subpixel: SubpixelScratch,
 }
 
-/// The fast path: the same scores as [`score_map_direct`] (to rounding),
-/// with the patch sums from integral images and exact integer arithmetic.
-/// Returns `None` if a position puts the template outside the image.
+impl Default for ScoreMap {
+    fn default() -> Self {
+        ScoreMap {
+            positions: Rect {
+                x: 0,
+                y: 0,
+                width: 0,
+                height: 0,
+            },
+            scores: Vec::new(),
+            flat_positions: 0,
+        }
+    }
+}
+
+impl NccScratch {
+    /// Scratch whose searches run `kernel` (if this CPU supports it; else
+    /// the best it has).
+    pub fn with_kernel(kernel: Kernel) -> NccScratch {
+        NccScratch {
+            kernel: kernel.is_supported().then_some(kernel),
+            ..NccScratch::default()
+        }
+    }
+
+    /// The kernel this scratch's searches run.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel.unwrap_or_else(Kernel::best)
+    }
+
+    /// The fast path: the same scores as [`score_map_direct`] (to rounding:
+    /// every sum is an exact integer, the only rounding is the final division
+    /// and square root), in this scratch's map. `None` if a position puts the
+    /// template outside the image. Allocates nothing once the buffers have
+    /// grown to the size of the search.
+    pub fn score_map(
+        &mut self,
+        image: GreyImage<'_>,
+        template: &Template,
+        positions: Rect,
+    ) -> Option<&ScoreMap> {
+        if !fits(image, template, &positions) {
+            return None;
+        }
+        let (tw, th) = (template.width, template.height);
+        let (pw, ph) = (positions.width, positions.height);
+        let (rw, rh) = (pw + tw - 1, ph + th - 1);
+        let shape = Shape {
+            quads_per_row: tw.div_ceil(4),
+            template_rows: th,
+            groups: pw.div_ceil(GROUP),
+            rows: ph.div_ceil(ROWS) * ROWS,
+            quad_stride: pw.div_ceil(GROUP) * GROUP + 4 * tw.div_ceil(4),
+        };
+        let qs = shape.quad_stride;
+        // The region's quads; rows past the region (padding) are zero.
+        self.quads.resize(shape.quads_len(), 0);
+        self.row_bytes.resize(qs + 3, 0);
+        for (j, quad_row) in self.quads.chunks_exact_mut(qs).enumerate() {
+            if j < rh {
+                let v = positions.y + j;
+                self.row_bytes[..rw].copy_from_slice(&image.row(v)[positions.x..positions.x + rw]);
+                self.row_bytes[rw..].fill(0);
+                for (x, q) in quad_row.iter_mut().enumerate() {
+                    let b = &self.row_bytes[x..x + 4];
+                    *q = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+            } else {
+                quad_row.fill(0);
+            }
+        }
+        self.cross.resize(shape.out_len(), 0);
+        let kernel = self.kernel();
+        if !ncc_kernels::cross_sums(
+            kernel,
+            &shape,
+            &self.quads,
+            &template.signed_quads,
+            &mut self.cross,
+        ) {
+            // Unreachable: the buffers were sized from the shape just above.
+            return None;
+        }
+        // Window sums by running column sums (exact in u32: at most
+        // MAX_TEMPLATE_PX x 255^2 < 2^32 in a window).
+        self.column_sum.clear();
+        self.column_sum.resize(rw, 0);
+        self.column_sq.clear();
+        self.column_sq.resize(rw, 0);
+        let region_row = |v: usize| &image.row(positions.y + v)[positions.x..positions.x + rw];
+        for v in 0..th - 1 {
+            for ((s, q), &p) in self
+                .column_sum
+                .iter_mut()
+                .zip(&mut self.column_sq)
+                .zip(region_row(v))
+            {
+                *s += u32::from(p);
+                *q += u32::from(p) * u32::from(p);
+            }
+        }
+        let consts = ScoreConstants {
+            n: (tw * th) as f64,
+            spread_t: template.spread as f64,
+            sum_t: template.sum as f64,
+        };
+        let map = &mut self.map;
+        map.positions = positions;
+        map.scores.clear();
+        map.scores.resize(pw * ph, 0.0);
+        map.flat_positions = 0;
+        let out_stride = shape.groups * GROUP;
+        self.prefix_sum.resize(rw + 1, 0);
+        self.prefix_sq.resize(rw + 1, 0);
+        self.window_sum.resize(pw, 0);
+        self.window_sq.resize(pw, 0);
+        for j in 0..ph {
+            // Add the window's new bottom row, score, remove its top row.
+            for ((s, q), &p) in self
+                .column_sum
+                .iter_mut()
+                .zip(&mut self.column_sq)
+                .zip(region_row(j + th - 1))
+            {
+                *s += u32::from(p);
+                *q += u32::from(p) * u32::from(p);
+            }
+            // Window sums as differences of prefix sums along the row (mod
+            // 2^32: the prefix may wrap, a window's sum is below 2^31).
+            let (mut ps, mut pq) = (0u32, 0u32);
+            for (c, (&s, &q)) in self.column_sum.iter().zip(&self.column_sq).enumerate() {
+                ps = ps.wrapping_add(s);
+                pq = pq.wrapping_add(q);
+                self.prefix_sum[c + 1] = ps;
+                self.prefix_sq[c + 1] = pq;
+            }
+            for (i, (ws, wq)) in self
+                .window_sum
+                .iter_mut()
+                .zip(&mut self.window_sq)
+                .enumerate()
+            {
+                *ws = self.prefix_sum[i + tw].wrapping_sub(self.prefix_sum[i]) as i32;
+                *wq = self.prefix_sq[i + tw].wrapping_sub(self.prefix_sq[i]) as i32;
+            }
+            map.flat_positions += score_row(
+                kernel,
+                &consts,
+                &self.cross[j * out_stride..j * out_stride + pw],
+                &self.window_sum,
+                &self.window_sq,
+                &mut map.scores[j * pw..(j + 1) * pw],
+            );
+            for ((s, q), &p) in self
+                .column_sum
+                .iter_mut()
+                .zip(&mut self.column_sq)
+                .zip(region_row(j))
+            {
+                *s -= u32::from(p);
+                *q -= u32::from(p) * u32::from(p);
+            }
+        }
+        Some(&self.map)
+    }
+}
+
+impl NccScratch {
+    /// [`NccScratch::score_map`], and the buffers of the sub-pixel
+    /// refinement that usually follows it.
+    pub fn score_map_and_subpixel(
+        &mut self,
+        image: GreyImage<'_>,
+        template: &Template,
+        positions: Rect,
+    ) -> Option<(&ScoreMap, &mut SubpixelScratch)> {
+        self.score_map(image, template, positions)?;
+        Some((&self.map, &mut self.subpixel))
+    }
+}
+
+/// What every position's score needs besides its own sums.
+struct ScoreConstants {
+    n: f64,
+    spread_t: f64,
+    sum_t: f64,
+}
+
+/// One row of scores from the cross terms sum (T - 128) I and the window
+/// sums; returns how many of its patches are flat. In f64 throughout, and
+/// exact until the division: every product is of integers below 2^27 and
+/// 2^27 (n S_II, S_I^2, n S_TI, S_T S_I all below 2^47), so f64 represents
+/// them and their differences exactly, as the i64 arithmetic would.
+/// Compiled for AVX-512 / AVX2 where the CPU has them (the conversions,
+/// square roots and divisions then go 8 or 4 a instruction).
+fn score_row(
+    kernel: Kernel,
+    c: &ScoreConstants,
+    cross: &[i32],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if kernel == Kernel::Avx512Vnni {
+            // SAFETY: the kernel is only chosen where the CPU has AVX-512 F
+            // (Kernel::is_supported); the DQ conversions are in the same
+            // check's CPUs and are tested for below.
+            if std::arch::is_x86_feature_detected!("avx512dq") {
+                return unsafe { score_row_avx512(c, cross, window_sum, window_sq, out) };
+            }
+        }
+        if kernel != Kernel::Portable {
+            // SAFETY: every kernel but the portable one needs AVX2.
+            return unsafe { score_row_avx2(c, cross, window_sum, window_sq, out) };
+        }
+    }
+    let _ = kernel;
+    score_row_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn score_row_avx512(
+    c: &ScoreConstants,
+    cross: &[i32],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    score_row_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn score_row_avx2(
+    c: &ScoreConstants,
+    cross: &[i32],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    score_row_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[inline(always)]
+fn score_row_portable(
+    c: &ScoreConstants,
+    cross: &[i32],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    let mut flat = 0usize;
+    for (((o, &x), &s), &q) in out.iter_mut().zip(cross).zip(window_sum).zip(window_sq) {
+        let (si, sii) = (f64::from(s), f64::from(q));
+        let spread_i = c.n * sii - si * si;
+        // S_TI = sum (T - 128) I + 128 S_I.
+        let s_ti = f64::from(x) + 128.0 * si;
+        let cross = c.n * s_ti - c.sum_t * si;
+        let score = cross / (c.spread_t * spread_i).sqrt();
+        let is_flat = spread_i == 0.0;
+        flat += usize::from(is_flat);
+        *o = if is_flat { 0.0 } else { score };
+    }
+    flat
+}
+
+/// [`NccScratch::score_map`], the map copied out (one allocation).
 pub fn score_map(
     image: GreyImage<'_>,
     template: &Template,
     positions: Rect,
     scratch: &mut NccScratch,
 ) -> Option<ScoreMap> {
-    if !fits(image, template, &positions) {
-        return None;
-    }
-    let (tw, th) = (template.width, template.height);
-    let n = (tw * th) as i64;
-    // The image region every position reads, widened to i16 once.
-    let (rw, rh) = (positions.width + tw - 1, positions.height + th - 1);
-    let region = &mut scratch.region;
-    region.clear();
-    for v in positions.y..positions.y + rh {
-        region.extend(
-            image.row(v)[positions.x..positions.x + rw]
-                .iter()
-                .map(|&p| i16::from(p)),
-        );
-    }
-    // Integral images with a zero first row and column: entry (i, j) is the
-    // sum over region rows < j and columns < i.
-    let stride = rw + 1;
-    let (sum, sum_sq) = (&mut scratch.sum, &mut scratch.sum_sq);
-    sum.clear();
-    sum.resize(stride * (rh + 1), 0);
-    sum_sq.clear();
-    sum_sq.resize(stride * (rh + 1), 0);
-    for j in 0..rh {
-        let (mut row_sum, mut row_sq) = (0i64, 0i64);
-        for i in 0..rw {
-            let p = i64::from(region[j * rw + i]);
-            row_sum += p;
-            row_sq += p * p;
-            sum[(j + 1) * stride + i + 1] = sum[j * stride + i + 1] + row_sum;
-            sum_sq[(j + 1) * stride + i + 1] = sum_sq[j * stride + i + 1] + row_sq;
-        }
-    }
-    let rect_sum = |table: &[i64], i: usize, j: usize| {
-        table[(j + th) * stride + i + tw]
-            - table[j * stride + i + tw]
-            - table[(j + th) * stride + i]
-            + table[j * stride + i]
-    };
-    let spread_t = template.spread as f64;
-    let cross_sums = &mut scratch.cross;
-    cross_sums.clear();
-    cross_sums.resize(positions.width * positions.height, 0);
-    correlate(
-        &template.wide,
-        tw,
-        region,
-        rw,
-        positions.width,
-        positions.height,
-        cross_sums,
-    );
-    let mut scores = Vec::with_capacity(positions.width * positions.height);
-    for j in 0..positions.height {
-        for i in 0..positions.width {
-            let s_i = rect_sum(sum, i, j);
-            let s_ii = rect_sum(sum_sq, i, j);
-            let spread_i = n * s_ii - s_i * s_i;
-            if spread_i == 0 {
-                scores.push(0.0);
-                continue;
-            }
-            let s_ti = i64::from(cross_sums[j * positions.width + i]);
-            let cross = n * s_ti - template.sum * s_i;
-            scores.push(cross as f64 / (spread_t * spread_i as f64).sqrt());
-        }
-    }
-    Some(ScoreMap { positions, scores })
+    scratch.score_map(image, template, positions).cloned()
 }
 
-/// The most pixels a template may have: 255^2 per product summed over the
-/// template stays within i32 (`correlate` accumulates in i32 lanes).
+/// The most pixels a template may have: 255 x 128 per product summed over
+/// the template stays within i32 (the kernels accumulate in i32 lanes), and
+/// 255^2 per pixel within u32 (the window sums).
 pub const MAX_TEMPLATE_PX: usize = (i32::MAX / (255 * 255)) as usize;
-
-/// S_TI of every position: `out[j * pw + i]` is the sum over the template of
-/// T times the region under it with its top-left corner at (i, j).
-///
-/// Dispatches at run time: on wide rows of positions to the row kernel, else
-/// to the AVX2 column kernel where the CPU has it (16 products per
-/// multiply-add instead of 8 with the SSE2 baseline). Both sum
-/// the same integer products exactly, so they give the same sums; the
-/// property tests compare whichever runs here with the direct oracle, and
-/// `portable_and_dispatched_kernels_agree` the two kernels.
-fn correlate(
-    t: &[i16],
-    tw: usize,
-    region: &[i16],
-    rw: usize,
-    pw: usize,
-    ph: usize,
-    out: &mut [i32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let avx2 = false;
-    if pw >= BY_ROWS_FROM_POSITIONS {
-        #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            // SAFETY: the CPU supports AVX2, checked above.
-            unsafe { correlate_by_rows_avx2(t, tw, region, rw, pw, ph, out) };
-            return;
-        }
-        correlate_by_rows(t, tw, region, rw, pw, ph, out);
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: the CPU supports AVX2, checked above.
-        unsafe { correlate_avx2(t, tw, region, rw, pw, ph, out) };
-        return;
-    }
-    correlate_portable(t, tw, region, rw, pw, ph, out);
-}
-
-/// From this many positions in a row on, [`correlate`] vectorises across
-/// positions instead of across the template's columns: a template narrower
-/// than the 16 lanes of the column kernels (the coarse levels' 8x8) would
-/// otherwise run its products one at a time.
-const BY_ROWS_FROM_POSITIONS: usize = 16;
-
-/// The row kernel: each template pixel times a run of `pw` region pixels,
-/// added to the row of sums of those positions. Contiguous, so it vectorises
-/// at whatever width the target allows; the same exact integer sums as the
-/// column kernels.
-#[inline(always)]
-fn correlate_by_rows(
-    t: &[i16],
-    tw: usize,
-    region: &[i16],
-    rw: usize,
-    pw: usize,
-    ph: usize,
-    out: &mut [i32],
-) {
-    for (j, out_row) in out.chunks_exact_mut(pw).take(ph).enumerate() {
-        out_row.fill(0);
-        for (r, t_row) in t.chunks_exact(tw).enumerate() {
-            let base = (j + r) * rw;
-            for (c, &tv) in t_row.iter().enumerate() {
-                let tv = i32::from(tv);
-                let run = &region[base + c..base + c + pw];
-                for (o, &p) in out_row.iter_mut().zip(run) {
-                    *o += tv * i32::from(p);
-                }
-            }
-        }
-    }
-}
-
-/// [`correlate_by_rows`] compiled for AVX2 (8 i32 lanes instead of 4).
-///
-/// # Safety
-/// The CPU must support AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn correlate_by_rows_avx2(
-    t: &[i16],
-    tw: usize,
-    region: &[i16],
-    rw: usize,
-    pw: usize,
-    ph: usize,
-    out: &mut [i32],
-) {
-    correlate_by_rows(t, tw, region, rw, pw, ph, out);
-}
-
-/// The AVX2 kernel: `vpmaddwd` multiplies 16 i16 pairs and adds adjacent
-/// products into 8 i32 lanes; the whole template is accumulated in those
-/// lanes and reduced once per position.
-///
-/// # Safety
-/// The CPU must support AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn correlate_avx2(
-    t: &[i16],
-    tw: usize,
-    region: &[i16],
-    rw: usize,
-    pw: usize,
-    ph: usize,
-    out: &mut [i32],
-) {
-    use std::arch::x86_64::{
-        __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
-        _mm256_storeu_si256,
-    };
-    const LANES: usize = 16;
-    let whole = tw - tw % LANES;
-    for j in 0..ph {
-        for i in 0..pw {
-            let mut acc = _mm256_setzero_si256();
-            let mut tail = 0i32;
-            for (r, t_row) in t.chunks_exact(tw).enumerate() {
-                let start = (j + r) * rw + i;
-                let i_row = &region[start..start + tw];
-                for (tc, ic) in t_row[..whole]
-                    .chunks_exact(LANES)
-                    .zip(i_row[..whole].chunks_exact(LANES))
-                {
-                    // SAFETY: both chunks hold exactly 16 i16 = 32 bytes, and
-                    // loadu has no alignment requirement.
-                    let (a, b) = unsafe {
-                        (
-                            _mm256_loadu_si256(tc.as_ptr().cast::<__m256i>()),
-                            _mm256_loadu_si256(ic.as_ptr().cast::<__m256i>()),
-                        )
-                    };
-                    acc = _mm256_add_epi32(acc, _mm256_madd_epi16(a, b));
-                }
-                for (a, b) in t_row[whole..].iter().zip(&i_row[whole..]) {
-                    tail += i32::from(*a) * i32::from(*b);
-                }
-            }
-            let mut lanes = [0i32; 8];
-            // SAFETY: `lanes` is 32 bytes; storeu has no alignment requirement.
-            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast::<__m256i>(), acc) };
-            out[j * pw + i] = lanes.iter().sum::<i32>() + tail;
-        }
-    }
-}
-
-/// The portable kernel: for each position, all template rows into 8 i32
-/// lanes of adjacent-pair products (the shape of SSE2's `pmaddwd`, which LLVM
-/// recognises), reduced once per position.
-fn correlate_portable(
-    t: &[i16],
-    tw: usize,
-    region: &[i16],
-    rw: usize,
-    pw: usize,
-    ph: usize,
-    out: &mut [i32],
-) {
-    const LANES: usize = 16;
-    let whole = tw - tw % LANES;
-    for j in 0..ph {
-        for i in 0..pw {
-            let mut acc = [0i32; LANES / 2];
-            let mut tail = 0i32;
-            for (r, t_row) in t.chunks_exact(tw).enumerate() {
-                let start = (j + r) * rw + i;
-                let i_row = &region[start..start + tw];
-                for (tc, ic) in t_row[..whole]
-                    .chunks_exact(LANES)
-                    .zip(i_row[..whole].chunks_exact(LANES))
-                {
-                    for l in 0..LANES / 2 {
-                        acc[l] += i32::from(tc[2 * l]) * i32::from(ic[2 * l])
-                            + i32::from(tc[2 * l + 1]) * i32::from(ic[2 * l + 1]);
-                    }
-                }
-                for (a, b) in t_row[whole..].iter().zip(&i_row[whole..]) {
-                    tail += i32::from(*a) * i32::from(*b);
-                }
-            }
-            out[j * pw + i] = acc.iter().sum::<i32>() + tail;
-        }
-    }
-}
 
 #[cfg(test)]
 mod tests {
@@ -791,33 +840,59 @@ mod tests {
         }
     }
 
+    /// Every kernel, on the tracker's 32x32 template over areas of every
+    /// padding case, gives the direct oracle's scores to 1e-12.
     #[test]
-    fn portable_and_dispatched_kernels_agree() {
-        let (tw, th, rw, rh) = (37, 5, 60, 12);
-        let t: Vec<i16> = (0..tw * th).map(|k| ((k * 37) % 256) as i16).collect();
-        let region: Vec<i16> = (0..rw * rh).map(|k| ((k * 101) % 256) as i16).collect();
-        let (pw, ph) = (rw - tw + 1, rh - th + 1);
-        let (mut a, mut b) = (vec![0; pw * ph], vec![0; pw * ph]);
-        correlate(&t, tw, &region, rw, pw, ph, &mut a);
-        correlate_portable(&t, tw, &region, rw, pw, ph, &mut b);
-        assert_eq!(a, b);
-        // The row kernel, on a region wide enough for the dispatch to pick it.
-        let (tw8, rw8) = (8, 90);
-        let t8: Vec<i16> = (0..tw8 * th).map(|k| ((k * 53) % 256) as i16).collect();
-        let region8: Vec<i16> = (0..rw8 * rh).map(|k| ((k * 97) % 256) as i16).collect();
-        let pw8 = rw8 - tw8 + 1;
-        assert!(pw8 >= BY_ROWS_FROM_POSITIONS);
-        let (mut c, mut d, mut e) = (vec![0; pw8 * ph], vec![0; pw8 * ph], vec![0; pw8 * ph]);
-        correlate(&t8, tw8, &region8, rw8, pw8, ph, &mut c);
-        correlate_portable(&t8, tw8, &region8, rw8, pw8, ph, &mut d);
-        correlate_by_rows(&t8, tw8, &region8, rw8, pw8, ph, &mut e);
-        assert_eq!(c, d);
-        assert_eq!(e, d);
-        let direct: i32 = (0..th)
-            .flat_map(|r| (0..tw).map(move |k| (r, k)))
-            .map(|(r, k)| i32::from(t[r * tw + k]) * i32::from(region[r * rw + k + 3]))
-            .sum();
-        assert_eq!(a[3], direct);
+    fn every_kernel_gives_the_direct_scores() {
+        let (w, h) = (90, 70);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|k| {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                (128.0 + 60.0 * (u * 0.31).sin() * (v * 0.17).cos() + ((k * 7919) % 23) as f64)
+                    as u8
+            })
+            .collect();
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let template = Template::cut(image, [40.0, 30.0], 32, 32).unwrap();
+        for (pw, ph) in [(33, 33), (1, 1), (17, 5), (59, 39)] {
+            let positions = Rect {
+                x: 0,
+                y: 0,
+                width: pw,
+                height: ph,
+            };
+            let direct = score_map_direct(image, &template, positions).unwrap();
+            for kernel in Kernel::available() {
+                let mut scratch = NccScratch::with_kernel(kernel);
+                assert_eq!(scratch.kernel(), kernel);
+                let fast = scratch.score_map(image, &template, positions).unwrap();
+                for (a, b) in direct.scores.iter().zip(&fast.scores) {
+                    assert!(
+                        (a - b).abs() < 1e-12,
+                        "{} {pw}x{ph}: {a} vs {b}",
+                        kernel.name()
+                    );
+                }
+                assert_eq!(fast.scores.len(), pw * ph);
+            }
+        }
+    }
+
+    #[test]
+    fn a_flat_image_has_only_flat_positions() {
+        let pixels = vec![90u8; 40 * 30];
+        let image = GreyImage::new(40, 30, &pixels).unwrap();
+        let template = Template::dark_disc(4.0, 12).unwrap();
+        let positions = template.valid_positions(&image.bounds()).unwrap();
+        let mut scratch = NccScratch::default();
+        let map = scratch.score_map(image, &template, positions).unwrap();
+        assert_eq!(map.flat_positions, map.scores.len());
+        assert_eq!(
+            score_map_direct(image, &template, positions)
+                .unwrap()
+                .flat_positions,
+            map.scores.len()
+        );
     }
 
     #[test]
@@ -843,7 +918,11 @@ mod tests {
                 1.0 - 0.05 * (x - x0).powi(2) - 0.03 * (y - y0).powi(2) + 0.01 * (x - x0) * (y - y0)
             })
             .collect();
-        let map = ScoreMap { positions, scores };
+        let map = ScoreMap {
+            positions,
+            scores,
+            flat_positions: 0,
+        };
         let peak = map.peak().unwrap();
         assert_eq!((peak.x, peak.y), (13, 23));
         let [x, y] = map.refine(&peak);

@@ -386,10 +386,7 @@ impl ScanDetector {
                 else {
                     continue;
                 };
-                let map = ScoreMap {
-                    positions,
-                    scores: map.scores,
-                };
+                let map = ScoreMap { positions, ..map };
                 if k == 0 {
                     let peaks = map.local_maxima(
                         self.settings.coarse_min_score,
@@ -497,7 +494,14 @@ impl ScanDetector {
             if let Some(m) = template
                 .valid_positions(&image.bounds())
                 .and_then(|positions| score_map_direct(image, template, positions))
-                .and_then(|map| best_of(&map, template))
+                .and_then(|map| {
+                    best_of(
+                        image,
+                        &map,
+                        template,
+                        &mut crate::vision::subpixel::SubpixelScratch::default(),
+                    )
+                })
             {
                 best.offer(m, k);
             }

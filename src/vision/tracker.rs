@@ -52,6 +52,7 @@
 use crate::vision::image::{GreyImage, Rect, crop, half_size};
 use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map};
 use crate::vision::scan_detector::{OcclusionPart, occlusion_parts};
+use crate::vision::subpixel::{SubpixelScratch, refine_by_correlation};
 
 /// Tracker settings, with their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -513,7 +514,8 @@ fn best_match_in(
     positions: Rect,
     scratch: &mut NccScratch,
 ) -> Option<Match> {
-    best_of(&score_map(image, template, positions, scratch)?, template)
+    let (map, subpixel) = scratch.score_map_and_subpixel(image, template, positions)?;
+    best_of(image, map, template, subpixel)
 }
 
 /// [`match_in_window`] coarse to fine: the window's pixels are halved and
@@ -540,10 +542,12 @@ pub fn match_in_window_coarse_to_fine(
     };
     let half = half_size(crop(image, &area)?.view());
     let coarse_positions = coarse.valid_positions(&half.view().bounds())?;
-    let map = score_map(half.view(), coarse, coarse_positions, scratch)?;
     let suppress = (coarse.width().min(coarse.height()) / 4).max(1);
+    let peaks = scratch
+        .score_map(half.view(), coarse, coarse_positions)?
+        .local_maxima(-1.0, suppress, candidates);
     let mut best: Option<Match> = None;
-    for peak in map.local_maxima(-1.0, suppress, candidates) {
+    for peak in peaks {
         // The coarse top-left, back on the full-resolution frame: coarse
         // pixel p averages crop pixels 2p and 2p + 1, so the template's
         // first pixel sits on crop pixel 2p.
@@ -570,15 +574,26 @@ pub fn match_in_window_direct(
 ) -> Option<Match> {
     let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
     best_of(
+        image,
         &crate::vision::ncc::score_map_direct(image, template, positions)?,
         template,
+        &mut SubpixelScratch::default(),
     )
 }
 
-/// The sub-pixel peak of a score map as a match of the template's centre.
-pub(crate) fn best_of(map: &crate::vision::ncc::ScoreMap, template: &Template) -> Option<Match> {
+/// The sub-pixel peak of a score map as a match of the template's centre:
+/// the quadratic fit's vertex, refined by maximising the correlation itself
+/// ([`refine_by_correlation`], no pixel locking) where the template's
+/// support allows it.
+pub(crate) fn best_of(
+    image: GreyImage<'_>,
+    map: &crate::vision::ncc::ScoreMap,
+    template: &Template,
+    subpixel: &mut SubpixelScratch,
+) -> Option<Match> {
     let peak = map.peak()?;
-    let [x, y] = map.refine(&peak);
+    let start = map.refine(&peak);
+    let [x, y] = refine_by_correlation(image, template, start, subpixel).unwrap_or(start);
     Some(Match {
         x_px: x + template.centre()[0],
         y_px: y + template.centre()[1],
@@ -734,9 +749,14 @@ mod tests {
             }
         };
         let (whole_only, with_parts) = (error(0.0), error(0.25));
-        assert!(with_parts < 0.2, "{with_parts}");
+        assert!(with_parts < 0.05, "{with_parts}");
+        // On this clean synthetic frame the correlation refinement
+        // (vision::subpixel) leaves the whole template nearly unpulled too
+        // (0.023 px against 0.024); the pull the parts remove is shown on
+        // rendered frames with texture and noise, tests/vision_truth.rs
+        // (without_occlusion_parts_the_tracker_is_pulled_by_the_occluder).
         assert!(
-            whole_only > 2.0 * with_parts,
+            with_parts <= whole_only + 0.005,
             "{whole_only} against {with_parts}"
         );
     }

@@ -1,0 +1,119 @@
+#!/usr/bin/env python3
+"""The project's NCC search against OpenCV's matchTemplate, same run, same data.
+
+For every search area of the vision table (64x64 .. 640x480, a 32x32
+template), this times:
+- OpenCV: cv2.matchTemplate(area, template, cv2.TM_CCOEFF_NORMED) and
+  cv2.minMaxLoc, with cv2.setNumThreads(1), the median of --repeat warm calls;
+- the project: `chameleon vision match --window X,Y,W,H --repeat N --json`
+  on the same picture and template files, its `micros` (the median of N warm
+  searches: score map, peak, sub-pixel refinement; the cold first call is
+  printed too).
+and prints a Markdown table with the ratio project / OpenCV, and whether the
+two found the same integer peak.
+
+Usage: python3 benches/opencv_compare.py [--repeat 200] [--bin target/release/chameleon]
+opencv-python-headless (and numpy) are installed with pip if missing; the
+binary is built with `cargo build --release` if it does not exist.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+AREAS = [(64, 64), (96, 96), (128, 128), (192, 192), (320, 240), (640, 480)]
+TEMPLATE = 32
+FRAME_W, FRAME_H = 640, 480
+
+
+def ensure_opencv():
+    try:
+        import cv2  # noqa: F401
+        import numpy  # noqa: F401
+    except ImportError:
+        subprocess.run(
+            [sys.executable, "-m", "pip", "install", "--quiet", "opencv-python-headless"],
+            check=True,
+        )
+
+
+def scene(np, cv2):
+    """A deterministic textured 640x480 frame: smoothed noise at two scales."""
+    rng = np.random.default_rng(20)
+    coarse = cv2.GaussianBlur(rng.normal(0, 1, (FRAME_H, FRAME_W)), (0, 0), 6.0)
+    fine = cv2.GaussianBlur(rng.normal(0, 1, (FRAME_H, FRAME_W)), (0, 0), 1.5)
+    field = coarse / coarse.std() * 35 + fine / fine.std() * 15 + 128
+    return np.clip(field, 0, 255).astype(np.uint8)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=200)
+    parser.add_argument("--bin", default=os.path.join("target", "release", "chameleon"))
+    args = parser.parse_args()
+    ensure_opencv()
+    import cv2
+    import numpy as np
+
+    if not os.path.exists(args.bin):
+        subprocess.run(["cargo", "build", "--release", "--bin", "chameleon"], check=True)
+    cv2.setNumThreads(1)
+    frame = scene(np, cv2)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        frame_path = os.path.join(tmp, "frame.png")
+        cv2.imwrite(frame_path, frame)
+        for w, h in AREAS:
+            # The area centred in the frame; the template cut a little off
+            # its centre, so the peak is not at the middle of the map.
+            x0, y0 = (FRAME_W - w) // 2, (FRAME_H - h) // 2
+            tx, ty = x0 + (w - TEMPLATE) // 2 + 5, y0 + (h - TEMPLATE) // 2 - 3
+            template = frame[ty : ty + TEMPLATE, tx : tx + TEMPLATE].copy()
+            template_path = os.path.join(tmp, f"t{w}x{h}.png")
+            cv2.imwrite(template_path, template)
+            area = frame[y0 : y0 + h, x0 : x0 + w]
+
+            def opencv_call():
+                r = cv2.matchTemplate(area, template, cv2.TM_CCOEFF_NORMED)
+                return cv2.minMaxLoc(r)
+
+            opencv_call()
+            times = []
+            for _ in range(args.repeat):
+                t0 = time.perf_counter_ns()
+                _, best, _, loc = opencv_call()
+                times.append((time.perf_counter_ns() - t0) / 1000.0)
+            opencv_us = statistics.median(times)
+            out = subprocess.run(
+                [
+                    args.bin, "vision", "match",
+                    "--template", template_path, "--image", frame_path,
+                    "--window", f"{x0},{y0},{w},{h}",
+                    "--repeat", str(args.repeat), "--json",
+                ],
+                check=True, capture_output=True, text=True,
+            )
+            report = json.loads(out.stdout)
+            # The project reports the template's centre; OpenCV its top-left.
+            px = round(report["x"] - (TEMPLATE - 1) / 2)
+            py = round(report["y"] - (TEMPLATE - 1) / 2)
+            same = (px, py) == (x0 + loc[0], y0 + loc[1])
+            rows.append((w, h, report["micros"], report["cold_micros"], opencv_us, same,
+                         report["score"], best))
+    print(f"NCC search, {TEMPLATE}x{TEMPLATE} template, median of {args.repeat} warm calls, "
+          f"OpenCV {cv2.__version__} with 1 thread")
+    print()
+    print("| search area | project | (cold) | OpenCV | ratio | same peak |")
+    print("|---|---|---|---|---|---|")
+    for w, h, ours, cold, theirs, same, s_ours, s_cv in rows:
+        print(f"| {w}x{h} | {ours:,} us | {cold:,} us | {theirs:,.0f} us | "
+              f"{ours / theirs:.2f} | {'yes' if same else 'NO'} ({s_ours:.4f} / {s_cv:.4f}) |")
+
+
+if __name__ == "__main__":
+    main()
