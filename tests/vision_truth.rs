@@ -765,7 +765,8 @@ fn reacquisition_errors(settings: TrackerSettings, anchor: AnchorFrom) -> Reacqu
 /// disc is aliased and has no sub-pixel truth finer than its staircase) on
 /// a light, smoothly shaded background with sensor noise, its centre at
 /// fractions 0.1 .. 0.9 of a pixel on both axes (40 spots each); matched
-/// with the detector's model disc. The mean error at every fraction stays
+/// with the detector's model disc as `vision match` does (the quadratic fit
+/// refined by the correlation itself, `best_of_refined`). The mean error at every fraction stays
 /// under 0.02 px. The 3x3 quadratic fit alone, on the same frames, is
 /// printed for comparison.
 #[test]
@@ -809,19 +810,15 @@ fn sub_pixel_matches_are_not_locked_to_pixels() {
                 .collect();
             let image = GreyImage::new(w, h, &frame).unwrap();
             let predicted = [u.round() + 2.0, v.round() - 1.0];
-            let m = chameleon::vision::tracker::match_in_window(
-                image,
-                &template,
-                predicted,
-                6.0,
-                &mut scratch,
-            )
-            .unwrap();
-            err.push([m.x_px - u, m.y_px - v]);
             let positions = template
                 .positions_around(&image.bounds(), predicted, 6.0)
                 .unwrap();
-            let map = scratch.score_map(image, &template, positions).unwrap();
+            let (map, subpixel) = scratch
+                .score_map_and_subpixel(image, &template, positions)
+                .unwrap();
+            let m = chameleon::vision::tracker::best_of_refined(image, map, &template, subpixel)
+                .unwrap();
+            err.push([m.x_px - u, m.y_px - v]);
             let q = map.refine(&map.peak().unwrap());
             let c = template.centre();
             err_quadratic.push([q[0] + c[0] - u, q[1] + c[1] - v]);

@@ -27,7 +27,7 @@ use serde::Serialize;
 use crate::vision::image::Rect;
 use crate::vision::image_file::read_grey_bounded;
 use crate::vision::ncc::{NccScratch, Template};
-use crate::vision::tracker::best_of;
+use crate::vision::tracker::best_of_refined;
 
 #[derive(Debug, Clone, PartialEq, Eq, clap::Subcommand)]
 pub enum VisionCommand {
@@ -234,7 +234,7 @@ pub fn match_files(
             .score_map_and_subpixel(view, &template, positions)
             .and_then(|(map, subpixel)| {
                 (map.flat_positions < map.scores.len())
-                    .then(|| best_of(view, map, &template, subpixel))
+                    .then(|| best_of_refined(view, map, &template, subpixel))
             })
             .flatten();
         let micros = u64::try_from(started.elapsed().as_micros()).unwrap_or(u64::MAX);

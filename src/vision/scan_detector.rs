@@ -494,14 +494,7 @@ impl ScanDetector {
             if let Some(m) = template
                 .valid_positions(&image.bounds())
                 .and_then(|positions| score_map_direct(image, template, positions))
-                .and_then(|map| {
-                    best_of(
-                        image,
-                        &map,
-                        template,
-                        &mut crate::vision::subpixel::SubpixelScratch::default(),
-                    )
-                })
+                .and_then(|map| best_of(&map, template))
             {
                 best.offer(m, k);
             }

@@ -37,8 +37,9 @@ pub struct SubpixelScratch {
 
 /// Iterations at most; each usually shrinks the step tenfold or more.
 const MAX_ITERATIONS: usize = 10;
-/// Stop when a step is smaller than this, pixels.
-const CONVERGED_PX: f64 = 1e-4;
+/// Stop when a step is smaller than this, pixels (a twentieth of the 0.02 px
+/// bias bound).
+const CONVERGED_PX: f64 = 1e-3;
 /// The refined position may move at most this far from the start (the
 /// quadratic vertex, itself within half a pixel of the integer peak).
 const MAX_MOVE_PX: f64 = 1.0;

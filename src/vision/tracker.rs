@@ -514,8 +514,7 @@ fn best_match_in(
     positions: Rect,
     scratch: &mut NccScratch,
 ) -> Option<Match> {
-    let (map, subpixel) = scratch.score_map_and_subpixel(image, template, positions)?;
-    best_of(image, map, template, subpixel)
+    best_of(scratch.score_map(image, template, positions)?, template)
 }
 
 /// [`match_in_window`] coarse to fine: the window's pixels are halved and
@@ -574,18 +573,34 @@ pub fn match_in_window_direct(
 ) -> Option<Match> {
     let positions = template.positions_around(&image.bounds(), predicted, half_window_px)?;
     best_of(
-        image,
         &crate::vision::ncc::score_map_direct(image, template, positions)?,
         template,
-        &mut SubpixelScratch::default(),
     )
 }
 
-/// The sub-pixel peak of a score map as a match of the template's centre:
-/// the quadratic fit's vertex, refined by maximising the correlation itself
-/// ([`refine_by_correlation`], no pixel locking) where the template's
-/// support allows it.
-pub(crate) fn best_of(
+/// The sub-pixel peak of a score map as a match of the template's centre
+/// (the 3x3 quadratic fit, [`ScoreMap::refine`](crate::vision::ncc::ScoreMap::refine)):
+/// what the tracker and the detector use.
+pub(crate) fn best_of(map: &crate::vision::ncc::ScoreMap, template: &Template) -> Option<Match> {
+    let peak = map.peak()?;
+    let [x, y] = map.refine(&peak);
+    Some(Match {
+        x_px: x + template.centre()[0],
+        y_px: y + template.centre()[1],
+        score: peak.score,
+    })
+}
+
+/// [`best_of`], the quadratic fit's vertex then refined by maximising the
+/// correlation itself ([`refine_by_correlation`]: no pixel locking) where
+/// the template's support allows it: what `vision match` reports.
+///
+/// Not the tracker's: on the simulator's frames, whose disc is sampled at
+/// pixel centres only (aliased), tests/vision_truth.rs measured with it an
+/// unoccluded tracking median of 0.144 px (the fit: 0.106 px in the README)
+/// though detection medians of 0.10 px (the fit: 0.11 to 0.13); the
+/// tracker and the detector keep the fit.
+pub fn best_of_refined(
     image: GreyImage<'_>,
     map: &crate::vision::ncc::ScoreMap,
     template: &Template,
@@ -749,14 +764,9 @@ mod tests {
             }
         };
         let (whole_only, with_parts) = (error(0.0), error(0.25));
-        assert!(with_parts < 0.05, "{with_parts}");
-        // On this clean synthetic frame the correlation refinement
-        // (vision::subpixel) leaves the whole template nearly unpulled too
-        // (0.023 px against 0.024); the pull the parts remove is shown on
-        // rendered frames with texture and noise, tests/vision_truth.rs
-        // (without_occlusion_parts_the_tracker_is_pulled_by_the_occluder).
+        assert!(with_parts < 0.2, "{with_parts}");
         assert!(
-            with_parts <= whole_only + 0.005,
+            whole_only > 2.0 * with_parts,
             "{whole_only} against {with_parts}"
         );
     }
