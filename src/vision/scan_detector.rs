@@ -386,10 +386,7 @@ impl ScanDetector {
                 else {
                     continue;
                 };
-                let map = ScoreMap {
-                    positions,
-                    scores: map.scores,
-                };
+                let map = ScoreMap { positions, ..map };
                 if k == 0 {
                     let peaks = map.local_maxima(
                         self.settings.coarse_min_score,
