@@ -4,6 +4,7 @@ mod config_errors;
 mod determinism;
 mod emulated_link;
 mod ptu_driver;
+mod ptu_faults;
 mod relay;
 mod run;
 mod service;

@@ -10,7 +10,9 @@
 //! what the driver commanded: a speed command raises it at once to the new
 //! speed (if higher), and it comes down to the commanded speed no faster
 //! than the unit's acceleration; a position target (`CI`) may run at the
-//! move speed; a halt lets it come down to 0. Over the time between two
+//! move speed until the move must have ended (its distance at the move
+//! speed plus two full ramps: a trapezoid or triangle profile takes no
+//! longer); a halt lets it come down to 0. Over the time between two
 //! readings the axis moved at most the envelope's highest value times that
 //! time, plus a margin for the uncertainty of the readings' times and one
 //! position of rounding. A unit that is still is thus held to a couple of
@@ -37,6 +39,10 @@ struct AxisEnvelope {
     since: Duration,
     /// The highest bound since the last accepted reading.
     peak_pos_s: f64,
+    /// A position move runs at `target_pos_s` until then, then the axis is still.
+    move_ends: Option<Duration>,
+    /// The position target of a move in progress.
+    move_target: Option<i32>,
     /// How fast the bound comes down: the unit's acceleration.
     accel_pos_s2: f64,
 }
@@ -69,7 +75,11 @@ fn index(axis: Axis) -> usize {
 impl AxisEnvelope {
     fn bound_at(&self, at: Duration) -> f64 {
         let since = at.saturating_sub(self.since).as_secs_f64();
-        (self.bound_pos_s - self.accel_pos_s2 * since).max(self.target_pos_s)
+        let target = match self.move_ends {
+            Some(ends) if at >= ends => return 0.0,
+            _ => self.target_pos_s,
+        };
+        (self.bound_pos_s - self.accel_pos_s2 * since).max(target)
     }
 }
 
@@ -84,6 +94,8 @@ impl MotionEnvelope {
             since: at,
             peak_pos_s: move_speed_pos_s,
             accel_pos_s2: accel.max(1.0),
+            move_ends: None,
+            move_target: None,
         };
         MotionEnvelope {
             axes: accel_pos_s2.map(unknown),
@@ -98,6 +110,17 @@ impl MotionEnvelope {
         a.target_pos_s = target_pos_s;
         a.since = at;
         a.peak_pos_s = a.peak_pos_s.max(a.bound_pos_s);
+        a.move_ends = None;
+        a.move_target = None;
+    }
+
+    /// When a move from `from` (give or take `slack` positions) to `target`
+    /// started at `at` must have ended.
+    fn move_end(&self, axis: Axis, from: i32, slack: f64, target: i32, at: Duration) -> Duration {
+        let speed = self.move_speed_pos_s.max(1.0);
+        let a = self.axes[index(axis)].accel_pos_s2;
+        let distance = f64::from(target.abs_diff(from)) + slack;
+        at + Duration::from_secs_f64(distance / speed + 2.0 * speed / a)
     }
 
     /// A signed speed is about to be sent (`CV`). Until it is known to be
@@ -114,10 +137,17 @@ impl MotionEnvelope {
         self.set(axis, speed, speed, at);
     }
 
-    /// A position target (`CI`): the axis may run at the move speed.
-    pub fn target_sent(&mut self, axis: Axis, at: Duration) {
+    /// A position target (`CI`): the axis may run at the move speed until
+    /// the move must have ended (unknown without a reading: until the next
+    /// command).
+    pub fn target_sent(&mut self, axis: Axis, target: i32, at: Duration) {
         let speed = self.move_speed_pos_s;
+        let ends = self
+            .allowed(axis, at)
+            .map(|(last, allowed)| self.move_end(axis, last, allowed, target, at));
         self.set(axis, speed, speed, at);
+        self.axes[index(axis)].move_ends = ends;
+        self.axes[index(axis)].move_target = Some(target);
     }
 
     /// A halt (or a switch to `CI`, which stops a speed-driven axis) was
@@ -163,6 +193,18 @@ impl MotionEnvelope {
 
     /// `position` read at `at` is believed.
     pub fn accept(&mut self, axis: Axis, position: i32, at: Duration) {
+        // A move whose start was unknown ends, at the latest, as if it
+        // started from here now.
+        if let Some(target) = self.axes[index(axis)].move_target {
+            // On the target the move has ended (a trapezoid does not overshoot).
+            let ends = if position.abs_diff(target) <= 1 {
+                at
+            } else {
+                self.move_end(axis, position, 0.0, target, at)
+            };
+            let a = &mut self.axes[index(axis)];
+            a.move_ends = Some(a.move_ends.map_or(ends, |e| e.min(ends)));
+        }
         let a = &mut self.axes[index(axis)];
         a.last = Some((position, at));
         a.peak_pos_s = a.bound_at(at);
@@ -225,6 +267,18 @@ mod tests {
         e.accept(Axis::Pan, 500, ms(6500));
         let (_, later) = e.allowed(Axis::Pan, ms(6700)).unwrap_or_default();
         assert!(later <= MARGIN_POS + 1e-9, "{later}");
+    }
+
+    #[test]
+    fn a_position_move_ends_and_the_axis_is_held_still_again() {
+        let mut e = still();
+        e.target_sent(Axis::Pan, 1000, ms(5000));
+        // On the way: up to the move speed.
+        assert!(e.check(Axis::Pan, 0, ms(5300)).is_ok());
+        // 1350 positions at 2902 pos/s plus two ramps of 1.45 s: still by 8.4 s.
+        e.accept(Axis::Pan, 1000, ms(9000));
+        assert!(e.check(Axis::Pan, 1001, ms(9200)).is_ok());
+        assert!(e.check(Axis::Pan, 100, ms(9200)).is_err());
     }
 
     #[test]

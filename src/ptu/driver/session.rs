@@ -701,7 +701,7 @@ impl<L: Link> Session<L> {
                     envelope.speed_sent(Axis::Pan, pan_pos_s, at);
                     envelope.speed_sent(Axis::Tilt, tilt_pos_s, at);
                 }
-                Exchange::Move(axis, _) => envelope.target_sent(axis, at),
+                Exchange::Move(axis, target) => envelope.target_sent(axis, target, at),
                 _ => {}
             }
         }
@@ -759,6 +759,14 @@ impl<L: Link> Session<L> {
                 Some(why) if !agreed => {
                     self.rejected_readings += 1;
                     tracing::warn!("PTU reading asked again: {why:?}");
+                    // The line may be out of step (a stray byte before the
+                    // reply): the barrier first, or the same shift could
+                    // repeat and agree with itself.
+                    if self.protocol == LinkProtocol::Binary {
+                        self.binary_resync()?;
+                    } else {
+                        self.resync()?;
+                    }
                     last_error = Some(DriverError::Implausible {
                         axis: why.axis,
                         position: why.position,

@@ -131,6 +131,8 @@ pub enum Fault {
     /// `bytes` inside the next reply (ASCII or binary), after `after` of
     /// its bytes: a noise byte, a `!P` inside a line, an event byte.
     InsertInNextReply { bytes: &'static [u8], after: usize },
+    /// Lose `n` bytes of the next reply from offset `at` (a digit of a value).
+    DropInNextReply { at: usize, n: usize },
     /// Power off for `off` (the USB adapter stays: the port is there, the
     /// unit silent), then on with a homing of `homing`.
     PowerOff { off: Duration, homing: Duration },
@@ -177,6 +179,7 @@ pub struct EmulatorCore {
     event_in_next_reply: Option<(u8, usize)>,
     /// Bytes to put inside the next reply.
     insert_in_next_reply: Option<(&'static [u8], usize)>,
+    drop_in_next_reply: Option<(usize, usize)>,
     /// Powered off until then, then homing for the given time.
     off: Option<(Duration, Duration)>,
     /// `PU` and `PL` of each axis (pan, tilt).
@@ -229,6 +232,7 @@ impl EmulatorCore {
             binary_partial: None,
             event_in_next_reply: None,
             insert_in_next_reply: None,
+            drop_in_next_reply: None,
             off: None,
             speed_bounds: [(0, 0); 2],
             out: VecDeque::new(),
@@ -403,6 +407,7 @@ impl EmulatorCore {
             Fault::InsertInNextReply { bytes, after } => {
                 self.insert_in_next_reply = Some((bytes, after));
             }
+            Fault::DropInNextReply { at, n } => self.drop_in_next_reply = Some((at, n)),
             Fault::PowerOff { off, homing } => {
                 // What was on the wire is lost with the power; the motion stops.
                 self.out.clear();
@@ -935,6 +940,11 @@ impl EmulatorCore {
         if let Some((inserted, after)) = self.insert_in_next_reply.take() {
             let at = after.min(bytes.len());
             bytes.splice(at..at, inserted.iter().copied());
+        }
+        if let Some((at, n)) = self.drop_in_next_reply.take() {
+            let from = at.min(bytes.len());
+            let to = at.saturating_add(n).min(bytes.len());
+            bytes.drain(from..to);
         }
         let at = at + std::mem::take(&mut self.delay_next);
         if std::mem::take(&mut self.garble_next) {

@@ -18,6 +18,8 @@
 //!   one that fits none, or none in time, resynchronises: a pause (the unit
 //!   drops a half-received binary command), then the ASCII barrier.
 
+use std::time::Duration;
+
 use crate::config::PtuProtocol;
 use crate::messages::{Axis, LinkProtocol};
 use crate::ptu::ascii::command::AxisItem;
@@ -185,6 +187,20 @@ impl<L: Link> Session<L> {
         name: &str,
     ) -> Result<Vec<Datum>, DriverError> {
         let name = name.to_string();
+        // Bytes already waiting are no reply to these commands (a stray
+        // byte after the last reply was complete): read as events and
+        // banners, never as the start of this reply.
+        let mut stale = [0u8; 256];
+        loop {
+            let n = self.read(&mut stale, Duration::ZERO)?;
+            if n == 0 {
+                break;
+            }
+            self.read_as_ascii(&stale[..n]);
+            for event in stale[..n].iter().filter_map(|b| Event::from_byte(*b)) {
+                self.note_events(&[event]);
+            }
+        }
         self.send(bytes)?;
         let timeout = self.settings.command_timeout;
         let deadline = self.link.now() + timeout;
@@ -291,7 +307,7 @@ impl<L: Link> Session<L> {
     }
 
     /// A pause (the unit drops a half-received binary command), then the barrier.
-    fn binary_resync(&mut self) -> Result<(), DriverError> {
+    pub(super) fn binary_resync(&mut self) -> Result<(), DriverError> {
         let until = self.link.now() + self.settings.quiet;
         let mut buf = [0u8; 256];
         while self.link.now() < until {

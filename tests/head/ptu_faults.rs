@@ -1,0 +1,496 @@
+//! Issue 19: the driver's faults, each injected into the byte-level emulator
+//! in virtual time, and a seeded campaign of all of them at random moments.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use chameleon::config::{Config, PtuConfig, PtuProtocol};
+use chameleon::messages::{Axis, LinkProtocol};
+use chameleon::ptu::driver::link::{EmulatorLink, Link, LinkError};
+use chameleon::ptu::driver::plausible::{MARGIN_POS, TIMING_S};
+use chameleon::ptu::driver::scheduler::{ControlMode, Exchange};
+use chameleon::ptu::driver::session::{DriverError, Session, SessionSettings};
+use chameleon::ptu::driver::task::{HALT_BOUND, silence_bound};
+use chameleon::ptu::emulator::core::{EmulatorSettings, Fault};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng as StdRng;
+
+fn ms(n: u64) -> Duration {
+    Duration::from_millis(n)
+}
+
+fn unit(protocol: PtuProtocol) -> PtuConfig {
+    let mut unit = Config::embedded_default().expect("valid default").sides[0]
+        .ptu
+        .clone();
+    unit.protocol = protocol;
+    unit
+}
+
+fn emulator(unit: &PtuConfig) -> EmulatorLink {
+    EmulatorLink::new(EmulatorSettings {
+        homing_s: 1.0,
+        ..EmulatorSettings::d46(unit.clone())
+    })
+}
+
+/// A USB serial adapter: what has arrived is delivered in chunks, so a
+/// reply and what follows it come in the same read.
+struct Chunky(EmulatorLink);
+
+impl Link for Chunky {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.0.send(bytes)
+    }
+
+    fn receive(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, LinkError> {
+        let n = self.0.receive(buf, timeout)?;
+        if n == 0 {
+            return Ok(0);
+        }
+        let until = self.0.now() + ms(16);
+        self.0.idle_until(until);
+        let more = self.0.receive(&mut buf[n..], Duration::ZERO)?;
+        Ok(n + more)
+    }
+
+    fn now(&self) -> Duration {
+        self.0.now()
+    }
+}
+
+fn ready(protocol: PtuProtocol) -> Session<EmulatorLink> {
+    let unit = unit(protocol);
+    let mut s = Session::new(emulator(&unit), unit, SessionSettings::default());
+    s.initialise().expect("initialised");
+    s
+}
+
+/// Moves both axes to `(pan, tilt)` and waits until the unit is still.
+fn park(s: &mut Session<EmulatorLink>, pan: i32, tilt: i32) {
+    s.perform(Exchange::Move(Axis::Pan, pan)).expect("pan");
+    s.perform(Exchange::Move(Axis::Tilt, tilt)).expect("tilt");
+    let until = s.link().now() + Duration::from_secs(3);
+    s.link_mut().idle_until(until);
+    assert!(!s.link().core().ptu().is_moving());
+    let reading = s.perform(Exchange::PollAll).expect("polled");
+    assert_eq!((reading.pan_pos, reading.tilt_pos), (Some(pan), Some(tilt)));
+}
+
+fn fault_now(s: &mut Session<EmulatorLink>, fault: Fault) {
+    let now = s.link().now();
+    s.link_mut().schedule(now, fault);
+}
+
+/// Point 1: pan at -1050 is `FB E6`; a noise byte after it, or before the
+/// reply, never reaches the controller as a position.
+#[test]
+fn a_noise_byte_in_a_binary_reply_is_asked_again_never_taken() {
+    let mut s = ready(PtuProtocol::Binary);
+    assert_eq!(s.protocol(), LinkProtocol::Binary);
+    park(&mut s, -1050, 63);
+    for after in [2, 0, 3, 5, 8] {
+        let rejected = s.rejected_readings();
+        fault_now(
+            &mut s,
+            Fault::InsertInNextReply {
+                bytes: &[0x00],
+                after,
+            },
+        );
+        let reading = s.perform(Exchange::PollAll).expect("asked again");
+        assert_eq!(
+            (reading.pan_pos, reading.tilt_pos),
+            (Some(-1050), Some(63)),
+            "noise after {after}"
+        );
+        // Noise before the values, or after a low byte that looks like an
+        // event, fits a reading: asked again. Noise after a whole value may
+        // arrive after the reply was complete, and spoils the next one.
+        if after <= 2 {
+            assert!(s.rejected_readings() > rejected, "noise after {after}");
+        }
+    }
+}
+
+/// Point 8: ASCII has no checksum; `-350` with a digit lost reads `-30`.
+#[test]
+fn a_digit_lost_from_an_ascii_reply_is_asked_again() {
+    let mut s = ready(PtuProtocol::Ascii);
+    park(&mut s, -350, 0);
+    // "* -350\r\n": the '5' is at offset 4.
+    fault_now(&mut s, Fault::DropInNextReply { at: 4, n: 1 });
+    let reading = s.perform(Exchange::Poll(Axis::Pan)).expect("asked again");
+    assert_eq!(reading.pan_pos, Some(-350));
+    assert_eq!(s.rejected_readings(), 1);
+}
+
+/// Point 2: a unit switched off behind its adapter is a lost link after
+/// the silence bound, not `available` for seconds.
+#[test]
+fn a_silent_unit_is_a_lost_link_within_the_bound() {
+    for protocol in [PtuProtocol::Binary, PtuProtocol::Ascii] {
+        let mut s = ready(protocol);
+        let unit = unit(protocol);
+        let bound = silence_bound(
+            unit.budget_per_s(s.protocol() == LinkProtocol::Binary),
+            SessionSettings::default().command_timeout,
+        );
+        s.set_silence_bound(bound);
+        s.perform(Exchange::PollAll).expect("polled");
+        let off = s.link().now();
+        fault_now(
+            &mut s,
+            Fault::PowerOff {
+                off: Duration::from_secs(20),
+                homing: Duration::from_secs(8),
+            },
+        );
+        let error = loop {
+            match s.perform(Exchange::PollAll) {
+                Err(e) if e.is_link_lost() => break e,
+                other => assert!(s.link().now() - off < bound * 2, "{other:?}"),
+            }
+        };
+        assert!(matches!(error, DriverError::Silent { .. }), "{error}");
+        let took = s.link().now() - off;
+        assert!(took <= bound + ms(20), "{protocol:?}: {took:?} > {bound:?}");
+    }
+}
+
+/// A stop asked at `stop_at` on the link's clock.
+fn stop_at(s: &mut Session<EmulatorLink>, stop_at: Duration) {
+    s.set_interrupt(Arc::new(move |now| now >= stop_at));
+}
+
+/// Runs exchanges until the stop, then stops; returns whether the halt was
+/// acknowledged and how long after the stop the session was done.
+fn run_until_stopped(s: &mut Session<EmulatorLink>, at: Duration) -> (bool, Duration) {
+    stop_at(s, at);
+    for _ in 0..10_000 {
+        match s.perform(Exchange::PollAll) {
+            Err(DriverError::Interrupted) => break,
+            _ if s.link().now() >= at => break,
+            _ => {}
+        }
+    }
+    let report = s.stop(HALT_BOUND);
+    (report.acknowledged, s.link().now().saturating_sub(at))
+}
+
+/// Point 3: the stop does not wait on the link: a dropped byte, a late
+/// reply, a re-homing; the halt goes at once and the session is done
+/// within 200 ms of the stop, saying whether the halt was acknowledged.
+#[test]
+fn the_stop_halts_at_once_whatever_the_link_does() {
+    // Acknowledged within the bound in binary when the link only lost or
+    // garbled a byte. In ASCII at 10 commands/s the halt waits in the unit
+    // behind the abandoned command (up to 200 ms): it may come after the bound,
+    // and the stop then says so.
+    let faults: [(Fault, bool); 5] = [
+        (Fault::DropBytes(1), true),
+        (Fault::GarbleNextReply, true),
+        (Fault::DelayNextReply(Duration::from_secs(2)), false),
+        (
+            Fault::PowerOff {
+                off: Duration::ZERO,
+                homing: Duration::from_secs(8),
+            },
+            false,
+        ),
+        (
+            Fault::PowerOff {
+                off: Duration::ZERO,
+                homing: Duration::from_secs(30),
+            },
+            false,
+        ),
+    ];
+    for protocol in [PtuProtocol::Binary, PtuProtocol::Ascii] {
+        for (fault, acknowledged) in faults {
+            let mut s = ready(protocol);
+            s.perform(Exchange::Mode(ControlMode::Velocity))
+                .expect("CV");
+            let speeds = match s.protocol() {
+                LinkProtocol::Binary => Exchange::Speeds {
+                    pan_pos_s: 1500,
+                    tilt_pos_s: -200,
+                },
+                _ => Exchange::Speed(Axis::Pan, 1500),
+            };
+            s.perform(speeds).expect("moving");
+            assert!(s.link().core().ptu().is_moving());
+            let at = s.link().now() + ms(3);
+            let fault_at = s.link().now() + ms(1);
+            s.link_mut().schedule(fault_at, fault);
+            let (acked, took) = run_until_stopped(&mut s, at);
+            assert!(took <= ms(200), "{protocol:?} {fault:?}: {took:?}");
+            if protocol == PtuProtocol::Binary {
+                assert_eq!(acked, acknowledged, "{protocol:?} {fault:?}");
+            } else if !acknowledged {
+                assert!(!acked, "{protocol:?} {fault:?}");
+            }
+            // Acknowledged or not, a unit that hears the halt stops.
+            let later = s.link().now() + Duration::from_secs(2);
+            s.link_mut().idle_until(later);
+            assert!(
+                !s.link().core().ptu().is_moving(),
+                "{protocol:?} {fault:?}: still moving"
+            );
+        }
+    }
+}
+
+/// Point 4: one noise hit on the `PP` before the binary probe, or on the
+/// probe itself, does not make `auto` fall back to ASCII.
+#[test]
+fn one_noise_hit_on_the_probe_does_not_decide_the_protocol() {
+    /// Garbles the reply to the first send that starts with `trigger`.
+    struct GarbleFirst {
+        link: EmulatorLink,
+        trigger: &'static [u8],
+        done: bool,
+    }
+    impl Link for GarbleFirst {
+        fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+            if !self.done && bytes.starts_with(self.trigger) {
+                self.done = true;
+                let now = self.link.now();
+                self.link.schedule(now, Fault::GarbleNextReply);
+            }
+            self.link.send(bytes)
+        }
+        fn receive(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, LinkError> {
+            self.link.receive(buf, timeout)
+        }
+        fn now(&self) -> Duration {
+            self.link.now()
+        }
+    }
+    // `PP ` is first sent by the probe; 145 is the probe's opcode.
+    for trigger in [&b"PP "[..], &[145u8][..]] {
+        let unit = unit(PtuProtocol::Auto);
+        let link = GarbleFirst {
+            link: emulator(&unit),
+            trigger,
+            done: false,
+        };
+        let mut s = Session::new(link, unit, SessionSettings::default());
+        s.initialise().expect("initialised");
+        assert_eq!(s.protocol(), LinkProtocol::Binary, "{trigger:?}");
+        assert!(s.link().done, "the fault was injected");
+    }
+    // `binary` on a unit without it: a configuration error (exit 2), after
+    // the probe was repeated.
+    let forced = unit(PtuProtocol::Binary);
+    let link = EmulatorLink::new(EmulatorSettings {
+        homing_s: 1.0,
+        binary: false,
+        ..EmulatorSettings::d46(forced.clone())
+    });
+    let mut s = Session::new(link, forced, SessionSettings::default());
+    let error = s.initialise().expect_err("refused");
+    assert!(error.is_configuration(), "{error}");
+    assert!(error.to_string().contains("3 times"), "{error}");
+}
+
+/// Point 6: a `!T` in the same read right after a reply, and a `!P` inside
+/// a reply, both reach the events; the reply is read.
+#[test]
+fn events_after_and_inside_a_reply_are_kept() {
+    let unit = unit(PtuProtocol::Ascii);
+    let mut s = Session::new(
+        Chunky(emulator(&unit)),
+        unit.clone(),
+        SessionSettings::default(),
+    );
+    s.initialise().expect("initialised");
+    s.take_events();
+    let inject = |s: &mut Session<Chunky>, fault| {
+        let now = s.link().now();
+        s.link_mut().0.schedule(now, fault);
+    };
+    // "* 0\r\n" then "!T\r\n" in the same read.
+    inject(
+        &mut s,
+        Fault::InsertInNextReply {
+            bytes: b"!T\r\n",
+            after: 100,
+        },
+    );
+    let reading = s.perform(Exchange::Poll(Axis::Pan)).expect("read");
+    assert_eq!(reading.pan_pos, Some(0));
+    // The next exchange reads the rest.
+    s.perform(Exchange::Poll(Axis::Tilt)).expect("read");
+    assert_eq!(s.take_events(), vec![Axis::Tilt]);
+    // "* !P0\r\n": the event inside the reply.
+    inject(
+        &mut s,
+        Fault::InsertInNextReply {
+            bytes: b"!P",
+            after: 2,
+        },
+    );
+    let reading = s.perform(Exchange::Poll(Axis::Pan)).expect("read");
+    assert_eq!(reading.pan_pos, Some(0));
+    assert_eq!(s.take_events(), vec![Axis::Pan]);
+}
+
+/// What one campaign run found.
+#[derive(Debug, Default)]
+struct RunReport {
+    readings: u64,
+    faults: u64,
+    stop_took: Duration,
+}
+
+/// One run of the campaign: a few seconds of random commands and random
+/// faults of every kind, then a stop at a random moment.
+fn campaign_run(seed: u64) -> RunReport {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let protocol = if rng.random_bool(0.5) {
+        PtuProtocol::Binary
+    } else {
+        PtuProtocol::Ascii
+    };
+    let unit = unit(protocol);
+    let mut s = Session::new(emulator(&unit), unit.clone(), SessionSettings::default());
+    s.initialise().expect("initialised");
+    let binary = s.protocol() == LinkProtocol::Binary;
+    s.set_silence_bound(silence_bound(
+        unit.budget_per_s(binary),
+        SessionSettings::default().command_timeout,
+    ));
+    let start = s.link().now();
+    let run = Duration::from_secs_f64(rng.random_range(2.0..4.0));
+    let mut report = RunReport::default();
+    let kinds = 10;
+    for _ in 0..rng.random_range(1..=4) {
+        let at = start + Duration::from_secs_f64(rng.random_range(0.0..run.as_secs_f64()));
+        let fault = match rng.random_range(0..kinds) {
+            0 => Fault::DropBytes(rng.random_range(1..=3)),
+            1 => Fault::GarbleNextReply,
+            2 => Fault::LimitEvent(if rng.random_bool(0.5) {
+                Axis::Pan
+            } else {
+                Axis::Tilt
+            }),
+            3 => Fault::DelayNextReply(ms(rng.random_range(50..2000))),
+            4 => Fault::PowerOff {
+                off: ms(rng.random_range(0..1500)),
+                homing: ms(rng.random_range(300..2000)),
+            },
+            5 => Fault::EventByte(rng.random_range(220..=239)),
+            6 => Fault::EventInNextReply {
+                byte: rng.random_range(220..=239),
+                after: rng.random_range(0..9),
+            },
+            7 => Fault::InsertInNextReply {
+                bytes: [&[0x00u8][..], &[0xFF], &[0x35], b"!P", &[0xE6]][rng.random_range(0..5)],
+                after: rng.random_range(0..9),
+            },
+            8 => Fault::DropInNextReply {
+                at: rng.random_range(0..8),
+                n: 1,
+            },
+            _ => Fault::PowerCycle,
+        };
+        s.link_mut().schedule(at, fault);
+        report.faults += 1;
+    }
+    let stop = start + run;
+    s.set_interrupt(Arc::new(move |now| now >= stop));
+    let (pan_limits, tilt_limits) = (unit.limits_pos(Axis::Pan), unit.limits_pos(Axis::Tilt));
+    let max = i32::try_from(unit.max_speed_pos_s).unwrap_or(i32::MAX);
+    let mut velocity = false;
+    while s.link().now() < stop {
+        if s.rebooted() {
+            match s.initialise() {
+                Ok(_) => velocity = false,
+                Err(DriverError::Interrupted) => break,
+                Err(e) => panic!("seed {seed}: re-initialisation failed: {e}"),
+            }
+        }
+        let exchange = match rng.random_range(0..6) {
+            0 => {
+                velocity = !velocity;
+                Exchange::Mode(if velocity {
+                    ControlMode::Velocity
+                } else {
+                    ControlMode::Independent
+                })
+            }
+            1 if velocity && binary => Exchange::Speeds {
+                pan_pos_s: rng.random_range(-max..=max),
+                tilt_pos_s: rng.random_range(-max / 2..=max / 2),
+            },
+            1 if velocity => Exchange::Speed(Axis::Pan, rng.random_range(-max..=max)),
+            1 => Exchange::Move(Axis::Pan, rng.random_range(pan_limits.0..=pan_limits.1)),
+            2 if !velocity => {
+                Exchange::Move(Axis::Tilt, rng.random_range(tilt_limits.0..=tilt_limits.1))
+            }
+            _ => Exchange::PollAll,
+        };
+        match s.perform(exchange) {
+            Ok(reading) => {
+                let Some(processed) = s.last_processed() else {
+                    continue;
+                };
+                // The unit's true positions now, and how far it can have
+                // moved since it took the reading.
+                let now = s.link().now();
+                let slack =
+                    f64::from(max) * ((now - processed).as_secs_f64() + TIMING_S) + MARGIN_POS;
+                let truth = s.link().core().ptu();
+                for (axis, read) in [(Axis::Pan, reading.pan_pos), (Axis::Tilt, reading.tilt_pos)] {
+                    let Some(read) = read else { continue };
+                    report.readings += 1;
+                    let true_pos = truth.axis(axis).position();
+                    assert!(
+                        f64::from(read.abs_diff(true_pos)) <= slack,
+                        "seed {seed}: {axis:?} read {read}, the unit was at {true_pos} (slack {slack:.0}) after {exchange:?}"
+                    );
+                }
+            }
+            Err(DriverError::Interrupted) => break,
+            Err(e) if e.is_link_lost() => {
+                // Reported; the daemon reconnects: so does the run.
+                match s.initialise() {
+                    Ok(_) => velocity = false,
+                    Err(DriverError::Interrupted) => break,
+                    Err(e) => panic!("seed {seed}: reconnection failed: {e}"),
+                }
+            }
+            Err(e) if e.is_configuration() => panic!("seed {seed}: {e}"),
+            Err(_) => {} // reported to the caller, recovered at the next exchange
+        }
+    }
+    s.stop(HALT_BOUND);
+    report.stop_took = s.link().now().saturating_sub(stop);
+    assert!(
+        report.stop_took <= ms(200),
+        "seed {seed}: the stop took {:?}",
+        report.stop_took
+    );
+    report
+}
+
+/// The campaign: 1,000 seeded runs of a few seconds of virtual time, every
+/// fault kind at random moments. No reading outside what the unit can be at
+/// reaches the caller, every run recovers (re-initialisations succeed, the
+/// runs go on) and every stop is done within 200 ms of virtual time.
+#[test]
+fn a_thousand_runs_of_random_faults() {
+    let mut readings = 0;
+    let mut faults = 0;
+    let mut worst_stop = Duration::ZERO;
+    for seed in 0..1000 {
+        let report = campaign_run(seed);
+        readings += report.readings;
+        faults += report.faults;
+        worst_stop = worst_stop.max(report.stop_took);
+    }
+    assert!(readings > 10_000, "{readings} readings");
+    assert!(faults >= 1000);
+    eprintln!("campaign: {faults} faults, {readings} readings checked, worst stop {worst_stop:?}");
+}
