@@ -6,6 +6,7 @@ mod emulated_link;
 mod hardware;
 mod live_view;
 mod ptu_driver;
+mod ptu_faults;
 mod relay;
 mod run;
 mod service;
