@@ -91,6 +91,36 @@ pub struct SimConfig {
     pub world: WorldConfig,
     pub target: TargetConfig,
     pub start_pointing: StartPointing,
+    /// `[sim.plant]`: how the simulated head differs from the controller's model.
+    pub plant: PlantConfig,
+}
+
+/// `[sim.plant]`: the simulated head as it really is, apart from the figures
+/// the controller, its tables and the driver are given (model mismatch). Every
+/// key is optional; absent, the plant is the model.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantConfig {
+    /// The acceleration the simulated motors really reach, positions/s^2,
+    /// whatever the unit was told (`PA`) and reports.
+    pub accel_pos_s2: Option<f64>,
+    /// The base (start) speed they really have, positions/s.
+    pub base_speed_pos_s: Option<f64>,
+    /// Exposure time of the simulated camera, seconds: frames are the mean of
+    /// the scene over it (motion blur). 0: an instantaneous exposure.
+    pub exposure_s: f64,
+    /// Each command the host sends to an emulated unit goes out late by up to
+    /// this, seconds (uniform, from the run's seed): the host's scheduling jitter.
+    pub command_jitter_s: f64,
+}
+
+impl PlantConfig {
+    /// The simulated motors' figures where they differ from the unit's.
+    pub fn true_motion(&self) -> crate::sim::ptu_axis::TrueMotion {
+        crate::sim::ptu_axis::TrueMotion {
+            accel_pos_s2: self.accel_pos_s2,
+            base_speed_pos_s: self.base_speed_pos_s,
+        }
+    }
 }
 
 /// Where the simulated units point at t = 0.

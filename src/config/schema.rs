@@ -110,14 +110,40 @@ fn read_sim(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SimConfig> {
     } else {
         Some(StartPointing::Zero)
     };
+    let plant = match s.optional_table("plant", p) {
+        Some(t) => read_plant(t, p),
+        None => Some(PlantConfig::default()),
+    };
     s.finish(p);
     Some(SimConfig {
+        plant: plant?,
         seed: seed?,
         realtime: realtime?,
         camera: camera?,
         world: world?,
         target: target?,
         start_pointing: start_pointing?,
+    })
+}
+
+fn read_plant(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlantConfig> {
+    let mut maybe = |s: &mut Section<'_, '_>, key: &str, min: f64, max: f64| {
+        if s.has(key) {
+            s.number(key, min, max, p).map(Some)
+        } else {
+            Some(None)
+        }
+    };
+    let accel_pos_s2 = maybe(&mut s, "accel_pos_s2", 1.0, 1e6);
+    let base_speed_pos_s = maybe(&mut s, "base_speed_pos_s", 0.0, 1e5);
+    let exposure_s = maybe(&mut s, "exposure_s", 0.0, 1.0);
+    let command_jitter_s = maybe(&mut s, "command_jitter_s", 0.0, 1.0);
+    s.finish(p);
+    Some(PlantConfig {
+        accel_pos_s2: accel_pos_s2?,
+        base_speed_pos_s: base_speed_pos_s?,
+        exposure_s: exposure_s?.unwrap_or(0.0),
+        command_jitter_s: command_jitter_s?.unwrap_or(0.0),
     })
 }
 

@@ -341,7 +341,13 @@ impl Tracker {
                         // The saccade runs on the predicted state (6.4): predicted
                         // with the w̄ of its model (6.3), not another, so the
                         // bound goes into the estimate and w̄ is read from it.
-                        let bound = MAX_SACCADE_ACCEL_FRACTION * a.head.dynamics().accel_pos_s2;
+                        // One model of the target: the pursuit's w_max
+                        // bounds w̄ too (the saccade tables cover it); a law
+                        // without one (the PID) keeps half the unit's.
+                        let bound = match a.law.disturbance_bound_pos_s2() {
+                            b if b > 0.0 => b,
+                            _ => MAX_SACCADE_ACCEL_FRACTION * a.head.dynamics().accel_pos_s2,
+                        };
                         a.target.limit_accel(bound);
                         a.saccade_accel_pos_s2 = a.target.estimate().accel_pos_s2;
                     }

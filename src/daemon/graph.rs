@@ -225,11 +225,15 @@ pub fn spawn_sim(
     for (index, side) in config.sides.iter().enumerate() {
         emulated.push(if side.ptu.port == PtuPort::VirtualEmulator {
             let start = scene.positions(index, Duration::ZERO);
-            let (unit, track) = EmulatedUnit::prepare(&side.ptu, start).map_err(|source| {
-                GraphError::EmulatedUnit {
-                    side: side.name.clone(),
-                    source,
-                }
+            let (unit, track) = EmulatedUnit::prepare(
+                &side.ptu,
+                start,
+                &config.sim.plant,
+                config.sim.seed ^ index as u64,
+            )
+            .map_err(|source| GraphError::EmulatedUnit {
+                side: side.name.clone(),
+                source,
             })?;
             scene.track(index, track);
             Some(unit)

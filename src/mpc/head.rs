@@ -228,11 +228,18 @@ pub fn axis_problems(
     })
 }
 
-/// The half-height `r` of `T_set = { |e| <= f, |e'| <= r }` (normalised units): the largest
-/// with the box inside the pursuit's robust control invariant set `C_∞`, so that pursuit is
-/// feasible, and stays so, when a saccade ends there. A box rather than `C_∞` itself: its 4
-/// rows instead of `C_∞`'s 20 keep the saccade partitions small. Rounded down to 1e-6 so
-/// the problem (and the tables' fingerprints) do not depend on the last bits of the LPs.
+/// How far inside `C_∞` `T_set`'s corners lie: its half-height is this fraction of the
+/// largest that fits. On the boundary itself (the largest box, margin 6e-7) a saccade that
+/// arrives with the smallest estimation error lands outside the pursuit's domain, and the
+/// next frame starts another saccade; 0.8 leaves a fifth of the error-rate room.
+const TERMINAL_RATE_MARGIN: f64 = 0.8;
+
+/// The half-height `r` of `T_set = { |e| <= f, |e'| <= r }` (normalised units):
+/// [`TERMINAL_RATE_MARGIN`] of the largest with the box inside the pursuit's robust control
+/// invariant set `C_∞`, so that pursuit is feasible, with room, and stays so, when a saccade
+/// ends there. A box rather than `C_∞` itself: its 4 rows instead of `C_∞`'s 20 keep the
+/// saccade partitions small. Rounded down to 1e-6 so the problem (and the tables'
+/// fingerprints) do not depend on the last bits of the LPs.
 fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     let p = MpcProblem::from_raw(pursuit)?;
     let c = p.X_f.ok_or(MpcError::Empty {
@@ -253,7 +260,7 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
         let mid = 0.5 * (lo + hi);
         if inside(mid) { lo = mid } else { hi = mid }
     }
-    Ok((lo * 1e6).floor() / 1e6)
+    Ok((TERMINAL_RATE_MARGIN * lo * 1e6).floor() / 1e6)
 }
 
 pub fn axis_name(axis: Axis) -> &'static str {

@@ -7,31 +7,31 @@
 /// `(file name, bytes)` of every default head table.
 pub static TABLES: &[(&str, &[u8])] = &[
     (
-        "pursuit-503d231502969576.json",
-        include_bytes!("../../mpc_tables/pursuit-503d231502969576.json"),
+        "pursuit-18c85635b2ad716e.json",
+        include_bytes!("../../mpc_tables/pursuit-18c85635b2ad716e.json"),
     ),
     (
-        "saccade_fallback_pan-72511e3bcb360e79.json",
-        include_bytes!("../../mpc_tables/saccade_fallback_pan-72511e3bcb360e79.json"),
+        "saccade_fallback_pan-df8b1ed4b8eb7c2d.json",
+        include_bytes!("../../mpc_tables/saccade_fallback_pan-df8b1ed4b8eb7c2d.json"),
     ),
     (
-        "saccade_fallback_tilt-248aaa386267c959.json",
-        include_bytes!("../../mpc_tables/saccade_fallback_tilt-248aaa386267c959.json"),
+        "saccade_fallback_tilt-4c2e512cff437097.json",
+        include_bytes!("../../mpc_tables/saccade_fallback_tilt-4c2e512cff437097.json"),
     ),
     (
-        "saccade_n1-eee61c6d86372c5c.json",
-        include_bytes!("../../mpc_tables/saccade_n1-eee61c6d86372c5c.json"),
+        "saccade_n1-2cbcce6bb78efefe.json",
+        include_bytes!("../../mpc_tables/saccade_n1-2cbcce6bb78efefe.json"),
     ),
     (
-        "saccade_n2-aa33bdb79c759270.json",
-        include_bytes!("../../mpc_tables/saccade_n2-aa33bdb79c759270.json"),
+        "saccade_n2-f4217857f5aaeb9e.json",
+        include_bytes!("../../mpc_tables/saccade_n2-f4217857f5aaeb9e.json"),
     ),
     (
-        "saccade_n3-94339073887c34ac.json",
-        include_bytes!("../../mpc_tables/saccade_n3-94339073887c34ac.json"),
+        "saccade_n3-c2aad16fc0cbb05a.json",
+        include_bytes!("../../mpc_tables/saccade_n3-c2aad16fc0cbb05a.json"),
     ),
     (
-        "saccade_n4-2b96c2d65f686b18.json",
-        include_bytes!("../../mpc_tables/saccade_n4-2b96c2d65f686b18.json"),
+        "saccade_n4-3587d277beeb03b2.json",
+        include_bytes!("../../mpc_tables/saccade_n4-3587d277beeb03b2.json"),
     ),
 ];

@@ -747,6 +747,10 @@ impl<'a> Prepared<'a> {
         // projects on the null space of the active rows.
         let (Q1, R1) = if k == 0 {
             (DMatrix::zeros(nz, 0), DMatrix::zeros(0, 0))
+        } else if k > nz {
+            // More active rows than variables: dependent (the thin QR's R
+            // would not be square, and its diagonal would panic).
+            return None;
         } else {
             let qr = Mt.qr();
             let R1 = qr.r();

@@ -23,6 +23,11 @@ pub struct CycleSample {
     pub target_deg: Option<[f64; 2]>,
     /// Whether the target's centre was inside the frame.
     pub in_fov: bool,
+    /// The pan law's input this cycle (the head acceleration it chose),
+    /// positions/s^2; None when no law ran.
+    pub pan_input_pos_s2: Option<f64>,
+    /// The pan speed command sent this cycle, positions/s, if one was.
+    pub pan_command_pos_s: Option<f64>,
 }
 
 impl CycleSample {
@@ -90,7 +95,17 @@ pub fn samples_from_recording(
                 number(&target["elevation_deg"], "truth.target.elevation_deg")?,
             ])
         };
+        let pan_input_pos_s2 = value["track"]["u_pos_s2"][0].as_f64();
+        let pan_command_pos_s = value["commands"].as_array().and_then(|commands| {
+            commands
+                .iter()
+                .rev()
+                .filter(|c| c["kind"] == "velocity" && c["axis"] == "pan")
+                .find_map(|c| c["speed_pos_s"].as_f64())
+        });
         samples.push(CycleSample {
+            pan_input_pos_s2,
+            pan_command_pos_s,
             t_s: number(&value["captured_s"], "captured_s")?,
             mode: value["mode"].as_str().unwrap_or("unknown").to_string(),
             camera_deg: [
@@ -124,7 +139,9 @@ pub struct TrackingMetrics {
     pub saccade_starts_s: Vec<f64>,
     /// Each saccade's duration, seconds.
     pub saccade_durations_s: Vec<f64>,
-    /// Times the target was lost (pursuit ended for want of the target).
+    /// Times the target was lost: an end of pursuit (for want of the target
+    /// or into a saccade) not back in pursuit within [`LOSS_GRACE_S`], and
+    /// every hand-back to scanning.
     pub losses: usize,
     /// Each reacquisition's duration (reacquire to pursuit), seconds.
     pub reacquisition_s: Vec<f64>,
@@ -134,9 +151,22 @@ pub struct TrackingMetrics {
     pub rms_pursuit_error_deg: f64,
     /// Largest true error's norm while tracking, degrees.
     pub max_error_deg: f64,
-    /// Whether the last cycle was tracking.
+    /// Whether the run ended tracking: in pursuit, or in a saccade or
+    /// reacquisition with the target inside the window. Ending in
+    /// reacquisition with the target outside the window is a failure.
     pub tracking_at_end: bool,
+    /// RMS of the pan law's input over the pursuit cycles, positions/s^2
+    /// (what the loop spends: chatter shows here).
+    pub rms_pursuit_input_pos_s2: f64,
+    /// Pan speed commands sent per second of pursuit.
+    pub pursuit_commands_per_s: f64,
+    /// Seconds after the last change of mode (a transient's end) until the
+    /// last pan speed command of the run; None without a command after it.
+    pub commanding_after_last_transient_s: Option<f64>,
 }
+
+/// An end of pursuit that comes back to pursuit within this is not a loss.
+pub const LOSS_GRACE_S: f64 = 0.5;
 
 /// The figures of one side's samples, in time order.
 pub fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMetrics {
@@ -159,13 +189,23 @@ pub fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMet
         handed_back: 0,
         rms_pursuit_error_deg: 0.0,
         max_error_deg: 0.0,
-        tracking_at_end: samples.last().is_some_and(CycleSample::is_tracking),
+        tracking_at_end: false,
+        rms_pursuit_input_pos_s2: 0.0,
+        pursuit_commands_per_s: 0.0,
+        commanding_after_last_transient_s: None,
     };
+    m.tracking_at_end = samples.last().is_some_and(|s| {
+        s.mode == "pursuit"
+            || (s.is_tracking()
+                && s.error_deg()
+                    .is_some_and(|e| e[0].abs() <= window_deg && e[1].abs() <= window_deg))
+    });
     if tracked.is_empty() {
         return m;
     }
     let (mut in_window, mut in_view, mut sum_sq, mut pursuit_cycles) =
         (0usize, 0usize, 0.0, 0usize);
+    let (mut input_sq, mut pursuit_commands) = (0.0, 0usize);
     for s in tracked {
         let error = s.error_deg();
         if error.is_some_and(|e| e[0].abs() <= window_deg && e[1].abs() <= window_deg) {
@@ -180,7 +220,27 @@ pub fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMet
             sum_sq += norm * norm;
             pursuit_cycles += 1;
         }
+        if s.mode == "pursuit" {
+            input_sq += s.pan_input_pos_s2.map_or(0.0, |u| u * u);
+            pursuit_commands += usize::from(s.pan_command_pos_s.is_some());
+        }
     }
+    let pursuit_all = tracked.iter().filter(|s| s.mode == "pursuit").count();
+    if pursuit_all > 0 {
+        m.rms_pursuit_input_pos_s2 = (input_sq / pursuit_all as f64).sqrt();
+        let period = (m.tracked_s / (tracked.len().max(2) - 1) as f64).max(1e-9);
+        m.pursuit_commands_per_s = pursuit_commands as f64 / (pursuit_all as f64 * period);
+    }
+    let last_change = tracked
+        .windows(2)
+        .rposition(|w| w[0].mode != w[1].mode)
+        .map_or(tracked[0].t_s, |i| tracked[i + 1].t_s);
+    m.commanding_after_last_transient_s = tracked
+        .iter()
+        .rev()
+        .find(|s| s.pan_command_pos_s.is_some())
+        .filter(|s| s.t_s >= last_change)
+        .map(|s| s.t_s - last_change);
     m.in_window = in_window as f64 / tracked.len() as f64;
     m.in_view = in_view as f64 / tracked.len() as f64;
     if pursuit_cycles > 0 {
@@ -194,20 +254,33 @@ pub fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMet
 fn count_episodes(tracked: &[CycleSample], m: &mut TrackingMetrics) {
     let mut saccade_start = None;
     let mut reacquire_start = None;
-    for pair in tracked.windows(2) {
+    for (index, pair) in tracked.windows(2).enumerate() {
         let (a, b) = (&pair[0], &pair[1]);
         if a.mode == b.mode {
             continue;
+        }
+        if a.mode == "pursuit" && b.is_tracking() {
+            // A loss unless back in pursuit within the grace time; an end
+            // of tracking in that time is a hand-back (counted below), and a
+            // run that ends in it cannot tell.
+            let mut outcome = None;
+            for s in &tracked[index + 1..] {
+                if s.mode == "pursuit" || !s.is_tracking() {
+                    outcome = Some(false);
+                    break;
+                }
+                if s.t_s - b.t_s > LOSS_GRACE_S {
+                    outcome = Some(true);
+                    break;
+                }
+            }
+            m.losses += usize::from(outcome == Some(true));
         }
         match (a.mode.as_str(), b.mode.as_str()) {
             (_, "saccade") => {
                 m.saccades += 1;
                 m.saccade_starts_s.push(b.t_s);
                 saccade_start = Some(b.t_s);
-            }
-            ("pursuit", "reacquire") => {
-                m.losses += 1;
-                reacquire_start = Some(b.t_s);
             }
             (_, "reacquire") => reacquire_start = Some(b.t_s),
             _ => {}
@@ -217,18 +290,13 @@ fn count_episodes(tracked: &[CycleSample], m: &mut TrackingMetrics) {
                 m.saccade_durations_s.push(b.t_s - start);
             }
         }
-        if a.mode == "reacquire" {
-            match b.mode.as_str() {
-                "pursuit" => {
-                    if let Some(start) = reacquire_start.take() {
-                        m.reacquisition_s.push(b.t_s - start);
-                    }
-                }
-                "saccade" => {}
-                _ => {
-                    m.handed_back += 1;
-                    reacquire_start = None;
-                }
+        if a.is_tracking() && !b.is_tracking() {
+            m.handed_back += 1;
+            m.losses += 1;
+            reacquire_start = None;
+        } else if a.mode == "reacquire" && b.mode == "pursuit" {
+            if let Some(start) = reacquire_start.take() {
+                m.reacquisition_s.push(b.t_s - start);
             }
         }
     }
@@ -245,6 +313,8 @@ mod tests {
             camera_deg: [camera, 0.0],
             target_deg: Some([target, 0.0]),
             in_fov: (target - camera).abs() < 20.0,
+            pan_input_pos_s2: None,
+            pan_command_pos_s: None,
         }
     }
 
@@ -274,6 +344,38 @@ mod tests {
         // In the window: 0.1, 0.2, 0.5, 0.6 of 8 tracked samples.
         assert!((m.in_window - 4.0 / 8.0).abs() < 1e-12);
         assert!(!m.tracking_at_end);
+    }
+
+    #[test]
+    fn a_long_way_back_is_a_loss_and_ending_outside_the_window_a_failure() {
+        // Pursuit ends into a saccade at 0.2 s and comes back only at 0.9 s:
+        // a loss without a hand-back. The run then ends in reacquisition
+        // 11 deg behind the target: not tracking at the end.
+        let mut samples = vec![
+            sample(0.0, "pursuit", 0.0, 0.5),
+            sample(0.1, "pursuit", 0.0, 0.5),
+        ];
+        for k in 2..9 {
+            samples.push(sample(f64::from(k) / 10.0, "reacquire", 0.0, 3.0));
+        }
+        samples.push(sample(0.9, "pursuit", 3.0, 3.0));
+        samples.push(sample(1.0, "reacquire", 3.0, 14.0));
+        let m = tracking_metrics(&samples, 1.5);
+        assert_eq!((m.losses, m.handed_back), (1, 0), "{m:#?}");
+        assert!(!m.tracking_at_end);
+        // Back within 0.5 s: no loss; ending in reacquisition inside the
+        // window still counts as tracking.
+        let samples = vec![
+            sample(0.0, "pursuit", 0.0, 0.5),
+            sample(0.1, "pursuit", 0.0, 0.5),
+            sample(0.2, "saccade", 0.0, 3.0),
+            sample(0.3, "reacquire", 2.0, 3.0),
+            sample(0.4, "pursuit", 3.0, 3.0),
+            sample(0.5, "reacquire", 3.0, 3.5),
+        ];
+        let m = tracking_metrics(&samples, 1.5);
+        assert_eq!((m.losses, m.handed_back), (0, 0), "{m:#?}");
+        assert!(m.tracking_at_end, "{m:#?}");
     }
 
     #[test]

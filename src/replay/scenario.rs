@@ -93,7 +93,28 @@ impl TrackingScenario {
         TrackingScenario::from_toml(&text, path)
     }
 
+    /// The scenario at `path` with `overrides` (configuration keys, as a
+    /// `[config]` table) merged over its own: a plant variation of the grid.
+    pub fn load_varied(
+        path: &Path,
+        overrides: &Table,
+    ) -> Result<TrackingScenario, TrackingScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TrackingScenarioError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        TrackingScenario::parse(&text, path, Some(overrides))
+    }
+
     pub fn from_toml(text: &str, path: &Path) -> Result<TrackingScenario, TrackingScenarioError> {
+        TrackingScenario::parse(text, path, None)
+    }
+
+    fn parse(
+        text: &str,
+        path: &Path,
+        variation: Option<&Table>,
+    ) -> Result<TrackingScenario, TrackingScenarioError> {
         let invalid = |message: String| TrackingScenarioError::Invalid {
             path: path.to_path_buf(),
             message,
@@ -151,6 +172,10 @@ impl TrackingScenario {
         let mut document: Table = base_text
             .parse()
             .map_err(|e: toml::de::Error| invalid(format!("base configuration: {e}")))?;
+        // Every tracking figure is the driver's: the real session and the
+        // byte-level emulator, binary protocol, in virtual time, unless the
+        // scenario's own [config] says otherwise.
+        through_the_emulator(&mut document);
         if let Some(overrides) = file.get("config") {
             let Value::Table(overrides) = overrides else {
                 return Err(invalid(
@@ -158,6 +183,9 @@ impl TrackingScenario {
                 ));
             };
             merge(&mut document, overrides);
+        }
+        if let Some(variation) = variation {
+            merge(&mut document, variation);
         }
         let sides = keep_sides(&mut document, file.get("sides")).map_err(invalid)?;
         let mount_yaw_deg = first_mount_yaw(&document, &sides[0]);
@@ -325,6 +353,23 @@ fn keep_sides(document: &mut Table, wanted: Option<&Value>) -> Result<Vec<String
     }
     sides.retain(|name, _| names.iter().any(|n| n.as_str() == name));
     Ok(names)
+}
+
+/// Sets `ptu.link = "emulator"` and `ptu.protocol = "binary"` on every
+/// simulated side (a serial port is left alone).
+fn through_the_emulator(document: &mut Table) {
+    let Some(Value::Table(sides)) = document.get_mut("side") else {
+        return;
+    };
+    for (_, side) in sides.iter_mut() {
+        let Some(Value::Table(ptu)) = side.get_mut("ptu") else {
+            continue;
+        };
+        if ptu.get("port").and_then(Value::as_str) == Some("sim") {
+            ptu.insert("link".into(), Value::String("emulator".into()));
+            ptu.insert("protocol".into(), Value::String("binary".into()));
+        }
+    }
 }
 
 fn first_mount_yaw(document: &Table, side: &str) -> f64 {

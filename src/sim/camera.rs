@@ -28,6 +28,8 @@ pub struct Renderer {
     target_cos_radius: f64,
     target_grey: f64,
     noise: Vec<f64>,
+    /// Per-pixel sums of a blurred exposure (reused between frames).
+    exposure_sum: Vec<f64>,
     /// The noise-free background of the last pose rendered: a head holding
     /// still (most frames) costs a copy instead of a texture lookup per pixel.
     background_cache: Option<(CameraPose, Vec<f64>)>,
@@ -121,6 +123,7 @@ impl Renderer {
             target_cos_radius: target_radius_deg.to_radians().cos(),
             target_grey: f64::from(target_grey),
             noise,
+            exposure_sum: Vec::new(),
             background_cache: None,
         }
     }
@@ -161,6 +164,62 @@ impl Renderer {
 }
 
 impl Renderer {
+    /// Renders one frame exposed over several instants: each pixel is the
+    /// mean of the noise-free scene it saw at each of them (motion blur, from
+    /// the camera's and the target's motion during the exposure), then the
+    /// sensor noise is added once. Equal consecutive instants are rendered
+    /// once with their weight, so a still head costs one render.
+    pub fn render_exposure(
+        &mut self,
+        instants: &[(CameraPose, TargetDirection)],
+        background: &Background,
+        rng: &mut ChaCha8Rng,
+        out: &mut Vec<u8>,
+    ) {
+        if instants.len() <= 1 {
+            if let Some((pose, target)) = instants.first() {
+                self.render(pose, *target, background, rng, out);
+            }
+            return;
+        }
+        let frame_key = rng.next_u64();
+        let mut sum = std::mem::take(&mut self.exposure_sum);
+        sum.clear();
+        sum.resize(self.rays.len(), 0.0);
+        let mut start = 0;
+        while start < instants.len() {
+            let mut end = start + 1;
+            while end < instants.len() && instants[end] == instants[start] {
+                end += 1;
+            }
+            let (pose, target) = &instants[start];
+            let weight = (end - start) as f64;
+            let rotation = pose.head_from_camera();
+            self.refresh_background(pose, background);
+            let behind = self
+                .background_cache
+                .as_ref()
+                .map_or(&[][..], |(_, g)| g.as_slice());
+            for ((acc, ray), &grey) in sum.iter_mut().zip(&self.rays).zip(behind) {
+                let clean = match target {
+                    Some(t) if (rotation * ray).dot(t) >= self.target_cos_radius => {
+                        self.target_grey
+                    }
+                    _ => grey,
+                };
+                *acc += weight * clean;
+            }
+            start = end;
+        }
+        let n = instants.len() as f64;
+        out.clear();
+        out.extend(sum.iter().enumerate().map(|(index, acc)| {
+            let noise = self.noise[noise_index(frame_key, index)];
+            (acc / n + noise + 0.5).clamp(0.0, 255.0) as u8
+        }));
+        self.exposure_sum = sum;
+    }
+
     /// Makes the cache hold the noise-free background seen from `pose`. It is
     /// reused only for exactly the same pose: the cache never changes a frame.
     fn refresh_background(&mut self, pose: &CameraPose, background: &Background) {
@@ -243,6 +302,70 @@ mod tests {
         // The disc's area matches its angular radius: pi (f * tan r)^2.
         let area = std::f64::consts::PI * (439.6 * 1.5f64.to_radians().tan()).powi(2);
         assert!((n - area).abs() / area < 0.1, "{n} vs {area}");
+    }
+
+    #[test]
+    fn a_turning_camera_smears_the_target_over_its_path() {
+        // Exposed over 8 instants while the pan turns by 1 degree: the disc's
+        // dark core narrows and a grey smear of 1 degree (7.7 px) widens it
+        // along the image's width; one instant gives the sharp disc.
+        let mut r = renderer(0.0);
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        let bg = Background::new(1, 1.5, &ring);
+        let target = Some(direction(-70.0, 0.0));
+        let instants: Vec<_> = (0..8)
+            .map(|i| {
+                let pose = CameraPose {
+                    mount_yaw_deg: -90.0,
+                    pan_deg: 20.0 + f64::from(i) / 7.0,
+                    tilt_deg: 0.0,
+                };
+                (pose, target)
+            })
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let (mut sharp, mut blurred) = (Vec::new(), Vec::new());
+        r.render_exposure(&instants[..1], &bg, &mut rng, &mut sharp);
+        r.render_exposure(&instants, &bg, &mut rng, &mut blurred);
+        // The row through the disc's centre: the pixels darker than 40 (the
+        // disc's grey is 15, the background's at least 60) and those the
+        // target changes at all (against the same exposure without it).
+        let without: Vec<_> = instants.iter().map(|(p, _)| (*p, None)).collect();
+        let (mut sharp_bg, mut blurred_bg) = (Vec::new(), Vec::new());
+        r.render_exposure(&without[..1], &bg, &mut rng, &mut sharp_bg);
+        r.render_exposure(&without, &bg, &mut rng, &mut blurred_bg);
+        let row = |f: &[u8], b: &[u8]| -> (usize, usize) {
+            let (line, back) = (&f[120 * 320..121 * 320], &b[120 * 320..121 * 320]);
+            let dark = line.iter().filter(|&&g| g < 40).count();
+            let changed = line.iter().zip(back).filter(|(g, h)| g != h).count();
+            (dark, changed)
+        };
+        let (sharp_core, sharp_extent) = row(&sharp, &sharp_bg);
+        let (blur_core, blur_extent) = row(&blurred, &blurred_bg);
+        // 1 degree at 439.6 px per radian, sampled at 8 instants 1/7 deg apart.
+        let smear_px = 439.6 * 1f64.to_radians();
+        let core_lost = sharp_core as f64 - blur_core as f64;
+        assert!(
+            (core_lost - smear_px).abs() < 3.0,
+            "{blur_core} vs {sharp_core}"
+        );
+        let grown = blur_extent as f64 - sharp_extent as f64;
+        assert!((grown - smear_px).abs() < 2.0, "{grown} vs {smear_px}");
+        // A still camera over the same exposure is the sharp frame.
+        let still = vec![instants[0]; 8];
+        let mut same = Vec::new();
+        r.render_exposure(&still, &bg, &mut ChaCha8Rng::seed_from_u64(0), &mut same);
+        let mut again = Vec::new();
+        r.render_exposure(
+            &instants[..1],
+            &bg,
+            &mut ChaCha8Rng::seed_from_u64(0),
+            &mut again,
+        );
+        assert_eq!(same, again);
     }
 
     #[test]

@@ -79,6 +79,9 @@ pub struct SimCameraTask {
     pub clock: Clock,
     pub period: Duration,
     pub latency_frames: u32,
+    /// Exposure time (`sim.plant.exposure_s`): the frame timestamped at `t`
+    /// was exposed over `[t - exposure, t]` (motion blur). Zero: an instant.
+    pub exposure: Duration,
     pub renderer: Renderer,
     pub scene: SharedScene,
     pub seed: u64,
@@ -86,6 +89,24 @@ pub struct SimCameraTask {
     /// Writes every delivered frame (`--record-frames`).
     pub recording: Option<FrameRecording>,
     pub cancel: CancellationToken,
+}
+
+/// The longest time between two instants of a blurred exposure: the plant's
+/// integration step is 1 ms, 2 ms keeps a 10 ms exposure at 6 renders.
+const EXPOSURE_STEP: Duration = Duration::from_millis(2);
+
+/// The instants a frame read out at `end` is rendered from: evenly over
+/// `[end - exposure, end]` (not before the run's start), `end` last.
+fn exposure_instants(end: Duration, exposure: Duration) -> Vec<Duration> {
+    let start = end.saturating_sub(exposure);
+    let span = end - start;
+    if span.is_zero() {
+        return vec![end];
+    }
+    let intervals = span.as_nanos().div_ceil(EXPOSURE_STEP.as_nanos()).max(1) as u32;
+    (0..=intervals)
+        .map(|i| start + span * i / intervals)
+        .collect()
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -105,12 +126,25 @@ impl SimCameraTask {
         let mut in_flight: VecDeque<Frame> = VecDeque::new();
         for index in 0u64.. {
             let exposure = self.period * u32::try_from(index).unwrap_or(u32::MAX);
-            tokio::select! {
-                biased;
-                _ = self.cancel.cancelled() => break,
-                _ = self.clock.sleep_until(exposure) => {}
+            // The scene at each instant of the exposure, taken at that instant
+            // (a link's motion is known up to now, never ahead).
+            let mut instants = Vec::new();
+            let mut cancelled = false;
+            for at in exposure_instants(exposure, self.exposure) {
+                tokio::select! {
+                    biased;
+                    _ = self.cancel.cancelled() => { cancelled = true; break; }
+                    _ = self.clock.sleep_until(at) => {}
+                }
+                if at < exposure {
+                    let truth = self.scene.lock().truth(self.side, self.clock.now());
+                    instants.push((truth.pose, truth.target_direction()));
+                }
             }
-            in_flight.push_back(self.capture(index, &mut rng));
+            if cancelled {
+                break;
+            }
+            in_flight.push_back(self.capture(index, &mut rng, instants));
             stats.frames_captured += 1;
             if in_flight.len() > self.latency_frames as usize {
                 if let Some(frame) = in_flight.pop_front() {
@@ -128,19 +162,25 @@ impl SimCameraTask {
         stats
     }
 
-    fn capture(&mut self, index: u64, rng: &mut ChaCha8Rng) -> Frame {
+    /// The frame read out now; `instants` are the scene's earlier instants
+    /// of its exposure (none: an instantaneous exposure).
+    fn capture(
+        &mut self,
+        index: u64,
+        rng: &mut ChaCha8Rng,
+        mut instants: Vec<(
+            crate::vision::geometry::CameraPose,
+            crate::sim::camera::TargetDirection,
+        )>,
+    ) -> Frame {
         let captured = self.clock.now();
         let mut pixels = Vec::new();
         let truth = {
             let mut scene = self.scene.lock();
             let truth = scene.truth(self.side, captured);
-            self.renderer.render(
-                &truth.pose,
-                truth.target_direction(),
-                scene.background(),
-                rng,
-                &mut pixels,
-            );
+            instants.push((truth.pose, truth.target_direction()));
+            self.renderer
+                .render_exposure(&instants, scene.background(), rng, &mut pixels);
             truth
         };
         let target = truth.target_deg.map(|(azimuth_deg, elevation_deg)| {

@@ -39,10 +39,19 @@ pub enum AxisRefusal {
     SpeedAboveMaximum { axis: &'static str, limit: i32 },
 }
 
+/// What the motors really do where it differs from what the unit was told
+/// and reports (`[sim.plant]`: model mismatch). `None`: the set figure.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrueMotion {
+    pub accel_pos_s2: Option<f64>,
+    pub base_speed_pos_s: Option<f64>,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimAxis {
     name: &'static str,
     limits: AxisLimits,
+    true_motion: TrueMotion,
     /// Continuous position and signed speed; the unit reports `position()`.
     pos: f64,
     speed: f64,
@@ -64,6 +73,7 @@ impl SimAxis {
         SimAxis {
             name,
             limits,
+            true_motion: TrueMotion::default(),
             pos: start,
             speed: 0.0,
             mode: Mode::Position { target: start },
@@ -72,6 +82,24 @@ impl SimAxis {
 
     pub fn limits(&self) -> &AxisLimits {
         &self.limits
+    }
+
+    /// Makes the motors move with `motion` where it gives a figure, whatever
+    /// `PA` / `PB` say (the unit still reports the set figures).
+    pub fn set_true_motion(&mut self, motion: TrueMotion) {
+        self.true_motion = motion;
+    }
+
+    /// The acceleration and base speed the motion really has.
+    fn motion_figures(&self) -> (f64, f64) {
+        (
+            self.true_motion
+                .accel_pos_s2
+                .unwrap_or(self.limits.accel_pos_s2),
+            self.true_motion
+                .base_speed_pos_s
+                .unwrap_or(self.limits.base_speed_pos_s),
+        )
     }
 
     /// The integer position the unit reports (`PP`).
@@ -185,9 +213,8 @@ impl SimAxis {
 
     /// `H`: decelerate and stop where the deceleration ends.
     pub fn halt(&mut self) {
-        let a = self.limits.accel_pos_s2;
+        let (a, base) = self.motion_figures();
         let v = self.speed.abs();
-        let base = self.limits.base_speed_pos_s;
         let stop = if v > base {
             (v * v - base * base) / (2.0 * a)
         } else {
@@ -228,7 +255,7 @@ impl SimAxis {
     }
 
     fn step_velocity(&mut self, wanted: f64) {
-        let (base, a) = (self.limits.base_speed_pos_s, self.limits.accel_pos_s2);
+        let (a, base) = self.motion_figures();
         let v = self.speed;
         let dv = a * STEP_S;
         self.speed = if (wanted - v).abs() <= dv {
@@ -247,12 +274,8 @@ impl SimAxis {
     }
 
     fn step_to(&mut self, target: f64) {
-        let AxisLimits {
-            max_speed_pos_s: vmax,
-            base_speed_pos_s: base,
-            accel_pos_s2: a,
-            ..
-        } = self.limits;
+        let vmax = self.limits.max_speed_pos_s;
+        let (a, base) = self.motion_figures();
         let remaining = target - self.pos;
         if remaining.abs() < 0.5 && self.speed.abs() <= base {
             self.pos = target;
@@ -408,6 +431,27 @@ mod tests {
         axis.set_velocity(-500.0);
         axis.advance(steps(1.0));
         assert!((axis.exact_position() - 2590.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn the_true_motion_overrides_what_the_unit_was_told() {
+        // Told 2000 positions/s^2 and base 1000, the motors do 1500 and 500:
+        // from rest to 2500 positions/s takes (2500 - 500) / 1500 s.
+        let mut axis = SimAxis::new("Pan", PAN, 0);
+        axis.set_true_motion(TrueMotion {
+            accel_pos_s2: Some(1500.0),
+            base_speed_pos_s: Some(500.0),
+        });
+        axis.set_velocity(2500.0);
+        axis.advance(1);
+        assert_eq!(axis.speed(), 500.0);
+        // 1.5 positions/s per 1 ms step: 2500 after 1 + 1334 steps.
+        axis.advance(1333);
+        assert!((axis.speed() - 2499.5).abs() < 1e-6, "{}", axis.speed());
+        axis.advance(1);
+        assert_eq!(axis.speed(), 2500.0);
+        // It still reports what it was told.
+        assert_eq!(axis.limits().accel_pos_s2, 2000.0);
     }
 
     #[test]

@@ -129,6 +129,34 @@ pub struct EmulatedUnit {
     health: Option<String>,
     /// What the link knows at the run's time 0.
     feedback: PtuFeedback,
+    /// The host's scheduling jitter (`sim.plant.command_jitter_s`).
+    jitter: CommandJitter,
+}
+
+/// Each exchange goes out late by a uniform draw in `[0, max]` from its own
+/// seeded stream (deterministic): the jitter of a host thread that wakes late.
+#[derive(Debug, Clone)]
+struct CommandJitter {
+    max_s: f64,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl CommandJitter {
+    fn new(max_s: f64, seed: u64) -> CommandJitter {
+        use rand::SeedableRng;
+        CommandJitter {
+            max_s,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x6a69_7474_6572),
+        }
+    }
+
+    fn draw(&mut self) -> Duration {
+        use rand::RngExt;
+        if self.max_s <= 0.0 {
+            return Duration::ZERO;
+        }
+        Duration::from_secs_f64(self.max_s * self.rng.random::<f64>())
+    }
 }
 
 impl EmulatedUnit {
@@ -137,14 +165,20 @@ impl EmulatedUnit {
     /// per second), initialises it with the driver session, moves it to
     /// `start` (pan, tilt positions) if that is not where it homed, and
     /// reads its health; returns the unit and its motion track.
+    ///
+    /// `plant` says how the emulated motors and the host really behave apart
+    /// from the unit's figures (`[sim.plant]`); `seed` draws its jitter.
     pub fn prepare(
         unit: &PtuConfig,
         start: (i32, i32),
+        plant: &crate::config::PlantConfig,
+        seed: u64,
     ) -> Result<(EmulatedUnit, MotionTrack), DriverError> {
         let settings = EmulatorSettings {
             baud: unit.baud,
             commands_per_s: unit.command_budget_per_s,
             homing_s: HOMING_S,
+            true_motion: plant.true_motion(),
             ..EmulatorSettings::d46(unit.clone())
         };
         let link = EmulatorLink::new(settings);
@@ -181,6 +215,7 @@ impl EmulatedUnit {
                 offset,
                 health,
                 feedback,
+                jitter: CommandJitter::new(plant.command_jitter_s, seed),
             },
             track,
         ))
@@ -233,6 +268,13 @@ impl EmulatedLinkTask {
                     None => break,
                 },
                 _ = self.clock.sleep_until(at) => {
+                    let late = self.unit.jitter.draw();
+                    if !late.is_zero() {
+                        let until = self.clock.now() + late;
+                        if !self.wait_for_reply(until, &mut scheduler).await {
+                            break;
+                        }
+                    }
                     let sent = self.clock.now();
                     let (result, replied) = self.exchange(exchange, sent);
                     // The exchange takes its time on the wire and in the
@@ -406,8 +448,8 @@ mod tests {
     #[test]
     fn preparation_initialises_and_points_the_unit_before_time_zero() {
         let config = unit();
-        let (unit, mut track) =
-            EmulatedUnit::prepare(&config, (850, -40)).expect("the emulated unit prepares");
+        let (unit, mut track) = EmulatedUnit::prepare(&config, (850, -40), &Default::default(), 1)
+            .expect("the emulated unit prepares");
         // Homing (2 s) and some twenty exchanges at 10 per second.
         assert!(
             track.offset() > Duration::from_secs(3),

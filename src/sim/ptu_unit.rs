@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use crate::config::PtuConfig;
 use crate::messages::{Axis, PtuCommand};
-use crate::sim::ptu_axis::{AxisLimits, AxisRefusal, STEP_S, SimAxis};
+use crate::sim::ptu_axis::{AxisLimits, AxisRefusal, STEP_S, SimAxis, TrueMotion};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimPtu {
@@ -55,6 +55,13 @@ impl SimPtu {
             steps: 0,
             deg_per_pos: config.deg_per_pos(),
         }
+    }
+
+    /// The unit with motors that really move with `motion` (`[sim.plant]`).
+    pub fn with_true_motion(mut self, motion: TrueMotion) -> SimPtu {
+        self.pan.set_true_motion(motion);
+        self.tilt.set_true_motion(motion);
+        self
     }
 
     /// Advances the motion to time `t`; a time already passed changes nothing.
@@ -163,10 +170,10 @@ mod tests {
         ptu.apply(s(0.0), &velocity(Axis::Tilt, -400))
             .expect("in range");
         // From rest the stepper starts at the base speed (1000) and ramps at
-        // the default 4000 pos/s^2: 2000 after 0.25 s.
+        // the default 2000 pos/s^2: 1500 after 0.25 s.
         ptu.advance_to(s(0.25));
         let pan = ptu.axis(Axis::Pan).speed();
-        assert!((pan - 2000.0).abs() < 5.0, "{pan}");
+        assert!((pan - 1500.0).abs() < 5.0, "{pan}");
         // Below the base speed it runs at once: -400 pos/s for 0.25 s.
         let tilt = ptu.axis(Axis::Tilt).exact_position();
         assert!((tilt + 100.0).abs() < 1.0, "{tilt}");

@@ -84,7 +84,10 @@ impl SimScene {
                             (elevation_deg / per_pos).round() as i32,
                         )
                     });
-                    ScenePtu::Model(SimPtu::starting_at(&s.ptu, pan, tilt))
+                    ScenePtu::Model(
+                        SimPtu::starting_at(&s.ptu, pan, tilt)
+                            .with_true_motion(config.sim.plant.true_motion()),
+                    )
                 })
                 .collect(),
             mounts_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),

@@ -197,6 +197,7 @@ pub fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError>
                     clock: inputs.clock,
                     period,
                     latency_frames: config.sim.camera.latency_frames,
+                    exposure: std::time::Duration::from_secs_f64(config.sim.plant.exposure_s),
                     renderer,
                     scene: inputs.scene.clone(),
                     seed,

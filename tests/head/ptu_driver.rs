@@ -44,8 +44,8 @@ fn initialisation_waits_out_the_homing_and_reads_the_unit() {
     assert_eq!(info.pan.upper_speed_pos_s, 2902);
     assert_eq!(info.tilt.lower_speed_pos_s, 31);
     assert_eq!(info.pan.base_speed_pos_s, 1000);
-    // The default configuration's unit (config/default.toml) accelerates at 4000.
-    assert_eq!(info.tilt.accel_pos_s2, 4000);
+    // The default configuration's unit (config/default.toml, the manual's) accelerates at 2000.
+    assert_eq!(info.tilt.accel_pos_s2, 2000);
     // The modes were set explicitly: no echo, terse.
     assert_eq!(
         s.execute(Command::Unit(UnitCommand::EchoQuery)).ok(),

@@ -61,6 +61,9 @@ pub struct EmulatorSettings {
     /// Echo and verbose feedback at power-up (the driver must turn them off).
     pub echo_at_power_up: bool,
     pub verbose_at_power_up: bool,
+    /// What the simulated motors really do where it differs from the unit's
+    /// figures (`[sim.plant]`, model mismatch); default: the figures.
+    pub true_motion: crate::sim::ptu_axis::TrueMotion,
 }
 
 impl EmulatorSettings {
@@ -81,6 +84,7 @@ impl EmulatorSettings {
             temperature_f: 86.0,
             echo_at_power_up: true,
             verbose_at_power_up: true,
+            true_motion: crate::sim::ptu_axis::TrueMotion::default(),
         }
     }
 
@@ -180,7 +184,7 @@ pub struct EmulatorCore {
 impl EmulatorCore {
     /// A unit powered up at time `at`.
     pub fn new(settings: EmulatorSettings, at: Duration) -> EmulatorCore {
-        let ptu = SimPtu::new(&settings.unit);
+        let ptu = SimPtu::new(&settings.unit).with_true_motion(settings.true_motion);
         let mut core = EmulatorCore {
             modes: Modes {
                 echo: settings.echo_at_power_up,
@@ -245,7 +249,7 @@ impl EmulatorCore {
     }
 
     fn power_up(&mut self, at: Duration) {
-        self.ptu = SimPtu::new(&self.settings.unit);
+        self.ptu = SimPtu::new(&self.settings.unit).with_true_motion(self.settings.true_motion);
         self.ptu.advance_to(at);
         self.note_motion();
         self.modes = Modes {
@@ -389,7 +393,8 @@ impl EmulatorCore {
             match self.busy {
                 Some(Busy::Homing { until, reply }) if until <= t => {
                     self.ptu.advance_to(until);
-                    self.ptu = SimPtu::new(&self.settings.unit);
+                    self.ptu = SimPtu::new(&self.settings.unit)
+                        .with_true_motion(self.settings.true_motion);
                     self.ptu.advance_to(until);
                     self.note_motion();
                     self.busy = None;
@@ -997,13 +1002,13 @@ mod tests {
         let mut core = ready();
         exchange(&mut core, ms(1200), "ED FT CV ", ms(1500));
         assert_eq!(exchange(&mut core, ms(1600), "PS2500 ", ms(1700)), "*\r\n");
-        // Base speed 1000 at once, then the default 4000 pos/s^2: 2000 pos/s
+        // Base speed 1000 at once, then the default 2000 pos/s^2: 1500 pos/s
         // 0.25 s later. The command is processed when its 7 bytes have
         // arrived, 7.3 ms on.
         let start = ms(1607);
         core.advance(start + ms(250));
         let speed = core.ptu().axis(Axis::Pan).speed();
-        assert!((speed - 2000.0).abs() < 30.0, "{speed}");
+        assert!((speed - 1500.0).abs() < 30.0, "{speed}");
         core.advance(ms(6000));
         assert_eq!(core.ptu().axis(Axis::Pan).position(), 3090);
         assert_eq!(core.ptu().axis(Axis::Pan).speed(), 0.0);
