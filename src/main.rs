@@ -20,7 +20,9 @@ use chameleon::daemon::{self, RunOptions};
     after_help = "Exit codes: 0 success; 1 a run or a tool that failed; 2 bad input \
                   (arguments, configuration, scenario, an unwritable --record path); \
                   3 a serial port, camera or MPC table named in the configuration is \
-                  missing at start-up (the head does not start).\n\
+                  missing at start-up (the head does not start). MPC tables made for \
+                  another configuration: exit 2 from `run` and `check-config`, with the \
+                  keys that changed and the `tables generate` command.\n\
                   Signals to `run`: SIGTERM or SIGINT stop it (units halted, recording \
                   closed, exit 0); SIGHUP reloads the configuration file."
 )]
@@ -55,6 +57,8 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
+    /// Self-calibrate a side's camera with its pan-tilt unit as the rotation stage.
+    Calibrate(chameleon::calibrate::cli::CalibrateArgs),
     /// Explicit MPC tables: generate, evaluate, describe, benchmark, plot.
     #[command(subcommand)]
     Tables(chameleon::mpc::cli::TablesCommand),
@@ -88,7 +92,7 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 }
 
 fn main() -> ExitCode {
-    init_logging();
+    daemon::service::init_logging();
     let cli = Cli::parse();
     match cli.command {
         Command::Run {
@@ -99,6 +103,7 @@ fn main() -> ExitCode {
             record_frames,
         } => run(config, duration, record, realtime, record_frames),
         Command::CheckConfig { file } => check_config(&file),
+        Command::Calibrate(args) => report(chameleon::calibrate::cli::run(&args)),
         Command::Tables(command) => report(chameleon::mpc::cli::run(&command)),
         Command::Vision(command) => report(chameleon::vision::cli::run(&command)),
         Command::Plan(args) => report(chameleon::planner::cli::run(&args)),
@@ -144,22 +149,6 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
     }
 }
 
-/// Plain lines on stderr, filtered by RUST_LOG (default: info). Under
-/// systemd (JOURNAL_STREAM is set) the timestamp is left to journald.
-fn init_logging() {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(false);
-    if std::env::var_os("JOURNAL_STREAM").is_some() {
-        builder.without_time().init();
-    } else {
-        builder.init();
-    }
-}
-
 type Loaded = (Config, String, Option<daemon::operations::ConfigFile>);
 
 /// The configuration, its origin, and the file and text SIGHUP compares with.
@@ -171,7 +160,7 @@ fn load(config: Option<&PathBuf>) -> Result<Loaded, ConfigError> {
                 path: origin.clone(),
                 source,
             })?;
-            let config = Config::from_toml(&text, &origin)?;
+            let config = Config::from_file_text(&text, path)?;
             let file = daemon::operations::ConfigFile {
                 path: path.clone(),
                 text,
@@ -189,10 +178,13 @@ fn run(
     realtime: bool,
     record_frames: Option<PathBuf>,
 ) -> ExitCode {
+    let config_path = config
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("config/default.toml"));
     let (config, origin, file) = match load(config.as_ref()) {
         Ok(loaded) => loaded,
         Err(e) => {
-            eprintln!("chameleon: {e}");
+            daemon::service::report_error(&format!("chameleon: {e}"));
             return ExitCode::from(2);
         }
     };
@@ -209,6 +201,9 @@ fn run(
             print!("{summary}");
             if summary.is_clean() {
                 ExitCode::SUCCESS
+            } else if summary.sides.iter().any(|s| s.link.configuration_refused) {
+                // The unit does not match the configuration (logged): bad input.
+                ExitCode::from(2)
             } else {
                 ExitCode::FAILURE
             }
@@ -219,29 +214,49 @@ fn run(
                 chameleon::vision::setup::SetupError::RecordFrames { .. },
             ))),
         ) => {
-            eprintln!("chameleon: {e}");
+            daemon::service::report_error(&format!("chameleon: {e}"));
             ExitCode::from(2)
         }
-        Err(daemon::RunError::Missing(missing)) => {
-            eprintln!("chameleon: not starting, missing at start-up:");
-            for line in &missing {
-                eprintln!("  {line}");
+        // A stale table never reaches the controller: the loader refused it; say which
+        // keys changed and how to make the right tables. Exit 2: restarting cannot help.
+        Err(daemon::RunError::Graph(daemon::graph::GraphError::Tables(e))) => {
+            match chameleon::mpc::inputs::check(&config, &config_path) {
+                Err(stale) => {
+                    daemon::service::report_error(&format!("chameleon: not starting: {stale}"))
+                }
+                Ok(()) => daemon::service::report_error(&format!("chameleon: not starting: {e}")),
             }
+            ExitCode::from(chameleon::mpc::inputs::EXIT_STALE)
+        }
+        Err(daemon::RunError::Missing(missing)) => {
+            let mut text = "chameleon: not starting, missing at start-up:".to_string();
+            for line in &missing {
+                text.push_str(&format!("\n  {line}"));
+            }
+            daemon::service::report_error(&text);
             ExitCode::from(daemon::resources::EXIT_MISSING)
         }
         Err(e) => {
-            eprintln!("chameleon: {e}");
+            daemon::service::report_error(&format!("chameleon: {e}"));
             ExitCode::FAILURE
         }
     }
 }
 
+/// The configuration, then the MPC tables it needs: exit 2 when either is wrong, the
+/// tables with the keys that changed and the command that makes them.
 fn check_config(file: &Path) -> ExitCode {
     match Config::load(file) {
-        Ok(config) => {
-            println!("{}: ok ({} sides)", file.display(), config.sides.len());
-            ExitCode::SUCCESS
-        }
+        Ok(config) => match chameleon::mpc::inputs::check(&config, file) {
+            Ok(()) => {
+                println!("{}: ok ({} sides)", file.display(), config.sides.len());
+                ExitCode::SUCCESS
+            }
+            Err(stale) => {
+                eprintln!("{}: {stale}", file.display());
+                ExitCode::from(chameleon::mpc::inputs::EXIT_STALE)
+            }
+        },
         Err(e) => {
             eprintln!("{e}");
             ExitCode::from(2)

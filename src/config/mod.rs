@@ -73,8 +73,13 @@ pub struct PidConfig {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
-    /// Simulated PTUs, cameras and target in virtual time.
+    /// The simulated world: a target, a background, rendered cameras and
+    /// modelled or emulated units (any side may still use a serial unit or a
+    /// recorded camera).
     Sim,
+    /// The real head: units on serial ports (or emulated on ptys) and
+    /// recorded or V4L2 cameras; the graph holds no simulated world.
+    Hardware,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -115,8 +120,8 @@ pub struct PlantConfig {
 
 impl PlantConfig {
     /// The simulated motors' figures where they differ from the unit's.
-    pub fn true_motion(&self) -> crate::sim::ptu_axis::TrueMotion {
-        crate::sim::ptu_axis::TrueMotion {
+    pub fn true_motion(&self) -> crate::ptu::motion::axis::TrueMotion {
+        crate::ptu::motion::axis::TrueMotion {
             accel_pos_s2: self.accel_pos_s2,
             base_speed_pos_s: self.base_speed_pos_s,
         }
@@ -251,6 +256,11 @@ pub enum PlannerKind {
     MarkovDp(DpPlannerConfig),
 }
 
+/// The share of `planner.step_s` one planning step may take when
+/// `deadline_s` is not given: the cameras move on when the step ends, so the
+/// plan must be ready well before.
+pub const DEFAULT_DEADLINE_FRACTION: f64 = 0.25;
+
 /// The chapter-5 planner's model: a ring target model as in thesis 7.2
 /// (case 1), the reward R for a capture and the horizon N of (5.10).
 #[derive(Debug, Clone, PartialEq)]
@@ -259,6 +269,11 @@ pub struct DpPlannerConfig {
     /// those that can reach its region go and look at it too.
     pub others_look_at_target: bool,
     pub horizon: usize,
+    /// Seconds the search of one step may take (`deadline_s`; default
+    /// [`DEFAULT_DEADLINE_FRACTION`] of `step_s`): the planner deepens N = 1,
+    /// 2, ... up to `horizon` and sends the answer of the deepest horizon it
+    /// finished in that time.
+    pub deadline_s: f64,
     pub reward: f64,
     pub detection: f64,
     pub appear_prob: f64,
@@ -293,6 +308,15 @@ pub struct CameraConfig {
     pub k3: f64,
     pub p1: f64,
     pub p2: f64,
+    /// The camera's rotation on its unit (`roll_deg`, `pitch_deg`, `yaw_deg`;
+    /// `vision::geometry::CameraMount`), 0 by default.
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub yaw_deg: f64,
+    /// `sim_roll_deg`, `sim_pitch_deg`, `sim_yaw_deg`: how the simulated
+    /// camera really sits on its unit, when it differs from the configured
+    /// rotation (an uncalibrated head); `None`: as configured.
+    pub sim_mount_deg: Option<[f64; 3]>,
 }
 
 /// `side.NAME.camera.source`.
@@ -577,7 +601,21 @@ impl Config {
             path: path.display().to_string(),
             source,
         })?;
-        Config::from_toml(&text, &path.display().to_string())
+        Config::from_file_text(&text, path)
+    }
+
+    /// Validates the text of the file at `path`: as [`Config::from_toml`], and a relative
+    /// `mpc.tables_dir` is taken relative to the file's folder (not to the working
+    /// directory, which under systemd is `/`).
+    pub fn from_file_text(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let mut config = Config::from_toml(text, &path.display().to_string())?;
+        if let Some(dir) = &config.mpc.tables_dir
+            && dir.is_relative()
+        {
+            let base = path.parent().unwrap_or(Path::new(""));
+            config.mpc.tables_dir = Some(base.join(dir));
+        }
+        Ok(config)
     }
 
     /// Validates a document; `origin` names it in messages.
@@ -609,6 +647,19 @@ mod tests {
         }
         assert_eq!(ring.nearest(-46.0), 2);
         assert_eq!(ring.nearest(179.0), 6);
+    }
+
+    #[test]
+    fn a_relative_tables_dir_is_relative_to_the_configuration_file() {
+        let text = DEFAULT_TOML.replacen("[mpc]\n", "[mpc]\ntables_dir = \"tables\"\n", 1);
+        let config = Config::from_file_text(&text, Path::new("/etc/chameleon/head.toml")).unwrap();
+        assert_eq!(
+            config.mpc.tables_dir.as_deref(),
+            Some(Path::new("/etc/chameleon/tables"))
+        );
+        let text = DEFAULT_TOML.replacen("[mpc]\n", "[mpc]\ntables_dir = \"/var/t\"\n", 1);
+        let config = Config::from_file_text(&text, Path::new("/etc/chameleon/head.toml")).unwrap();
+        assert_eq!(config.mpc.tables_dir.as_deref(), Some(Path::new("/var/t")));
     }
 
     #[test]

@@ -60,7 +60,7 @@ pub struct SideStatus {
     pub frame_rate_hz: f64,
     pub frames: u64,
     /// Commands the unit accepted per second, over the same window, and
-    /// what the link may spend.
+    /// what the link may spend in the protocol in force.
     pub command_rate_per_s: f64,
     pub command_budget_per_s: f64,
     pub control_cycles: u64,
@@ -98,6 +98,16 @@ pub struct PtuHealth {
     pub commands_refused: u64,
     /// Times the link was lost since the start.
     pub link_losses: u64,
+    /// The protocol in force ("binary", "ascii"; "unknown" until the unit
+    /// is initialised) and the commands per second the link measured while
+    /// busy (wire time included).
+    #[serde(default)]
+    pub protocol: String,
+    #[serde(default)]
+    pub measured_commands_per_s: f64,
+    /// Limit events the unit reported since the start (pan, tilt).
+    #[serde(default)]
+    pub limit_events: [u64; 2],
     /// The unit's `O` reply (supply voltage, temperature), when the driver
     /// has read it; `None` on the model and until then.
     pub supply_v: Option<f64>,
@@ -118,6 +128,11 @@ pub struct PlanRequest {
     pub side: String,
     pub step: u64,
     pub region: usize,
+    /// The horizon the planner's search reached for this request (the
+    /// configured N unless the step's deadline cut it short); `None` for the
+    /// sweep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -197,6 +212,11 @@ pub enum EventKind {
     TargetLost,
     PtuConnected,
     PtuLinkLost,
+    /// The unit reported limit events (count since the previous event).
+    PtuLimitHit {
+        axis: String,
+        count: u64,
+    },
     /// The unit refused commands (count since the previous event).
     PtuCommandRefused {
         count: u64,
@@ -287,6 +307,14 @@ pub fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKi
     }
     if before.available && !after.available {
         events.push(EventKind::PtuLinkLost);
+    }
+    for (axis, i) in [("pan", 0), ("tilt", 1)] {
+        if after.limit_events[i] > before.limit_events[i] {
+            events.push(EventKind::PtuLimitHit {
+                axis: axis.to_string(),
+                count: after.limit_events[i] - before.limit_events[i],
+            });
+        }
     }
     if after.commands_refused > before.commands_refused {
         events.push(EventKind::PtuCommandRefused {
@@ -467,11 +495,12 @@ impl RecordTap for StatusBoard {
                             side: plan.side.clone(),
                             step: plan.step,
                             region: plan.region,
+                            horizon: plan.horizon,
                         });
                     }
                 }
             }
-            Record::Header(_) | Record::End(_) => {}
+            Record::Header(_) | Record::End(_) | Record::Truth(_) => {}
         }
     }
 }
@@ -568,6 +597,17 @@ mod tests {
             vec![EventKind::PtuCommandRefused { count: 2 }]
         );
         assert!(feedback_events(&up, &up).is_empty());
+        let hit = PtuFeedback {
+            limit_events: [0, 3],
+            ..up
+        };
+        assert_eq!(
+            feedback_events(&up, &hit),
+            vec![EventKind::PtuLimitHit {
+                axis: "tilt".into(),
+                count: 3
+            }]
+        );
     }
 
     #[test]

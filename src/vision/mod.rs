@@ -17,6 +17,7 @@ pub mod camera;
 pub mod capture_thread;
 pub mod cli;
 pub mod detector;
+pub mod frame_recording;
 pub mod geometry;
 pub mod image;
 pub mod image_file;
@@ -27,5 +28,6 @@ pub mod setup;
 pub mod target;
 pub mod task;
 pub mod tracker;
+pub mod triangulate;
 #[cfg(feature = "camera")]
 pub mod v4l2;
