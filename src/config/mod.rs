@@ -118,16 +118,6 @@ pub struct PlantConfig {
     pub command_jitter_s: f64,
 }
 
-impl PlantConfig {
-    /// The simulated motors' figures where they differ from the unit's.
-    pub fn true_motion(&self) -> crate::ptu::motion::axis::TrueMotion {
-        crate::ptu::motion::axis::TrueMotion {
-            accel_pos_s2: self.accel_pos_s2,
-            base_speed_pos_s: self.base_speed_pos_s,
-        }
-    }
-}
-
 /// Where the simulated units point at t = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StartPointing {
@@ -593,6 +583,12 @@ impl fmt::Display for ProblemList<'_> {
 }
 
 impl Config {
+    /// The tracking window, positions: the pursuit table's (`mpc.pursuit.window_pos`,
+    /// Fig. 6.3: +-30), which the PID baseline shares so that both are judged alike.
+    pub fn tracking_window_pos(&self) -> f64 {
+        self.mpc.pursuit.window_pos
+    }
+
     /// The embedded default configuration (the simulated head).
     pub fn embedded_default() -> Result<Config, ConfigError> {
         Config::from_toml(DEFAULT_TOML, DEFAULT_ORIGIN)

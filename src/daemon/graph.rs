@@ -115,7 +115,7 @@ fn law_source(
         (TrackingLaw::Pid, _) => Ok(Arc::new(PidSource::new(
             &config.control.pid,
             &side.ptu,
-            tracking_window_pos(config),
+            config.tracking_window_pos(),
             sample_time_s,
         ))),
         (TrackingLaw::Mpc, Some(tables)) => Ok(Arc::new(
@@ -125,12 +125,6 @@ fn law_source(
             "control.law = \"mpc\" but no MPC tables were loaded".into(),
         )),
     }
-}
-
-/// The tracking window, positions: the pursuit table's (`mpc.pursuit.window_pos`,
-/// Fig. 6.3: +-30), which the PID baseline shares so that both are judged alike.
-pub fn tracking_window_pos(config: &Config) -> f64 {
-    config.mpc.pursuit.window_pos
 }
 
 /// The MPC tables the configuration needs (none for the PID baseline).

@@ -65,8 +65,7 @@ pub const BELIEF_TOPIC: &str = "/planner/belief";
 pub const PLAN_TOPIC: &str = "/planner/plan";
 pub const HEADER_TOPIC: &str = "/chameleon/header";
 pub const END_TOPIC: &str = "/chameleon/end";
-/// Every record as its JSON line, message encoding `json`, no schema.
-pub const RECORD_TOPIC: &str = "/chameleon/record";
+pub use crate::recorder::format::RECORD_TOPIC;
 
 /// One side's state in one control cycle: what a state-transition or table
 /// panel shows.
@@ -238,7 +237,7 @@ impl SideGeometry {
     }
 
     pub fn all(config: &Config) -> Vec<SideGeometry> {
-        let window = crate::daemon::graph::tracking_window_pos(config);
+        let window = config.tracking_window_pos();
         config
             .sides
             .iter()

@@ -30,6 +30,8 @@ use crate::messages::FrameTruth;
 
 pub const FORMAT: &str = "chameleon-record";
 pub const VERSION: u32 = 1;
+/// The MCAP topic that carries every record as its JSON line (encoding `json`, no schema).
+pub const RECORD_TOPIC: &str = "/chameleon/record";
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]

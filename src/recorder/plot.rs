@@ -62,8 +62,7 @@ pub enum PlotInputError {
 
 /// The first bytes of every MCAP file.
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-/// The MCAP topic that carries the JSON-lines records (`live::topics::RECORD_TOPIC`).
-const RECORD_TOPIC: &str = crate::live::topics::RECORD_TOPIC;
+use super::format::RECORD_TOPIC;
 
 /// A recording's JSON lines, from either format.
 pub fn recording_text(bytes: &[u8], origin: &str) -> Result<String, PlotInputError> {

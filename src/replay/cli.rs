@@ -144,7 +144,7 @@ pub fn simulate(
 /// The tracking window in degrees (the first side's unit).
 pub fn tracking_window_deg(config: &crate::config::Config) -> f64 {
     let per_pos = config.sides.first().map_or(0.0514, |s| s.ptu.deg_per_pos());
-    crate::daemon::graph::tracking_window_pos(config) * per_pos
+    config.tracking_window_pos() * per_pos
 }
 
 fn law_name(config: &crate::config::Config) -> &'static str {

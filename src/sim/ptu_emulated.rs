@@ -178,7 +178,7 @@ impl EmulatedUnit {
             baud: unit.baud,
             commands_per_s: unit.command_budget_per_s,
             homing_s: HOMING_S,
-            true_motion: plant.true_motion(),
+            true_motion: crate::ptu::motion::axis::TrueMotion::of_plant(plant),
             ..EmulatorSettings::d46(unit.clone())
         };
         let link = EmulatorLink::new(settings);

@@ -15,7 +15,7 @@ use tokio::sync::watch;
 use crate::config::{Config, StartPointing, wrap_deg};
 use crate::messages::{PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::emulator::pty::PtyEmulator;
-use crate::ptu::motion::axis::AxisRefusal;
+use crate::ptu::motion::axis::{AxisRefusal, TrueMotion};
 use crate::ptu::motion::unit::SimPtu;
 use crate::sim::ptu_emulated::MotionTrack;
 use crate::sim::target::SimTarget;
@@ -86,7 +86,7 @@ impl SimScene {
                     });
                     ScenePtu::Model(
                         SimPtu::starting_at(&s.ptu, pan, tilt)
-                            .with_true_motion(config.sim.plant.true_motion()),
+                            .with_true_motion(TrueMotion::of_plant(&config.sim.plant)),
                     )
                 })
                 .collect(),

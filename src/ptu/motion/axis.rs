@@ -66,6 +66,16 @@ pub struct TrueMotion {
     pub base_speed_pos_s: Option<f64>,
 }
 
+impl TrueMotion {
+    /// The simulated motors' figures where `[sim.plant]` sets them.
+    pub fn of_plant(plant: &crate::config::PlantConfig) -> Self {
+        Self {
+            accel_pos_s2: plant.accel_pos_s2,
+            base_speed_pos_s: plant.base_speed_pos_s,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimAxis {
     name: &'static str,
