@@ -81,13 +81,19 @@ fn the_pursuit_table_is_drawn_in_positions_with_a_legend_of_laws() {
     for needle in [
         "tracking error (positions)",
         "tracking error speed (positions/s)",
-        "law 0",
         "infeasible",
         "\n30\n",
         "\n-30\n",
     ] {
         assert!(text.contains(needle), "{needle} missing");
     }
+    // A legend of laws where they can be told apart by colour, else feasible/infeasible.
+    let legend = if chameleon::mpc::plot::legend_by_law(t.header.laws) {
+        "law 0".to_string()
+    } else {
+        format!("feasible ({} laws)", t.header.laws)
+    };
+    assert!(text.contains(&legend), "{legend} missing");
     assert!(!text.contains("hsl("));
 }
 

@@ -46,7 +46,7 @@ fn double_integrator_without_terminal_set_has_21_regions() {
 /// The ∞-norm problem of `config/problems`: the region count the exhaustive method finds
 /// (it visits every independent feasible active set) must be what the exploration finds.
 /// About a minute even for this, the cheaper of the two LP problems, so it is ignored by
-/// default (`cargo test --test mpc_counts -- --ignored`); the 1-norm problem is not compared.
+/// default (`cargo test --test tests mpc_counts:: -- --ignored`); the 1-norm problem is not compared.
 #[test]
 #[ignore = "about a minute: the exhaustive method visits ~230k active sets; run with --ignored"]
 fn lp_problems_geometric_matches_combinatorial() {

@@ -145,7 +145,7 @@ fn large_errors_get_a_fallback_command() {
 /// regions): the fraction of the tracking window box (|e| <= window, |e'| <= error-rate
 /// range, |w̄| <= its range; in the tables' normalised units the cube [-1, 1]³) that
 /// K_1 ∪ ... ∪ K_N holds, on a 41³ grid, for every `saccade_n*` table in a directory.
-/// `CHAMELEON_SACCADE_TABLES=DIR cargo test --test mpc_head saccade_coverage -- --ignored
+/// `CHAMELEON_SACCADE_TABLES=DIR cargo test --test tests saccade_coverage -- --ignored
 /// --nocapture` (DIR from `chameleon tables generate` with a larger max_horizon).
 #[test]
 #[ignore = "measurement for the README (needs CHAMELEON_SACCADE_TABLES)"]

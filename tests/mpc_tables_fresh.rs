@@ -2,7 +2,7 @@
 //! `config/problems/` today, byte for byte (generation is deterministic).
 //!
 //! After a deliberate change, regenerate them with
-//! `MPC_REGENERATE=1 cargo test --test mpc_tables_fresh` (or `chameleon tables generate
+//! `MPC_REGENERATE=1 cargo test --test tests mpc_tables_fresh::` (or `chameleon tables generate
 //! --problem config/problems/NAME.toml --out mpc_tables` once the binary is wired).
 
 use std::path::Path;
@@ -39,7 +39,7 @@ fn committed_tables_are_up_to_date() {
         });
         assert!(
             committed == g.table.to_bytes(),
-            "{} is stale; regenerate with MPC_REGENERATE=1 cargo test --test mpc_tables_fresh",
+            "{} is stale; regenerate with MPC_REGENERATE=1 cargo test --test tests mpc_tables_fresh::",
             file.display()
         );
         // And it loads against its own problem.
@@ -74,7 +74,7 @@ fn committed_head_tables_are_up_to_date() {
         });
         assert!(
             committed == g.table.to_bytes(),
-            "{} is stale; regenerate with MPC_REGENERATE=1 cargo test --test mpc_tables_fresh",
+            "{} is stale; regenerate with MPC_REGENERATE=1 cargo test --test tests mpc_tables_fresh::",
             file.display()
         );
     }

@@ -133,7 +133,7 @@ fn with_a_target_the_run_reports_when_it_was_found() {
 }
 
 /// The sweep of R and N behind `docs/planner.md`: writes `docs/planner_sweep_*.svg` and prints
-/// the figures. `cargo test --release --test planner_seed_cases -- --ignored --nocapture`
+/// the figures. `cargo test --release --test tests planner_seed_cases:: -- --ignored --nocapture`
 #[test]
 #[ignore = "minutes in a debug build; run in release to redraw the docs' plots"]
 fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {

@@ -359,7 +359,7 @@ fn the_whole_story_found_tracked_lost_on_a_dart_handed_back_and_found_again() {
 }
 
 /// Prints the figures of every shipped scenario on every plant, both laws
-/// (`cargo test --test tracking_scenarios -- --ignored --nocapture grid`):
+/// (`cargo test --test tests grid_report -- --ignored --nocapture`):
 /// the tables of docs/tracking.md.
 #[test]
 #[ignore = "a report, not a check: prints the grid's figures"]

@@ -7,7 +7,7 @@
 //! partial occlusion (a grey occluder over one side of the target). The truth
 //! is where the camera model projects the target's centre.
 //!
-//! `cargo test --test vision_truth -- --nocapture` prints the figures.
+//! `cargo test --test tests vision_truth:: -- --nocapture` prints the figures.
 
 use nalgebra::Vector3;
 use proptest::prelude::*;

@@ -7,6 +7,7 @@
 //! Foxglove context, its WebSocket server and MCAP writer, and the task
 //! that feeds them without ever making a producer wait).
 
+pub mod summary_order;
 pub mod topics;
 pub mod view;
 

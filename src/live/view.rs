@@ -30,7 +30,7 @@ use crate::live::topics::{
 use crate::messages::Frame;
 use crate::planner::task::BeliefReport;
 use crate::recorder::format::Record;
-use crate::recorder::task::RecordTap;
+use crate::recorder::task::{RecordTap, Truths};
 
 /// Room for a second or so of both sides' records and frames.
 pub const EVENT_QUEUE: usize = 256;
@@ -94,7 +94,7 @@ pub struct LiveView {
     context: Arc<Context>,
     server: Option<Server>,
     channels: Option<Channels>,
-    mcap: Option<McapWriterHandle<BufWriter<File>>>,
+    mcap: Option<Mcap>,
     events: Option<(mpsc::Sender<LiveEvent>, mpsc::Receiver<LiveEvent>)>,
     lost: Arc<AtomicU64>,
 }
@@ -105,6 +105,23 @@ impl std::fmt::Debug for LiveView {
             .field("server", &self.local_addr())
             .field("mcap", &self.mcap.is_some())
             .finish_non_exhaustive()
+    }
+}
+
+/// The MCAP writer and the file it writes.
+struct Mcap {
+    writer: McapWriterHandle<BufWriter<File>>,
+    path: PathBuf,
+}
+
+impl Mcap {
+    /// Closes the file and puts its summary in a fixed order
+    /// (`summary_order`): the same run, the same bytes.
+    fn close(self) -> Result<(), String> {
+        self.writer
+            .close()
+            .map_err(|e| format!("cannot close the MCAP recording: {e}"))?;
+        super::summary_order::sort_summary_of_file(&self.path)
     }
 }
 
@@ -131,7 +148,10 @@ impl LiveView {
     ) -> Result<LiveView, LiveError> {
         let context = Context::new();
         let mcap = match mcap {
-            Some(path) => Some(open_mcap(&context, path)?),
+            Some(path) => Some(Mcap {
+                writer: open_mcap(&context, path)?,
+                path: path.to_path_buf(),
+            }),
             None => None,
         };
         let channels = Channels::new(&context, config, start_unix_s)?;
@@ -214,6 +234,7 @@ impl LiveView {
             events: receiver,
             lost: self.lost.clone(),
             mcap: self.mcap.take(),
+            truths: Truths::default(),
         };
         Some(tokio::spawn(task.run()))
     }
@@ -386,7 +407,9 @@ struct LiveTask {
     channels: Channels,
     events: mpsc::Receiver<LiveEvent>,
     lost: Arc<AtomicU64>,
-    mcap: Option<McapWriterHandle<BufWriter<File>>>,
+    mcap: Option<Mcap>,
+    /// The simulator's truths of frames no cycle has used yet.
+    truths: Truths,
 }
 
 impl LiveTask {
@@ -398,7 +421,7 @@ impl LiveTask {
         stats.lost = self.lost.load(Ordering::Relaxed);
         if let Some(mcap) = self.mcap.take() {
             if let Err(e) = mcap.close() {
-                stats.error = Some(format!("cannot close the MCAP recording: {e}"));
+                stats.error = Some(e);
             }
         }
         stats
@@ -423,12 +446,21 @@ impl LiveTask {
                     .log_with_time(&topics::belief(&report), at(report.t_s));
                 1
             }
-            // Truth is folded into the cycles by the recorder; it is never a record of its own.
-            LiveEvent::Record(record) if matches!(*record, Record::Truth(_)) => 0,
-            LiveEvent::Record(record) => {
+            // Truth is never a record of its own: it goes into the cycle that
+            // used its frame, as in the JSON-lines recording (`recorder::task`).
+            LiveEvent::Record(record) if matches!(*record, Record::Truth(_)) => {
+                if let Record::Truth(truth) = &*record {
+                    self.truths.keep(truth);
+                }
+                0
+            }
+            LiveEvent::Record(mut record) => {
+                if let Record::Cycle(cycle) = &mut *record {
+                    cycle.truth = self.truths.take(&cycle.side, cycle.frame);
+                }
                 if let (Record::Header(header), Some(mcap)) = (&*record, &self.mcap) {
                     // Before any message: the file starts with what it is.
-                    write_metadata(mcap, header);
+                    write_metadata(&mcap.writer, header);
                 }
                 let t_s = match &*record {
                     Record::Header(_) => 0.0,

@@ -412,14 +412,14 @@ mod tests {
 
     #[test]
     fn a_changed_unit_is_refused_with_the_key_and_the_command() {
-        let text = DEFAULT_TOML.replacen("accel_pos_s2 = 4000", "accel_pos_s2 = 3000", 1);
+        let text = DEFAULT_TOML.replacen("accel_pos_s2 = 2000", "accel_pos_s2 = 3000", 1);
         let config = Config::from_toml(&text, "head.toml").unwrap();
         let stale = check(&config, Path::new("/etc/chameleon/head.toml")).unwrap_err();
         assert_eq!(
             stale.changed,
             Some(vec![ChangedKey {
                 key: "side.right.ptu.accel_pos_s2".into(),
-                tables: Some("4000".into()),
+                tables: Some("2000".into()),
                 config: Some("3000".into()),
             }])
         );
@@ -476,7 +476,7 @@ mod tests {
     fn the_pid_baseline_needs_no_tables() {
         let text = DEFAULT_TOML
             .replacen("law = \"mpc\"", "law = \"pid\"", 1)
-            .replacen("accel_pos_s2 = 4000", "accel_pos_s2 = 3000", 1);
+            .replacen("accel_pos_s2 = 2000", "accel_pos_s2 = 3000", 1);
         let config = Config::from_toml(&text, "t.toml").unwrap();
         assert_eq!(check(&config, Path::new("t.toml")), Ok(()));
     }

@@ -1062,6 +1062,7 @@ mod tests {
             .unwrap()
             .map(|e| e.unwrap().path())
             .filter(|p| p.extension().is_some_and(|e| e == "json"))
+            .filter(|p| !p.ends_with(crate::mpc::inputs::MANIFEST_FILE))
             .collect();
         files.sort();
         assert!(files.len() >= 6);

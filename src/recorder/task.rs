@@ -95,14 +95,17 @@ impl RecordSink {
         self.lost.load(Ordering::Relaxed)
     }
 
-    /// Whether a file is written (the truth only matters there).
-    pub fn writes_file(&self) -> bool {
-        self.sender.is_some()
-    }
-
-    /// The simulator's truth of a frame, for the file only (the live status
-    /// shows what the head knows, not what the simulator knows).
+    /// The simulator's truth of a frame, for the recordings: the file and
+    /// the taps (an MCAP recording folds it into its cycles as the file does;
+    /// the live status shows what the head knows, not what the simulator knows).
     pub fn truth(&self, record: FrameTruthRecord) {
+        let record = Record::Truth(record);
+        for tap in &self.taps {
+            tap.observe(&record);
+        }
+        let Record::Truth(record) = record else {
+            return;
+        };
         if let Some(sender) = &self.sender {
             if sender.try_send(Record::Truth(record)).is_err() {
                 self.lost.fetch_add(1, Ordering::Relaxed);
@@ -233,12 +236,12 @@ impl RecorderTask {
 
 /// The simulator's truths of frames no cycle has used yet, per side.
 #[derive(Debug, Default)]
-struct Truths {
+pub struct Truths {
     by_side: HashMap<String, Vec<(u64, FrameTruth)>>,
 }
 
 impl Truths {
-    fn keep(&mut self, record: &FrameTruthRecord) {
+    pub fn keep(&mut self, record: &FrameTruthRecord) {
         self.by_side
             .entry(record.side.clone())
             .or_default()
@@ -247,7 +250,7 @@ impl Truths {
 
     /// The truth of `frame`, forgetting it and every earlier frame of the
     /// side (frames only go forward; vision may skip some).
-    fn take(&mut self, side: &str, frame: u64) -> Option<FrameTruth> {
+    pub fn take(&mut self, side: &str, frame: u64) -> Option<FrameTruth> {
         let kept = self.by_side.get_mut(side)?;
         let found = kept.iter().find(|(f, _)| *f == frame).map(|(_, t)| *t);
         kept.retain(|(f, _)| *f > frame);

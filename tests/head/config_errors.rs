@@ -257,7 +257,7 @@ fn the_emulator_link_needs_the_simulated_port_and_a_known_word() {
 fn a_unit_that_differs_from_the_tables_exits_2_with_the_keys_and_the_command() {
     // A slower unit and a lower frame rate: the compiled-in tables (those of the default)
     // do not fit; check-config must say so before `run` refuses them.
-    let config = default_with("accel_pos_s2 = 4000", "accel_pos_s2 = 3000").replacen(
+    let config = default_with("accel_pos_s2 = 2000", "accel_pos_s2 = 3000").replacen(
         "frame_rate_hz = 30.0",
         "frame_rate_hz = 25.0",
         1,
@@ -265,7 +265,7 @@ fn a_unit_that_differs_from_the_tables_exits_2_with_the_keys_and_the_command() {
     let (code, stderr) = check(&config);
     assert_eq!(code, 2, "{stderr}");
     assert!(
-        stderr.contains("side.right.ptu.accel_pos_s2: tables 4000, configuration 3000"),
+        stderr.contains("side.right.ptu.accel_pos_s2: tables 2000, configuration 3000"),
         "{stderr}"
     );
     assert!(
@@ -283,7 +283,7 @@ fn run_refuses_tables_made_for_another_unit_with_exit_2() {
     // A stale table never reaches the controller, and exit 2 keeps systemd from
     // restarting a service that a restart cannot fix (RestartPreventExitStatus=2).
     let dir = tempfile::tempdir().expect("a temporary directory");
-    let config = default_with("accel_pos_s2 = 4000", "accel_pos_s2 = 3000");
+    let config = default_with("accel_pos_s2 = 2000", "accel_pos_s2 = 3000");
     let path = write(dir.path(), "head.toml", &config);
     let output = binary()
         .args(["run", "--duration", "1", "--config"])
@@ -293,7 +293,7 @@ fn run_refuses_tables_made_for_another_unit_with_exit_2() {
     let (_, stderr) = text(&output);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("side.right.ptu.accel_pos_s2: tables 4000, configuration 3000"),
+        stderr.contains("side.right.ptu.accel_pos_s2: tables 2000, configuration 3000"),
         "{stderr}"
     );
     assert!(

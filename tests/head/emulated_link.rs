@@ -139,7 +139,7 @@ const SHIPPED: [&str; 10] = [
 
 /// The README's table, and its claim that binary beats ASCII on every shipped
 /// scenario (more commands a second, the target longer in the window):
-/// `cargo test --test head ptu_protocol_table -- --ignored --nocapture`.
+/// `cargo test --test tests ptu_protocol_table -- --ignored --nocapture`.
 #[test]
 #[ignore = "prints and checks the README's ASCII/binary table (all shipped scenarios, about a minute)"]
 fn ptu_protocol_table() {

@@ -305,6 +305,8 @@ fn run_recording(
             duration: Some(Duration::from_secs(seconds)),
             record: Some(path.to_path_buf()),
             start_unix_s: Some(1.8e9),
+            // As the binary says of the embedded default: the header then holds its text.
+            config_origin: chameleon::config::DEFAULT_ORIGIN.to_string(),
             ..RunOptions::default()
         },
     )
