@@ -134,6 +134,7 @@ fn report(outcome: anyhow::Result<ExitCode>) -> ExitCode {
                     || c.is::<chameleon::vision::cli::WindowError>()
                     || c.is::<chameleon::vision::ncc::TemplateError>()
                     || c.is::<chameleon::recorder::plot::PlotInputError>()
+                    || c.is::<chameleon::ptu::bench::BadMove>()
             });
             if bad_input {
                 ExitCode::from(2)

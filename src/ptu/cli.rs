@@ -1,5 +1,6 @@
 //! `chameleon ptu ...` and `chameleon ptu-emulator`: the bench tools for a unit.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -7,10 +8,8 @@ use std::time::Duration;
 use anyhow::Context;
 
 use crate::config::{Config, PtuConfig};
-use crate::messages::Axis;
-use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
+use crate::ptu::bench::{Bench, check_angles, unit_toml};
 use crate::ptu::driver::link::SerialLink;
-use crate::ptu::driver::session::{DriverError, Session, SessionSettings, UnitInfo};
 use crate::ptu::emulator::core::EmulatorSettings;
 use crate::ptu::emulator::pty::PtyEmulator;
 
@@ -28,7 +27,12 @@ pub struct PtuArgs {
 #[derive(Debug, Clone, clap::Subcommand)]
 pub enum PtuCommandArg {
     /// Version, resolution, limits, speed bounds, acceleration, voltage and temperature.
-    Info,
+    Info {
+        /// Print the unit's `[side.NAME.ptu]` keys as read from it, ready to
+        /// paste into the configuration.
+        #[arg(long)]
+        toml: bool,
+    },
     /// Move to absolute angles (degrees) and wait for the end of the motion.
     Move {
         #[arg(long, allow_hyphen_values = true)]
@@ -40,8 +44,22 @@ pub enum PtuCommandArg {
     Halt,
     /// Reset and recalibrate (homing; takes several seconds).
     Reset,
-    /// Print positions and limit events until Ctrl-C.
-    Monitor,
+    /// Print positions and limit events, each line stamped with the seconds
+    /// since the start, until Ctrl-C; glitches and power cycles are lines too.
+    Monitor {
+        /// Stop after this many seconds.
+        #[arg(long = "duration", value_name = "SECONDS", value_parser = positive_seconds)]
+        duration_s: Option<f64>,
+    },
+}
+
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 && s <= 1e9 => Ok(s),
+        _ => Err(format!(
+            "expected a positive number of seconds, found {text:?}"
+        )),
+    }
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -65,116 +83,52 @@ pub struct EmulatorArgs {
     pub no_binary: bool,
 }
 
-/// A session whose soft limits are the unit's own: the bench tool may go
-/// wherever the unit allows, and nowhere else.
-fn open(args: &PtuArgs) -> anyhow::Result<(Session<SerialLink>, UnitInfo)> {
+pub fn run(args: &PtuArgs) -> anyhow::Result<ExitCode> {
+    // Bad input is refused before the port is even opened.
+    if let PtuCommandArg::Move { pan, tilt } = &args.command {
+        check_angles(*pan, *tilt)?;
+    }
     let link = SerialLink::open(&args.port, args.baud)?;
-    // Until the unit has said what it is, nothing may move: soft limits 0..0
-    // and the lowest speed pass any unit's check; resolution is taken from
-    // a first reading.
-    let mut inside = PtuConfig {
-        pan_min_pos: 0,
-        pan_max_pos: 0,
-        tilt_min_pos: 0,
-        tilt_max_pos: 0,
-        max_speed_pos_s: 1,
+    let template = PtuConfig {
+        baud: args.baud,
         ..default_unit()?
     };
-    let mut session = Session::new(link, inside.clone(), SessionSettings::default());
-    let info = match session.initialise() {
-        Err(DriverError::ResolutionMismatch { unit, .. }) => {
-            inside.resolution_arcsec = unit;
-            session.set_soft_limits(inside.clone());
-            session.initialise()
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let mut notes = std::io::stderr();
+    let mut bench = Bench::open(link, template, &mut notes)
+        .with_context(|| format!("initialising the unit on {}", args.port))?;
+    match &args.command {
+        PtuCommandArg::Info { toml: true } => {
+            write!(out, "{}", unit_toml(&bench.info, args.baud))?;
         }
-        other => other,
+        PtuCommandArg::Info { toml: false } => bench.info(&mut out, &mut notes)?,
+        PtuCommandArg::Move { pan, tilt } => {
+            bench.move_to(*pan, *tilt, &mut out, &mut notes)?;
+        }
+        PtuCommandArg::Halt => {
+            bench.halt(&mut notes)?;
+            writeln!(out, "halted")?;
+        }
+        PtuCommandArg::Reset => {
+            bench.reset(&mut notes)?;
+            writeln!(out, "reset done")?;
+        }
+        PtuCommandArg::Monitor { duration_s } => {
+            let duration = duration_s.map(Duration::from_secs_f64);
+            bench.monitor(duration, &mut out)?;
+        }
     }
-    .with_context(|| format!("initialising the unit on {}", args.port))?
-    .clone();
-    inside.pan_min_pos = info.pan.min_pos;
-    inside.pan_max_pos = info.pan.max_pos;
-    inside.tilt_min_pos = info.tilt.min_pos;
-    inside.tilt_max_pos = info.tilt.max_pos;
-    session.set_soft_limits(inside);
-    Ok((session, info))
+    Ok(ExitCode::SUCCESS)
 }
 
 fn default_unit() -> anyhow::Result<PtuConfig> {
-    let config = Config::embedded_default().map_err(|e| anyhow::anyhow!("{e}"))?;
-    config
+    Ok(Config::embedded_default()?
         .sides
         .first()
-        .map(|s| s.ptu.clone())
-        .context("the embedded default has no side")
-}
-
-pub fn run(args: &PtuArgs) -> anyhow::Result<ExitCode> {
-    let (mut session, info) = open(args)?;
-    match &args.command {
-        PtuCommandArg::Info => {
-            let health = session.execute(Command::Unit(UnitCommand::Health))?;
-            println!("version: {}", info.version);
-            println!("protocol: {:?}", session.protocol());
-            for (name, axis) in [("pan", &info.pan), ("tilt", &info.tilt)] {
-                let deg = axis.resolution_arcsec / 3600.0;
-                println!(
-                    "{name}: resolution {} arcsec/pos ({deg:.5} deg), limits {}..{} pos ({:.2}..{:.2} deg), \
-                     speed {}..{} pos/s (base {}), acceleration {} pos/s^2",
-                    axis.resolution_arcsec,
-                    axis.min_pos,
-                    axis.max_pos,
-                    f64::from(axis.min_pos) * deg,
-                    f64::from(axis.max_pos) * deg,
-                    axis.lower_speed_pos_s,
-                    axis.upper_speed_pos_s,
-                    axis.base_speed_pos_s,
-                    axis.accel_pos_s2,
-                );
-            }
-            println!("health: {health}");
-        }
-        PtuCommandArg::Move { pan, tilt } => {
-            for (axis, deg, resolution) in [
-                (Axis::Pan, *pan, info.pan.resolution_arcsec),
-                (Axis::Tilt, *tilt, info.tilt.resolution_arcsec),
-            ] {
-                let position = (deg * 3600.0 / resolution).round();
-                let position = if position.abs() < f64::from(i32::MAX) {
-                    position as i32
-                } else {
-                    i32::MAX
-                };
-                session.move_to(axis, position)?;
-            }
-            session.execute(Command::Unit(UnitCommand::Await))?;
-            let pan = session.query(Axis::Pan, AxisItem::Position)?;
-            let tilt = session.query(Axis::Tilt, AxisItem::Position)?;
-            println!("pan {pan} pos, tilt {tilt} pos");
-        }
-        PtuCommandArg::Halt => {
-            session.halt()?;
-            println!("halted");
-        }
-        PtuCommandArg::Reset => {
-            session.execute(Command::Unit(UnitCommand::Reset))?;
-            println!("reset done");
-        }
-        PtuCommandArg::Monitor => loop {
-            let pan = session.query(Axis::Pan, AxisItem::Position)?;
-            let tilt = session.query(Axis::Tilt, AxisItem::Position)?;
-            let events = session.take_events();
-            println!(
-                "pan {pan:6} tilt {tilt:6}{}",
-                if events.is_empty() {
-                    String::new()
-                } else {
-                    format!("  limit hit: {events:?}")
-                }
-            );
-            std::thread::sleep(Duration::from_millis(200));
-        },
-    }
-    Ok(ExitCode::SUCCESS)
+        .context("the embedded default has no side")?
+        .ptu
+        .clone())
 }
 
 /// Serves an emulated unit until Ctrl-C (or SIGTERM).

@@ -6,6 +6,7 @@
 //! what both links tell the controller. Both links report [`LinkStats`].
 
 pub mod ascii;
+pub mod bench;
 pub mod binary;
 pub mod budget;
 pub mod cli;

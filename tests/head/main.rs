@@ -3,6 +3,7 @@
 mod config_errors;
 mod determinism;
 mod emulated_link;
+mod ptu_bench;
 mod ptu_driver;
 mod ptu_faults;
 mod relay;

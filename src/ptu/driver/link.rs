@@ -29,6 +29,11 @@ pub trait Link {
     fn receive(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, LinkError>;
     /// Time since the link was opened.
     fn now(&self) -> Duration;
+    /// Lets `duration` pass without reading: what arrives meanwhile waits
+    /// for the next read.
+    fn pause(&mut self, duration: Duration) {
+        std::thread::sleep(duration);
+    }
 }
 
 /// A real serial port (serialport, without its default features).
@@ -199,5 +204,10 @@ impl Link for EmulatorLink {
 
     fn now(&self) -> Duration {
         self.now
+    }
+
+    fn pause(&mut self, duration: Duration) {
+        let until = self.now + duration;
+        self.idle_until(until);
     }
 }

@@ -27,6 +27,8 @@
 //!   soft limits that lie outside the unit's;
 //! - bytes read past a reply (a `!T` in the same read) are kept for the
 //!   next read, never dropped;
+//! - a power-up banner while a reply is due ends the exchange at once
+//!   ([`DriverError::Rebooted`]): the unit lost the command and is homing;
 //! - every position reading is checked against the motion the unit can have
 //!   made since the last one (`plausible`) and asked again when it cannot
 //!   be true; an ambiguous binary reply is asked again too;
@@ -197,6 +199,11 @@ pub enum DriverError {
     /// A stop was asked for: the exchange in flight was abandoned.
     #[error("stopping: the exchange in flight was abandoned")]
     Interrupted,
+    /// The power-up banner came while a reply was due: the command was lost.
+    #[error(
+        "the unit rebooted (its power-up banner came) while `{command}` was waiting for its reply"
+    )]
+    Rebooted { command: String },
     #[error("the unit has answered nothing for {silent_for:?} (powered off, or its cable out)")]
     Silent { silent_for: Duration },
     #[error(
@@ -286,6 +293,8 @@ pub struct Session<L: Link> {
     in_flight: Option<InFlight>,
     envelope: Option<MotionEnvelope>,
     rejected_readings: u64,
+    /// The readings of the last poll passed on, each with when the unit took it.
+    accepted: Vec<(Axis, i32, Duration)>,
 }
 
 /// The reply an abandoned exchange still owes.
@@ -322,6 +331,7 @@ impl<L: Link> Session<L> {
             in_flight: None,
             envelope: None,
             rejected_readings: 0,
+            accepted: Vec::new(),
         }
     }
 
@@ -334,6 +344,12 @@ impl<L: Link> Session<L> {
     /// link (initialisation waits out a homing whatever this says).
     pub fn set_silence_bound(&mut self, bound: Duration) {
         self.silence_bound = Some(bound);
+    }
+
+    /// The readings the last poll passed on, each axis with the time (on
+    /// the link's clock) the unit took it.
+    pub fn accepted_readings(&self) -> &[(Axis, i32, Duration)] {
+        &self.accepted
     }
 
     /// Readings not used: ambiguous, or implausible for the unit's motion.
@@ -393,6 +409,11 @@ impl<L: Link> Session<L> {
 
     pub fn link_mut(&mut self) -> &mut L {
         &mut self.link
+    }
+
+    /// The link, the session done with.
+    pub fn into_link(self) -> L {
+        self.link
     }
 
     pub fn info(&self) -> Option<&UnitInfo> {
@@ -785,7 +806,9 @@ impl<L: Link> Session<L> {
                     for &(axis, position, at) in &readings {
                         envelope.accept(axis, position, at);
                     }
-                    return Ok(reading_of(&readings));
+                    let reading = reading_of(&readings);
+                    self.accepted = readings;
+                    return Ok(reading);
                 }
             }
         }
@@ -912,15 +935,24 @@ impl<L: Link> Session<L> {
                 if self.parser.is_mid_line() {
                     instead.push("(a line without its end)".to_string());
                 }
-                self.resync()?;
+                let mut heard = if instead.is_empty() {
+                    String::new()
+                } else {
+                    format!("; the unit sent {instead:?} instead")
+                };
+                match self.resync() {
+                    Ok(()) => {}
+                    Err(DriverError::Timeout { waited, .. }) => {
+                        heard.push_str(&format!(
+                            "; nor to the barrier after it within {waited:?} (the unit is silent)"
+                        ));
+                    }
+                    Err(e) => return Err(e),
+                }
                 return Err(DriverError::Timeout {
                     command: command.to_string(),
                     waited: timeout,
-                    heard: if instead.is_empty() {
-                        String::new()
-                    } else {
-                        format!("; the unit sent {instead:?} instead")
-                    },
+                    heard,
                 });
             }
             let n = self.read(&mut buf, left)?;
@@ -961,6 +993,14 @@ impl<L: Link> Session<L> {
                         command: command.to_string(),
                         error,
                     })),
+                    // The power-up banner: the unit rebooted, and lost
+                    // the command; no reply will come.
+                    LineReply::Other(text) if is_version(&text) => {
+                        self.banner_seen();
+                        Some(Err(DriverError::Rebooted {
+                            command: command.to_string(),
+                        }))
+                    }
                     LineReply::Other(text) => {
                         self.unsolicited(&text);
                         if !text.is_empty() {
