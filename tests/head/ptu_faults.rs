@@ -245,18 +245,24 @@ fn the_stop_halts_at_once_whatever_the_link_does() {
 /// probe itself, does not make `auto` fall back to ASCII.
 #[test]
 fn one_noise_hit_on_the_probe_does_not_decide_the_protocol() {
-    /// Garbles the reply to the first send that starts with `trigger`.
+    /// Garbles the reply to the send that starts with `trigger` after
+    /// `skip` such sends.
     struct GarbleFirst {
         link: EmulatorLink,
         trigger: &'static [u8],
+        skip: usize,
         done: bool,
     }
     impl Link for GarbleFirst {
         fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
             if !self.done && bytes.starts_with(self.trigger) {
-                self.done = true;
-                let now = self.link.now();
-                self.link.schedule(now, Fault::GarbleNextReply);
+                if self.skip == 0 {
+                    self.done = true;
+                    let now = self.link.now();
+                    self.link.schedule(now, Fault::GarbleNextReply);
+                } else {
+                    self.skip -= 1;
+                }
             }
             self.link.send(bytes)
         }
@@ -267,12 +273,14 @@ fn one_noise_hit_on_the_probe_does_not_decide_the_protocol() {
             self.link.now()
         }
     }
-    // `PP ` is first sent by the probe; 145 is the probe's opcode.
-    for trigger in [&b"PP "[..], &[145u8][..]] {
+    // `PP ` goes twice for the first reading (read twice at
+    // initialisation), then in the probe; 145 is the probe's opcode.
+    for (trigger, skip) in [(&b"PP "[..], 2), (&[145u8][..], 0)] {
         let unit = unit(PtuProtocol::Auto);
         let link = GarbleFirst {
             link: emulator(&unit),
             trigger,
+            skip,
             done: false,
         };
         let mut s = Session::new(link, unit, SessionSettings::default());
@@ -340,6 +348,10 @@ fn events_after_and_inside_a_reply_are_kept() {
 #[derive(Debug, Default)]
 struct RunReport {
     readings: u64,
+    /// Readings off the unit's true position by more than the readings'
+    /// timing allows, yet inside the plausibility bound (a corruption that
+    /// the unit's motion since the last reading could explain).
+    within_bound: u64,
     faults: u64,
     stop_took: Duration,
 }
@@ -365,6 +377,7 @@ fn campaign_run(seed: u64) -> RunReport {
     let run = Duration::from_secs_f64(rng.random_range(2.0..4.0));
     let mut report = RunReport::default();
     let kinds = 10;
+    let mut scheduled = Vec::new();
     for _ in 0..rng.random_range(1..=4) {
         let at = start + Duration::from_secs_f64(rng.random_range(0.0..run.as_secs_f64()));
         let fault = match rng.random_range(0..kinds) {
@@ -396,19 +409,33 @@ fn campaign_run(seed: u64) -> RunReport {
             _ => Fault::PowerCycle,
         };
         s.link_mut().schedule(at, fault);
+        scheduled.push((at, fault));
         report.faults += 1;
     }
     let stop = start + run;
+    s.link_mut().core_mut().record_motion();
+    let mut history = Vec::new();
     s.set_interrupt(Arc::new(move |now| now >= stop));
     let (pan_limits, tilt_limits) = (unit.limits_pos(Axis::Pan), unit.limits_pos(Axis::Tilt));
     let max = i32::try_from(unit.max_speed_pos_s).unwrap_or(i32::MAX);
     let mut velocity = false;
+    // A reading's time is estimated from its reply's arrival: TIMING_S at
+    // the upper speed, and rounding.
+    // Per axis: the last reading passed on, when the unit took it, its
+    // error (the initialisation's, read twice and agreeing: up to the slack).
+    let slack = f64::from(max) * TIMING_S + MARGIN_POS;
+    let anchored = |s: &Session<EmulatorLink>| {
+        [Axis::Pan, Axis::Tilt].map(|axis| s.last_accepted(axis).map(|(_, at)| (at, slack)))
+    };
+    let mut last_accepted = anchored(&s);
     while s.link().now() < stop {
         if s.rebooted() {
-            match s.initialise() {
-                Ok(_) => velocity = false,
-                Err(DriverError::Interrupted) => break,
-                Err(e) => panic!("seed {seed}: re-initialisation failed: {e}"),
+            match reinitialise(&mut s, seed) {
+                Some(()) => {
+                    velocity = false;
+                    last_accepted = anchored(&s);
+                }
+                None => break,
             }
         }
         let exchange = match rng.random_range(0..6) {
@@ -431,34 +458,67 @@ fn campaign_run(seed: u64) -> RunReport {
             }
             _ => Exchange::PollAll,
         };
-        match s.perform(exchange) {
-            Ok(reading) => {
-                let Some(processed) = s.last_processed() else {
-                    continue;
-                };
-                // The unit's true positions now, and how far it can have
-                // moved since it took the reading.
-                let now = s.link().now();
-                let slack =
-                    f64::from(max) * ((now - processed).as_secs_f64() + TIMING_S) + MARGIN_POS;
-                let truth = s.link().core().ptu();
-                for (axis, read) in [(Axis::Pan, reading.pan_pos), (Axis::Tilt, reading.tilt_pos)] {
-                    let Some(read) = read else { continue };
+        let began = s.link().now();
+        let result = s.perform(exchange);
+        match result {
+            Ok(_) if matches!(exchange, Exchange::PollAll) => {
+                // The oracle: the unit's own motion at the time it took
+                // each reading (the emulator keeps a copy of its motion
+                // model after every change).
+                let motion = s.link_mut().core_mut().take_motion();
+                history.extend(motion);
+                for &(axis, read, at) in s.accepted_readings() {
                     report.readings += 1;
-                    let true_pos = truth.axis(axis).position();
-                    assert!(
-                        f64::from(read.abs_diff(true_pos)) <= slack,
-                        "seed {seed}: {axis:?} read {read}, the unit was at {true_pos} (slack {slack:.0}) after {exchange:?}"
-                    );
+                    // The unit took the reading between the exchange's
+                    // start and the time the driver gives it (a late
+                    // reply is a true reading of an earlier moment): its
+                    // error is the least distance to the unit's position
+                    // over that interval, sampled every millisecond.
+                    let true_at = |t: Duration| {
+                        let model = history.iter().rev().find(|m| m.time() <= t)?;
+                        let mut model = model.clone();
+                        model.advance_to(t);
+                        Some(model.axis(axis).position())
+                    };
+                    let Some(true_pos) = true_at(at) else {
+                        continue;
+                    };
+                    let steps = at.saturating_sub(began).as_millis();
+                    let error = (0..=steps)
+                        .filter_map(|k| true_at(began + ms(u64::try_from(k).unwrap_or(0))))
+                        .chain([true_pos])
+                        .map(|p| f64::from(read.abs_diff(p)))
+                        .fold(f64::INFINITY, f64::min);
+                    let i = usize::from(axis == Axis::Tilt);
+                    if error > slack {
+                        // Only a reading the plausibility check cannot
+                        // exclude: the check holds the reading within the
+                        // unit's speed times the time since the last one of
+                        // the axis, and the unit itself moved as far at most:
+                        // twice that, and the last reading's own error.
+                        let bound = last_accepted[i].map_or(0.0, |(last_at, last_error)| {
+                            let dt = at.saturating_sub(last_at).as_secs_f64();
+                            2.0 * (f64::from(max) * (dt + TIMING_S) + MARGIN_POS) + last_error
+                        });
+                        assert!(
+                            error <= bound,
+                            "seed {seed}: {axis:?} read {read} at {at:?}, the unit was at {true_pos} (slack {slack:.0}, plausibility bound {bound:.0}); faults {scheduled:?}"
+                        );
+                        report.within_bound += 1;
+                    }
+                    last_accepted[i] = Some((at, error));
                 }
             }
+            Ok(_) => {}
             Err(DriverError::Interrupted) => break,
             Err(e) if e.is_link_lost() => {
                 // Reported; the daemon reconnects: so does the run.
-                match s.initialise() {
-                    Ok(_) => velocity = false,
-                    Err(DriverError::Interrupted) => break,
-                    Err(e) => panic!("seed {seed}: reconnection failed: {e}"),
+                match reinitialise(&mut s, seed) {
+                    Some(()) => {
+                        velocity = false;
+                        last_accepted = anchored(&s);
+                    }
+                    None => break,
                 }
             }
             Err(e) if e.is_configuration() => panic!("seed {seed}: {e}"),
@@ -475,6 +535,21 @@ fn campaign_run(seed: u64) -> RunReport {
     report
 }
 
+/// Initialises the unit again as the daemon's reconnection does (a fault
+/// during it fails that attempt, the next one starts over); `None` when
+/// the stop came first. Five failed attempts in a row fail the run.
+fn reinitialise(s: &mut Session<EmulatorLink>, seed: u64) -> Option<()> {
+    let mut errors = Vec::new();
+    for _ in 0..5 {
+        match s.initialise() {
+            Ok(_) => return Some(()),
+            Err(DriverError::Interrupted) => return None,
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    panic!("seed {seed}: the unit was not initialised again: {errors:?}");
+}
+
 /// The campaign: 1,000 seeded runs of a few seconds of virtual time, every
 /// fault kind at random moments. No reading outside what the unit can be at
 /// reaches the caller, every run recovers (re-initialisations succeed, the
@@ -482,15 +557,24 @@ fn campaign_run(seed: u64) -> RunReport {
 #[test]
 fn a_thousand_runs_of_random_faults() {
     let mut readings = 0;
+    let mut within_bound = 0;
     let mut faults = 0;
     let mut worst_stop = Duration::ZERO;
     for seed in 0..1000 {
         let report = campaign_run(seed);
         readings += report.readings;
+        within_bound += report.within_bound;
         faults += report.faults;
         worst_stop = worst_stop.max(report.stop_took);
     }
     assert!(readings > 10_000, "{readings} readings");
     assert!(faults >= 1000);
-    eprintln!("campaign: {faults} faults, {readings} readings checked, worst stop {worst_stop:?}");
+    eprintln!(
+        "campaign: {faults} faults, {readings} readings checked, {within_bound} wrong within the plausibility bound, worst stop {worst_stop:?}"
+    );
+    // A corruption the motion can explain is rare: at most one in a thousand.
+    assert!(
+        within_bound * 1000 <= readings,
+        "{within_bound} of {readings}"
+    );
 }

@@ -31,7 +31,9 @@
 //!   ([`DriverError::Rebooted`]): the unit lost the command and is homing;
 //! - every position reading is checked against the motion the unit can have
 //!   made since the last one (`plausible`) and asked again when it cannot
-//!   be true; an ambiguous binary reply is asked again too;
+//!   be true; the first one (at initialisation), with nothing to check it
+//!   against, is read twice and taken only when both agree; an ambiguous
+//!   binary reply is asked again too;
 //! - with a silence bound set ([`Session::set_silence_bound`]), a unit that
 //!   answers nothing for that long is a lost link ([`DriverError::Silent`]);
 //! - with an interrupt set ([`Session::set_interrupt`]), every wait ends
@@ -199,6 +201,10 @@ pub enum DriverError {
     /// A stop was asked for: the exchange in flight was abandoned.
     #[error("stopping: the exchange in flight was abandoned")]
     Interrupted,
+    #[error(
+        "the first position readings after initialisation did not agree with each other (last {readings:?}); not used"
+    )]
+    Unconfirmed { readings: Vec<(Axis, i32)> },
     /// The power-up banner came while a reply was due: the command was lost.
     #[error(
         "the unit rebooted (its power-up banner came) while `{command}` was waiting for its reply"
@@ -438,11 +444,13 @@ impl<L: Link> Session<L> {
         self.processed
     }
 
-    /// The first `n` bytes of a reply just arrived.
-    fn reply_began(&mut self, n: usize) {
+    /// When the unit began to send a byte that arrived `from_end` bytes
+    /// before the end of the read just made (1: the read's last byte): the
+    /// bytes of a read came one byte time apart, the last one now.
+    fn sent_at(&self, from_end: usize) -> Duration {
         let byte = Duration::from_secs_f64(10.0 / f64::from(self.soft.baud.max(1)));
-        let wire = byte * u32::try_from(n).unwrap_or(u32::MAX);
-        self.processed = Some(self.link.now().saturating_sub(wire));
+        let wire = byte * u32::try_from(from_end).unwrap_or(u32::MAX);
+        self.link.now().saturating_sub(wire)
     }
 
     /// Limit events seen since the last call.
@@ -496,8 +504,33 @@ impl<L: Link> Session<L> {
         self.envelope = Some(MotionEnvelope::new(move_speed, accel, self.link.now()));
         self.info = Some(info);
         self.protocol = LinkProtocol::Ascii;
+        self.anchor_readings()?;
         self.protocol = self.choose_protocol(self.soft.protocol)?;
         Ok(())
+    }
+
+    /// The first readings, with nothing to check them against, are read
+    /// twice and taken when both agree (`poll_checked`): here, in ASCII,
+    /// not in the exchanges' budget. A glitch is read again.
+    fn anchor_readings(&mut self) -> Result<(), DriverError> {
+        let mut last = None;
+        for _ in 0..READ_ATTEMPTS {
+            match self.poll_checked(Exchange::PollAll) {
+                Ok(_) => return Ok(()),
+                Err(
+                    e @ (DriverError::Link(_)
+                    | DriverError::Interrupted
+                    | DriverError::Rebooted { .. }),
+                ) => return Err(e),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or(DriverError::NotReady(Duration::ZERO)))
+    }
+
+    /// The last reading of an axis taken as true, and when the unit took it.
+    pub fn last_accepted(&self, axis: Axis) -> Option<(i32, Duration)> {
+        self.envelope.as_ref().and_then(|e| e.last(axis))
     }
 
     /// The configured speed bounds, base speed and acceleration of an axis
@@ -776,6 +809,31 @@ impl<L: Link> Session<L> {
                         .zip(&readings)
                         .all(|(a, b)| a.0 == b.0 && envelope.agree((a.1, a.2), (b.1, b.2)))
             });
+            // Nothing to check a first reading against (after an
+            // initialisation): it must agree with a second one.
+            let unanchored = readings
+                .iter()
+                .any(|&(axis, _, _)| envelope.last(axis).is_none());
+            if unanchored && !agreed {
+                if previous.is_some() {
+                    self.rejected_readings += 1;
+                    tracing::warn!(
+                        ?readings,
+                        ?previous,
+                        "first PTU readings disagree: asked again"
+                    );
+                    if self.protocol == LinkProtocol::Binary {
+                        self.binary_resync()?;
+                    } else {
+                        self.resync()?;
+                    }
+                }
+                last_error = Some(DriverError::Unconfirmed {
+                    readings: readings.iter().map(|&(axis, p, _)| (axis, p)).collect(),
+                });
+                previous = Some(readings);
+                continue;
+            }
             match implausible {
                 Some(why) if !agreed => {
                     self.rejected_readings += 1;
@@ -926,7 +984,11 @@ impl<L: Link> Session<L> {
         self.send(&command.encode())?;
         let deadline = self.link.now() + timeout;
         let mut buf = [0u8; 256];
-        let mut replying = false;
+        // When the line being read began, and its `*`: the reply's time is
+        // its own first byte's, not that of an event or a stale line read
+        // before it.
+        let mut line_began = None;
+        let mut star = None;
         // Lines that came instead of the reply, to say what happened.
         let mut instead: Vec<String> = Vec::new();
         loop {
@@ -956,11 +1018,14 @@ impl<L: Link> Session<L> {
                 });
             }
             let n = self.read(&mut buf, left)?;
-            if n > 0 && !replying {
-                replying = true;
-                self.reply_began(n);
-            }
             for (i, &byte) in buf[..n].iter().enumerate() {
+                if !self.parser.is_mid_line() {
+                    line_began = Some(self.sent_at(n - i));
+                    star = None;
+                }
+                if byte == b'*' && star.is_none() {
+                    star = Some(self.sent_at(n - i));
+                }
                 let Some(line) = self.parser.push(byte) else {
                     continue;
                 };
@@ -1010,6 +1075,7 @@ impl<L: Link> Session<L> {
                     }
                 };
                 if let Some(answer) = answer {
+                    self.processed = star.or(line_began);
                     // What came after the reply in the same read (a `!T`)
                     // is the next read's.
                     self.backlog.extend_from_slice(&buf[i + 1..n]);

@@ -206,6 +206,7 @@ impl<L: Link> Session<L> {
         let deadline = self.link.now() + timeout;
         let mut received = Vec::new();
         let mut buf = [0u8; 256];
+        let mut began = false;
         loop {
             let left = deadline.saturating_sub(self.link.now());
             if left.is_zero() {
@@ -222,8 +223,12 @@ impl<L: Link> Session<L> {
                 });
             }
             let n = self.read(&mut buf, left.min(self.settings.binary_quiet))?;
-            if received.is_empty() && n > 0 {
-                self.reply_began(n);
+            // The reply's time is its first data byte's, not an event's.
+            if !began {
+                if let Some(i) = buf[..n].iter().position(|b| !is_event(*b)) {
+                    began = true;
+                    self.processed = Some(self.sent_at(n - i));
+                }
             }
             received.extend_from_slice(&buf[..n]);
             if let Some(InFlight::Binary { owed }) = &mut self.in_flight {
