@@ -6,6 +6,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use chameleon::config::Config;
+use chameleon::ptu::binary::command::BinaryCommand;
 use chameleon::ptu::emulator::core::EmulatorSettings;
 use chameleon::ptu::emulator::pty::PtyEmulator;
 
@@ -104,7 +105,22 @@ fn sigterm_halts_both_units_through_the_serial_driver_then_exits_0() {
     );
     let record = dir.path().join("run.jsonl");
     let mut child = start(&config, &["--record", &record.display().to_string()]);
-    wait_running(&socket, &mut child, Duration::from_secs(20));
+    let running = wait_running(&socket, &mut child, Duration::from_secs(20));
+    // The halt in the protocol each side speaks (ASCII `H`, binary opcode 168).
+    let halts: Vec<Vec<u8>> = ["right", "left"]
+        .iter()
+        .map(|name| {
+            let side = running["sides"]
+                .as_array()
+                .and_then(|sides| sides.iter().find(|s| s["name"] == *name))
+                .unwrap_or_else(|| panic!("side {name}: {running}"));
+            match side["ptu"]["protocol"].as_str() {
+                Some("binary") => BinaryCommand::Halt.encode(),
+                Some("ascii") => b"H ".to_vec(),
+                other => panic!("side {name}: protocol {other:?}"),
+            }
+        })
+        .collect();
     // Let the planner's first saccades start.
     std::thread::sleep(Duration::from_millis(1500));
     let before: Vec<usize> = relays.iter().map(|r| r.sent().len()).collect();
@@ -116,15 +132,14 @@ fn sigterm_halts_both_units_through_the_serial_driver_then_exits_0() {
     eprintln!("SIGTERM to exit: {stop_ms:.1} ms");
     assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
     assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
-    // The halt reached each unit after the signal, before the process ended.
-    for (relay, mark) in relays.iter().zip(before) {
+    // The halt reached each unit after the signal, before the process
+    // ended, and was the last thing sent (repeated until acknowledged).
+    for ((relay, mark), halt) in relays.iter().zip(before).zip(&halts) {
         let after = relay.sent().split_off(mark);
-        let halted = after.windows(2).any(|w| w == b"H ");
         assert!(
-            halted,
-            "no halt sent to {}: {:?}",
+            after.ends_with(halt),
+            "no halt {halt:?} sent last to {}: {after:?}",
             relay.link.display(),
-            String::from_utf8_lossy(&after)
         );
     }
     for emulator in &emulators {
@@ -221,6 +236,9 @@ fn sighup_with_a_broken_configuration_keeps_the_running_one() {
 
 #[test]
 fn status_json_and_events_while_the_head_runs_on_emulated_units() {
+    let unit = Config::embedded_default().expect("valid default").sides[0]
+        .ptu
+        .clone();
     let dir = tempfile::tempdir().expect("a temporary directory");
     let socket = dir.path().join("status.sock");
     let config = crate::support::write(
@@ -260,6 +278,8 @@ fn status_json_and_events_while_the_head_runs_on_emulated_units() {
     assert_eq!(snapshot["state"], "running");
     let sides = snapshot["sides"].as_array().expect("sides");
     assert_eq!(sides.len(), 2);
+    let budget = unit.binary_command_budget_per_s;
+    assert!(budget > unit.command_budget_per_s, "{budget}");
     for side in sides {
         let rate = side["frame_rate_hz"].as_f64().unwrap_or(0.0);
         assert!((25.0..35.0).contains(&rate), "{side}");
@@ -269,9 +289,17 @@ fn status_json_and_events_while_the_head_runs_on_emulated_units() {
         assert_eq!(side["head"]["available"], true, "{side}");
         assert_eq!(side["ptu"]["link"], "emulator", "{side}");
         assert_eq!(side["ptu"]["available"], true, "{side}");
-        assert_eq!(side["command_budget_per_s"], 10.0, "{side}");
+        // The emulator has the binary protocol: `auto` speaks it, and the
+        // budget in force is binary's (30/s), not ASCII's (10/s).
+        assert_eq!(side["ptu"]["protocol"], "binary", "{side}");
+        assert_eq!(side["command_budget_per_s"], budget, "{side}");
         let commands = side["command_rate_per_s"].as_f64().unwrap_or(-1.0);
-        assert!((0.0..=10.5).contains(&commands), "{side}");
+        assert!((0.0..=budget * 1.05).contains(&commands), "{side}");
+        // The link's measured rate: exchanges go, within the budget.
+        let measured = side["ptu"]["measured_commands_per_s"]
+            .as_f64()
+            .unwrap_or(-1.0);
+        assert!(measured > 0.0 && measured <= budget * 1.05, "{side}");
         // The driver read the unit's `O`: the emulator's 30 V and 86 degF.
         assert_eq!(side["ptu"]["supply_v"], 30.0, "{side}");
         assert_eq!(side["ptu"]["temperature_f"], 86.0, "{side}");
@@ -317,6 +345,11 @@ fn status_json_and_events_while_the_head_runs_on_emulated_units() {
     let (human, _) = text(&human);
     assert!(
         human.contains("side right:") && human.contains("side left:"),
+        "{human}"
+    );
+    assert!(
+        human.contains("binary protocol (link measured")
+            && human.contains(&format!("of a budget of {budget:.1}")),
         "{human}"
     );
     assert!(
