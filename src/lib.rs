@@ -5,10 +5,12 @@
 //! (no I/O, no clock, no tokio) in the folder of the part it belongs to; the
 //! `daemon` wires the cores into a tokio task graph.
 
+pub mod calibrate;
 pub mod clock;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod live;
 pub mod messages;
 pub mod mpc;
 pub mod planner;

@@ -29,9 +29,10 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
     let planner = root
         .table("planner", &mut problems)
         .and_then(|s| read_planner(s, &mut problems));
-    let sides = root
-        .table("side", &mut problems)
-        .and_then(|s| read_sides(s, regions.as_ref(), &mut problems));
+    let sides = root.table("side", &mut problems).and_then(|s| {
+        let backend = head.as_ref().map(|h| h.backend);
+        read_sides(s, regions.as_ref(), backend, &mut problems)
+    });
     let vision = root
         .table("vision", &mut problems)
         .and_then(|s| read_vision(s, &mut problems));
@@ -45,6 +46,7 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
         Some(s) => read_service(s, &mut problems),
         None => Some(ServiceConfig {
             status_socket: StatusSocket::Auto,
+            live_view: None,
         }),
     };
     let mpc = root
@@ -82,7 +84,12 @@ pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
 }
 
 fn read_head(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<HeadConfig> {
-    let backend = s.choice("backend", &["sim"], p).map(|_| Backend::Sim);
+    let backend =
+        s.choice("backend", &["sim", "hardware"], p)
+            .map(|backend| match backend.as_str() {
+                "hardware" => Backend::Hardware,
+                _ => Backend::Sim,
+            });
     let frame_rate_hz = s.number("frame_rate_hz", 1.0, 240.0, p);
     s.finish(p);
     Some(HeadConfig {
@@ -110,14 +117,40 @@ fn read_sim(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SimConfig> {
     } else {
         Some(StartPointing::Zero)
     };
+    let plant = match s.optional_table("plant", p) {
+        Some(t) => read_plant(t, p),
+        None => Some(PlantConfig::default()),
+    };
     s.finish(p);
     Some(SimConfig {
+        plant: plant?,
         seed: seed?,
         realtime: realtime?,
         camera: camera?,
         world: world?,
         target: target?,
         start_pointing: start_pointing?,
+    })
+}
+
+fn read_plant(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlantConfig> {
+    let mut maybe = |s: &mut Section<'_, '_>, key: &str, min: f64, max: f64| {
+        if s.has(key) {
+            s.number(key, min, max, p).map(Some)
+        } else {
+            Some(None)
+        }
+    };
+    let accel_pos_s2 = maybe(&mut s, "accel_pos_s2", 1.0, 1e6);
+    let base_speed_pos_s = maybe(&mut s, "base_speed_pos_s", 0.0, 1e5);
+    let exposure_s = maybe(&mut s, "exposure_s", 0.0, 1.0);
+    let command_jitter_s = maybe(&mut s, "command_jitter_s", 0.0, 1.0);
+    s.finish(p);
+    Some(PlantConfig {
+        accel_pos_s2: accel_pos_s2?,
+        base_speed_pos_s: base_speed_pos_s?,
+        exposure_s: exposure_s?.unwrap_or(0.0),
+        command_jitter_s: command_jitter_s?.unwrap_or(0.0),
     })
 }
 
@@ -285,7 +318,7 @@ fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerC
     let step_s = s.number("step_s", 0.05, 3600.0, p);
     let kind = match s.choice("kind", &["sweep", "markov_dp"], p).as_deref() {
         Some("sweep") => Some(PlannerKind::Sweep),
-        Some("markov_dp") => read_dp_planner(&mut s, p).map(PlannerKind::MarkovDp),
+        Some("markov_dp") => read_dp_planner(&mut s, step_s, p).map(PlannerKind::MarkovDp),
         _ => None,
     };
     s.finish(p);
@@ -295,11 +328,21 @@ fn read_planner(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PlannerC
     })
 }
 
-fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPlannerConfig> {
+fn read_dp_planner(
+    s: &mut Section<'_, '_>,
+    step_s: Option<f64>,
+    p: &mut Problems<'_>,
+) -> Option<DpPlannerConfig> {
     let others_look_at_target = s
         .choice("on_detection", &["others_keep_scanning", "others_look"], p)
         .map(|c| c == "others_look");
     let horizon = s.integer("horizon", 1, 6, p).map(|v| v as usize);
+    // Optional: a fraction of the step by default.
+    let deadline_s = if s.has("deadline_s") {
+        s.number("deadline_s", 1e-4, 3600.0, p)
+    } else {
+        step_s.map(|step| step * crate::config::DEFAULT_DEADLINE_FRACTION)
+    };
     let reward = s.number("reward", 0.0, 1e9, p);
     let detection = s.number("detection", 0.0, 1.0, p);
     let appear_prob = s.number("appear_prob", 0.0, 1.0, p);
@@ -309,6 +352,7 @@ fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPl
     Some(DpPlannerConfig {
         others_look_at_target: others_look_at_target?,
         horizon: horizon?,
+        deadline_s: deadline_s?,
         reward: reward?,
         detection: detection?,
         appear_prob: appear_prob?,
@@ -320,6 +364,7 @@ fn read_dp_planner(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<DpPl
 fn read_sides(
     mut s: Section<'_, '_>,
     regions: Option<&RingRegions>,
+    backend: Option<Backend>,
     p: &mut Problems<'_>,
 ) -> Option<Vec<SideConfig>> {
     let span = s.span();
@@ -336,7 +381,7 @@ fn read_sides(
     let mut sides = Vec::new();
     let mut all_ok = true;
     for (name, section) in named {
-        match read_side(name, section, regions, p) {
+        match read_side(name, section, regions, backend, p) {
             Some(side) => sides.push(side),
             None => all_ok = false,
         }
@@ -349,6 +394,7 @@ fn read_side(
     name: String,
     mut s: Section<'_, '_>,
     ring: Option<&RingRegions>,
+    backend: Option<Backend>,
     p: &mut Problems<'_>,
 ) -> Option<SideConfig> {
     let max_region = ring.map_or(360, |r| r.count as i64);
@@ -361,6 +407,30 @@ fn read_side(
         .map(|v| v as usize);
     let camera = s.table("camera", p).and_then(|c| read_camera(c, p));
     let ptu = s.table("ptu", p).and_then(|t| read_ptu(t, p));
+    if backend == Some(Backend::Hardware) {
+        // The real head's graph holds no simulated world: nothing of a side
+        // may need one.
+        if let Some(ptu) = &ptu {
+            if matches!(ptu.port, PtuPort::Sim | PtuPort::VirtualEmulator) {
+                p.push(
+                    s.span_of("ptu"),
+                    &format!("{}.port", s.key_path("ptu")),
+                    "a serial device or \"emulator\" (a pty) with head.backend = \"hardware\"",
+                    "port = \"sim\"".to_string(),
+                );
+            }
+        }
+        if let Some(camera) = &camera {
+            if camera.source == CameraSource::Sim {
+                p.push(
+                    s.span_of("camera"),
+                    &format!("{}.source", s.key_path("camera")),
+                    "\"recorded\" or \"v4l2\" with head.backend = \"hardware\"",
+                    "source = \"sim\"".to_string(),
+                );
+            }
+        }
+    }
     if let (Some(regions), Some(start)) = (&regions, start_region) {
         if !regions.contains(&start) {
             p.push(
@@ -443,8 +513,33 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
     let mut coefficient = |key: &str| optional_number(&mut s, key, 0.0, -100.0, 100.0, p);
     let (k1, k2, k3) = (coefficient("k1"), coefficient("k2"), coefficient("k3"));
     let (p1, p2) = (coefficient("p1"), coefficient("p2"));
+    // The camera's rotation on its unit (geometry.rs CameraMount), from
+    // `chameleon calibrate`; optional, 0 = a perfect mount. Beyond 10 degrees
+    // the camera is not on its unit the way this program assumes.
+    let mut angle = |key: &str| optional_number(&mut s, key, 0.0, -10.0, 10.0, p);
+    let (roll_deg, pitch_deg, yaw_deg) = (angle("roll_deg"), angle("pitch_deg"), angle("yaw_deg"));
+    // How the *simulated* camera really sits (what calibrate must find, and
+    // what an uncalibrated configuration gets wrong); default: as configured.
+    let sim_mount = if ["sim_roll_deg", "sim_pitch_deg", "sim_yaw_deg"]
+        .iter()
+        .any(|k| s.has(k))
+    {
+        let mut angle = |key: &str| optional_number(&mut s, key, 0.0, -10.0, 10.0, p);
+        let (r, q, y) = (
+            angle("sim_roll_deg"),
+            angle("sim_pitch_deg"),
+            angle("sim_yaw_deg"),
+        );
+        Some(Some([r?, q?, y?]))
+    } else {
+        Some(None)
+    };
     s.finish(p);
     Some(CameraConfig {
+        roll_deg: roll_deg?,
+        pitch_deg: pitch_deg?,
+        yaw_deg: yaw_deg?,
+        sim_mount_deg: sim_mount?,
         source: source?,
         k1: k1?,
         k2: k2?,
@@ -784,9 +879,21 @@ fn read_service(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<ServiceC
             _ => None,
         },
     );
+    let live_view = s.optional(
+        "live_view",
+        None,
+        "\"off\" or an address such as \"127.0.0.1:8765\"",
+        p,
+        |v| match v {
+            toml::de::DeValue::String(text) if text.as_ref() == "off" => Some(None),
+            toml::de::DeValue::String(text) => text.parse().ok().map(Some),
+            _ => None,
+        },
+    );
     s.finish(p);
     Some(ServiceConfig {
         status_socket: status_socket?,
+        live_view: live_view?,
     })
 }
 

@@ -3,8 +3,11 @@
 //! A recording is a text file with one JSON object per line; `"kind"` says
 //! what the line is:
 //! - `header` (first line): `format` = `"chameleon-record"`, `version` = 1,
-//!   the seed, the configuration's origin, the sides, the frame rate and the
-//!   time mode (`"virtual"` or `"wall"`).
+//!   `chameleon_version`, `start_unix_s`, the seed, the configuration's
+//!   origin (`config`), its text (`config_text`) and the whole validated
+//!   configuration (`config_resolved`), the sides and their `mount_yaw_deg`,
+//!   the frame rate and the
+//!   time mode (`"virtual"` or `"wall"`). docs/recording.md has the rest.
 //! - `cycle`: one control cycle of one side: `t_s` (when the cycle ran),
 //!   `side`, `frame`, `captured_s` (exposure of the frame it used), `mode`,
 //!   `region`, `head` (what the PTU driver last read: `available`, `pan_pos`,
@@ -22,12 +25,13 @@
 
 use serde::Serialize;
 
-use crate::control::side::SideMode;
-use crate::control::tracking::TrackStep;
-use crate::messages::{Detection, FrameTruth, PtuCommand};
+pub use crate::control::task::{Cycle, HeadState};
+use crate::messages::FrameTruth;
 
 pub const FORMAT: &str = "chameleon-record";
 pub const VERSION: u32 = 1;
+/// The MCAP topic that carries every record as its JSON line (encoding `json`, no schema).
+pub const RECORD_TOPIC: &str = "/chameleon/record";
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -36,53 +40,43 @@ pub enum Record {
     Cycle(Cycle),
     Plan(Plan),
     End(End),
+    /// The simulator's truth of one frame, from the simulated camera. Never
+    /// written as a line of its own: the recorder puts it into the `truth` of
+    /// the cycle that used that frame (`recorder::task`).
+    #[serde(skip)]
+    Truth(FrameTruthRecord),
+}
+
+/// What the simulated camera knew of one frame it delivered.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameTruthRecord {
+    /// The side's name, as its cycles carry it.
+    pub side: String,
+    pub frame: u64,
+    pub truth: FrameTruth,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Header {
     pub format: &'static str,
     pub version: u32,
+    /// The binary's version (`CARGO_PKG_VERSION`).
+    pub chameleon_version: String,
+    /// When the run started, seconds since the Unix epoch (`RunOptions::start_unix_s`).
+    pub start_unix_s: f64,
     pub seed: u64,
+    /// Where the configuration came from.
     pub config: String,
+    /// The configuration file as read (the embedded default's text without `--config`).
+    pub config_text: String,
+    /// The whole validated configuration, defaults filled in (Rust debug notation).
+    pub config_resolved: String,
     pub sides: Vec<String>,
+    /// Each side's mount yaw, degrees, in `sides` order: the target's head-frame
+    /// azimuth minus it is the pan that would look at it.
+    pub mount_yaw_deg: Vec<f64>,
     pub frame_rate_hz: f64,
     pub time: &'static str,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Cycle {
-    pub t_s: f64,
-    pub side: String,
-    pub frame: u64,
-    pub captured_s: f64,
-    pub mode: SideMode,
-    pub region: Option<usize>,
-    pub head: HeadState,
-    pub commands: Vec<PtuCommand>,
-    pub measurement: Option<Detection>,
-    pub frames_dropped: u64,
-    pub truth: Option<FrameTruth>,
-    /// While tracking: the state each axis' law saw, its input, the speeds
-    /// wished, the saccade's steps to go and the mode changes with their reasons.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub track: Option<Box<TrackStep>>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct HeadState {
-    /// False while the PTU link is down (positions are then the last known).
-    pub available: bool,
-    pub pan_pos: i32,
-    pub tilt_pos: i32,
-    pub read_at_s: f64,
-    /// Limit events the unit reported since the start (pan, tilt); left out
-    /// of the line while there are none.
-    #[serde(skip_serializing_if = "no_limit_events")]
-    pub limit_events: [u64; 2],
-}
-
-fn no_limit_events(events: &[u64; 2]) -> bool {
-    *events == [0, 0]
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -93,6 +87,11 @@ pub struct Plan {
     pub region: usize,
     pub azimuth_deg: f64,
     pub elevation_deg: f64,
+    /// The horizon the chapter-5 planner's search reached for this plan (its
+    /// configured N unless the step's deadline cut the deepening short);
+    /// absent for the sweep.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -112,7 +111,8 @@ pub fn to_line(record: &Record) -> Result<String, serde_json::Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::Axis;
+    use crate::control::side::SideMode;
+    use crate::messages::{Axis, PtuCommand};
 
     #[test]
     fn a_cycle_line_names_every_field() {

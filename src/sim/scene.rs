@@ -15,9 +15,9 @@ use tokio::sync::watch;
 use crate::config::{Config, StartPointing, wrap_deg};
 use crate::messages::{PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::emulator::pty::PtyEmulator;
-use crate::sim::ptu_axis::AxisRefusal;
+use crate::ptu::motion::axis::{AxisRefusal, TrueMotion};
+use crate::ptu::motion::unit::SimPtu;
 use crate::sim::ptu_emulated::MotionTrack;
-use crate::sim::ptu_unit::SimPtu;
 use crate::sim::target::SimTarget;
 use crate::sim::world::Background;
 use crate::vision::geometry::{CameraPose, direction};
@@ -84,7 +84,10 @@ impl SimScene {
                             (elevation_deg / per_pos).round() as i32,
                         )
                     });
-                    ScenePtu::Model(SimPtu::starting_at(&s.ptu, pan, tilt))
+                    ScenePtu::Model(
+                        SimPtu::starting_at(&s.ptu, pan, tilt)
+                            .with_true_motion(TrueMotion::of_plant(&config.sim.plant)),
+                    )
                 })
                 .collect(),
             mounts_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),

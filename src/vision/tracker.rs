@@ -52,6 +52,7 @@
 use crate::vision::image::{GreyImage, Rect, crop, half_size};
 use crate::vision::ncc::{NccScratch, Template, TemplateError, score_map};
 use crate::vision::scan_detector::{OcclusionPart, occlusion_parts};
+use crate::vision::subpixel::{SubpixelScratch, refine_by_correlation};
 
 /// Tracker settings, with their defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -513,7 +514,7 @@ fn best_match_in(
     positions: Rect,
     scratch: &mut NccScratch,
 ) -> Option<Match> {
-    best_of(&score_map(image, template, positions, scratch)?, template)
+    best_of(scratch.score_map(image, template, positions)?, template)
 }
 
 /// [`match_in_window`] coarse to fine: the window's pixels are halved and
@@ -540,10 +541,12 @@ pub fn match_in_window_coarse_to_fine(
     };
     let half = half_size(crop(image, &area)?.view());
     let coarse_positions = coarse.valid_positions(&half.view().bounds())?;
-    let map = score_map(half.view(), coarse, coarse_positions, scratch)?;
     let suppress = (coarse.width().min(coarse.height()) / 4).max(1);
+    let peaks = scratch
+        .score_map(half.view(), coarse, coarse_positions)?
+        .local_maxima(-1.0, suppress, candidates);
     let mut best: Option<Match> = None;
-    for peak in map.local_maxima(-1.0, suppress, candidates) {
+    for peak in peaks {
         // The coarse top-left, back on the full-resolution frame: coarse
         // pixel p averages crop pixels 2p and 2p + 1, so the template's
         // first pixel sits on crop pixel 2p.
@@ -575,10 +578,37 @@ pub fn match_in_window_direct(
     )
 }
 
-/// The sub-pixel peak of a score map as a match of the template's centre.
+/// The sub-pixel peak of a score map as a match of the template's centre
+/// (the 3x3 quadratic fit, [`ScoreMap::refine`](crate::vision::ncc::ScoreMap::refine)):
+/// what the tracker and the detector use.
 pub(crate) fn best_of(map: &crate::vision::ncc::ScoreMap, template: &Template) -> Option<Match> {
     let peak = map.peak()?;
     let [x, y] = map.refine(&peak);
+    Some(Match {
+        x_px: x + template.centre()[0],
+        y_px: y + template.centre()[1],
+        score: peak.score,
+    })
+}
+
+/// [`best_of`], the quadratic fit's vertex then refined by maximising the
+/// correlation itself ([`refine_by_correlation`]: no pixel locking) where
+/// the template's support allows it: what `vision match` reports.
+///
+/// Not the tracker's: on the simulator's frames, whose disc is sampled at
+/// pixel centres only (aliased), tests/vision_truth.rs measured with it an
+/// unoccluded tracking median of 0.144 px (the fit: 0.106 px in the README)
+/// though detection medians of 0.10 px (the fit: 0.11 to 0.13); the
+/// tracker and the detector keep the fit.
+pub fn best_of_refined(
+    image: GreyImage<'_>,
+    map: &crate::vision::ncc::ScoreMap,
+    template: &Template,
+    subpixel: &mut SubpixelScratch,
+) -> Option<Match> {
+    let peak = map.peak()?;
+    let start = map.refine(&peak);
+    let [x, y] = refine_by_correlation(image, template, start, subpixel).unwrap_or(start);
     Some(Match {
         x_px: x + template.centre()[0],
         y_px: y + template.centre()[1],

@@ -3,6 +3,8 @@
 mod config_errors;
 mod determinism;
 mod emulated_link;
+mod hardware;
+mod live_view;
 mod ptu_bench;
 mod ptu_driver;
 mod ptu_faults;

@@ -31,7 +31,7 @@
 //! Time is given by the caller (`Duration` since the emulator was made);
 //! nothing here reads a clock.
 //!
-//! [`SimPtu`]: crate::sim::ptu_unit::SimPtu
+//! [`SimPtu`]: crate::ptu::motion::unit::SimPtu
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -42,7 +42,7 @@ use crate::ptu::ascii::command::{AxisItem, Command, UnitCommand};
 use crate::ptu::ascii::error::{UnitError, axis_word};
 use crate::ptu::binary::command::{BinaryCommand, DecodeError, argument_len};
 use crate::ptu::binary::status::Status;
-use crate::sim::ptu_unit::SimPtu;
+use crate::ptu::motion::unit::SimPtu;
 
 /// How the emulated unit behaves.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +66,9 @@ pub struct EmulatorSettings {
     /// Echo and verbose feedback at power-up (the driver must turn them off).
     pub echo_at_power_up: bool,
     pub verbose_at_power_up: bool,
+    /// What the simulated motors really do where it differs from the unit's
+    /// figures (`[sim.plant]`, model mismatch); default: the figures.
+    pub true_motion: crate::ptu::motion::axis::TrueMotion,
     /// The range `PU`, `PL` and `PA` accept: the highest upper speed bound,
     /// the lowest lower speed bound (the manual's `PL20` -> "cannot be less
     /// than 31"), the highest acceleration.
@@ -97,6 +100,7 @@ impl EmulatorSettings {
             temperature_f: 86.0,
             echo_at_power_up: true,
             verbose_at_power_up: true,
+            true_motion: crate::ptu::motion::axis::TrueMotion::default(),
             // The manual's example unit: 2902 and 31 (ptu-d46.md); its
             // highest acceleration is not given: *unconfirmed*.
             hardware_max_speed_pos_s: unit_max.max(2902),
@@ -216,7 +220,7 @@ pub struct EmulatorCore {
 impl EmulatorCore {
     /// A unit powered up at time `at`.
     pub fn new(settings: EmulatorSettings, at: Duration) -> EmulatorCore {
-        let ptu = SimPtu::new(&settings.unit);
+        let ptu = SimPtu::new(&settings.unit).with_true_motion(settings.true_motion);
         let mut core = EmulatorCore {
             modes: Modes {
                 echo: settings.echo_at_power_up,
@@ -290,7 +294,7 @@ impl EmulatorCore {
 
     /// Power-up with a homing of `homing`: the saved settings are loaded.
     fn power_up_homing(&mut self, at: Duration, homing: Duration) {
-        self.ptu = SimPtu::new(&self.settings.unit);
+        self.ptu = SimPtu::new(&self.settings.unit).with_true_motion(self.settings.true_motion);
         let unit = &self.settings.unit;
         let bounds = (
             i32::try_from(unit.max_speed_pos_s).unwrap_or(i32::MAX),
@@ -471,7 +475,7 @@ impl EmulatorCore {
                     // Homing finds the axes' zero; the registers (`PA`,
                     // `PB`, the move speed) stay as they were set.
                     let kept = [Axis::Pan, Axis::Tilt].map(|a| *self.ptu.axis(a).limits());
-                    self.ptu = SimPtu::new(&self.settings.unit);
+                    self.ptu = SimPtu::new(&self.settings.unit).with_true_motion(self.settings.true_motion);
                     for (axis, limits) in [Axis::Pan, Axis::Tilt].into_iter().zip(kept) {
                         let simulated = self.ptu.axis_mut(axis);
                         simulated.set_max_speed(limits.max_speed_pos_s);
@@ -589,7 +593,7 @@ impl EmulatorCore {
             UnitCommand::ControlIndependent => {
                 modes.velocity_control = false;
                 // An axis still driven by a speed halts (the manual does
-                // not say; see sim::ptu_unit).
+                // not say; see ptu::motion::unit).
                 self.ptu.set_velocity_mode(false);
                 None
             }
@@ -1132,13 +1136,13 @@ mod tests {
         let mut core = ready();
         exchange(&mut core, ms(1200), "ED FT CV ", ms(1500));
         assert_eq!(exchange(&mut core, ms(1600), "PS2500 ", ms(1700)), "*\r\n");
-        // Base speed 1000 at once, then the default 4000 pos/s^2: 2000 pos/s
+        // Base speed 1000 at once, then the default 2000 pos/s^2: 1500 pos/s
         // 0.25 s later. The command is processed when its 7 bytes have
         // arrived, 7.3 ms on.
         let start = ms(1607);
         core.advance(start + ms(250));
         let speed = core.ptu().axis(Axis::Pan).speed();
-        assert!((speed - 2000.0).abs() < 30.0, "{speed}");
+        assert!((speed - 1500.0).abs() < 30.0, "{speed}");
         core.advance(ms(6000));
         assert_eq!(core.ptu().axis(Axis::Pan).position(), 3090);
         assert_eq!(core.ptu().axis(Axis::Pan).speed(), 0.0);

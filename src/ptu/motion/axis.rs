@@ -17,6 +17,25 @@
 /// Fixed integration step, seconds.
 pub const STEP_S: f64 = 0.001;
 
+/// The speed after one step `dt_s` of pure velocity mode, from speed `v`
+/// towards the signed desired speed `wanted` (positions/s): the one ramp rule
+/// of the unit, which the emulator, the simulator and the controller's own
+/// model of the head (`control::head_model`) all run. Within the base speed a
+/// stepper starts, stops and reverses at once; above it the speed ramps at
+/// `accel` (ptu-d46.md), and a reversal from below the base speed stops first.
+pub fn ramp_speed(v: f64, wanted: f64, base: f64, accel: f64, dt_s: f64) -> f64 {
+    let dv = accel * dt_s;
+    if (wanted - v).abs() <= dv || (v.abs() <= base && wanted.abs() <= base) {
+        wanted
+    } else if v.abs() < base && wanted.signum() != v.signum() && v != 0.0 {
+        0.0
+    } else if v == 0.0 {
+        wanted.signum() * base.min(wanted.abs())
+    } else {
+        v + dv * (wanted - v).signum()
+    }
+}
+
 /// The limits and speed figures of one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisLimits {
@@ -39,10 +58,29 @@ pub enum AxisRefusal {
     SpeedAboveMaximum { axis: &'static str, limit: i32 },
 }
 
+/// What the motors really do where it differs from what the unit was told
+/// and reports (`[sim.plant]`: model mismatch). `None`: the set figure.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrueMotion {
+    pub accel_pos_s2: Option<f64>,
+    pub base_speed_pos_s: Option<f64>,
+}
+
+impl TrueMotion {
+    /// The simulated motors' figures where `[sim.plant]` sets them.
+    pub fn of_plant(plant: &crate::config::PlantConfig) -> Self {
+        Self {
+            accel_pos_s2: plant.accel_pos_s2,
+            base_speed_pos_s: plant.base_speed_pos_s,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimAxis {
     name: &'static str,
     limits: AxisLimits,
+    true_motion: TrueMotion,
     /// Continuous position and signed speed; the unit reports `position()`.
     pos: f64,
     speed: f64,
@@ -64,6 +102,7 @@ impl SimAxis {
         SimAxis {
             name,
             limits,
+            true_motion: TrueMotion::default(),
             pos: start,
             speed: 0.0,
             mode: Mode::Position { target: start },
@@ -72,6 +111,24 @@ impl SimAxis {
 
     pub fn limits(&self) -> &AxisLimits {
         &self.limits
+    }
+
+    /// Makes the motors move with `motion` where it gives a figure, whatever
+    /// `PA` / `PB` say (the unit still reports the set figures).
+    pub fn set_true_motion(&mut self, motion: TrueMotion) {
+        self.true_motion = motion;
+    }
+
+    /// The acceleration and base speed the motion really has.
+    fn motion_figures(&self) -> (f64, f64) {
+        (
+            self.true_motion
+                .accel_pos_s2
+                .unwrap_or(self.limits.accel_pos_s2),
+            self.true_motion
+                .base_speed_pos_s
+                .unwrap_or(self.limits.base_speed_pos_s),
+        )
     }
 
     /// The integer position the unit reports (`PP`).
@@ -185,9 +242,8 @@ impl SimAxis {
 
     /// `H`: decelerate and stop where the deceleration ends.
     pub fn halt(&mut self) {
-        let a = self.limits.accel_pos_s2;
+        let (a, base) = self.motion_figures();
         let v = self.speed.abs();
-        let base = self.limits.base_speed_pos_s;
         let stop = if v > base {
             (v * v - base * base) / (2.0 * a)
         } else {
@@ -228,31 +284,14 @@ impl SimAxis {
     }
 
     fn step_velocity(&mut self, wanted: f64) {
-        let (base, a) = (self.limits.base_speed_pos_s, self.limits.accel_pos_s2);
-        let v = self.speed;
-        let dv = a * STEP_S;
-        self.speed = if (wanted - v).abs() <= dv {
-            wanted
-        } else if v.abs() <= base && wanted.abs() <= base {
-            // Below the base speed a stepper starts and stops at once.
-            wanted
-        } else if v.abs() < base && wanted.signum() != v.signum() && v != 0.0 {
-            0.0
-        } else if v == 0.0 {
-            wanted.signum() * base.min(wanted.abs())
-        } else {
-            v + dv * (wanted - v).signum()
-        };
+        let (a, base) = self.motion_figures();
+        self.speed = ramp_speed(self.speed, wanted, base, a, STEP_S);
         self.pos += self.speed * STEP_S;
     }
 
     fn step_to(&mut self, target: f64) {
-        let AxisLimits {
-            max_speed_pos_s: vmax,
-            base_speed_pos_s: base,
-            accel_pos_s2: a,
-            ..
-        } = self.limits;
+        let vmax = self.limits.max_speed_pos_s;
+        let (a, base) = self.motion_figures();
         let remaining = target - self.pos;
         if remaining.abs() < 0.5 && self.speed.abs() <= base {
             self.pos = target;
@@ -304,6 +343,42 @@ mod tests {
 
     fn steps(seconds: f64) -> u64 {
         (seconds / STEP_S).round() as u64
+    }
+
+    /// The ramp rule against the closed form of a stepper's velocity mode
+    /// (ptu-d46.md): from rest it jumps to the base speed, then gains
+    /// `accel * t` until the desired speed; a desired speed within the base
+    /// speed is reached at once; a reversal from above the base speed slows
+    /// at `accel` first.
+    #[test]
+    fn the_ramp_rule_is_the_closed_form_of_velocity_mode() {
+        let (base, accel) = (PAN.base_speed_pos_s, PAN.accel_pos_s2);
+        let run = |from: f64, wanted: f64, seconds: f64| {
+            let mut v = from;
+            for _ in 0..steps(seconds) {
+                v = ramp_speed(v, wanted, base, accel, STEP_S);
+            }
+            v
+        };
+        // From rest to 2500: base at once, then 2000 pos/s^2.
+        for t in [0.001, 0.1, 0.5, 0.75] {
+            let expected = (base + accel * (t - STEP_S)).min(2500.0);
+            let got = run(0.0, 2500.0, t);
+            assert!((got - expected).abs() < 1e-6, "t {t}: {got} vs {expected}");
+        }
+        assert_eq!(run(0.0, 2500.0, 1.0), 2500.0);
+        // Within the base speed: at once, either way.
+        assert_eq!(run(0.0, 400.0, 0.001), 400.0);
+        assert_eq!(run(400.0, -300.0, 0.001), -300.0);
+        // From 2500 to -2500: down at accel to the base speed, then through
+        // zero at once (both within the base speed), then up at accel.
+        let expected_at = |t: f64| 2500.0 - accel * t;
+        for t in [0.1, 0.5] {
+            let got = run(2500.0, -2500.0, t);
+            assert!((got - expected_at(t)).abs() < 1e-6, "t {t}: {got}");
+        }
+        let settled = run(2500.0, -2500.0, 3.0);
+        assert_eq!(settled, -2500.0);
     }
 
     #[test]
@@ -408,6 +483,27 @@ mod tests {
         axis.set_velocity(-500.0);
         axis.advance(steps(1.0));
         assert!((axis.exact_position() - 2590.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn the_true_motion_overrides_what_the_unit_was_told() {
+        // Told 2000 positions/s^2 and base 1000, the motors do 1500 and 500:
+        // from rest to 2500 positions/s takes (2500 - 500) / 1500 s.
+        let mut axis = SimAxis::new("Pan", PAN, 0);
+        axis.set_true_motion(TrueMotion {
+            accel_pos_s2: Some(1500.0),
+            base_speed_pos_s: Some(500.0),
+        });
+        axis.set_velocity(2500.0);
+        axis.advance(1);
+        assert_eq!(axis.speed(), 500.0);
+        // 1.5 positions/s per 1 ms step: 2500 after 1 + 1334 steps.
+        axis.advance(1333);
+        assert!((axis.speed() - 2499.5).abs() < 1e-6, "{}", axis.speed());
+        axis.advance(1);
+        assert_eq!(axis.speed(), 2500.0);
+        // It still reports what it was told.
+        assert_eq!(axis.limits().accel_pos_s2, 2000.0);
     }
 
     #[test]
