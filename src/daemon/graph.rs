@@ -128,7 +128,7 @@ fn law_source(
 }
 
 /// The MPC tables the configuration needs (none for the PID baseline).
-fn load_tables(config: &Config) -> Result<Option<HeadTables>, GraphError> {
+pub fn load_tables(config: &Config) -> Result<Option<HeadTables>, GraphError> {
     match config.control.law {
         TrackingLaw::Pid => Ok(None),
         TrackingLaw::Mpc => HeadTables::load(config)
@@ -301,7 +301,15 @@ pub struct Wiring<'a> {
 }
 
 /// Spawns the whole graph on `backends`.
-pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<Graph, GraphError> {
+/// `tables`: [`load_tables`]' (loaded first: a configuration they do not
+/// match is refused before anything moves, and the message says how to
+/// regenerate them).
+pub fn spawn(
+    config: &Config,
+    backends: Backends,
+    tables: Option<HeadTables>,
+    wiring: Wiring<'_>,
+) -> Result<Graph, GraphError> {
     let Wiring {
         records,
         cancel,
@@ -316,9 +324,6 @@ pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<
         truth,
         stall,
     } = backends;
-    // The tables first: a configuration they do not match is refused before
-    // anything moves (the message says how to regenerate them).
-    let tables = load_tables(config)?;
     let (mut scene, mut emulated) = match world {
         Some(SimWorld { scene, emulated }) => (Some(scene), emulated),
         None => (None, Vec::new()),

@@ -10,7 +10,9 @@ use tokio_util::sync::CancellationToken;
 use crate::clock::{Clock, TimeMode, seconds};
 use crate::config::Config;
 use crate::daemon::fault;
-use crate::daemon::graph::{self, Backends, Graph, Wiring, needs_wall_clock};
+use crate::daemon::graph::{self, Backends, Graph, GraphError, Wiring, needs_wall_clock};
+use crate::mpc::head::HeadTables;
+use crate::planner::task::PlannerStats;
 use crate::daemon::operations::{ConfigFile, Operations, SideTap};
 use crate::daemon::resources;
 use crate::daemon::signals::{SignalRequest, Signals};
@@ -205,44 +207,57 @@ async fn supervise(
     let (ended_tx, mut ended_rx) = mpsc::unbounded_channel();
     // The test-only fault hook is read here, never by the graph's builder.
     let stall = fault::StallControl::from_env()?;
-    let backends = Backends::from_config(config, clock, &records, stall)?;
-    let graph = graph::spawn(
-        config,
-        backends,
-        Wiring {
-            records: &records,
-            cancel: &cancel,
-            ended: &ended_tx,
-            liveness: operations.liveness(),
-            record_frames: options.record_frames.as_deref(),
-        },
-    )?;
+    // Loading and checking the MPC tables takes hundreds of milliseconds: a
+    // stop asked meanwhile is served at once (nothing is commanded yet).
+    let (graph, live_task, stopped) = match tables_unless_stopped(config, &mut signals).await {
+        Loading::Stopped(name) => (None, None, Some(StopReason::Signal(name))),
+        Loading::Loaded(tables) => {
+            let tables = tables?;
+            let backends = Backends::from_config(config, clock, &records, stall)?;
+            let graph = graph::spawn(
+                config,
+                backends,
+                tables,
+                Wiring {
+                    records: &records,
+                    cancel: &cancel,
+                    ended: &ended_tx,
+                    liveness: operations.liveness(),
+                    record_frames: options.record_frames.as_deref(),
+                },
+            )?;
+            let live_task = live.as_mut().and_then(|l| {
+                l.spawn(
+                    graph.sides.iter().map(|s| s.tap.frames.clone()).collect(),
+                    graph.planner_belief.clone(),
+                )
+            });
+            operations.start(
+                config,
+                clock,
+                side_taps(&graph),
+                graph.planner_belief.clone(),
+            );
+            tracing::info!(sides = config.sides.len(), ?mode, "head running");
+            (Some(graph), live_task, None)
+        }
+    };
     drop(ended_tx);
-    let live_task = live.as_mut().and_then(|l| {
-        l.spawn(
-            graph.sides.iter().map(|s| s.tap.frames.clone()).collect(),
-            graph.planner_belief.clone(),
-        )
-    });
-    operations.start(
-        config,
-        clock,
-        side_taps(&graph),
-        graph.planner_belief.clone(),
-    );
-    tracing::info!(sides = config.sides.len(), ?mode, "head running");
 
     let duration = sleep_for(clock, options.duration);
     tokio::pin!(duration);
-    let stop = loop {
-        tokio::select! {
-            _ = &mut duration => break StopReason::Duration,
-            request = signals.next() => match request {
-                SignalRequest::Stop(name) => break StopReason::Signal(name),
-                SignalRequest::Reload => operations.reload(clock),
-            },
-            Some(task) = ended_rx.recv() => break StopReason::TaskEnded(task),
-        }
+    let stop = match stopped {
+        Some(stop) => stop,
+        None => loop {
+            tokio::select! {
+                _ = &mut duration => break StopReason::Duration,
+                request = signals.next() => match request {
+                    SignalRequest::Stop(name) => break StopReason::Signal(name),
+                    SignalRequest::Reload => operations.reload(clock),
+                },
+                Some(task) = ended_rx.recv() => break StopReason::TaskEnded(task),
+            }
+        },
     };
     let stop_started = Instant::now();
     operations.stopping(clock, &stop.to_string());
@@ -254,8 +269,11 @@ async fn supervise(
     }
     cancel.cancel();
     let run_s = seconds(clock.now());
-    let simulated_world = graph.simulated_world;
-    let (sides, planner, failures) = collect(graph).await;
+    let simulated_world = graph.as_ref().is_some_and(|g| g.simulated_world);
+    let (sides, planner, failures) = match graph {
+        Some(graph) => collect(graph).await,
+        None => (Vec::new(), PlannerStats::default(), Vec::new()),
+    };
     records.record(Record::End(End {
         t_s: run_s,
         reason: stop.to_string(),
@@ -306,6 +324,36 @@ async fn supervise(
         failures,
         simulated_world,
     })
+}
+
+/// How the start-up's table loading ended.
+enum Loading {
+    Loaded(Result<Option<HeadTables>, GraphError>),
+    /// A stop signal came first.
+    Stopped(&'static str),
+}
+
+/// Loads the MPC tables on a blocking thread, ending early for a stop
+/// signal (the thread is abandoned; the runtime's shutdown does not wait
+/// for it). A SIGHUP meanwhile changes nothing: the head is not running yet.
+async fn tables_unless_stopped(config: &Config, signals: &mut Signals) -> Loading {
+    let owned = config.clone();
+    let mut loading = tokio::task::spawn_blocking(move || graph::load_tables(&owned));
+    loop {
+        tokio::select! {
+            loaded = &mut loading => {
+                return Loading::Loaded(loaded.unwrap_or_else(|e| {
+                    Err(GraphError::Laws(format!("loading the MPC tables failed: {e}")))
+                }));
+            }
+            request = signals.next() => match request {
+                SignalRequest::Stop(name) => return Loading::Stopped(name),
+                SignalRequest::Reload => {
+                    tracing::info!("SIGHUP while starting: ignored (the head is not running yet)");
+                }
+            },
+        }
+    }
 }
 
 async fn sleep_for(clock: Clock, duration: Option<Duration>) {
