@@ -5,6 +5,7 @@ mod determinism;
 mod emulated_link;
 mod hardware;
 mod live_view;
+mod ptu_bench;
 mod ptu_driver;
 mod ptu_faults;
 pub(crate) mod relay;
