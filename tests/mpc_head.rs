@@ -47,16 +47,20 @@ fn pursuit_domain_is_robustly_invariant() {
                     rng.random_range(-window..window),
                     rng.random_range(-500.0..500.0),
                 );
-                if t.pursuit(&x0).is_none() {
+                if t.pursuit(&x0, 0.0).is_none() {
                     continue;
                 }
                 starts += 1;
                 let mut x = x0;
+                // The previous input, for the table's rate-of-change term: random at the
+                // start, then the law's own.
+                let mut before = rng.random_range(-accel..accel);
                 for k in 0..1000 {
-                    let u = t.pursuit(&x).unwrap_or_else(|| {
+                    let u = t.pursuit(&x, before).unwrap_or_else(|| {
                         panic!("{side} {axis:?}: left the domain at step {k} from {x0:?}: {x:?}")
                     });
                     assert!(u.abs() <= accel * (1.0 + 1e-9), "input bound");
+                    before = u;
                     let w = match (starts + k) % 3 {
                         0 => w_max,
                         1 => -w_max,

@@ -275,8 +275,9 @@ fn the_mpc_is_no_worse_than_the_pid_on_every_shipped_scenario() {
 }
 
 #[test]
-#[ignore = "issue 15 open: the pursuit law spends 1.6 times the target's RMS acceleration at 0.7 Hz (1706 against 1063 positions/s^2); docs/tracking.md"]
 fn no_chatter_the_commanded_acceleration_stays_near_the_targets() {
+    // The pursuit's rate-of-change term (mpc.pursuit.weight_input_rate):
+    // measured 1540 against 1063 positions/s^2 at 0.7 Hz (1706 without it).
     for name in SINUSOIDS {
         let f: f64 = name["sinusoid_".len()..name.len() - 2]
             .parse()
@@ -289,6 +290,50 @@ fn no_chatter_the_commanded_acceleration_stays_near_the_targets() {
             m.rms_pursuit_input_pos_s2
         );
     }
+}
+
+#[test]
+fn on_a_still_target_the_commands_stop_within_a_second_of_its_stop() {
+    // The target moves 2 deg from 0.5 s to 1.0 s and then stands still.
+    let m = run("still_target", TrackingLaw::Mpc);
+    assert!(m.tracking_at_end && m.losses == 0, "{m:#?}");
+    // Measured: the last pan command at 1.70 s (3.70 s without the rate term).
+    let last = last_command_s(&path("still_target"));
+    assert!(
+        last.is_some_and(|t| t <= 2.0),
+        "last pan command at {last:?} s; {m:#?}"
+    );
+}
+
+/// The time of the last pan speed command of a scenario's MPC run, seconds.
+fn last_command_s(scenario_path: &Path) -> Option<f64> {
+    let scenario = match TrackingScenario::load(scenario_path) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    };
+    let dir = match tempfile::tempdir() {
+        Ok(d) => d,
+        Err(e) => panic!("{e}"),
+    };
+    let recording = dir.path().join("run.jsonl");
+    if let Err(e) = simulate(&scenario, Some(&recording), None) {
+        panic!("{e:#}");
+    }
+    let text = match std::fs::read_to_string(&recording) {
+        Ok(t) => t,
+        Err(e) => panic!("{e}"),
+    };
+    text.lines()
+        .filter_map(|line| serde_json::from_str::<serde_json::Value>(line).ok())
+        .filter(|v| v["kind"] == "cycle")
+        .filter(|v| {
+            v["commands"].as_array().is_some_and(|c| {
+                c.iter()
+                    .any(|c| c["kind"] == "velocity" && c["axis"] == "pan")
+            })
+        })
+        .filter_map(|v| v["t_s"].as_f64())
+        .last()
 }
 
 /// The side's modes in the recording, each run of equal modes once, with the

@@ -531,6 +531,9 @@ pub struct PursuitConfig {
     pub weight_error: f64,
     pub weight_error_rate: f64,
     pub weight_input: f64,
+    /// Weight of `|u_k - u_{k-1}|` / accel (0: no rate term, the table's
+    /// parameter is `(e, e')`; above 0 it is `(e, e', u_{k-1})`).
+    pub weight_input_rate: f64,
 }
 
 /// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3) and its fallback.

@@ -964,6 +964,7 @@ fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitC
     let weight_error = s.number("weight_error", 0.0, 1e6, p);
     let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
     let weight_input = s.number("weight_input", 0.0, 1e6, p);
+    let weight_input_rate = optional_number(&mut s, "weight_input_rate", 0.0, 0.0, 1e6, p);
     s.finish(p);
     Some(PursuitConfig {
         horizon: horizon?,
@@ -974,6 +975,7 @@ fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitC
         weight_error: weight_error?,
         weight_error_rate: weight_error_rate?,
         weight_input: weight_input?,
+        weight_input_rate: weight_input_rate?,
     })
 }
 

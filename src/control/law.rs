@@ -35,6 +35,9 @@ pub trait AxisLaw {
     fn saccade(&mut self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep>;
     /// Whether `(x, w̄)` is in the saccade's terminal set.
     fn in_terminal_set(&self, x: &AxisState, target_accel_pos_s2: f64) -> bool;
+    /// The input the tracker applied this cycle, whatever its mode: the previous
+    /// input of a law that weighs the input's rate of change.
+    fn input_applied(&mut self, _u_pos_s2: f64) {}
     /// Called when pursuit (re)starts.
     fn pursuit_started(&mut self) {}
     /// Called when a saccade starts, with the state it starts from.

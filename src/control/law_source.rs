@@ -73,7 +73,10 @@ impl LawSource for MpcSource {
             Axis::Pan => self.pan.clone(),
             Axis::Tilt => self.tilt.clone(),
         };
-        Box::new(TableLaw { tables })
+        Box::new(TableLaw {
+            tables,
+            previous_input_pos_s2: 0.0,
+        })
     }
 
     fn name(&self) -> &'static str {
@@ -81,9 +84,11 @@ impl LawSource for MpcSource {
     }
 }
 
-/// One axis' tables as a law: stateless, so the hooks do nothing.
+/// One axis' tables as a law; its only state is the previous input (the pursuit's
+/// rate-of-change term, `mpc::head`).
 struct TableLaw {
     tables: Arc<AxisTables>,
+    previous_input_pos_s2: f64,
 }
 
 impl AxisLaw for TableLaw {
@@ -100,7 +105,11 @@ impl AxisLaw for TableLaw {
     }
 
     fn pursuit(&mut self, x: &AxisState) -> Option<f64> {
-        self.tables.pursuit(x)
+        self.tables.pursuit(x, self.previous_input_pos_s2)
+    }
+
+    fn input_applied(&mut self, u_pos_s2: f64) {
+        self.previous_input_pos_s2 = u_pos_s2;
     }
 
     /// `f_N` with the smallest `N` whose domain holds the state (minimum

@@ -49,6 +49,28 @@ use crate::vision::geometry::{MeasuredErrors, global_from_measured};
 /// the approach with images (`Reacquire`).
 const MAX_SACCADE_ACCEL_FRACTION: f64 = 0.5;
 
+/// Hold-when-small: in pursuit, an axis whose head stands (the unit runs no
+/// speed below its lower speed bound, 31 positions/s on the manual's unit, so
+/// a small error is closed in steps) and whose error state is inside this box
+/// is left standing. Inside it the pursuit's answer is the estimate's noise
+/// (the target's estimated speed scatters by about 20 positions/s from frame
+/// to frame, its angle by about 0.7 positions) and the unit's lower speed
+/// bound: on a still target the law otherwise runs a limit cycle of +-3
+/// positions with full accelerations (docs/tracking.md, chatter). 1.5
+/// positions is 0.08 deg, a twentieth of the tracking window; a target moving
+/// at more than 40 positions/s (2 deg/s) leaves the box within a frame or two.
+const HOLD_ERROR_POS: f64 = 1.5;
+const HOLD_ERROR_RATE_POS_S: f64 = 40.0;
+/// The head counts as standing below this speed, positions/s.
+const STANDING_SPEED_POS_S: f64 = 1.0;
+
+/// Whether an axis in pursuit is left standing (see [`HOLD_ERROR_POS`]).
+fn holds_still(x: &AxisState) -> bool {
+    x.v_pos_s.abs() < STANDING_SPEED_POS_S
+        && x.e_pos.abs() <= HOLD_ERROR_POS
+        && x.e_rate_pos_s.abs() <= HOLD_ERROR_RATE_POS_S
+}
+
 /// The running mean of the intervals between accepted speeds: its gain, and
 /// the longest interval (in frames) that counts as the link's rate.
 const COMMAND_INTERVAL_GAIN: f64 = 0.2;
@@ -334,7 +356,14 @@ impl Tracker {
             }
         } else if self.mode == TrackMode::Pursuit {
             match self.pursuit(&state) {
-                Ok(inputs) => u = inputs,
+                Ok(inputs) => {
+                    u = inputs;
+                    for k in 0..2 {
+                        if holds_still(&state[k]) {
+                            u[k] = 0.0;
+                        }
+                    }
+                }
                 Err(axis) => {
                     // w̄ of (6.3): the estimated target acceleration, fixed for
                     // the saccade, within what the unit can out-accelerate.
@@ -371,6 +400,9 @@ impl Tracker {
                 u[k] = uk;
                 steps_to_go[k] = steps;
             }
+        }
+        for (axis, uk) in self.axes.iter_mut().zip(u) {
+            axis.law.input_applied(uk);
         }
         let speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
         TrackStep {

@@ -29,6 +29,10 @@ pub enum TablesCommand {
         /// Output directory.
         #[arg(long, default_value = "mpc_tables")]
         out: PathBuf,
+        /// With --config: only the tables whose problem name starts with this
+        /// (`--only pursuit`); the others are left as they are.
+        #[arg(long, requires = "config")]
+        only: Option<String>,
         #[arg(long)]
         json: bool,
     },
@@ -85,10 +89,11 @@ pub fn run(cmd: &TablesCommand) -> anyhow::Result<ExitCode> {
             problem,
             config,
             out,
+            only,
             json,
         } => match (problem, config) {
             (Some(problem), _) => generate(problem, out, *json),
-            (None, Some(config)) => generate_head(config, out, *json),
+            (None, Some(config)) => generate_head(config, out, only.as_deref(), *json),
             (None, None) => bail!("give --problem FILE or --config FILE"),
         },
         TablesCommand::Eval { table, state, json } => eval(table, state, *json),
@@ -144,10 +149,18 @@ fn generate(problem: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCod
     Ok(ExitCode::SUCCESS)
 }
 
-fn generate_head(config_path: &Path, out: &Path, as_json: bool) -> anyhow::Result<ExitCode> {
+fn generate_head(
+    config_path: &Path,
+    out: &Path,
+    only: Option<&str>,
+    as_json: bool,
+) -> anyhow::Result<ExitCode> {
     use std::io::IsTerminal;
     let config = crate::config::Config::load(config_path)?;
-    let problems = super::head::distinct_problems(&config)?;
+    let mut problems = super::head::distinct_problems(&config)?;
+    if let Some(prefix) = only {
+        problems.retain(|p| p.name.starts_with(prefix));
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     // A bar on stderr only when a person watches it; never in --json or a pipe.
     let bar = (!as_json && std::io::stderr().is_terminal()).then(|| {

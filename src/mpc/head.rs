@@ -8,6 +8,8 @@
 //!   invariant set in the window, [`crate::mpc::invariant`]) so that its domain is robustly
 //!   invariant: a state in it stays in it under every admissible `w` (the thesis' (6.2)
 //!   has no terminal set; without one the N-step feasible set need not be invariant);
+//!   with `mpc.pursuit.weight_input_rate > 0` the previous input is a third parameter and
+//!   the cost weighs the input's rate of change ([`pursuit_with_rate`]);
 //! - **saccades** `f_1..f_Nmax`: the CFTOC (6.3) on `(e, e')` with the known target
 //!   acceleration `w̄` as a parameter, terminal set `T_set` = the largest box of half-width
 //!   `terminal_window_fraction` of the window inside the pursuit's `C_∞` (so pursuit is
@@ -143,29 +145,33 @@ pub fn axis_problems(
     let E_accel = column(&[h * a / we, t * a / wr]);
     let E_wmax = column(&[h * s.w_max_pos_s2 / we, t * s.w_max_pos_s2 / wr]);
     let unit_input = boxed(&[-1.0], &[1.0]);
-    let pursuit = RawProblem {
-        name: "pursuit".into(),
-        A: A2.clone(),
-        B: B2.clone(),
-        horizon: pc.horizon,
-        norm: norm(pc.norm),
-        Q: diag(&[pc.weight_error, pc.weight_error_rate]),
-        R: vec![vec![pc.weight_input]],
-        P: None,
-        terminal: TerminalKind::RobustInvariant,
-        x: boxed(&[-1.0, -1.0], &[1.0, 1.0]),
-        u: unit_input.clone(),
-        terminal_set: None,
-        regularization: None,
-        E: None,
-        w: None,
-        disturbance: Some(RawDisturbance {
-            E: E_wmax.clone(),
-            min: vec![-1.0],
-            max: vec![1.0],
-        }),
-        invariant_disturbance: None,
-        method: None,
+    let pursuit = if pc.weight_input_rate > 0.0 {
+        pursuit_with_rate(pc, &A2, &B2, &E_wmax)
+    } else {
+        RawProblem {
+            name: "pursuit".into(),
+            A: A2.clone(),
+            B: B2.clone(),
+            horizon: pc.horizon,
+            norm: norm(pc.norm),
+            Q: diag(&[pc.weight_error, pc.weight_error_rate]),
+            R: vec![vec![pc.weight_input]],
+            P: None,
+            terminal: TerminalKind::RobustInvariant,
+            x: boxed(&[-1.0, -1.0], &[1.0, 1.0]),
+            u: unit_input.clone(),
+            terminal_set: None,
+            regularization: None,
+            E: None,
+            w: None,
+            disturbance: Some(RawDisturbance {
+                E: E_wmax.clone(),
+                min: vec![-1.0],
+                max: vec![1.0],
+            }),
+            invariant_disturbance: None,
+            method: None,
+        }
     };
     let w_range = sc.target_accel_range_pos_s2 / a;
     let f = sc.terminal_window_fraction;
@@ -228,6 +234,58 @@ pub fn axis_problems(
     })
 }
 
+/// The pursuit (6.2) with a rate-of-change term: the previous input is a state, the table's
+/// input is its change (the usual `Δu` form of MPC), so the cost can weigh `|u_k − u_{k−1}|`:
+///
+/// ```text
+/// z = (e, e', u_{k−1}),   z+ = [A B; 0 1] z + [B; 1] Δu + [E; 0] w,   u_k = u_{k−1} + Δu
+/// stage cost  ‖diag(q_e, q_r, r_u) z_{k+1}‖ + r_Δ |Δu_k|,   |u_k| <= 1 as a state bound on z_{k+1}
+/// ```
+///
+/// (normalised units). `u_k` is weighed as the third state of `z_{k+1}`, so every input the
+/// 2-state problem weighs is weighed here too. `Δu` is bounded by 2 only, so that every
+/// `u_k` is reachable from every `u_{k−1}`: the domain is the 2-state one times
+/// `|u_{k−1}| <= 1`, and the robust invariance of the pursuit is unchanged; only the choice
+/// inside it is smoother.
+fn pursuit_with_rate(
+    pc: &crate::config::PursuitConfig,
+    A2: &[Vec<f64>],
+    B2: &[Vec<f64>],
+    E2: &[Vec<f64>],
+) -> RawProblem {
+    let A = vec![
+        vec![A2[0][0], A2[0][1], B2[0][0]],
+        vec![A2[1][0], A2[1][1], B2[1][0]],
+        vec![0.0, 0.0, 1.0],
+    ];
+    let B = vec![vec![B2[0][0]], vec![B2[1][0]], vec![1.0]];
+    let E = vec![vec![E2[0][0]], vec![E2[1][0]], vec![0.0]];
+    RawProblem {
+        name: "pursuit".into(),
+        A,
+        B,
+        horizon: pc.horizon,
+        norm: norm(pc.norm),
+        Q: diag(&[pc.weight_error, pc.weight_error_rate, pc.weight_input]),
+        R: vec![vec![pc.weight_input_rate]],
+        P: None,
+        terminal: TerminalKind::RobustInvariant,
+        x: boxed(&[-1.0, -1.0, -1.0], &[1.0, 1.0, 1.0]),
+        u: boxed(&[-2.0], &[2.0]),
+        terminal_set: None,
+        regularization: None,
+        E: None,
+        w: None,
+        disturbance: Some(RawDisturbance {
+            E,
+            min: vec![-1.0],
+            max: vec![1.0],
+        }),
+        invariant_disturbance: None,
+        method: None,
+    }
+}
+
 /// How far inside `C_∞` `T_set`'s corners lie: its half-height is this fraction of the
 /// largest that fits. On the boundary itself (the largest box, margin 6e-7) a saccade that
 /// arrives with the smallest estimation error lands outside the pursuit's domain, and the
@@ -245,10 +303,20 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     let c = p.X_f.ok_or(MpcError::Empty {
         what: "pursuit terminal set",
     })?;
+    // With the rate term `C_∞` is in `(e, e', u_{k−1})`: the box must lie inside it for
+    // every previous input, i.e. at `u_{k−1} = ±1` (convexity).
+    let extra: &[f64] = if c.dim() == 3 { &[-1.0, 1.0] } else { &[0.0] };
     let inside = |r: f64| {
-        [(f, r), (f, -r), (-f, r), (-f, -r)]
-            .iter()
-            .all(|&(e, q)| c.max_violation(&nalgebra::DVector::from_column_slice(&[e, q])) <= 0.0)
+        [(f, r), (f, -r), (-f, r), (-f, -r)].iter().all(|&(e, q)| {
+            extra.iter().all(|&u| {
+                let point: Vec<f64> = if c.dim() == 3 {
+                    vec![e, q, u]
+                } else {
+                    vec![e, q]
+                };
+                c.max_violation(&nalgebra::DVector::from_vec(point)) <= 0.0
+            })
+        })
     };
     if !inside(0.0) {
         return Err(MpcError::Empty {
@@ -428,7 +496,13 @@ impl AxisTables {
         if ts.A.iter().any(|r| r.len() != 2) || ts.A.len() != ts.b.len() {
             return Err(bad(first, "the terminal set is not in (e, e')"));
         }
-        for (t, n) in [(pursuit, 2), (fallback, 3)]
+        if !matches!(pursuit.law().n_theta(), 2 | 3) || pursuit.law().n_out() != 1 {
+            return Err(bad(
+                pursuit,
+                "the pursuit is not in (e, e') or (e, e', u_prev)",
+            ));
+        }
+        for (t, n) in [(fallback, 3)]
             .into_iter()
             .chain(saccades.iter().map(|t| (t, 3)))
         {
@@ -492,11 +566,29 @@ impl AxisTables {
     /// Pursuit (6.2): the head acceleration u (positions/s^2), or None when x is outside the
     /// pursuit table's domain (infeasible: that is what triggers a saccade, 6.4). Uses `e`
     /// and `e'`; `p'` only for the speed clamp (module doc). No allocation.
-    pub fn pursuit(&self, x: &AxisState) -> Option<f64> {
-        let theta = self.error_params(x);
+    ///
+    /// `previous_input_pos_s2` is the input applied in the last cycle, `u_{k−1}`: the table
+    /// with a rate term ([`pursuit_with_rate`]) answers `Δu`, and `u = u_{k−1} + Δu`; a table
+    /// without one ignores it.
+    pub fn pursuit(&self, x: &AxisState, previous_input_pos_s2: f64) -> Option<f64> {
+        let a = self.scales.accel_pos_s2;
+        let [e, r] = self.error_params(x);
         let mut u = [0.0];
-        self.pursuit.evaluate(&theta, &mut u)?;
-        Some(self.clamp_to_speed(x, u[0] * self.scales.accel_pos_s2))
+        let u_pos_s2 = if self.pursuit.n_theta() == 3 {
+            let before = (previous_input_pos_s2 / a).clamp(-1.0, 1.0);
+            self.pursuit.evaluate(&[e, r, before], &mut u)?;
+            ((before + u[0]) * a).clamp(-a, a)
+        } else {
+            self.pursuit.evaluate(&[e, r], &mut u)?;
+            u[0] * a
+        };
+        Some(self.clamp_to_speed(x, u_pos_s2))
+    }
+
+    /// Whether the pursuit table weighs the input's rate of change (its parameter has
+    /// `u_{k−1}`).
+    pub fn pursuit_has_rate_term(&self) -> bool {
+        self.pursuit.n_theta() == 3
     }
 
     /// Saccade (6.3): u and the number of steps to T_set (Some(N) from f_N with the smallest

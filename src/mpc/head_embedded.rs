@@ -7,8 +7,8 @@
 /// `(file name, bytes)` of every default head table.
 pub static TABLES: &[(&str, &[u8])] = &[
     (
-        "pursuit-18c85635b2ad716e.json",
-        include_bytes!("../../mpc_tables/pursuit-18c85635b2ad716e.json"),
+        "pursuit-672d67d31985c733.json",
+        include_bytes!("../../mpc_tables/pursuit-672d67d31985c733.json"),
     ),
     (
         "saccade_fallback_pan-df8b1ed4b8eb7c2d.json",

@@ -72,6 +72,10 @@ pub fn table_inputs(config: &Config) -> Vec<(String, String)> {
         "mpc.pursuit.weight_input".into(),
         p.weight_input.to_string(),
     );
+    put(
+        "mpc.pursuit.weight_input_rate".into(),
+        p.weight_input_rate.to_string(),
+    );
     let s = &config.mpc.saccade;
     put("mpc.saccade.max_horizon".into(), s.max_horizon.to_string());
     put("mpc.saccade.norm".into(), norm(s.norm));
