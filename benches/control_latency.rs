@@ -210,6 +210,7 @@ fn run_cycle(
         frame_index: cycle.frame_index,
         captured: Duration::from_secs_f64(cycle.captured_s),
         detection: detection.detection,
+        searched: detection.mode != VisionMode::NotSearched,
         best_score: detection.best.map(|m| m.score),
         frames_dropped: 0,
     };

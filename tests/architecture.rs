@@ -53,7 +53,8 @@ fn folder_imports(src: &Path) -> BTreeMap<String, BTreeMap<String, PathBuf>> {
             for line in text.lines() {
                 for other in crate_paths(line, &folders) {
                     if other != folder {
-                        uses.entry(other.to_string()).or_insert_with(|| file.clone());
+                        uses.entry(other.to_string())
+                            .or_insert_with(|| file.clone());
                     }
                 }
             }
@@ -104,7 +105,11 @@ fn the_folders_of_src_import_each_other_without_cycles() {
             hops.join(", ")
         })
         .collect();
-    assert!(cycles.is_empty(), "import cycles between folders:\n{}", cycles.join("\n"));
+    assert!(
+        cycles.is_empty(),
+        "import cycles between folders:\n{}",
+        cycles.join("\n")
+    );
 }
 
 #[test]
@@ -112,12 +117,18 @@ fn the_cycle_finder_sees_a_cycle() {
     // The check above can fail: a two-folder cycle is found.
     let mut imports = BTreeMap::new();
     let file = PathBuf::from("x.rs");
-    imports.insert("a".to_string(), BTreeMap::from([("b".to_string(), file.clone())]));
+    imports.insert(
+        "a".to_string(),
+        BTreeMap::from([("b".to_string(), file.clone())]),
+    );
     imports.insert("b".to_string(), BTreeMap::from([("a".to_string(), file)]));
     assert_eq!(
         cycle_through("a", &imports),
         Some(vec!["a".to_string(), "b".to_string(), "a".to_string()])
     );
     let folders = BTreeSet::from(["ptu".to_string()]);
-    assert_eq!(crate_paths("use crate::ptu::X; // crate::sim", &folders), vec!["ptu"]);
+    assert_eq!(
+        crate_paths("use crate::ptu::X; // crate::sim", &folders),
+        vec!["ptu"]
+    );
 }

@@ -66,17 +66,27 @@ fn the_pursuit_table_is_drawn_in_positions_with_a_legend_of_laws() {
         .expect("the default's pursuit table is committed");
     let dir = tempfile::tempdir().unwrap();
     let svg = dir.path().join("pursuit.svg");
-    call(&[
+    let t = Table::load(&pursuit, None).unwrap();
+    // The pursuit's parameter is (e, e', u_{k-1}): Fig. 6.3's plane at u_{k-1} = 0.
+    let mut args = vec![
         "plot",
         "--table",
         pursuit.to_str().unwrap(),
         "--out",
         svg.to_str().unwrap(),
-    ])
-    .unwrap();
+    ];
+    if t.body.parameters.len() > 2 {
+        args.extend(["--fix", "2=0"]);
+    }
+    call(&args).unwrap();
     let text = std::fs::read_to_string(&svg).unwrap();
-    let t = Table::load(&pursuit, None).unwrap();
-    assert_eq!(text.matches("<polygon").count(), t.header.regions);
+    // Every region the plane cuts is one polygon; not every region reaches it.
+    let drawn = text.matches("<polygon").count();
+    assert!(
+        drawn > 0 && drawn <= t.header.regions,
+        "{drawn} polygons for {} regions",
+        t.header.regions
+    );
     // Fig. 6.3: error (positions) against error speed (positions/s), +-30 positions.
     for needle in [
         "tracking error (positions)",

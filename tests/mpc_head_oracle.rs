@@ -20,16 +20,19 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// The LP at `theta` with `u_0 = u` (two extra rows), its optimal cost.
-fn cost_with_u0(lp_: &Mplp, theta: &DVector<f64>, u: f64) -> Option<f64> {
+/// `slack`: how far `u_0` may move from the table's (1e-9, more at a parameter the
+/// membership slack admits just outside the parameter set, where the feasible `u_0` can
+/// be that much narrower than the law extrapolated).
+fn cost_with_u0(lp_: &Mplp, theta: &DVector<f64>, u: f64, slack: f64) -> Option<f64> {
     let nz = lp_.c.len();
     let b = &lp_.w + &lp_.S * theta;
     let r = lp_.G.nrows();
     let mut G = lp_.G.clone().insert_rows(r, 2, 0.0);
     let mut b = b.insert_rows(r, 2, 0.0);
     G[(r, 0)] = 1.0;
-    b[r] = u + 1e-9;
+    b[r] = u + slack;
     G[(r + 1, 0)] = -1.0;
-    b[r + 1] = -u + 1e-9;
+    b[r + 1] = -u + slack;
     let _ = nz;
     match lp(&lp_.c, &G, &b).ok()? {
         Outcome::Optimal { objective, .. } => Some(objective),
@@ -143,7 +146,9 @@ fn every_head_table_agrees_with_clarabel_online() {
                     }
                     feasible += 1;
                     assert!(explicit.is_some(), "{}: hole at {theta:?}", raw.name);
-                    let fixed = cost_with_u0(&online, &th, u[0]).unwrap_or_else(|| {
+                    let outside = p.parameter_set().unwrap().max_violation(&th).max(0.0);
+                    let slack = 1e-9 + 10.0 * outside;
+                    let fixed = cost_with_u0(&online, &th, u[0], slack).unwrap_or_else(|| {
                         panic!("{}: table's u_0 infeasible at {theta:?}", raw.name)
                     });
                     assert!(

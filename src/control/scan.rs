@@ -13,7 +13,9 @@
 use serde::Serialize;
 
 use crate::config::{PtuConfig, wrap_deg};
-use crate::messages::{Axis, Detection, PtuCommand, PtuFeedback, ScanRequest, SideReportKind};
+use crate::messages::{
+    Axis, Detection, Measurement, PtuCommand, PtuFeedback, ScanRequest, SideReportKind,
+};
 
 /// The side's mode, as recorded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -42,6 +44,9 @@ pub struct ScanController {
     mode: Mode,
     request: Option<ScanRequest>,
     goal_pos: Option<(i32, i32)>,
+    /// When the driver first read the unit on the saccade's goal (clock
+    /// seconds): frames exposed before it were taken on the move.
+    arrived_at_s: Option<f64>,
     frames_without_target: u32,
 }
 
@@ -61,6 +66,7 @@ impl ScanController {
             mode: Mode::Idle,
             request: None,
             goal_pos: None,
+            arrived_at_s: None,
             frames_without_target: 0,
         }
     }
@@ -91,8 +97,9 @@ impl ScanController {
         &mut self,
         request: Option<ScanRequest>,
         feedback: &PtuFeedback,
-        detection: Option<&Detection>,
+        frame: &Measurement,
     ) -> CycleOutput {
+        let detection = frame.detection.as_ref();
         let mut out = CycleOutput::default();
         if let Some(request) = request {
             if self.request.map(|r| r.step) != Some(request.step) {
@@ -102,7 +109,19 @@ impl ScanController {
         match self.mode {
             Mode::Idle => {}
             Mode::ScanSaccade => {
-                if self.arrived(feedback) {
+                if self.arrived_at_s.is_none() && self.arrived(feedback) {
+                    self.arrived_at_s = Some(feedback.read_at_s);
+                }
+                // The region is inspected on a frame exposed once the unit
+                // stood on it and searched by vision: the frames of the last
+                // part of the swing (one or two with the camera's latency)
+                // are blurred, off the region or left unsearched, and a miss
+                // there would tell the planner the region is empty (thesis
+                // 6.4: no image processing during a saccade).
+                let exposed_on_goal = self
+                    .arrived_at_s
+                    .is_some_and(|at| frame.captured.as_secs_f64() >= at);
+                if exposed_on_goal && frame.searched {
                     self.mode = Mode::Inspect;
                     self.look(detection, &mut out, true);
                 }
@@ -140,6 +159,7 @@ impl ScanController {
         }
         self.request = Some(request);
         self.goal_pos = Some((pan, tilt));
+        self.arrived_at_s = None;
         self.mode = Mode::ScanSaccade;
     }
 
@@ -222,6 +242,19 @@ mod tests {
         }
     }
 
+    /// A searched frame exposed at `captured_s`.
+    fn seen(detection: Option<Detection>, captured_s: f64) -> Measurement {
+        Measurement {
+            side: 0,
+            frame_index: 0,
+            captured: std::time::Duration::from_secs_f64(captured_s),
+            detection,
+            searched: true,
+            best_score: None,
+            frames_dropped: 0,
+        }
+    }
+
     const DETECTION: Detection = Detection {
         x_px: 100.0,
         y_px: 100.0,
@@ -234,7 +267,7 @@ mod tests {
     #[test]
     fn a_region_becomes_position_commands_once() {
         let mut c = ScanController::new(-90.0, ptu());
-        let out = c.step(Some(request(0, -36.0)), &feedback(0, 0), None);
+        let out = c.step(Some(request(0, -36.0)), &feedback(0, 0), &seen(None, 0.0));
         // -36 deg azimuth from a -90 mount is pan +54 deg = 1050 positions.
         assert_eq!(
             out.commands,
@@ -249,7 +282,7 @@ mod tests {
                 }
             ]
         );
-        let again = c.step(Some(request(0, -36.0)), &feedback(500, 0), None);
+        let again = c.step(Some(request(0, -36.0)), &feedback(500, 0), &seen(None, 0.0));
         assert!(again.commands.is_empty());
         assert_eq!(c.mode(), Mode::ScanSaccade);
     }
@@ -257,13 +290,17 @@ mod tests {
     #[test]
     fn detections_during_a_saccade_are_ignored_then_reported_on_arrival() {
         let mut c = ScanController::new(-90.0, ptu());
-        c.step(Some(request(0, -36.0)), &feedback(0, 0), None);
-        let moving = c.step(Some(request(0, -36.0)), &feedback(600, 0), Some(&DETECTION));
+        c.step(Some(request(0, -36.0)), &feedback(0, 0), &seen(None, 0.0));
+        let moving = c.step(
+            Some(request(0, -36.0)),
+            &feedback(600, 0),
+            &seen(Some(DETECTION), 0.0),
+        );
         assert_eq!(moving.report, None);
         let arrived = c.step(
             Some(request(0, -36.0)),
             &feedback(1048, 2),
-            Some(&DETECTION),
+            &seen(Some(DETECTION), 0.0),
         );
         assert_eq!(arrived.report, Some(SideReportKind::TargetInView));
         assert_eq!(c.mode(), Mode::TargetInView);
@@ -272,8 +309,8 @@ mod tests {
     #[test]
     fn an_empty_region_is_reported_inspected_and_a_lost_target_too() {
         let mut c = ScanController::new(-90.0, ptu());
-        c.step(Some(request(0, -36.0)), &feedback(0, 0), None);
-        let out = c.step(None, &feedback(1050, 0), None);
+        c.step(Some(request(0, -36.0)), &feedback(0, 0), &seen(None, 0.0));
+        let out = c.step(None, &feedback(1050, 0), &seen(None, 0.0));
         assert_eq!(
             out.report,
             Some(SideReportKind::Inspected {
@@ -281,11 +318,14 @@ mod tests {
                 score: None
             })
         );
-        c.step(None, &feedback(1050, 0), Some(&DETECTION));
+        c.step(None, &feedback(1050, 0), &seen(Some(DETECTION), 0.0));
         for _ in 1..LOST_AFTER_FRAMES {
-            assert_eq!(c.step(None, &feedback(1050, 0), None).report, None);
+            assert_eq!(
+                c.step(None, &feedback(1050, 0), &seen(None, 0.0)).report,
+                None
+            );
         }
-        let lost = c.step(None, &feedback(1050, 0), None);
+        let lost = c.step(None, &feedback(1050, 0), &seen(None, 0.0));
         assert_eq!(
             lost.report,
             Some(SideReportKind::Inspected {
@@ -296,14 +336,68 @@ mod tests {
     }
 
     #[test]
+    fn a_region_is_judged_on_a_frame_exposed_after_the_arrival() {
+        let mut c = ScanController::new(-90.0, ptu());
+        c.step(Some(request(0, -36.0)), &feedback(0, 0), &seen(None, 0.0));
+        let on_goal = PtuFeedback {
+            read_at_s: 1.0,
+            ..feedback(1050, 0)
+        };
+        // The newest frame was exposed on the move (0.97 s): no verdict yet.
+        assert_eq!(c.step(None, &on_goal, &seen(None, 0.97)).report, None);
+        assert_eq!(c.mode(), Mode::ScanSaccade);
+        // A detection on the move is not taken either.
+        assert_eq!(
+            c.step(None, &on_goal, &seen(Some(DETECTION), 0.99)).report,
+            None
+        );
+        assert_eq!(c.mode(), Mode::ScanSaccade);
+        // The first frame exposed on the goal decides.
+        let judged = c.step(None, &on_goal, &seen(None, 1.003));
+        assert_eq!(
+            judged.report,
+            Some(SideReportKind::Inspected {
+                region: 1,
+                score: None
+            })
+        );
+        assert_eq!(c.mode(), Mode::Inspect);
+        // A new request starts the wait again.
+        c.step(Some(request(1, 0.0)), &on_goal, &seen(None, 1.1));
+        let on_second = PtuFeedback {
+            read_at_s: 2.0,
+            ..feedback(1750, 0)
+        };
+        assert_eq!(c.step(None, &on_second, &seen(None, 1.5)).report, None);
+        assert_eq!(c.mode(), Mode::ScanSaccade);
+    }
+
+    #[test]
+    fn an_unsearched_frame_says_nothing_about_the_region() {
+        let mut c = ScanController::new(-90.0, ptu());
+        c.step(Some(request(0, -36.0)), &feedback(0, 0), &seen(None, 0.0));
+        let unsearched = Measurement {
+            searched: false,
+            ..seen(None, 0.0)
+        };
+        assert_eq!(c.step(None, &feedback(1050, 0), &unsearched).report, None);
+        assert_eq!(c.mode(), Mode::ScanSaccade);
+        let judged = c.step(None, &feedback(1050, 0), &seen(None, 0.0));
+        assert!(matches!(
+            judged.report,
+            Some(SideReportKind::Inspected { region: 1, .. })
+        ));
+    }
+
+    #[test]
     fn an_unavailable_head_never_counts_as_arrived() {
         let mut c = ScanController::new(-90.0, ptu());
-        c.step(Some(request(0, -36.0)), &feedback(0, 0), None);
+        c.step(Some(request(0, -36.0)), &feedback(0, 0), &seen(None, 0.0));
         let gone = PtuFeedback {
             available: false,
             ..feedback(1050, 0)
         };
-        assert_eq!(c.step(None, &gone, None).report, None);
+        assert_eq!(c.step(None, &gone, &seen(None, 0.0)).report, None);
         assert_eq!(c.mode(), Mode::ScanSaccade);
     }
 

@@ -160,9 +160,7 @@ impl SideController {
                 };
             }
         }
-        let out = self
-            .scan
-            .step(request, feedback, measurement.detection.as_ref());
+        let out = self.scan.step(request, feedback, measurement);
         let cycle = SideCycle {
             commands: out.commands,
             report: out.report,

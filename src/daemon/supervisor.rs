@@ -11,13 +11,13 @@ use crate::clock::{Clock, TimeMode, seconds};
 use crate::config::Config;
 use crate::daemon::fault;
 use crate::daemon::graph::{self, Backends, Graph, GraphError, Wiring, needs_wall_clock};
-use crate::mpc::head::HeadTables;
-use crate::planner::task::PlannerStats;
 use crate::daemon::operations::{ConfigFile, Operations, SideTap};
 use crate::daemon::resources;
 use crate::daemon::signals::{SignalRequest, Signals};
 use crate::daemon::socket::SocketError;
 use crate::daemon::summary::{RecordingSummary, SideSummary, StopReason, Summary};
+use crate::mpc::head::HeadTables;
+use crate::planner::task::PlannerStats;
 use crate::recorder::format::{End, FORMAT, Header, Record, VERSION};
 use crate::recorder::rotate::RotatingFile;
 use crate::recorder::task::{RecordSink, RecorderSettings, RecorderStats, recorder};
@@ -155,7 +155,6 @@ async fn supervise(
     mut live: Option<&mut crate::live::LiveView>,
     start_unix_s: f64,
 ) -> Result<Summary, RunError> {
-    let clock = Clock::start(mode);
     let cancel = CancellationToken::new();
     let mut signals = Signals::install();
     let (settings_tx, settings_rx) = watch::channel(RecorderSettings::from_config(&config.record));
@@ -209,7 +208,11 @@ async fn supervise(
     let stall = fault::StallControl::from_env()?;
     // Loading and checking the MPC tables takes hundreds of milliseconds: a
     // stop asked meanwhile is served at once (nothing is commanded yet).
-    let (graph, live_task, stopped) = match tables_unless_stopped(config, &mut signals).await {
+    let loading = tables_unless_stopped(config, &mut signals).await;
+    // The run's time starts once the tables are there: `--duration` and the
+    // recording's times count the head's run, not its start-up.
+    let clock = Clock::start(mode);
+    let (graph, live_task, stopped) = match loading {
         Loading::Stopped(name) => (None, None, Some(StopReason::Signal(name))),
         Loading::Loaded(tables) => {
             let tables = tables?;

@@ -46,7 +46,9 @@ fn records(bytes: &[u8], start: usize, end: usize) -> Result<Vec<RecordSpan>, Su
     let mut out = Vec::new();
     let mut at = start;
     while at < end {
-        let opcode = *bytes.get(at).ok_or(SummaryOrderError("summary truncated"))?;
+        let opcode = *bytes
+            .get(at)
+            .ok_or(SummaryOrderError("summary truncated"))?;
         let len = u64_at(bytes, at + 1).ok_or(SummaryOrderError("record length truncated"))?;
         let len = usize::try_from(len).map_err(|_| SummaryOrderError("record too long"))?;
         let record_end = (at + 9)
@@ -172,7 +174,11 @@ mod tests {
         let start = usize::try_from(footer.summary_start).unwrap();
         let spans = records(&bytes, start, bytes.len() - MAGIC.len() - FOOTER_LEN).unwrap();
         let ids = |op: u8| -> Vec<u16> {
-            spans.iter().filter(|s| s.opcode == op).map(|s| s.id).collect()
+            spans
+                .iter()
+                .filter(|s| s.opcode == op)
+                .map(|s| s.id)
+                .collect()
         };
         let mut sorted = ids(OP_SCHEMA);
         sorted.sort_unstable();

@@ -67,6 +67,10 @@ pub struct Measurement {
     pub frame_index: u64,
     pub captured: Duration,
     pub detection: Option<Detection>,
+    /// Whether the frame was searched at all (vision leaves frames exposed
+    /// while the head swings unsearched): no detection in an unsearched
+    /// frame says nothing about the target.
+    pub searched: bool,
     /// The best match in the frame, target or not (the planner can weigh it).
     pub best_score: Option<f64>,
     /// Frames this camera produced that vision never saw, up to this one.

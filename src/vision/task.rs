@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 use crate::messages::{Detection, Frame, Measurement, SideIndex};
 use crate::vision::detector::DarkDiscDetector;
 use crate::vision::image::GreyImage;
-use crate::vision::target::{HeadMotion, TargetVision};
+use crate::vision::target::{HeadMotion, TargetVision, VisionMode};
 
 /// What a side's vision runs on every frame.
 #[derive(Debug, Clone)]
@@ -21,29 +21,44 @@ pub enum FrameVision {
 }
 
 impl FrameVision {
-    /// The detection and the best score of one frame; `head_speed_deg_s`
-    /// is the head's speed at its exposure, if known.
-    fn look(
-        &mut self,
-        frame: &Frame,
-        head_speed_deg_s: Option<f64>,
-    ) -> (Option<Detection>, Option<f64>) {
+    /// What vision saw in one frame; `head_speed_deg_s` is the head's speed
+    /// at its exposure, if known.
+    fn look(&mut self, frame: &Frame, head_speed_deg_s: Option<f64>) -> Look {
         match self {
-            FrameVision::DarkDisc(d) => (d.detect(frame.width, frame.height, &frame.pixels), None),
+            FrameVision::DarkDisc(d) => Look {
+                detection: d.detect(frame.width, frame.height, &frame.pixels),
+                searched: true,
+                best_score: None,
+            },
             FrameVision::Ncc(v) => {
                 match GreyImage::new(frame.width as usize, frame.height as usize, &frame.pixels) {
                     Ok(image) => {
                         let step = v.step_moving(image, head_speed_deg_s);
-                        (step.detection, step.best.map(|m| m.score))
+                        Look {
+                            detection: step.detection,
+                            searched: step.mode != VisionMode::NotSearched,
+                            best_score: step.best.map(|m| m.score),
+                        }
                     }
                     Err(e) => {
                         tracing::warn!(side = frame.side, "frame refused: {e}");
-                        (None, None)
+                        Look {
+                            detection: None,
+                            searched: false,
+                            best_score: None,
+                        }
                     }
                 }
             }
         }
     }
+}
+
+/// The detection, whether the frame was searched, the best score.
+struct Look {
+    detection: Option<Detection>,
+    searched: bool,
+    best_score: Option<f64>,
 }
 
 pub struct VisionTask {
@@ -78,7 +93,11 @@ impl VisionTask {
             stats.frames_dropped += frame.index.saturating_sub(next_index);
             next_index = frame.index + 1;
             let head_speed = motion.observe(frame.captured, frame.head_pose_deg);
-            let (detection, best_score) = self.detector.look(&frame, head_speed);
+            let Look {
+                detection,
+                searched,
+                best_score,
+            } = self.detector.look(&frame, head_speed);
             stats.frames_processed += 1;
             stats.detections += u64::from(detection.is_some());
             let measurement = Measurement {
@@ -86,6 +105,7 @@ impl VisionTask {
                 frame_index: frame.index,
                 captured: frame.captured,
                 detection,
+                searched,
                 best_score,
                 frames_dropped: stats.frames_dropped,
             };

@@ -201,30 +201,44 @@ fn a_foxglove_client_gets_frames_transforms_and_status_at_the_frame_rate() {
     assert!(summary.is_clean(), "{summary}");
     let rate = |topic: &str| counts.get(topic).copied().unwrap_or(0) as f64 / window_s;
     eprintln!("live view over {window_s:.2} s: {counts:?}");
-    // The expected rate is the head's own: its control cycles per second over
-    // the run (30 Hz on a quiet machine; a loaded one renders fewer frames).
-    // The client must see every one of them, and none twice.
-    let mut all = 0.0;
+    // The client must see every cycle and none twice: over its window, each
+    // side's topics come as often as its images (one per cycle), the
+    // transforms and the record topic as often as both sides' cycles (the
+    // window's edges cut a message or two). The absolute rate is the head's
+    // own (30 Hz on a quiet machine; a loaded one renders fewer frames).
+    let mut images = 0;
     for (side, figures) in config.sides.iter().zip(&summary.sides) {
         let hz = figures.control.cycles as f64 / summary.run_s;
-        all += hz;
         assert!(hz > 5.0, "{}: {hz:.1} cycles/s: {summary}", side.name);
-        for topic in ["image", "calibration", "annotations", "status", "numbers"] {
-            let r = rate(&format!("/{}/{topic}", side.name));
+        let count = |topic: &str| {
+            counts
+                .get(&format!("/{}/{topic}", side.name))
+                .copied()
+                .unwrap_or(0)
+        };
+        let side_images = count("image");
+        assert!(
+            side_images as f64 / window_s > 5.0,
+            "/{}/image: {side_images} in {window_s:.2} s",
+            side.name
+        );
+        images += side_images;
+        for topic in ["calibration", "annotations", "status", "numbers"] {
+            let n = count(topic);
             assert!(
-                r > 0.75 * hz && r < 1.25 * hz,
-                "/{}/{topic} at {r:.1} Hz, the head ran {hz:.1} cycles/s",
+                n.abs_diff(side_images) <= 3,
+                "/{}/{topic}: {n} messages for {side_images} images",
                 side.name
             );
         }
     }
-    let tf = rate("/tf");
-    assert!(
-        tf > 0.75 * all && tf < 1.25 * all,
-        "/tf at {tf:.1} Hz, {all:.1} cycles/s"
-    );
-    let records = rate("/chameleon/record");
-    assert!(records > 0.75 * all, "/chameleon/record at {records:.1} Hz");
+    for topic in ["/tf", "/chameleon/record"] {
+        let n = rate(topic) * window_s;
+        assert!(
+            (n - images as f64).abs() <= 6.0,
+            "{topic}: {n} messages for {images} images"
+        );
+    }
     // A whole 320 x 240 grey frame in every image message.
     let (w, h) = (
         config.sides[0].camera.width_px,
@@ -399,17 +413,25 @@ fn an_mcap_recording_has_every_channel_and_a_message_per_cycle() {
             .as_str()
             .is_some_and(|c| c.contains("frame_rate_hz"))
     );
-    // Frames are compressed: well under the raw pixels' size.
-    let raw: u64 = summary
-        .sides
-        .iter()
-        .zip(&config.sides)
-        .map(|(s, c)| s.camera.frames_captured * u64::from(c.camera.width_px * c.camera.height_px))
-        .sum();
+    // Frames are compressed: every chunk is zstd and smaller than its
+    // records (the rendered frames carry sensor noise, so the ratio is modest).
     assert!(
-        (bytes.len() as u64) < raw / 2,
-        "{} bytes for {raw} bytes of pixels",
-        bytes.len()
+        !summary_section.chunk_indexes.is_empty(),
+        "chunks are indexed"
+    );
+    let (mut packed, mut unpacked) = (0u64, 0u64);
+    for chunk in &summary_section.chunk_indexes {
+        assert_eq!(
+            chunk.compression, "zstd",
+            "chunk at {}",
+            chunk.chunk_start_offset
+        );
+        packed += chunk.compressed_size;
+        unpacked += chunk.uncompressed_size;
+    }
+    assert!(
+        packed < unpacked * 9 / 10,
+        "{packed} compressed bytes for {unpacked} bytes of records"
     );
 }
 

@@ -475,7 +475,8 @@ impl EmulatorCore {
                     // Homing finds the axes' zero; the registers (`PA`,
                     // `PB`, the move speed) stay as they were set.
                     let kept = [Axis::Pan, Axis::Tilt].map(|a| *self.ptu.axis(a).limits());
-                    self.ptu = SimPtu::new(&self.settings.unit).with_true_motion(self.settings.true_motion);
+                    self.ptu = SimPtu::new(&self.settings.unit)
+                        .with_true_motion(self.settings.true_motion);
                     for (axis, limits) in [Axis::Pan, Axis::Tilt].into_iter().zip(kept) {
                         let simulated = self.ptu.axis_mut(axis);
                         simulated.set_max_speed(limits.max_speed_pos_s);
