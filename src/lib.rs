@@ -14,6 +14,7 @@ pub mod live;
 pub mod messages;
 pub mod mpc;
 pub mod planner;
+pub mod range;
 pub mod ptu;
 pub mod recorder;
 pub mod replay;

@@ -144,6 +144,19 @@ pub struct TargetConfig {
     pub radius_deg: f64,
     pub grey: u8,
     pub motion: TargetMotion,
+    /// `range_m` or `range_points_s_m`: the target's distance from the head
+    /// frame's origin, metres; `None`: infinitely far (a direction only, the
+    /// same for every camera).
+    pub range: Option<RangeScript>,
+}
+
+/// The simulated target's distance from the head frame's origin.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RangeScript {
+    /// `range_m`: always this far.
+    Constant { m: f64 },
+    /// `range_points_s_m`: piecewise-linear through `(time_s, m)` points, held after the last.
+    Waypoints { points_s_m: Vec<(f64, f64)> },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -251,6 +264,9 @@ pub enum PlannerKind {
 /// plan must be ready well before.
 pub const DEFAULT_DEADLINE_FRACTION: f64 = 0.25;
 
+/// `vision.direction_std_deg` when absent (docs/bring-up.md says how it was measured).
+pub const DEFAULT_DIRECTION_STD_DEG: f64 = 0.03;
+
 /// The chapter-5 planner's model: a ring target model as in thesis 7.2
 /// (case 1), the reward R for a capture and the horizon N of (5.10).
 #[derive(Debug, Clone, PartialEq)]
@@ -275,6 +291,10 @@ pub struct DpPlannerConfig {
 pub struct SideConfig {
     pub name: String,
     pub mount_yaw_deg: f64,
+    /// `mount_position_m`: where the unit's pan and tilt axes cross, head
+    /// frame, metres (the camera's centre, taken to sit on them); `[0, 0, 0]`
+    /// by default. Two sides' positions are the baseline of the range.
+    pub mount_position_m: [f64; 3],
     pub regions: Vec<usize>,
     pub start_region: usize,
     pub camera: CameraConfig,
@@ -436,6 +456,10 @@ pub struct VisionConfig {
     /// `vision.scan_max_head_speed_deg_s`: frames exposed while the head
     /// turned faster than this are not searched whole.
     pub scan_max_head_speed_deg_s: f64,
+    /// `vision.direction_std_deg`: one standard deviation of a line of sight's
+    /// direction (the detection's pixel and the unit's angles together),
+    /// per axis across it; the range's uncertainty is carried from it.
+    pub direction_std_deg: f64,
 }
 
 /// `[vision]` keys of the windowed NCC tracker (thesis 7.3).

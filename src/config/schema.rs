@@ -188,12 +188,50 @@ fn read_target(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<TargetCon
         }
         _ => None,
     };
+    let range = read_range(&mut s, p);
     s.finish(p);
     Some(TargetConfig {
         radius_deg: radius_deg?,
         grey: grey?,
         motion: motion?,
+        range: range?,
     })
+}
+
+/// The target's range: `range_m` (constant) or `range_points_s_m` (waypoints),
+/// at most one of them; neither: infinitely far.
+fn read_range(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<Option<RangeScript>> {
+    const MIN_M: f64 = 0.05;
+    const MAX_M: f64 = 1e4;
+    match (s.has("range_m"), s.has("range_points_s_m")) {
+        (false, false) => Some(None),
+        (true, true) => {
+            s.optional(
+                "range_points_s_m",
+                (),
+                "either range_m or range_points_s_m, not both",
+                p,
+                |_| None,
+            );
+            s.optional("range_m", (), "", p, |_| Some(()));
+            None
+        }
+        (true, false) => s
+            .number("range_m", MIN_M, MAX_M, p)
+            .map(|m| Some(RangeScript::Constant { m })),
+        (false, true) => {
+            let expected = format!(
+                "a non-empty array of [time_s, m] pairs with increasing times, each range from {MIN_M} to {MAX_M} m"
+            );
+            s.required("range_points_s_m", &expected, p, |v| {
+                let points = time_value_pairs(v)?;
+                points
+                    .iter()
+                    .all(|&(_, m)| (MIN_M..=MAX_M).contains(&m))
+                    .then_some(Some(RangeScript::Waypoints { points_s_m: points }))
+            })
+        }
+    }
 }
 
 fn read_markov(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<TargetMotion> {
@@ -270,6 +308,16 @@ fn read_axis_script(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<Axis
 }
 
 fn read_waypoints(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
+    let expected = "a non-empty array of [time_s, deg] pairs with increasing times";
+    s.required("points_s_deg", expected, p, |v| {
+        time_value_pairs(v).map(|points| AxisScript::Waypoints {
+            points_s_deg: points,
+        })
+    })
+}
+
+/// A non-empty array of `[time_s, value]` pairs with increasing times from 0 on.
+fn time_value_pairs(v: &toml::de::DeValue<'_>) -> Option<Vec<(f64, f64)>> {
     use toml::de::DeValue;
     let number = |v: &DeValue<'_>| match v {
         DeValue::Float(x) => x.as_str().parse::<f64>().ok().filter(|x| x.is_finite()),
@@ -278,30 +326,25 @@ fn read_waypoints(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisS
             .map(|v| v as f64),
         _ => None,
     };
-    let expected = "a non-empty array of [time_s, deg] pairs with increasing times";
-    s.required("points_s_deg", expected, p, |v| {
-        let DeValue::Array(items) = v else {
+    let DeValue::Array(items) = v else {
+        return None;
+    };
+    let mut points = Vec::with_capacity(items.len());
+    for item in items.iter() {
+        let DeValue::Array(pair) = item.get_ref() else {
             return None;
         };
-        let mut points = Vec::with_capacity(items.len());
-        for item in items.iter() {
-            let DeValue::Array(pair) = item.get_ref() else {
-                return None;
-            };
-            if pair.len() != 2 {
-                return None;
-            }
-            let time_s = number(pair.first()?.get_ref())?;
-            let deg = number(pair.get(1)?.get_ref())?;
-            if points.last().is_some_and(|&(t, _)| time_s <= t) || time_s < 0.0 {
-                return None;
-            }
-            points.push((time_s, deg));
+        if pair.len() != 2 {
+            return None;
         }
-        (!points.is_empty()).then_some(AxisScript::Waypoints {
-            points_s_deg: points,
-        })
-    })
+        let time_s = number(pair.first()?.get_ref())?;
+        let value = number(pair.get(1)?.get_ref())?;
+        if points.last().is_some_and(|&(t, _)| time_s <= t) || time_s < 0.0 {
+            return None;
+        }
+        points.push((time_s, value));
+    }
+    (!points.is_empty()).then_some(points)
 }
 
 fn read_regions(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RingRegions> {
@@ -399,6 +442,22 @@ fn read_side(
 ) -> Option<SideConfig> {
     let max_region = ring.map_or(360, |r| r.count as i64);
     let mount_yaw_deg = s.number("mount_yaw_deg", -180.0, 180.0, p);
+    let mount_position_m = s.optional(
+        "mount_position_m",
+        [0.0; 3],
+        "three numbers [x, y, z], metres in the head frame, each within +-10",
+        p,
+        |v| {
+            let toml::de::DeValue::Array(items) = v else {
+                return None;
+            };
+            let values: Vec<f64> = items
+                .iter()
+                .map(|item| as_f64_value(item.get_ref()).filter(|x| x.abs() <= 10.0))
+                .collect::<Option<_>>()?;
+            <[f64; 3]>::try_from(values).ok()
+        },
+    );
     let regions = s
         .integer_list("regions", 1, max_region, p)
         .map(|v| v.into_iter().map(|r| r as usize).collect::<Vec<_>>());
@@ -449,6 +508,7 @@ fn read_side(
     Some(SideConfig {
         name,
         mount_yaw_deg: mount_yaw_deg?,
+        mount_position_m: mount_position_m?,
         regions: regions?,
         start_region: start_region?,
         camera: camera?,
@@ -812,6 +872,14 @@ fn read_vision(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<VisionCon
         optional_number(&mut s, "occlusion_strip_fraction", 0.25, 0.0, 0.45, p);
     let scan_max_head_speed_deg_s =
         optional_number(&mut s, "scan_max_head_speed_deg_s", 20.0, 0.0, 1e4, p);
+    let direction_std_deg = optional_number(
+        &mut s,
+        "direction_std_deg",
+        DEFAULT_DIRECTION_STD_DEG,
+        1e-4,
+        10.0,
+        p,
+    );
     s.finish(p);
     Some(VisionConfig {
         detector: detector?,
@@ -825,6 +893,7 @@ fn read_vision(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<VisionCon
         },
         occlusion_strip_fraction: occlusion_strip_fraction?,
         scan_max_head_speed_deg_s: scan_max_head_speed_deg_s?,
+        direction_std_deg: direction_std_deg?,
     })
 }
 
@@ -854,6 +923,14 @@ fn read_record(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<RecordCon
         max_bytes: max_bytes?,
         keep_files: keep_files?,
     })
+}
+
+/// A finite number (an integer counts).
+fn as_f64_value(v: &toml::de::DeValue<'_>) -> Option<f64> {
+    match v {
+        toml::de::DeValue::Float(x) => x.as_str().parse::<f64>().ok().filter(|x| x.is_finite()),
+        other => as_i64_value(other).map(|i| i as f64),
+    }
 }
 
 fn as_i64_value(v: &toml::de::DeValue<'_>) -> Option<i64> {

@@ -47,6 +47,8 @@ use crate::planner::dp_scan::{DpScan, DpScanError};
 use crate::planner::region_sweep::RegionSweep;
 use crate::planner::task::{BeliefReport, PlannerStats, PlannerTask, ScanPolicy};
 use crate::ptu::LinkStats;
+use crate::range::pairing::{SideGeometry, StereoRange};
+use crate::range::task::{RangeStats, RangeTask};
 use crate::ptu::driver::session::SessionSettings;
 use crate::ptu::driver::task::DriverTask;
 use crate::ptu::emulator::core::EmulatorSettings;
@@ -66,6 +68,8 @@ use crate::vision::task::{VisionStats, VisionTask};
 const MEASUREMENT_QUEUE: usize = 4;
 const COMMAND_QUEUE: usize = 8;
 const REPORT_QUEUE: usize = 16;
+/// Room for a few frames of every side's sightings.
+const SIGHTING_QUEUE: usize = 16;
 
 /// The handles of one side's tasks.
 pub struct SideTasks {
@@ -81,6 +85,8 @@ pub struct SideTasks {
 pub struct Graph {
     pub sides: Vec<SideTasks>,
     pub planner: JoinHandle<PlannerStats>,
+    /// The range of a target two sides hold (`range::task`).
+    pub range: JoinHandle<RangeStats>,
     /// The planner's belief, for the live status.
     pub planner_belief: watch::Receiver<Option<BeliefReport>>,
     /// Emulated units (sides with `port = "emulator"`), alive until the graph is dropped.
@@ -347,6 +353,9 @@ pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<
     let scene = scene.map(SharedScene::new);
     let simulated_world = scene.is_some();
     let (report_tx, report_rx) = mpsc::channel::<SideReport>(REPORT_QUEUE);
+    // Every side's lines of sight, for the range; one side alone has none.
+    let (sighting_tx, sighting_rx) = mpsc::channel(SIGHTING_QUEUE);
+    let sighting_tx = (config.sides.len() >= 2).then_some(sighting_tx);
     let mut request_txs = Vec::new();
     let mut sides = Vec::new();
     for (index, side) in config.sides.iter().enumerate() {
@@ -415,6 +424,7 @@ pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<
             detector: frame_vision(&config.vision, camera_model(&side.camera))?,
             frames: frame_rx,
             measurements: measurement_tx,
+            sightings: sighting_tx.clone(),
             cancel: cancel.clone(),
         };
         let control = ControlTask {
@@ -507,6 +517,27 @@ pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<
         });
     }
     drop(report_tx);
+    drop(sighting_tx);
+    let range = RangeTask {
+        clock,
+        stereo: StereoRange::new(
+            config
+                .sides
+                .iter()
+                .map(|s| SideGeometry {
+                    name: s.name.clone(),
+                    mount_yaw_deg: s.mount_yaw_deg,
+                    position_m: s.mount_position_m,
+                })
+                .collect(),
+            config.vision.direction_std_deg,
+            Duration::from_secs_f64(1.0 / config.head.frame_rate_hz),
+        ),
+        side_names: config.sides.iter().map(|s| s.name.clone()).collect(),
+        sightings: sighting_rx,
+        records: records.clone(),
+        cancel: cancel.clone(),
+    };
     let policy = match &config.planner.kind {
         PlannerKind::Sweep => ScanPolicy::Sweep(RegionSweep::new(config)),
         PlannerKind::MarkovDp(dp) => ScanPolicy::MarkovDp(Box::new(DpScan::new(config, dp)?)),
@@ -526,6 +557,7 @@ pub fn spawn(config: &Config, backends: Backends, wiring: Wiring<'_>) -> Result<
         sides,
         planner_belief,
         planner: spawn_named("planner".to_string(), ended, planner.run()),
+        range: spawn_named("range".to_string(), ended, range.run()),
         emulators: emulators.into_iter().map(|(_, e)| e).collect(),
         simulated_world,
     })

@@ -297,6 +297,7 @@ fn empty_snapshot(config: &Config, meta: &Meta) -> StatusSnapshot {
         config_reloads: meta.reloads,
         sides: Vec::with_capacity(config.sides.len()),
         planner: PlannerStatus::default(),
+        range: None,
     }
 }
 
@@ -502,6 +503,7 @@ impl Publisher {
                     .as_ref()
                     .and_then(|r| summarise_belief(&r.belief, &r.assigned)),
             },
+            range: self.board.range(),
         }
     }
 }

@@ -38,6 +38,42 @@ pub struct StatusSnapshot {
     pub config_reloads: u64,
     pub sides: Vec<SideStatus>,
     pub planner: PlannerStatus,
+    /// The latest range of a target two sides held (`range::task`); `None`
+    /// until there is one. Its `t_s` says how old it is.
+    #[serde(default)]
+    pub range: Option<RangeStatus>,
+}
+
+/// A target's range from two sides' lines of sight (the recording's `range` line).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeStatus {
+    /// When it was made, and the exposure of its frames, run seconds.
+    pub t_s: f64,
+    pub captured_s: f64,
+    pub sides: [String; 2],
+    /// From the midpoint of the two units, metres; one standard deviation,
+    /// and two (the 95 % bound).
+    pub range_m: f64,
+    pub range_std_m: f64,
+    pub range_uncertainty_m: f64,
+    /// The target, head frame, metres.
+    pub point_m: [f64; 3],
+    pub vergence_deg: f64,
+}
+
+impl From<&crate::recorder::format::RangeRecord> for RangeStatus {
+    fn from(r: &crate::recorder::format::RangeRecord) -> RangeStatus {
+        RangeStatus {
+            t_s: r.t_s,
+            captured_s: r.captured_s,
+            sides: r.sides.clone(),
+            range_m: r.range_m,
+            range_std_m: r.range_std_m,
+            range_uncertainty_m: r.range_uncertainty_m,
+            point_m: r.point_m,
+            vergence_deg: r.vergence_deg,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -404,6 +440,7 @@ pub struct StatusBoard {
 struct BoardState {
     sides: Vec<SideWatch>,
     last_requests: Vec<Option<PlanRequest>>,
+    range: Option<RangeStatus>,
 }
 
 impl StatusBoard {
@@ -413,6 +450,7 @@ impl StatusBoard {
             state: Mutex::new(BoardState {
                 sides: vec![SideWatch::default(); side_names.len()],
                 last_requests: vec![None; side_names.len()],
+                range: None,
             }),
             side_names,
             events,
@@ -443,6 +481,11 @@ impl StatusBoard {
             ),
             Err(_) => (Vec::new(), Vec::new()),
         }
+    }
+
+    /// The latest range, if any.
+    pub fn range(&self) -> Option<RangeStatus> {
+        self.state.lock().ok().and_then(|state| state.range.clone())
     }
 
     fn index(&self, side: &str) -> Option<usize> {
@@ -498,6 +541,11 @@ impl RecordTap for StatusBoard {
                             horizon: plan.horizon,
                         });
                     }
+                }
+            }
+            Record::Range(range) => {
+                if let Ok(mut state) = self.state.lock() {
+                    state.range = Some(RangeStatus::from(range));
                 }
             }
             Record::Header(_) | Record::End(_) | Record::Truth(_) => {}

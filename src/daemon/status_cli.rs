@@ -223,5 +223,26 @@ pub fn human(s: &StatusSnapshot) -> String {
                 b.entropy_bits
             ))
     ));
+    out.push('\n');
+    out.push_str(&range_line(s));
     out
+}
+
+/// The range line of the human status.
+fn range_line(s: &StatusSnapshot) -> String {
+    match &s.range {
+        None => "range: none (no two sides have held the target at once)".to_string(),
+        Some(r) => format!(
+            "range: {:.3} m +- {:.3} m (95 %), {} and {}, vergence {:.2} deg, target at ({:.3}, {:.3}, {:.3}) m, {:.2} s ago",
+            r.range_m,
+            r.range_uncertainty_m,
+            r.sides[0],
+            r.sides[1],
+            r.vergence_deg,
+            r.point_m[0],
+            r.point_m[1],
+            r.point_m[2],
+            (s.t_s - r.t_s).max(0.0),
+        ),
+    }
 }

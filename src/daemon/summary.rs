@@ -7,6 +7,7 @@ use crate::control::task::ControlStats;
 use crate::messages::CameraStats;
 use crate::planner::task::PlannerStats;
 use crate::ptu::LinkStats;
+use crate::range::task::RangeStats;
 use crate::recorder::task::RecorderStats;
 use crate::vision::task::VisionStats;
 
@@ -54,6 +55,8 @@ pub struct Summary {
     pub wall_s: f64,
     pub sides: Vec<SideSummary>,
     pub planner: PlannerStats,
+    /// The range of a target two sides held (`range::task`).
+    pub range: RangeStats,
     pub recording: Option<RecordingSummary>,
     /// Tasks that panicked, with their message.
     pub failures: Vec<String>,
@@ -124,6 +127,13 @@ impl fmt::Display for Summary {
             "planner: {} requests, {} reports",
             self.planner.requests, self.planner.reports
         )?;
+        if self.range.ranges + self.range.refused > 0 {
+            writeln!(
+                f,
+                "range: {} ranges from two sides' lines of sight ({} pairs refused)",
+                self.range.ranges, self.range.refused
+            )?;
+        }
         if let Some(r) = &self.recording {
             write!(
                 f,

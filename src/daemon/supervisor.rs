@@ -255,7 +255,7 @@ async fn supervise(
     cancel.cancel();
     let run_s = seconds(clock.now());
     let simulated_world = graph.simulated_world;
-    let (sides, planner, failures) = collect(graph).await;
+    let (sides, planner, range, failures) = collect(graph).await;
     records.record(Record::End(End {
         t_s: run_s,
         reason: stop.to_string(),
@@ -302,6 +302,7 @@ async fn supervise(
         wall_s: 0.0,
         sides,
         planner,
+        range,
         recording,
         failures,
         simulated_world,
@@ -335,6 +336,7 @@ async fn collect(
 ) -> (
     Vec<SideSummary>,
     crate::planner::task::PlannerStats,
+    crate::range::task::RangeStats,
     Vec<String>,
 ) {
     let mut failures = Vec::new();
@@ -353,8 +355,9 @@ async fn collect(
         });
     }
     let planner = join("head", "planner", graph.planner, &mut failures).await;
+    let range = join("head", "range", graph.range, &mut failures).await;
     drop(graph.emulators);
-    (sides, planner, failures)
+    (sides, planner, range, failures)
 }
 
 async fn join<T: Default>(

@@ -434,6 +434,7 @@ impl LiveTask {
                     Record::Header(_) => 0.0,
                     Record::Cycle(c) => c.t_s,
                     Record::Plan(p) => p.t_s,
+                    Record::Range(r) => r.t_s,
                     Record::End(e) => e.t_s,
                     Record::Truth(_) => return 0,
                 };
@@ -490,7 +491,8 @@ impl LiveTask {
                 c.end.log_with_time(&topics::end(&end, lost), at(end.t_s));
                 1
             }
-            Record::Truth(_) => 0,
+            // On the records topic only (above).
+            Record::Range(_) | Record::Truth(_) => 0,
         }
     }
 }

@@ -58,6 +58,10 @@ pub struct TargetTruth {
     pub elevation_deg: f64,
     /// Where its centre projects in the image, if in front of the camera and inside the frame.
     pub pixel: Option<[f64; 2]>,
+    /// Its position, head frame, metres, when it is at a range
+    /// (`sim.target.range_m`); absent when infinitely far.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_m: Option<[f64; 3]>,
 }
 
 /// What vision made of one frame.
@@ -71,6 +75,20 @@ pub struct Measurement {
     pub best_score: Option<f64>,
     /// Frames this camera produced that vision never saw, up to this one.
     pub frames_dropped: u64,
+}
+
+/// What one frame said of the target's line of sight, for the range
+/// (`vision::range_task`): every frame sends one, seen or not.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    pub side: SideIndex,
+    pub frame_index: u64,
+    pub captured: Duration,
+    /// The unit's (pan, tilt) at exposure, degrees, if known (the frame's).
+    pub head_pose_deg: Option<[f64; 2]>,
+    /// The detection's measured errors (delta-psi, delta-theta, thesis Fig.
+    /// 6.1b) in the unit frame, degrees; `None`: no target in this frame.
+    pub measured_deg: Option<[f64; 2]>,
 }
 
 /// A target seen in a frame.

@@ -17,6 +17,12 @@
 //!   `frames_dropped` (so far), and in simulation `truth` (`pan_deg`,
 //!   `tilt_deg`, `target` with `azimuth_deg`, `elevation_deg`, `pixel`).
 //! - `plan`: the planner sent `side` to `region` (`step`, direction).
+//! - `range`: two sides held the target in frames of one instant and their
+//!   lines of sight were triangulated (`range::pairing`): `sides`, `frames`,
+//!   `captured_s`, `range_m` (from the midpoint of the two units),
+//!   `range_std_m`, `range_uncertainty_m` (two standard deviations: the
+//!   true range lies within it 95 % of the time), `point_m`, `miss_m`,
+//!   `vergence_deg`.
 //! - `end` (last line): `t_s` and why the run stopped.
 //!
 //! Times are seconds since the start of the run. Angles in degrees, PTU
@@ -39,6 +45,7 @@ pub enum Record {
     Header(Header),
     Cycle(Cycle),
     Plan(Plan),
+    Range(RangeRecord),
     End(End),
     /// The simulator's truth of one frame, from the simulated camera. Never
     /// written as a line of its own: the recorder puts it into the `truth` of
@@ -92,6 +99,30 @@ pub struct Plan {
     /// absent for the sweep.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub horizon: Option<usize>,
+}
+
+/// A range of the target from two sides' lines of sight of one instant.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RangeRecord {
+    /// When the range was made (the later sighting arrived).
+    pub t_s: f64,
+    /// The two sides and the frames, in configuration order.
+    pub sides: [String; 2],
+    pub frames: [u64; 2],
+    /// The later of the two frames' exposures.
+    pub captured_s: f64,
+    /// Distance of the target from the midpoint of the two units, metres.
+    pub range_m: f64,
+    /// One standard deviation of `range_m`, from `vision.direction_std_deg`.
+    pub range_std_m: f64,
+    /// Two standard deviations: the range's 95 % bound.
+    pub range_uncertainty_m: f64,
+    /// The target, head frame, metres.
+    pub point_m: [f64; 3],
+    /// How far apart the two lines pass at their closest, metres.
+    pub miss_m: f64,
+    /// The angle between the two lines of sight, degrees.
+    pub vergence_deg: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -192,7 +192,7 @@ impl RecorderTask {
                     continue;
                 }
                 Record::Cycle(cycle) => cycle.truth = truths.take(&cycle.side, cycle.frame),
-                Record::Header(_) | Record::Plan(_) | Record::End(_) => {}
+                Record::Header(_) | Record::Plan(_) | Record::Range(_) | Record::End(_) => {}
             }
             if self.settings.has_changed().unwrap_or(false) {
                 let new = *self.settings.borrow_and_update();

@@ -224,6 +224,7 @@ impl SimCameraTask {
                 azimuth_deg,
                 elevation_deg,
                 pixel,
+                position_m: truth.target_position_m,
             }
         });
         let frame = Frame {

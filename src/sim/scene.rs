@@ -12,13 +12,13 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use tokio::sync::watch;
 
-use crate::config::{Config, StartPointing, wrap_deg};
+use crate::config::{Config, RangeScript, StartPointing, wrap_deg};
 use crate::messages::{PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::emulator::pty::PtyEmulator;
 use crate::ptu::motion::axis::{AxisRefusal, TrueMotion};
 use crate::ptu::motion::unit::SimPtu;
 use crate::sim::ptu_emulated::MotionTrack;
-use crate::sim::target::SimTarget;
+use crate::sim::target::{SimTarget, line_of_sight, range_m};
 use crate::sim::world::Background;
 use crate::vision::geometry::{CameraPose, direction};
 
@@ -42,7 +42,11 @@ pub enum ScenePtu {
 pub struct SimScene {
     ptus: Vec<ScenePtu>,
     mounts_deg: Vec<f64>,
+    /// Each unit's position on the head, metres (`mount_position_m`).
+    positions_m: Vec<[f64; 3]>,
     target: SimTarget,
+    /// The target's distance from the head's origin (`None`: infinitely far).
+    range: Option<RangeScript>,
     background: Background,
 }
 
@@ -50,8 +54,11 @@ pub struct SimScene {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SideTruth {
     pub pose: CameraPose,
-    /// Head-frame (azimuth, elevation) of the target, degrees.
+    /// Head-frame (azimuth, elevation) of the target as this side's camera
+    /// sees it from its unit's position, degrees.
     pub target_deg: Option<(f64, f64)>,
+    /// The target's position, head frame, metres (`None`: infinitely far).
+    pub target_position_m: Option<[f64; 3]>,
 }
 
 impl SideTruth {
@@ -68,6 +75,7 @@ impl SimScene {
             SimTarget::new(&config.sim.target.motion, &config.regions, config.sim.seed);
         // Where each unit starts: at 0, or looking at the target's first
         // direction (the seed's tracking experiments start with it in view).
+        let range = config.sim.target.range.clone();
         let start = match config.sim.start_pointing {
             StartPointing::Zero => None,
             StartPointing::Target => target.direction_at(Duration::ZERO),
@@ -77,6 +85,11 @@ impl SimScene {
                 .sides
                 .iter()
                 .map(|s| {
+                    // Each unit looks at the target from where it sits.
+                    let start = start.map(|d| match &range {
+                        Some(r) => line_of_sight(d, range_m(r, 0.0), &s.mount_position_m).0,
+                        None => d,
+                    });
                     let (pan, tilt) = start.map_or((0, 0), |(azimuth_deg, elevation_deg)| {
                         let per_pos = s.ptu.deg_per_pos();
                         (
@@ -91,7 +104,9 @@ impl SimScene {
                 })
                 .collect(),
             mounts_deg: config.sides.iter().map(|s| s.mount_yaw_deg).collect(),
+            positions_m: config.sides.iter().map(|s| s.mount_position_m).collect(),
             target,
+            range,
             background: Background::new(
                 config.sim.seed,
                 config.sim.world.texture_cell_deg,
@@ -162,13 +177,25 @@ impl SimScene {
                 )
             }
         };
+        let from_origin = self.target.direction_at(t);
+        // A target at a range is seen from each unit's own position; one
+        // infinitely far is the same direction for all (and costs nothing).
+        let (target_deg, target_position_m) = match (&self.range, from_origin) {
+            (Some(range), Some(d)) => {
+                let (seen, point) =
+                    line_of_sight(d, range_m(range, t.as_secs_f64()), &self.positions_m[side]);
+                (Some(seen), Some(point))
+            }
+            _ => (from_origin, None),
+        };
         SideTruth {
             pose: CameraPose {
                 mount_yaw_deg: self.mounts_deg[side],
                 pan_deg,
                 tilt_deg,
             },
-            target_deg: self.target.direction_at(t),
+            target_deg,
+            target_position_m,
         }
     }
 

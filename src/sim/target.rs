@@ -13,7 +13,10 @@ use std::time::Duration;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{AxisScript, MarkovTargetConfig, RingRegions, TargetMotion};
+use nalgebra::Vector3;
+
+use crate::config::{AxisScript, MarkovTargetConfig, RangeScript, RingRegions, TargetMotion};
+use crate::vision::geometry::{azimuth_elevation, direction};
 
 /// Position of one scripted axis at time `t_s`, degrees.
 pub fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
@@ -35,6 +38,27 @@ pub fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
         }
         AxisScript::Waypoints { points_s_deg } => waypoint_position(points_s_deg, t_s),
     }
+}
+
+/// The target's distance from the head frame's origin at time `t_s`, metres.
+pub fn range_m(script: &RangeScript, t_s: f64) -> f64 {
+    match script {
+        RangeScript::Constant { m } => *m,
+        RangeScript::Waypoints { points_s_m } => waypoint_position(points_s_m, t_s),
+    }
+}
+
+/// The head-frame (azimuth, elevation), degrees, of a target in direction
+/// `(azimuth_deg, elevation_deg)` from the head frame's origin at `range_m`,
+/// seen from `from_m`; and the target's position, metres.
+pub fn line_of_sight(
+    (azimuth_deg, elevation_deg): (f64, f64),
+    range_m: f64,
+    from_m: &[f64; 3],
+) -> ((f64, f64), [f64; 3]) {
+    let point = direction(azimuth_deg, elevation_deg) * range_m;
+    let seen = azimuth_elevation(&(point - Vector3::from(*from_m)));
+    (seen, [point.x, point.y, point.z])
 }
 
 fn waypoint_position(points: &[(f64, f64)], t_s: f64) -> f64 {

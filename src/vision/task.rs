@@ -8,7 +8,7 @@
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
-use crate::messages::{Detection, Frame, Measurement, SideIndex};
+use crate::messages::{Detection, Frame, Measurement, SideIndex, Sighting};
 use crate::vision::detector::DarkDiscDetector;
 use crate::vision::image::GreyImage;
 use crate::vision::target::{HeadMotion, TargetVision};
@@ -51,6 +51,10 @@ pub struct VisionTask {
     pub detector: FrameVision,
     pub frames: watch::Receiver<Option<Frame>>,
     pub measurements: mpsc::Sender<Measurement>,
+    /// Every frame's line of sight, for the range (`vision::range_task`);
+    /// never dropped, like the measurements (the range task keeps up: it
+    /// does a few dozen flops per frame).
+    pub sightings: Option<mpsc::Sender<Sighting>>,
     pub cancel: CancellationToken,
 }
 
@@ -89,6 +93,17 @@ impl VisionTask {
                 best_score,
                 frames_dropped: stats.frames_dropped,
             };
+            if let Some(sightings) = &self.sightings {
+                let sighting = Sighting {
+                    side: self.side,
+                    frame_index: frame.index,
+                    captured: frame.captured,
+                    head_pose_deg: frame.head_pose_deg,
+                    measured_deg: detection.map(|d| [d.delta_psi_deg, d.delta_theta_deg]),
+                };
+                // The range task gone (at shutdown) is no reason to stop.
+                let _ = sightings.send(sighting).await;
+            }
             if self.measurements.send(measurement).await.is_err() {
                 break;
             }
