@@ -273,9 +273,14 @@ async fn supervise(
     cancel.cancel();
     let run_s = seconds(clock.now());
     let simulated_world = graph.as_ref().is_some_and(|g| g.simulated_world);
-    let (sides, planner, failures) = match graph {
+    let (sides, planner, range, failures) = match graph {
         Some(graph) => collect(graph).await,
-        None => (Vec::new(), PlannerStats::default(), Vec::new()),
+        None => (
+            Vec::new(),
+            PlannerStats::default(),
+            crate::range::task::RangeStats::default(),
+            Vec::new(),
+        ),
     };
     records.record(Record::End(End {
         t_s: run_s,
@@ -323,6 +328,7 @@ async fn supervise(
         wall_s: 0.0,
         sides,
         planner,
+        range,
         recording,
         failures,
         simulated_world,
@@ -386,6 +392,7 @@ async fn collect(
 ) -> (
     Vec<SideSummary>,
     crate::planner::task::PlannerStats,
+    crate::range::task::RangeStats,
     Vec<String>,
 ) {
     let mut failures = Vec::new();
@@ -404,8 +411,9 @@ async fn collect(
         });
     }
     let planner = join("head", "planner", graph.planner, &mut failures).await;
+    let range = join("head", "range", graph.range, &mut failures).await;
     drop(graph.emulators);
-    (sides, planner, failures)
+    (sides, planner, range, failures)
 }
 
 async fn join<T: Default>(
