@@ -29,9 +29,10 @@ done
 cp "$work/sim-sinusoid_1.0hz.svg" docs/sinusoid_1.0hz.svg
 cp "$work/sim-constant_accel_300.svg" docs/constant_accel_300.svg
 
-# chameleon plan --plot: Fig. 7.2 (two cameras), 7.3 (four cameras), 7.4 (the hemisphere).
+# chameleon plan --plot: Fig. 7.2 (two cameras), 7.3 (four cameras), 7.4 (the hemisphere),
+# 60 steps with no target (a found target ends the run).
 for scenario in scan_1d_two_cameras scan_1d_four_cameras scan_2d_hemisphere; do
-    "$bin" plan --scenario "config/$scenario.toml" --steps 60 --plot "$work/plan-$scenario.svg" >/dev/null
+    "$bin" plan --scenario "config/$scenario.toml" --steps 60 --no-target --plot "$work/plan-$scenario.svg" >/dev/null
     png "plan-$scenario"
 done
 
