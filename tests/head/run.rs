@@ -127,7 +127,6 @@ fn check_recording(recording: &str, summary: &chameleon::daemon::Summary) {
 
 #[test]
 fn sigterm_stops_the_head_halts_both_units_and_exits_0() {
-    use std::io::BufRead;
     let mut child = binary()
         .arg("run")
         .env("RUST_LOG", "info")
@@ -137,21 +136,8 @@ fn sigterm_stops_the_head_halts_both_units_and_exits_0() {
         .expect("the binary starts");
     // Stop it once the head runs (its units initialised and commanded), not
     // at a fixed time: on a loaded machine the start-up alone can take seconds.
-    let stderr_pipe = child.stderr.take().expect("stderr is piped");
-    let (running_tx, running_rx) = std::sync::mpsc::channel();
-    let reader = std::thread::spawn(move || {
-        let mut lines = String::new();
-        for line in std::io::BufReader::new(stderr_pipe).lines() {
-            let Ok(line) = line else { break };
-            if line.contains("head running") {
-                let _ = running_tx.send(());
-            }
-            lines.push_str(&line);
-            lines.push('\n');
-        }
-        lines
-    });
-    let running = running_rx.recv_timeout(Duration::from_secs(120)).is_ok();
+    let (running, reader) =
+        crate::support::wait_for_stderr_line(&mut child, "head running", Duration::from_secs(120));
     std::thread::sleep(Duration::from_millis(500));
     let status = std::process::Command::new("kill")
         .args(["-TERM", &child.id().to_string()])

@@ -40,6 +40,8 @@ fn start(config: &Path, extra: &[&str]) -> Child {
         .arg("--config")
         .arg(config)
         .args(extra)
+        // The tests read its info lines ("head running", ...).
+        .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -169,7 +171,7 @@ fn sighup_with_a_broken_configuration_keeps_the_running_one() {
     let socket = dir.path().join("status.sock");
     let good = config_text(&[], &socket);
     let config = crate::support::write(dir.path(), "head.toml", &good);
-    let mut child = start(&config, &["--realtime"]);
+    let mut child = start(&config, &[]);
     let first = wait_running(&socket, &mut child, Duration::from_secs(20));
     assert_eq!(first["config_reloads"], 0);
     // A broken file: refused, the head goes on.
@@ -550,14 +552,20 @@ fn sigterm_while_the_units_still_home_does_not_wait_for_them() {
         "head.toml",
         &config_text(&["emulator", "emulator"], &socket),
     );
-    let child = start(&config, &[]);
-    // The daemon's emulated units home for 2 s after power-up.
-    std::thread::sleep(Duration::from_millis(700));
+    let mut child = start(&config, &[]);
+    // The daemon's emulated units power up and home for 2 s when the graph
+    // starts ("head running"); the stop comes 0.5 s into their homing (not at
+    // a fixed time from the process' start: the tables load first).
+    let (running, reader) =
+        crate::support::wait_for_stderr_line(&mut child, "head running", Duration::from_secs(120));
+    std::thread::sleep(Duration::from_millis(500));
     let sent_at = Instant::now();
     signal(&child, "TERM");
     let output = child.wait_with_output().expect("the binary ends");
     let stop_ms = sent_at.elapsed().as_secs_f64() * 1e3;
-    let (stdout, stderr) = text(&output);
+    let stderr = reader.join().expect("the stderr reader");
+    let (stdout, _) = text(&output);
+    assert!(running, "the head never ran: {stderr}");
     assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
     assert!(stdout.contains("stopped: SIGTERM received"), "{stdout}");
     assert!(stop_ms < 300.0, "stopping took {stop_ms:.0} ms: {stderr}");

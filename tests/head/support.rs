@@ -45,3 +45,29 @@ pub fn cycles(recording: &[u8]) -> Vec<&str> {
         .filter(|line| line.starts_with("{\"kind\":\"cycle\""))
         .collect()
 }
+
+/// Takes `child`'s stderr and reads it on a thread until it ends; returns once
+/// a line containing `needle` has been read (true) or `within` has passed
+/// (false), with the thread that hands back everything read.
+pub fn wait_for_stderr_line(
+    child: &mut std::process::Child,
+    needle: &'static str,
+    within: std::time::Duration,
+) -> (bool, std::thread::JoinHandle<String>) {
+    use std::io::BufRead;
+    let pipe = child.stderr.take().expect("stderr is piped");
+    let (seen_tx, seen_rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        let mut lines = String::new();
+        for line in std::io::BufReader::new(pipe).lines() {
+            let Ok(line) = line else { break };
+            if line.contains(needle) {
+                let _ = seen_tx.send(());
+            }
+            lines.push_str(&line);
+            lines.push('\n');
+        }
+        lines
+    });
+    (seen_rx.recv_timeout(within).is_ok(), reader)
+}
