@@ -9,6 +9,7 @@
 //! (`frame_rate_hz`, `mount_yaw_deg`, `accel_pos_s2`: positions per second
 //! squared, a "position" being one step of the PTU).
 
+pub mod camera_info;
 pub mod reader;
 mod schema;
 
@@ -631,14 +632,20 @@ impl Config {
     }
 
     /// Validates the text of the file at `path`: as [`Config::from_toml`], and a relative
-    /// `mpc.tables_dir` is taken relative to the file's folder (not to the working
-    /// directory, which under systemd is `/`).
+    /// `mpc.tables_dir` or `camera_info` is taken relative to the file's folder (not to
+    /// the working directory, which under systemd is `/`).
     pub fn from_file_text(text: &str, path: &Path) -> Result<Config, ConfigError> {
-        let mut config = Config::from_toml(text, &path.display().to_string())?;
+        let base = path.parent().unwrap_or(Path::new(""));
+        let read = |name: &str| {
+            let file = base.join(name);
+            std::fs::read_to_string(&file)
+                .map_err(|e| format!("cannot read {}: {e}", file.display()))
+        };
+        let mut config = schema::read(text, &path.display().to_string(), Some(&read))
+            .map_err(ConfigError::Invalid)?;
         if let Some(dir) = &config.mpc.tables_dir
             && dir.is_relative()
         {
-            let base = path.parent().unwrap_or(Path::new(""));
             config.mpc.tables_dir = Some(base.join(dir));
         }
         Ok(config)
@@ -646,7 +653,7 @@ impl Config {
 
     /// Validates a document; `origin` names it in messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        schema::read(text, origin).map_err(ConfigError::Invalid)
+        schema::read(text, origin, None).map_err(ConfigError::Invalid)
     }
 
     /// The side named `name`.

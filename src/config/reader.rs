@@ -48,7 +48,13 @@ pub struct Problems<'s> {
     origin: String,
     source: &'s str,
     list: Vec<Problem>,
+    /// Reads a file the document names (relative to the document's folder).
+    files: Option<ReadFile<'s>>,
 }
+
+/// Reads a file a configuration names, by the path written in it; the error
+/// says why it could not.
+pub type ReadFile<'s> = &'s dyn Fn(&str) -> Result<String, String>;
 
 impl<'s> Problems<'s> {
     pub fn new(origin: &str, source: &'s str) -> Self {
@@ -56,6 +62,25 @@ impl<'s> Problems<'s> {
             origin: origin.to_string(),
             source,
             list: Vec::new(),
+            files: None,
+        }
+    }
+
+    /// Problems of a document that may name other files, read by `files`.
+    pub fn with_files(mut self, files: ReadFile<'s>) -> Self {
+        self.files = Some(files);
+        self
+    }
+
+    /// The text of the file at `path` (as written in the document).
+    pub fn read_file(&self, path: &str) -> Result<String, String> {
+        match self.files {
+            Some(files) => files(path),
+            None => Err(
+                "a file relative to the configuration file, and this configuration is not \
+                 read from a file"
+                    .to_string(),
+            ),
         }
     }
 

@@ -4,12 +4,20 @@
 //! it is wrong (the problems are recorded), and always finishes the section so
 //! that unknown keys are reported even when known ones are wrong.
 
-use super::reader::{Problems, Section, parse_document};
+use super::camera_info::{self, CameraInfo};
+use super::reader::{Problems, ReadFile, Section, parse_document};
 use super::*;
 
 /// Reads a whole document into a validated configuration, or every problem.
-pub(super) fn read(text: &str, origin: &str) -> Result<Config, Vec<Problem>> {
+pub(super) fn read(
+    text: &str,
+    origin: &str,
+    files: Option<ReadFile<'_>>,
+) -> Result<Config, Vec<Problem>> {
     let mut problems = Problems::new(origin, text);
+    if let Some(files) = files {
+        problems = problems.with_files(files);
+    }
     let document = parse_document(text, &mut problems);
     if !problems.is_empty() {
         // A document with syntax errors is not walked: its tree is partial and
@@ -552,27 +560,11 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
     let source = read_camera_source(&mut s, p);
     let width_px = s.integer("width_px", 16, 8192, p).map(|v| v as u32);
     let height_px = s.integer("height_px", 16, 8192, p).map(|v| v as u32);
-    let fx_px = s.number("fx_px", 1.0, 1e6, p);
-    let fy_px = s.number("fy_px", 1.0, 1e6, p);
-    let cx_px = s.number("cx_px", 0.0, 8192.0, p);
-    let cy_px = s.number("cy_px", 0.0, 8192.0, p);
-    for (key, centre, size) in [("cx_px", cx_px, width_px), ("cy_px", cy_px, height_px)] {
-        if let (Some(c), Some(n)) = (centre, size) {
-            if c > f64::from(n) {
-                p.push(
-                    s.span_of(key),
-                    &s.key_path(key),
-                    &format!("a principal point inside the image (0..{n})"),
-                    format!("{c}"),
-                );
-            }
-        }
-    }
-    // Lens distortion (Brown-Conrady, geometry.rs): optional, 0 = an ideal
-    // lens, as the simulated camera's; a real camera's come from calibration.
-    let mut coefficient = |key: &str| optional_number(&mut s, key, 0.0, -100.0, 100.0, p);
-    let (k1, k2, k3) = (coefficient("k1"), coefficient("k2"), coefficient("k3"));
-    let (p1, p2) = (coefficient("p1"), coefficient("p2"));
+    let lens = if s.has("camera_info") {
+        read_camera_info(&mut s, width_px, height_px, p)
+    } else {
+        read_lens(&mut s, width_px, height_px, p)
+    };
     // The camera's rotation on its unit (geometry.rs CameraMount), from
     // `chameleon calibrate`; optional, 0 = a perfect mount. Beyond 10 degrees
     // the camera is not on its unit the way this program assumes.
@@ -595,24 +587,131 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
         Some(None)
     };
     s.finish(p);
+    let lens = lens?;
     Some(CameraConfig {
         roll_deg: roll_deg?,
         pitch_deg: pitch_deg?,
         yaw_deg: yaw_deg?,
         sim_mount_deg: sim_mount?,
         source: source?,
-        k1: k1?,
-        k2: k2?,
-        k3: k3?,
-        p1: p1?,
-        p2: p2?,
+        k1: lens.k1,
+        k2: lens.k2,
+        k3: lens.k3,
+        p1: lens.p1,
+        p2: lens.p2,
+        width_px: width_px?,
+        height_px: height_px?,
+        fx_px: lens.fx_px,
+        fy_px: lens.fy_px,
+        cx_px: lens.cx_px,
+        cy_px: lens.cy_px,
+    })
+}
+
+/// The intrinsics and distortion written as keys: `fx_px`, `fy_px`, `cx_px`,
+/// `cy_px` and the optional Brown-Conrady `k1`, `k2`, `k3`, `p1`, `p2`
+/// (geometry.rs; 0 = an ideal lens, as the simulated camera's).
+fn read_lens(
+    s: &mut Section<'_, '_>,
+    width_px: Option<u32>,
+    height_px: Option<u32>,
+    p: &mut Problems<'_>,
+) -> Option<CameraInfo> {
+    let fx_px = s.number("fx_px", 1.0, 1e6, p);
+    let fy_px = s.number("fy_px", 1.0, 1e6, p);
+    let cx_px = s.number("cx_px", 0.0, 8192.0, p);
+    let cy_px = s.number("cy_px", 0.0, 8192.0, p);
+    for (key, centre, size) in [("cx_px", cx_px, width_px), ("cy_px", cy_px, height_px)] {
+        if let (Some(c), Some(n)) = (centre, size) {
+            if c > f64::from(n) {
+                p.push(
+                    s.span_of(key),
+                    &s.key_path(key),
+                    &format!("a principal point inside the image (0..{n})"),
+                    format!("{c}"),
+                );
+            }
+        }
+    }
+    let mut coefficient = |key: &str| optional_number(s, key, 0.0, -100.0, 100.0, p);
+    let (k1, k2, k3) = (coefficient("k1"), coefficient("k2"), coefficient("k3"));
+    let (p1, p2) = (coefficient("p1"), coefficient("p2"));
+    Some(CameraInfo {
         width_px: width_px?,
         height_px: height_px?,
         fx_px: fx_px?,
         fy_px: fy_px?,
         cx_px: cx_px?,
         cy_px: cy_px?,
+        k1: k1?,
+        k2: k2?,
+        p1: p1?,
+        p2: p2?,
+        k3: k3?,
     })
+}
+
+/// The intrinsics and distortion from `camera_info`, a checkerboard
+/// calibration's YAML file (ROS `camera_info` or OpenCV `FileStorage`,
+/// `config::camera_info`), relative to the configuration file. The keys it
+/// replaces must be absent, and its image size must be the camera's.
+fn read_camera_info(
+    s: &mut Section<'_, '_>,
+    width_px: Option<u32>,
+    height_px: Option<u32>,
+    p: &mut Problems<'_>,
+) -> Option<CameraInfo> {
+    for key in [
+        "fx_px", "fy_px", "cx_px", "cy_px", "k1", "k2", "k3", "p1", "p2",
+    ] {
+        if s.has(key) {
+            let expected = format!("no `{key}` with `camera_info` (the file gives it)");
+            s.optional(key, (), &expected, p, |_| None);
+        }
+    }
+    let path = s.string("camera_info", p)?;
+    let expected = "a ROS camera_info or OpenCV calibration YAML file";
+    let text = match p.read_file(&path) {
+        Ok(text) => text,
+        Err(e) => {
+            p.push(
+                s.span_of("camera_info"),
+                &s.key_path("camera_info"),
+                expected,
+                format!("{path}: {e}"),
+            );
+            return None;
+        }
+    };
+    let info = match camera_info::parse(&text) {
+        Ok(info) => info,
+        Err(e) => {
+            p.push(
+                s.span_of("camera_info"),
+                &s.key_path("camera_info"),
+                expected,
+                format!("{path}: {e}"),
+            );
+            return None;
+        }
+    };
+    let size = (width_px?, height_px?);
+    if size != (info.width_px, info.height_px) {
+        p.push(
+            s.span_of("camera_info"),
+            &s.key_path("camera_info"),
+            &format!(
+                "a calibration of the {} x {} image (width_px, height_px)",
+                size.0, size.1
+            ),
+            format!(
+                "{path}: calibrated at {} x {}",
+                info.width_px, info.height_px
+            ),
+        );
+        return None;
+    }
+    Some(info)
 }
 
 /// `source` and the keys that go with it: `recorded_dir` for "recorded";

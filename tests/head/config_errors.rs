@@ -301,3 +301,105 @@ fn run_refuses_tables_made_for_another_unit_with_exit_2() {
         "{stderr}"
     );
 }
+
+/// `camera.camera_info`: the intrinsics and distortion from a checkerboard
+/// calibration's YAML file, next to the configuration.
+mod camera_info {
+    use super::*;
+    use chameleon::config::Config;
+
+    const ROS: &str = "image_width: 320\nimage_height: 240\ncamera_name: right\n\
+        camera_matrix:\n  rows: 3\n  cols: 3\n  data: [441.2, 0, 158.3, 0, 440.7, 121.9, 0, 0, 1]\n\
+        distortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [\
+        -0.12, 0.03, 0.0004, -0.0007, 0.0]\n";
+
+    /// The default with the right side's lens keys replaced by `camera_info`.
+    fn with_camera_info(file: &str) -> String {
+        let lens = "fx_px = 439.6\nfy_px = 439.6\ncx_px = 159.5\ncy_px = 119.5\n";
+        let start = DEFAULT.find(lens).expect("the right side's intrinsics");
+        let coefficients = "k1 = 0.0\nk2 = 0.0\nk3 = 0.0\np1 = 0.0\np2 = 0.0\n";
+        let end = start
+            + DEFAULT[start..].find(coefficients).expect("its distortion")
+            + coefficients.len();
+        format!(
+            "{}camera_info = \"{file}\"\n{}",
+            &DEFAULT[..start],
+            &DEFAULT[end..]
+        )
+    }
+
+    #[test]
+    fn a_ros_file_next_to_the_configuration_gives_the_intrinsics() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        write(dir.path(), "right.yaml", ROS);
+        let path = write(dir.path(), "head.toml", &with_camera_info("right.yaml"));
+        // From another working directory: the path is the configuration's.
+        let config = Config::load(&path).expect("valid");
+        let right = &config.sides[0].camera;
+        assert_eq!(config.sides[0].name, "right");
+        assert_eq!(
+            (right.fx_px, right.fy_px, right.cx_px, right.cy_px),
+            (441.2, 440.7, 158.3, 121.9)
+        );
+        assert_eq!(
+            (right.k1, right.k2, right.p1, right.p2, right.k3),
+            (-0.12, 0.03, 0.0004, -0.0007, 0.0)
+        );
+        // The other side keeps its keys.
+        assert_eq!(config.sides[1].camera.fx_px, 439.6);
+        let output = binary()
+            .arg("check-config")
+            .arg(&path)
+            .output()
+            .expect("runs");
+        assert_eq!(output.status.code(), Some(0), "{:?}", text(&output));
+    }
+
+    #[test]
+    fn a_missing_bad_or_mismatched_file_or_a_duplicate_key_is_named() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        write(dir.path(), "right.yaml", ROS);
+        write(
+            dir.path(),
+            "vga.yaml",
+            &ROS.replace(
+                "image_width: 320\nimage_height: 240",
+                "image_width: 640\nimage_height: 480",
+            ),
+        );
+        write(
+            dir.path(),
+            "skewed.yaml",
+            &ROS.replace("441.2, 0, 158.3", "441.2, 2.0, 158.3"),
+        );
+        let both = with_camera_info("right.yaml").replacen(
+            "camera_info = \"right.yaml\"\n",
+            "camera_info = \"right.yaml\"\nfx_px = 400.0\n",
+            1,
+        );
+        for (text, needle) in [
+            (with_camera_info("absent.yaml"), "cannot read"),
+            (with_camera_info("vga.yaml"), "calibrated at 640 x 480"),
+            (with_camera_info("skewed.yaml"), "no skew"),
+            (both, "no `fx_px` with `camera_info`"),
+        ] {
+            let path = write(dir.path(), "head.toml", &text);
+            let output = binary()
+                .arg("check-config")
+                .arg(&path)
+                .output()
+                .expect("runs");
+            let (_, stderr) = crate::support::text(&output);
+            assert_eq!(output.status.code(), Some(2), "{needle}: {stderr}");
+            assert!(stderr.contains(needle), "{needle}: {stderr}");
+            assert!(stderr.contains("camera"), "{stderr}");
+        }
+        // Given as text (no file to be relative to), the key is refused.
+        let error = Config::from_toml(&with_camera_info("right.yaml"), "text")
+            .expect_err("no folder to read from");
+        assert!(
+            error.to_string().contains("not read from a file"),
+            "{error}"
+        );
+    }
+}
