@@ -266,6 +266,8 @@ mod tests {
             camera_deg: [0.0, 0.0],
             target_deg: Some([pan, 0.0]),
             in_fov: true,
+            pan_input_pos_s2: None,
+            pan_command_pos_s: None,
         }
     }
 
