@@ -760,47 +760,73 @@ fn reacquisition_errors(settings: TrackerSettings, anchor: AnchorFrom) -> Reacqu
     }
 }
 
+/// The fraction of the pixel (x, y) (a unit square around its centre) inside
+/// the disc of `radius` around (u, v), from `SUB` x `SUB` samples; pixels
+/// wholly inside or outside (their farthest point, at most sqrt(1/2) from
+/// the centre, on one side of the circle) are not sampled.
+fn disc_coverage(x: f64, y: f64, u: f64, v: f64, radius: f64) -> f64 {
+    const SUB: usize = 32;
+    let d = ((x - u).powi(2) + (y - v).powi(2)).sqrt();
+    if d + std::f64::consts::FRAC_1_SQRT_2 < radius {
+        return 1.0;
+    }
+    if d - std::f64::consts::FRAC_1_SQRT_2 > radius {
+        return 0.0;
+    }
+    let mut inside = 0usize;
+    for sy in 0..SUB {
+        for sx in 0..SUB {
+            let dx = x - 0.5 + (sx as f64 + 0.5) / SUB as f64 - u;
+            let dy = y - 0.5 + (sy as f64 + 0.5) / SUB as f64 - v;
+            inside += usize::from(dx * dx + dy * dy <= radius * radius);
+        }
+    }
+    inside as f64 / (SUB * SUB) as f64
+}
+
 /// Pixel locking (issue 20): a dark disc of the target's radius rendered by
 /// area coverage (the fraction of each pixel inside it, 32 x 32 samples a
 /// pixel; the simulator's renderer samples each pixel's centre only, so its
 /// disc is aliased and has no sub-pixel truth finer than its staircase) on
 /// a light, smoothly shaded background with sensor noise, its centre at
-/// fractions 0.1 .. 0.9 of a pixel on both axes (40 spots each); matched
-/// with the detector's model disc as `vision match` does (the quadratic fit
-/// refined by the correlation itself, `best_of_refined`). The mean error at every fraction stays
-/// under 0.02 px. The 3x3 quadratic fit alone, on the same frames, is
-/// printed for comparison.
+/// fractions 0.1 .. 0.9 of a pixel on both axes (200 spots each). Two
+/// estimators on the same frames: the 3x3 quadratic fit of the score map
+/// (the tracker's and the detector's), and that fit refined by the
+/// correlation itself (`best_of_refined`, what `vision match` reports). The
+/// mean error of the refinement, on each axis and at every fraction, stays
+/// under 0.02 px (the issue's bound); the fit's is bounded at what it does.
+/// The standard error of each mean is printed beside it (the noise's share
+/// of the figure).
 #[test]
 fn sub_pixel_matches_are_not_locked_to_pixels() {
+    const SPOTS: usize = 200;
+    const BOUND_PX: f64 = 0.02;
+    const QUADRATIC_BOUND_PX: f64 = 0.022;
     let radius = target_radius_px();
     let template = Template::dark_disc(radius, 32).unwrap();
     let (w, h) = (72usize, 72usize);
     let mut rng = ChaCha8Rng::seed_from_u64(20);
     let mut scratch = NccScratch::default();
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    // Mean and standard error of the mean.
+    let stats = |e: &[[f64; 2]], a: usize| {
+        let n = e.len() as f64;
+        let mean = e.iter().map(|p| p[a]).sum::<f64>() / n;
+        let var = e.iter().map(|p| (p[a] - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        (mean, (var / n).sqrt())
+    };
     let (mut worst, mut worst_quadratic) = (0.0f64, 0.0f64);
-    const SUB: usize = 32;
+    println!("| fraction | ECC x | ECC y | quadratic x | quadratic y |");
+    println!("|---|---|---|---|---|");
     for k in 1..=9 {
         let f = f64::from(k) / 10.0;
         let (mut err, mut err_quadratic) = (Vec::new(), Vec::new());
-        for spot in 0..40 {
-            let (u, v) = (
-                34.0 + f64::from(spot % 3) + f,
-                33.0 + f64::from(spot % 4) + f,
-            );
+        for spot in 0..SPOTS {
+            let (u, v) = (34.0 + (spot % 3) as f64 + f, 33.0 + (spot % 4) as f64 + f);
             let (gx, gy) = (rng.random_range(-0.4..0.4), rng.random_range(-0.4..0.4));
             let frame: Vec<u8> = (0..w * h)
                 .map(|i| {
                     let (x, y) = ((i % w) as f64, (i / w) as f64);
-                    let mut inside = 0usize;
-                    for sy in 0..SUB {
-                        for sx in 0..SUB {
-                            let dx = x - 0.5 + (sx as f64 + 0.5) / SUB as f64 - u;
-                            let dy = y - 0.5 + (sy as f64 + 0.5) / SUB as f64 - v;
-                            inside += usize::from(dx * dx + dy * dy <= radius * radius);
-                        }
-                    }
-                    let cover = inside as f64 / (SUB * SUB) as f64;
+                    let cover = disc_coverage(x, y, u, v, radius);
                     let light = 190.0 + gx * (x - 36.0) + gy * (y - 36.0);
                     let grey = light * (1.0 - cover) + 20.0 * cover;
                     (grey + rng.random_range(-2.0..2.0))
@@ -824,15 +850,27 @@ fn sub_pixel_matches_are_not_locked_to_pixels() {
             let c = template.centre();
             err_quadratic.push([q[0] + c[0] - u, q[1] + c[1] - v]);
         }
-        let axis = |e: &[[f64; 2]], a: usize| mean(&e.iter().map(|p| p[a]).collect::<Vec<_>>());
-        let (bx, by) = (axis(&err, 0), axis(&err, 1));
-        let (qx, qy) = (axis(&err_quadratic, 0), axis(&err_quadratic, 1));
+        let cell = |(m, se): (f64, f64)| format!("{m:+.4} ({se:.4})");
         println!(
-            "fraction {f:.1}: bias x {bx:+.4} y {by:+.4} px (3x3 quadratic fit: x {qx:+.4} y {qy:+.4})"
+            "| {f:.1} | {} | {} | {} | {} |",
+            cell(stats(&err, 0)),
+            cell(stats(&err, 1)),
+            cell(stats(&err_quadratic, 0)),
+            cell(stats(&err_quadratic, 1)),
         );
-        worst = worst.max(bx.abs()).max(by.abs());
-        worst_quadratic = worst_quadratic.max(qx.abs()).max(qy.abs());
+        for a in 0..2 {
+            worst = worst.max(stats(&err, a).0.abs());
+            worst_quadratic = worst_quadratic.max(stats(&err_quadratic, a).0.abs());
+        }
     }
-    println!("worst bias {worst:.4} px (quadratic fit {worst_quadratic:.4} px)");
-    assert!(worst < 0.02, "worst bias {worst} px");
+    println!("worst bias: ECC {worst:.4} px, quadratic fit {worst_quadratic:.4} px");
+    assert!(worst < BOUND_PX, "ECC: worst bias {worst} px");
+    // The 3x3 fit does not meet the bound (0.0203 px at 0.7, the surface
+    // being flatter at its top than a paraboloid; a Gaussian or a 5-point
+    // fit is worse, 0.028 and 0.058 px): held to what it does, so it does
+    // not get worse unseen.
+    assert!(
+        worst_quadratic < QUADRATIC_BOUND_PX,
+        "quadratic fit: worst bias {worst_quadratic} px"
+    );
 }

@@ -7,11 +7,12 @@
 //!
 //! Why not only the quadratic fit of [`ScoreMap::refine`](crate::vision::ncc::ScoreMap::refine):
 //! the NCC surface around its peak is the template's autocorrelation, not a
-//! paraboloid, so the vertex of a paraboloid through the 3x3 scores is pulled
-//! towards the integer position (pixel locking: -0.05 px at a true fraction
-//! of 0.3, +0.08 px at 0.7 on a rendered disc). The ECC maximum does not
-//! depend on the shape of the surface; what is left is the error of the
-//! cubic interpolation (the tests bound the bias at every fraction).
+//! paraboloid, so the vertex of a paraboloid through the 3x3 scores is pushed
+//! away from the true fraction (pixel locking: on a disc rendered by area
+//! coverage, +0.018 px at a true fraction of 0.3 and -0.020 px at 0.7,
+//! docs/vision.md). The ECC maximum does not depend on the shape of the
+//! surface; what is left is the error of the cubic interpolation (under
+//! 0.01 px at every fraction there; `tests/vision_truth.rs` asserts 0.02).
 //!
 //! Like NCC, the result is invariant to a gain and an offset of the image.
 //! A translation is one fractional shift for every pixel, so the
