@@ -6,11 +6,13 @@ template), this times:
 - OpenCV: cv2.matchTemplate(area, template, cv2.TM_CCOEFF_NORMED) and
   cv2.minMaxLoc, with cv2.setNumThreads(1), the median of --repeat warm calls;
 - the project: `chameleon vision match --window X,Y,W,H --repeat N --json`
-  on the same picture and template files, its `micros` (the median of N warm
-  searches: score map, peak, sub-pixel refinement; the cold first call is
-  printed too).
-and prints a Markdown table with the ratio project / OpenCV, and whether the
-two found the same integer peak.
+  on the same picture and template files, its `search_micros` (the median of
+  N warm searches' score map and peak: what OpenCV's call does), its `micros`
+  (the same searches with the sub-pixel refinement) and the cold first call.
+and prints a Markdown table with the ratios project / OpenCV, how the
+project computed the cross term (kernel or fft), whether the two found the
+same integer peak, and the load average before and after (`os.getloadavg`,
+what `uptime` prints): the machine may be shared.
 
 Usage: python3 benches/opencv_compare.py [--repeat 200] [--bin target/release/chameleon]
 opencv-python-headless (and numpy) are installed with pip if missing; the
@@ -63,6 +65,7 @@ def main():
     if not os.path.exists(args.bin):
         subprocess.run(["cargo", "build", "--release", "--bin", "chameleon"], check=True)
     cv2.setNumThreads(1)
+    load_before = os.getloadavg()
     frame = scene(np, cv2)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -103,16 +106,21 @@ def main():
             px = round(report["x"] - (TEMPLATE - 1) / 2)
             py = round(report["y"] - (TEMPLATE - 1) / 2)
             same = (px, py) == (x0 + loc[0], y0 + loc[1])
-            rows.append((w, h, report["micros"], report["cold_micros"], opencv_us, same,
-                         report["score"], best))
+            rows.append((w, h, report["search_micros"], report["micros"], report["cold_micros"],
+                         opencv_us, same, report["score"], best, report["cross_term"]))
+    load_after = os.getloadavg()
     print(f"NCC search, {TEMPLATE}x{TEMPLATE} template, median of {args.repeat} warm calls, "
-          f"OpenCV {cv2.__version__} with 1 thread")
+          f"OpenCV {cv2.__version__} with 1 thread; load average "
+          f"{load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} before, "
+          f"{load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} after")
     print()
-    print("| search area | project | (cold) | OpenCV | ratio | same peak |")
-    print("|---|---|---|---|---|---|")
-    for w, h, ours, cold, theirs, same, s_ours, s_cv in rows:
-        print(f"| {w}x{h} | {ours:,} us | {cold:,} us | {theirs:,.0f} us | "
-              f"{ours / theirs:.2f} | {'yes' if same else 'NO'} ({s_ours:.4f} / {s_cv:.4f}) |")
+    print("| search area | OpenCV | project, search | ratio | cross term "
+          "| project, search + sub-pixel | ratio | (cold) | same peak |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for w, h, search, ours, cold, theirs, same, s_ours, s_cv, cross in rows:
+        print(f"| {w}x{h} | {theirs:,.0f} us | {search:,} us | {search / theirs:.2f} | {cross} "
+              f"| {ours:,} us | {ours / theirs:.2f} | {cold:,} us "
+              f"| {'yes' if same else 'NO'} ({s_ours:.4f} / {s_cv:.4f}) |")
 
 
 if __name__ == "__main__":

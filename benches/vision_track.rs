@@ -27,8 +27,13 @@
 //! `ncc_search`: the score map and its peak on the search areas of
 //! benches/opencv_compare.py, with every kernel this CPU has.
 //!
+//! `ncc_fft`: the cross term by the kernels (the best this CPU has) against
+//! the frequency domain (`ncc_fft`), score map and peak, on the same areas
+//! with templates of 16x16, 32x32 and 64x64: the crossover of
+//! `ncc_fft::prefers_fft` is read off it. `auto` is the default choice.
+//!
 //! `cargo bench --bench vision_track`, or with a filter: `-- track`, `-- detect`,
-//! `-- scan_30hz`, `-- scan_moving`, `-- ncc_search`.
+//! `-- scan_30hz`, `-- scan_moving`, `-- ncc_search`, `-- ncc_fft`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -44,7 +49,7 @@ use chameleon::sim::camera::Renderer;
 use chameleon::sim::world::Background;
 use chameleon::vision::geometry::{CameraModel, CameraPose, Intrinsics, direction};
 use chameleon::vision::image::{GreyImage, Rect};
-use chameleon::vision::ncc::{NccScratch, Template};
+use chameleon::vision::ncc::{CrossTerm, NccScratch, Template};
 use chameleon::vision::ncc_kernels::Kernel;
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
 use chameleon::vision::target::{HeadMotion, TargetVision, TargetVisionSettings};
@@ -402,5 +407,58 @@ fn ncc_search(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, track, detect, scan_30hz, scan_moving, ncc_search);
+/// The cross term by the kernels against the frequency domain, and the
+/// default's choice, on the comparison's areas and three template sizes.
+fn ncc_fft(c: &mut Criterion) {
+    let (pixels, at) = frame();
+    let image = GreyImage::new(W, H, &pixels).expect("sized");
+    let mut group = c.benchmark_group("ncc_fft");
+    group.warm_up_time(Duration::from_millis(500));
+    group.measurement_time(Duration::from_secs(2));
+    for t in [16usize, 32, 64] {
+        let template = Template::cut(image, at, t, t).expect("inside");
+        for (w, h) in [
+            (64, 64),
+            (96, 96),
+            (128, 128),
+            (192, 192),
+            (320, 240),
+            (640, 480),
+        ] {
+            let area = Rect {
+                x: (W - w) / 2,
+                y: (H - h) / 2,
+                width: w,
+                height: h,
+            };
+            let Some(positions) = template.valid_positions(&area) else {
+                continue;
+            };
+            for (name, mut scratch) in [
+                ("kernel", NccScratch::with_cross_term(CrossTerm::Kernel)),
+                ("fft", NccScratch::with_cross_term(CrossTerm::Fft)),
+                ("auto", NccScratch::default()),
+            ] {
+                group.bench_function(format!("t{t}/{w}x{h}/{name}"), |b| {
+                    b.iter(|| {
+                        scratch
+                            .score_map(black_box(image), &template, positions)
+                            .and_then(|m| m.peak())
+                    })
+                });
+            }
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    track,
+    detect,
+    scan_30hz,
+    scan_moving,
+    ncc_search,
+    ncc_fft
+);
 criterion_main!(benches);

@@ -159,4 +159,8 @@ fn bad_input_exits_2_and_a_flat_image_matches_nothing() {
     assert_eq!(report["repeat"], 5);
     assert!((report["x"].as_f64().unwrap() - 40.3).abs() < 0.1, "{out}");
     assert!(report["cold_micros"].as_u64().is_some() && report["micros"].as_u64().is_some());
+    // The score map alone is part of the whole search.
+    let search = report["search_micros"].as_u64().unwrap();
+    assert!(search <= report["micros"].as_u64().unwrap() + 1, "{out}");
+    assert_eq!(report["cross_term"], "kernel", "{out}");
 }

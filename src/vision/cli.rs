@@ -3,12 +3,16 @@
 //! `vision match --template FILE --image FILE [--window X,Y,W,H] [--json]
 //! [--repeat N] [--max-image-px P] [--max-work W]` prints where the template
 //! matches best (zero-mean NCC, sub-pixel), with `{"matched", "x", "y",
-//! "score", "micros", "cold_micros", "repeat"}` in JSON: x and y are the image
+//! "score", "micros", "search_micros", "cold_micros", "repeat", "cross_term"}`
+//! in JSON: x and y are the image
 //! position of the template's centre ((w - 1) / 2, (h - 1) / 2 in template
 //! pixels; pixel centres at integers). `cold_micros` is the first search
 //! (buffers not yet grown, caches cold), `micros` the median of `repeat`
 //! further warm searches of the same window (the first one's time with no
-//! `--repeat`): the figure to compare with other tools. The window is the
+//! `--repeat`): the figure to compare with other tools. `search_micros` is
+//! the median of the same searches' score map and peak alone (without the
+//! sub-pixel refinement), `cross_term` how the map's cross term was computed
+//! (`"kernel"` or `"fft"`, the faster for the sizes). The window is the
 //! image rectangle the template must lie inside (default: the whole image).
 //!
 //! Exit codes: 0 matched; 1 no match (every patch of the window is flat:
@@ -26,7 +30,7 @@ use serde::Serialize;
 
 use crate::vision::image::Rect;
 use crate::vision::image_file::read_grey_bounded;
-use crate::vision::ncc::{NccScratch, Template};
+use crate::vision::ncc::{CrossTerm, NccScratch, Template};
 use crate::vision::tracker::best_of_refined;
 
 #[derive(Debug, Clone, PartialEq, Eq, clap::Subcommand)]
@@ -42,7 +46,7 @@ pub enum VisionCommand {
         /// Search only inside this rectangle of the image, pixels.
         #[arg(long, value_name = "X,Y,W,H")]
         window: Option<String>,
-        /// Print {"matched", "x", "y", "score", "micros", "cold_micros", "repeat"} as JSON.
+        /// Print {"matched", "x", "y", "score", "micros", "search_micros", "cold_micros", "repeat", "cross_term"} as JSON.
         #[arg(long)]
         json: bool,
         /// Time this many warm searches after the first and report their median.
@@ -67,9 +71,14 @@ pub struct MatchReport {
     pub score: Option<f64>,
     /// Median of the warm searches (the cold one's time if there were none).
     pub micros: u64,
+    /// Median of the same searches' score map and peak, without the sub-pixel
+    /// refinement.
+    pub search_micros: u64,
     pub cold_micros: u64,
     /// Warm searches behind `micros`.
     pub repeat: u32,
+    /// How the score map's cross term was computed: "kernel" or "fft".
+    pub cross_term: &'static str,
 }
 
 /// What `vision match` refuses to start on.
@@ -166,8 +175,13 @@ pub fn run(cmd: &VisionCommand) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string(&report)?);
             } else if let (Some(x), Some(y), Some(score)) = (report.x, report.y, report.score) {
                 println!(
-                    "x {x:.3} y {y:.3} score {score:.4} ({} us warm median of {}, {} us cold)",
-                    report.micros, report.repeat, report.cold_micros
+                    "x {x:.3} y {y:.3} score {score:.4} ({} us warm median of {}, {} us of it the \
+                     score map by {}, {} us cold)",
+                    report.micros,
+                    report.repeat,
+                    report.search_micros,
+                    report.cross_term,
+                    report.cold_micros
                 );
             } else {
                 println!("no match: every patch of the searched area is flat");
@@ -228,30 +242,57 @@ pub fn match_files(
         .into());
     }
     let mut scratch = NccScratch::default();
+    let cross_term = match scratch.cross_term_for(
+        template.width(),
+        template.height(),
+        positions.width,
+        positions.height,
+    ) {
+        CrossTerm::Kernel => "kernel",
+        CrossTerm::Fft => "fft",
+    };
+    let as_micros = |d: std::time::Duration| u64::try_from(d.as_micros()).unwrap_or(u64::MAX);
+    // (the match, the whole search's time, the score map and peak's time)
     let mut search = || {
         let started = Instant::now();
         let found = scratch
             .score_map_and_subpixel(view, &template, positions)
-            .and_then(|(map, subpixel)| {
-                (map.flat_positions < map.scores.len())
+            .map(|(map, subpixel)| {
+                let peak = map.peak();
+                let searched = started.elapsed();
+                let found = (map.flat_positions < map.scores.len() && peak.is_some())
                     .then(|| best_of_refined(view, map, &template, subpixel))
-            })
-            .flatten();
-        let micros = u64::try_from(started.elapsed().as_micros()).unwrap_or(u64::MAX);
-        (found, micros)
+                    .flatten();
+                (found, searched)
+            });
+        let micros = as_micros(started.elapsed());
+        let searched = found.map_or(micros, |(_, d)| as_micros(d));
+        (found.and_then(|(m, _)| m), micros, searched)
     };
-    let (found, cold_micros) = search();
-    let mut warm: Vec<u64> = (0..repeat).map(|_| search().1).collect();
+    let (found, cold_micros, cold_search_micros) = search();
+    let (mut warm, mut warm_search): (Vec<u64>, Vec<u64>) = (0..repeat)
+        .map(|_| {
+            let (_, micros, searched) = search();
+            (micros, searched)
+        })
+        .unzip();
     warm.sort_unstable();
+    warm_search.sort_unstable();
     let micros = warm.get(warm.len() / 2).copied().unwrap_or(cold_micros);
+    let search_micros = warm_search
+        .get(warm_search.len() / 2)
+        .copied()
+        .unwrap_or(cold_search_micros);
     Ok(MatchReport {
         matched: found.is_some(),
         x: found.map(|m| m.x_px),
         y: found.map(|m| m.y_px),
         score: found.map(|m| m.score),
         micros,
+        search_micros,
         cold_micros,
         repeat,
+        cross_term,
     })
 }
 

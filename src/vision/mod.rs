@@ -22,6 +22,7 @@ pub mod geometry;
 pub mod image;
 pub mod image_file;
 pub mod ncc;
+pub mod ncc_fft;
 pub mod ncc_kernels;
 pub mod polled;
 pub mod scan_detector;

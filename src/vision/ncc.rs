@@ -24,6 +24,7 @@
 //! It is an invariant of [`Template`] that it is not flat (n S_TT > S_T^2).
 
 use crate::vision::image::{GreyImage, Rect};
+use crate::vision::ncc_fft::{self, FftCorrelation, Region};
 use crate::vision::ncc_kernels::{self, GROUP, Kernel, ROWS, Shape};
 use crate::vision::subpixel::SubpixelScratch;
 
@@ -492,6 +493,12 @@ pub struct NccScratch {
     window_sq: Vec<i32>,
     /// The kernel, if not the best the CPU has (tests and benches).
     kernel: Option<Kernel>,
+    /// How the cross term is computed, if not by [`ncc_fft::prefers_fft`].
+    cross_term: Option<CrossTerm>,
+    /// The frequency-domain path's plans and buffers, and its cross terms
+    /// sum (T - mean T) I, rows of the positions' width.
+    fft: FftCorrelation,
+    fft_cross: Vec<f64>,
     map: ScoreMap,
     subpixel: SubpixelScratch,
 }
@@ -511,7 +518,38 @@ impl Default for ScoreMap {
     }
 }
 
+/// How the cross term S_TI is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CrossTerm {
+    /// The exact integer kernels ([`ncc_kernels`]): O(positions x template).
+    Kernel,
+    /// The frequency domain ([`ncc_fft`]): O(grid log grid).
+    Fft,
+}
+
 impl NccScratch {
+    /// Scratch whose searches compute the cross term by `cross_term` always,
+    /// whatever the sizes (tests and benches; by default the faster one for
+    /// each search, [`ncc_fft::prefers_fft`]).
+    pub fn with_cross_term(cross_term: CrossTerm) -> NccScratch {
+        NccScratch {
+            cross_term: Some(cross_term),
+            ..NccScratch::default()
+        }
+    }
+
+    /// How a search of a `tw` x `th` template over `pw` x `ph` positions
+    /// computes its cross term.
+    pub fn cross_term_for(&self, tw: usize, th: usize, pw: usize, ph: usize) -> CrossTerm {
+        self.cross_term.unwrap_or_else(|| {
+            if ncc_fft::prefers_fft(self.kernel(), tw, th, pw, ph) {
+                CrossTerm::Fft
+            } else {
+                CrossTerm::Kernel
+            }
+        })
+    }
+
     /// Scratch whose searches run `kernel` (if this CPU supports it; else
     /// the best it has).
     pub fn with_kernel(kernel: Kernel) -> NccScratch {
@@ -543,42 +581,22 @@ impl NccScratch {
         let (tw, th) = (template.width, template.height);
         let (pw, ph) = (positions.width, positions.height);
         let (rw, rh) = (pw + tw - 1, ph + th - 1);
-        let shape = Shape {
-            quads_per_row: tw.div_ceil(4),
-            template_rows: th,
-            groups: pw.div_ceil(GROUP),
-            rows: ph.div_ceil(ROWS) * ROWS,
-            quad_stride: pw.div_ceil(GROUP) * GROUP + 4 * tw.div_ceil(4),
-        };
-        let qs = shape.quad_stride;
-        // The region's quads; rows past the region (padding) are zero.
-        self.quads.resize(shape.quads_len(), 0);
-        self.row_bytes.resize(qs + 3, 0);
-        for (j, quad_row) in self.quads.chunks_exact_mut(qs).enumerate() {
-            if j < rh {
-                let v = positions.y + j;
-                self.row_bytes[..rw].copy_from_slice(&image.row(v)[positions.x..positions.x + rw]);
-                self.row_bytes[rw..].fill(0);
-                for (x, q) in quad_row.iter_mut().enumerate() {
-                    let b = &self.row_bytes[x..x + 4];
-                    *q = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                }
-            } else {
-                quad_row.fill(0);
-            }
-        }
-        self.cross.resize(shape.out_len(), 0);
         let kernel = self.kernel();
-        if !ncc_kernels::cross_sums(
-            kernel,
-            &shape,
-            &self.quads,
-            &template.signed_quads,
-            &mut self.cross,
-        ) {
-            // Unreachable: the buffers were sized from the shape just above.
-            return None;
-        }
+        let cross_term = self.cross_term_for(tw, th, pw, ph);
+        let out_stride = match cross_term {
+            CrossTerm::Kernel => self.kernel_cross_terms(image, template, positions)?,
+            CrossTerm::Fft => {
+                let row = |v: usize| &image.row(positions.y + v)[positions.x..positions.x + rw];
+                let region = Region {
+                    width: rw,
+                    height: rh,
+                    row: &row,
+                };
+                self.fft
+                    .cross_terms(&region, (tw, th, &template.pixels), &mut self.fft_cross)?;
+                pw
+            }
+        };
         // Window sums by running column sums (exact in u32: at most
         // MAX_TEMPLATE_PX x 255^2 < 2^32 in a window).
         self.column_sum.clear();
@@ -607,7 +625,6 @@ impl NccScratch {
         map.scores.clear();
         map.scores.resize(pw * ph, 0.0);
         map.flat_positions = 0;
-        let out_stride = shape.groups * GROUP;
         self.prefix_sum.resize(rw + 1, 0);
         self.prefix_sq.resize(rw + 1, 0);
         self.window_sum.resize(pw, 0);
@@ -641,14 +658,24 @@ impl NccScratch {
                 *ws = self.prefix_sum[i + tw].wrapping_sub(self.prefix_sum[i]) as i32;
                 *wq = self.prefix_sq[i + tw].wrapping_sub(self.prefix_sq[i]) as i32;
             }
-            map.flat_positions += score_row(
-                kernel,
-                &consts,
-                &self.cross[j * out_stride..j * out_stride + pw],
-                &self.window_sum,
-                &self.window_sq,
-                &mut map.scores[j * pw..(j + 1) * pw],
-            );
+            let out = &mut map.scores[j * pw..(j + 1) * pw];
+            map.flat_positions += match cross_term {
+                CrossTerm::Kernel => score_row(
+                    kernel,
+                    &consts,
+                    &self.cross[j * out_stride..j * out_stride + pw],
+                    &self.window_sum,
+                    &self.window_sq,
+                    out,
+                ),
+                CrossTerm::Fft => score_row_zero_mean(
+                    &consts,
+                    &self.fft_cross[j * out_stride..j * out_stride + pw],
+                    &self.window_sum,
+                    &self.window_sq,
+                    out,
+                ),
+            };
             for ((s, q), &p) in self
                 .column_sum
                 .iter_mut()
@@ -660,6 +687,55 @@ impl NccScratch {
             }
         }
         Some(&self.map)
+    }
+
+    /// The kernels' cross terms sum (T - 128) I into `cross`; returns its
+    /// row stride. The caller has checked that the positions fit.
+    fn kernel_cross_terms(
+        &mut self,
+        image: GreyImage<'_>,
+        template: &Template,
+        positions: Rect,
+    ) -> Option<usize> {
+        let (tw, th) = (template.width, template.height);
+        let (pw, ph) = (positions.width, positions.height);
+        let (rw, rh) = (pw + tw - 1, ph + th - 1);
+        let shape = Shape {
+            quads_per_row: tw.div_ceil(4),
+            template_rows: th,
+            groups: pw.div_ceil(GROUP),
+            rows: ph.div_ceil(ROWS) * ROWS,
+            quad_stride: pw.div_ceil(GROUP) * GROUP + 4 * tw.div_ceil(4),
+        };
+        let qs = shape.quad_stride;
+        // The region's quads; rows past the region (padding) are zero.
+        self.quads.resize(shape.quads_len(), 0);
+        self.row_bytes.resize(qs + 3, 0);
+        for (j, quad_row) in self.quads.chunks_exact_mut(qs).enumerate() {
+            if j < rh {
+                let v = positions.y + j;
+                self.row_bytes[..rw].copy_from_slice(&image.row(v)[positions.x..positions.x + rw]);
+                self.row_bytes[rw..].fill(0);
+                for (x, q) in quad_row.iter_mut().enumerate() {
+                    let b = &self.row_bytes[x..x + 4];
+                    *q = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+            } else {
+                quad_row.fill(0);
+            }
+        }
+        self.cross.resize(shape.out_len(), 0);
+        if !ncc_kernels::cross_sums(
+            self.kernel(),
+            &shape,
+            &self.quads,
+            &template.signed_quads,
+            &mut self.cross,
+        ) {
+            // Unreachable: the buffers were sized from the shape just above.
+            return None;
+        }
+        Some(shape.groups * GROUP)
     }
 }
 
@@ -765,6 +841,31 @@ fn score_row_portable(
     flat
 }
 
+/// One row of scores from the frequency domain's cross terms
+/// sum (T - mean T) I (so n S_TI - S_T S_I = n times it) and the exact
+/// window sums; returns how many of its patches are flat.
+fn score_row_zero_mean(
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    let mut flat = 0usize;
+    for (((o, &x), &s), &q) in out.iter_mut().zip(cross).zip(window_sum).zip(window_sq) {
+        let (si, sii) = (f64::from(s), f64::from(q));
+        let spread_i = c.n * sii - si * si;
+        let is_flat = spread_i == 0.0;
+        flat += usize::from(is_flat);
+        *o = if is_flat {
+            0.0
+        } else {
+            c.n * x / (c.spread_t * spread_i).sqrt()
+        };
+    }
+    flat
+}
+
 /// [`NccScratch::score_map`], the map copied out (one allocation).
 pub fn score_map(
     image: GreyImage<'_>,
@@ -818,6 +919,12 @@ mod tests {
             for (a, b) in direct.scores.iter().zip(&fast.scores) {
                 prop_assert!((a - b).abs() < 1e-9, "{a} vs {b}");
                 prop_assert!((-1.0 - 1e-12..=1.0 + 1e-12).contains(b));
+            }
+            let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+            let by_fft = fft.score_map(image, &template, positions).unwrap();
+            prop_assert_eq!(by_fft.flat_positions, direct.flat_positions);
+            for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+                prop_assert!((a - b).abs() < ncc_fft::FFT_SCORE_TOLERANCE, "fft: {a} vs {b}");
             }
             // The template is found where it was cut, with a perfect score.
             prop_assert!((fast.at(tx, ty) - 1.0).abs() < 1e-9);
@@ -875,7 +982,257 @@ mod tests {
                 }
                 assert_eq!(fast.scores.len(), pw * ph);
             }
+            let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+            let by_fft = fft.score_map(image, &template, positions).unwrap();
+            assert_eq!(by_fft.scores.len(), pw * ph);
+            for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+                assert!(
+                    (a - b).abs() < ncc_fft::FFT_SCORE_TOLERANCE,
+                    "fft {pw}x{ph}: {a} vs {b}"
+                );
+            }
         }
+    }
+
+    /// The frequency domain's rounding is worst where the patches have least
+    /// contrast (the score divides by it): a bright region of +-1 grey
+    /// texture with one contrasty corner, templates of 3x3 to 40x40 over
+    /// every valid position. The largest difference from the direct
+    /// definition is printed and bounded by FFT_SCORE_TOLERANCE.
+    #[test]
+    fn the_fft_path_gives_the_direct_scores_on_low_contrast() {
+        let (w, h) = (97, 83);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|k| {
+                let (u, v) = (k % w, k / w);
+                if u < 20 && v < 20 {
+                    ((k * 7919) % 256) as u8
+                } else {
+                    230 + ((k * 104_729 + 3) % 3) as u8
+                }
+            })
+            .collect();
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let mut worst = 0.0f64;
+        let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+        for (tw, th) in [(3, 3), (8, 5), (16, 16), (32, 32), (40, 40)] {
+            let template = Template::cut(image, [30.0, 30.0], tw, th).unwrap();
+            let positions = template.valid_positions(&image.bounds()).unwrap();
+            let direct = score_map_direct(image, &template, positions).unwrap();
+            let by_fft = fft.score_map(image, &template, positions).unwrap();
+            assert_eq!(by_fft.flat_positions, direct.flat_positions);
+            for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        println!("largest FFT score difference from the direct: {worst:e}");
+        assert!(worst < ncc_fft::FFT_SCORE_TOLERANCE, "{worst}");
+    }
+
+    /// The default chooses by the measured crossover: the tracker's window
+    /// by the kernels, a whole 640x480 frame by the FFT (on a CPU with the
+    /// AVX-512 VNNI kernel; slower kernels only move the crossover down).
+    #[test]
+    fn the_cross_term_is_chosen_by_size() {
+        let scratch = NccScratch::default();
+        assert_eq!(scratch.cross_term_for(32, 32, 97, 97), CrossTerm::Kernel);
+        assert_eq!(scratch.cross_term_for(8, 8, 153, 113), CrossTerm::Kernel);
+        assert_eq!(scratch.cross_term_for(32, 32, 609, 449), CrossTerm::Fft);
+        let forced = NccScratch::with_cross_term(CrossTerm::Kernel);
+        assert_eq!(forced.cross_term_for(32, 32, 609, 449), CrossTerm::Kernel);
+    }
+
+    /// A seeded xorshift generator (deterministic test inputs).
+    struct Xorshift(u64);
+    impl Xorshift {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn below(&mut self, n: usize) -> usize {
+            (self.next() % n as u64) as usize
+        }
+    }
+
+    /// The frequency domain's map against the direct definition on one
+    /// search: every score within FFT_SCORE_TOLERANCE, the same flat
+    /// positions, and the same peak wherever the direct map's best two
+    /// scores are further apart than twice the tolerance (else the FFT's
+    /// peak scores within the tolerance of the best). Returns the largest
+    /// score difference.
+    fn assert_fft_matches_direct(
+        fft: &mut NccScratch,
+        image: GreyImage<'_>,
+        template: &Template,
+        positions: Rect,
+    ) -> f64 {
+        let tol = ncc_fft::FFT_SCORE_TOLERANCE;
+        let direct = score_map_direct(image, template, positions).unwrap();
+        let by_fft = fft.score_map(image, template, positions).unwrap();
+        assert_eq!(by_fft.scores.len(), direct.scores.len());
+        assert_eq!(by_fft.flat_positions, direct.flat_positions);
+        let mut worst = 0.0f64;
+        for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+            worst = worst.max((a - b).abs());
+        }
+        assert!(
+            worst < tol,
+            "{}x{} template over {positions:?}: {worst:e}",
+            template.width(),
+            template.height()
+        );
+        let (best, fft_best) = (direct.peak().unwrap(), by_fft.peak().unwrap());
+        let mut sorted = direct.scores.clone();
+        sorted.sort_by(|a, b| b.total_cmp(a));
+        if sorted.len() < 2 || sorted[0] - sorted[1] > 2.0 * tol {
+            assert_eq!((fft_best.x, fft_best.y), (best.x, best.y), "{positions:?}");
+        } else {
+            assert!((direct.at(fft_best.x, fft_best.y) - best.score).abs() <= tol);
+        }
+        worst
+    }
+
+    /// 60 seeded random searches: images of 12 to 160 pixels a side (noise,
+    /// smooth texture, or both, some with flat blocks), templates of 3x3 to
+    /// 40x40 cut from the image or drawn independently, positions a random
+    /// part of the valid ones (offsets, single rows and columns included).
+    /// One scratch serves them all (its plans and buffers regrown and reused).
+    #[test]
+    fn the_fft_path_gives_the_direct_scores_on_random_searches() {
+        let mut rng = Xorshift(0x9e37_79b9_7f4a_7c15);
+        let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+        let mut worst = 0.0f64;
+        for case in 0..60 {
+            let (w, h) = (12 + rng.below(149), 12 + rng.below(149));
+            let style = case % 3;
+            let (fx, fy) = (
+                0.05 + rng.below(30) as f64 * 0.01,
+                0.05 + rng.below(30) as f64 * 0.01,
+            );
+            let mut pixels: Vec<u8> = (0..w * h)
+                .map(|k| {
+                    let (u, v) = ((k % w) as f64, (k / w) as f64);
+                    let smooth = 128.0 + 90.0 * (u * fx).sin() * (v * fy).cos();
+                    let noise = rng.below(256) as f64;
+                    match style {
+                        0 => noise,
+                        1 => smooth,
+                        _ => 0.7 * smooth + 0.3 * noise,
+                    }
+                    .clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            if case % 4 == 0 {
+                // A flat block: flat patches score 0 on both paths.
+                let (bw, bh) = (rng.below(w / 2) + 1, rng.below(h / 2) + 1);
+                for v in 0..bh {
+                    pixels[v * w..v * w + bw].fill(200);
+                }
+            }
+            let image = GreyImage::new(w, h, &pixels).unwrap();
+            let tw = 3 + rng.below(w.min(40) - 2);
+            let th = 3 + rng.below(h.min(40) - 2);
+            let template = if case % 2 == 0 {
+                let (x0, y0) = (rng.below(w - tw + 1), rng.below(h - th + 1));
+                let at = [
+                    x0 as f64 + (tw as f64 - 1.0) / 2.0,
+                    y0 as f64 + (th as f64 - 1.0) / 2.0,
+                ];
+                Template::cut(image, at, tw, th)
+            } else {
+                Template::centred(tw, th, (0..tw * th).map(|_| rng.below(256) as u8).collect())
+            };
+            let Ok(template) = template else { continue };
+            let valid = template.valid_positions(&image.bounds()).unwrap();
+            let (x, y) = (rng.below(valid.width), rng.below(valid.height));
+            let positions = Rect {
+                x,
+                y,
+                width: 1 + rng.below(valid.width - x),
+                height: 1 + rng.below(valid.height - y),
+            };
+            worst = worst.max(assert_fft_matches_direct(
+                &mut fft, image, &template, positions,
+            ));
+        }
+        println!("largest FFT score difference on random searches: {worst:e}");
+    }
+
+    /// Edge cases: one position (template as large as the area), one row,
+    /// one column, prime sides (the grid padded past them), black-and-white
+    /// saturation, and the worst case for rounding: patches that differ from
+    /// flat by one grey level in one pixel (the least contrast a patch that
+    /// is not flat can have) inside a full 640x480 frame of strong texture.
+    #[test]
+    fn the_fft_path_gives_the_direct_scores_on_edge_cases() {
+        let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+        let texture = |w: usize, h: usize| -> Vec<u8> {
+            (0..w * h)
+                .map(|k| {
+                    let (u, v) = ((k % w) as f64, (k / w) as f64);
+                    (128.0 + 100.0 * (u * 0.21).sin() * (v * 0.13).cos() + ((k * 7919) % 27) as f64)
+                        as u8
+                })
+                .collect()
+        };
+        let pixels = texture(101, 97);
+        let image = GreyImage::new(101, 97, &pixels).unwrap();
+        let template = Template::cut(image, [50.0, 48.0], 33, 31).unwrap();
+        let valid = template.valid_positions(&image.bounds()).unwrap();
+        let mut worst = 0.0f64;
+        for positions in [
+            Rect {
+                x: 7,
+                y: 9,
+                width: 1,
+                height: 1,
+            },
+            Rect {
+                x: 0,
+                y: 30,
+                width: valid.width,
+                height: 1,
+            },
+            Rect {
+                x: 40,
+                y: 0,
+                width: 1,
+                height: valid.height,
+            },
+            valid,
+        ] {
+            worst = worst.max(assert_fft_matches_direct(
+                &mut fft, image, &template, positions,
+            ));
+        }
+        let saturated: Vec<u8> = (0..64 * 48)
+            .map(|k| {
+                if ((k % 64) / 5 + (k / 64) / 3) % 2 == 0 {
+                    0
+                } else {
+                    255
+                }
+            })
+            .collect();
+        let image = GreyImage::new(64, 48, &saturated).unwrap();
+        let template = Template::cut(image, [20.0, 20.0], 16, 16).unwrap();
+        let valid = template.valid_positions(&image.bounds()).unwrap();
+        worst = worst.max(assert_fft_matches_direct(&mut fft, image, &template, valid));
+
+        let (w, h) = (640, 480);
+        let mut frame = texture(w, h);
+        // A flat 60x60 block at (300, 200) with one pixel a grey level up.
+        for v in 200..260 {
+            frame[v * w + 300..v * w + 360].fill(90);
+        }
+        frame[230 * w + 330] = 91;
+        let image = GreyImage::new(w, h, &frame).unwrap();
+        let template = Template::cut(image, [100.5, 80.5], 32, 32).unwrap();
+        let valid = template.valid_positions(&image.bounds()).unwrap();
+        worst = worst.max(assert_fft_matches_direct(&mut fft, image, &template, valid));
+        println!("largest FFT score difference on the edge cases: {worst:e}");
     }
 
     #[test]
