@@ -3,6 +3,7 @@
 
 use chameleon::vision::cli::{MatchBounds, VisionCommand, match_files, run};
 use chameleon::vision::image_file::encode_pgm;
+use chameleon::vision::ncc::{CrossTerm, NccScratch};
 
 /// A smooth dark blob on a gradient, `w` x `h`, centred at (cx, cy).
 fn blob(w: usize, h: usize, cx: f64, cy: f64) -> Vec<u8> {
@@ -162,5 +163,11 @@ fn bad_input_exits_2_and_a_flat_image_matches_nothing() {
     // The score map alone is part of the whole search.
     let search = report["search_micros"].as_u64().unwrap();
     assert!(search <= report["micros"].as_u64().unwrap() + 1, "{out}");
-    assert_eq!(report["cross_term"], "kernel", "{out}");
+    // The cross term as the library chooses it for these sizes (21x21 over
+    // 60x40 positions).
+    let expected = match NccScratch::default().cross_term_for(21, 21, 60, 40) {
+        CrossTerm::Kernel => "kernel",
+        CrossTerm::Fft => "fft",
+    };
+    assert_eq!(report["cross_term"], expected, "{out}");
 }

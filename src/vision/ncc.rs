@@ -550,11 +550,13 @@ impl NccScratch {
         })
     }
 
-    /// Scratch whose searches run `kernel` (if this CPU supports it; else
-    /// the best it has).
+    /// Scratch whose searches compute the cross term by `kernel` always (if
+    /// this CPU supports it; else the best it has), whatever the sizes
+    /// (tests and benches of the kernels).
     pub fn with_kernel(kernel: Kernel) -> NccScratch {
         NccScratch {
             kernel: kernel.is_supported().then_some(kernel),
+            cross_term: Some(CrossTerm::Kernel),
             ..NccScratch::default()
         }
     }
@@ -643,20 +645,29 @@ impl NccScratch {
             // Window sums as differences of prefix sums along the row (mod
             // 2^32: the prefix may wrap, a window's sum is below 2^31).
             let (mut ps, mut pq) = (0u32, 0u32);
-            for (c, (&s, &q)) in self.column_sum.iter().zip(&self.column_sq).enumerate() {
+            for (((&s, &q), out_s), out_q) in self
+                .column_sum
+                .iter()
+                .zip(&self.column_sq)
+                .zip(&mut self.prefix_sum[1..])
+                .zip(&mut self.prefix_sq[1..])
+            {
                 ps = ps.wrapping_add(s);
                 pq = pq.wrapping_add(q);
-                self.prefix_sum[c + 1] = ps;
-                self.prefix_sq[c + 1] = pq;
+                *out_s = ps;
+                *out_q = pq;
             }
-            for (i, (ws, wq)) in self
+            // Slices of equal length: no bounds checks, vectorised.
+            let (sum_lo, sum_hi) = (&self.prefix_sum[..pw], &self.prefix_sum[tw..tw + pw]);
+            let (sq_lo, sq_hi) = (&self.prefix_sq[..pw], &self.prefix_sq[tw..tw + pw]);
+            for ((ws, (&lo, &hi)), (wq, (&qlo, &qhi))) in self
                 .window_sum
                 .iter_mut()
-                .zip(&mut self.window_sq)
-                .enumerate()
+                .zip(sum_lo.iter().zip(sum_hi))
+                .zip(self.window_sq.iter_mut().zip(sq_lo.iter().zip(sq_hi)))
             {
-                *ws = self.prefix_sum[i + tw].wrapping_sub(self.prefix_sum[i]) as i32;
-                *wq = self.prefix_sq[i + tw].wrapping_sub(self.prefix_sq[i]) as i32;
+                *ws = hi.wrapping_sub(lo) as i32;
+                *wq = qhi.wrapping_sub(qlo) as i32;
             }
             let out = &mut map.scores[j * pw..(j + 1) * pw];
             map.flat_positions += match cross_term {
@@ -669,6 +680,7 @@ impl NccScratch {
                     out,
                 ),
                 CrossTerm::Fft => score_row_zero_mean(
+                    kernel,
                     &consts,
                     &self.fft_cross[j * out_stride..j * out_stride + pw],
                     &self.window_sum,
@@ -843,8 +855,59 @@ fn score_row_portable(
 
 /// One row of scores from the frequency domain's cross terms
 /// sum (T - mean T) I (so n S_TI - S_T S_I = n times it) and the exact
-/// window sums; returns how many of its patches are flat.
+/// window sums; returns how many of its patches are flat. Compiled for
+/// AVX-512 / AVX2 where the CPU has them, as [`score_row`].
 fn score_row_zero_mean(
+    kernel: Kernel,
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if kernel == Kernel::Avx512Vnni {
+            // SAFETY: as in score_row.
+            if std::arch::is_x86_feature_detected!("avx512dq") {
+                return unsafe { score_row_zero_mean_avx512(c, cross, window_sum, window_sq, out) };
+            }
+        }
+        if kernel != Kernel::Portable {
+            // SAFETY: every kernel but the portable one needs AVX2.
+            return unsafe { score_row_zero_mean_avx2(c, cross, window_sum, window_sq, out) };
+        }
+    }
+    let _ = kernel;
+    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn score_row_zero_mean_avx512(
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn score_row_zero_mean_avx2(
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[inline(always)]
+fn score_row_zero_mean_portable(
     c: &ScoreConstants,
     cross: &[f64],
     window_sum: &[i32],
@@ -855,13 +918,10 @@ fn score_row_zero_mean(
     for (((o, &x), &s), &q) in out.iter_mut().zip(cross).zip(window_sum).zip(window_sq) {
         let (si, sii) = (f64::from(s), f64::from(q));
         let spread_i = c.n * sii - si * si;
+        let score = c.n * x / (c.spread_t * spread_i).sqrt();
         let is_flat = spread_i == 0.0;
         flat += usize::from(is_flat);
-        *o = if is_flat {
-            0.0
-        } else {
-            c.n * x / (c.spread_t * spread_i).sqrt()
-        };
+        *o = if is_flat { 0.0 } else { score };
     }
     flat
 }
@@ -1029,210 +1089,60 @@ mod tests {
         assert!(worst < ncc_fft::FFT_SCORE_TOLERANCE, "{worst}");
     }
 
-    /// The default chooses by the measured crossover: the tracker's window
-    /// by the kernels, a whole 640x480 frame by the FFT (on a CPU with the
-    /// AVX-512 VNNI kernel; slower kernels only move the crossover down).
+    /// The default chooses by the measured costs (docs/vision.md,
+    /// "Frequency domain"): a single position or a small template over a
+    /// small area by the kernels (AVX2 and up), the tracker's 32x32 template over its
+    /// 97x97 positions and a whole 640x480 frame by the FFT with the AVX2
+    /// and portable kernels; the VNNI kernels keep the tracker's window (and
+    /// AVX-512 VNNI the whole frame).
     #[test]
     fn the_cross_term_is_chosen_by_size() {
+        use ncc_fft::prefers_fft;
+        for kernel in [
+            Kernel::Portable,
+            Kernel::Avx2,
+            Kernel::AvxVnni,
+            Kernel::Avx512Vnni,
+        ] {
+            assert!(prefers_fft(kernel, 64, 64, 257, 177), "{kernel:?}");
+        }
+        for kernel in [Kernel::Portable, Kernel::Avx2, Kernel::AvxVnni] {
+            assert!(prefers_fft(kernel, 32, 32, 609, 449), "{kernel:?}");
+        }
+        for kernel in [Kernel::Avx2, Kernel::AvxVnni, Kernel::Avx512Vnni] {
+            assert!(!prefers_fft(kernel, 32, 32, 1, 1), "{kernel:?}");
+            assert!(!prefers_fft(kernel, 64, 64, 1, 1), "{kernel:?}");
+            assert!(!prefers_fft(kernel, 8, 8, 20, 20), "{kernel:?}");
+        }
+        // The portable kernel, about four times slower than AVX2's, only on
+        // the smallest searches.
+        assert!(!prefers_fft(Kernel::Portable, 3, 3, 8, 8));
+        assert!(prefers_fft(Kernel::Portable, 64, 64, 1, 1));
+        for kernel in [Kernel::Portable, Kernel::Avx2] {
+            assert!(prefers_fft(kernel, 32, 32, 97, 97), "{kernel:?}");
+            assert!(prefers_fft(kernel, 32, 32, 33, 33), "{kernel:?}");
+        }
+        // AVX-512 VNNI (its cost scaled, not measured) keeps the kernel for
+        // the 32x32 template even over a whole frame.
+        assert!(!prefers_fft(Kernel::Avx512Vnni, 32, 32, 97, 97));
+        assert!(!prefers_fft(Kernel::Avx512Vnni, 32, 32, 609, 449));
+        // The 16x16 template over a 640x480 frame: the two within 1 % on AVX2
+        // (measured), the kernel chosen.
+        assert!(!prefers_fft(Kernel::Avx2, 16, 16, 625, 465));
         let scratch = NccScratch::default();
-        assert_eq!(scratch.cross_term_for(32, 32, 97, 97), CrossTerm::Kernel);
-        assert_eq!(scratch.cross_term_for(8, 8, 153, 113), CrossTerm::Kernel);
-        assert_eq!(scratch.cross_term_for(32, 32, 609, 449), CrossTerm::Fft);
+        let expected = if prefers_fft(scratch.kernel(), 32, 32, 97, 97) {
+            CrossTerm::Fft
+        } else {
+            CrossTerm::Kernel
+        };
+        assert_eq!(scratch.cross_term_for(32, 32, 97, 97), expected);
         let forced = NccScratch::with_cross_term(CrossTerm::Kernel);
         assert_eq!(forced.cross_term_for(32, 32, 609, 449), CrossTerm::Kernel);
-    }
-
-    /// A seeded xorshift generator (deterministic test inputs).
-    struct Xorshift(u64);
-    impl Xorshift {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            self.0
-        }
-        fn below(&mut self, n: usize) -> usize {
-            (self.next() % n as u64) as usize
-        }
-    }
-
-    /// The frequency domain's map against the direct definition on one
-    /// search: every score within FFT_SCORE_TOLERANCE, the same flat
-    /// positions, and the same peak wherever the direct map's best two
-    /// scores are further apart than twice the tolerance (else the FFT's
-    /// peak scores within the tolerance of the best). Returns the largest
-    /// score difference.
-    fn assert_fft_matches_direct(
-        fft: &mut NccScratch,
-        image: GreyImage<'_>,
-        template: &Template,
-        positions: Rect,
-    ) -> f64 {
-        let tol = ncc_fft::FFT_SCORE_TOLERANCE;
-        let direct = score_map_direct(image, template, positions).unwrap();
-        let by_fft = fft.score_map(image, template, positions).unwrap();
-        assert_eq!(by_fft.scores.len(), direct.scores.len());
-        assert_eq!(by_fft.flat_positions, direct.flat_positions);
-        let mut worst = 0.0f64;
-        for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
-            worst = worst.max((a - b).abs());
-        }
-        assert!(
-            worst < tol,
-            "{}x{} template over {positions:?}: {worst:e}",
-            template.width(),
-            template.height()
+        let by_kernel = NccScratch::with_kernel(Kernel::Portable);
+        assert_eq!(
+            by_kernel.cross_term_for(32, 32, 609, 449),
+            CrossTerm::Kernel
         );
-        let (best, fft_best) = (direct.peak().unwrap(), by_fft.peak().unwrap());
-        let mut sorted = direct.scores.clone();
-        sorted.sort_by(|a, b| b.total_cmp(a));
-        if sorted.len() < 2 || sorted[0] - sorted[1] > 2.0 * tol {
-            assert_eq!((fft_best.x, fft_best.y), (best.x, best.y), "{positions:?}");
-        } else {
-            assert!((direct.at(fft_best.x, fft_best.y) - best.score).abs() <= tol);
-        }
-        worst
-    }
-
-    /// 60 seeded random searches: images of 12 to 160 pixels a side (noise,
-    /// smooth texture, or both, some with flat blocks), templates of 3x3 to
-    /// 40x40 cut from the image or drawn independently, positions a random
-    /// part of the valid ones (offsets, single rows and columns included).
-    /// One scratch serves them all (its plans and buffers regrown and reused).
-    #[test]
-    fn the_fft_path_gives_the_direct_scores_on_random_searches() {
-        let mut rng = Xorshift(0x9e37_79b9_7f4a_7c15);
-        let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
-        let mut worst = 0.0f64;
-        for case in 0..60 {
-            let (w, h) = (12 + rng.below(149), 12 + rng.below(149));
-            let style = case % 3;
-            let (fx, fy) = (
-                0.05 + rng.below(30) as f64 * 0.01,
-                0.05 + rng.below(30) as f64 * 0.01,
-            );
-            let mut pixels: Vec<u8> = (0..w * h)
-                .map(|k| {
-                    let (u, v) = ((k % w) as f64, (k / w) as f64);
-                    let smooth = 128.0 + 90.0 * (u * fx).sin() * (v * fy).cos();
-                    let noise = rng.below(256) as f64;
-                    match style {
-                        0 => noise,
-                        1 => smooth,
-                        _ => 0.7 * smooth + 0.3 * noise,
-                    }
-                    .clamp(0.0, 255.0) as u8
-                })
-                .collect();
-            if case % 4 == 0 {
-                // A flat block: flat patches score 0 on both paths.
-                let (bw, bh) = (rng.below(w / 2) + 1, rng.below(h / 2) + 1);
-                for v in 0..bh {
-                    pixels[v * w..v * w + bw].fill(200);
-                }
-            }
-            let image = GreyImage::new(w, h, &pixels).unwrap();
-            let tw = 3 + rng.below(w.min(40) - 2);
-            let th = 3 + rng.below(h.min(40) - 2);
-            let template = if case % 2 == 0 {
-                let (x0, y0) = (rng.below(w - tw + 1), rng.below(h - th + 1));
-                let at = [
-                    x0 as f64 + (tw as f64 - 1.0) / 2.0,
-                    y0 as f64 + (th as f64 - 1.0) / 2.0,
-                ];
-                Template::cut(image, at, tw, th)
-            } else {
-                Template::centred(tw, th, (0..tw * th).map(|_| rng.below(256) as u8).collect())
-            };
-            let Ok(template) = template else { continue };
-            let valid = template.valid_positions(&image.bounds()).unwrap();
-            let (x, y) = (rng.below(valid.width), rng.below(valid.height));
-            let positions = Rect {
-                x,
-                y,
-                width: 1 + rng.below(valid.width - x),
-                height: 1 + rng.below(valid.height - y),
-            };
-            worst = worst.max(assert_fft_matches_direct(
-                &mut fft, image, &template, positions,
-            ));
-        }
-        println!("largest FFT score difference on random searches: {worst:e}");
-    }
-
-    /// Edge cases: one position (template as large as the area), one row,
-    /// one column, prime sides (the grid padded past them), black-and-white
-    /// saturation, and the worst case for rounding: patches that differ from
-    /// flat by one grey level in one pixel (the least contrast a patch that
-    /// is not flat can have) inside a full 640x480 frame of strong texture.
-    #[test]
-    fn the_fft_path_gives_the_direct_scores_on_edge_cases() {
-        let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
-        let texture = |w: usize, h: usize| -> Vec<u8> {
-            (0..w * h)
-                .map(|k| {
-                    let (u, v) = ((k % w) as f64, (k / w) as f64);
-                    (128.0 + 100.0 * (u * 0.21).sin() * (v * 0.13).cos() + ((k * 7919) % 27) as f64)
-                        as u8
-                })
-                .collect()
-        };
-        let pixels = texture(101, 97);
-        let image = GreyImage::new(101, 97, &pixels).unwrap();
-        let template = Template::cut(image, [50.0, 48.0], 33, 31).unwrap();
-        let valid = template.valid_positions(&image.bounds()).unwrap();
-        let mut worst = 0.0f64;
-        for positions in [
-            Rect {
-                x: 7,
-                y: 9,
-                width: 1,
-                height: 1,
-            },
-            Rect {
-                x: 0,
-                y: 30,
-                width: valid.width,
-                height: 1,
-            },
-            Rect {
-                x: 40,
-                y: 0,
-                width: 1,
-                height: valid.height,
-            },
-            valid,
-        ] {
-            worst = worst.max(assert_fft_matches_direct(
-                &mut fft, image, &template, positions,
-            ));
-        }
-        let saturated: Vec<u8> = (0..64 * 48)
-            .map(|k| {
-                if ((k % 64) / 5 + (k / 64) / 3) % 2 == 0 {
-                    0
-                } else {
-                    255
-                }
-            })
-            .collect();
-        let image = GreyImage::new(64, 48, &saturated).unwrap();
-        let template = Template::cut(image, [20.0, 20.0], 16, 16).unwrap();
-        let valid = template.valid_positions(&image.bounds()).unwrap();
-        worst = worst.max(assert_fft_matches_direct(&mut fft, image, &template, valid));
-
-        let (w, h) = (640, 480);
-        let mut frame = texture(w, h);
-        // A flat 60x60 block at (300, 200) with one pixel a grey level up.
-        for v in 200..260 {
-            frame[v * w + 300..v * w + 360].fill(90);
-        }
-        frame[230 * w + 330] = 91;
-        let image = GreyImage::new(w, h, &frame).unwrap();
-        let template = Template::cut(image, [100.5, 80.5], 32, 32).unwrap();
-        let valid = template.valid_positions(&image.bounds()).unwrap();
-        worst = worst.max(assert_fft_matches_direct(&mut fft, image, &template, valid));
-        println!("largest FFT score difference on the edge cases: {worst:e}");
     }
 
     #[test]

@@ -61,35 +61,47 @@ pub fn fast_size(n: usize, even: bool) -> usize {
 }
 
 /// Whether the frequency-domain cross term is expected to be faster than
-/// `kernel` for a `tw` x `th` template over `pw` x `ph` positions: the cost
-/// models below, their constants measured by
-/// `cargo bench --bench vision_track -- ncc_fft` (docs/vision.md).
+/// `kernel` for a `tw` x `th` template over `pw` x `ph` positions. Both paths
+/// share the window sums and the score rows, so only the cross terms are
+/// compared: the kernels' products (rows of positions padded to 16 and to 4
+/// rows, template rows to quads) against the two transforms of the grid
+/// (the template's spectrum is kept across searches). The constants are
+/// least-squares fits to `cargo bench --bench vision_track -- ncc_fft`
+/// (templates 16, 32, 64 over the six areas of benches/opencv_compare.py;
+/// docs/vision.md, "Frequency domain").
 pub fn prefers_fft(kernel: Kernel, tw: usize, th: usize, pw: usize, ph: usize) -> bool {
     direct_cost_ns(kernel, tw, th, pw, ph) > fft_cost_ns(tw, th, pw, ph)
 }
 
-/// The direct kernels' time: nanoseconds per position and template pixel
-/// (rows of positions padded to 16, template rows to quads), measured.
+/// The kernels' cross term: nanoseconds per product.
 fn direct_cost_ns(kernel: Kernel, tw: usize, th: usize, pw: usize, ph: usize) -> f64 {
     let per_product = match kernel {
-        Kernel::Avx512Vnni => DIRECT_NS_PER_PRODUCT_AVX512_VNNI,
-        Kernel::AvxVnni => DIRECT_NS_PER_PRODUCT_AVX512_VNNI * 2.0,
-        Kernel::Avx2 => DIRECT_NS_PER_PRODUCT_AVX512_VNNI * 4.0,
-        Kernel::Portable => DIRECT_NS_PER_PRODUCT_AVX512_VNNI * 8.0,
+        Kernel::Portable => DIRECT_NS_PER_PRODUCT_PORTABLE,
+        Kernel::Avx2 => DIRECT_NS_PER_PRODUCT_AVX2,
+        // Not measured (the benchmark machine has AVX2 only): scaled by the
+        // products a dot-product instruction makes, 32 and 64 against the
+        // 16 of AVX2's vpmaddwd (ncc_kernels).
+        Kernel::AvxVnni => DIRECT_NS_PER_PRODUCT_AVX2 / 2.0,
+        Kernel::Avx512Vnni => DIRECT_NS_PER_PRODUCT_AVX2 / 4.0,
     };
-    let products = (pw.div_ceil(16) * 16 * ph) as f64 * (tw.div_ceil(4) * 4 * th) as f64;
+    let products =
+        (pw.div_ceil(16) * 16 * ph.div_ceil(4) * 4) as f64 * (tw.div_ceil(4) * 4 * th) as f64;
     products * per_product
 }
 
-/// The FFT path's time: nanoseconds per grid point and log2 of the grid.
+/// The frequency domain's cross term: nanoseconds per grid point and log2
+/// of the grid.
 fn fft_cost_ns(tw: usize, th: usize, pw: usize, ph: usize) -> f64 {
     let grid = (fast_size(pw + tw - 1, true) * fast_size(ph + th - 1, false)) as f64;
     grid * grid.log2() * FFT_NS_PER_POINT_LOG
 }
 
-/// Measured (docs/vision.md, "Frequency domain").
-const DIRECT_NS_PER_PRODUCT_AVX512_VNNI: f64 = 0.0025;
-const FFT_NS_PER_POINT_LOG: f64 = 0.5;
+/// Measured on an AMD EPYC (AVX2, no AVX-512), docs/vision.md.
+const DIRECT_NS_PER_PRODUCT_AVX2: f64 = 0.039;
+/// `cargo bench --bench vision_track -- ncc_search_t32`, the portable
+/// kernel's 64x64, 128x128 and 320x240 rows less the shared part.
+const DIRECT_NS_PER_PRODUCT_PORTABLE: f64 = 0.165;
+const FFT_NS_PER_POINT_LOG: f64 = 0.59;
 
 /// The plans and buffers of the frequency-domain cross term; once grown to a
 /// search's size (and its template's spectrum made), a search allocates
