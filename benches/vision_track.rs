@@ -30,7 +30,9 @@
 //! `ncc_fft`: the cross term by the kernels (the best this CPU has) against
 //! the frequency domain (`ncc_fft`), score map and peak, on the same areas
 //! with templates of 16x16, 32x32 and 64x64: the crossover of
-//! `ncc_fft::prefers_fft` is read off it. `auto` is the default choice.
+//! `ncc_fft::prefers_fft` is read off it. `auto` is the default choice,
+//! `fft_new_template` the FFT with the template's spectrum made again every
+//! search (the library keeps it while the template stays the same).
 //!
 //! `cargo bench --bench vision_track`, or with a filter: `-- track`, `-- detect`,
 //! `-- scan_30hz`, `-- scan_moving`, `-- ncc_search`, `-- ncc_fft`.
@@ -447,6 +449,17 @@ fn ncc_fft(c: &mut Criterion) {
                     })
                 });
             }
+            // The template's spectrum made again for every search, as
+            // matchTemplate does (it is handed the template each call).
+            let mut scratch = NccScratch::with_cross_term(CrossTerm::Fft);
+            group.bench_function(format!("t{t}/{w}x{h}/fft_new_template"), |b| {
+                b.iter(|| {
+                    scratch.forget_template();
+                    scratch
+                        .score_map(black_box(image), &template, positions)
+                        .and_then(|m| m.peak())
+                })
+            });
         }
     }
     group.finish();

@@ -538,6 +538,12 @@ impl NccScratch {
         }
     }
 
+    /// Forgets the frequency domain's kept template spectrum (see
+    /// [`FftCorrelation::forget_template`]); buffers and plans stay.
+    pub fn forget_template(&mut self) {
+        self.fft.forget_template();
+    }
+
     /// How a search of a `tw` x `th` template over `pw` x `ph` positions
     /// computes its cross term.
     pub fn cross_term_for(&self, tw: usize, th: usize, pw: usize, ph: usize) -> CrossTerm {

@@ -178,6 +178,13 @@ pub struct Region<'a> {
 }
 
 impl FftCorrelation {
+    /// Forgets the kept template spectrum: the next search transforms its
+    /// template again, as a search that is handed a new template each time
+    /// must (benches: the comparison with OpenCV's `matchTemplate`).
+    pub fn forget_template(&mut self) {
+        self.template_key = None;
+    }
+
     /// `out[y * pw + x] = sum_{u,v} (T(u, v) - mean T) I(x + u, y + v)` for
     /// the `pw` x `ph` top-left positions of a `tw` x `th` template (row-major
     /// pixels) over `region` (`pw + tw - 1` x `ph + th - 1`). `None` if the
@@ -389,6 +396,11 @@ mod tests {
         }
         // The template's spectrum is kept: a second call gives the same.
         let first = out.clone();
+        fft.cross_terms(&region, (tw, th, &t), &mut out).unwrap();
+        assert_eq!(first, out);
+        // Forgotten, it is made again: the same cross terms.
+        fft.forget_template();
+        assert!(fft.template_key.is_none());
         fft.cross_terms(&region, (tw, th, &t), &mut out).unwrap();
         assert_eq!(first, out);
         // Wrong sizes are refused.
