@@ -14,9 +14,16 @@ project computed the cross term (kernel or fft), whether the two found the
 same integer peak, and the load average before and after (`os.getloadavg`,
 what `uptime` prints): the machine may be shared.
 
-Usage: python3 benches/opencv_compare.py [--repeat 200] [--bin target/release/chameleon]
-opencv-python-headless (and numpy) are installed with pip if missing; the
-binary is built with `cargo build --release` if it does not exist.
+Each area is measured in --rounds rounds that alternate OpenCV and the
+project, so that both see the same load on a shared machine; the table has
+the medians over the rounds, the median of the rounds' ratios and the worst
+round's.
+
+Usage: python3 benches/opencv_compare.py [--repeat 200] [--rounds 7] [--bin target/release/chameleon]
+If cv2 cannot be imported, opencv-python-headless (and numpy) are installed
+with pip into a virtual environment, target/opencv-venv, and the script runs
+again there; the binary is built with `cargo build --release` if it does not
+exist.
 """
 
 import argparse
@@ -33,15 +40,28 @@ TEMPLATE = 32
 FRAME_W, FRAME_H = 640, 480
 
 
+VENV = os.path.join("target", "opencv-venv")
+
+
 def ensure_opencv():
+    """Imports cv2 and numpy, or installs opencv-python-headless with pip into
+    a virtual environment under target/ (the system's Python may refuse pip
+    installs) and runs this script again with that environment's Python."""
     try:
         import cv2  # noqa: F401
         import numpy  # noqa: F401
+        return
     except ImportError:
-        subprocess.run(
-            [sys.executable, "-m", "pip", "install", "--quiet", "opencv-python-headless"],
-            check=True,
-        )
+        pass
+    python = os.path.join(VENV, "bin", "python")
+    if os.path.abspath(sys.executable) == os.path.abspath(python):
+        sys.exit("opencv-python-headless is not importable even in " + VENV)
+    if not os.path.exists(python):
+        subprocess.run([sys.executable, "-m", "venv", VENV], check=True)
+    subprocess.run(
+        [python, "-m", "pip", "install", "--quiet", "opencv-python-headless"], check=True
+    )
+    os.execv(python, [python] + sys.argv)
 
 
 def scene(np, cv2):
@@ -56,6 +76,7 @@ def scene(np, cv2):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--bin", default=os.path.join("target", "release", "chameleon"))
     args = parser.parse_args()
     ensure_opencv()
@@ -86,40 +107,61 @@ def main():
                 return cv2.minMaxLoc(r)
 
             opencv_call()
-            times = []
-            for _ in range(args.repeat):
-                t0 = time.perf_counter_ns()
-                _, best, _, loc = opencv_call()
-                times.append((time.perf_counter_ns() - t0) / 1000.0)
-            opencv_us = statistics.median(times)
-            out = subprocess.run(
-                [
-                    args.bin, "vision", "match",
-                    "--template", template_path, "--image", frame_path,
-                    "--window", f"{x0},{y0},{w},{h}",
-                    "--repeat", str(args.repeat), "--json",
-                ],
-                check=True, capture_output=True, text=True,
-            )
-            report = json.loads(out.stdout)
+            # Rounds alternate the two, so that both see the same load; each
+            # side's figure is the median of its rounds' medians, and the
+            # ratio column the median of the rounds' own ratios.
+            rounds = []
+            for _ in range(args.rounds):
+                times = []
+                for _ in range(args.repeat):
+                    t0 = time.perf_counter_ns()
+                    _, best, _, loc = opencv_call()
+                    times.append((time.perf_counter_ns() - t0) / 1000.0)
+                opencv_us = statistics.median(times)
+                out = subprocess.run(
+                    [
+                        args.bin, "vision", "match",
+                        "--template", template_path, "--image", frame_path,
+                        "--window", f"{x0},{y0},{w},{h}",
+                        "--repeat", str(args.repeat), "--json",
+                    ],
+                    check=True, capture_output=True, text=True,
+                )
+                report = json.loads(out.stdout)
+                rounds.append((opencv_us, report))
             # The project reports the template's centre; OpenCV its top-left.
             px = round(report["x"] - (TEMPLATE - 1) / 2)
             py = round(report["y"] - (TEMPLATE - 1) / 2)
             same = (px, py) == (x0 + loc[0], y0 + loc[1])
-            rows.append((w, h, report["search_micros"], report["micros"], report["cold_micros"],
-                         opencv_us, same, report["score"], best, report["cross_term"]))
+
+            def median_of(f):
+                return statistics.median(f(o, r) for o, r in rounds)
+
+            rows.append((
+                w, h,
+                median_of(lambda o, r: r["search_micros"]),
+                median_of(lambda o, r: r["search_micros"] / o),
+                median_of(lambda o, r: r["micros"]),
+                median_of(lambda o, r: r["micros"] / o),
+                median_of(lambda o, r: r["cold_micros"]),
+                median_of(lambda o, r: o),
+                max(r["search_micros"] / o for o, r in rounds),
+                same, report["score"], best, report["cross_term"],
+            ))
     load_after = os.getloadavg()
     print(f"NCC search, {TEMPLATE}x{TEMPLATE} template, median of {args.repeat} warm calls, "
+          f"{args.rounds} alternating rounds, "
           f"OpenCV {cv2.__version__} with 1 thread; load average "
           f"{load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} before, "
           f"{load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} after")
     print()
-    print("| search area | OpenCV | project, search | ratio | cross term "
+    print("| search area | OpenCV | project, search | ratio | worst round | cross term "
           "| project, search + sub-pixel | ratio | (cold) | same peak |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for w, h, search, ours, cold, theirs, same, s_ours, s_cv, cross in rows:
-        print(f"| {w}x{h} | {theirs:,.0f} us | {search:,} us | {search / theirs:.2f} | {cross} "
-              f"| {ours:,} us | {ours / theirs:.2f} | {cold:,} us "
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for (w, h, search, ratio, ours, ours_ratio, cold, theirs, worst, same, s_ours, s_cv,
+         cross) in rows:
+        print(f"| {w}x{h} | {theirs:,.0f} us | {search:,.0f} us | {ratio:.2f} | {worst:.2f} "
+              f"| {cross} | {ours:,.0f} us | {ours_ratio:.2f} | {cold:,.0f} us "
               f"| {'yes' if same else 'NO'} ({s_ours:.4f} / {s_cv:.4f}) |")
 
 
