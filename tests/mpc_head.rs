@@ -47,16 +47,20 @@ fn pursuit_domain_is_robustly_invariant() {
                     rng.random_range(-window..window),
                     rng.random_range(-500.0..500.0),
                 );
-                if t.pursuit(&x0).is_none() {
+                if t.pursuit(&x0, 0.0).is_none() {
                     continue;
                 }
                 starts += 1;
                 let mut x = x0;
+                // The previous input, for the table's rate-of-change term: random at the
+                // start, then the law's own.
+                let mut before = rng.random_range(-accel..accel);
                 for k in 0..1000 {
-                    let u = t.pursuit(&x).unwrap_or_else(|| {
+                    let u = t.pursuit(&x, before).unwrap_or_else(|| {
                         panic!("{side} {axis:?}: left the domain at step {k} from {x0:?}: {x:?}")
                     });
                     assert!(u.abs() <= accel * (1.0 + 1e-9), "input bound");
+                    before = u;
                     let w = match (starts + k) % 3 {
                         0 => w_max,
                         1 => -w_max,
@@ -145,7 +149,7 @@ fn large_errors_get_a_fallback_command() {
 /// regions): the fraction of the tracking window box (|e| <= window, |e'| <= error-rate
 /// range, |w̄| <= its range; in the tables' normalised units the cube [-1, 1]³) that
 /// K_1 ∪ ... ∪ K_N holds, on a 41³ grid, for every `saccade_n*` table in a directory.
-/// `CHAMELEON_SACCADE_TABLES=DIR cargo test --test mpc_head saccade_coverage -- --ignored
+/// `CHAMELEON_SACCADE_TABLES=DIR cargo test --test tests saccade_coverage -- --ignored
 /// --nocapture` (DIR from `chameleon tables generate` with a larger max_horizon).
 #[test]
 #[ignore = "measurement for the README (needs CHAMELEON_SACCADE_TABLES)"]
