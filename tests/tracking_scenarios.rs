@@ -333,7 +333,7 @@ fn last_command_s(scenario_path: &Path) -> Option<f64> {
             })
         })
         .filter_map(|v| v["t_s"].as_f64())
-        .last()
+        .next_back()
 }
 
 /// The side's modes in the recording, each run of equal modes once, with the

@@ -8,6 +8,7 @@ mod live_view;
 mod ptu_bench;
 mod ptu_driver;
 mod ptu_faults;
+mod range;
 pub(crate) mod relay;
 mod run;
 mod service;
