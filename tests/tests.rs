@@ -21,6 +21,7 @@ mod planner_oracle;
 mod planner_quality;
 mod planner_seed_cases;
 mod tracking_scenarios;
+mod vision_alloc;
 mod vision_cameras;
 mod vision_cli;
 mod vision_motion;

@@ -3,6 +3,7 @@
 
 use chameleon::vision::cli::{MatchBounds, VisionCommand, match_files, run};
 use chameleon::vision::image_file::encode_pgm;
+use chameleon::vision::ncc::{CrossTerm, NccScratch};
 
 /// A smooth dark blob on a gradient, `w` x `h`, centred at (cx, cy).
 fn blob(w: usize, h: usize, cx: f64, cy: f64) -> Vec<u8> {
@@ -159,4 +160,14 @@ fn bad_input_exits_2_and_a_flat_image_matches_nothing() {
     assert_eq!(report["repeat"], 5);
     assert!((report["x"].as_f64().unwrap() - 40.3).abs() < 0.1, "{out}");
     assert!(report["cold_micros"].as_u64().is_some() && report["micros"].as_u64().is_some());
+    // The score map alone is part of the whole search.
+    let search = report["search_micros"].as_u64().unwrap();
+    assert!(search <= report["micros"].as_u64().unwrap() + 1, "{out}");
+    // The cross term as the library chooses it for these sizes (21x21 over
+    // 60x40 positions).
+    let expected = match NccScratch::default().cross_term_for(21, 21, 60, 40) {
+        CrossTerm::Kernel => "kernel",
+        CrossTerm::Fft => "fft",
+    };
+    assert_eq!(report["cross_term"], expected, "{out}");
 }

@@ -24,6 +24,7 @@
 //! It is an invariant of [`Template`] that it is not flat (n S_TT > S_T^2).
 
 use crate::vision::image::{GreyImage, Rect};
+use crate::vision::ncc_fft::{self, FftCorrelation, Region};
 use crate::vision::ncc_kernels::{self, GROUP, Kernel, ROWS, Shape};
 use crate::vision::subpixel::SubpixelScratch;
 
@@ -492,6 +493,12 @@ pub struct NccScratch {
     window_sq: Vec<i32>,
     /// The kernel, if not the best the CPU has (tests and benches).
     kernel: Option<Kernel>,
+    /// How the cross term is computed, if not by [`ncc_fft::prefers_fft`].
+    cross_term: Option<CrossTerm>,
+    /// The frequency-domain path's plans and buffers, and its cross terms
+    /// sum (T - mean T) I, rows of the positions' width.
+    fft: FftCorrelation,
+    fft_cross: Vec<f64>,
     map: ScoreMap,
     subpixel: SubpixelScratch,
 }
@@ -511,12 +518,51 @@ impl Default for ScoreMap {
     }
 }
 
+/// How the cross term S_TI is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CrossTerm {
+    /// The exact integer kernels ([`ncc_kernels`]): O(positions x template).
+    Kernel,
+    /// The frequency domain ([`ncc_fft`]): O(grid log grid).
+    Fft,
+}
+
 impl NccScratch {
-    /// Scratch whose searches run `kernel` (if this CPU supports it; else
-    /// the best it has).
+    /// Scratch whose searches compute the cross term by `cross_term` always,
+    /// whatever the sizes (tests and benches; by default the faster one for
+    /// each search, [`ncc_fft::prefers_fft`]).
+    pub fn with_cross_term(cross_term: CrossTerm) -> NccScratch {
+        NccScratch {
+            cross_term: Some(cross_term),
+            ..NccScratch::default()
+        }
+    }
+
+    /// Forgets the frequency domain's kept template spectrum (see
+    /// [`FftCorrelation::forget_template`]); buffers and plans stay.
+    pub fn forget_template(&mut self) {
+        self.fft.forget_template();
+    }
+
+    /// How a search of a `tw` x `th` template over `pw` x `ph` positions
+    /// computes its cross term.
+    pub fn cross_term_for(&self, tw: usize, th: usize, pw: usize, ph: usize) -> CrossTerm {
+        self.cross_term.unwrap_or_else(|| {
+            if ncc_fft::prefers_fft(self.kernel(), tw, th, pw, ph) {
+                CrossTerm::Fft
+            } else {
+                CrossTerm::Kernel
+            }
+        })
+    }
+
+    /// Scratch whose searches compute the cross term by `kernel` always (if
+    /// this CPU supports it; else the best it has), whatever the sizes
+    /// (tests and benches of the kernels).
     pub fn with_kernel(kernel: Kernel) -> NccScratch {
         NccScratch {
             kernel: kernel.is_supported().then_some(kernel),
+            cross_term: Some(CrossTerm::Kernel),
             ..NccScratch::default()
         }
     }
@@ -543,42 +589,22 @@ impl NccScratch {
         let (tw, th) = (template.width, template.height);
         let (pw, ph) = (positions.width, positions.height);
         let (rw, rh) = (pw + tw - 1, ph + th - 1);
-        let shape = Shape {
-            quads_per_row: tw.div_ceil(4),
-            template_rows: th,
-            groups: pw.div_ceil(GROUP),
-            rows: ph.div_ceil(ROWS) * ROWS,
-            quad_stride: pw.div_ceil(GROUP) * GROUP + 4 * tw.div_ceil(4),
-        };
-        let qs = shape.quad_stride;
-        // The region's quads; rows past the region (padding) are zero.
-        self.quads.resize(shape.quads_len(), 0);
-        self.row_bytes.resize(qs + 3, 0);
-        for (j, quad_row) in self.quads.chunks_exact_mut(qs).enumerate() {
-            if j < rh {
-                let v = positions.y + j;
-                self.row_bytes[..rw].copy_from_slice(&image.row(v)[positions.x..positions.x + rw]);
-                self.row_bytes[rw..].fill(0);
-                for (x, q) in quad_row.iter_mut().enumerate() {
-                    let b = &self.row_bytes[x..x + 4];
-                    *q = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                }
-            } else {
-                quad_row.fill(0);
-            }
-        }
-        self.cross.resize(shape.out_len(), 0);
         let kernel = self.kernel();
-        if !ncc_kernels::cross_sums(
-            kernel,
-            &shape,
-            &self.quads,
-            &template.signed_quads,
-            &mut self.cross,
-        ) {
-            // Unreachable: the buffers were sized from the shape just above.
-            return None;
-        }
+        let cross_term = self.cross_term_for(tw, th, pw, ph);
+        let out_stride = match cross_term {
+            CrossTerm::Kernel => self.kernel_cross_terms(image, template, positions)?,
+            CrossTerm::Fft => {
+                let row = |v: usize| &image.row(positions.y + v)[positions.x..positions.x + rw];
+                let region = Region {
+                    width: rw,
+                    height: rh,
+                    row: &row,
+                };
+                self.fft
+                    .cross_terms(&region, (tw, th, &template.pixels), &mut self.fft_cross)?;
+                pw
+            }
+        };
         // Window sums by running column sums (exact in u32: at most
         // MAX_TEMPLATE_PX x 255^2 < 2^32 in a window).
         self.column_sum.clear();
@@ -607,7 +633,6 @@ impl NccScratch {
         map.scores.clear();
         map.scores.resize(pw * ph, 0.0);
         map.flat_positions = 0;
-        let out_stride = shape.groups * GROUP;
         self.prefix_sum.resize(rw + 1, 0);
         self.prefix_sq.resize(rw + 1, 0);
         self.window_sum.resize(pw, 0);
@@ -626,29 +651,49 @@ impl NccScratch {
             // Window sums as differences of prefix sums along the row (mod
             // 2^32: the prefix may wrap, a window's sum is below 2^31).
             let (mut ps, mut pq) = (0u32, 0u32);
-            for (c, (&s, &q)) in self.column_sum.iter().zip(&self.column_sq).enumerate() {
+            for (((&s, &q), out_s), out_q) in self
+                .column_sum
+                .iter()
+                .zip(&self.column_sq)
+                .zip(&mut self.prefix_sum[1..])
+                .zip(&mut self.prefix_sq[1..])
+            {
                 ps = ps.wrapping_add(s);
                 pq = pq.wrapping_add(q);
-                self.prefix_sum[c + 1] = ps;
-                self.prefix_sq[c + 1] = pq;
+                *out_s = ps;
+                *out_q = pq;
             }
-            for (i, (ws, wq)) in self
+            // Slices of equal length: no bounds checks, vectorised.
+            let (sum_lo, sum_hi) = (&self.prefix_sum[..pw], &self.prefix_sum[tw..tw + pw]);
+            let (sq_lo, sq_hi) = (&self.prefix_sq[..pw], &self.prefix_sq[tw..tw + pw]);
+            for ((ws, (&lo, &hi)), (wq, (&qlo, &qhi))) in self
                 .window_sum
                 .iter_mut()
-                .zip(&mut self.window_sq)
-                .enumerate()
+                .zip(sum_lo.iter().zip(sum_hi))
+                .zip(self.window_sq.iter_mut().zip(sq_lo.iter().zip(sq_hi)))
             {
-                *ws = self.prefix_sum[i + tw].wrapping_sub(self.prefix_sum[i]) as i32;
-                *wq = self.prefix_sq[i + tw].wrapping_sub(self.prefix_sq[i]) as i32;
+                *ws = hi.wrapping_sub(lo) as i32;
+                *wq = qhi.wrapping_sub(qlo) as i32;
             }
-            map.flat_positions += score_row(
-                kernel,
-                &consts,
-                &self.cross[j * out_stride..j * out_stride + pw],
-                &self.window_sum,
-                &self.window_sq,
-                &mut map.scores[j * pw..(j + 1) * pw],
-            );
+            let out = &mut map.scores[j * pw..(j + 1) * pw];
+            map.flat_positions += match cross_term {
+                CrossTerm::Kernel => score_row(
+                    kernel,
+                    &consts,
+                    &self.cross[j * out_stride..j * out_stride + pw],
+                    &self.window_sum,
+                    &self.window_sq,
+                    out,
+                ),
+                CrossTerm::Fft => score_row_zero_mean(
+                    kernel,
+                    &consts,
+                    &self.fft_cross[j * out_stride..j * out_stride + pw],
+                    &self.window_sum,
+                    &self.window_sq,
+                    out,
+                ),
+            };
             for ((s, q), &p) in self
                 .column_sum
                 .iter_mut()
@@ -660,6 +705,55 @@ impl NccScratch {
             }
         }
         Some(&self.map)
+    }
+
+    /// The kernels' cross terms sum (T - 128) I into `cross`; returns its
+    /// row stride. The caller has checked that the positions fit.
+    fn kernel_cross_terms(
+        &mut self,
+        image: GreyImage<'_>,
+        template: &Template,
+        positions: Rect,
+    ) -> Option<usize> {
+        let (tw, th) = (template.width, template.height);
+        let (pw, ph) = (positions.width, positions.height);
+        let (rw, rh) = (pw + tw - 1, ph + th - 1);
+        let shape = Shape {
+            quads_per_row: tw.div_ceil(4),
+            template_rows: th,
+            groups: pw.div_ceil(GROUP),
+            rows: ph.div_ceil(ROWS) * ROWS,
+            quad_stride: pw.div_ceil(GROUP) * GROUP + 4 * tw.div_ceil(4),
+        };
+        let qs = shape.quad_stride;
+        // The region's quads; rows past the region (padding) are zero.
+        self.quads.resize(shape.quads_len(), 0);
+        self.row_bytes.resize(qs + 3, 0);
+        for (j, quad_row) in self.quads.chunks_exact_mut(qs).enumerate() {
+            if j < rh {
+                let v = positions.y + j;
+                self.row_bytes[..rw].copy_from_slice(&image.row(v)[positions.x..positions.x + rw]);
+                self.row_bytes[rw..].fill(0);
+                for (x, q) in quad_row.iter_mut().enumerate() {
+                    let b = &self.row_bytes[x..x + 4];
+                    *q = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+            } else {
+                quad_row.fill(0);
+            }
+        }
+        self.cross.resize(shape.out_len(), 0);
+        if !ncc_kernels::cross_sums(
+            self.kernel(),
+            &shape,
+            &self.quads,
+            &template.signed_quads,
+            &mut self.cross,
+        ) {
+            // Unreachable: the buffers were sized from the shape just above.
+            return None;
+        }
+        Some(shape.groups * GROUP)
     }
 }
 
@@ -765,6 +859,79 @@ fn score_row_portable(
     flat
 }
 
+/// One row of scores from the frequency domain's cross terms
+/// sum (T - mean T) I (so n S_TI - S_T S_I = n times it) and the exact
+/// window sums; returns how many of its patches are flat. Compiled for
+/// AVX-512 / AVX2 where the CPU has them, as [`score_row`].
+fn score_row_zero_mean(
+    kernel: Kernel,
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if kernel == Kernel::Avx512Vnni {
+            // SAFETY: as in score_row.
+            if std::arch::is_x86_feature_detected!("avx512dq") {
+                return unsafe { score_row_zero_mean_avx512(c, cross, window_sum, window_sq, out) };
+            }
+        }
+        if kernel != Kernel::Portable {
+            // SAFETY: every kernel but the portable one needs AVX2.
+            return unsafe { score_row_zero_mean_avx2(c, cross, window_sum, window_sq, out) };
+        }
+    }
+    let _ = kernel;
+    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn score_row_zero_mean_avx512(
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn score_row_zero_mean_avx2(
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
+}
+
+#[inline(always)]
+fn score_row_zero_mean_portable(
+    c: &ScoreConstants,
+    cross: &[f64],
+    window_sum: &[i32],
+    window_sq: &[i32],
+    out: &mut [f64],
+) -> usize {
+    let mut flat = 0usize;
+    for (((o, &x), &s), &q) in out.iter_mut().zip(cross).zip(window_sum).zip(window_sq) {
+        let (si, sii) = (f64::from(s), f64::from(q));
+        let spread_i = c.n * sii - si * si;
+        let score = c.n * x / (c.spread_t * spread_i).sqrt();
+        let is_flat = spread_i == 0.0;
+        flat += usize::from(is_flat);
+        *o = if is_flat { 0.0 } else { score };
+    }
+    flat
+}
+
 /// [`NccScratch::score_map`], the map copied out (one allocation).
 pub fn score_map(
     image: GreyImage<'_>,
@@ -818,6 +985,12 @@ mod tests {
             for (a, b) in direct.scores.iter().zip(&fast.scores) {
                 prop_assert!((a - b).abs() < 1e-9, "{a} vs {b}");
                 prop_assert!((-1.0 - 1e-12..=1.0 + 1e-12).contains(b));
+            }
+            let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+            let by_fft = fft.score_map(image, &template, positions).unwrap();
+            prop_assert_eq!(by_fft.flat_positions, direct.flat_positions);
+            for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+                prop_assert!((a - b).abs() < ncc_fft::FFT_SCORE_TOLERANCE, "fft: {a} vs {b}");
             }
             // The template is found where it was cut, with a perfect score.
             prop_assert!((fast.at(tx, ty) - 1.0).abs() < 1e-9);
@@ -875,7 +1048,107 @@ mod tests {
                 }
                 assert_eq!(fast.scores.len(), pw * ph);
             }
+            let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+            let by_fft = fft.score_map(image, &template, positions).unwrap();
+            assert_eq!(by_fft.scores.len(), pw * ph);
+            for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+                assert!(
+                    (a - b).abs() < ncc_fft::FFT_SCORE_TOLERANCE,
+                    "fft {pw}x{ph}: {a} vs {b}"
+                );
+            }
         }
+    }
+
+    /// The frequency domain's rounding is worst where the patches have least
+    /// contrast (the score divides by it): a bright region of +-1 grey
+    /// texture with one contrasty corner, templates of 3x3 to 40x40 over
+    /// every valid position. The largest difference from the direct
+    /// definition is printed and bounded by FFT_SCORE_TOLERANCE.
+    #[test]
+    fn the_fft_path_gives_the_direct_scores_on_low_contrast() {
+        let (w, h) = (97, 83);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|k| {
+                let (u, v) = (k % w, k / w);
+                if u < 20 && v < 20 {
+                    ((k * 7919) % 256) as u8
+                } else {
+                    230 + ((k * 104_729 + 3) % 3) as u8
+                }
+            })
+            .collect();
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let mut worst = 0.0f64;
+        let mut fft = NccScratch::with_cross_term(CrossTerm::Fft);
+        for (tw, th) in [(3, 3), (8, 5), (16, 16), (32, 32), (40, 40)] {
+            let template = Template::cut(image, [30.0, 30.0], tw, th).unwrap();
+            let positions = template.valid_positions(&image.bounds()).unwrap();
+            let direct = score_map_direct(image, &template, positions).unwrap();
+            let by_fft = fft.score_map(image, &template, positions).unwrap();
+            assert_eq!(by_fft.flat_positions, direct.flat_positions);
+            for (a, b) in direct.scores.iter().zip(&by_fft.scores) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        println!("largest FFT score difference from the direct: {worst:e}");
+        assert!(worst < ncc_fft::FFT_SCORE_TOLERANCE, "{worst}");
+    }
+
+    /// The default chooses by the measured costs (docs/vision.md,
+    /// "Frequency domain"): a single position or a small template over a
+    /// small area by the kernels (AVX2 and up), the tracker's 32x32 template over its
+    /// 97x97 positions and a whole 640x480 frame by the FFT with the AVX2
+    /// and portable kernels; the VNNI kernels keep the tracker's window (and
+    /// AVX-512 VNNI the whole frame).
+    #[test]
+    fn the_cross_term_is_chosen_by_size() {
+        use ncc_fft::prefers_fft;
+        for kernel in [
+            Kernel::Portable,
+            Kernel::Avx2,
+            Kernel::AvxVnni,
+            Kernel::Avx512Vnni,
+        ] {
+            assert!(prefers_fft(kernel, 64, 64, 257, 177), "{kernel:?}");
+        }
+        for kernel in [Kernel::Portable, Kernel::Avx2, Kernel::AvxVnni] {
+            assert!(prefers_fft(kernel, 32, 32, 609, 449), "{kernel:?}");
+        }
+        for kernel in [Kernel::Avx2, Kernel::AvxVnni, Kernel::Avx512Vnni] {
+            assert!(!prefers_fft(kernel, 32, 32, 1, 1), "{kernel:?}");
+            assert!(!prefers_fft(kernel, 64, 64, 1, 1), "{kernel:?}");
+            assert!(!prefers_fft(kernel, 8, 8, 20, 20), "{kernel:?}");
+        }
+        // The portable kernel, about four times slower than AVX2's, only on
+        // the smallest searches.
+        assert!(!prefers_fft(Kernel::Portable, 3, 3, 8, 8));
+        assert!(prefers_fft(Kernel::Portable, 64, 64, 1, 1));
+        for kernel in [Kernel::Portable, Kernel::Avx2] {
+            assert!(prefers_fft(kernel, 32, 32, 97, 97), "{kernel:?}");
+            assert!(prefers_fft(kernel, 32, 32, 33, 33), "{kernel:?}");
+        }
+        // AVX-512 VNNI (its cost scaled, not measured) keeps the kernel for
+        // the 32x32 template even over a whole frame.
+        assert!(!prefers_fft(Kernel::Avx512Vnni, 32, 32, 97, 97));
+        assert!(!prefers_fft(Kernel::Avx512Vnni, 32, 32, 609, 449));
+        // The 16x16 template over a 640x480 frame: the two within 1 % on AVX2
+        // (measured), the kernel chosen.
+        assert!(!prefers_fft(Kernel::Avx2, 16, 16, 625, 465));
+        let scratch = NccScratch::default();
+        let expected = if prefers_fft(scratch.kernel(), 32, 32, 97, 97) {
+            CrossTerm::Fft
+        } else {
+            CrossTerm::Kernel
+        };
+        assert_eq!(scratch.cross_term_for(32, 32, 97, 97), expected);
+        let forced = NccScratch::with_cross_term(CrossTerm::Kernel);
+        assert_eq!(forced.cross_term_for(32, 32, 609, 449), CrossTerm::Kernel);
+        let by_kernel = NccScratch::with_kernel(Kernel::Portable);
+        assert_eq!(
+            by_kernel.cross_term_for(32, 32, 609, 449),
+            CrossTerm::Kernel
+        );
     }
 
     #[test]
