@@ -9,13 +9,14 @@
 //!   on one thread: the median and the slowest step, printed as a table (criterion's statistics
 //!   are for one input; the issue's targets are about the median and the worst state).
 //!
-//! `cargo bench --bench planner_step` (set `PLANNER_STEP_STATES=0` to skip the table).
+//! `cargo bench --bench planner_step` (set `PLANNER_STEP_STATES=0` to skip the table, or a
+//! smaller count for fewer states).
 
 #[path = "planner_baseline/search.rs"]
 mod baseline;
 
 use chameleon::planner::simulate::{RunOptions, planner_scanner, run};
-use chameleon::planner::{Belief, Planner, Scenario, SearchSettings, search};
+use chameleon::planner::{Belief, NoDeadline, Planner, Scenario, SearchSettings, search};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -99,30 +100,58 @@ fn median_and_max(mut v: Vec<Duration>) -> (Duration, Duration) {
     (v[v.len() / 2], v[v.len() - 1])
 }
 
-/// Both solvers on `count` states, one plan each, one thread; prints median and slowest.
-fn fifty_states(label: &str, file: &str, horizon: usize, count: usize) {
+/// The new solver, one pass (`search::plan`) and deepening from N = 1 (`plan_anytime` without
+/// a deadline, as the daemon runs it), and, with `with_baseline`, the baseline, on `count`
+/// states, one plan each, one thread; prints the medians and the slowest steps.
+fn fifty_states(label: &str, file: &str, horizon: usize, count: usize, with_baseline: bool) {
     let (scenario, states) = states(file, count);
     let model = scenario.model.with_horizon(horizon).expect("horizon");
     let settings = SearchSettings::serial();
     let old_settings = baseline::SearchSettings::serial();
-    let (mut new_t, mut old_t) = (Vec::new(), Vec::new());
+    let (mut new_t, mut deep_t, mut old_t) = (Vec::new(), Vec::new(), Vec::new());
     for (belief, positions) in &states {
         let t = Instant::now();
         let new = search::plan(&model, belief.as_slice(), positions, &settings).expect("plan");
         new_t.push(t.elapsed());
+        if std::env::var_os("PLANNER_STEP_COUNTS").is_some() {
+            let (_, stats) =
+                search::plan_with_stats(&model, belief.as_slice(), positions, &settings)
+                    .expect("plan");
+            println!("{label} N={horizon}: {stats:?}");
+        }
         let t = Instant::now();
-        let old =
-            baseline::plan(&model, belief.as_slice(), positions, &old_settings).expect("plan");
-        old_t.push(t.elapsed());
-        assert_eq!(new.action, old.action, "{label}: baseline and new differ");
+        let deep =
+            search::plan_anytime(&model, belief.as_slice(), positions, &settings, &NoDeadline)
+                .expect("plan");
+        deep_t.push(t.elapsed());
+        assert_eq!(new, deep.plan, "{label}: one pass and deepening differ");
+        if with_baseline {
+            let t = Instant::now();
+            let old =
+                baseline::plan(&model, belief.as_slice(), positions, &old_settings).expect("plan");
+            old_t.push(t.elapsed());
+            assert_eq!(new.action, old.action, "{label}: baseline and new differ");
+        }
     }
     let (nm, nx) = median_and_max(new_t);
-    let (om, ox) = median_and_max(old_t);
-    println!(
-        "{label} N={horizon}, {count} states: new median {nm:?} slowest {nx:?}; \
-         baseline median {om:?} slowest {ox:?}; median ratio {:.2}",
-        om.as_secs_f64() / nm.as_secs_f64()
+    let (dm, dx) = median_and_max(deep_t);
+    print!(
+        "{label} N={horizon}, {count} states: one pass median {nm:?} slowest {nx:?}; \
+         deepening median {dm:?} slowest {dx:?}"
     );
+    if with_baseline {
+        let (om, ox) = median_and_max(old_t);
+        println!(
+            "; baseline median {om:?} slowest {ox:?}; median ratio baseline/one pass {:.1}, \
+             baseline/deepening {:.1}; slowest ratio {:.1}, {:.1}",
+            om.as_secs_f64() / nm.as_secs_f64(),
+            om.as_secs_f64() / dm.as_secs_f64(),
+            ox.as_secs_f64() / nx.as_secs_f64(),
+            ox.as_secs_f64() / dx.as_secs_f64(),
+        );
+    } else {
+        println!();
+    }
 }
 
 fn planner_step(c: &mut Criterion) {
@@ -146,8 +175,35 @@ fn planner_step(c: &mut Criterion) {
         .and_then(|v| v.parse().ok())
         .unwrap_or(50);
     if count > 0 {
-        fifty_states("1d_four_cameras", "scan_1d_four_cameras.toml", 4, count);
-        fifty_states("2d_28_per_camera", "scan_2d_hemisphere.toml", 4, count);
+        fifty_states(
+            "1d_four_cameras",
+            "scan_1d_four_cameras.toml",
+            4,
+            count,
+            true,
+        );
+        fifty_states(
+            "2d_28_per_camera",
+            "scan_2d_hemisphere.toml",
+            4,
+            count,
+            true,
+        );
+        // N = 5: the baseline takes minutes a step here, so only the new solver.
+        fifty_states(
+            "1d_four_cameras",
+            "scan_1d_four_cameras.toml",
+            5,
+            count,
+            false,
+        );
+        fifty_states(
+            "2d_28_per_camera",
+            "scan_2d_hemisphere.toml",
+            5,
+            count,
+            false,
+        );
     }
 }
 

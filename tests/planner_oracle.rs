@@ -341,3 +341,253 @@ fn branch_and_bound_searches_a_small_part_of_the_tree() {
         .unwrap()
     );
 }
+
+prop_compose! {
+    /// Cameras of one kind: the same reach and the same costs, so interchangeable, on one region
+    /// or on their own; with `kinds_differ` the last camera pays another cost for the same
+    /// moves, so it is no one's twin (its swapped actions have other values).
+    fn twins()(m in 3usize..=5, c in 2usize..=3, n in 1usize..=3)
+        (raw_a in prop::collection::vec(prop::collection::vec(0.0f64..1.0, m + 1), m + 1),
+         d in prop::collection::vec(prop_oneof![Just(1.0), 0.0f64..1.0], m),
+         reach in prop::collection::vec(prop::bool::ANY, m),
+         starts in prop::collection::vec(0usize..100, c),
+         same_start in prop::bool::ANY,
+         kinds_differ in prop::bool::ANY,
+         costs in prop::collection::vec(prop::collection::vec(prop_oneof![0.0f64..10.0, Just(f64::INFINITY)], m + 1), m + 1),
+         reward in prop_oneof![0.0f64..60.0, Just(30.0)],
+         mut belief in prop::collection::vec(prop_oneof![Just(0.0), 0.0f64..1.0], m + 1),
+         m in Just(m), c in Just(c), n in Just(n))
+        -> (Instance, bool)
+    {
+        let mut rows = vec![vec![0.0; m + 1]; m + 1];
+        for j in 0..=m {
+            let mut col: Vec<f64> = (0..=m).map(|i| raw_a[i][j]).collect();
+            if col.iter().sum::<f64>() <= 1e-9 {
+                col[j] = 1.0;
+            }
+            normalise(&mut col);
+            for i in 0..=m {
+                rows[i][j] = col[i];
+            }
+        }
+        let regions = Regions::ring(m).unwrap();
+        let a = TransitionMatrix::try_new(m, rows).unwrap();
+        let mut r: Vec<usize> = (1..=m).filter(|&i| reach[i - 1]).collect();
+        if r.len() < 2 {
+            r = vec![1, 2];
+        }
+        let matrix: Vec<Vec<f64>> = (0..=m)
+            .map(|i| (0..=m).map(|j| if i == j { costs[i][j].min(5.0) } else { costs[i][j] }).collect())
+            .collect();
+        let doubled: Vec<Vec<f64>> = matrix.iter().map(|row| row.iter().map(|x| 2.0 * x + 0.5).collect()).collect();
+        let mut cameras = Vec::new();
+        let mut positions = Vec::new();
+        for l in 0..c {
+            let start = r[if same_start { starts[0] } else { starts[l] } % r.len()];
+            let kind = if kinds_differ && l == c - 1 { &doubled } else { &matrix };
+            cameras.push(Camera::try_new(&format!("c{l}"), &regions, &r, start, &CostKind::Matrix(kind.clone())).unwrap());
+            positions.push(start);
+        }
+        if belief.iter().sum::<f64>() <= 1e-9 {
+            belief[0] = 1.0;
+        }
+        normalise(&mut belief);
+        let model = ScanModel::try_new(regions, a, &d, cameras, reward, n).unwrap();
+        (Instance { model, belief, positions }, kinds_differ)
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, failure_persistence: None, .. ProptestConfig::default() })]
+
+    /// The reduction to ordered joint actions for interchangeable cameras (and its absence for
+    /// cameras that only look alike) keeps the exhaustive oracle's answer, and after a few
+    /// receding-horizon steps too (the cameras part and meet again).
+    #[test]
+    fn interchangeable_cameras_plan_as_the_oracle((inst, _kinds_differ) in twins(), steps in 0usize..3) {
+        let mut belief = chameleon::planner::Belief::try_new(inst.belief.clone(), inst.model.size()).unwrap();
+        let mut positions = inst.positions.clone();
+        let planner = chameleon::planner::Planner::new(inst.model.clone());
+        for _ in 0..=steps {
+            let oracle = exhaustive::plan(&inst.model, belief.as_slice(), &positions).unwrap();
+            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
+                .unwrap().into_iter().map(|(_, v)| v).collect();
+            for settings in [
+                SearchSettings::serial(),
+                SearchSettings { memoise: false, ..SearchSettings::serial() },
+                SearchSettings { threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default() },
+            ] {
+                let fast = search::plan(&inst.model, belief.as_slice(), &positions, &settings).unwrap();
+                let deepened = search::plan_anytime(&inst.model, belief.as_slice(), &positions, &settings, &NoDeadline).unwrap();
+                for got in [&fast, &deepened.plan] {
+                    prop_assert!((got.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
+                        "value {} vs oracle {}", got.value, oracle.value);
+                    if !tie_threshold_is_ambiguous(&values) {
+                        prop_assert_eq!(&got.action, &oracle.action);
+                    }
+                }
+            }
+            // A certain capture leaves no belief to go on with.
+            if planner.advance_without_detection(&mut belief, &oracle.action).is_err() {
+                break;
+            }
+            positions = oracle.action.0.clone();
+        }
+    }
+
+    /// The symmetric search against the full one (every joint action searched, `symmetry:
+    /// false`): the same action, tie rule included, and the same value, step after step.
+    #[test]
+    fn the_symmetric_search_returns_the_full_search_action((inst, _kinds_differ) in twins(), steps in 0usize..4) {
+        let mut belief = chameleon::planner::Belief::try_new(inst.belief.clone(), inst.model.size()).unwrap();
+        let mut positions = inst.positions.clone();
+        let planner = chameleon::planner::Planner::new(inst.model.clone());
+        for _ in 0..=steps {
+            let full_settings = SearchSettings { symmetry: false, ..SearchSettings::serial() };
+            let full = search::plan(&inst.model, belief.as_slice(), &positions, &full_settings).unwrap();
+            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
+                .unwrap().into_iter().map(|(_, v)| v).collect();
+            for settings in [
+                SearchSettings::serial(),
+                SearchSettings { memoise: false, ..SearchSettings::serial() },
+            ] {
+                let sym = search::plan(&inst.model, belief.as_slice(), &positions, &settings).unwrap();
+                let deepened = search::plan_anytime(&inst.model, belief.as_slice(), &positions, &settings, &NoDeadline).unwrap();
+                for got in [&sym, &deepened.plan] {
+                    prop_assert!((got.value - full.value).abs() <= 1e-9 * (1.0 + full.value.abs()),
+                        "value {} vs full search {}", got.value, full.value);
+                    if !tie_threshold_is_ambiguous(&values) {
+                        prop_assert_eq!(&got.action, &full.action);
+                    }
+                }
+            }
+            if planner.advance_without_detection(&mut belief, &full.action).is_err() {
+                break;
+            }
+            positions = full.action.0.clone();
+        }
+    }
+}
+
+/// Three cameras of one kind over one ring, all starting on region 1, for 30 receding-horizon
+/// steps at N = 3: at every step the symmetric search sends the full search's joint action
+/// (values equal to 1e-9) and bounds fewer joint actions whenever two cameras share a region.
+#[test]
+fn three_interchangeable_cameras_plan_as_the_full_search_for_30_steps() {
+    let regions = Regions::ring(8).unwrap();
+    let a = chameleon::planner::TransitionParams {
+        appearance: 0.2,
+        appearance_weights: None,
+        staying: 0.6,
+        exit: 0.1,
+        paths: vec![],
+    }
+    .build(&regions)
+    .unwrap();
+    let reach: Vec<usize> = (1..=8).collect();
+    let cameras: Vec<Camera> = (0..3)
+        .map(|l| {
+            Camera::try_new(
+                &format!("c{l}"),
+                &regions,
+                &reach,
+                1,
+                &CostKind::QuadraticSteps,
+            )
+            .unwrap()
+        })
+        .collect();
+    let model = ScanModel::try_new(regions, a.clone(), &[0.8], cameras, 60.0, 3).unwrap();
+    let planner = chameleon::planner::Planner::new(model.clone());
+    let mut belief = chameleon::planner::Belief::try_new(a.stationary(), model.size()).unwrap();
+    let mut positions = vec![1, 1, 1];
+    let full_settings = SearchSettings {
+        symmetry: false,
+        ..SearchSettings::serial()
+    };
+    let mut shared_steps = 0;
+    for step in 0..30 {
+        let (full, full_stats) =
+            search::plan_with_stats(&model, belief.as_slice(), &positions, &full_settings).unwrap();
+        let (sym, sym_stats) = search::plan_with_stats(
+            &model,
+            belief.as_slice(),
+            &positions,
+            &SearchSettings::serial(),
+        )
+        .unwrap();
+        let deepened = search::plan_anytime(
+            &model,
+            belief.as_slice(),
+            &positions,
+            &SearchSettings::serial(),
+            &NoDeadline,
+        )
+        .unwrap();
+        assert_eq!(sym.action, full.action, "step {step} from {positions:?}");
+        assert_eq!(
+            deepened.plan.action, full.action,
+            "step {step} from {positions:?}"
+        );
+        assert!(
+            (sym.value - full.value).abs() <= 1e-9 * (1.0 + full.value),
+            "step {step}"
+        );
+        let shared = (0..3).any(|k| (0..k).any(|l| positions[k] == positions[l]));
+        if shared {
+            shared_steps += 1;
+            assert!(
+                sym_stats.bounds < full_stats.bounds,
+                "step {step}: {sym_stats:?} against {full_stats:?}"
+            );
+        }
+        planner
+            .advance_without_detection(&mut belief, &full.action)
+            .unwrap();
+        positions = full.action.0.clone();
+    }
+    // The start has all three on region 1.
+    assert!(shared_steps >= 1);
+}
+
+/// Two cameras of one kind on one region search only the ordered joint actions (j_1 <= j_2);
+/// a camera that reaches the same regions at other costs is searched in full.
+#[test]
+fn interchangeable_cameras_on_one_region_search_ordered_actions_only() {
+    let regions = Regions::ring(5).unwrap();
+    let a = chameleon::planner::TransitionParams {
+        appearance: 0.3,
+        appearance_weights: None,
+        staying: 0.6,
+        exit: 0.1,
+        paths: vec![],
+    }
+    .build(&regions)
+    .unwrap();
+    let reach = [1, 2, 3, 4];
+    let twin =
+        |name: &str, kind: CostKind| Camera::try_new(name, &regions, &reach, 2, &kind).unwrap();
+    let angular = CostKind::Angular {
+        scan: 1.0,
+        per_degree: 0.05,
+    };
+    let alike = vec![
+        twin("a", CostKind::QuadraticSteps),
+        twin("b", CostKind::QuadraticSteps),
+    ];
+    let unlike = vec![twin("a", CostKind::QuadraticSteps), twin("b", angular)];
+    let belief = a.stationary();
+    let bounds = |cameras: Vec<Camera>| {
+        let model =
+            ScanModel::try_new(regions.clone(), a.clone(), &[0.9], cameras, 40.0, 1).unwrap();
+        let (plan, stats) =
+            search::plan_with_stats(&model, &belief, &[2, 2], &SearchSettings::serial()).unwrap();
+        let oracle = exhaustive::plan(&model, &belief, &[2, 2]).unwrap();
+        assert_eq!(plan.action, oracle.action);
+        assert!((plan.value - oracle.value).abs() < 1e-12);
+        stats.bounds
+    };
+    // Four moves each: 4 * 5 / 2 = 10 ordered actions against 16.
+    assert_eq!(bounds(alike), 10);
+    assert_eq!(bounds(unlike), 16);
+}

@@ -218,3 +218,53 @@ fn case_1_is_negatively_correlated_inside_its_r_range_and_mirrored_outside() {
     assert!(!p.holds, "{p:?}");
     assert!(p.forward_correlation.is_some_and(|c| c > 0.9), "{p:?}");
 }
+
+/// A sweep of any scenario file, for trying parameters: `SWEEP_SCENARIO=path
+/// SWEEP_PATTERN=negative|front SWEEP_HORIZONS=2,3 SWEEP_STEPS=100 cargo test --release --test
+/// planner_seed_cases -- --ignored --nocapture sweep_a_scenario_file` prints the figures at
+/// every R of the docs' sweep and the range of R over which the pattern holds.
+#[test]
+#[ignore = "a tool: needs SWEEP_SCENARIO"]
+fn sweep_a_scenario_file() {
+    use chameleon::planner::Scenario;
+    use chameleon::planner::pattern_sweep::{Pattern, holding_range, sweep};
+    let Ok(file) = std::env::var("SWEEP_SCENARIO") else {
+        return;
+    };
+    let pattern = match std::env::var("SWEEP_PATTERN").as_deref() {
+        Ok("front") => Pattern::FrontAndSide,
+        _ => Pattern::NegativeCorrelation,
+    };
+    let horizons: Vec<usize> = std::env::var("SWEEP_HORIZONS")
+        .unwrap_or_else(|_| "3".into())
+        .split(',')
+        .filter_map(|h| h.trim().parse().ok())
+        .collect();
+    let steps: usize = std::env::var("SWEEP_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100);
+    let rewards: Vec<f64> = (0..=24).map(|k| 10.0 * 2f64.powf(k as f64 / 4.0)).collect();
+    let scenario = Scenario::from_file(std::path::Path::new(&file)).unwrap();
+    let points = sweep(&scenario, pattern, &rewards, &horizons, steps).unwrap();
+    for p in &points {
+        println!(
+            "  N={} R={:8.2} corr={:>6} above90={:.2} one_front={:.2} side={:.2} handovers={} holds={}",
+            p.horizon,
+            p.reward,
+            p.forward_correlation
+                .map_or("-".to_string(), |c| format!("{c:.2}")),
+            p.angle_above_90_fraction,
+            p.one_on_front_fraction,
+            p.side_coverage,
+            p.front_handovers,
+            p.holds
+        );
+    }
+    for &n in &horizons {
+        println!(
+            "{file} N={n}: holds for R in {:?}",
+            holding_range(&points, n)
+        );
+    }
+}

@@ -70,6 +70,7 @@ pub mod score;
 pub mod search;
 pub mod simulate;
 pub mod summary;
+pub mod symmetry;
 pub mod task;
 pub mod transition;
 

@@ -1,6 +1,6 @@
 //! The fast exact solver of (5.8) / (5.10). Same answer as [`super::exhaustive`] (property
-//! tests), far fewer nodes: on the four-camera case from its start, 28,160 joint actions bounded
-//! and 115 last steps solved, against 16.8 million joint actions for the plain recursion.
+//! tests, `tests/planner_oracle.rs`), far fewer nodes than the plain recursion's
+//! `(moves per camera)^(C N)`.
 //! What it exploits, and why each is exact:
 //!
 //! - **Commuting updates.** The T's of one step commute (conditionings on observations
@@ -23,9 +23,23 @@
 //!   failures no policy can avoid: step t catches at most m_t, the C largest `d_j (A^(t-1) P')_j`.
 //!   Actions are expanded by increasing bound and the scan stops when the bound exceeds the best
 //!   value.
-//! - **Memoisation** of interior values by (steps left, positions, bits of the belief). It is
-//!   exact but, on the seed's cases, finds nothing: equal states come only from equal
-//!   histories there (see [`SearchStats::memo_hits`]).
+//! - **Cutoffs.** A node only has to be exact when its value could change its parent's choice:
+//!   the parent, scanning with limit `lambda` (its best so far, or its own cutoff), searches the
+//!   child of action b with the cutoff `(lambda - c(b) - P_f R) / P_f`, and the child stops as
+//!   soon as its smallest bound reaches it, answering "at least this" instead of its value.
+//!   Below its cutoff a node's answer is exact, so the root's is (the root's limit is the best
+//!   value plus [`TIE_TOLERANCE`], so every tie is still valued exactly).
+//! - **Interchangeable cameras** ([`super::symmetry`]): on one region, only the joint actions
+//!   whose moves are ordered over those cameras (the swaps have the same value and the ordered
+//!   one is the lexicographically smallest); the memo keys their positions sorted.
+//! - **Memoisation** of interior values (or lower bounds at a cutoff) by (steps left, positions,
+//!   bits of the belief). Within one pass it finds little (equal states come only from equal
+//!   histories on the seed's cases, see [`SearchStats::memo_hits`]); its use is the next pass.
+//! - **Deepening passes share their values** ([`plan_anytime`]): pass N reaches the nodes of
+//!   pass N - 1 by the same histories, with one step more to go, and `V_s >= V_(s-1) + L
+//!   Pr(not found in s - 1 steps) + R Pr(not found in s steps)` (the last step's cost, with the
+//!   failure bounds above), so the previous pass's value settles a node against its cutoff
+//!   before any of its joint actions is bounded ([`SearchStats::floored`]).
 //! - **Both cores.** The first action (best bound) is solved serially to seed the incumbent,
 //!   then the others are handed out in bound order to worker threads sharing it; pruning is
 //!   exact, so the answer does not depend on the schedule. The stage after the first is usually
@@ -38,6 +52,8 @@ use super::joint::{
     JointAction, Plan, PlanError, TIE_TOLERANCE, check_inputs, choose, for_each_joint_action,
 };
 use super::model::ScanModel;
+use super::symmetry::CameraClasses;
+use smallvec::SmallVec;
 use std::collections::HashMap;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -58,6 +74,10 @@ pub struct SearchSettings {
     /// Stay on one thread when fewer first actions than this are still open after the first
     /// one is evaluated. Default: 8.
     pub parallel_min_open: usize,
+    /// Search only one of the joint actions that swap interchangeable cameras standing on one
+    /// region ([`super::symmetry`]). Default: true; false searches every joint action (the
+    /// reference the symmetry tests compare against).
+    pub symmetry: bool,
 }
 
 impl Default for SearchSettings {
@@ -67,6 +87,7 @@ impl Default for SearchSettings {
             memoise: true,
             parallel_min_actions: 128,
             parallel_min_open: 8,
+            symmetry: true,
         }
     }
 }
@@ -95,6 +116,14 @@ pub struct SearchStats {
     pub last_steps: u64,
     /// Interior values found in the memo.
     pub memo_hits: u64,
+    /// Nodes answered with a lower bound at their cutoff instead of their exact value.
+    pub cut_off: u64,
+    /// Interior nodes settled, before any bound, by the previous deepening pass's value.
+    pub floored: u64,
+    /// Interior nodes by steps left (index s, 2..=7; deeper horizons count at 7).
+    pub interior_by_steps_left: [u64; 8],
+    /// Of those, answered at their cutoff.
+    pub cut_off_by_steps_left: [u64; 8],
 }
 
 impl SearchStats {
@@ -104,6 +133,12 @@ impl SearchStats {
         self.expanded += o.expanded;
         self.last_steps += o.last_steps;
         self.memo_hits += o.memo_hits;
+        self.cut_off += o.cut_off;
+        self.floored += o.floored;
+        for s in 0..8 {
+            self.interior_by_steps_left[s] += o.interior_by_steps_left[s];
+            self.cut_off_by_steps_left[s] += o.cut_off_by_steps_left[s];
+        }
     }
 }
 
@@ -173,14 +208,15 @@ pub struct AnytimePlan {
 
 /// The inspected multiset of a joint action: distinct regions with `delta_j` (the mass caught).
 struct Caught {
-    regions: Vec<(usize, f64)>,
+    /// Inline for up to 8 cameras: this is built for every joint action bounded.
+    regions: SmallVec<[(usize, f64); 8]>,
     pf: f64,
 }
 
 fn caught(model: &ScanModel, p: &[f64], action: &[usize]) -> Caught {
-    let mut sorted = action.to_vec();
+    let mut sorted: SmallVec<[usize; 8]> = SmallVec::from_slice(action);
     sorted.sort_unstable();
-    let mut regions: Vec<(usize, f64)> = Vec::with_capacity(sorted.len());
+    let mut regions: SmallVec<[(usize, f64); 8]> = SmallVec::new();
     let mut k = 0;
     while k < sorted.len() {
         let j = sorted[k];
@@ -208,9 +244,10 @@ fn posterior_at(model: &ScanModel, q: &[f64], c: &Caught, j: usize) -> f64 {
     (v / c.pf).max(0.0)
 }
 
-/// The whole `A T(P)`.
-fn posterior(model: &ScanModel, q: &[f64], c: &Caught) -> Vec<f64> {
-    let mut out = q.to_vec();
+/// `A T(P)` (5.9) into `out`, from `q = A P`.
+fn posterior_into(model: &ScanModel, q: &[f64], c: &Caught, out: &mut Vec<f64>) {
+    out.clear();
+    out.extend_from_slice(q);
     for &(i, delta) in &c.regions {
         for &(j, a) in model.transition.column(i) {
             out[j] -= delta * a;
@@ -218,24 +255,140 @@ fn posterior(model: &ScanModel, q: &[f64], c: &Caught) -> Vec<f64> {
     }
     let inv = 1.0 / c.pf;
     out.iter_mut().for_each(|x| *x = (*x * inv).max(0.0));
-    out
 }
 
-/// Memo key: steps left, positions, the belief's bits.
-type MemoKey = (usize, Vec<usize>, Vec<u64>);
+/// A child's cutoff is raised by this much (relative) over the exact quotient, so that a child
+/// answering "at least its cutoff" puts its action at or above the parent's limit despite the
+/// rounding of `(limit - c - P_f R) / P_f`.
+const CUT_MARGIN: f64 = 1e-12;
 
-/// A joint action with its admissible bound and its immediate cost.
-type Bounded = (f64, f64, Vec<usize>);
+/// What a node's search answers: its value V, or, when V reaches the cutoff the caller gave, a
+/// lower bound of V that reaches it too (all the caller needs to discard the action).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Outcome {
+    value: f64,
+    exact: bool,
+}
+
+impl Outcome {
+    fn exact(value: f64) -> Self {
+        Outcome { value, exact: true }
+    }
+
+    fn at_least(value: f64) -> Self {
+        Outcome {
+            value,
+            exact: false,
+        }
+    }
+}
+
+/// Values of interior nodes by `[steps left, positions (canonical), bits of the belief]`.
+type Memo = HashMap<Box<[u64]>, Outcome>;
+
+/// Puts `o` under `key`, keeping an exact value or the larger lower bound.
+fn remember(memo: &mut Memo, key: Box<[u64]>, o: Outcome) {
+    match memo.get_mut(&key) {
+        Some(old) if old.exact => {}
+        Some(old) if !o.exact && old.value >= o.value => {}
+        Some(old) => *old = o,
+        None => {
+            memo.insert(key, o);
+        }
+    }
+}
+
+/// A joint action's admissible bound, its immediate cost and where it starts in the flat list
+/// of actions (C regions each): no allocation per action.
+type BoundedAt = (f64, f64, usize);
+
+/// The buffers of one node (one per steps-left level, reused by every node of that level).
+#[derive(Debug, Default)]
+struct NodeScratch {
+    /// A P.
+    q: Vec<f64>,
+    /// The joint actions with their bounds, sorted by bound.
+    actions: Vec<BoundedAt>,
+    /// The actions' regions, C per action.
+    flat: Vec<usize>,
+    /// The posterior of the action being bounded, and of the child being searched.
+    post: Vec<f64>,
+    next: Vec<f64>,
+    /// Pairs of interchangeable cameras on one region (ordered moves only).
+    pairs: Vec<(usize, usize)>,
+}
+
+/// Bounds of every (ordered) joint action from `(p, positions)` with `s >= 2` steps left, into
+/// `sc` (q, actions, flat); `sc.actions` unsorted.
+fn bound_actions(
+    worker: &mut Worker<'_>,
+    p: &[f64],
+    positions: &[usize],
+    s: usize,
+    sc: &mut NodeScratch,
+) {
+    let model = worker.model;
+    sc.q.resize(p.len(), 0.0);
+    model.transition.predict_into(p, &mut sc.q);
+    let reward_next = model.reward + worker.beyond(s - 2);
+    worker.classes.ordered_pairs(positions, &mut sc.pairs);
+    sc.actions.clear();
+    sc.flat.clear();
+    let NodeScratch {
+        q,
+        actions,
+        flat,
+        post,
+        pairs,
+        ..
+    } = sc;
+    let mut failures = std::mem::take(&mut worker.failures);
+    for_each_joint_action(model, positions, |action, cost| {
+        if !CameraClasses::is_ordered(pairs, action) {
+            return;
+        }
+        let c = caught(model, p, action);
+        let bound = if c.pf == 0.0 {
+            cost
+        } else if s >= 3 {
+            // The posterior is needed whole for the later failures: build it once.
+            posterior_into(model, q, &c, post);
+            let next = worker.separable_bound(action, reward_next, |j| post[j]);
+            let later = worker.later_failures(post, s - 1, &mut failures);
+            cost + c.pf * (model.reward + next.max(0.0) + later)
+        } else {
+            let next =
+                worker.separable_bound(action, reward_next, |j| posterior_at(model, q, &c, j));
+            cost + c.pf * (model.reward + next.max(0.0))
+        };
+        actions.push((bound, cost, flat.len()));
+        flat.extend_from_slice(action);
+    });
+    worker.failures = failures;
+}
 
 struct Worker<'m> {
     model: &'m ScanModel,
+    classes: &'m CameraClasses,
     /// L: lower bound of V_s for s >= 1, the cheapest move of every camera.
     cheapest_step: f64,
-    memo: Option<HashMap<MemoKey, f64>>,
+    memo: Option<Memo>,
+    /// The previous deepening pass's memo: its `V_(s-1)` bound this pass's `V_s` from below.
+    previous: Option<&'m Memo>,
     /// Regions some camera can inspect, ascending.
     inspectable: Vec<usize>,
-    /// Scratch for the last-step search: per camera (term, region, cost), sorted by term.
+    /// Node buffers by steps left.
+    scratch: Vec<NodeScratch>,
+    /// Scratch for the later-failure predictions and the catch sums.
+    failures: [Vec<f64>; 2],
+    sums: Vec<f64>,
+    /// Scratch for the last-step search: per camera (term, region, cost), sorted by term; the
+    /// separable remainders; the regions chosen so far; the ordered pairs.
     lists: Vec<Vec<(f64, usize, f64)>>,
+    rest: Vec<f64>,
+    chosen: Vec<usize>,
+    pairs: Vec<(usize, usize)>,
+    canon: Vec<usize>,
     stats: SearchStats,
     deadline: &'m dyn Deadline,
     /// Nodes visited since the start, for the check every [`CHECK_EVERY`].
@@ -245,14 +398,22 @@ struct Worker<'m> {
 }
 
 impl<'m> Worker<'m> {
-    fn new(model: &'m ScanModel, settings: &SearchSettings, deadline: &'m dyn Deadline) -> Self {
+    fn new(
+        model: &'m ScanModel,
+        classes: &'m CameraClasses,
+        settings: &SearchSettings,
+        deadline: &'m dyn Deadline,
+        previous: Option<&'m Memo>,
+    ) -> Self {
         Worker {
             deadline,
             work: 0,
             expired: false,
             model,
+            classes,
             cheapest_step: model.cameras.iter().map(|c| c.cheapest_move()).sum(),
             memo: settings.memoise.then(HashMap::new),
+            previous: previous.filter(|_| settings.memoise),
             inspectable: {
                 let mut all: Vec<usize> = model
                     .cameras
@@ -263,7 +424,16 @@ impl<'m> Worker<'m> {
                 all.dedup();
                 all
             },
+            scratch: (0..=model.horizon)
+                .map(|_| NodeScratch::default())
+                .collect(),
+            failures: [Vec::new(), Vec::new()],
+            sums: Vec::new(),
             lists: vec![Vec::new(); model.cameras.len()],
+            rest: vec![0.0; model.cameras.len() + 1],
+            chosen: vec![0; model.cameras.len()],
+            pairs: Vec::new(),
+            canon: Vec::new(),
             stats: SearchStats::default(),
         }
     }
@@ -287,22 +457,47 @@ impl<'m> Worker<'m> {
         total
     }
 
-    /// Lower bound of `R * sum_(t=2..s) Pr(not found by step t)` from belief `p` with `s` steps
-    /// left, whatever the policy: step t can catch at most `m_t`, the C largest `d_j` times the
-    /// unconditional prediction `(A^(t-1) p)_j` over the inspectable regions, so
-    /// `Pr(not found by t) >= 1 - m_1 - ... - m_t`.
-    fn later_failures(&self, p: &[f64], s: usize) -> f64 {
+    /// `m_1 + ... + m_t` for t = 1..=s from belief `p`, into `out[t - 1]`: step t can catch at
+    /// most `m_t`, the C largest `d_j` times the unconditional prediction `(A^(t-1) p)_j` over
+    /// the inspectable regions, so `Pr(not found by t) >= 1 - m_1 - ... - m_t` whatever the
+    /// policy. Stops early (shorter `out`) once the sum reaches 1.
+    fn catch_sums(&self, p: &[f64], s: usize, scratch: &mut [Vec<f64>; 2], out: &mut Vec<f64>) {
         let model = self.model;
-        let mut current = p.to_vec();
-        let mut next = vec![0.0; p.len()];
+        let [current, next] = scratch;
+        current.clear();
+        current.extend_from_slice(p);
+        next.resize(p.len(), 0.0);
+        out.clear();
+        let mut caught_so_far = 0.0;
+        for t in 1..=s {
+            if t > 1 {
+                model.transition.predict_into(current, next);
+                std::mem::swap(current, next);
+            }
+            caught_so_far += self.best_catch(current);
+            out.push(caught_so_far);
+            if caught_so_far >= 1.0 {
+                break;
+            }
+        }
+    }
+
+    /// Lower bound of `R * sum_(t=2..s) Pr(not found by step t)` from belief `p` with `s` steps
+    /// left, whatever the policy (see [`Worker::catch_sums`]).
+    fn later_failures(&self, p: &[f64], s: usize, scratch: &mut [Vec<f64>; 2]) -> f64 {
+        let model = self.model;
+        let [current, next] = scratch;
+        current.clear();
+        current.extend_from_slice(p);
+        next.resize(p.len(), 0.0);
         let mut caught_so_far = 0.0;
         let mut total = 0.0;
         for t in 1..=s {
             if t > 1 {
-                model.transition.predict_into(&current, &mut next);
-                std::mem::swap(&mut current, &mut next);
+                model.transition.predict_into(current, next);
+                std::mem::swap(current, next);
             }
-            caught_so_far += self.best_catch(&current);
+            caught_so_far += self.best_catch(current);
             if t >= 2 {
                 let survive = 1.0 - caught_so_far;
                 if survive <= 0.0 {
@@ -314,11 +509,32 @@ impl<'m> Worker<'m> {
         total
     }
 
-    /// An upper bound of what one step of C cameras can catch: the C largest marginal gains
-    /// over the regions some camera can inspect, where the k-th camera on region j adds
-    /// `d_j (1 - d_j)^(k-1) p_j` (5.9 with repeats: two cameras on one region catch
-    /// `(1 - (1 - d_j)^2) p_j`, more than `d_j p_j`). The gains fall with k, so the C largest
-    /// bound every multiset of C regions, whichever cameras reach them.
+    /// Lower bound of `V_s(p) - V_(s-1)(p)`, the expected cost of the last of s steps:
+    /// `V_s = min_pi [cost of steps 1..s-1 + cost of step s] >= V_(s-1) + min_pi E[step s]`, and
+    /// step s costs at least L if the target is not found before it, plus R if not at it.
+    fn last_step_floor(&mut self, p: &[f64], s: usize) -> f64 {
+        let mut scratch = std::mem::take(&mut self.failures);
+        let mut sums = std::mem::take(&mut self.sums);
+        self.catch_sums(p, s, &mut scratch, &mut sums);
+        let survive = |t: usize| {
+            if t == 0 {
+                1.0
+            } else {
+                sums.get(t - 1).map_or(0.0, |&m| (1.0 - m).max(0.0))
+            }
+        };
+        let floor = self.cheapest_step * survive(s - 1) + self.model.reward * survive(s);
+        self.failures = scratch;
+        self.sums = sums;
+        floor
+    }
+
+    /// An upper bound of what one step of C cameras can catch: the smaller of the C largest
+    /// marginal gains over the regions some camera can inspect, where the k-th camera on region
+    /// j adds `d_j (1 - d_j)^(k-1) p_j` (5.9 with repeats: two cameras on one region catch
+    /// `(1 - (1 - d_j)^2) p_j`, more than `d_j p_j`; the gains fall with k, so the C largest
+    /// bound every multiset of C regions, whichever cameras reach them), and the sum over the
+    /// cameras of the largest `d_j p_j` each reaches.
     fn best_catch(&self, p: &[f64]) -> f64 {
         let mut top = [0.0f64; 8];
         let c = self.model.cameras.len().min(top.len());
@@ -340,11 +556,27 @@ impl<'m> Worker<'m> {
             }
         }
         // More than 8 cameras: the 8 largest, scaled up, still bound the catch from above.
-        top.iter().sum::<f64>() * (self.model.cameras.len() as f64 / c as f64)
+        let anywhere = top.iter().sum::<f64>() * (self.model.cameras.len() as f64 / c as f64);
+        // Each camera catches at most the most it could in one region it reaches (two on one
+        // region catch less than twice what one does): tighter when the mass sits in the reach
+        // of few cameras.
+        let per_camera: f64 = self
+            .model
+            .cameras
+            .iter()
+            .map(|cam| {
+                cam.reachable
+                    .iter()
+                    .map(|&j| self.model.detection[j] * p[j])
+                    .fold(0.0, f64::max)
+            })
+            .sum();
+        anywhere.min(per_camera)
     }
 
-    /// Exact `min_b [sum_l c_l(i_l, b_l) + P_f(b) reward]` (the last step of the horizon).
-    fn last_step(&mut self, p: &[f64], positions: &[usize], reward: f64) -> f64 {
+    /// `min_b [sum_l c_l(i_l, b_l) + P_f(b) reward]` (the last step of the horizon): exact when
+    /// below `cut`, else a lower bound at `cut`.
+    fn last_step(&mut self, p: &[f64], positions: &[usize], reward: f64, cut: f64) -> Outcome {
         self.stats.last_steps += 1;
         let cameras = self.model.cameras.len();
         let mut lists = std::mem::take(&mut self.lists);
@@ -356,61 +588,34 @@ impl<'m> Worker<'m> {
             }
             list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         }
-        let mut rest = vec![0.0; cameras + 1];
+        let mut rest = std::mem::take(&mut self.rest);
+        let mut chosen = std::mem::take(&mut self.chosen);
+        let mut pairs = std::mem::take(&mut self.pairs);
+        self.classes.ordered_pairs(positions, &mut pairs);
+        rest.resize(cameras + 1, 0.0);
+        rest[cameras] = 0.0;
         for l in (0..cameras).rev() {
             rest[l] = rest[l + 1] + lists[l][0].0;
         }
-        let mut chosen = vec![0usize; cameras];
-        let mut best = f64::INFINITY;
-        self.last_step_dfs(
-            &lists,
-            &rest,
+        let mut best = cut;
+        let dfs = LastStepDfs {
+            model: self.model,
+            lists: &lists,
+            rest: &rest,
+            pairs: &pairs,
             p,
             reward,
-            0,
-            0.0,
-            0.0,
-            &mut chosen,
-            &mut best,
-        );
+        };
+        dfs.search(0, 0.0, 0.0, &mut chosen, &mut best);
         self.lists = lists;
-        best
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn last_step_dfs(
-        &self,
-        lists: &[Vec<(f64, usize, f64)>],
-        rest: &[f64],
-        p: &[f64],
-        reward: f64,
-        l: usize,
-        terms: f64,
-        cost: f64,
-        chosen: &mut [usize],
-        best: &mut f64,
-    ) {
-        if l == lists.len() {
-            let c = caught(self.model, p, chosen);
-            *best = best.min(cost + c.pf * reward);
-            return;
-        }
-        for &(term, j, c) in &lists[l] {
-            if reward + terms + term + rest[l + 1] >= *best {
-                break;
-            }
-            chosen[l] = j;
-            self.last_step_dfs(
-                lists,
-                rest,
-                p,
-                reward,
-                l + 1,
-                terms + term,
-                cost + c,
-                chosen,
-                best,
-            );
+        self.rest = rest;
+        self.chosen = chosen;
+        self.pairs = pairs;
+        if best < cut {
+            Outcome::exact(best)
+        } else {
+            self.stats.cut_off += 1;
+            Outcome::at_least(cut)
         }
     }
 
@@ -426,94 +631,182 @@ impl<'m> Worker<'m> {
         self.expired
     }
 
-    /// V with `s` steps left (garbage once [`Worker::expired`]).
-    fn value(&mut self, p: &[f64], positions: &[usize], s: usize) -> f64 {
-        if s > 0 && self.out_of_time() {
-            return 0.0;
+    /// V with `s` steps left, exact when below `cut` (garbage once [`Worker::expired`]).
+    fn value(&mut self, p: &[f64], positions: &[usize], s: usize, cut: f64) -> Outcome {
+        if s == 0 {
+            return Outcome::exact(0.0);
+        }
+        if cut <= 0.0 {
+            // Every value is >= 0.
+            return Outcome::at_least(0.0);
+        }
+        if self.out_of_time() {
+            return Outcome::exact(0.0);
         }
         match s {
-            0 => 0.0,
-            1 => self.last_step(p, positions, self.model.reward),
-            _ => self.interior(p, positions, s),
+            1 => self.last_step(p, positions, self.model.reward, cut),
+            _ => self.interior(p, positions, s, cut),
         }
     }
 
-    /// Bounds of every joint action from `(p, positions)` with `s` steps left: (bound, cost,
-    /// action). Also returns A P.
-    fn bounded_actions(
-        &self,
+    /// The bracket of (5.10) for one action: exact when below `limit`, else a lower bound at it.
+    /// `next` receives the posterior.
+    #[allow(clippy::too_many_arguments)]
+    fn action_value(
+        &mut self,
         p: &[f64],
-        positions: &[usize],
+        q: &[f64],
+        action: &[usize],
+        cost: f64,
         s: usize,
-    ) -> (Vec<Bounded>, Vec<f64>) {
+        limit: f64,
+        next: &mut Vec<f64>,
+    ) -> Outcome {
         let model = self.model;
-        let mut q = vec![0.0; p.len()];
-        model.transition.predict_into(p, &mut q);
-        let reward_next = model.reward + self.beyond(s - 2);
-        let mut out = Vec::new();
-        for_each_joint_action(model, positions, |action, cost| {
-            let c = caught(model, p, action);
-            let bound = if c.pf == 0.0 {
-                cost
-            } else {
-                let next =
-                    self.separable_bound(action, reward_next, |j| posterior_at(model, &q, &c, j));
-                let later = if s >= 3 {
-                    self.later_failures(&posterior(model, &q, &c), s - 1)
-                } else {
-                    0.0
-                };
-                cost + c.pf * (model.reward + next.max(0.0) + later)
-            };
-            out.push((bound, cost, action.to_vec()));
-        });
-        (out, q)
-    }
-
-    /// The exact bracket of (5.10) for one action.
-    fn action_value(&mut self, p: &[f64], q: &[f64], action: &[usize], cost: f64, s: usize) -> f64 {
-        let c = caught(self.model, p, action);
+        let c = caught(model, p, action);
         if c.pf == 0.0 {
-            return cost;
+            return Outcome::exact(cost);
         }
-        let next = posterior(self.model, q, &c);
-        cost + c.pf * self.model.reward + c.pf * self.value(&next, action, s - 1)
+        let base = cost + c.pf * model.reward;
+        let cut = if limit.is_finite() {
+            let raw = (limit - base) / c.pf;
+            raw + CUT_MARGIN * (1.0 + raw.abs())
+        } else {
+            f64::INFINITY
+        };
+        posterior_into(model, q, &c, next);
+        let child = self.value(next, action, s - 1, cut);
+        Outcome {
+            value: base + c.pf * child.value,
+            exact: child.exact,
+        }
     }
 
-    fn interior(&mut self, p: &[f64], positions: &[usize], s: usize) -> f64 {
-        let key = self.memo.as_ref().map(|_| {
-            (
-                s,
-                positions.to_vec(),
-                p.iter().map(|x| x.to_bits()).collect::<Vec<u64>>(),
-            )
-        });
+    /// The memo key of a node.
+    fn key(&mut self, p: &[f64], positions: &[usize], s: usize) -> Box<[u64]> {
+        self.classes.canonical(positions, &mut self.canon);
+        std::iter::once(s as u64)
+            .chain(self.canon.iter().map(|&i| i as u64))
+            .chain(p.iter().map(|x| x.to_bits()))
+            .collect()
+    }
+
+    fn interior(&mut self, p: &[f64], positions: &[usize], s: usize, cut: f64) -> Outcome {
+        let mut key = self.memo.is_some().then(|| self.key(p, positions, s));
+        let mut floor = 0.0;
         if let (Some(memo), Some(k)) = (&self.memo, &key) {
-            if let Some(&v) = memo.get(k) {
-                self.stats.memo_hits += 1;
-                return v;
+            if let Some(&o) = memo.get(k) {
+                if o.exact || o.value >= cut {
+                    self.stats.memo_hits += 1;
+                    return o;
+                }
+                floor = o.value;
             }
         }
-        let (mut actions, q) = self.bounded_actions(p, positions, s);
+        if let (Some(previous), Some(k)) = (self.previous, &mut key) {
+            k[0] = (s - 1) as u64;
+            if let Some(o) = previous.get(&**k) {
+                floor = floor.max(o.value + self.last_step_floor(p, s));
+            }
+            k[0] = s as u64;
+        }
+        if floor >= cut {
+            self.stats.floored += 1;
+            let o = Outcome::at_least(floor);
+            if let (Some(memo), Some(k)) = (&mut self.memo, key) {
+                remember(memo, k, o);
+            }
+            return o;
+        }
+        let mut sc = std::mem::take(&mut self.scratch[s]);
+        bound_actions(self, p, positions, s, &mut sc);
         self.stats.interior_nodes += 1;
-        self.stats.bounds += actions.len() as u64;
-        actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.stats.interior_by_steps_left[s.min(7)] += 1;
+        self.stats.bounds += sc.actions.len() as u64;
+        sc.actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let cameras = positions.len();
         let mut best = f64::INFINITY;
-        for (bound, cost, action) in &actions {
-            if *bound >= best {
+        let mut lower = f64::INFINITY;
+        let NodeScratch {
+            q,
+            actions,
+            flat,
+            next,
+            ..
+        } = &mut sc;
+        for &(bound, cost, at) in actions.iter() {
+            let limit = best.min(cut);
+            if bound >= limit {
+                lower = lower.min(bound);
                 break;
             }
             self.stats.expanded += 1;
-            let v = self.action_value(p, &q, action, *cost, s);
+            let o = self.action_value(p, q, &flat[at..at + cameras], cost, s, limit, next);
             if self.expired {
-                return 0.0;
+                break;
             }
-            best = best.min(v);
+            if o.exact {
+                best = best.min(o.value);
+            } else {
+                lower = lower.min(o.value);
+            }
         }
+        self.scratch[s] = sc;
+        if self.expired {
+            return Outcome::exact(0.0);
+        }
+        // An action answered "at least" reached the limit of its time, min(best then, cut),
+        // which is >= the final best: when best < cut it is the exact minimum.
+        let o = if best < cut {
+            Outcome::exact(best)
+        } else {
+            self.stats.cut_off += 1;
+            self.stats.cut_off_by_steps_left[s.min(7)] += 1;
+            Outcome::at_least(best.min(lower).max(floor))
+        };
         if let (Some(memo), Some(k)) = (&mut self.memo, key) {
-            memo.insert(k, best);
+            remember(memo, k, o);
         }
-        best
+        o
+    }
+}
+
+/// The exact last step's depth-first search over cameras, each list sorted by its separable
+/// term `c_l(i_l, j) - R d_j P_j`.
+struct LastStepDfs<'a> {
+    model: &'a ScanModel,
+    lists: &'a [Vec<(f64, usize, f64)>],
+    /// `rest[l]`: the smallest terms of cameras l.. summed.
+    rest: &'a [f64],
+    pairs: &'a [(usize, usize)],
+    p: &'a [f64],
+    reward: f64,
+}
+
+impl LastStepDfs<'_> {
+    fn search(&self, l: usize, terms: f64, cost: f64, chosen: &mut [usize], best: &mut f64) {
+        if l == self.lists.len() {
+            let c = caught(self.model, self.p, chosen);
+            *best = best.min(cost + c.pf * self.reward);
+            return;
+        }
+        // A camera ordered after an interchangeable one on the same region moves to no region
+        // below that one's (its swap has the same value).
+        let floor = self
+            .pairs
+            .iter()
+            .find(|&&(_, m)| m == l)
+            .map_or(0, |&(k, _)| chosen[k]);
+        for &(term, j, c) in &self.lists[l] {
+            if self.reward + terms + term + self.rest[l + 1] >= *best {
+                break;
+            }
+            if j < floor {
+                continue;
+            }
+            chosen[l] = j;
+            self.search(l + 1, terms + term, cost + c, chosen, best);
+        }
     }
 }
 
@@ -535,22 +828,27 @@ pub fn plan_with_stats(
     settings: &SearchSettings,
 ) -> Result<(Plan, SearchStats), PlanError> {
     check_inputs(model, p, positions)?;
+    let classes = CameraClasses::for_search(model, settings.symmetry);
     let pass = Pass {
         model,
+        classes: &classes,
         p,
         positions,
         settings,
         deadline: &NoDeadline,
         hint: None,
+        previous: None,
     };
-    pass.solve()?.ok_or_else(|| no_move(positions))
+    let (answer, _) = pass.solve()?;
+    answer.ok_or_else(|| no_move(positions))
 }
 
 /// The anytime step: solves N = 1 exactly, then N = 2, ... up to the model's horizon, each pass
 /// trying the previous pass's answer first (its value is the first incumbent, so the pass
-/// prunes from its first action on), and returns the answer of the deepest pass that finished
-/// before `deadline` expired. A pass the deadline interrupts is thrown away whole, so whenever
-/// the full horizon finishes the answer is exactly [`plan`]'s.
+/// prunes from its first action on) and bounding its nodes from below by the previous pass's
+/// values (`V_s >= V_(s-1)` plus what the last step must cost), and returns the answer of the
+/// deepest pass that finished before `deadline` expired. A pass the deadline interrupts is
+/// thrown away whole, so whenever the full horizon finishes the answer is exactly [`plan`]'s.
 pub fn plan_anytime(
     model: &ScanModel,
     p: &[f64],
@@ -559,7 +857,9 @@ pub fn plan_anytime(
     deadline: &dyn Deadline,
 ) -> Result<AnytimePlan, PlanError> {
     check_inputs(model, p, positions)?;
+    let classes = CameraClasses::for_search(model, settings.symmetry);
     let mut best: Option<AnytimePlan> = None;
+    let mut previous: Option<Memo> = None;
     for horizon in 1..=model.horizon {
         let shorter;
         let pass_model = if horizon == model.horizon {
@@ -572,16 +872,20 @@ pub fn plan_anytime(
         };
         let pass = Pass {
             model: pass_model,
+            classes: &classes,
             p,
             positions,
             settings,
             // N = 1 always finishes: there is always an answer.
             deadline: if horizon == 1 { &NoDeadline } else { deadline },
             hint: best.as_ref().map(|b| &b.plan.action),
+            previous: previous.as_ref(),
         };
-        let Some((plan, stats)) = pass.solve()? else {
+        let (answer, memo) = pass.solve()?;
+        let Some((plan, stats)) = answer else {
             break;
         };
+        previous = memo;
         let mut total = best.as_ref().map(|b| b.stats).unwrap_or_default();
         total.add(&stats);
         best = Some(AnytimePlan {
@@ -604,103 +908,138 @@ fn no_move(positions: &[usize]) -> PlanError {
 /// One pass of the search over the model's horizon.
 struct Pass<'a> {
     model: &'a ScanModel,
+    classes: &'a CameraClasses,
     p: &'a [f64],
     positions: &'a [usize],
     settings: &'a SearchSettings,
     deadline: &'a dyn Deadline,
     /// Tried first (a shorter horizon's answer): a good first incumbent.
     hint: Option<&'a JointAction>,
+    /// The memo of the pass one step shorter.
+    previous: Option<&'a Memo>,
 }
+
+/// A pass's answer (`None` when the deadline expired first) and its memo.
+type PassResult = (Option<(Plan, SearchStats)>, Option<Memo>);
 
 impl Pass<'_> {
     /// The plan, or `None` when the deadline expired first. Inputs are checked.
-    fn solve(&self) -> Result<Option<(Plan, SearchStats)>, PlanError> {
+    fn solve(&self) -> Result<PassResult, PlanError> {
         let Pass {
             model,
+            classes,
             p,
             positions,
             settings,
             deadline,
             hint,
+            previous,
         } = *self;
         let n = model.horizon;
         if n == 1 {
+            let mut pairs = Vec::new();
+            classes.ordered_pairs(positions, &mut pairs);
             let mut candidates = Vec::new();
             for_each_joint_action(model, positions, |action, cost| {
-                let c = caught(model, p, action);
-                candidates.push((JointAction(action.to_vec()), cost + c.pf * model.reward));
+                if CameraClasses::is_ordered(&pairs, action) {
+                    let c = caught(model, p, action);
+                    candidates.push((JointAction(action.to_vec()), cost + c.pf * model.reward));
+                }
             });
             let stats = SearchStats {
                 bounds: candidates.len() as u64,
                 ..SearchStats::default()
             };
             return choose(&candidates)
-                .map(|p| Some((p, stats)))
+                .map(|p| (Some((p, stats)), None))
                 .ok_or_else(|| no_move(positions));
         }
-        let probe = Worker::new(model, settings, deadline);
-        let (mut actions, q) = probe.bounded_actions(p, positions, n);
+        let mut first = Worker::new(model, classes, settings, deadline, previous);
+        let mut root = NodeScratch::default();
+        bound_actions(&mut first, p, positions, n, &mut root);
+        let cameras = positions.len();
+        let NodeScratch {
+            q, actions, flat, ..
+        } = &mut root;
+        let flat: &[usize] = flat;
+        let action_at = move |at: usize| &flat[at..at + cameras];
         // Bound order, then lexicographic, so the serial schedule is fixed.
-        actions.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+        actions.sort_by(|a, b| a.0.total_cmp(&b.0).then(action_at(a.2).cmp(action_at(b.2))));
         // The hint goes first; the rest stay in bound order, which is all the scan below needs.
         if let Some(hint) = hint {
-            if let Some(k) = actions.iter().position(|a| a.2 == hint.0) {
+            if let Some(k) = actions.iter().position(|a| action_at(a.2) == hint.0) {
                 actions[..=k].rotate_right(1);
             }
         }
+        let (actions, q) = (&*actions, &*q);
         // The first action (the hint, or the best bound) serially: its value is the incumbent
         // every worker starts from, so no thread wastes time on actions it would prune.
-        let mut first = Worker::new(model, settings, deadline);
-        let Some((_, cost0, action0)) = actions.first() else {
+        let Some(&(_, cost0, at0)) = actions.first() else {
             return Err(no_move(positions));
         };
-        let v0 = first.action_value(p, &q, action0, *cost0, n).max(0.0);
+        let mut next = Vec::new();
+        let v0 = first
+            .action_value(p, q, action_at(at0), cost0, n, f64::INFINITY, &mut next)
+            .value
+            .max(0.0);
         if first.expired {
-            return Ok(None);
+            return Ok((None, None));
         }
         // Values are >= 0, so their bit patterns order like the values: fetch_min on the bits.
         let incumbent = AtomicU64::new(v0.to_bits());
-        let next = AtomicUsize::new(1);
+        let next_action = AtomicUsize::new(1);
         let expired = AtomicBool::new(false);
         let mut root_stats = SearchStats {
             bounds: actions.len() as u64,
             expanded: 1,
             ..SearchStats::default()
         };
-        let results: Mutex<(Vec<(JointAction, f64)>, SearchStats)> = Mutex::new((
-            vec![(JointAction(action0.clone()), v0)],
+        type Shared = (Vec<(JointAction, f64)>, SearchStats, Vec<Memo>);
+        let results: Mutex<Shared> = Mutex::new((
+            vec![(JointAction(action_at(at0).to_vec()), v0)],
             SearchStats::default(),
+            Vec::new(),
         ));
-        let open_from = 1;
         let work = |mut worker: Worker| {
             let mut mine = Vec::new();
+            let mut next = Vec::new();
+            let mut tried = 0;
             loop {
                 if expired.load(Ordering::Relaxed) {
                     break;
                 }
-                let k = next.fetch_add(1, Ordering::Relaxed);
-                let Some((bound, cost, action)) = actions.get(k) else {
+                let k = next_action.fetch_add(1, Ordering::Relaxed);
+                let Some(&(bound, cost, at)) = actions.get(k) else {
                     break;
                 };
-                if *bound > f64::from_bits(incumbent.load(Ordering::Relaxed)) + TIE_TOLERANCE {
+                // The root keeps every action within the tie tolerance of the best.
+                let limit = f64::from_bits(incumbent.load(Ordering::Relaxed)) + TIE_TOLERANCE;
+                if bound > limit {
                     break;
                 }
-                let v = worker.action_value(p, &q, action, *cost, n).max(0.0);
+                tried += 1;
+                let o = worker.action_value(p, q, action_at(at), cost, n, limit, &mut next);
                 if worker.expired {
                     expired.store(true, Ordering::Relaxed);
                     break;
                 }
-                incumbent.fetch_min(v.to_bits(), Ordering::Relaxed);
-                mine.push((JointAction(action.clone()), v));
+                if o.exact {
+                    let v = o.value.max(0.0);
+                    incumbent.fetch_min(v.to_bits(), Ordering::Relaxed);
+                    mine.push((JointAction(action_at(at).to_vec()), v));
+                }
             }
             if let Ok(mut all) = results.lock() {
-                all.1.expanded += mine.len() as u64;
+                all.1.expanded += tried;
                 all.0.extend(mine);
                 all.1.add(&worker.stats);
+                if let Some(memo) = worker.memo.take() {
+                    all.2.push(memo);
+                }
             }
         };
         // Threads only when the root is big and enough first actions are still open.
-        let open = actions[open_from..].partition_point(|a| a.0 <= v0 + TIE_TOLERANCE);
+        let open = actions[1..].partition_point(|a| a.0 <= v0 + TIE_TOLERANCE);
         let threads =
             if actions.len() < settings.parallel_min_actions || open < settings.parallel_min_open {
                 1
@@ -713,17 +1052,26 @@ impl Pass<'_> {
             std::thread::scope(|scope| {
                 scope.spawn(|| work(first));
                 for _ in 1..threads {
-                    scope.spawn(|| work(Worker::new(model, settings, deadline)));
+                    scope.spawn(|| work(Worker::new(model, classes, settings, deadline, previous)));
                 }
             });
         }
         if expired.load(Ordering::Relaxed) {
-            return Ok(None);
+            return Ok((None, None));
         }
-        let (candidates, stats) = results
+        let (candidates, stats, memos) = results
             .into_inner()
             .unwrap_or_else(|poisoned| poisoned.into_inner());
         root_stats.add(&stats);
-        Ok(choose(&candidates).map(|p| (p, root_stats)))
+        let mut memos = memos.into_iter();
+        let memo = memos.next().map(|mut all| {
+            for other in memos {
+                for (k, o) in other {
+                    remember(&mut all, k, o);
+                }
+            }
+            all
+        });
+        Ok((choose(&candidates).map(|p| (p, root_stats)), memo))
     }
 }
