@@ -10,7 +10,7 @@
 //!   are for one input; the targets are about the median and the worst state).
 //!
 //! `cargo bench --bench planner_step` (set `PLANNER_STEP_STATES=0` to skip the table, or a
-//! smaller count for fewer states).
+//! smaller count for fewer states; `PLANNER_STEP_N5_STATES` likewise for the N = 5 rows).
 
 #[path = "planner_baseline/search.rs"]
 mod baseline;
@@ -189,19 +189,26 @@ fn planner_step(c: &mut Criterion) {
             count,
             true,
         );
-        // N = 5: the baseline takes minutes a step here, so only the new solver.
+    }
+    // N = 5: the baseline takes minutes a step here, so only the new solver
+    // (`PLANNER_STEP_N5_STATES`, default the same count, 0 skips it).
+    let count5: usize = std::env::var("PLANNER_STEP_N5_STATES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(count);
+    if count5 > 0 {
         fifty_states(
             "1d_four_cameras",
             "scan_1d_four_cameras.toml",
             5,
-            count,
+            count5,
             false,
         );
         fifty_states(
             "2d_28_per_camera",
             "scan_2d_hemisphere.toml",
             5,
-            count,
+            count5,
             false,
         );
     }
