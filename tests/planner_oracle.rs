@@ -591,3 +591,71 @@ fn interchangeable_cameras_on_one_region_search_ordered_actions_only() {
     assert_eq!(bounds(alike), 10);
     assert_eq!(bounds(unlike), 16);
 }
+
+/// Joint actions searched by the exhaustive recursion over `horizon` steps (its leaves).
+fn leaves(inst: &Instance, horizon: usize) -> f64 {
+    let per_step: f64 = inst
+        .model
+        .cameras
+        .iter()
+        .map(|c| c.reachable.len() as f64)
+        .product();
+    per_step.powi(horizon as i32)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 120, failure_persistence: None, max_global_rejects: 100_000, .. ProptestConfig::default() })]
+
+    /// N = 4 and 5, where nodes three or more steps from the end are searched below the root
+    /// (their cheap bounds from `A P`, their cutoffs and the deepening floors all in play),
+    /// against the exhaustive recursion on instances small enough for it.
+    #[test]
+    fn fast_solver_equals_exhaustive_recursion_at_n_4_and_5(inst in instance(), horizon in 4usize..=5) {
+        prop_assume!(leaves(&inst, horizon) <= 400_000.0);
+        let inst = Instance { model: inst.model.with_horizon(horizon).unwrap(), ..inst };
+        let oracle = exhaustive::plan(&inst.model, &inst.belief, &inst.positions).unwrap();
+        let values: Vec<f64> = exhaustive::first_action_values(&inst.model, &inst.belief, &inst.positions)
+            .unwrap().into_iter().map(|(_, v)| v).collect();
+        for settings in [
+            SearchSettings::serial(),
+            SearchSettings { memoise: false, ..SearchSettings::serial() },
+            SearchSettings { threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default() },
+        ] {
+            let fast = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
+            let deepened = search::plan_anytime(&inst.model, &inst.belief, &inst.positions, &settings, &NoDeadline).unwrap();
+            for got in [&fast, &deepened.plan] {
+                prop_assert!((got.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
+                    "value {} vs oracle {}", got.value, oracle.value);
+                if !tie_threshold_is_ambiguous(&values) {
+                    prop_assert_eq!(&got.action, &oracle.action);
+                }
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, failure_persistence: None, max_global_rejects: 100_000, .. ProptestConfig::default() })]
+
+    /// Seed-like runs at N = 4 (one or two cameras), a few receding-horizon steps each.
+    #[test]
+    fn fast_solver_equals_exhaustive_on_seed_like_runs_at_n_4((inst, steps_before) in seed_like()) {
+        prop_assume!(leaves(&inst, 4) <= 400_000.0);
+        let model = inst.model.with_horizon(4).unwrap();
+        let mut belief = chameleon::planner::Belief::try_new(inst.belief.clone(), model.size()).unwrap();
+        let mut positions = inst.positions.clone();
+        let planner = chameleon::planner::Planner::new(model.clone());
+        for _ in 0..=steps_before.min(2) {
+            let oracle = planner.plan_exhaustive(&belief, &positions).unwrap();
+            let fast = planner.plan(&belief, &positions).unwrap();
+            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()));
+            let values: Vec<f64> = exhaustive::first_action_values(&model, belief.as_slice(), &positions)
+                .unwrap().into_iter().map(|(_, v)| v).collect();
+            if !tie_threshold_is_ambiguous(&values) {
+                prop_assert_eq!(&fast.action, &oracle.action);
+            }
+            planner.advance_without_detection(&mut belief, &oracle.action).unwrap();
+            positions = oracle.action.0.clone();
+        }
+    }
+}

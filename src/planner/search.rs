@@ -320,11 +320,19 @@ struct NodeScratch {
 
 /// Bounds of every (ordered) joint action from `(p, positions)` with `s >= 2` steps left, into
 /// `sc` (q, actions, flat); `sc.actions` unsorted.
+///
+/// With `s >= 3` each action first gets a cheap bound that needs no posterior: the next step's
+/// separable bound plus `sum_t (R + L) max(0, P_f - M_t(A P))`, where `M_t(A P)` bounds what
+/// steps 1..t after the action can catch from any posterior (see [`Worker::later_failures`]:
+/// `P_f A T(P) <= A P` entrywise and the catch bound is monotone and homogeneous). Only the
+/// actions whose cheap bound is below `cut` (nothing above it is ever expanded) get the full
+/// bound with the posterior's own later failures.
 fn bound_actions(
     worker: &mut Worker<'_>,
     p: &[f64],
     positions: &[usize],
     s: usize,
+    cut: f64,
     sc: &mut NodeScratch,
 ) {
     let model = worker.model;
@@ -343,6 +351,10 @@ fn bound_actions(
         ..
     } = sc;
     let mut failures = std::mem::take(&mut worker.failures);
+    let mut sums = std::mem::take(&mut worker.sums);
+    if s >= 3 {
+        worker.catch_sums(q, s - 1, &mut failures, &mut sums);
+    }
     for_each_joint_action(model, positions, |action, cost| {
         if !CameraClasses::is_ordered(pairs, action) {
             return;
@@ -351,11 +363,18 @@ fn bound_actions(
         let bound = if c.pf == 0.0 {
             cost
         } else if s >= 3 {
-            // The posterior is needed whole for the later failures: build it once.
-            posterior_into(model, q, &c, post);
-            let next = worker.separable_bound(action, reward_next, |j| post[j]);
-            let later = worker.later_failures(post, s - 1, &mut failures);
-            cost + c.pf * (model.reward + next.max(0.0) + later)
+            let next =
+                worker.separable_bound(action, reward_next, |j| posterior_at(model, q, &c, j));
+            let head = cost + c.pf * (model.reward + next.max(0.0));
+            let cheap = head + worker.later_failures_from_sums(c.pf, &sums, s - 1);
+            if cheap >= cut {
+                cheap
+            } else {
+                // The posterior is needed whole for its own later failures.
+                posterior_into(model, q, &c, post);
+                let later = worker.later_failures(post, s - 1, &mut failures);
+                (head + c.pf * later).max(cheap)
+            }
         } else {
             let next =
                 worker.separable_bound(action, reward_next, |j| posterior_at(model, q, &c, j));
@@ -365,6 +384,7 @@ fn bound_actions(
         flat.extend_from_slice(action);
     });
     worker.failures = failures;
+    worker.sums = sums;
 }
 
 struct Worker<'m> {
@@ -482,8 +502,10 @@ impl<'m> Worker<'m> {
         }
     }
 
-    /// Lower bound of `R * sum_(t=2..s) Pr(not found by step t)` from belief `p` with `s` steps
-    /// left, whatever the policy (see [`Worker::catch_sums`]).
+    /// Lower bound of `sum_(t=2..s) [R Pr(not found by step t) + L Pr(not found by step t, t < s)]`
+    /// from belief `p` with `s` steps left, whatever the policy (see [`Worker::catch_sums`]): the
+    /// penalties of steps 2..s and the cheapest moves of steps 3..s (the first step's costs and
+    /// the second step's move are in the separable bound of the caller).
     fn later_failures(&self, p: &[f64], s: usize, scratch: &mut [Vec<f64>; 2]) -> f64 {
         let model = self.model;
         let [current, next] = scratch;
@@ -504,6 +526,31 @@ impl<'m> Worker<'m> {
                     break;
                 }
                 total += model.reward * survive;
+                if t < s {
+                    total += self.cheapest_step * survive;
+                }
+            }
+        }
+        total
+    }
+
+    /// `P_f` times a lower bound of [`Worker::later_failures`] of every posterior `A T(P)` of
+    /// failure probability `P_f`, from `sums` = the catch sums of `A P` ([`Worker::catch_sums`]
+    /// with `s` steps): `P_f (1 - M_t(A T(P))) = P_f - M_t(P_f A T(P)) >= P_f - M_t(A P)`.
+    fn later_failures_from_sums(&self, pf: f64, sums: &[f64], s: usize) -> f64 {
+        let mut total = 0.0;
+        for t in 2..=s {
+            // A missing sum reached 1 already: nothing survives.
+            let Some(&m) = sums.get(t - 1) else {
+                break;
+            };
+            let survive = pf - m;
+            if survive <= 0.0 {
+                break;
+            }
+            total += self.model.reward * survive;
+            if t < s {
+                total += self.cheapest_step * survive;
             }
         }
         total
@@ -719,7 +766,7 @@ impl<'m> Worker<'m> {
             return o;
         }
         let mut sc = std::mem::take(&mut self.scratch[s]);
-        bound_actions(self, p, positions, s, &mut sc);
+        bound_actions(self, p, positions, s, cut, &mut sc);
         self.stats.interior_nodes += 1;
         self.stats.interior_by_steps_left[s.min(7)] += 1;
         self.stats.bounds += sc.actions.len() as u64;
@@ -956,7 +1003,7 @@ impl Pass<'_> {
         }
         let mut first = Worker::new(model, classes, settings, deadline, previous);
         let mut root = NodeScratch::default();
-        bound_actions(&mut first, p, positions, n, &mut root);
+        bound_actions(&mut first, p, positions, n, f64::INFINITY, &mut root);
         let cameras = positions.len();
         let NodeScratch {
             q, actions, flat, ..
