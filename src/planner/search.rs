@@ -355,14 +355,47 @@ fn bound_actions(
     if s >= 3 {
         worker.catch_sums(q, s - 1, &mut failures, &mut sums);
     }
+    // The next step's separable bound `R' + sum_l min_j [c_l(b_l, j) - R' d_j P'_j]` is at
+    // least `R' + sum_l [cheapest move of l from b_l] - R' sum_l max_j d_j P'_j`, and
+    // `P_f max_j d_j P'_j <= max_j d_j (A P)_j` over camera l's reach (`P_f P' <= A P`).
+    let catch_anywhere: f64 = model
+        .cameras
+        .iter()
+        .map(|cam| {
+            cam.reachable
+                .iter()
+                .map(|&j| model.detection[j] * q[j])
+                .fold(0.0, f64::max)
+        })
+        .sum();
     for_each_joint_action(model, positions, |action, cost| {
         if !CameraClasses::is_ordered(pairs, action) {
             return;
         }
         let c = caught(model, p, action);
-        let bound = if c.pf == 0.0 {
-            cost
-        } else if s >= 3 {
+        if c.pf == 0.0 {
+            actions.push((cost, cost, flat.len()));
+            flat.extend_from_slice(action);
+            return;
+        }
+        if cut.is_finite() {
+            let moves: f64 = action
+                .iter()
+                .enumerate()
+                .map(|(l, &b)| worker.cheapest_from[l][b])
+                .sum();
+            let next = c.pf * (reward_next + moves) - reward_next * catch_anywhere;
+            let mut rough = cost + c.pf * model.reward + next.max(0.0);
+            if s >= 3 {
+                rough += worker.later_failures_from_sums(c.pf, &sums, s - 1);
+            }
+            if rough >= cut {
+                actions.push((rough, cost, flat.len()));
+                flat.extend_from_slice(action);
+                return;
+            }
+        }
+        let bound = if s >= 3 {
             let next =
                 worker.separable_bound(action, reward_next, |j| posterior_at(model, q, &c, j));
             let head = cost + c.pf * (model.reward + next.max(0.0));
@@ -392,6 +425,8 @@ struct Worker<'m> {
     classes: &'m CameraClasses,
     /// L: lower bound of V_s for s >= 1, the cheapest move of every camera.
     cheapest_step: f64,
+    /// `[camera][region]`: the cheapest move of that camera out of that region.
+    cheapest_from: Vec<Vec<f64>>,
     memo: Option<Memo>,
     /// The previous deepening pass's memo: its `V_(s-1)` bound this pass's `V_s` from below.
     previous: Option<&'m Memo>,
@@ -432,6 +467,20 @@ impl<'m> Worker<'m> {
             model,
             classes,
             cheapest_step: model.cameras.iter().map(|c| c.cheapest_move()).sum(),
+            cheapest_from: model
+                .cameras
+                .iter()
+                .map(|c| {
+                    (0..model.size())
+                        .map(|i| {
+                            c.moves_from(i)
+                                .iter()
+                                .map(|&(_, cost)| cost)
+                                .fold(f64::INFINITY, f64::min)
+                        })
+                        .collect()
+                })
+                .collect(),
             memo: settings.memoise.then(HashMap::new),
             previous: previous.filter(|_| settings.memoise),
             inspectable: {
