@@ -23,6 +23,12 @@
 //!   failures no policy can avoid: step t catches at most m_t, the C largest `d_j (A^(t-1) P')_j`.
 //!   Actions are expanded by increasing bound and the scan stops when the bound exceeds the best
 //!   value.
+//! - **Rough bounds first.** Below the root nearly every node ends at its cutoff without
+//!   expanding an action, so what costs is bounding its joint actions. Each first gets a bound
+//!   that needs no posterior (`P_f A T(P) <= A P` entrywise, and the catch bounds are monotone
+//!   and homogeneous, so what any posterior lets later steps catch is bounded from `A P` once
+//!   per node); only the actions it leaves below the cutoff get the posterior-based bound, and
+//!   only those below the cutoff are kept and sorted ([`bound_actions`]).
 //! - **Cutoffs.** A node only has to be exact when its value could change its parent's choice:
 //!   the parent, scanning with limit `lambda` (its best so far, or its own cutoff), searches the
 //!   child of action b with the cutoff `(lambda - c(b) - P_f R) / P_f`, and the child stops as
@@ -316,13 +322,23 @@ struct NodeScratch {
     next: Vec<f64>,
     /// Pairs of interchangeable cameras on one region (ordered moves only).
     pairs: Vec<(usize, usize)>,
+    /// The smallest bound of the actions at or above the cutoff (not in `actions`).
+    above_cut: f64,
+    /// Joint actions bounded, kept or not.
+    bounded: u64,
 }
 
 /// Bounds of every (ordered) joint action from `(p, positions)` with `s >= 2` steps left, into
-/// `sc` (q, actions, flat); `sc.actions` unsorted.
+/// `sc` (q, actions, flat); `sc.actions` unsorted, and only the actions below `cut` (the rest
+/// give `sc.above_cut`, their smallest bound).
 ///
-/// With `s >= 3` each action first gets a cheap bound that needs no posterior: the next step's
-/// separable bound plus `sum_t (R + L) max(0, P_f - M_t(A P))`, where `M_t(A P)` bounds what
+/// Below the root (finite `cut`) each action first gets a rough bound that needs no posterior:
+/// the next step's separable bound is at least `R' + sum_l [cheapest move of l from b_l] - R'
+/// sum_l max_j d_j P'_j`, and `P_f max_j d_j P'_j <= max_j d_j (A P)_j` over camera l's reach;
+/// three or more steps from the end, the later failures from `A P` as below are added.
+///
+/// With `s >= 3`, an action still below `cut` then gets the next step's separable bound (read
+/// through [`posterior_at`], no whole posterior) plus `sum_t (R + L) max(0, P_f - M_t(A P))`, where `M_t(A P)` bounds what
 /// steps 1..t after the action can catch from any posterior (see [`Worker::later_failures`]:
 /// `P_f A T(P) <= A P` entrywise and the catch bound is monotone and homogeneous). Only the
 /// actions whose cheap bound is below `cut` (nothing above it is ever expanded) get the full
@@ -368,54 +384,58 @@ fn bound_actions(
                 .fold(0.0, f64::max)
         })
         .sum();
+    let mut above_cut = f64::INFINITY;
+    let mut bounded = 0u64;
     for_each_joint_action(model, positions, |action, cost| {
         if !CameraClasses::is_ordered(pairs, action) {
             return;
         }
+        bounded += 1;
         let c = caught(model, p, action);
-        if c.pf == 0.0 {
-            actions.push((cost, cost, flat.len()));
-            flat.extend_from_slice(action);
-            return;
-        }
-        if cut.is_finite() {
-            let moves: f64 = action
-                .iter()
-                .enumerate()
-                .map(|(l, &b)| worker.cheapest_from[l][b])
-                .sum();
-            let next = c.pf * (reward_next + moves) - reward_next * catch_anywhere;
-            let mut rough = cost + c.pf * model.reward + next.max(0.0);
-            if s >= 3 {
-                rough += worker.later_failures_from_sums(c.pf, &sums, s - 1);
+        let bound = 'bound: {
+            if c.pf == 0.0 {
+                break 'bound cost;
             }
-            if rough >= cut {
-                actions.push((rough, cost, flat.len()));
-                flat.extend_from_slice(action);
-                return;
+            if cut.is_finite() {
+                let moves: f64 = action
+                    .iter()
+                    .enumerate()
+                    .map(|(l, &b)| worker.cheapest_from[l][b])
+                    .sum();
+                let next = c.pf * (reward_next + moves) - reward_next * catch_anywhere;
+                let mut rough = cost + c.pf * model.reward + next.max(0.0);
+                if s >= 3 {
+                    rough += worker.later_failures_from_sums(c.pf, &sums, s - 1);
+                }
+                if rough >= cut {
+                    break 'bound rough;
+                }
             }
-        }
-        let bound = if s >= 3 {
             let next =
                 worker.separable_bound(action, reward_next, |j| posterior_at(model, q, &c, j));
             let head = cost + c.pf * (model.reward + next.max(0.0));
+            if s < 3 {
+                break 'bound head;
+            }
             let cheap = head + worker.later_failures_from_sums(c.pf, &sums, s - 1);
             if cheap >= cut {
-                cheap
-            } else {
-                // The posterior is needed whole for its own later failures.
-                posterior_into(model, q, &c, post);
-                let later = worker.later_failures(post, s - 1, &mut failures);
-                (head + c.pf * later).max(cheap)
+                break 'bound cheap;
             }
-        } else {
-            let next =
-                worker.separable_bound(action, reward_next, |j| posterior_at(model, q, &c, j));
-            cost + c.pf * (model.reward + next.max(0.0))
+            // The posterior is needed whole for its own later failures.
+            posterior_into(model, q, &c, post);
+            let later = worker.later_failures(post, s - 1, &mut failures);
+            (head + c.pf * later).max(cheap)
         };
-        actions.push((bound, cost, flat.len()));
-        flat.extend_from_slice(action);
+        // Nothing at or above the cutoff is ever expanded: only its smallest bound is kept.
+        if bound >= cut {
+            above_cut = above_cut.min(bound);
+        } else {
+            actions.push((bound, cost, flat.len()));
+            flat.extend_from_slice(action);
+        }
     });
+    sc.above_cut = above_cut;
+    sc.bounded = bounded;
     worker.failures = failures;
     worker.sums = sums;
 }
@@ -818,11 +838,12 @@ impl<'m> Worker<'m> {
         bound_actions(self, p, positions, s, cut, &mut sc);
         self.stats.interior_nodes += 1;
         self.stats.interior_by_steps_left[s.min(7)] += 1;
-        self.stats.bounds += sc.actions.len() as u64;
+        self.stats.bounds += sc.bounded;
         sc.actions.sort_by(|a, b| a.0.total_cmp(&b.0));
         let cameras = positions.len();
         let mut best = f64::INFINITY;
-        let mut lower = f64::INFINITY;
+        // The actions left out by `bound_actions` are at or above the cutoff.
+        let mut lower = sc.above_cut;
         let NodeScratch {
             q,
             actions,
