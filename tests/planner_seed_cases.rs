@@ -268,3 +268,47 @@ fn sweep_a_scenario_file() {
         );
     }
 }
+
+/// The shipped scenario `file` with its cameras started on `starts` (the shipped files start
+/// both on region 1, on the mirror axis).
+fn started_apart(file: &str, starts: &[usize]) -> chameleon::planner::Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(file);
+    let mut scenario = chameleon::planner::Scenario::from_file(&path).unwrap();
+    assert_eq!(scenario.model.start_positions(), vec![1, 1]);
+    for (camera, &start) in scenario.model.cameras.iter_mut().zip(starts) {
+        assert!(camera.reachable.contains(&start));
+        camera.start = start;
+    }
+    scenario
+}
+
+/// The cause of case 1's narrow R range is the mirror symmetry of its start: with the cameras
+/// started on the two shared regions (1 and 6) instead of both on 1, the pattern holds at N = 3
+/// for every R of the docs' sweep (10 ... 640); here at two values far apart.
+#[test]
+fn case_1_started_apart_is_negatively_correlated_for_r_from_10_to_640() {
+    use chameleon::planner::pattern_sweep::{Pattern, run_case};
+    let scenario = started_apart("config/scan_1d_two_cameras.toml", &[1, 6]);
+    for reward in [20.0, 320.0] {
+        let mut case = scenario.clone();
+        case.model.reward = reward;
+        let p = run_case(&case, Pattern::NegativeCorrelation, 3, 100).unwrap();
+        assert!(p.holds, "R = {reward}: {p:?}");
+        assert!(p.forward_correlation.is_some_and(|c| c < -0.9), "{p:?}");
+    }
+}
+
+/// Case 4 likewise: started on pan 0 and pan 180 (regions 1 and 7), the pattern holds at N = 3
+/// from R = 80 to 640 of the sweep (below, the cameras do not move).
+#[test]
+fn case_4_started_apart_is_negatively_correlated_for_r_from_80_to_640() {
+    use chameleon::planner::pattern_sweep::{Pattern, run_case};
+    let scenario = started_apart("config/scan_2d_hemisphere.toml", &[1, 7]);
+    for reward in [134.5, 380.5] {
+        let mut case = scenario.clone();
+        case.model.reward = reward;
+        let p = run_case(&case, Pattern::NegativeCorrelation, 3, 200).unwrap();
+        assert!(p.holds, "R = {reward}: {p:?}");
+        assert!(p.forward_correlation.is_some_and(|c| c < -0.9), "{p:?}");
+    }
+}
