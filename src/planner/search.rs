@@ -386,7 +386,66 @@ fn bound_actions(
         .sum();
     let mut above_cut = f64::INFINITY;
     let mut bounded = 0u64;
-    for_each_joint_action(model, positions, |action, cost| {
+    let mut lists = std::mem::take(&mut worker.lists);
+    let mut rest = std::mem::take(&mut worker.rest);
+    let mut chosen = std::mem::take(&mut worker.chosen);
+    let pruned = if cut.is_finite() {
+        // Every action's rough bound below is `cost + F(P_f)` with F convex and non-decreasing
+        // in P_f, at least `F_lb(P_f)` with the cheapest moves of all cameras; `F_lb` lies
+        // above its tangent at x0, and `P_f >= 1 - sum_l d_(b_l) P_(b_l)` (a region seen twice
+        // yields less than twice its mass), so `cost + tangent(1 - sum_l ...)` is a separable
+        // lower bound: a depth-first search over cameras skips every subtree it puts at or
+        // above the cutoff.
+        let cheapest_all: f64 = worker
+            .cheapest_from
+            .iter()
+            .map(|row| row.iter().copied().fold(f64::INFINITY, f64::min))
+            .sum();
+        let f_lb = |x: f64| -> (f64, f64) {
+            let mut v = model.reward * x;
+            let mut slope = model.reward;
+            let k = reward_next + cheapest_all;
+            if x * k - reward_next * catch_anywhere > 0.0 {
+                v += x * k - reward_next * catch_anywhere;
+                slope += k;
+            }
+            if s >= 3 {
+                for t in 2..s {
+                    let Some(&m) = sums.get(t - 1) else { break };
+                    let w = model.reward + if t < s - 1 { worker.cheapest_step } else { 0.0 };
+                    if x > m {
+                        v += w * (x - m);
+                        slope += w;
+                    }
+                }
+            }
+            (v, slope)
+        };
+        let x0 = (1.0 - worker.best_catch(p)).clamp(0.0, 1.0);
+        let (f0, kappa) = f_lb(x0);
+        // Rounding, and P_f = 0 below CERTAIN_CAPTURE: the bound is lowered a little.
+        let constant = f0 + kappa * (1.0 - x0);
+        let constant = constant - 1e-9 * (1.0 + constant.abs());
+        for (l, (cam, &i)) in model.cameras.iter().zip(positions).enumerate() {
+            let list = &mut lists[l];
+            list.clear();
+            for &(j, c) in cam.moves_from(i) {
+                list.push((c - kappa * model.detection[j] * p[j], j, c));
+            }
+            list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        }
+        let cameras = model.cameras.len();
+        rest.resize(cameras + 1, 0.0);
+        rest[cameras] = 0.0;
+        for l in (0..cameras).rev() {
+            rest[l] = rest[l + 1] + lists[l].first().map_or(f64::INFINITY, |e| e.0);
+        }
+        chosen.resize(cameras, 0);
+        Some(constant)
+    } else {
+        None
+    };
+    let mut visit = |action: &[usize], cost: f64| {
         if !CameraClasses::is_ordered(pairs, action) {
             return;
         }
@@ -433,11 +492,78 @@ fn bound_actions(
             actions.push((bound, cost, flat.len()));
             flat.extend_from_slice(action);
         }
-    });
+    };
+    match pruned {
+        None => for_each_joint_action(model, positions, &mut visit),
+        Some(constant) => {
+            let dfs = BoundDfs {
+                lists: &lists,
+                rest: &rest,
+                pairs,
+                constant,
+                cut,
+            };
+            let skipped = dfs.search(0, 0.0, 0.0, &mut chosen, &mut visit);
+            above_cut = above_cut.min(skipped);
+        }
+    }
+    worker.lists = lists;
+    worker.rest = rest;
+    worker.chosen = chosen;
     sc.above_cut = above_cut;
     sc.bounded = bounded;
     worker.failures = failures;
     worker.sums = sums;
+}
+
+/// The joint actions of a node below its cutoff, by a depth-first search over cameras on the
+/// separable lower bound `constant + sum_l [c_l(i_l, j_l) - kappa d_j P_j]` (lists sorted by
+/// that term, `rest[l]` the smallest terms of cameras l.. summed).
+struct BoundDfs<'a> {
+    lists: &'a [Vec<(f64, usize, f64)>],
+    rest: &'a [f64],
+    pairs: &'a [(usize, usize)],
+    constant: f64,
+    cut: f64,
+}
+
+impl BoundDfs<'_> {
+    /// Visits every ordered action the bound leaves below the cutoff, with its cost summed in
+    /// camera order (as [`for_each_joint_action`] does); returns the smallest bound of the
+    /// subtrees skipped (infinite if none).
+    fn search(
+        &self,
+        l: usize,
+        terms: f64,
+        cost: f64,
+        chosen: &mut [usize],
+        visit: &mut impl FnMut(&[usize], f64),
+    ) -> f64 {
+        if l == self.lists.len() {
+            visit(chosen, cost);
+            return f64::INFINITY;
+        }
+        let floor = self
+            .pairs
+            .iter()
+            .find(|&&(_, m)| m == l)
+            .map_or(0, |&(k, _)| chosen[k]);
+        let mut skipped = f64::INFINITY;
+        for &(term, j, c) in &self.lists[l] {
+            let bound = self.constant + terms + term + self.rest[l + 1];
+            if bound >= self.cut {
+                skipped = skipped.min(bound);
+                break;
+            }
+            if j < floor {
+                continue;
+            }
+            chosen[l] = j;
+            let below = self.search(l + 1, terms + term, cost + c, chosen, visit);
+            skipped = skipped.min(below);
+        }
+        skipped
+    }
 }
 
 struct Worker<'m> {
