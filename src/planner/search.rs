@@ -28,7 +28,10 @@
 //!   that needs no posterior (`P_f A T(P) <= A P` entrywise, and the catch bounds are monotone
 //!   and homogeneous, so what any posterior lets later steps catch is bounded from `A P` once
 //!   per node); only the actions it leaves below the cutoff get the posterior-based bound, and
-//!   only those below the cutoff are kept and sorted ([`bound_actions`]).
+//!   only those below the cutoff are kept and sorted ([`bound_actions`]). The rough bound is
+//!   `c(b) + F(P_f(b))` with F convex and non-decreasing, so its tangent, with
+//!   `P_f >= 1 - sum_l d_(b_l) P_(b_l)`, is separable over cameras: a depth-first search on it
+//!   ([`BoundDfs`]) does not even enumerate the actions it puts at or above the cutoff.
 //! - **Cutoffs.** A node only has to be exact when its value could change its parent's choice:
 //!   the parent, scanning with limit `lambda` (its best so far, or its own cutoff), searches the
 //!   child of action b with the cutoff `(lambda - c(b) - P_f R) / P_f`, and the child stops as
