@@ -10,12 +10,12 @@ use std::time::{Duration, Instant};
 use crate::support::{DEFAULT, binary, cycles, text, write};
 
 /// An emulated unit on a pty, its path a symlink at `link`; killed on drop.
-struct EmulatedUnit {
-    child: Child,
+pub(crate) struct EmulatedUnit {
+    pub(crate) child: Child,
 }
 
 impl EmulatedUnit {
-    fn start(link: &Path) -> EmulatedUnit {
+    pub(crate) fn start(link: &Path) -> EmulatedUnit {
         let child = binary()
             .args(["ptu-emulator", "--homing-s", "0.3", "--link"])
             .arg(link)

@@ -684,3 +684,89 @@ fn a_stalled_control_loop_stops_the_watchdog_pings_while_the_process_lives() {
         "WatchdogSec {unit:?} leaves a loaded machine no slack"
     );
 }
+
+/// Issue-19 point 2 on the running daemon: a unit that goes silent with its
+/// adapter still there (the emulator process stopped, its pty open) is a lost
+/// link in the status and the event stream within a few seconds, the control
+/// side sends it nothing meanwhile, and it is back once it answers again.
+#[test]
+fn a_silent_unit_is_unavailable_in_the_status_and_commanded_nothing_until_it_answers() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let socket = dir.path().join("status.sock");
+    let pty = dir.path().join("right.pty");
+    let unit = super::hardware::EmulatedUnit::start(&pty);
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &config_text(&[&pty.display().to_string(), "emulator"], &socket),
+    );
+    let mut child = start(&config, &[]);
+    wait_running(&socket, &mut child, Duration::from_secs(60));
+    let mut events = binary()
+        .args(["status", "--events", "--json", "--socket"])
+        .arg(&socket)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the events client starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    let right = |s: &serde_json::Value| s["sides"][0].clone();
+    let before = status(&socket).expect("a snapshot");
+    assert_eq!(right(&before)["ptu"]["available"], true, "{before}");
+    // The unit goes silent: its process stopped, the pty still open.
+    let pid = unit.child.id().to_string();
+    let stopped = Command::new("kill").args(["-STOP", &pid]).status();
+    assert!(stopped.is_ok_and(|s| s.success()));
+    let silent_at = Instant::now();
+    let lost = loop {
+        let now = status(&socket);
+        if let Some(s) = now.filter(|s| right(s)["ptu"]["available"] == false) {
+            break s;
+        }
+        assert!(
+            silent_at.elapsed() < Duration::from_secs(10),
+            "still available 10 s after the unit went silent"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let took_s = silent_at.elapsed().as_secs_f64();
+    assert_eq!(right(&lost)["head"]["available"], false, "{lost}");
+    // Nothing is commanded to a unit the link cannot hear.
+    let applied = right(&lost)["ptu"]["commands_applied"].as_u64();
+    std::thread::sleep(Duration::from_millis(1500));
+    let later = status(&socket).expect("a snapshot");
+    assert_eq!(right(&later)["ptu"]["available"], false, "{later}");
+    assert_eq!(
+        right(&later)["ptu"]["commands_applied"].as_u64(),
+        applied,
+        "{later}"
+    );
+    // It answers again: the link comes back.
+    let resumed = Command::new("kill").args(["-CONT", &pid]).status();
+    assert!(resumed.is_ok_and(|s| s.success()));
+    let back_at = Instant::now();
+    loop {
+        if status(&socket).is_some_and(|s| right(&s)["ptu"]["available"] == true) {
+            break;
+        }
+        assert!(
+            back_at.elapsed() < Duration::from_secs(30),
+            "not available 30 s after the unit answered again"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    let _ = events.kill();
+    let events = events.wait_with_output().expect("the events client ends");
+    let events = String::from_utf8_lossy(&events.stdout);
+    println!("lost after {took_s:.2} s of silence");
+    assert!(
+        events
+            .lines()
+            .any(|l| l.contains("\"ptu_link_lost\"") && l.contains("\"right\"")),
+        "no ptu_link_lost event for right: {events}"
+    );
+    assert_eq!(output.status.code(), Some(0), "{:?}", text(&output));
+    drop(unit);
+}
