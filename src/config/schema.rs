@@ -670,22 +670,13 @@ fn read_camera_info(
         }
     }
     let path = s.string("camera_info", p)?;
-    let expected = "a ROS camera_info or OpenCV calibration YAML file";
-    let text = match p.read_file(&path) {
-        Ok(text) => text,
-        Err(e) => {
-            p.push(
-                s.span_of("camera_info"),
-                &s.key_path("camera_info"),
-                expected,
-                format!("{path}: {e}"),
-            );
-            return None;
-        }
-    };
-    let info = match camera_info::parse(&text) {
+    let read = p
+        .read_file(&path)
+        .and_then(|text| camera_info::parse(&text).map_err(|e| e.to_string()));
+    let info = match read {
         Ok(info) => info,
         Err(e) => {
+            let expected = "a ROS camera_info or OpenCV calibration YAML file";
             p.push(
                 s.span_of("camera_info"),
                 &s.key_path("camera_info"),

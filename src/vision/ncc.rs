@@ -685,7 +685,7 @@ impl NccScratch {
                     &self.window_sq,
                     out,
                 ),
-                CrossTerm::Fft => score_row_zero_mean(
+                CrossTerm::Fft => score_row(
                     kernel,
                     &consts,
                     &self.fft_cross[j * out_stride..j * out_stride + pw],
@@ -778,17 +778,41 @@ struct ScoreConstants {
     sum_t: f64,
 }
 
-/// One row of scores from the cross terms sum (T - 128) I and the window
-/// sums; returns how many of its patches are flat. In f64 throughout, and
-/// exact until the division: every product is of integers below 2^27 and
-/// 2^27 (n S_II, S_I^2, n S_TI, S_T S_I all below 2^47), so f64 represents
-/// them and their differences exactly, as the i64 arithmetic would.
-/// Compiled for AVX-512 / AVX2 where the CPU has them (the conversions,
-/// square roots and divisions then go 8 or 4 a instruction).
-fn score_row(
+/// A position's cross term as a path computes it, and the score's
+/// numerator `n S_TI - S_T S_I` from it.
+trait CrossTermSum: Copy {
+    fn numerator(self, c: &ScoreConstants, window_sum: f64) -> f64;
+}
+
+/// The integer kernels' sum (T - 128) I: S_TI = it + 128 S_I.
+impl CrossTermSum for i32 {
+    #[inline(always)]
+    fn numerator(self, c: &ScoreConstants, si: f64) -> f64 {
+        let s_ti = f64::from(self) + 128.0 * si;
+        c.n * s_ti - c.sum_t * si
+    }
+}
+
+/// The frequency domain's sum (T - mean T) I, so n S_TI - S_T S_I = n times it.
+impl CrossTermSum for f64 {
+    #[inline(always)]
+    fn numerator(self, c: &ScoreConstants, _si: f64) -> f64 {
+        c.n * self
+    }
+}
+
+/// One row of scores from the cross terms (either path's, [`CrossTermSum`])
+/// and the window sums; returns how many of its patches are flat. In f64
+/// throughout, and for the kernels' integer sums exact until the division:
+/// every product is of integers below 2^27 and 2^27 (n S_II, S_I^2, n S_TI,
+/// S_T S_I all below 2^47), so f64 represents them and their differences
+/// exactly, as the i64 arithmetic would. Compiled for AVX-512 / AVX2 where
+/// the CPU has them (the conversions, square roots and divisions then go 8
+/// or 4 a instruction).
+fn score_row<X: CrossTermSum>(
     kernel: Kernel,
     c: &ScoreConstants,
-    cross: &[i32],
+    cross: &[X],
     window_sum: &[i32],
     window_sq: &[i32],
     out: &mut [f64],
@@ -804,7 +828,7 @@ fn score_row(
             }
         }
         if kernel != Kernel::Portable {
-            // SAFETY: every kernel but the portable one needs AVX2.
+            // SAFETY: every kernel but the portable one needs AVX2 and FMA.
             return unsafe { score_row_avx2(c, cross, window_sum, window_sq, out) };
         }
     }
@@ -814,9 +838,9 @@ fn score_row(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn score_row_avx512(
+unsafe fn score_row_avx512<X: CrossTermSum>(
     c: &ScoreConstants,
-    cross: &[i32],
+    cross: &[X],
     window_sum: &[i32],
     window_sq: &[i32],
     out: &mut [f64],
@@ -826,9 +850,9 @@ unsafe fn score_row_avx512(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn score_row_avx2(
+unsafe fn score_row_avx2<X: CrossTermSum>(
     c: &ScoreConstants,
-    cross: &[i32],
+    cross: &[X],
     window_sum: &[i32],
     window_sq: &[i32],
     out: &mut [f64],
@@ -837,9 +861,9 @@ unsafe fn score_row_avx2(
 }
 
 #[inline(always)]
-fn score_row_portable(
+fn score_row_portable<X: CrossTermSum>(
     c: &ScoreConstants,
-    cross: &[i32],
+    cross: &[X],
     window_sum: &[i32],
     window_sq: &[i32],
     out: &mut [f64],
@@ -848,83 +872,7 @@ fn score_row_portable(
     for (((o, &x), &s), &q) in out.iter_mut().zip(cross).zip(window_sum).zip(window_sq) {
         let (si, sii) = (f64::from(s), f64::from(q));
         let spread_i = c.n * sii - si * si;
-        // S_TI = sum (T - 128) I + 128 S_I.
-        let s_ti = f64::from(x) + 128.0 * si;
-        let cross = c.n * s_ti - c.sum_t * si;
-        let score = cross / (c.spread_t * spread_i).sqrt();
-        let is_flat = spread_i == 0.0;
-        flat += usize::from(is_flat);
-        *o = if is_flat { 0.0 } else { score };
-    }
-    flat
-}
-
-/// One row of scores from the frequency domain's cross terms
-/// sum (T - mean T) I (so n S_TI - S_T S_I = n times it) and the exact
-/// window sums; returns how many of its patches are flat. Compiled for
-/// AVX-512 / AVX2 where the CPU has them, as [`score_row`].
-fn score_row_zero_mean(
-    kernel: Kernel,
-    c: &ScoreConstants,
-    cross: &[f64],
-    window_sum: &[i32],
-    window_sq: &[i32],
-    out: &mut [f64],
-) -> usize {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if kernel == Kernel::Avx512Vnni {
-            // SAFETY: as in score_row.
-            if std::arch::is_x86_feature_detected!("avx512dq") {
-                return unsafe { score_row_zero_mean_avx512(c, cross, window_sum, window_sq, out) };
-            }
-        }
-        if kernel != Kernel::Portable {
-            // SAFETY: every kernel but the portable one needs AVX2.
-            return unsafe { score_row_zero_mean_avx2(c, cross, window_sum, window_sq, out) };
-        }
-    }
-    let _ = kernel;
-    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn score_row_zero_mean_avx512(
-    c: &ScoreConstants,
-    cross: &[f64],
-    window_sum: &[i32],
-    window_sq: &[i32],
-    out: &mut [f64],
-) -> usize {
-    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn score_row_zero_mean_avx2(
-    c: &ScoreConstants,
-    cross: &[f64],
-    window_sum: &[i32],
-    window_sq: &[i32],
-    out: &mut [f64],
-) -> usize {
-    score_row_zero_mean_portable(c, cross, window_sum, window_sq, out)
-}
-
-#[inline(always)]
-fn score_row_zero_mean_portable(
-    c: &ScoreConstants,
-    cross: &[f64],
-    window_sum: &[i32],
-    window_sq: &[i32],
-    out: &mut [f64],
-) -> usize {
-    let mut flat = 0usize;
-    for (((o, &x), &s), &q) in out.iter_mut().zip(cross).zip(window_sum).zip(window_sq) {
-        let (si, sii) = (f64::from(s), f64::from(q));
-        let spread_i = c.n * sii - si * si;
-        let score = c.n * x / (c.spread_t * spread_i).sqrt();
+        let score = x.numerator(c, si) / (c.spread_t * spread_i).sqrt();
         let is_flat = spread_i == 0.0;
         flat += usize::from(is_flat);
         *o = if is_flat { 0.0 } else { score };
