@@ -828,7 +828,8 @@ fn score_row<X: CrossTermSum>(
             }
         }
         if kernel != Kernel::Portable {
-            // SAFETY: every kernel but the portable one needs AVX2 and FMA.
+            // SAFETY: every kernel but the portable one needs AVX2
+            // (Kernel::is_supported).
             return unsafe { score_row_avx2(c, cross, window_sum, window_sq, out) };
         }
     }
@@ -849,7 +850,7 @@ unsafe fn score_row_avx512<X: CrossTermSum>(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
+#[target_feature(enable = "avx2")]
 unsafe fn score_row_avx2<X: CrossTermSum>(
     c: &ScoreConstants,
     cross: &[X],
