@@ -70,6 +70,8 @@ pub struct PidConfig {
     pub kp_per_s: f64,
     pub ki_per_s2: f64,
     pub kd: f64,
+    /// Gain on the estimated target speed `p' + e'`, dimensionless.
+    pub feed_forward: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -197,6 +199,15 @@ pub enum AxisScript {
     /// Piecewise-linear through `(time_s, deg)` points, held after the last.
     Waypoints {
         points_s_deg: Vec<(f64, f64)>,
+    },
+    /// Band-limited random motion: `centre + sum_k a sin(2 pi f_k t + phi_k)`,
+    /// `f_k = k f_max / K` for k = 1..K, one amplitude `a` for all (the
+    /// motion's RMS is `a sqrt(K / 2)`), phases drawn from a seed.
+    BandLimited {
+        centre_deg: f64,
+        amplitude_deg: f64,
+        max_frequency_hz: f64,
+        phases_rad: Vec<f64>,
     },
 }
 

@@ -150,7 +150,7 @@ fn as_f64(value: &DeValue<'_>) -> Option<f64> {
     }
 }
 
-fn as_i64(value: &DeValue<'_>) -> Option<i64> {
+pub(super) fn as_i64(value: &DeValue<'_>) -> Option<i64> {
     match value {
         DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix()).ok(),
         _ => None,

@@ -5,7 +5,7 @@
 //! that unknown keys are reported even when known ones are wrong.
 
 use super::camera_info::{self, CameraInfo};
-use super::reader::{Problems, ReadFile, Section, parse_document};
+use super::reader::{Problems, ReadFile, Section, as_i64, parse_document};
 use super::*;
 
 /// Reads a whole document into a validated configuration, or every problem.
@@ -279,7 +279,13 @@ fn check_stay_and_exit(
 fn read_axis_script(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
     let kind = s.choice(
         "kind",
-        &["constant", "sinusoid", "constant_accel", "waypoints"],
+        &[
+            "constant",
+            "sinusoid",
+            "constant_accel",
+            "waypoints",
+            "band_limited",
+        ],
         p,
     );
     let script = match kind.as_deref() {
@@ -309,10 +315,38 @@ fn read_axis_script(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<Axis
             })
         }
         Some("waypoints") => read_waypoints(&mut s, p),
+        Some("band_limited") => read_band_limited(&mut s, p),
         _ => None,
     };
     s.finish(p);
     script
+}
+
+/// `kind = "band_limited"`: `centre_deg`, `rms_deg`, `max_frequency_hz`,
+/// optional `components` (16) and `seed` (1), which draws the phases.
+fn read_band_limited(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
+    use rand::{RngExt, SeedableRng};
+    let centre_deg = s.number("centre_deg", -360.0, 360.0, p);
+    let rms_deg = s.number("rms_deg", 0.0, 90.0, p);
+    let max_frequency_hz = s.number("max_frequency_hz", 0.0, 15.0, p);
+    let components = s.optional("components", 16, "an integer from 1 to 256", p, |v| {
+        as_i64(v).filter(|n| (1..=256).contains(n))
+    });
+    let seed = s.optional("seed", 1, "a non-negative integer", p, |v| {
+        as_i64(v).filter(|n| *n >= 0)
+    });
+    let (components, seed) = (components?, seed?);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed as u64);
+    let phases_rad = (0..components)
+        .map(|_| rng.random_range(0.0..std::f64::consts::TAU))
+        .collect();
+    Some(AxisScript::BandLimited {
+        centre_deg: centre_deg?,
+        // RMS of K sines of amplitude a: a sqrt(K / 2).
+        amplitude_deg: rms_deg? * (2.0 / components as f64).sqrt(),
+        max_frequency_hz: max_frequency_hz?,
+        phases_rad,
+    })
 }
 
 fn read_waypoints(s: &mut Section<'_, '_>, p: &mut Problems<'_>) -> Option<AxisScript> {
@@ -1096,11 +1130,13 @@ fn read_pid(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PidConfig> {
     let kp_per_s = s.number("kp_per_s", 0.0, 1000.0, p);
     let ki_per_s2 = s.number("ki_per_s2", 0.0, 10_000.0, p);
     let kd = s.number("kd", 0.0, 100.0, p);
+    let feed_forward = s.number("feed_forward", 0.0, 2.0, p);
     s.finish(p);
     Some(PidConfig {
         kp_per_s: kp_per_s?,
         ki_per_s2: ki_per_s2?,
         kd: kd?,
+        feed_forward: feed_forward?,
     })
 }
 

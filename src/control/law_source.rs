@@ -24,6 +24,7 @@ impl PidSource {
                 kp_per_s: pid.kp_per_s,
                 ki_per_s2: pid.ki_per_s2,
                 kd: pid.kd,
+                feed_forward: pid.feed_forward,
                 window_pos,
                 sample_time_s,
                 accel_pos_s2: f64::from(ptu.accel_pos_s2),

@@ -3,9 +3,13 @@
 //! [`AxisLaw`] so that it runs through the very same estimator, modes and
 //! shell as the MPC tables and the two compare on the control law alone.
 //!
-//! - Pursuit: a velocity command `v = Kp e + Ki ∫e + Kd e'` (no model, no
-//!   feed-forward of the target's motion), realised as the head acceleration
-//!   `u = (v - p') / T` bounded by the unit's acceleration. Defined while the
+//! - Pursuit: a velocity command `v = Kff (p' + e') + Kp e + Ki ∫e + Kd e'`:
+//!   the estimated target speed `p' + e'` fed forward (the same estimate the
+//!   MPC is given), plus PID on the error; realised as the head acceleration
+//!   `u = (v - p') / T` bounded by the unit's acceleration. No model of the
+//!   unit and no look ahead: that is what the MPC adds. The gains of
+//!   `config/default.toml` come from a search on a training set of scenarios
+//!   (`scripts/tracking-suite.py search`, docs/tracking.md). Defined while the
 //!   target is inside the window; outside it the law says "infeasible", which
 //!   fires the saccade.
 //! - Saccade: to where the target was when it fired (the goal is latched; the
@@ -24,6 +28,8 @@ pub struct PidSettings {
     pub ki_per_s2: f64,
     /// Derivative gain, dimensionless.
     pub kd: f64,
+    /// Feed-forward gain on the estimated target speed, dimensionless.
+    pub feed_forward: f64,
     pub window_pos: f64,
     pub sample_time_s: f64,
     pub accel_pos_s2: f64,
@@ -69,7 +75,11 @@ impl AxisLaw for PidLaw {
             return None;
         }
         self.integral_pos_s += x.e_pos * s.sample_time_s;
-        let v = s.kp_per_s * x.e_pos + s.ki_per_s2 * self.integral_pos_s + s.kd * x.e_rate_pos_s;
+        let target_speed = x.v_pos_s + x.e_rate_pos_s;
+        let v = s.feed_forward * target_speed
+            + s.kp_per_s * x.e_pos
+            + s.ki_per_s2 * self.integral_pos_s
+            + s.kd * x.e_rate_pos_s;
         Some(self.input_for_speed(v, x.v_pos_s))
     }
 
@@ -112,6 +122,7 @@ mod tests {
             kp_per_s: 8.0,
             ki_per_s2: 20.0,
             kd: 0.2,
+            feed_forward: 0.0,
             window_pos: 30.0,
             sample_time_s: 1.0 / 30.0,
             accel_pos_s2: 2000.0,
@@ -135,6 +146,22 @@ mod tests {
         let u = pid.pursuit(&state(0.0, 0.0, 10.0, 0.0)).unwrap_or(f64::NAN);
         assert!((u - 2000.0_f64.min(86.666_666 * 30.0)).abs() < 1e-3, "{u}");
         assert_eq!(pid.pursuit(&state(0.0, 0.0, 31.0, 0.0)), None);
+    }
+
+    #[test]
+    fn the_target_speed_is_fed_forward() {
+        let mut pid = PidLaw::new(PidSettings {
+            feed_forward: 1.0,
+            ..law().settings
+        });
+        // On the target (e = 0) at the target's speed (e' = 0): hold the speed.
+        let held = pid.pursuit(&state(0.0, 300.0, 0.0, 0.0));
+        assert_eq!(held, Some(0.0));
+        // The target 30 pos/s faster: v = 330 + 0.2 * 30 = 336, from 300 in one frame.
+        let u = pid
+            .pursuit(&state(0.0, 300.0, 0.0, 30.0))
+            .unwrap_or(f64::NAN);
+        assert!((u - 36.0 * 30.0).abs() < 1e-9, "{u}");
     }
 
     #[test]

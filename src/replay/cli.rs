@@ -1,4 +1,4 @@
-//! `chameleon sim --scenario FILE [--record FILE] [--plot FILE.svg] [--json]`:
+//! `chameleon sim --scenario FILE [--set KEY=VALUE]... [--record FILE] [--plot FILE.svg] [--json]`:
 //! a tracking scenario through the whole pipeline (rendered frames, vision,
 //! the tracking controller, the PTU model or emulator) in virtual time, then
 //! its figures from the recording and the simulator's truth.
@@ -28,6 +28,72 @@ pub struct SimArgs {
     /// Print the figures as JSON.
     #[arg(long)]
     pub json: bool,
+    /// A configuration key over the scenario's own, as TOML: `control.law="pid"`
+    /// runs the baseline, `sim.plant.accel_pos_s2=1800` a weaker unit,
+    /// `control.pid.kp_per_s=6`. Repeatable; the last of a key wins.
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_setting)]
+    pub set: Vec<Setting>,
+}
+
+/// One `--set KEY=VALUE`: the key's path and its TOML value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    pub path: Vec<String>,
+    pub value: toml::Value,
+}
+
+/// Parses `a.b.c=VALUE`, VALUE a TOML value (`6`, `0.5`, `"pid"`, `[1, 2]`).
+fn parse_setting(text: &str) -> Result<Setting, String> {
+    let Some((key, value)) = text.split_once('=') else {
+        return Err(format!("`{text}` is not KEY=VALUE"));
+    };
+    let path: Vec<String> = key
+        .trim()
+        .split('.')
+        .map(|k| k.trim().to_string())
+        .collect();
+    if path.iter().any(String::is_empty) {
+        return Err(format!("`{key}` is not a dotted configuration key"));
+    }
+    let parsed: toml::Table = format!("value = {value}").parse().map_err(|_| {
+        format!("the value of `{key}` is not a TOML value: `{value}` (strings are quoted)")
+    })?;
+    match parsed.get("value") {
+        Some(value) => Ok(Setting {
+            path,
+            value: value.clone(),
+        }),
+        None => Err(format!("`{text}` has no value")),
+    }
+}
+
+/// The settings as one `[config]` table of overrides.
+pub fn settings_table(settings: &[Setting]) -> toml::Table {
+    let mut table = toml::Table::new();
+    for s in settings {
+        insert_at(&mut table, &s.path, s.value.clone());
+    }
+    table
+}
+
+fn insert_at(table: &mut toml::Table, path: &[String], value: toml::Value) {
+    match path {
+        [] => {}
+        [last] => {
+            table.insert(last.clone(), value);
+        }
+        [first, rest @ ..] => {
+            let entry = table
+                .entry(first.clone())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if !entry.is_table() {
+                *entry = toml::Value::Table(toml::Table::new());
+            }
+            if let toml::Value::Table(next) = entry {
+                insert_at(next, rest, value);
+            }
+        }
+    }
 }
 
 /// The figures of one run.
@@ -155,7 +221,11 @@ fn law_name(config: &crate::config::Config) -> &'static str {
 }
 
 pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
-    let scenario = TrackingScenario::load(&args.scenario)?;
+    let scenario = if args.set.is_empty() {
+        TrackingScenario::load(&args.scenario)?
+    } else {
+        TrackingScenario::load_varied(&args.scenario, &settings_table(&args.set))?
+    };
     let report = simulate(&scenario, args.record.as_deref(), args.plot.as_deref())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -206,5 +276,45 @@ fn print_report(report: &SimReport) {
             "    PTU link: {:.1} commands/s accepted, {:.1} polls/s",
             side.link.commands_per_s, side.link.polls_per_s
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_are_dotted_keys_with_toml_values() {
+        let set = |text: &str| parse_setting(text);
+        let kp = set("control.pid.kp_per_s=6");
+        assert_eq!(
+            kp,
+            Ok(Setting {
+                path: vec!["control".into(), "pid".into(), "kp_per_s".into()],
+                value: toml::Value::Integer(6),
+            })
+        );
+        let law = set("control.law=\"pid\"").map(|s| s.value);
+        assert_eq!(law, Ok(toml::Value::String("pid".into())));
+        for bad in ["control.law", "control..kd=1", "=3", "control.law=pid"] {
+            assert!(set(bad).is_err(), "{bad}");
+        }
+        let Err(message) = set("control.law=pid") else {
+            panic!("unquoted string taken");
+        };
+        assert!(
+            message.contains("control.law") && message.contains("quoted"),
+            "{message}"
+        );
+        let table = settings_table(&[
+            set("control.pid.kd=0.1").unwrap_or_else(|e| panic!("{e}")),
+            set("control.pid.kp_per_s=6").unwrap_or_else(|e| panic!("{e}")),
+            set("control.pid.kd=0.3").unwrap_or_else(|e| panic!("{e}")),
+        ]);
+        let expected: toml::Table = match "control.pid.kd = 0.3\ncontrol.pid.kp_per_s = 6".parse() {
+            Ok(t) => t,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(table, expected);
     }
 }

@@ -14,7 +14,8 @@
 //! # with the keys of `sim.target.pan` in the configuration: kind = "constant"
 //! # (deg), "sinusoid" (centre_deg, amplitude_deg, frequency_hz),
 //! # "constant_accel" (start_deg, base_speed_deg_s, base_duration_s,
-//! # accel_deg_s2), "waypoints" (points_s_deg).
+//! # accel_deg_s2), "waypoints" (points_s_deg), "band_limited" (centre_deg,
+//! # rms_deg, max_frequency_hz, optional components and seed).
 //! [target.pan]
 //! kind = "sinusoid"
 //! centre_deg = 44.0
@@ -216,11 +217,19 @@ impl TrackingScenario {
         {
             target_table.remove("markov");
         }
-        set(
-            &mut document,
-            &["control", "law"],
-            Value::String(controller.into()),
-        );
+        // A variation's `control.law` (`chameleon sim --set control.law="pid"`)
+        // wins over the scenario's `controller`.
+        let law_varied = variation
+            .and_then(|v| v.get("control"))
+            .and_then(Value::as_table)
+            .is_some_and(|c| c.contains_key("law"));
+        if !law_varied {
+            set(
+                &mut document,
+                &["control", "law"],
+                Value::String(controller.into()),
+            );
+        }
         if start == Start::OnTarget {
             set(
                 &mut document,
@@ -483,5 +492,58 @@ sim.camera.noise_std_grey = 1.5
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(message.contains("sim.camera.noise_std_grey"), "{message}");
+    }
+
+    #[test]
+    fn a_variation_s_law_wins_over_the_scenario_s_controller() {
+        let law = |variation: Option<&str>| {
+            let table: Option<Table> = variation.map(|v| match v.parse() {
+                Ok(t) => t,
+                Err(e) => panic!("{e}"),
+            });
+            match TrackingScenario::parse(SINUSOID, Path::new("sin.toml"), table.as_ref()) {
+                Ok(s) => s.config.control.law,
+                Err(e) => panic!("{e}"),
+            }
+        };
+        assert_eq!(law(None), TrackingLaw::Pid);
+        assert_eq!(law(Some("control.law = \"mpc\"")), TrackingLaw::Mpc);
+        assert_eq!(law(Some("control.pid.kd = 0.5")), TrackingLaw::Pid);
+    }
+
+    #[test]
+    fn band_limited_motion_draws_its_phases_from_its_seed() {
+        let phases = |seed: u32| {
+            let text = SINUSOID.replace(
+                "kind = \"sinusoid\"\ncentre_deg = 44.0\namplitude_deg = 4.0\nfrequency_hz = 0.7",
+                &format!(
+                    "kind = \"band_limited\"\ncentre_deg = 44.0\nrms_deg = 3.0\n\
+                     max_frequency_hz = 0.8\nseed = {seed}"
+                ),
+            );
+            let s = match TrackingScenario::from_toml(&text, Path::new("band.toml")) {
+                Ok(s) => s,
+                Err(e) => panic!("{e}"),
+            };
+            let TargetMotion::Scripted { pan, .. } = s.config.sim.target.motion else {
+                panic!("scripted");
+            };
+            let AxisScript::BandLimited {
+                centre_deg,
+                amplitude_deg,
+                max_frequency_hz,
+                phases_rad,
+            } = pan
+            else {
+                panic!("band-limited: {pan:?}");
+            };
+            assert_eq!(centre_deg, -46.0);
+            assert!((amplitude_deg - 3.0 * (2.0_f64 / 16.0).sqrt()).abs() < 1e-12);
+            assert_eq!(max_frequency_hz, 0.8);
+            phases_rad
+        };
+        assert_eq!(phases(5).len(), 16);
+        assert_eq!(phases(5), phases(5));
+        assert_ne!(phases(5), phases(6));
     }
 }

@@ -37,6 +37,23 @@ pub fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
             start_deg + base_speed_deg_s * t_s + 0.5 * accel_deg_s2 * accelerating * accelerating
         }
         AxisScript::Waypoints { points_s_deg } => waypoint_position(points_s_deg, t_s),
+        AxisScript::BandLimited {
+            centre_deg,
+            amplitude_deg,
+            max_frequency_hz,
+            phases_rad,
+        } => {
+            let k_count = phases_rad.len() as f64;
+            let sum: f64 = phases_rad
+                .iter()
+                .enumerate()
+                .map(|(k, phase)| {
+                    let f = (k + 1) as f64 * max_frequency_hz / k_count;
+                    (std::f64::consts::TAU * f * t_s + phase).sin()
+                })
+                .sum();
+            centre_deg + amplitude_deg * sum
+        }
     }
 }
 
@@ -202,6 +219,46 @@ mod tests {
         };
         assert!((axis_position_deg(&script, 0.25) - 32.5).abs() < 1e-12);
         assert!((axis_position_deg(&script, 1.25) - (30.0 + 12.5 + 30.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn band_limited_motion_has_its_rms_and_no_frequency_above_its_band() {
+        let phases_rad: Vec<f64> = (0..16).map(|k| 0.37 * f64::from(k * k)).collect();
+        let script = AxisScript::BandLimited {
+            centre_deg: 44.0,
+            amplitude_deg: 3.0 * (2.0_f64 / 16.0).sqrt(),
+            max_frequency_hz: 0.8,
+            phases_rad,
+        };
+        // Over the fundamental's period (K / f_max = 20 s) the mean is the
+        // centre and the RMS the stated 3 deg.
+        let n = 20_000;
+        let samples: Vec<f64> = (0..n)
+            .map(|i| axis_position_deg(&script, 20.0 * f64::from(i) / f64::from(n)) - 44.0)
+            .collect();
+        let mean = samples.iter().sum::<f64>() / f64::from(n);
+        let rms = (samples.iter().map(|x| x * x).sum::<f64>() / f64::from(n)).sqrt();
+        assert!(mean.abs() < 1e-9, "{mean}");
+        assert!((rms - 3.0).abs() < 1e-9, "{rms}");
+        // Band-limited: the peak acceleration is at most the sum of the
+        // components' a (2 pi f_k)^2, checked by second differences.
+        let a = 3.0 * (2.0_f64 / 16.0).sqrt();
+        let bound: f64 = (1..=16)
+            .map(|k| a * (std::f64::consts::TAU * 0.05 * f64::from(k)).powi(2))
+            .sum();
+        let h = 1e-3;
+        let worst = (1..2000)
+            .map(|i| {
+                let t = 0.01 * f64::from(i);
+                (axis_position_deg(&script, t + h) - 2.0 * axis_position_deg(&script, t)
+                    + axis_position_deg(&script, t - h))
+                    / (h * h)
+            })
+            .fold(0.0_f64, |m, x| m.max(x.abs()));
+        assert!(
+            worst <= bound * 1.001 && worst > 0.1 * bound,
+            "{worst} {bound}"
+        );
     }
 
     #[test]

@@ -177,3 +177,45 @@ fn ptu_protocol_table() {
         assert!(binary_in > ascii_in, "{name}: in window {row}");
     }
 }
+
+#[test]
+fn sim_set_puts_a_key_over_the_scenario_and_a_bad_one_is_named() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let scenario = write(
+        dir.path(),
+        "s.toml",
+        "duration_s = 1.0\ncontroller = \"mpc\"\n\
+         [target.pan]\nkind = \"constant\"\ndeg = 44.0\n\
+         [target.tilt]\nkind = \"constant\"\ndeg = 0.0\n",
+    );
+    let sim = |settings: &[&str]| {
+        let mut command = binary();
+        command.args(["sim", "--json", "--scenario"]).arg(&scenario);
+        for s in settings {
+            command.args(["--set", s]);
+        }
+        command.output().expect("the binary runs")
+    };
+    // The baseline through --set, over the scenario's `controller`.
+    let output = sim(&["control.law=\"pid\"", "control.pid.kp_per_s=6"]);
+    let (stdout, stderr) = text(&output);
+    assert!(output.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("\"controller\": \"pid\""), "{stdout}");
+    // Not TOML, and a value the configuration refuses: exit 2, the key named.
+    for (bad, says) in [
+        ("control.pid.kp_per_s=abc", "not a TOML value"),
+        (
+            "control.pid.kp_per_s=-1",
+            "expected a number from 0 to 1000",
+        ),
+        ("control.pid", "KEY=VALUE"),
+    ] {
+        let output = sim(&[bad]);
+        let (_, stderr) = text(&output);
+        assert_eq!(output.status.code(), Some(2), "{bad}: {stderr}");
+        assert!(stderr.contains(says), "{bad}: {stderr}");
+        if bad.contains('=') {
+            assert!(stderr.contains("control.pid.kp_per_s"), "{bad}: {stderr}");
+        }
+    }
+}

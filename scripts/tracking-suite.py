@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Tracking suite of issue 15, through `chameleon sim` (the real driver session
+and the byte-level emulator in virtual time).
+
+  scripts/tracking-suite.py search   [--jobs N]  PID gain search on the training set
+  scripts/tracking-suite.py compare  [--jobs N]  held-out suite x plant grid, MPC against PID
+
+The training set is the seed's runs of 7.3 (config/tracking/*.toml: the
+sinusoids and constant accelerations); the held-out suite
+(config/tracking/suite/*.toml) is never used to choose anything. `search`
+scores a gain set by its mean time in the window over the training set on the
+nominal plant (ties: the lower mean RMS pursuit error) and prints the ranking;
+`compare` runs both laws with the gains of config/default.toml on every
+held-out scenario and plant, and prints a Markdown table.
+
+Set CHAMELEON to the binary (default target/release/chameleon).
+"""
+
+import argparse
+import concurrent.futures
+import itertools
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.environ.get("CHAMELEON", os.path.join(ROOT, "target/release/chameleon"))
+
+TRAINING = [
+    "sinusoid_0.7hz", "sinusoid_0.8hz", "sinusoid_0.9hz",
+    "constant_accel_60", "constant_accel_105", "constant_accel_150",
+]
+
+# The plant grid of tests/tracking_scenarios.rs.
+PLANTS = {
+    "nominal": [],
+    "weak motors (80 %)": ["sim.plant.accel_pos_s2=1600.0"],
+    "two frames late": ["sim.camera.latency_frames=2"],
+    "10 ms blur": ["sim.plant.exposure_s=0.01"],
+    "10 ms jitter": ["sim.plant.command_jitter_s=0.01"],
+}
+
+# The gain grid of `search`: kp 1/s, ki 1/s^2, kd, feed_forward.
+GRID = {
+    "kp_per_s": [4.0, 8.0, 12.0, 16.0],
+    "ki_per_s2": [0.0, 20.0],
+    "kd": [0.0, 0.2],
+    "feed_forward": [0.0, 0.5, 1.0],
+}
+
+
+def run(scenario, settings):
+    cmd = [BIN, "sim", "--scenario", scenario, "--json"]
+    for s in settings:
+        cmd += ["--set", s]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"{' '.join(cmd)} failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout)["sides"][0]
+
+
+def training_path(name):
+    return os.path.join(ROOT, "config/tracking", name + ".toml")
+
+
+def search(jobs):
+    combos = [dict(zip(GRID, values)) for values in itertools.product(*GRID.values())]
+    tasks = {}
+    with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
+        for i, gains in enumerate(combos):
+            settings = ['control.law="pid"'] + [f"control.pid.{k}={v}" for k, v in gains.items()]
+            for name in TRAINING:
+                tasks[(i, name)] = pool.submit(run, training_path(name), settings)
+        results = {key: f.result() for key, f in tasks.items()}
+    rows = []
+    for i, gains in enumerate(combos):
+        runs = [results[(i, name)] for name in TRAINING]
+        window = sum(r["in_window"] for r in runs) / len(runs)
+        rms = sum(r["rms_pursuit_error_deg"] for r in runs) / len(runs)
+        losses = sum(r["losses"] for r in runs)
+        rows.append((-window, rms, losses, gains))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    print(f"{len(combos)} gain sets x {len(TRAINING)} training scenarios, nominal plant")
+    print("| kp | ki | kd | feed_forward | mean in window | mean RMS error deg | losses |")
+    print("|---|---|---|---|---|---|---|")
+    for neg_window, rms, losses, g in rows[:12]:
+        print(f"| {g['kp_per_s']:g} | {g['ki_per_s2']:g} | {g['kd']:g} | {g['feed_forward']:g} "
+              f"| {-neg_window:.1%} | {rms:.3f} | {losses} |")
+
+
+def compare(jobs):
+    suite = os.path.join(ROOT, "config/tracking/suite")
+    names = sorted(f[:-5] for f in os.listdir(suite) if f.endswith(".toml"))
+    tasks = {}
+    with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
+        for name, (plant, settings), law in itertools.product(names, PLANTS.items(), ["mpc", "pid"]):
+            path = os.path.join(suite, name + ".toml")
+            tasks[(name, plant, law)] = pool.submit(run, path, settings + [f'control.law="{law}"'])
+        results = {key: f.result() for key, f in tasks.items()}
+    print("| scenario | plant | MPC in window | PID in window | MPC RMS deg | PID RMS deg "
+          "| MPC worst deg | PID worst deg | MPC saccades / losses | PID saccades / losses |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    wins = 0
+    for name, plant in itertools.product(names, PLANTS):
+        m, p = results[(name, plant, "mpc")], results[(name, plant, "pid")]
+        mark = lambda r: "" if r["tracking_at_end"] else " (failed)"
+        wins += m["in_window"] >= p["in_window"]
+        print(f"| {name} | {plant} | {m['in_window']:.1%}{mark(m)} | {p['in_window']:.1%}{mark(p)} "
+              f"| {m['rms_pursuit_error_deg']:.3f} | {p['rms_pursuit_error_deg']:.3f} "
+              f"| {m['max_error_deg']:.2f} | {p['max_error_deg']:.2f} "
+              f"| {m['saccades']} / {m['losses']} | {p['saccades']} / {p['losses']} |")
+    print(f"\nMPC at least as long in the window on {wins} of {len(names) * len(PLANTS)} runs")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("what", choices=["search", "compare"])
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    if not os.path.exists(BIN):
+        sys.exit(f"no binary at {BIN}: cargo build --release first (or set CHAMELEON)")
+    search(args.jobs) if args.what == "search" else compare(args.jobs)
+
+
+if __name__ == "__main__":
+    main()
