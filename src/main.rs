@@ -70,7 +70,7 @@ enum Command {
     Plan(chameleon::planner::cli::PlanArgs),
     /// Talk to a PTU-D46 on a serial port (the bench tool).
     Ptu(chameleon::ptu::cli::PtuArgs),
-    /// Serve an emulated PTU-D46 on a pseudo-terminal until Ctrl-C.
+    /// Serve an emulated PTU-D46 on a pseudo-terminal until Ctrl-C (SIGUSR1: a power cycle).
     PtuEmulator(chameleon::ptu::cli::EmulatorArgs),
     /// Replay a tracking scenario through the whole pipeline in virtual time.
     Sim(chameleon::replay::cli::SimArgs),

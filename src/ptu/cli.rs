@@ -10,7 +10,7 @@ use anyhow::Context;
 use crate::config::{Config, PtuConfig};
 use crate::ptu::bench::{Bench, check_angles, unit_toml};
 use crate::ptu::driver::link::SerialLink;
-use crate::ptu::emulator::core::EmulatorSettings;
+use crate::ptu::emulator::core::{EmulatorSettings, Fault};
 use crate::ptu::emulator::pty::PtyEmulator;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -131,7 +131,9 @@ fn default_unit() -> anyhow::Result<PtuConfig> {
         .clone())
 }
 
-/// Serves an emulated unit until Ctrl-C (or SIGTERM).
+/// Serves an emulated unit until Ctrl-C (or SIGTERM). SIGUSR1 power-cycles
+/// it (`Fault::PowerCycle`): the banner, then a homing of `--homing-s`
+/// during which it ignores input, as after a real power cycle.
 pub fn run_emulator(args: &EmulatorArgs) -> anyhow::Result<ExitCode> {
     let settings = EmulatorSettings {
         baud: args.baud,
@@ -147,8 +149,20 @@ pub fn run_emulator(args: &EmulatorArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()?;
     runtime.block_on(async {
-        let _ = tokio::signal::ctrl_c().await;
-    });
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut power_cycles = signal(SignalKind::user_defined1())
+            .context("cannot listen for SIGUSR1 (the power-cycle trigger)")?;
+        loop {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => break,
+                Some(()) = power_cycles.recv() => {
+                    emulator.inject(Fault::PowerCycle);
+                    println!("power cycle (SIGUSR1): homing for {} s", args.homing_s);
+                }
+            }
+        }
+        anyhow::Ok(())
+    })?;
     drop(emulator);
     Ok(ExitCode::SUCCESS)
 }

@@ -16,8 +16,19 @@ pub(crate) struct EmulatedUnit {
 
 impl EmulatedUnit {
     pub(crate) fn start(link: &Path) -> EmulatedUnit {
+        EmulatedUnit::start_homing(link, 0.3)
+    }
+
+    /// A unit whose homing (at power-up, on `R` and after the power cycle
+    /// SIGUSR1 makes) takes `homing_s`.
+    pub(crate) fn start_homing(link: &Path, homing_s: f64) -> EmulatedUnit {
         let child = binary()
-            .args(["ptu-emulator", "--homing-s", "0.3", "--link"])
+            .args([
+                "ptu-emulator",
+                "--homing-s",
+                &homing_s.to_string(),
+                "--link",
+            ])
             .arg(link)
             .stdout(Stdio::null())
             .stderr(Stdio::null())

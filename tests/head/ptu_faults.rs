@@ -578,3 +578,141 @@ fn a_thousand_runs_of_random_faults() {
         "{within_bound} of {readings}"
     );
 }
+
+/// A link that keeps what was sent through it, with the time.
+struct Sends<L> {
+    link: L,
+    sent: Vec<(Duration, Vec<u8>)>,
+}
+
+impl<L: Link> Link for Sends<L> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.sent.push((self.link.now(), bytes.to_vec()));
+        self.link.send(bytes)
+    }
+
+    fn receive(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, LinkError> {
+        self.link.receive(buf, timeout)
+    }
+
+    fn now(&self) -> Duration {
+        self.link.now()
+    }
+}
+
+/// Exchanges as the control loop makes them (polls and speeds in `CV`),
+/// with a power cycle `offset` after the third: every exchange is answered
+/// until the one the banner interrupts, which ends with `Rebooted`; returns
+/// how long after the power cycle, and whether anything was sent after it.
+fn power_cycle_in_the_loop<L: Link>(
+    mut s: Session<Sends<L>>,
+    offset: Duration,
+    schedule: impl Fn(&mut L, Duration),
+) -> (Duration, bool) {
+    s.initialise().expect("initialised");
+    let binary = s.protocol() == LinkProtocol::Binary;
+    let unit = unit(if binary {
+        PtuProtocol::Binary
+    } else {
+        PtuProtocol::Ascii
+    });
+    s.set_silence_bound(silence_bound(
+        unit.budget_per_s(binary),
+        SessionSettings::default().command_timeout,
+    ));
+    s.perform(Exchange::Mode(ControlMode::Velocity))
+        .expect("CV");
+    let speeds = if binary {
+        Exchange::Speeds {
+            pan_pos_s: 300,
+            tilt_pos_s: 100,
+        }
+    } else {
+        Exchange::Speed(Axis::Pan, 300)
+    };
+    let mut cycled_at = None;
+    for k in 0..20 {
+        if k == 3 {
+            let at = s.link().now() + offset;
+            schedule(&mut s.link_mut().link, at);
+            cycled_at = Some(at);
+        }
+        let exchange = if k % 2 == 0 {
+            Exchange::PollAll
+        } else {
+            speeds
+        };
+        match s.perform(exchange) {
+            Ok(_) => assert!(!s.rebooted(), "{exchange:?} answered after the banner"),
+            Err(DriverError::Rebooted { .. }) => {
+                assert!(s.rebooted());
+                let cycled = cycled_at.expect("the error comes after the power cycle");
+                let took = s.link().now().saturating_sub(cycled);
+                // Nothing more goes to the homing unit before the owner
+                // initialises it again (binary: the exchanges refuse;
+                // ASCII: the owner checks `rebooted()`, as the task does).
+                let sent = s.link().sent.len();
+                if binary {
+                    assert!(matches!(
+                        s.perform(speeds),
+                        Err(DriverError::Rebooted { .. })
+                    ));
+                    assert_eq!(s.link().sent.len(), sent);
+                }
+                return (
+                    took,
+                    s.link().sent.iter().any(|(t, _)| *t > cycled + ms(150)),
+                );
+            }
+            Err(e) => panic!("{exchange:?} after a power cycle {offset:?} in: {e}"),
+        }
+    }
+    panic!("the power cycle {offset:?} in went unnoticed");
+}
+
+/// Point 2, the power cycle: the banner ends the exchange it interrupts
+/// with `Rebooted` in either protocol, whatever byte of a binary reply or
+/// command it falls on, read as it comes or in a USB adapter's chunks: not
+/// a silence beyond the bound (a lost link, reconnected), nor a refusal (the
+/// banner's CR is status 13), and nothing more is sent to the homing unit.
+#[test]
+fn a_power_cycle_is_seen_at_its_banner_in_either_protocol() {
+    for protocol in [PtuProtocol::Binary, PtuProtocol::Ascii] {
+        let unit = unit(protocol);
+        let mut worst = Duration::ZERO;
+        for offset in (0..40).map(ms) {
+            let plain = Sends {
+                link: emulator(&unit),
+                sent: Vec::new(),
+            };
+            let chunky = Sends {
+                link: Chunky(emulator(&unit)),
+                sent: Vec::new(),
+            };
+            let settings = SessionSettings::default();
+            let runs = [
+                power_cycle_in_the_loop(
+                    Session::new(plain, unit.clone(), settings.clone()),
+                    offset,
+                    |l, at| l.schedule(at, Fault::PowerCycle),
+                ),
+                power_cycle_in_the_loop(
+                    Session::new(chunky, unit.clone(), settings),
+                    offset,
+                    |l, at| l.0.schedule(at, Fault::PowerCycle),
+                ),
+            ];
+            for (took, sent_later) in runs {
+                worst = worst.max(took);
+                assert!(
+                    !sent_later,
+                    "{protocol:?}: sent to the homing unit ({offset:?})"
+                );
+            }
+        }
+        println!("{protocol:?}: Rebooted at most {worst:?} after the power cycle");
+        // The banner (85 bytes, 89 ms at 9600 baud), the pause after a
+        // reply that fits nothing (60 ms), a command's wire time.
+        assert!(worst <= ms(250), "{protocol:?}: {worst:?}");
+    }
+}

@@ -770,3 +770,317 @@ fn a_silent_unit_is_unavailable_in_the_status_and_commanded_nothing_until_it_ans
     assert_eq!(output.status.code(), Some(0), "{:?}", text(&output));
     drop(unit);
 }
+
+/// A command the daemon sent, parsed as the emulated unit parses its input.
+#[derive(Debug)]
+struct Sent {
+    /// When its last byte passed the relay.
+    at: Instant,
+    text: String,
+    /// A position or speed target (ASCII `PP`/`PO`/`PS` and the tilt's, or
+    /// binary 129/130, 135/136, 222, 234).
+    motion: bool,
+}
+
+/// The commands in what the daemon sent: a byte >= 128 where no ASCII command
+/// is being typed is a binary opcode followed by its arguments (dropped when
+/// the next argument byte is later than the unit's partial-command timeout),
+/// anything else ASCII up to a space or line end.
+fn commands_sent(chunks: &[(Instant, Vec<u8>)]) -> Vec<Sent> {
+    use chameleon::ptu::ascii::command::{AxisItem, Command as Ascii};
+    use chameleon::ptu::binary::command::argument_len;
+    let timeout = EmulatorSettings::d46(
+        Config::embedded_default().expect("valid default").sides[0]
+            .ptu
+            .clone(),
+    )
+    .binary_partial_timeout;
+    let mut sent = Vec::new();
+    let mut typed: Vec<u8> = Vec::new();
+    let mut partial: Option<(u8, Vec<u8>, Instant)> = None;
+    let binary = |at: Instant, opcode: u8, args: &[u8], sent: &mut Vec<Sent>| {
+        let decoded = BinaryCommand::decode(opcode, args);
+        let motion = matches!(
+            decoded,
+            Ok(BinaryCommand::Position(..)
+                | BinaryCommand::Speed(..)
+                | BinaryCommand::PositionsAndSpeeds { .. }
+                | BinaryCommand::Speeds { .. })
+        );
+        sent.push(Sent {
+            at,
+            text: format!("{decoded:?}"),
+            motion,
+        });
+    };
+    for (at, bytes) in chunks {
+        for &byte in bytes {
+            if let Some((opcode, mut args, last)) = partial.take() {
+                if at.duration_since(last) <= timeout {
+                    args.push(byte);
+                    if Some(args.len()) == argument_len(opcode) {
+                        binary(*at, opcode, &args, &mut sent);
+                    } else {
+                        partial = Some((opcode, args, *at));
+                    }
+                    continue;
+                }
+            }
+            if byte >= 128 && typed.is_empty() {
+                match argument_len(byte) {
+                    Some(0) | None => binary(*at, byte, &[], &mut sent),
+                    Some(_) => partial = Some((byte, Vec::new(), *at)),
+                }
+                continue;
+            }
+            match byte {
+                b' ' | b'\r' | b'\n' if !typed.is_empty() => {
+                    let text = String::from_utf8_lossy(&typed).into_owned();
+                    typed.clear();
+                    let motion = matches!(
+                        Ascii::parse(&text),
+                        Some(Ascii::Set(
+                            _,
+                            AxisItem::Position | AxisItem::Offset | AxisItem::Speed,
+                            _
+                        ))
+                    );
+                    sent.push(Sent {
+                        at: *at,
+                        text,
+                        motion,
+                    });
+                }
+                b' ' | b'\r' | b'\n' => {}
+                _ => typed.push(byte),
+            }
+        }
+    }
+    sent
+}
+
+/// The time the relay passed the first byte of `needle` in `chunks` among
+/// those that passed at or after `from`.
+fn first_passed(chunks: &[(Instant, Vec<u8>)], from: Instant, needle: &[u8]) -> Option<Instant> {
+    let bytes: Vec<(Instant, u8)> = chunks
+        .iter()
+        .filter(|(at, _)| *at >= from)
+        .flat_map(|(at, b)| b.iter().map(move |&byte| (*at, byte)))
+        .collect();
+    let plain: Vec<u8> = bytes.iter().map(|&(_, b)| b).collect();
+    let index = plain.windows(needle.len()).position(|w| w == needle)?;
+    bytes.get(index).map(|&(at, _)| at)
+}
+
+/// Issue-19 point 2, the power cycle, on the running daemon: a unit that
+/// resets while the daemon runs (the emulator process power-cycled with
+/// SIGUSR1: banner, then a 3 s homing answering nothing) is unavailable in
+/// the status within a bound of its banner and throughout the homing, is sent
+/// no position or speed meanwhile (the relay between the daemon and the unit
+/// keeps every byte), gives one `ptu_link_lost` and then one `ptu_connected`
+/// event, and is available, scanned or tracked and commanded again once it is
+/// initialised after the homing.
+#[test]
+fn a_unit_that_power_cycles_is_unavailable_while_it_homes_and_commanded_again_after() {
+    let homing_s = 3.0;
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let socket = dir.path().join("status.sock");
+    let unit_link = dir.path().join("right.unit");
+    let unit = super::hardware::EmulatedUnit::start_homing(&unit_link, homing_s);
+    let relay = relay(&unit_link, &dir.path().join("right.pty"));
+    let config = crate::support::write(
+        dir.path(),
+        "head.toml",
+        &config_text(&[&relay.link.display().to_string(), "emulator"], &socket),
+    );
+    let mut child = start(&config, &[]);
+    wait_running(&socket, &mut child, Duration::from_secs(60));
+    let mut events = binary()
+        .args(["status", "--events", "--json", "--socket"])
+        .arg(&socket)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the events client starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    let right = |s: &serde_json::Value| s["sides"][0].clone();
+    let before = status(&socket).expect("a snapshot");
+    assert_eq!(right(&before)["ptu"]["available"], true, "{before}");
+    let losses_before = right(&before)["ptu"]["link_losses"].as_u64();
+    // The power cycle.
+    let pid = unit.child.id().to_string();
+    let cycled = Command::new("kill").args(["-USR1", &pid]).status();
+    assert!(cycled.is_ok_and(|s| s.success()));
+    let cycled_at = Instant::now();
+    // The status until the side is available again.
+    let mut samples: Vec<(Instant, serde_json::Value)> = Vec::new();
+    let back = loop {
+        if let Some(s) = status(&socket) {
+            let side = right(&s);
+            samples.push((Instant::now(), side.clone()));
+            let seen_down = samples.iter().any(|(_, s)| s["ptu"]["available"] == false);
+            if seen_down && side["ptu"]["available"] == true {
+                break side;
+            }
+        }
+        assert!(
+            cycled_at.elapsed() < Duration::from_secs(30),
+            "not available again 30 s after the power cycle: {:?}",
+            samples.last()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let back_at = samples.last().map_or(cycled_at, |(at, _)| *at);
+    // The banner is the power-up: the homing ends `homing_s` after it at the latest.
+    let banner_at = first_passed(&relay.answered_timed(), cycled_at, b"Pan-Tilt Controller")
+        .expect("the unit printed its banner after the power cycle");
+    let homing_end = banner_at + Duration::from_secs_f64(homing_s);
+    let since_banner = |t: Instant| t.saturating_duration_since(banner_at).as_secs_f64();
+    let (down_at, _) = samples
+        .iter()
+        .find(|(_, s)| s["ptu"]["available"] == false)
+        .expect("seen unavailable");
+    let lost_after_s = since_banner(*down_at);
+    let unavailable_s = back_at.duration_since(*down_at).as_secs_f64();
+    println!(
+        "banner {:.3} s after SIGUSR1; unavailable in the status {lost_after_s:.2} s after \
+         the banner, for {unavailable_s:.2} s (homing {homing_s} s), available again \
+         {:.2} s after the banner; {} status samples",
+        banner_at.duration_since(cycled_at).as_secs_f64(),
+        since_banner(back_at),
+        samples.len()
+    );
+    // Seen at once (the banner), not after a silence bound, and well within the homing.
+    assert!(
+        lost_after_s < 1.5,
+        "unavailable {lost_after_s:.2} s after the banner"
+    );
+    // Unavailable from then on until the homing is over; the unit cannot be
+    // back before it answers.
+    let frozen = samples
+        .iter()
+        .find(|(_, s)| s["ptu"]["available"] == false)
+        .map(|(_, s)| s["ptu"]["commands_applied"].as_u64());
+    for (at, side) in samples
+        .iter()
+        .filter(|(at, _)| at >= down_at && *at < back_at)
+    {
+        let when = since_banner(*at);
+        assert_eq!(side["ptu"]["available"], false, "{when:.2} s: {side}");
+        assert_eq!(side["head"]["available"], false, "{when:.2} s: {side}");
+        assert_eq!(
+            Some(side["ptu"]["commands_applied"].as_u64()),
+            frozen,
+            "a command applied {when:.2} s after the banner: {side}"
+        );
+    }
+    assert!(
+        back_at > homing_end,
+        "available {:.2} s after the banner",
+        since_banner(back_at)
+    );
+    assert_eq!(
+        back["ptu"]["link_losses"].as_u64(),
+        losses_before.map(|n| n + 1),
+        "one link loss for one power cycle: {back}"
+    );
+    // What reached the unit while it homed: no position or speed (the barrier
+    // that waits for it is all), once the driver has had time to read the
+    // banner (an exchange in flight when it came may still carry one).
+    let grace = Duration::from_millis(500);
+    let homing_window = banner_at + grace..homing_end - Duration::from_millis(200);
+    let sent = commands_sent(&relay.sent_timed());
+    let while_homing: Vec<&Sent> = sent
+        .iter()
+        .filter(|s| homing_window.contains(&s.at))
+        .collect();
+    let texts: Vec<&str> = while_homing.iter().map(|s| s.text.as_str()).collect();
+    println!(
+        "sent while homing ({:.1}-{:.1} s after the banner): {} commands {texts:?}",
+        grace.as_secs_f64(),
+        homing_s - 0.2,
+        while_homing.len()
+    );
+    assert!(
+        while_homing.iter().all(|s| !s.motion),
+        "a position or speed sent to the homing unit: {texts:?}"
+    );
+    // Back: the unit is driven again (scan or track), and commands are applied.
+    let applied_back = back["ptu"]["commands_applied"].as_u64().unwrap_or(0);
+    let again_at = Instant::now();
+    let driven = loop {
+        let s = status(&socket).map(|s| right(&s));
+        if let Some(side) = s.filter(|side| {
+            side["ptu"]["available"] == true
+                && side["ptu"]["commands_applied"].as_u64().unwrap_or(0) > applied_back
+        }) {
+            break side;
+        }
+        assert!(
+            again_at.elapsed() < Duration::from_secs(15),
+            "no command applied 15 s after the unit was back"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let mode = driven["mode"].as_str().unwrap_or_default().to_string();
+    let motion_after = commands_sent(&relay.sent_timed())
+        .iter()
+        .filter(|s| s.at > homing_end && s.motion)
+        .count();
+    println!(
+        "back: mode {mode:?}, {} commands applied after {:.2} s, {motion_after} positions \
+         or speeds sent since the homing",
+        driven["ptu"]["commands_applied"],
+        again_at.elapsed().as_secs_f64()
+    );
+    assert!(!mode.is_empty(), "{driven}");
+    assert!(motion_after > 0, "nothing driven after the homing");
+    signal(&child, "TERM");
+    let output = child.wait_with_output().expect("the binary ends");
+    let _ = events.kill();
+    let events = events.wait_with_output().expect("the events client ends");
+    let events = String::from_utf8_lossy(&events.stdout);
+    let right_events: Vec<&str> = events
+        .lines()
+        .filter(|l| l.contains("\"right\"") && l.contains("\"ptu_"))
+        .collect();
+    let position = |kind: &str| right_events.iter().position(|l| l.contains(kind));
+    let lost = position("\"ptu_link_lost\"")
+        .unwrap_or_else(|| panic!("no ptu_link_lost event for right: {events}"));
+    let connected = right_events
+        .iter()
+        .skip(lost)
+        .position(|l| l.contains("\"ptu_connected\""));
+    assert!(
+        connected.is_some(),
+        "no ptu_connected event for right after its link loss: {events}"
+    );
+    assert_eq!(
+        right_events
+            .iter()
+            .filter(|l| l.contains("\"ptu_link_lost\""))
+            .count(),
+        1,
+        "{events}"
+    );
+    let (_, stderr) = text(&output);
+    let right_lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("side=right") && l.contains("PTU"))
+        .collect();
+    for line in &right_lines {
+        println!("daemon: {line}");
+    }
+    // Seen as the reboot it is (the banner), not as a silent unit whose link
+    // is reconnected.
+    assert!(
+        right_lines.iter().any(|l| l.contains("PTU rebooted")),
+        "{stderr}"
+    );
+    assert!(
+        !right_lines.iter().any(|l| l.contains("PTU link lost")),
+        "{stderr}"
+    );
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    drop(unit);
+}

@@ -823,7 +823,7 @@ impl<L: Link> Session<L> {
                         "first PTU readings disagree: asked again"
                     );
                     if self.protocol == LinkProtocol::Binary {
-                        self.binary_resync()?;
+                        self.binary_resync(&format!("{exchange:?}"))?;
                     } else {
                         self.resync()?;
                     }
@@ -842,7 +842,7 @@ impl<L: Link> Session<L> {
                     // reply): the barrier first, or the same shift could
                     // repeat and agree with itself.
                     if self.protocol == LinkProtocol::Binary {
-                        self.binary_resync()?;
+                        self.binary_resync(&format!("{exchange:?}"))?;
                     } else {
                         self.resync()?;
                     }

@@ -365,6 +365,7 @@ impl Worker {
                 }
                 scheduler.drop_speed_wishes();
                 self.link_ready(session, scheduler, state);
+                tracing::info!(side = %self.side_name, "PTU ready again after its reboot");
                 state.available = true;
                 self.feedback.send_replace(*state);
             }

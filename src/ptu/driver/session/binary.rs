@@ -16,7 +16,13 @@
 //!   are, the others counted and logged;
 //! - a reply that fits more than one reading is an error, never a guess;
 //!   one that fits none, or none in time, resynchronises: a pause (the unit
-//!   drops a half-received binary command), then the ASCII barrier.
+//!   drops a half-received binary command), then the ASCII barrier;
+//! - a power-up banner instead of a reply (its first bytes fit no value, or
+//!   its CR reads as status 13) ends the exchange with
+//!   [`DriverError::Rebooted`] after that pause, as in ASCII: no barrier,
+//!   which a homing unit would not answer, and no refusal counted; once a
+//!   banner has gone by nothing binary is sent until the next
+//!   initialisation.
 
 use std::time::Duration;
 
@@ -201,6 +207,11 @@ impl<L: Link> Session<L> {
                 self.note_events(&[event]);
             }
         }
+        // A power-up banner among them (or before): the unit is homing and
+        // would lose the commands; nothing goes until it is initialised again.
+        if self.rebooted {
+            return Err(DriverError::Rebooted { command: name });
+        }
         self.send(bytes)?;
         let timeout = self.settings.command_timeout;
         let deadline = self.link.now() + timeout;
@@ -211,7 +222,7 @@ impl<L: Link> Session<L> {
             let left = deadline.saturating_sub(self.link.now());
             if left.is_zero() {
                 self.read_as_ascii(&received);
-                self.binary_resync()?;
+                self.binary_resync(&name)?;
                 return Err(DriverError::Timeout {
                     command: name,
                     waited: timeout,
@@ -243,6 +254,18 @@ impl<L: Link> Session<L> {
                 Decode::Done(decoded) => {
                     self.heard();
                     self.note_events(&decoded.events);
+                    let refused = decoded
+                        .data
+                        .iter()
+                        .any(|d| matches!(d, Datum::Status(s) if *s != Status::Ok));
+                    if refused {
+                        // The banner begins with CR, status 13: what follows
+                        // tells a refusal from a reboot.
+                        self.pause_as_ascii(self.settings.quiet)?;
+                        if self.rebooted {
+                            return Err(DriverError::Rebooted { command: name });
+                        }
+                    }
                     return self.check_statuses(commands, decoded.data, &name);
                 }
                 Decode::Ambiguous { events } => {
@@ -252,7 +275,7 @@ impl<L: Link> Session<L> {
                 }
                 Decode::Invalid => {
                     self.read_as_ascii(&received);
-                    self.binary_resync()?;
+                    self.binary_resync(&name)?;
                     return Err(DriverError::BadReply {
                         command: name,
                         reply: format!("{received:?}"),
@@ -311,16 +334,30 @@ impl<L: Link> Session<L> {
         }
     }
 
-    /// A pause (the unit drops a half-received binary command), then the barrier.
-    pub(super) fn binary_resync(&mut self) -> Result<(), DriverError> {
-        let until = self.link.now() + self.settings.quiet;
+    /// A pause (the unit drops a half-received binary command), then the
+    /// barrier. A power-up banner seen by then ends it instead: the unit
+    /// rebooted while `command` was due and ignores input while it homes
+    /// (seconds: no barrier would be answered).
+    pub(super) fn binary_resync(&mut self, command: &str) -> Result<(), DriverError> {
+        self.pause_as_ascii(self.settings.quiet)?;
+        if self.rebooted {
+            return Err(DriverError::Rebooted {
+                command: command.to_string(),
+            });
+        }
+        self.resync()
+    }
+
+    /// Reads for `pause`, everything as ASCII (a banner, `!P` lines).
+    fn pause_as_ascii(&mut self, pause: Duration) -> Result<(), DriverError> {
+        let until = self.link.now() + pause;
         let mut buf = [0u8; 256];
         while self.link.now() < until {
             let left = until.saturating_sub(self.link.now());
             let n = self.read(&mut buf, left)?;
             self.read_as_ascii(&buf[..n]);
         }
-        self.resync()
+        Ok(())
     }
 
     fn word(&self, axis: Axis, value: i32) -> Result<i16, DriverError> {
