@@ -385,7 +385,28 @@ mod driver_task {
         wait_until("the move to start", Duration::from_secs(10), || {
             emulator.with_core(|c| c.ptu().axis(Axis::Pan).position()) > 200
         });
+        let cycled_at_s = chameleon::clock::seconds(task.now());
         emulator.inject(Fault::PowerCycle);
+        wait_until("the reboot seen", Duration::from_secs(5), || {
+            !feedback_rx.borrow().available
+        });
+        // Available again with what the initialisation read after the
+        // homing (near 0), not the reading from before the power cycle
+        // (the first state published, looked at every millisecond).
+        let start = std::time::Instant::now();
+        let back = loop {
+            let f = *feedback_rx.borrow();
+            if f.available {
+                break f;
+            }
+            assert!(start.elapsed() < Duration::from_secs(15), "not back: {f:?}");
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        assert!(
+            back.read_at_s > cycled_at_s + 0.5,
+            "{back:?} (cycled at {cycled_at_s} s)"
+        );
+        assert!(back.pan_pos.abs() < 200, "{back:?}");
         // The unit homes to 0 and forgets its target; the driver sees the
         // reboot, initialises again and sends the wanted target again.
         wait_until(
@@ -408,6 +429,10 @@ mod driver_task {
             Duration::from_secs(5),
             || !feedback_rx.borrow().available,
         );
+        // It keeps trying the vanished port (the first attempt at once, then
+        // after 250 ms, 500 ms...): let a few fail.
+        std::thread::sleep(Duration::from_secs(1));
+        assert!(!feedback_rx.borrow().available);
         cancel.cancel();
         let stats = runtime.block_on(handle).expect("the task ends");
         assert!(stats.reconnects >= 1, "{stats:?}");

@@ -914,9 +914,14 @@ fn a_unit_that_power_cycles_is_unavailable_while_it_homes_and_commanded_again_af
     let cycled_at = Instant::now();
     // The status until the side is available again.
     let mut samples: Vec<(Instant, serde_json::Value)> = Vec::new();
+    // The run's time of the first snapshot that says unavailable.
+    let mut down_t_s = None;
     let back = loop {
         if let Some(s) = status(&socket) {
             let side = right(&s);
+            if side["ptu"]["available"] == false && down_t_s.is_none() {
+                down_t_s = s["t_s"].as_f64();
+            }
             samples.push((Instant::now(), side.clone()));
             let seen_down = samples.iter().any(|(_, s)| s["ptu"]["available"] == false);
             if seen_down && side["ptu"]["available"] == true {
@@ -983,6 +988,13 @@ fn a_unit_that_power_cycles_is_unavailable_while_it_homes_and_commanded_again_af
         back["ptu"]["link_losses"].as_u64(),
         losses_before.map(|n| n + 1),
         "one link loss for one power cycle: {back}"
+    );
+    // Back with a position read after the homing, not the one from before.
+    let down_t_s = down_t_s.expect("the snapshot's time");
+    let read_at_s = back["head"]["read_at_s"].as_f64().unwrap_or(0.0);
+    assert!(
+        read_at_s > down_t_s + homing_s - 1.0,
+        "read at {read_at_s} s, unavailable since {down_t_s} s: {back}"
     );
     // What reached the unit while it homed: no position or speed (the barrier
     // that waits for it is all), once the driver has had time to read the

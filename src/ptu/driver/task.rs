@@ -36,7 +36,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::clock::{Clock, seconds};
 use crate::config::PtuConfig;
-use crate::messages::{LinkProtocol, PtuCommand, PtuFeedback, SideIndex};
+use crate::messages::{Axis, LinkProtocol, PtuCommand, PtuFeedback, SideIndex};
 use crate::ptu::LinkStats;
 use crate::ptu::ascii::command::{Command, UnitCommand};
 use crate::ptu::budget::CommandBudget;
@@ -384,13 +384,37 @@ impl Worker {
     }
 
     /// After an initialisation: the unit is in `CI` with nothing sent, and
-    /// the protocol (hence the budget) is the one just chosen.
+    /// the protocol (hence the budget) is the one just chosen. The feedback
+    /// takes the positions the initialisation read and no speed in force
+    /// (`CI`), not what was read or in force before a reboot (the unit has
+    /// homed since) or a reconnection.
     fn link_ready(
         &self,
         session: &Session<SerialLink>,
         scheduler: &mut Scheduler,
         state: &mut PtuFeedback,
     ) {
+        let now = self.clock.now();
+        // The session's times are on the link's clock; how long ago is the
+        // same on the run's.
+        let link_now = session.link().now();
+        let on_run_clock = |at: Duration| seconds(now.saturating_sub(link_now.saturating_sub(at)));
+        let pan = session.last_accepted(Axis::Pan);
+        let tilt = session.last_accepted(Axis::Tilt);
+        if let Some((position, _)) = pan {
+            state.pan_pos = position;
+        }
+        if let Some((position, _)) = tilt {
+            state.tilt_pos = position;
+        }
+        if let Some(read) = [pan, tilt].into_iter().flatten().map(|(_, at)| at).min() {
+            state.read_at_s = on_run_clock(read);
+        }
+        for axis in [Axis::Pan, Axis::Tilt] {
+            if state.speed(axis).1.is_some() {
+                state.set_speed(axis, 0, seconds(now));
+            }
+        }
         scheduler.forget_sent();
         let binary = session.protocol() == LinkProtocol::Binary;
         let per_s = self.unit.budget_per_s(binary);
