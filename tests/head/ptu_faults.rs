@@ -716,3 +716,32 @@ fn a_power_cycle_is_seen_at_its_banner_in_either_protocol() {
         assert!(worst <= ms(250), "{protocol:?}: {worst:?}");
     }
 }
+
+/// The wait for a homing unit (at start-up, after a reboot) repeats the
+/// barrier every command timeout: a homing unit drops what it is sent, so the
+/// wait ends within one timeout and the `V` reply of the homing's end,
+/// whatever the homing's length (with the resynchronisation's four timeouts
+/// it could end up to 2.4 s late).
+#[test]
+fn the_wait_for_a_homing_unit_ends_within_a_command_timeout_of_the_homing() {
+    let settings = SessionSettings::default();
+    let mut worst = Duration::ZERO;
+    for homing_ms in [500, 1000, 2300, 3000, 4700, 8000] {
+        let unit = unit(PtuProtocol::Auto);
+        let link = EmulatorLink::new(EmulatorSettings {
+            homing_s: homing_ms as f64 / 1000.0,
+            ..EmulatorSettings::d46(unit.clone())
+        });
+        let mut s = Session::new(link, unit, settings.clone());
+        s.wait_answering(Duration::from_secs(60))
+            .expect("the unit answers after its homing");
+        let late = s.link().now().saturating_sub(ms(homing_ms));
+        worst = worst.max(late);
+        // The V reply: about 90 bytes at 9600 baud, and the unit's command interval.
+        assert!(
+            late <= settings.command_timeout + ms(250),
+            "answered {late:?} after a {homing_ms} ms homing"
+        );
+    }
+    println!("the wait ended at most {worst:?} after the homing");
+}

@@ -597,11 +597,16 @@ impl<L: Link> Session<L> {
     }
 
     /// Repeats the barrier until the unit answers it or `bound` passes
-    /// (a unit that is homing ignores input for seconds).
+    /// (a unit that is homing ignores input for seconds). Each barrier waits
+    /// one command timeout, not the four of a resynchronisation: a homing
+    /// unit drops what it is sent, so only a `V` sent after the homing ends
+    /// is answered, and the wait should not outlast the homing by more than
+    /// that. A late answer to an earlier `V` is the version string all the
+    /// same, and a stale one is skipped later.
     pub fn wait_answering(&mut self, bound: Duration) -> Result<(), DriverError> {
         let start = self.link.now();
         loop {
-            match self.resync() {
+            match self.barrier(self.settings.command_timeout) {
                 Ok(()) => return Ok(()),
                 Err(e @ (DriverError::Link(_) | DriverError::Interrupted)) => return Err(e),
                 Err(e) => tracing::debug!("unit not ready yet: {e}"),
@@ -1125,11 +1130,16 @@ impl<L: Link> Session<L> {
     /// The barrier: ends any half-parsed command, then sends `V` and
     /// discards every line until the version string comes back.
     pub fn resync(&mut self) -> Result<(), DriverError> {
+        self.barrier(self.settings.command_timeout * 4)
+    }
+
+    /// The barrier, waiting `wait` for the version string.
+    fn barrier(&mut self, wait: Duration) -> Result<(), DriverError> {
         self.resyncs += 1;
         self.send(b"   ")?;
         self.parser.clear();
         self.send(&VERSION.encode())?;
-        let deadline = self.link.now() + self.settings.command_timeout * 4;
+        let deadline = self.link.now() + wait;
         let mut buf = [0u8; 256];
         while self.link.now() < deadline {
             let left = deadline.saturating_sub(self.link.now());
@@ -1153,7 +1163,7 @@ impl<L: Link> Session<L> {
         }
         Err(DriverError::Timeout {
             command: "V (resynchronisation)".to_string(),
-            waited: self.settings.command_timeout * 4,
+            waited: wait,
             heard: String::new(),
         })
     }
