@@ -24,28 +24,34 @@ fn summary(file: &str, steps: usize) -> Summary {
     summarise(&scenario, &trace)
 }
 
+/// Case 1 as shipped: the right camera starts forward (region 1), the left backward (region
+/// 6), and they sweep their sides in anti-phase from the first step.
 #[test]
-fn one_d_two_cameras_start_forward_and_become_negatively_correlated() {
+fn case_1_shipped_starts_apart_and_sweeps_in_anti_phase() {
     let a = args("scan_1d_two_cameras.toml", 100, true, 0);
     let (scenario, trace) = simulate(&a).unwrap();
-    // Both start on region 1, forward.
-    assert_eq!(scenario.model.start_positions(), vec![1, 1]);
+    assert_eq!(scenario.model.start_positions(), vec![1, 6]);
     let s = summarise(&scenario, &trace);
     let pair = &s.pairs[0];
-    // Observed: -0.796 over 100 steps; the lines of sight more than 90 degrees apart 97%.
+    // Observed: forward correlation -1.00 over 100 steps, the lines of sight 180 degrees apart
+    // on every step.
     let corr = pair.forward_correlation.unwrap();
-    assert!(corr < -0.5, "forward correlation {corr}");
-    assert!(pair.angle_above_90_fraction > 0.8, "{pair:?}");
-    // "Quickly": already over the first 40 steps (the first ten are a mirror-image sweep).
-    let early = summary("scan_1d_two_cameras.toml", 40);
-    let early_corr = early.pairs[0].forward_correlation.unwrap(); // observed -0.515
-    assert!(early_corr < -0.3, "first 40 steps: {early_corr}");
+    assert!(corr < -0.9, "forward correlation {corr}");
+    assert!(pair.angle_above_90_fraction > 0.9, "{pair:?}");
+    // Each camera scans its whole side, not one region of it (observed: the right camera on
+    // 2 to 6, the left on 7 to 10 and 1).
+    for c in &s.cameras {
+        let seen = c.visit_fraction.iter().filter(|&&f| f > 0.0).count();
+        assert!(seen >= 5, "{} saw only {seen} regions", c.name);
+    }
 }
 
+/// Case 2 as shipped (R = 100, N = 3): the front is always held, by one camera at a time, and
+/// the hand-overs are frequent.
 #[test]
 fn front_weighted_keeps_a_camera_on_the_front_and_the_cameras_take_turns() {
     let s = summary("scan_1d_front_weighted.toml", 100);
-    // Observed: front covered 100% of steps, shares 0.76 and 0.75, 48 hand-overs.
+    // Observed: front covered 100% of steps, shares 0.54 and 0.55, 36 hand-overs.
     assert!(s.front_fraction.unwrap() >= 0.9, "{s:?}");
     for c in &s.cameras {
         assert!(
@@ -56,6 +62,11 @@ fn front_weighted_keeps_a_camera_on_the_front_and_the_cameras_take_turns() {
         );
     }
     assert!(s.front_handovers.unwrap() >= 10, "{s:?}");
+    // The camera off the front goes deep into its side: observed the right camera on 1 to 5,
+    // the left on 10 to 7.
+    let by_name = |n: &str| s.cameras.iter().find(|c| c.name == n).unwrap();
+    assert!(by_name("right").visit_fraction[5] > 0.0, "{s:?}");
+    assert!(by_name("left").visit_fraction[7] > 0.0, "{s:?}");
 }
 
 #[test]
@@ -97,8 +108,8 @@ fn four_cameras_front_ones_guard_the_entries_rear_ones_cover_three_to_nine() {
 
 #[test]
 fn two_d_lines_of_sight_more_than_90_degrees_apart_most_of_the_time() {
-    // Observed: 68.5% of 200 steps above 90 degrees, mean angle 86 degrees, forward
-    // correlation -0.51 (R = 60; see the scenario file for how this depends on R).
+    // Observed (R = 200, started on pan 0 and pan 180): 63.5% of 200 steps above 90 degrees,
+    // mean angle 106 degrees, forward correlation -1.00, 26 regions seen by each camera.
     let s = summary("scan_2d_hemisphere.toml", 200);
     let pair = &s.pairs[0];
     assert!(pair.angle_above_90_fraction > 0.6, "{pair:?}");
@@ -133,41 +144,56 @@ fn with_a_target_the_run_reports_when_it_was_found() {
 }
 
 /// The sweep of R and N behind `docs/planner.md`: writes `docs/planner_sweep_*.svg` and prints
-/// the figures. `cargo test --release --test tests planner_seed_cases:: -- --ignored --nocapture`
+/// the figures, for each case as shipped and, for cases 1 and 4, from the start on the
+/// scenario's mirror axis (both cameras on region 1, `..._forward.svg`).
+/// `cargo test --release --test tests planner_seed_cases:: -- --ignored --nocapture`
 #[test]
 #[ignore = "minutes in a debug build; run in release to redraw the docs' plots"]
 fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
-    use chameleon::planner::Scenario;
     use chameleon::planner::pattern_sweep::{Pattern, draw, holding_range, sweep};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let rewards: Vec<f64> = (0..=24).map(|k| 10.0 * 2f64.powf(k as f64 / 4.0)).collect();
+    let forward = |file: &str, shipped: &[usize]| started_on(file, shipped, &[1, 1]);
     let cases = [
         (
-            "scan_1d_two_cameras.toml",
+            shipped("scan_1d_two_cameras.toml"),
             Pattern::NegativeCorrelation,
             "case1",
             vec![1, 2, 3, 4],
             100,
         ),
         (
-            "scan_1d_front_weighted.toml",
-            Pattern::FrontAndSide,
-            "case2",
+            forward("scan_1d_two_cameras.toml", &[1, 6]),
+            Pattern::NegativeCorrelation,
+            "case1_forward",
             vec![1, 2, 3, 4],
             100,
         ),
         (
-            "scan_2d_hemisphere.toml",
+            shipped("scan_1d_front_weighted.toml"),
+            Pattern::FrontAndSide,
+            "case2",
+            vec![1, 2, 3, 4, 5],
+            100,
+        ),
+        (
+            shipped("scan_2d_hemisphere.toml"),
             Pattern::NegativeCorrelation,
             "case4",
             vec![1, 2, 3],
             200,
         ),
+        (
+            forward("scan_2d_hemisphere.toml", &[1, 7]),
+            Pattern::NegativeCorrelation,
+            "case4_forward",
+            vec![1, 2, 3],
+            200,
+        ),
     ];
-    for (file, pattern, label, horizons, steps) in cases {
-        let scenario = Scenario::from_file(&root.join("config").join(file)).unwrap();
+    for (scenario, pattern, label, horizons, steps) in cases {
         let points = sweep(&scenario, pattern, &rewards, &horizons, steps).unwrap();
-        println!("{label} ({file}):");
+        println!("{label} ({}):", scenario.name);
         for p in &points {
             println!(
                 "  N={} R={:8.2} corr={:>6} above90={:.2} one_front={:.2} side={:.2} handovers={} holds={}",
@@ -185,7 +211,12 @@ fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
         for &n in &horizons {
             println!("  N={n}: holds for R in {:?}", holding_range(&points, n));
         }
-        let title = format!("{} against R", scenario.name);
+        let start = if label.ends_with("_forward") {
+            ", both cameras started on region 1"
+        } else {
+            ""
+        };
+        let title = format!("{}{start} against R", scenario.name);
         draw(
             &title,
             pattern,
@@ -194,29 +225,6 @@ fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
         )
         .unwrap();
     }
-}
-
-/// Case 1's pattern at two values of R inside the range the sweep finds for the shipped model
-/// at N = 3 (R = 80 ... 113, docs/planner.md), and the mirror-image sweep just outside it.
-#[test]
-fn case_1_is_negatively_correlated_inside_its_r_range_and_mirrored_outside() {
-    use chameleon::planner::Scenario;
-    use chameleon::planner::pattern_sweep::{Pattern, run_case};
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/scan_1d_two_cameras.toml");
-    let scenario = Scenario::from_file(&path).unwrap();
-    let at = |reward: f64| {
-        let mut case = scenario.clone();
-        case.model.reward = reward;
-        run_case(&case, Pattern::NegativeCorrelation, 3, 100).unwrap()
-    };
-    for reward in [80.0, 95.0] {
-        let p = at(reward);
-        assert!(p.holds, "R = {reward}: {p:?}");
-    }
-    // Outside: the cameras sweep as mirror images, in step.
-    let p = at(160.0);
-    assert!(!p.holds, "{p:?}");
-    assert!(p.forward_correlation.is_some_and(|c| c > 0.9), "{p:?}");
 }
 
 /// A sweep of any scenario file, for trying parameters: `SWEEP_SCENARIO=path
@@ -269,12 +277,13 @@ fn sweep_a_scenario_file() {
     }
 }
 
-/// The shipped scenario `file` with its cameras started on `starts` (the shipped files start
-/// both on region 1, on the mirror axis).
-fn started_apart(file: &str, starts: &[usize]) -> chameleon::planner::Scenario {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(file);
+/// The shipped scenario `file` with its cameras started on `starts` instead of `shipped`.
+fn started_on(file: &str, shipped: &[usize], starts: &[usize]) -> chameleon::planner::Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config")
+        .join(file);
     let mut scenario = chameleon::planner::Scenario::from_file(&path).unwrap();
-    assert_eq!(scenario.model.start_positions(), vec![1, 1]);
+    assert_eq!(scenario.model.start_positions(), shipped);
     for (camera, &start) in scenario.model.cameras.iter_mut().zip(starts) {
         assert!(camera.reachable.contains(&start));
         camera.start = start;
@@ -282,32 +291,87 @@ fn started_apart(file: &str, starts: &[usize]) -> chameleon::planner::Scenario {
     scenario
 }
 
-/// The cause of case 1's narrow R range is the mirror symmetry of its start: with the cameras
-/// started on the two shared regions (1 and 6) instead of both on 1, the pattern holds at N = 3
-/// for every R of the docs' sweep (10 ... 640); here at two values far apart.
+/// `scenario` at reward `reward` and horizon `horizon`, the pattern's figures over `steps`.
+fn at(
+    scenario: &chameleon::planner::Scenario,
+    pattern: chameleon::planner::pattern_sweep::Pattern,
+    reward: f64,
+    horizon: usize,
+    steps: usize,
+) -> chameleon::planner::pattern_sweep::SweepPoint {
+    let mut case = scenario.clone();
+    case.model.reward = reward;
+    chameleon::planner::pattern_sweep::run_case(&case, pattern, horizon, steps).unwrap()
+}
+
+fn shipped(file: &str) -> chameleon::planner::Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config")
+        .join(file);
+    chameleon::planner::Scenario::from_file(&path).unwrap()
+}
+
+/// Case 1 as shipped (started on regions 1 and 6) holds its pattern at N = 3 for every R of the
+/// docs' sweep (10 ... 640, the range in the scenario's comments); here at two values far
+/// apart inside it.
 #[test]
-fn case_1_started_apart_is_negatively_correlated_for_r_from_10_to_640() {
-    use chameleon::planner::pattern_sweep::{Pattern, run_case};
-    let scenario = started_apart("config/scan_1d_two_cameras.toml", &[1, 6]);
+fn case_1_is_negatively_correlated_for_r_from_10_to_640() {
+    use chameleon::planner::pattern_sweep::Pattern;
+    let scenario = shipped("scan_1d_two_cameras.toml");
     for reward in [20.0, 320.0] {
-        let mut case = scenario.clone();
-        case.model.reward = reward;
-        let p = run_case(&case, Pattern::NegativeCorrelation, 3, 100).unwrap();
+        let p = at(&scenario, Pattern::NegativeCorrelation, reward, 3, 100);
         assert!(p.holds, "R = {reward}: {p:?}");
         assert!(p.forward_correlation.is_some_and(|c| c < -0.9), "{p:?}");
     }
 }
 
-/// Case 4 likewise: started on pan 0 and pan 180 (regions 1 and 7), the pattern holds at N = 3
-/// from R = 80 to 640 of the sweep (below, the cameras do not move).
+/// Case 1 from the seed's start (Fig. 7.2: both cameras forward, on region 1, on the scenario's
+/// mirror axis): the negative correlation develops, and quickly, only inside R = 80 ... 113 at
+/// N = 3; just outside, the cameras sweep as mirror images, in step.
 #[test]
-fn case_4_started_apart_is_negatively_correlated_for_r_from_80_to_640() {
-    use chameleon::planner::pattern_sweep::{Pattern, run_case};
-    let scenario = started_apart("config/scan_2d_hemisphere.toml", &[1, 7]);
+fn case_1_from_the_seeds_forward_start_holds_only_for_r_from_80_to_113() {
+    use chameleon::planner::pattern_sweep::Pattern;
+    let scenario = started_on("scan_1d_two_cameras.toml", &[1, 6], &[1, 1]);
+    for reward in [80.0, 95.0] {
+        let p = at(&scenario, Pattern::NegativeCorrelation, reward, 3, 100);
+        assert!(p.holds, "R = {reward}: {p:?}");
+    }
+    // "Quickly": at R = 100, already over the first 40 steps (the first ten are a mirror-image
+    // sweep). Observed -0.515.
+    let early = at(&scenario, Pattern::NegativeCorrelation, 100.0, 3, 40);
+    let early_corr = early.forward_correlation.unwrap();
+    assert!(early_corr < -0.3, "first 40 steps: {early_corr}");
+    // Outside: the mirror-image sweep (observed +0.96).
+    let p = at(&scenario, Pattern::NegativeCorrelation, 160.0, 3, 100);
+    assert!(!p.holds, "{p:?}");
+    assert!(p.forward_correlation.is_some_and(|c| c > 0.9), "{p:?}");
+}
+
+/// Case 2 as shipped (front weight 2) holds its pattern at N = 3 for R = 20 ... 452 of the
+/// docs' sweep; here at two values inside it.
+#[test]
+fn case_2_keeps_the_front_while_the_other_camera_scans_for_r_from_20_to_452() {
+    use chameleon::planner::pattern_sweep::Pattern;
+    let scenario = shipped("scan_1d_front_weighted.toml");
+    assert_eq!(scenario.model.start_positions(), vec![1, 1]);
+    for reward in [40.0, 226.0] {
+        let p = at(&scenario, Pattern::FrontAndSide, reward, 3, 100);
+        assert!(p.holds, "R = {reward}: {p:?}");
+        // Observed 0.88 and 0.92 of the steps with exactly one camera on the front.
+        assert!(p.one_on_front_fraction > 0.75, "{p:?}");
+    }
+}
+
+/// Case 4 as shipped (started on pan 0 and pan 180, regions 1 and 7) holds its pattern at N = 3
+/// for R = 80 ... 640 of the docs' sweep (below, the cameras do not move); here at two values
+/// inside it.
+#[test]
+fn case_4_is_negatively_correlated_for_r_from_80_to_640() {
+    use chameleon::planner::pattern_sweep::Pattern;
+    let scenario = shipped("scan_2d_hemisphere.toml");
+    assert_eq!(scenario.model.start_positions(), vec![1, 7]);
     for reward in [134.5, 380.5] {
-        let mut case = scenario.clone();
-        case.model.reward = reward;
-        let p = run_case(&case, Pattern::NegativeCorrelation, 3, 200).unwrap();
+        let p = at(&scenario, Pattern::NegativeCorrelation, reward, 3, 200);
         assert!(p.holds, "R = {reward}: {p:?}");
         assert!(p.forward_correlation.is_some_and(|c| c < -0.9), "{p:?}");
     }
