@@ -69,41 +69,64 @@ fn front_weighted_keeps_a_camera_on_the_front_and_the_cameras_take_turns() {
     assert!(by_name("left").visit_fraction[7] > 0.0, "{s:?}");
 }
 
-#[test]
-fn four_cameras_front_ones_guard_the_entries_rear_ones_cover_three_to_nine() {
-    let s = summary("scan_1d_four_cameras.toml", 100);
+/// Case 3's pattern (Fig. 7.3) in a 100-step `--no-target` run of the shipped file at `reward`.
+fn four_cameras_at(reward: f64) {
+    let mut a = args("scan_1d_four_cameras.toml", 100, true, 0);
+    let mut text = std::fs::read_to_string(&a.scenario).unwrap();
+    assert!(text.contains("\nreward = 100.0\n"));
+    text = text.replace("\nreward = 100.0\n", &format!("\nreward = {reward:?}\n"));
+    let dir = tempfile::tempdir().unwrap();
+    a.scenario = dir.path().join("four.toml");
+    std::fs::write(&a.scenario, text).unwrap();
+    let (scenario, trace) = simulate(&a).unwrap();
+    assert_eq!(scenario.model.reward, reward);
+    let s = summarise(&scenario, &trace);
     let by_name = |n: &str| s.cameras.iter().find(|c| c.name == n).unwrap();
     let (fl, fr) = (by_name("front-left"), by_name("front-right"));
     let (rl, rr) = (by_name("rear-left"), by_name("rear-right"));
-    // Observed: front-left on 10 for 86% of steps, front-right on 2 for 83%.
+    // Observed (R = 20 ... 640): front-left on 10 for 77 to 90% of the steps, front-right on
+    // 2 for 80 to 91%.
     assert!(
         fl.visit_fraction[10] > 0.6,
-        "front-left on 10: {}",
+        "R = {reward}: front-left on 10: {}",
         fl.visit_fraction[10]
     );
     assert!(
         fr.visit_fraction[2] > 0.6,
-        "front-right on 2: {}",
+        "R = {reward}: front-right on 2: {}",
         fr.visit_fraction[2]
     );
-    // Now and then the front cameras visit the rest of the path (1, 11, 12): observed 26%.
+    // Now and then the front cameras visit the rest of the path (1, 11, 12): observed 25 to
+    // 31%.
     let rest_of_path: f64 = [1, 11, 12]
         .iter()
         .map(|&r| fl.visit_fraction[r] + fr.visit_fraction[r])
         .sum();
-    assert!(rest_of_path > 0.05, "rest of the path {rest_of_path}");
+    assert!(
+        rest_of_path > 0.05,
+        "R = {reward}: rest of the path {rest_of_path}"
+    );
     // The rear cameras look at every region from 3 to 9, and only there.
     for r in 3..=9 {
         assert!(
             rl.visit_fraction[r] + rr.visit_fraction[r] > 0.0,
-            "region {r} never seen"
+            "R = {reward}: region {r} never seen"
         );
     }
     let rear_elsewhere: f64 = (0..=12)
         .filter(|r| !(3..=9).contains(r))
         .map(|r| rl.visit_fraction[r] + rr.visit_fraction[r])
         .sum();
-    assert_eq!(rear_elsewhere, 0.0);
+    assert_eq!(rear_elsewhere, 0.0, "R = {reward}");
+}
+
+/// Case 3 as shipped (R = 100) and at two R inside the range in the file's comments
+/// (20 ... 640 at N = 3).
+#[test]
+fn four_cameras_front_ones_guard_the_entries_rear_ones_cover_three_to_nine() {
+    for reward in [100.0, 40.0, 320.0] {
+        four_cameras_at(reward);
+    }
 }
 
 #[test]
@@ -146,9 +169,9 @@ fn with_a_target_the_run_reports_when_it_was_found() {
 /// The sweep of R and N behind `docs/planner.md`: writes `docs/planner_sweep_*.svg` and prints
 /// the figures, for each case as shipped and, for cases 1 and 4, from the start on the
 /// scenario's mirror axis (both cameras on region 1, `..._forward.svg`).
-/// `cargo test --release --test tests planner_seed_cases:: -- --ignored --nocapture`
+/// `cargo test --test tests planner_seed_cases::sweep_r_and_the_horizon -- --ignored --nocapture`
 #[test]
-#[ignore = "minutes in a debug build; run in release to redraw the docs' plots"]
+#[ignore = "about a minute; redraws the docs' plots"]
 fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
     use chameleon::planner::pattern_sweep::{Pattern, draw, holding_range, sweep};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -228,8 +251,8 @@ fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
 }
 
 /// A sweep of any scenario file, for trying parameters: `SWEEP_SCENARIO=path
-/// SWEEP_PATTERN=negative|front SWEEP_HORIZONS=2,3 SWEEP_STEPS=100 cargo test --release --test
-/// planner_seed_cases -- --ignored --nocapture sweep_a_scenario_file` prints the figures at
+/// SWEEP_PATTERN=negative|front SWEEP_HORIZONS=2,3 SWEEP_STEPS=100 cargo test --test tests
+/// planner_seed_cases::sweep_a_scenario_file -- --ignored --nocapture` prints the figures at
 /// every R of the docs' sweep and the range of R over which the pattern holds.
 #[test]
 #[ignore = "a tool: needs SWEEP_SCENARIO"]
