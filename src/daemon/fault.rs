@@ -23,9 +23,9 @@ pub const STALL_CONTROL: &str = "CHAMELEON_TEST_STALL_CONTROL";
 
 /// A stall to inject: side name and run time.
 #[derive(Debug, Clone, PartialEq)]
-pub struct StallControl {
-    pub side: String,
-    pub at: Duration,
+pub(crate) struct StallControl {
+    pub(crate) side: String,
+    pub(crate) at: Duration,
 }
 
 /// The hook's value is not `SIDE@SECONDS`.
@@ -37,14 +37,14 @@ pub struct FaultError {
 
 impl StallControl {
     /// From the environment; `Ok(None)` when the hook is not set.
-    pub fn from_env() -> Result<Option<StallControl>, FaultError> {
+    pub(crate) fn from_env() -> Result<Option<StallControl>, FaultError> {
         match std::env::var(STALL_CONTROL) {
             Ok(value) => StallControl::parse(&value).map(Some),
             Err(_) => Ok(None),
         }
     }
 
-    pub fn parse(value: &str) -> Result<StallControl, FaultError> {
+    pub(crate) fn parse(value: &str) -> Result<StallControl, FaultError> {
         let error = || FaultError {
             value: value.to_string(),
         };
@@ -63,7 +63,7 @@ impl StallControl {
 /// Forwards measurements until run time `at`, then none: the receiving
 /// control loop starves, and vision, once the bounded queue is full, waits
 /// on it (the queue's policy: the producer waits).
-pub async fn stall_after(
+pub(crate) async fn stall_after(
     clock: Clock,
     at: Duration,
     side: String,

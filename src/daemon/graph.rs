@@ -72,33 +72,33 @@ const REPORT_QUEUE: usize = 16;
 const SIGHTING_QUEUE: usize = 16;
 
 /// The handles of one side's tasks.
-pub struct SideTasks {
-    pub name: String,
-    pub camera: JoinHandle<CameraStats>,
-    pub vision: JoinHandle<VisionStats>,
-    pub control: JoinHandle<ControlStats>,
-    pub link: JoinHandle<LinkStats>,
+pub(crate) struct SideTasks {
+    pub(crate) name: String,
+    pub(crate) camera: JoinHandle<CameraStats>,
+    pub(crate) vision: JoinHandle<VisionStats>,
+    pub(crate) control: JoinHandle<ControlStats>,
+    pub(crate) link: JoinHandle<LinkStats>,
     /// What the live status reads of this side (`daemon::operations`).
-    pub tap: SideTap,
+    pub(crate) tap: SideTap,
 }
 
-pub struct Graph {
-    pub sides: Vec<SideTasks>,
-    pub planner: JoinHandle<PlannerStats>,
+pub(crate) struct Graph {
+    pub(crate) sides: Vec<SideTasks>,
+    pub(crate) planner: JoinHandle<PlannerStats>,
     /// The range of a target two sides hold (`range::task`).
-    pub range: JoinHandle<RangeStats>,
+    pub(crate) range: JoinHandle<RangeStats>,
     /// The planner's belief, for the live status.
-    pub planner_belief: watch::Receiver<Option<BeliefReport>>,
+    pub(crate) planner_belief: watch::Receiver<Option<BeliefReport>>,
     /// Emulated units (sides with `port = "emulator"`), alive until the graph is dropped.
-    pub emulators: Vec<Arc<PtyEmulator>>,
+    pub(crate) emulators: Vec<Arc<PtyEmulator>>,
     /// Whether the graph holds a simulated world (`head.backend = "sim"`).
-    pub simulated_world: bool,
+    pub(crate) simulated_world: bool,
 }
 
 /// Whether any side is driven through the serial driver, which runs on the
 /// wall clock (real bytes on a real tty), or has a real camera, so the whole
 /// run must too.
-pub fn needs_wall_clock(config: &Config) -> bool {
+pub(crate) fn needs_wall_clock(config: &Config) -> bool {
     config
         .sides
         .iter()
@@ -108,7 +108,7 @@ pub fn needs_wall_clock(config: &Config) -> bool {
 
 /// How long the daemon's emulated units home at power-up (a real D46 takes
 /// several seconds; this keeps test runs short while still exercising the wait).
-pub const EMULATOR_HOMING_S: f64 = 2.0;
+pub(crate) const EMULATOR_HOMING_S: f64 = 2.0;
 
 /// The tracking laws of a side, from `control.law`.
 fn law_source(
@@ -134,7 +134,7 @@ fn law_source(
 }
 
 /// The MPC tables the configuration needs (none for the PID baseline).
-pub fn load_tables(config: &Config) -> Result<Option<HeadTables>, GraphError> {
+pub(crate) fn load_tables(config: &Config) -> Result<Option<HeadTables>, GraphError> {
     match config.control.law {
         TrackingLaw::Pid => Ok(None),
         TrackingLaw::Mpc => HeadTables::load(config)
@@ -204,30 +204,30 @@ fn spawn_named<T: Send + 'static>(
 
 /// The parts of the head the configuration chooses, built before any task
 /// runs: the graph is wired the same way whichever they are.
-pub struct Backends {
+pub(crate) struct Backends {
     /// The run's clock: virtual (paused tokio time) or the wall clock.
-    pub clock: Clock,
+    pub(crate) clock: Clock,
     /// The simulated world, with `head.backend = "sim"` only.
-    pub world: Option<SimWorld>,
+    pub(crate) world: Option<SimWorld>,
     /// Emulated units on ptys (`ptu.port = "emulator"`), by side.
-    pub emulators: Vec<(SideIndex, Arc<PtyEmulator>)>,
+    pub(crate) emulators: Vec<(SideIndex, Arc<PtyEmulator>)>,
     /// Where the simulator's truth of every frame goes (the recorder).
-    pub truth: RecordSink,
+    pub(crate) truth: RecordSink,
     /// A test-only fault to inject (`daemon::fault`); the supervisor reads it
     /// from the environment, the graph only wires it.
-    pub stall: Option<fault::StallControl>,
+    pub(crate) stall: Option<fault::StallControl>,
 }
 
 /// What `head.backend = "sim"` adds: the scene (units, target, background)
 /// and the emulated units in virtual time (`ptu.link = "emulator"`).
-pub struct SimWorld {
+pub(crate) struct SimWorld {
     scene: SimScene,
     emulated: Vec<Option<EmulatedUnit>>,
 }
 
 impl Backends {
     /// The backends `config` asks for.
-    pub fn from_config(
+    pub(crate) fn from_config(
         config: &Config,
         clock: Clock,
         truth: &RecordSink,
@@ -295,22 +295,22 @@ impl Backends {
 }
 
 /// What ties the graph to the run around it.
-pub struct Wiring<'a> {
+pub(crate) struct Wiring<'a> {
     /// Every record the tasks make.
-    pub records: &'a RecordSink,
-    pub cancel: &'a CancellationToken,
+    pub(crate) records: &'a RecordSink,
+    pub(crate) cancel: &'a CancellationToken,
     /// Every task that ends sends its name here.
-    pub ended: &'a mpsc::UnboundedSender<String>,
-    pub liveness: &'a Liveness,
+    pub(crate) ended: &'a mpsc::UnboundedSender<String>,
+    pub(crate) liveness: &'a Liveness,
     /// `--record-frames DIR`: each side's camera frames go to `DIR/NAME/`.
-    pub record_frames: Option<&'a std::path::Path>,
+    pub(crate) record_frames: Option<&'a std::path::Path>,
 }
 
 /// Spawns the whole graph on `backends`.
 /// `tables`: [`load_tables`]' (loaded first: a configuration they do not
 /// match is refused before anything moves, and the message says how to
 /// regenerate them).
-pub fn spawn(
+pub(crate) fn spawn(
     config: &Config,
     backends: Backends,
     tables: Option<HeadTables>,

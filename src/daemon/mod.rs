@@ -14,15 +14,15 @@
 pub mod fault;
 pub mod graph;
 pub mod operations;
-pub mod reload;
+pub(crate) mod reload;
 pub mod resources;
 pub mod service;
-pub mod signals;
-pub mod socket;
-pub mod status;
+pub(crate) mod signals;
+pub(crate) mod socket;
+pub(crate) mod status;
 pub mod status_cli;
-pub mod summary;
-pub mod supervisor;
+pub(crate) mod summary;
+pub(crate) mod supervisor;
 
 pub use summary::{StopReason, Summary};
 pub use supervisor::{RunError, RunOptions, run};

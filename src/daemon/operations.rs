@@ -29,7 +29,7 @@ use crate::planner::task::BeliefReport;
 use crate::recorder::task::{RecordTap, RecorderSettings};
 
 /// How often the snapshot is rebuilt.
-pub const PUBLISH_PERIOD: Duration = Duration::from_millis(250);
+pub(crate) const PUBLISH_PERIOD: Duration = Duration::from_millis(250);
 
 /// Window of the frame and command rates.
 const RATE_WINDOW_S: f64 = 2.0;
@@ -43,15 +43,15 @@ pub struct ConfigFile {
 }
 
 /// What the graph lets the status see of one side.
-pub struct SideTap {
-    pub frames: watch::Receiver<Option<Frame>>,
-    pub feedback: watch::Receiver<PtuFeedback>,
+pub(crate) struct SideTap {
+    pub(crate) frames: watch::Receiver<Option<Frame>>,
+    pub(crate) feedback: watch::Receiver<PtuFeedback>,
     /// The unit's `O` reply, as the driver last read it (never on the model).
-    pub health: watch::Receiver<Option<String>>,
+    pub(crate) health: watch::Receiver<Option<String>>,
 }
 
 /// The resolved socket path: `auto` means systemd's runtime directory.
-pub fn socket_path(setting: &StatusSocket) -> Option<PathBuf> {
+pub(crate) fn socket_path(setting: &StatusSocket) -> Option<PathBuf> {
     match setting {
         StatusSocket::Off => None,
         StatusSocket::Path(path) => Some(PathBuf::from(path)),
@@ -73,7 +73,7 @@ struct Meta {
     file: Option<ConfigFile>,
 }
 
-pub struct Operations {
+pub(crate) struct Operations {
     board: Arc<StatusBoard>,
     liveness: Liveness,
     notifier: Notifier,
@@ -89,7 +89,7 @@ pub struct Operations {
 
 impl Operations {
     /// Sets up (binding the status socket, if any); nothing runs yet.
-    pub fn new(
+    pub(crate) fn new(
         config: &Config,
         origin: &str,
         file: Option<ConfigFile>,
@@ -126,28 +126,18 @@ impl Operations {
     }
 
     /// The control loops' liveness (a handle per side for the control tasks).
-    pub fn liveness(&self) -> &Liveness {
+    pub(crate) fn liveness(&self) -> &Liveness {
         &self.liveness
     }
 
     /// The tap for the record sink, when the status is wanted.
-    pub fn tap(&self) -> Option<Arc<dyn RecordTap>> {
+    pub(crate) fn tap(&self) -> Option<Arc<dyn RecordTap>> {
         self.active
             .then(|| self.board.clone() as Arc<dyn RecordTap>)
     }
 
-    /// The configuration in force; changes on every applied reload (for the
-    /// tasks whose keys are live).
-    pub fn config_watch(&self) -> watch::Receiver<Arc<Config>> {
-        self.config.subscribe()
-    }
-
-    pub fn snapshots(&self) -> watch::Receiver<StatusSnapshot> {
-        self.snapshots.subscribe()
-    }
-
     /// Starts the publisher, the socket server and the notifications.
-    pub fn start(
+    pub(crate) fn start(
         &mut self,
         config: &Config,
         clock: Clock,
@@ -198,7 +188,7 @@ impl Operations {
     }
 
     /// SIGHUP: read the file again; swap whole or refuse and keep the old.
-    pub fn reload(&self, clock: Clock) {
+    pub(crate) fn reload(&self, clock: Clock) {
         let t_s = seconds(clock.now());
         let Ok(mut meta) = self.meta.lock() else {
             return;
@@ -265,7 +255,7 @@ impl Operations {
     }
 
     /// The head is stopping: tell systemd and the event readers.
-    pub fn stopping(&self, clock: Clock, reason: &str) {
+    pub(crate) fn stopping(&self, clock: Clock, reason: &str) {
         self.notifier.stopping();
         if let Ok(mut meta) = self.meta.lock() {
             meta.state = "stopping";
@@ -280,7 +270,7 @@ impl Operations {
     }
 
     /// Ends the publisher and the socket (removing its file).
-    pub async fn shutdown(self) {
+    pub(crate) async fn shutdown(self) {
         self.cancel.cancel();
         for task in self.tasks {
             let _ = task.await;

@@ -19,7 +19,7 @@
 use crate::config::{Config, ConfigError};
 
 /// Keys the running head applies without a restart.
-pub const LIVE_KEYS: &[&str] = &[
+pub(crate) const LIVE_KEYS: &[&str] = &[
     "record.flush_every_lines",
     "record.max_bytes",
     "record.keep_files",
@@ -27,7 +27,7 @@ pub const LIVE_KEYS: &[&str] = &[
 
 /// What a reload did.
 #[derive(Debug)]
-pub enum ReloadOutcome {
+pub(crate) enum ReloadOutcome {
     /// The new configuration is in force; these keys changed.
     Applied {
         config: Box<Config>,
@@ -41,7 +41,7 @@ pub enum ReloadOutcome {
 
 /// Decides on `new_text` (read from `origin`) against the running
 /// configuration's text (pure: no file is read here).
-pub fn decide(running_text: &str, new_text: &str, origin: &str) -> ReloadOutcome {
+pub(crate) fn decide(running_text: &str, new_text: &str, origin: &str) -> ReloadOutcome {
     let config = match Config::from_file_text(new_text, std::path::Path::new(origin)) {
         Ok(config) => config,
         Err(ConfigError::Invalid(problems)) => {
@@ -93,7 +93,7 @@ fn parse(text: &str) -> Option<toml::Table> {
 
 /// Dotted paths of every key whose value differs, in the order of the new
 /// document (then keys only the old one has).
-pub fn changed_keys(old: &toml::Table, new: &toml::Table) -> Vec<String> {
+pub(crate) fn changed_keys(old: &toml::Table, new: &toml::Table) -> Vec<String> {
     let mut out = Vec::new();
     diff_tables("", old, new, &mut out);
     out

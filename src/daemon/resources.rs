@@ -16,15 +16,15 @@ pub const EXIT_MISSING: u8 = 3;
 
 /// Something the configuration names that must exist at start-up.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Resource {
-    pub kind: ResourceKind,
+pub(crate) struct Resource {
+    pub(crate) kind: ResourceKind,
     /// The configuration key that names it (`side.right.ptu.port`).
-    pub key: String,
-    pub path: PathBuf,
+    pub(crate) key: String,
+    pub(crate) path: PathBuf,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ResourceKind {
+pub(crate) enum ResourceKind {
     /// A serial port with a PTU on it: a character device (or a pty link).
     SerialPort,
     /// A V4L2 camera device.
@@ -36,7 +36,7 @@ pub enum ResourceKind {
 }
 
 impl ResourceKind {
-    pub fn word(self) -> &'static str {
+    pub(crate) fn word(self) -> &'static str {
         match self {
             ResourceKind::SerialPort => "serial port",
             ResourceKind::Camera => "camera",
@@ -47,7 +47,7 @@ impl ResourceKind {
 }
 
 /// Every resource the configuration names.
-pub fn required(config: &Config) -> Vec<Resource> {
+pub(crate) fn required(config: &Config) -> Vec<Resource> {
     let mut list = Vec::new();
     for side in &config.sides {
         if let PtuPort::Serial(path) = &side.ptu.port {
@@ -90,7 +90,7 @@ pub fn required(config: &Config) -> Vec<Resource> {
 }
 
 /// Why a resource is not usable, or `None` when it is.
-pub fn problem(resource: &Resource) -> Option<String> {
+pub(crate) fn problem(resource: &Resource) -> Option<String> {
     let path: &Path = &resource.path;
     let why = match std::fs::metadata(path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => "does not exist".to_string(),
@@ -130,7 +130,7 @@ pub fn problem(resource: &Resource) -> Option<String> {
 }
 
 /// One line per resource that is not there, in configuration order.
-pub fn missing(resources: &[Resource]) -> Vec<String> {
+pub(crate) fn missing(resources: &[Resource]) -> Vec<String> {
     resources.iter().filter_map(problem).collect()
 }
 

@@ -15,11 +15,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-pub use crate::messages::{Liveness, LivenessTick};
+pub(crate) use crate::messages::Liveness;
 
 /// Whether the watchdog may be pinged.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Verdict {
+pub(crate) enum Verdict {
     /// Every side cycled since the last check.
     Alive,
     /// These sides (indices) did not.
@@ -28,12 +28,12 @@ pub enum Verdict {
 
 /// Decides from successive liveness counts (pure).
 #[derive(Debug, Clone, Default)]
-pub struct WatchdogCore {
+pub(crate) struct WatchdogCore {
     last: Option<Vec<u64>>,
 }
 
 impl WatchdogCore {
-    pub fn check(&mut self, counts: &[u64]) -> Verdict {
+    pub(crate) fn check(&mut self, counts: &[u64]) -> Verdict {
         let verdict = match &self.last {
             // The first check has nothing to compare with: a loop that has
             // cycled at all is alive.
@@ -72,7 +72,7 @@ pub fn check_period(watchdog: Option<Duration>) -> Duration {
 
 /// The notifications to systemd.
 #[derive(Debug, Clone)]
-pub struct Notifier {
+pub(crate) struct Notifier {
     /// `NOTIFY_SOCKET` is set.
     enabled: bool,
     /// `WATCHDOG_USEC` for this process.
@@ -82,7 +82,7 @@ pub struct Notifier {
 
 impl Notifier {
     /// From the environment systemd gives the service.
-    pub fn from_env() -> Notifier {
+    pub(crate) fn from_env() -> Notifier {
         Notifier {
             enabled: std::env::var_os("NOTIFY_SOCKET").is_some(),
             watchdog: sd_notify::watchdog_enabled(),
@@ -90,31 +90,31 @@ impl Notifier {
         }
     }
 
-    pub fn enabled(&self) -> bool {
+    pub(crate) fn enabled(&self) -> bool {
         self.enabled
     }
 
-    pub fn watchdog(&self) -> Option<Duration> {
+    pub(crate) fn watchdog(&self) -> Option<Duration> {
         self.watchdog
     }
 
-    pub fn ready(&self, status: &str) {
+    pub(crate) fn ready(&self, status: &str) {
         self.send(&[
             sd_notify::NotifyState::Ready,
             sd_notify::NotifyState::Status(status),
         ]);
     }
 
-    pub fn status(&self, status: &str) {
+    pub(crate) fn status(&self, status: &str) {
         self.send(&[sd_notify::NotifyState::Status(status)]);
     }
 
-    pub fn watchdog_ping(&self) {
+    pub(crate) fn watchdog_ping(&self) {
         self.send(&[sd_notify::NotifyState::Watchdog]);
     }
 
     /// A configuration reload starts (`Type=notify` wants RELOADING, then READY).
-    pub fn reloading(&self) {
+    pub(crate) fn reloading(&self) {
         let now = sd_notify::NotifyState::monotonic_usec_now();
         match now {
             Ok(now) => self.send(&[sd_notify::NotifyState::Reloading, now]),
@@ -122,11 +122,11 @@ impl Notifier {
         }
     }
 
-    pub fn reloaded(&self, status: &str) {
+    pub(crate) fn reloaded(&self, status: &str) {
         self.ready(status);
     }
 
-    pub fn stopping(&self) {
+    pub(crate) fn stopping(&self) {
         self.send(&[
             sd_notify::NotifyState::Stopping,
             sd_notify::NotifyState::Status("stopping: halting the units"),
@@ -148,7 +148,7 @@ impl Notifier {
 
 /// Whether `JOURNAL_STREAM` (systemd's `"DEVICE:INODE"` of the stream it connected to
 /// stdout and stderr) names the stream stderr is: then stderr is the journal.
-pub fn journal_stream_matches(journal_stream: &str, device: u64, inode: u64) -> bool {
+pub(crate) fn journal_stream_matches(journal_stream: &str, device: u64, inode: u64) -> bool {
     let mut parts = journal_stream.trim().splitn(2, ':');
     match (
         parts.next().and_then(|d| d.parse::<u64>().ok()),
@@ -160,7 +160,7 @@ pub fn journal_stream_matches(journal_stream: &str, device: u64, inode: u64) -> 
 }
 
 /// Whether this process' stderr is the journal (started by systemd, not redirected).
-pub fn stderr_is_journal() -> bool {
+pub(crate) fn stderr_is_journal() -> bool {
     use std::os::unix::fs::MetadataExt;
     let Some(var) = std::env::var_os("JOURNAL_STREAM") else {
         return false;

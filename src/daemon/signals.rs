@@ -8,12 +8,12 @@ use tokio::signal::unix::{Signal, SignalKind, signal};
 
 /// What a signal asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SignalRequest {
+pub(crate) enum SignalRequest {
     Stop(&'static str),
     Reload,
 }
 
-pub struct Signals {
+pub(crate) struct Signals {
     term: Option<Signal>,
     int: Option<Signal>,
     hup: Option<Signal>,
@@ -42,7 +42,7 @@ async fn next(listener: &mut Option<Signal>) {
 
 impl Signals {
     /// Installs the handlers (from then on SIGHUP no longer kills the process).
-    pub fn install() -> Signals {
+    pub(crate) fn install() -> Signals {
         Signals {
             term: listen(SignalKind::terminate(), "SIGTERM"),
             int: listen(SignalKind::interrupt(), "SIGINT"),
@@ -51,7 +51,7 @@ impl Signals {
     }
 
     /// The next signal.
-    pub async fn next(&mut self) -> SignalRequest {
+    pub(crate) async fn next(&mut self) -> SignalRequest {
         tokio::select! {
             _ = next(&mut self.term) => SignalRequest::Stop("SIGTERM"),
             _ = next(&mut self.int) => SignalRequest::Stop("SIGINT"),

@@ -20,13 +20,13 @@ use tokio_util::sync::CancellationToken;
 use crate::daemon::status::{Event, StatusBoard, StatusSnapshot};
 
 /// Fastest a `watch` client is sent snapshots.
-pub const WATCH_PERIOD: Duration = Duration::from_millis(500);
+pub(crate) const WATCH_PERIOD: Duration = Duration::from_millis(500);
 
 /// Longest wait for the client's request line.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// The socket's permission bits.
-pub const SOCKET_MODE: u32 = 0o660;
+pub(crate) const SOCKET_MODE: u32 = 0o660;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SocketError {
@@ -41,7 +41,7 @@ pub enum SocketError {
 
 /// Binds the socket at `path` (a stale socket from a crashed run is replaced),
 /// with mode 0660.
-pub fn bind(path: &Path) -> Result<UnixListener, SocketError> {
+pub(crate) fn bind(path: &Path) -> Result<UnixListener, SocketError> {
     use std::os::unix::fs::FileTypeExt;
     let bind_error = |source| SocketError::Bind {
         path: path.to_path_buf(),
@@ -62,7 +62,7 @@ pub fn bind(path: &Path) -> Result<UnixListener, SocketError> {
 }
 
 /// Serves clients until `cancel`; removes the socket file at the end.
-pub async fn serve(
+pub(crate) async fn serve(
     listener: UnixListener,
     path: PathBuf,
     snapshots: watch::Receiver<StatusSnapshot>,

@@ -19,46 +19,46 @@ use crate::recorder::format::Record;
 use crate::recorder::task::RecordTap;
 
 /// Version of the snapshot and event JSON; fields are only added within it.
-pub const STATUS_VERSION: u32 = 1;
+pub(crate) const STATUS_VERSION: u32 = 1;
 
 /// Cycles without a measurement after which a found target counts as lost
 /// (the scan controller's own `LOST_AFTER_FRAMES`).
-pub const LOST_AFTER_CYCLES: u32 = crate::control::scan::LOST_AFTER_FRAMES;
+pub(crate) const LOST_AFTER_CYCLES: u32 = crate::control::scan::LOST_AFTER_FRAMES;
 
 /// The whole head at one time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StatusSnapshot {
-    pub version: u32,
+pub(crate) struct StatusSnapshot {
+    pub(crate) version: u32,
     /// Run time of the snapshot, seconds.
-    pub t_s: f64,
+    pub(crate) t_s: f64,
     /// "starting" (until READY), "running", "stopping".
-    pub state: String,
+    pub(crate) state: String,
     /// Where the running configuration came from, and how many reloads it has had.
-    pub config: String,
-    pub config_reloads: u64,
-    pub sides: Vec<SideStatus>,
-    pub planner: PlannerStatus,
+    pub(crate) config: String,
+    pub(crate) config_reloads: u64,
+    pub(crate) sides: Vec<SideStatus>,
+    pub(crate) planner: PlannerStatus,
     /// The latest range of a target two sides held (`range::task`); `None`
     /// until there is one. Its `t_s` says how old it is.
     #[serde(default)]
-    pub range: Option<RangeStatus>,
+    pub(crate) range: Option<RangeStatus>,
 }
 
 /// A target's range from two sides' lines of sight (the recording's `range` line).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RangeStatus {
+pub(crate) struct RangeStatus {
     /// When it was made, and the exposure of its frames, run seconds.
-    pub t_s: f64,
-    pub captured_s: f64,
-    pub sides: [String; 2],
+    pub(crate) t_s: f64,
+    pub(crate) captured_s: f64,
+    pub(crate) sides: [String; 2],
     /// From the midpoint of the two units, metres; one standard deviation,
     /// and two (the 95 % bound).
-    pub range_m: f64,
-    pub range_std_m: f64,
-    pub range_uncertainty_m: f64,
+    pub(crate) range_m: f64,
+    pub(crate) range_std_m: f64,
+    pub(crate) range_uncertainty_m: f64,
     /// The target, head frame, metres.
-    pub point_m: [f64; 3],
-    pub vergence_deg: f64,
+    pub(crate) point_m: [f64; 3],
+    pub(crate) vergence_deg: f64,
 }
 
 impl From<&crate::recorder::format::RangeRecord> for RangeStatus {
@@ -77,118 +77,121 @@ impl From<&crate::recorder::format::RangeRecord> for RangeStatus {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SideStatus {
-    pub name: String,
+pub(crate) struct SideStatus {
+    pub(crate) name: String,
     /// The controller's mode as it records it: `idle`, `scan_saccade`,
     /// `inspect` while scanning, `pursuit`, `saccade`, `reacquire` while
     /// tracking. `None` before the first control cycle.
-    pub mode: Option<String>,
+    pub(crate) mode: Option<String>,
     /// The region the side is on or going to.
-    pub region: Option<usize>,
+    pub(crate) region: Option<usize>,
     /// The target's estimated state while the side tracks it (the tracking
     /// controller's estimate); `None` while scanning.
-    pub target_estimate: Option<TargetEstimate>,
+    pub(crate) target_estimate: Option<TargetEstimate>,
     /// Whether the last frame's measurement saw the target, and where.
-    pub target_seen: bool,
-    pub target_px: Option<[f64; 2]>,
-    pub head: HeadPosition,
+    pub(crate) target_seen: bool,
+    pub(crate) target_px: Option<[f64; 2]>,
+    pub(crate) head: HeadPosition,
     /// Frames delivered per second, over the last couple of seconds.
-    pub frame_rate_hz: f64,
-    pub frames: u64,
+    pub(crate) frame_rate_hz: f64,
+    pub(crate) frames: u64,
     /// Commands the unit accepted per second, over the same window, and
     /// what the link may spend in the protocol in force.
-    pub command_rate_per_s: f64,
-    pub command_budget_per_s: f64,
-    pub control_cycles: u64,
-    pub ptu: PtuHealth,
+    pub(crate) command_rate_per_s: f64,
+    pub(crate) command_budget_per_s: f64,
+    pub(crate) control_cycles: u64,
+    pub(crate) ptu: PtuHealth,
 }
 
 /// The target's state in head-frame angles (tracking controller): the
 /// azimuth includes the unit's mount yaw, the elevation is the tilt's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TargetEstimate {
-    pub azimuth_deg: f64,
-    pub elevation_deg: f64,
-    pub azimuth_speed_deg_s: f64,
-    pub elevation_speed_deg_s: f64,
+pub(crate) struct TargetEstimate {
+    pub(crate) azimuth_deg: f64,
+    pub(crate) elevation_deg: f64,
+    pub(crate) azimuth_speed_deg_s: f64,
+    pub(crate) elevation_speed_deg_s: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct HeadPosition {
+pub(crate) struct HeadPosition {
     /// False while the PTU link is down (the positions are the last known).
-    pub available: bool,
-    pub pan_pos: i32,
-    pub tilt_pos: i32,
-    pub pan_deg: f64,
-    pub tilt_deg: f64,
-    pub read_at_s: f64,
+    pub(crate) available: bool,
+    pub(crate) pan_pos: i32,
+    pub(crate) tilt_pos: i32,
+    pub(crate) pan_deg: f64,
+    pub(crate) tilt_deg: f64,
+    pub(crate) read_at_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PtuHealth {
+pub(crate) struct PtuHealth {
     /// "model" (simulated unit), "emulator" or the serial device.
-    pub link: String,
-    pub available: bool,
-    pub commands_applied: u64,
+    pub(crate) link: String,
+    pub(crate) available: bool,
+    pub(crate) commands_applied: u64,
     /// Commands the unit refused (an error reply or outside the soft limits).
-    pub commands_refused: u64,
+    pub(crate) commands_refused: u64,
     /// Times the link was lost since the start.
-    pub link_losses: u64,
+    pub(crate) link_losses: u64,
     /// The protocol in force ("binary", "ascii"; "unknown" until the unit
     /// is initialised) and the commands per second the link measured while
     /// busy (wire time included).
     #[serde(default)]
-    pub protocol: String,
+    pub(crate) protocol: String,
     #[serde(default)]
-    pub measured_commands_per_s: f64,
+    pub(crate) measured_commands_per_s: f64,
     /// Limit events the unit reported since the start (pan, tilt).
     #[serde(default)]
-    pub limit_events: [u64; 2],
+    pub(crate) limit_events: [u64; 2],
     /// The unit's `O` reply (supply voltage, temperature), when the driver
     /// has read it; `None` on the model and until then.
-    pub supply_v: Option<f64>,
-    pub temperature_f: Option<f64>,
+    pub(crate) supply_v: Option<f64>,
+    pub(crate) temperature_f: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct PlannerStatus {
+pub(crate) struct PlannerStatus {
     /// The last request to each side: (side, step, region).
-    pub last_requests: Vec<PlanRequest>,
+    pub(crate) last_requests: Vec<PlanRequest>,
     /// Summary of the planner's belief over the regions; `None` until the
     /// planner publishes it, and always with `planner.kind = "sweep"` (no belief).
-    pub belief: Option<BeliefSummary>,
+    pub(crate) belief: Option<BeliefSummary>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PlanRequest {
-    pub side: String,
-    pub step: u64,
-    pub region: usize,
+pub(crate) struct PlanRequest {
+    pub(crate) side: String,
+    pub(crate) step: u64,
+    pub(crate) region: usize,
     /// The horizon the planner's search reached for this request (the
     /// configured N unless the step's deadline cut it short); `None` for the
     /// sweep.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub horizon: Option<usize>,
+    pub(crate) horizon: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct BeliefSummary {
+pub(crate) struct BeliefSummary {
     /// Probability that the target is absent (region 0).
-    pub absent: f64,
+    pub(crate) absent: f64,
     /// The region (1..=M) most likely to hold the target, and its probability.
-    pub most_likely_region: usize,
-    pub most_likely_probability: f64,
+    pub(crate) most_likely_region: usize,
+    pub(crate) most_likely_probability: f64,
     /// Shannon entropy of the belief over 0..=M, bits: 0 when the planner is
     /// sure, log2(M + 1) when it knows nothing.
-    pub entropy_bits: f64,
+    pub(crate) entropy_bits: f64,
     /// Probability that the target is in a region some camera is assigned
     /// to now (the regions of the planner's last requests, each counted once).
-    pub in_view: f64,
+    pub(crate) in_view: f64,
 }
 
 /// The summary of a belief over regions 0..=M (pure); `None` for a belief
 /// with no region besides 0.
-pub fn summarise_belief(belief: &[f64], assigned: &[Option<usize>]) -> Option<BeliefSummary> {
+pub(crate) fn summarise_belief(
+    belief: &[f64],
+    assigned: &[Option<usize>],
+) -> Option<BeliefSummary> {
     let absent = *belief.first()?;
     let (most_likely_region, most_likely_probability) = belief
         .iter()
@@ -219,17 +222,17 @@ pub fn summarise_belief(belief: &[f64], assigned: &[Option<usize>]) -> Option<Be
 
 /// Something that happened.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Event {
-    pub t_s: f64,
+pub(crate) struct Event {
+    pub(crate) t_s: f64,
     /// The side it happened to, if any.
-    pub side: Option<String>,
+    pub(crate) side: Option<String>,
     #[serde(flatten)]
-    pub kind: EventKind,
+    pub(crate) kind: EventKind,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
-pub enum EventKind {
+pub(crate) enum EventKind {
     /// The controller entered a saccade mode (any mode whose name says so).
     SaccadeStart {
         mode: String,
@@ -272,21 +275,21 @@ pub enum EventKind {
 
 /// What one side's records say, and the events they imply (pure).
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SideWatch {
-    pub mode: Option<String>,
-    pub region: Option<usize>,
-    pub target_px: Option<[f64; 2]>,
+pub(crate) struct SideWatch {
+    pub(crate) mode: Option<String>,
+    pub(crate) region: Option<usize>,
+    pub(crate) target_px: Option<[f64; 2]>,
     /// While tracking: the target's pan and tilt and their speeds in the
     /// unit's positions (`p + e`, `p' + e'` of the tracker's state, 6.1).
-    pub target_pos: Option<[f64; 4]>,
+    pub(crate) target_pos: Option<[f64; 4]>,
     target_found: bool,
     cycles_without: u32,
-    pub cycles: u64,
+    pub(crate) cycles: u64,
 }
 
 impl SideWatch {
     /// One control cycle; returns the events it implies.
-    pub fn cycle(
+    pub(crate) fn cycle(
         &mut self,
         mode: &str,
         region: Option<usize>,
@@ -336,7 +339,7 @@ fn is_saccade(mode: &str) -> bool {
 }
 
 /// The events a change of PTU feedback implies (pure).
-pub fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKind> {
+pub(crate) fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKind> {
     let mut events = Vec::new();
     if !before.available && after.available {
         events.push(EventKind::PtuConnected);
@@ -362,7 +365,7 @@ pub fn feedback_events(before: &PtuFeedback, after: &PtuFeedback) -> Vec<EventKi
 
 /// Supply voltage and temperature (degrees Fahrenheit) from the unit's `O`
 /// reply, e.g. `Input 12 VDC @ 77 degF` (pure); `None` if it says otherwise.
-pub fn parse_health(reply: &str) -> Option<(f64, f64)> {
+pub(crate) fn parse_health(reply: &str) -> Option<(f64, f64)> {
     let words: Vec<&str> = reply.split_whitespace().collect();
     let before = |unit: &str| {
         words
@@ -378,13 +381,13 @@ pub fn parse_health(reply: &str) -> Option<(f64, f64)> {
 
 /// A rate over a sliding window of (time, count) samples (pure).
 #[derive(Debug, Clone)]
-pub struct RateMeter {
+pub(crate) struct RateMeter {
     window_s: f64,
     samples: std::collections::VecDeque<(f64, u64)>,
 }
 
 impl RateMeter {
-    pub fn new(window_s: f64) -> RateMeter {
+    pub(crate) fn new(window_s: f64) -> RateMeter {
         RateMeter {
             window_s,
             samples: std::collections::VecDeque::new(),
@@ -393,7 +396,7 @@ impl RateMeter {
 
     /// Adds a sample of a monotonic count; returns the rate per second over
     /// the window (0 until two samples span some time).
-    pub fn sample(&mut self, t_s: f64, count: u64) -> f64 {
+    pub(crate) fn sample(&mut self, t_s: f64, count: u64) -> f64 {
         self.samples.push_back((t_s, count));
         while self
             .samples
@@ -412,7 +415,7 @@ impl RateMeter {
 }
 
 /// One line for systemd's STATUS= (what `systemctl status` shows).
-pub fn status_line(snapshot: &StatusSnapshot) -> String {
+pub(crate) fn status_line(snapshot: &StatusSnapshot) -> String {
     let sides: Vec<String> = snapshot
         .sides
         .iter()
@@ -427,10 +430,10 @@ pub fn status_line(snapshot: &StatusSnapshot) -> String {
 }
 
 /// Room for the events a reader may fall behind by.
-pub const EVENT_QUEUE: usize = 256;
+pub(crate) const EVENT_QUEUE: usize = 256;
 
 /// Fed by the tasks through the record tap.
-pub struct StatusBoard {
+pub(crate) struct StatusBoard {
     side_names: Vec<String>,
     state: Mutex<BoardState>,
     events: broadcast::Sender<Event>,
@@ -444,7 +447,7 @@ struct BoardState {
 }
 
 impl StatusBoard {
-    pub fn new(side_names: Vec<String>) -> StatusBoard {
+    pub(crate) fn new(side_names: Vec<String>) -> StatusBoard {
         let (events, _) = broadcast::channel(EVENT_QUEUE);
         StatusBoard {
             state: Mutex::new(BoardState {
@@ -457,12 +460,12 @@ impl StatusBoard {
         }
     }
 
-    pub fn subscribe(&self) -> broadcast::Receiver<Event> {
+    pub(crate) fn subscribe(&self) -> broadcast::Receiver<Event> {
         self.events.subscribe()
     }
 
     /// Publishes an event (nobody listening is fine).
-    pub fn emit(&self, t_s: f64, side: Option<&str>, kind: EventKind) {
+    pub(crate) fn emit(&self, t_s: f64, side: Option<&str>, kind: EventKind) {
         let event = Event {
             t_s,
             side: side.map(str::to_string),
@@ -473,7 +476,7 @@ impl StatusBoard {
     }
 
     /// The side watches and the planner's last requests, as of now.
-    pub fn sides(&self) -> (Vec<SideWatch>, Vec<PlanRequest>) {
+    pub(crate) fn sides(&self) -> (Vec<SideWatch>, Vec<PlanRequest>) {
         match self.state.lock() {
             Ok(state) => (
                 state.sides.clone(),
@@ -484,7 +487,7 @@ impl StatusBoard {
     }
 
     /// The latest range, if any.
-    pub fn range(&self) -> Option<RangeStatus> {
+    pub(crate) fn range(&self) -> Option<RangeStatus> {
         self.state.lock().ok().and_then(|state| state.range.clone())
     }
 

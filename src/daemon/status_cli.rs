@@ -9,27 +9,27 @@ use std::time::Duration;
 use crate::daemon::status::{Event, StatusSnapshot};
 
 /// Where the service's socket is (systemd's `RuntimeDirectory=chameleon`).
-pub const DEFAULT_SOCKET: &str = "/run/chameleon/status.sock";
+pub(crate) const DEFAULT_SOCKET: &str = "/run/chameleon/status.sock";
 
 #[derive(Debug, clap::Args)]
 pub struct StatusArgs {
     /// The status socket of the running head.
     #[arg(long, value_name = "PATH", default_value = DEFAULT_SOCKET)]
-    pub socket: PathBuf,
+    pub(crate) socket: PathBuf,
     /// JSON lines (one snapshot, or one per update with --watch) for scripts.
     #[arg(long)]
-    pub json: bool,
+    pub(crate) json: bool,
     /// Follow: a new snapshot each time the status changes, until Ctrl-C.
     #[arg(long, conflicts_with = "events")]
-    pub watch: bool,
+    pub(crate) watch: bool,
     /// Follow the event stream (saccades, target found and lost, PTU errors
     /// and reconnects, configuration reloads) instead of the status.
     #[arg(long)]
-    pub events: bool,
+    pub(crate) events: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
-pub enum StatusClientError {
+pub(crate) enum StatusClientError {
     #[error(
         "cannot connect to the status socket {path}: {source} (is the head running, and are you in its group?)"
     )]
@@ -131,7 +131,7 @@ fn event_line(event: &Event) -> String {
 }
 
 /// The snapshot for a person.
-pub fn human(s: &StatusSnapshot) -> String {
+pub(crate) fn human(s: &StatusSnapshot) -> String {
     let mut out = format!(
         "chameleon {} at t = {:.1} s; configuration {} ({} reloads)\n",
         s.state, s.t_s, s.config, s.config_reloads

@@ -33,7 +33,7 @@ impl fmt::Display for StopReason {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct SideSummary {
-    pub name: String,
+    pub(crate) name: String,
     pub camera: CameraStats,
     pub vision: VisionStats,
     pub control: ControlStats,
@@ -41,10 +41,10 @@ pub struct SideSummary {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct RecordingSummary {
-    pub path: PathBuf,
-    pub stats: RecorderStats,
-    pub lost: u64,
+pub(crate) struct RecordingSummary {
+    pub(crate) path: PathBuf,
+    pub(crate) stats: RecorderStats,
+    pub(crate) lost: u64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -56,12 +56,12 @@ pub struct Summary {
     pub sides: Vec<SideSummary>,
     pub planner: PlannerStats,
     /// The range of a target two sides held (`range::task`).
-    pub range: RangeStats,
-    pub recording: Option<RecordingSummary>,
+    pub(crate) range: RangeStats,
+    pub(crate) recording: Option<RecordingSummary>,
     /// Tasks that panicked, with their message.
-    pub failures: Vec<String>,
+    pub(crate) failures: Vec<String>,
     /// Whether the graph held a simulated world (`head.backend = "sim"`).
-    pub simulated_world: bool,
+    pub(crate) simulated_world: bool,
 }
 
 impl Summary {

@@ -44,7 +44,7 @@ pub struct RunOptions {
 }
 
 /// Whether `--record` asks for MCAP (`.mcap`) rather than JSON lines.
-pub fn is_mcap(path: &std::path::Path) -> bool {
+pub(crate) fn is_mcap(path: &std::path::Path) -> bool {
     path.extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }

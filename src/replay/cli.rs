@@ -18,30 +18,30 @@ use crate::daemon::{self, RunOptions};
 pub struct SimArgs {
     /// The tracking scenario (TOML; see the README).
     #[arg(long, value_name = "FILE")]
-    pub scenario: PathBuf,
+    pub(crate) scenario: PathBuf,
     /// Keep the recording here (JSON lines).
     #[arg(long, value_name = "FILE")]
-    pub record: Option<PathBuf>,
+    pub(crate) record: Option<PathBuf>,
     /// Draw target and camera angle against time, saccades shaded (Fig. 7.5, 7.6).
     #[arg(long, value_name = "FILE.svg")]
-    pub plot: Option<PathBuf>,
+    pub(crate) plot: Option<PathBuf>,
     /// Print the figures as JSON.
     #[arg(long)]
-    pub json: bool,
+    pub(crate) json: bool,
 }
 
 /// The figures of one run.
 #[derive(Debug, Clone, Serialize)]
 pub struct SimReport {
-    pub scenario: String,
-    pub controller: &'static str,
-    pub duration_s: f64,
+    pub(crate) scenario: String,
+    pub(crate) controller: &'static str,
+    pub(crate) duration_s: f64,
     pub sides: Vec<SideReport>,
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SideReport {
-    pub side: String,
+    pub(crate) side: String,
     #[serde(flatten)]
     pub metrics: TrackingMetrics,
     /// What the PTU link did (the run's own counts, not the recording's).
@@ -56,7 +56,7 @@ pub struct LinkFigures {
     /// control rate.
     pub commands_per_s: f64,
     /// Position polls answered per second.
-    pub polls_per_s: f64,
+    pub(crate) polls_per_s: f64,
 }
 
 /// Runs a scenario and returns its figures; the recording is written to
@@ -142,7 +142,7 @@ pub fn simulate(
 }
 
 /// The tracking window in degrees (the first side's unit).
-pub fn tracking_window_deg(config: &crate::config::Config) -> f64 {
+pub(crate) fn tracking_window_deg(config: &crate::config::Config) -> f64 {
     let per_pos = config.sides.first().map_or(0.0514, |s| s.ptu.deg_per_pos());
     config.tracking_window_pos() * per_pos
 }

@@ -13,26 +13,26 @@ use crate::config::wrap_deg;
 
 /// One cycle of one side, as the metrics and the plots need it.
 #[derive(Debug, Clone, PartialEq)]
-pub struct CycleSample {
+pub(crate) struct CycleSample {
     /// Exposure time of the frame the cycle used, seconds.
-    pub t_s: f64,
-    pub mode: String,
+    pub(crate) t_s: f64,
+    pub(crate) mode: String,
     /// The head's true pan and tilt, degrees.
-    pub camera_deg: [f64; 2],
+    pub(crate) camera_deg: [f64; 2],
     /// The target's true direction in the unit's pan and tilt, degrees.
-    pub target_deg: Option<[f64; 2]>,
+    pub(crate) target_deg: Option<[f64; 2]>,
     /// Whether the target's centre was inside the frame.
-    pub in_fov: bool,
+    pub(crate) in_fov: bool,
     /// The pan law's input this cycle (the head acceleration it chose),
     /// positions/s^2; None when no law ran.
-    pub pan_input_pos_s2: Option<f64>,
+    pub(crate) pan_input_pos_s2: Option<f64>,
     /// The pan speed command sent this cycle, positions/s, if one was.
-    pub pan_command_pos_s: Option<f64>,
+    pub(crate) pan_command_pos_s: Option<f64>,
 }
 
 impl CycleSample {
     /// The true global errors `[Δψ, Δθ]`, degrees.
-    pub fn error_deg(&self) -> Option<[f64; 2]> {
+    pub(crate) fn error_deg(&self) -> Option<[f64; 2]> {
         self.target_deg.map(|t| {
             [
                 wrap_deg(t[0] - self.camera_deg[0]),
@@ -41,14 +41,14 @@ impl CycleSample {
         })
     }
 
-    pub fn is_tracking(&self) -> bool {
+    pub(crate) fn is_tracking(&self) -> bool {
         matches!(self.mode.as_str(), "pursuit" | "saccade" | "reacquire")
     }
 }
 
 /// Why the samples could not be read.
 #[derive(Debug, thiserror::Error)]
-pub enum RecordingError {
+pub(crate) enum RecordingError {
     #[error("line {line}: {message}")]
     Line { line: usize, message: String },
     #[error("the recording has no cycle of side \"{0}\" with the simulator's truth")]
@@ -57,7 +57,7 @@ pub enum RecordingError {
 
 /// The cycles of `side` from a recording (JSON lines), with the mount's yaw
 /// to put the target's azimuth in the unit's frame.
-pub fn samples_from_recording(
+pub(crate) fn samples_from_recording(
     text: &str,
     side: &str,
     mount_yaw_deg: f64,
@@ -128,23 +128,23 @@ pub struct TrackingMetrics {
     /// Time from the start to the first tracking cycle, seconds (None: never).
     pub acquired_after_s: Option<f64>,
     /// Seconds of tracking measured (from acquisition to the end).
-    pub tracked_s: f64,
+    pub(crate) tracked_s: f64,
     /// Fraction of that time with the target inside the tracking window
     /// (|Δψ| and |Δθ| within `window_deg`) and inside the field of view.
     pub in_window: f64,
     pub in_view: f64,
-    pub window_deg: f64,
+    pub(crate) window_deg: f64,
     pub saccades: usize,
     /// When each saccade started (exposure time of its first cycle's frame), seconds.
     pub saccade_starts_s: Vec<f64>,
     /// Each saccade's duration, seconds.
-    pub saccade_durations_s: Vec<f64>,
+    pub(crate) saccade_durations_s: Vec<f64>,
     /// Times the target was lost: an end of pursuit (for want of the target
     /// or into a saccade) not back in pursuit within [`LOSS_GRACE_S`], and
     /// every hand-back to scanning.
     pub losses: usize,
     /// Each reacquisition's duration (reacquire to pursuit), seconds.
-    pub reacquisition_s: Vec<f64>,
+    pub(crate) reacquisition_s: Vec<f64>,
     /// Times tracking handed back to scanning.
     pub handed_back: usize,
     /// RMS of the true error's norm over the pursuit cycles, degrees.
@@ -162,14 +162,14 @@ pub struct TrackingMetrics {
     pub pursuit_commands_per_s: f64,
     /// Seconds after the last change of mode (a transient's end) until the
     /// last pan speed command of the run; None without a command after it.
-    pub commanding_after_last_transient_s: Option<f64>,
+    pub(crate) commanding_after_last_transient_s: Option<f64>,
 }
 
 /// An end of pursuit that comes back to pursuit within this is not a loss.
-pub const LOSS_GRACE_S: f64 = 0.5;
+pub(crate) const LOSS_GRACE_S: f64 = 0.5;
 
 /// The figures of one side's samples, in time order.
-pub fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMetrics {
+pub(crate) fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMetrics {
     let first = samples.iter().position(CycleSample::is_tracking);
     let tracked = first.map_or(&samples[..0], |i| &samples[i..]);
     let mut m = TrackingMetrics {

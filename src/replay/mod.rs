@@ -9,5 +9,5 @@
 
 pub mod cli;
 pub mod metrics;
-pub mod plot;
+pub(crate) mod plot;
 pub mod scenario;

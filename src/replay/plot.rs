@@ -15,9 +15,9 @@ use crate::recorder::plot::{LEGEND_WIDTH, LegendEntry, broken_at_jumps, draw_leg
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot draw plot {path}: {message}")]
-pub struct PlotError {
-    pub path: String,
-    pub message: String,
+pub(crate) struct PlotError {
+    pub(crate) path: String,
+    pub(crate) message: String,
 }
 
 const TARGET: RGBColor = RGBColor(31, 119, 180);
@@ -27,7 +27,7 @@ const WRAP_JUMP_DEG: f64 = 180.0;
 /// The target's pan acceleration, degrees/s², by central differences of its
 /// true direction (simulation truth: exact but for the step): at the middle
 /// sample of every three with a target, none across a wrap.
-pub fn target_accel(samples: &[CycleSample]) -> Vec<(f64, f64)> {
+pub(crate) fn target_accel(samples: &[CycleSample]) -> Vec<(f64, f64)> {
     let points: Vec<(f64, f64)> = samples
         .iter()
         .filter_map(|s| s.target_deg.map(|t| (s.t_s, t[0])))
@@ -47,7 +47,7 @@ pub fn target_accel(samples: &[CycleSample]) -> Vec<(f64, f64)> {
 }
 
 /// The runs of each mode, in order: (from, to, mode).
-pub fn mode_runs(samples: &[CycleSample]) -> Vec<(f64, f64, String)> {
+pub(crate) fn mode_runs(samples: &[CycleSample]) -> Vec<(f64, f64, String)> {
     let mut runs: Vec<(f64, f64, String)> = Vec::new();
     for s in samples {
         match runs.last_mut() {
@@ -63,7 +63,7 @@ pub fn mode_runs(samples: &[CycleSample]) -> Vec<(f64, f64, String)> {
 }
 
 /// Draws one side's samples to an SVG file.
-pub fn draw_tracking(
+pub(crate) fn draw_tracking(
     samples: &[CycleSample],
     title: &str,
     window_deg: f64,

@@ -55,7 +55,7 @@ pub enum TrackingScenarioError {
 
 /// How the run starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Start {
+pub(crate) enum Start {
     /// The camera looks at the target at t = 0 (the seed's experiments).
     OnTarget,
     /// The planner has to find the target first.
@@ -66,9 +66,8 @@ pub enum Start {
 #[derive(Debug, Clone)]
 pub struct TrackingScenario {
     pub name: String,
-    pub path: PathBuf,
+    pub(crate) path: PathBuf,
     pub duration_s: f64,
-    pub start: Start,
     pub config: crate::config::Config,
 }
 
@@ -106,7 +105,10 @@ impl TrackingScenario {
         TrackingScenario::parse(&text, path, Some(overrides))
     }
 
-    pub fn from_toml(text: &str, path: &Path) -> Result<TrackingScenario, TrackingScenarioError> {
+    pub(crate) fn from_toml(
+        text: &str,
+        path: &Path,
+    ) -> Result<TrackingScenario, TrackingScenarioError> {
         TrackingScenario::parse(text, path, None)
     }
 
@@ -247,7 +249,6 @@ impl TrackingScenario {
             name,
             path: path.to_path_buf(),
             duration_s,
-            start,
             config,
         })
     }
