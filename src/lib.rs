@@ -15,7 +15,7 @@ pub mod messages;
 pub mod mpc;
 pub mod planner;
 pub mod ptu;
-pub mod range;
+pub(crate) mod range;
 pub mod recorder;
 pub mod replay;
 pub mod sim;

@@ -7,8 +7,8 @@
 //! Foxglove context, its WebSocket server and MCAP writer, and the task
 //! that feeds them without ever making a producer wait).
 
-pub mod summary_order;
-pub mod topics;
-pub mod view;
+pub(crate) mod summary_order;
+pub(crate) mod topics;
+pub(crate) mod view;
 
 pub use view::{LiveError, LiveStats, LiveView};

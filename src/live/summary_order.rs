@@ -20,7 +20,7 @@ const FOOTER_LEN: usize = 1 + 8 + 8 + 8 + 4;
 /// What is wrong with a file that should be MCAP.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("not a well-formed MCAP file: {0}")]
-pub struct SummaryOrderError(&'static str);
+pub(crate) struct SummaryOrderError(&'static str);
 
 fn u64_at(bytes: &[u8], at: usize) -> Option<u64> {
     let field = bytes.get(at..at + 8)?;
@@ -70,7 +70,7 @@ fn records(bytes: &[u8], start: usize, end: usize) -> Result<Vec<RecordSpan>, Su
 /// Sorts the summary's schema and channel records by id in `bytes` (a whole
 /// MCAP file) and rewrites the footer's summary CRC. A file without a summary
 /// is left as it is.
-pub fn sort_summary(bytes: &mut [u8]) -> Result<(), SummaryOrderError> {
+pub(crate) fn sort_summary(bytes: &mut [u8]) -> Result<(), SummaryOrderError> {
     let n = bytes.len();
     if n < MAGIC.len() * 2 + FOOTER_LEN || &bytes[n - MAGIC.len()..] != MAGIC {
         return Err(SummaryOrderError("no closing magic"));
@@ -116,7 +116,7 @@ pub fn sort_summary(bytes: &mut [u8]) -> Result<(), SummaryOrderError> {
 }
 
 /// [`sort_summary`] on a file in place.
-pub fn sort_summary_of_file(path: &std::path::Path) -> Result<(), String> {
+pub(crate) fn sort_summary_of_file(path: &std::path::Path) -> Result<(), String> {
     let mut bytes =
         std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     sort_summary(&mut bytes).map_err(|e| format!("{}: {e}", path.display()))?;

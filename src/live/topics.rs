@@ -19,33 +19,33 @@ use crate::recorder::format::{Cycle, End, Header, Plan};
 use crate::vision::geometry::{CameraPose, Intrinsics, direction};
 
 /// The frame the units stand on: x forward, y left, z up (as `vision::geometry`).
-pub const HEAD_FRAME: &str = "head";
+pub(crate) const HEAD_FRAME: &str = "head";
 /// How far from the head's centre the units stand, metres: only where the
 /// 3-D panel draws them (the thesis' head has both units on one bar).
-pub const UNIT_OFFSET_M: f64 = 0.15;
+pub(crate) const UNIT_OFFSET_M: f64 = 0.15;
 
 /// The topics of one side, in the order they are advertised.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct SideTopics {
+pub(crate) struct SideTopics {
     /// `RawImage` (`mono8`): every frame the camera delivered.
-    pub image: String,
+    pub(crate) image: String,
     /// `CameraCalibration`: the intrinsics, with every frame (the 3-D panel
     /// draws the field of view from it).
-    pub calibration: String,
+    pub(crate) calibration: String,
     /// `ImageAnnotations`: detection, tracking window, predicted and true target.
-    pub annotations: String,
+    pub(crate) annotations: String,
     /// `SideStatus`: the mode, the region and the reasons of mode changes.
-    pub status: String,
+    pub(crate) status: String,
     /// `SideNumbers`: errors, speeds and commands, for plot panels.
-    pub numbers: String,
+    pub(crate) numbers: String,
     /// Names of the transforms' frames.
-    pub base_frame: String,
-    pub camera_frame: String,
-    pub optical_frame: String,
+    pub(crate) base_frame: String,
+    pub(crate) camera_frame: String,
+    pub(crate) optical_frame: String,
 }
 
 impl SideTopics {
-    pub fn new(side: &str) -> SideTopics {
+    pub(crate) fn new(side: &str) -> SideTopics {
         SideTopics {
             image: format!("/{side}/image"),
             calibration: format!("/{side}/calibration"),
@@ -60,134 +60,134 @@ impl SideTopics {
 }
 
 /// Topics shared by the sides.
-pub const TRANSFORMS_TOPIC: &str = "/tf";
-pub const BELIEF_TOPIC: &str = "/planner/belief";
-pub const PLAN_TOPIC: &str = "/planner/plan";
-pub const HEADER_TOPIC: &str = "/chameleon/header";
-pub const END_TOPIC: &str = "/chameleon/end";
-pub use crate::recorder::format::RECORD_TOPIC;
+pub(crate) const TRANSFORMS_TOPIC: &str = "/tf";
+pub(crate) const BELIEF_TOPIC: &str = "/planner/belief";
+pub(crate) const PLAN_TOPIC: &str = "/planner/plan";
+pub(crate) const HEADER_TOPIC: &str = "/chameleon/header";
+pub(crate) const END_TOPIC: &str = "/chameleon/end";
+pub(crate) use crate::recorder::format::RECORD_TOPIC;
 
 /// One side's state in one control cycle: what a state-transition or table
 /// panel shows.
 #[derive(Debug, Clone, PartialEq, foxglove::Encode)]
-pub struct SideStatus {
-    pub t_s: f64,
-    pub side: String,
+pub(crate) struct SideStatus {
+    pub(crate) t_s: f64,
+    pub(crate) side: String,
     /// `idle`, `scan_saccade`, `inspect`, `pursuit`, `saccade`, `reacquire`.
-    pub mode: String,
+    pub(crate) mode: String,
     /// The planner's region the side is on or going to; -1: none yet.
-    pub region: i64,
+    pub(crate) region: i64,
     /// The mode changes of this cycle with their reasons, `from -> to: reason`, in order.
-    pub transitions: Vec<String>,
+    pub(crate) transitions: Vec<String>,
     /// The last reason given for a mode change on this side (kept between cycles).
-    pub last_reason: String,
-    pub frame: u64,
-    pub frames_dropped: u64,
+    pub(crate) last_reason: String,
+    pub(crate) frame: u64,
+    pub(crate) frames_dropped: u64,
     /// False while the PTU link is down.
-    pub link_available: bool,
+    pub(crate) link_available: bool,
     /// Whether vision found the target in this cycle's frame.
-    pub detected: bool,
+    pub(crate) detected: bool,
 }
 
 /// One side's numbers in one control cycle, for plot panels. Absent fields
 /// had no value this cycle (no measurement, not tracking, no command).
 #[derive(Debug, Clone, PartialEq, foxglove::Encode)]
-pub struct SideNumbers {
-    pub t_s: f64,
+pub(crate) struct SideNumbers {
+    pub(crate) t_s: f64,
     /// Where the driver last read the unit, positions.
-    pub pan_pos: f64,
-    pub tilt_pos: f64,
+    pub(crate) pan_pos: f64,
+    pub(crate) tilt_pos: f64,
     /// The tracking error e = t - p per axis, positions, and its rate, positions/s (6.1).
-    pub pan_error_pos: Option<f64>,
-    pub tilt_error_pos: Option<f64>,
-    pub pan_error_rate_pos_s: Option<f64>,
-    pub tilt_error_rate_pos_s: Option<f64>,
+    pub(crate) pan_error_pos: Option<f64>,
+    pub(crate) tilt_error_pos: Option<f64>,
+    pub(crate) pan_error_rate_pos_s: Option<f64>,
+    pub(crate) tilt_error_rate_pos_s: Option<f64>,
     /// The head acceleration each law chose, positions/s^2.
-    pub pan_accel_pos_s2: Option<f64>,
-    pub tilt_accel_pos_s2: Option<f64>,
+    pub(crate) pan_accel_pos_s2: Option<f64>,
+    pub(crate) tilt_accel_pos_s2: Option<f64>,
     /// The speed each law wished, positions/s.
-    pub pan_speed_wish_pos_s: Option<f64>,
-    pub tilt_speed_wish_pos_s: Option<f64>,
+    pub(crate) pan_speed_wish_pos_s: Option<f64>,
+    pub(crate) tilt_speed_wish_pos_s: Option<f64>,
     /// The commands sent this cycle: a speed (positions/s) or a position target.
-    pub pan_speed_command_pos_s: Option<f64>,
-    pub tilt_speed_command_pos_s: Option<f64>,
-    pub pan_position_command_pos: Option<f64>,
-    pub tilt_position_command_pos: Option<f64>,
+    pub(crate) pan_speed_command_pos_s: Option<f64>,
+    pub(crate) tilt_speed_command_pos_s: Option<f64>,
+    pub(crate) pan_position_command_pos: Option<f64>,
+    pub(crate) tilt_position_command_pos: Option<f64>,
     /// The measured errors in the camera frame, degrees (Fig. 6.1b), and the detector's score.
-    pub delta_psi_deg: Option<f64>,
-    pub delta_theta_deg: Option<f64>,
-    pub detection_score: Option<f64>,
+    pub(crate) delta_psi_deg: Option<f64>,
+    pub(crate) delta_theta_deg: Option<f64>,
+    pub(crate) detection_score: Option<f64>,
     /// Simulation only: the head's true angles and the target's true direction, degrees.
-    pub true_pan_deg: Option<f64>,
-    pub true_tilt_deg: Option<f64>,
-    pub target_azimuth_deg: Option<f64>,
-    pub target_elevation_deg: Option<f64>,
+    pub(crate) true_pan_deg: Option<f64>,
+    pub(crate) true_tilt_deg: Option<f64>,
+    pub(crate) target_azimuth_deg: Option<f64>,
+    pub(crate) target_elevation_deg: Option<f64>,
 }
 
 /// The planner's belief over the regions (chapter 5).
 #[derive(Debug, Clone, PartialEq, foxglove::Encode)]
-pub struct PlannerBelief {
-    pub t_s: f64,
+pub(crate) struct PlannerBelief {
+    pub(crate) t_s: f64,
     /// Probability of each region, index 0 being "outside every region".
-    pub belief: Vec<f64>,
+    pub(crate) belief: Vec<f64>,
     /// The region each side was last sent to, in side order; -1: not yet.
-    pub assigned: Vec<i64>,
+    pub(crate) assigned: Vec<i64>,
     /// The most probable region.
-    pub most_probable: i64,
+    pub(crate) most_probable: i64,
 }
 
 /// The planner sent a side to a region.
 #[derive(Debug, Clone, PartialEq, foxglove::Encode)]
-pub struct PlannerStep {
-    pub t_s: f64,
-    pub side: String,
-    pub step: u64,
-    pub region: u64,
-    pub azimuth_deg: f64,
-    pub elevation_deg: f64,
+pub(crate) struct PlannerStep {
+    pub(crate) t_s: f64,
+    pub(crate) side: String,
+    pub(crate) step: u64,
+    pub(crate) region: u64,
+    pub(crate) azimuth_deg: f64,
+    pub(crate) elevation_deg: f64,
 }
 
 /// What the recording is: the first message of every recording.
 #[derive(Debug, Clone, PartialEq, foxglove::Encode)]
-pub struct RunHeader {
+pub(crate) struct RunHeader {
     /// `chameleon-mcap`, and its version (docs/recording.md).
-    pub format: String,
-    pub format_version: u32,
+    pub(crate) format: String,
+    pub(crate) format_version: u32,
     /// The binary's version (`CARGO_PKG_VERSION`).
-    pub chameleon_version: String,
+    pub(crate) chameleon_version: String,
     /// When the run started, seconds since the Unix epoch.
-    pub start_unix_s: f64,
-    pub seed: u64,
-    pub sides: Vec<String>,
-    pub frame_rate_hz: f64,
+    pub(crate) start_unix_s: f64,
+    pub(crate) seed: u64,
+    pub(crate) sides: Vec<String>,
+    pub(crate) frame_rate_hz: f64,
     /// `virtual` or `wall`.
-    pub time: String,
+    pub(crate) time: String,
     /// Where the configuration came from.
-    pub config_origin: String,
+    pub(crate) config_origin: String,
     /// The configuration as read, when it was read from a file or the embedded default.
-    pub config_text: String,
+    pub(crate) config_text: String,
     /// The whole validated configuration, defaults filled in.
-    pub config_resolved: String,
+    pub(crate) config_resolved: String,
 }
 
 /// The last message: why the run stopped.
 #[derive(Debug, Clone, PartialEq, foxglove::Encode)]
-pub struct RunEnd {
-    pub t_s: f64,
-    pub reason: String,
+pub(crate) struct RunEnd {
+    pub(crate) t_s: f64,
+    pub(crate) reason: String,
     /// Records the JSON-lines recorder could not queue.
-    pub records_lost: u64,
+    pub(crate) records_lost: u64,
     /// Records and frames the live view or MCAP writer could not queue.
-    pub live_lost: u64,
+    pub(crate) live_lost: u64,
 }
 
-pub const MCAP_FORMAT: &str = "chameleon-mcap";
+pub(crate) const MCAP_FORMAT: &str = "chameleon-mcap";
 /// Bumped when a topic's meaning changes; topics and fields are only ever
 /// added within a version.
-pub const MCAP_VERSION: u32 = 1;
+pub(crate) const MCAP_VERSION: u32 = 1;
 
 /// Nanoseconds since the Unix epoch of run time `t_s`.
-pub fn unix_nanos(start_unix_s: f64, t_s: f64) -> u64 {
+pub(crate) fn unix_nanos(start_unix_s: f64, t_s: f64) -> u64 {
     let nanos = ((start_unix_s + t_s) * 1e9).round();
     if nanos.is_finite() && nanos > 0.0 {
         nanos as u64
@@ -207,19 +207,19 @@ fn color(r: f64, g: f64, b: f64, a: f64) -> Color {
 
 /// What the conversion needs to know of one side.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SideGeometry {
-    pub name: String,
-    pub mount_yaw_deg: f64,
-    pub deg_per_pos: f64,
-    pub intrinsics: Intrinsics,
-    pub width_px: u32,
-    pub height_px: u32,
+pub(crate) struct SideGeometry {
+    pub(crate) name: String,
+    pub(crate) mount_yaw_deg: f64,
+    pub(crate) deg_per_pos: f64,
+    pub(crate) intrinsics: Intrinsics,
+    pub(crate) width_px: u32,
+    pub(crate) height_px: u32,
     /// Half the tracking window, positions (`mpc.pursuit.window_pos`).
-    pub window_pos: f64,
+    pub(crate) window_pos: f64,
 }
 
 impl SideGeometry {
-    pub fn new(side: &SideConfig, window_pos: f64) -> SideGeometry {
+    pub(crate) fn new(side: &SideConfig, window_pos: f64) -> SideGeometry {
         SideGeometry {
             name: side.name.clone(),
             mount_yaw_deg: side.mount_yaw_deg,
@@ -236,7 +236,7 @@ impl SideGeometry {
         }
     }
 
-    pub fn all(config: &Config) -> Vec<SideGeometry> {
+    pub(crate) fn all(config: &Config) -> Vec<SideGeometry> {
         let window = config.tracking_window_pos();
         config
             .sides
@@ -255,7 +255,7 @@ impl SideGeometry {
 }
 
 /// A frame as Foxglove's `RawImage`, grey one byte per pixel.
-pub fn image(frame: &Frame, topics: &SideTopics, nanos: u64) -> RawImage {
+pub(crate) fn image(frame: &Frame, topics: &SideTopics, nanos: u64) -> RawImage {
     RawImage {
         timestamp: Some(timestamp(nanos)),
         frame_id: topics.optical_frame.clone(),
@@ -269,7 +269,11 @@ pub fn image(frame: &Frame, topics: &SideTopics, nanos: u64) -> RawImage {
 
 /// The pinhole intrinsics as Foxglove's `CameraCalibration` (ROS conventions:
 /// `K` row-major 3x3, `P` 3x4, no distortion model beyond `plumb_bob`).
-pub fn calibration(side: &SideGeometry, topics: &SideTopics, nanos: u64) -> CameraCalibration {
+pub(crate) fn calibration(
+    side: &SideGeometry,
+    topics: &SideTopics,
+    nanos: u64,
+) -> CameraCalibration {
     let i = side.intrinsics;
     CameraCalibration {
         timestamp: Some(timestamp(nanos)),
@@ -300,7 +304,7 @@ fn quaternion(rotation: &Rotation3<f64>) -> Quaternion {
 /// place and mount yaw), the base to the camera (pan about z, then tilt, as
 /// `CameraPose::head_from_camera`), the camera to its optical frame (z along
 /// the line of sight, x right, y down: what `CameraCalibration` assumes).
-pub fn transforms(
+pub(crate) fn transforms(
     side: &SideGeometry,
     topics: &SideTopics,
     pan_pos: f64,
@@ -367,7 +371,7 @@ fn pixel_of(side: &SideGeometry, pan_pos: f64, tilt_pos: f64, az: f64, el: f64) 
 /// target the tracking law predicts (orange circle, at the head's angle plus
 /// the law's error e), the true target (blue cross, simulation only) and the
 /// mode as text.
-pub fn annotations(side: &SideGeometry, cycle: &Cycle, nanos: u64) -> ImageAnnotations {
+pub(crate) fn annotations(side: &SideGeometry, cycle: &Cycle, nanos: u64) -> ImageAnnotations {
     let stamp = Some(timestamp(nanos));
     let i = side.intrinsics;
     let mut circles = Vec::new();
@@ -480,7 +484,7 @@ fn mode_name(cycle: &Cycle) -> String {
 
 /// The cycle's mode and reasons; `last_reason` is the side's latest reason
 /// before this cycle, returned updated.
-pub fn status(cycle: &Cycle, last_reason: &str) -> SideStatus {
+pub(crate) fn status(cycle: &Cycle, last_reason: &str) -> SideStatus {
     let transitions: Vec<String> = cycle
         .track
         .iter()
@@ -507,7 +511,7 @@ pub fn status(cycle: &Cycle, last_reason: &str) -> SideStatus {
 }
 
 /// The cycle's numbers.
-pub fn numbers(cycle: &Cycle) -> SideNumbers {
+pub(crate) fn numbers(cycle: &Cycle) -> SideNumbers {
     let track = cycle.track.as_deref();
     let state = |axis: usize| track.map(|t| t.state[axis]);
     let mut commands = [None::<f64>; 4]; // pan speed, tilt speed, pan position, tilt position
@@ -553,7 +557,7 @@ pub fn numbers(cycle: &Cycle) -> SideNumbers {
     }
 }
 
-pub fn belief(report: &BeliefReport) -> PlannerBelief {
+pub(crate) fn belief(report: &BeliefReport) -> PlannerBelief {
     let most_probable = report
         .belief
         .iter()
@@ -572,7 +576,7 @@ pub fn belief(report: &BeliefReport) -> PlannerBelief {
     }
 }
 
-pub fn plan(plan: &Plan) -> PlannerStep {
+pub(crate) fn plan(plan: &Plan) -> PlannerStep {
     PlannerStep {
         t_s: plan.t_s,
         side: plan.side.clone(),
@@ -583,7 +587,7 @@ pub fn plan(plan: &Plan) -> PlannerStep {
     }
 }
 
-pub fn header(header: &Header) -> RunHeader {
+pub(crate) fn header(header: &Header) -> RunHeader {
     RunHeader {
         format: MCAP_FORMAT.into(),
         format_version: MCAP_VERSION,
@@ -599,7 +603,7 @@ pub fn header(header: &Header) -> RunHeader {
     }
 }
 
-pub fn end(end: &End, live_lost: u64) -> RunEnd {
+pub(crate) fn end(end: &End, live_lost: u64) -> RunEnd {
     RunEnd {
         t_s: end.t_s,
         reason: end.reason.clone(),

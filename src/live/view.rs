@@ -33,14 +33,14 @@ use crate::recorder::format::Record;
 use crate::recorder::task::{RecordTap, Truths};
 
 /// Room for a second or so of both sides' records and frames.
-pub const EVENT_QUEUE: usize = 256;
+pub(crate) const EVENT_QUEUE: usize = 256;
 /// Messages queued per WebSocket client before its oldest are dropped. Small:
 /// a frame is tens of kilobytes.
-pub const CLIENT_BACKLOG: usize = 64;
+pub(crate) const CLIENT_BACKLOG: usize = 64;
 
 /// What the live task is fed.
 #[derive(Debug)]
-pub enum LiveEvent {
+pub(crate) enum LiveEvent {
     Record(Box<Record>),
     Frame(usize, Frame),
     Belief(BeliefReport),
@@ -65,7 +65,7 @@ pub enum LiveError {
 }
 
 /// The producers' end: sees every record on the producer's task.
-pub struct LiveTap {
+pub(crate) struct LiveTap {
     events: mpsc::Sender<LiveEvent>,
     lost: Arc<AtomicU64>,
 }
@@ -129,11 +129,11 @@ impl Mcap {
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct LiveStats {
     /// Messages logged (to every sink).
-    pub messages: u64,
+    pub(crate) messages: u64,
     /// Records and frames that found the queue full.
-    pub lost: u64,
+    pub(crate) lost: u64,
     /// Why the MCAP file could not be closed, if it could not.
-    pub error: Option<String>,
+    pub(crate) error: Option<String>,
 }
 
 impl LiveView {
@@ -182,7 +182,7 @@ impl LiveView {
     }
 
     /// The tap for the record sink; `None` once the task is spawned.
-    pub fn tap(&self) -> Option<Arc<LiveTap>> {
+    pub(crate) fn tap(&self) -> Option<Arc<LiveTap>> {
         self.events.as_ref().map(|(sender, _)| {
             Arc::new(LiveTap {
                 events: sender.clone(),
@@ -193,7 +193,7 @@ impl LiveView {
 
     /// Spawns the task and one forwarder per camera, on the current runtime.
     /// The task ends when every tap, camera and the planner have gone.
-    pub fn spawn(
+    pub(crate) fn spawn(
         &mut self,
         frames: Vec<watch::Receiver<Option<Frame>>>,
         mut belief: watch::Receiver<Option<BeliefReport>>,

@@ -5,5 +5,5 @@
 //! on the sightings every side's vision sends and records each range
 //! (`recorder::format::RangeRecord`), which the live status shows.
 
-pub mod pairing;
-pub mod task;
+pub(crate) mod pairing;
+pub(crate) mod task;

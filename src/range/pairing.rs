@@ -29,31 +29,31 @@ const KEPT_PER_SIDE: usize = 8;
 
 /// Two lines that miss each other by more than this many standard deviations
 /// of their miss distance look at different things.
-pub const MISS_GATE_SIGMA: f64 = 5.0;
+pub(crate) const MISS_GATE_SIGMA: f64 = 5.0;
 
 /// Where one side's unit sits on the head.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SideGeometry {
-    pub name: String,
-    pub mount_yaw_deg: f64,
-    pub position_m: [f64; 3],
+pub(crate) struct SideGeometry {
+    pub(crate) name: String,
+    pub(crate) mount_yaw_deg: f64,
+    pub(crate) position_m: [f64; 3],
 }
 
 /// One range: the two frames it comes from and the triangulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RangeFix {
-    pub sides: [SideIndex; 2],
-    pub frames: [u64; 2],
+pub(crate) struct RangeFix {
+    pub(crate) sides: [SideIndex; 2],
+    pub(crate) frames: [u64; 2],
     /// The later of the two frames' exposures.
-    pub captured: Duration,
-    pub range: Range,
+    pub(crate) captured: Duration,
+    pub(crate) range: Range,
     /// The angle between the two lines of sight, degrees.
-    pub vergence_deg: f64,
+    pub(crate) vergence_deg: f64,
 }
 
 /// Why a pair of sightings of the target gave no range.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Refusal {
+pub(crate) enum Refusal {
     Triangulation(TriangulationError),
     /// The lines miss each other by `miss_m`, `sigmas` standard deviations.
     NotTheSameTarget {
@@ -64,14 +64,14 @@ pub enum Refusal {
 
 /// What one sighting led to.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct Outcome {
-    pub fixes: Vec<RangeFix>,
-    pub refused: Vec<Refusal>,
+pub(crate) struct Outcome {
+    pub(crate) fixes: Vec<RangeFix>,
+    pub(crate) refused: Vec<Refusal>,
 }
 
 /// The pairing state of a head's sides.
 #[derive(Debug, Clone)]
-pub struct StereoRange {
+pub(crate) struct StereoRange {
     sides: Vec<SideGeometry>,
     angle_std_rad: f64,
     /// Frames exposed closer than this are of one instant.
@@ -82,7 +82,7 @@ pub struct StereoRange {
 impl StereoRange {
     /// `frame_period` is the cameras' (half of it pairs frames);
     /// `direction_std_deg` one line of sight's noise per axis.
-    pub fn new(
+    pub(crate) fn new(
         sides: Vec<SideGeometry>,
         direction_std_deg: f64,
         frame_period: Duration,
@@ -97,7 +97,7 @@ impl StereoRange {
     }
 
     /// The head-frame direction of a sighting's target, if it saw one.
-    pub fn line_of_sight(&self, sighting: &Sighting) -> Option<Vector3<f64>> {
+    pub(crate) fn line_of_sight(&self, sighting: &Sighting) -> Option<Vector3<f64>> {
         let side = self.sides.get(sighting.side)?;
         let ([pan_deg, tilt_deg], [psi, theta]) = (sighting.head_pose_deg?, sighting.measured_deg?);
         let pose = CameraPose {
@@ -110,7 +110,7 @@ impl StereoRange {
 
     /// Takes one side's sighting; returns the ranges it completes (one per
     /// other side holding the target at the same instant) and the refusals.
-    pub fn step(&mut self, sighting: Sighting) -> Outcome {
+    pub(crate) fn step(&mut self, sighting: Sighting) -> Outcome {
         let mut outcome = Outcome::default();
         let Some(kept) = self.recent.get_mut(sighting.side) else {
             return outcome;

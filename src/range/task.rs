@@ -16,26 +16,26 @@ use crate::range::pairing::{RangeFix, StereoRange};
 use crate::recorder::format::{RangeRecord, Record};
 use crate::recorder::task::RecordSink;
 
-pub struct RangeTask {
-    pub clock: Clock,
-    pub stereo: StereoRange,
-    pub side_names: Vec<String>,
-    pub sightings: mpsc::Receiver<Sighting>,
-    pub records: RecordSink,
-    pub cancel: CancellationToken,
+pub(crate) struct RangeTask {
+    pub(crate) clock: Clock,
+    pub(crate) stereo: StereoRange,
+    pub(crate) side_names: Vec<String>,
+    pub(crate) sightings: mpsc::Receiver<Sighting>,
+    pub(crate) records: RecordSink,
+    pub(crate) cancel: CancellationToken,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct RangeStats {
-    pub sightings: u64,
-    pub ranges: u64,
+pub(crate) struct RangeStats {
+    pub(crate) sightings: u64,
+    pub(crate) ranges: u64,
     /// Pairs of sightings of one instant that gave no range (parallel lines,
     /// lines meeting behind a unit, or missing each other: not one target).
-    pub refused: u64,
+    pub(crate) refused: u64,
 }
 
 impl RangeTask {
-    pub async fn run(mut self) -> RangeStats {
+    pub(crate) async fn run(mut self) -> RangeStats {
         let mut stats = RangeStats::default();
         loop {
             let sighting = tokio::select! {
