@@ -20,22 +20,22 @@ use crate::vision::geometry::CameraMount;
 pub struct CalibrateArgs {
     /// Configuration file (its side's camera gives the starting intrinsics).
     #[arg(long, value_name = "FILE")]
-    pub config: PathBuf,
+    pub(crate) config: PathBuf,
     /// The side to calibrate.
     #[arg(long, value_name = "NAME")]
-    pub side: String,
+    pub(crate) side: String,
     /// Half-range of the pan grid, degrees.
     #[arg(long, default_value_t = 30.0)]
-    pub pan_half_deg: f64,
+    pub(crate) pan_half_deg: f64,
     /// Half-range of the tilt grid, degrees (clipped to the unit's limits).
     #[arg(long, default_value_t = 25.0)]
-    pub tilt_half_deg: f64,
+    pub(crate) tilt_half_deg: f64,
     /// Fit k3 as well (very wide lenses).
     #[arg(long)]
-    pub fit_k3: bool,
+    pub(crate) fit_k3: bool,
     /// Print the result as JSON.
     #[arg(long)]
-    pub json: bool,
+    pub(crate) json: bool,
 }
 
 /// The grid for a camera of this field of view: a step of at most a fifth of the view,

@@ -28,14 +28,14 @@ use crate::vision::geometry::{
 
 /// The unit's reported angles at one pose, degrees.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct UnitPose {
-    pub pan_deg: f64,
-    pub tilt_deg: f64,
+pub(crate) struct UnitPose {
+    pub(crate) pan_deg: f64,
+    pub(crate) tilt_deg: f64,
 }
 
 impl UnitPose {
     /// Rotation from the unit frame at this pose to the unit's base frame.
-    pub fn base_from_unit(&self) -> Rotation3<f64> {
+    pub(crate) fn base_from_unit(&self) -> Rotation3<f64> {
         CameraPose {
             mount_yaw_deg: 0.0,
             pan_deg: self.pan_deg,
@@ -47,42 +47,42 @@ impl UnitPose {
 
 /// Patch `patch` seen at pixel (u, v) at pose `pose`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Observation {
-    pub pose: usize,
-    pub patch: usize,
-    pub u_px: f64,
-    pub v_px: f64,
+pub(crate) struct Observation {
+    pub(crate) pose: usize,
+    pub(crate) patch: usize,
+    pub(crate) u_px: f64,
+    pub(crate) v_px: f64,
 }
 
 /// Everything the fit needs.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FitInput {
-    pub width_px: u32,
-    pub height_px: u32,
-    pub poses: Vec<UnitPose>,
-    pub observations: Vec<Observation>,
+pub(crate) struct FitInput {
+    pub(crate) width_px: u32,
+    pub(crate) height_px: u32,
+    pub(crate) poses: Vec<UnitPose>,
+    pub(crate) observations: Vec<Observation>,
     /// The starting point: the configured intrinsics (distortion and mount start at 0).
-    pub initial: Intrinsics,
+    pub(crate) initial: Intrinsics,
     /// Fit k3 too (wide lenses); else it stays 0.
-    pub fit_k3: bool,
+    pub(crate) fit_k3: bool,
 }
 
 /// What the fit must reach to be accepted.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Acceptance {
-    pub min_poses: usize,
+pub(crate) struct Acceptance {
+    pub(crate) min_poses: usize,
     /// Spread of the poses, degrees, in pan and in tilt.
-    pub min_pan_span_deg: f64,
-    pub min_tilt_span_deg: f64,
+    pub(crate) min_pan_span_deg: f64,
+    pub(crate) min_tilt_span_deg: f64,
     /// Patches seen at `min_poses_per_patch` poses or more.
-    pub min_patches: usize,
-    pub min_poses_per_patch: usize,
-    pub max_median_px: f64,
-    pub max_worst_px: f64,
+    pub(crate) min_patches: usize,
+    pub(crate) min_poses_per_patch: usize,
+    pub(crate) max_median_px: f64,
+    pub(crate) max_worst_px: f64,
     /// Standard errors beyond which a parameter is not determined by the data.
-    pub max_focal_std_fraction: f64,
-    pub max_centre_std_px: f64,
-    pub max_rotation_std_deg: f64,
+    pub(crate) max_focal_std_fraction: f64,
+    pub(crate) max_centre_std_px: f64,
+    pub(crate) max_rotation_std_deg: f64,
 }
 
 impl Default for Acceptance {
@@ -108,33 +108,33 @@ impl Default for Acceptance {
 
 /// A parameter with its standard error.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimate {
-    pub value: f64,
-    pub std: f64,
+pub(crate) struct Estimate {
+    pub(crate) value: f64,
+    pub(crate) std: f64,
 }
 
 /// The accepted fit.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Calibration {
-    pub model: CameraModel,
+pub(crate) struct Calibration {
+    pub(crate) model: CameraModel,
     /// fx, fy, cx, cy, k1, k2, p1, p2, k3, roll, pitch, yaw with standard errors (k3's is 0
     /// when it was not fitted).
-    pub parameters: Vec<(&'static str, Estimate)>,
+    pub(crate) parameters: Vec<(&'static str, Estimate)>,
     /// Reprojection residuals, pixels.
-    pub median_px: f64,
-    pub worst_px: f64,
-    pub observations: usize,
+    pub(crate) median_px: f64,
+    pub(crate) worst_px: f64,
+    pub(crate) observations: usize,
     /// Observations left out as outliers (a patch the tracker lost).
-    pub outliers: usize,
-    pub patches: usize,
-    pub poses: usize,
+    pub(crate) outliers: usize,
+    pub(crate) patches: usize,
+    pub(crate) poses: usize,
     /// Directions of the patches in the unit's base frame (azimuth, elevation), degrees.
-    pub patch_directions_deg: Vec<(f64, f64)>,
+    pub(crate) patch_directions_deg: Vec<(f64, f64)>,
 }
 
 /// Why a calibration is refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum CalibrationError {
+pub(crate) enum CalibrationError {
     #[error(
         "too few poses: {have}, at least {need} spread over {pan_span:.0}+ degrees of pan and \
          {tilt_span:.0}+ degrees of tilt are needed (found {have_pan:.1} and {have_tilt:.1})"
@@ -404,7 +404,7 @@ fn median(values: &[f64]) -> f64 {
 
 /// Fits the camera (module doc), or says why the observations cannot give a trustworthy
 /// one.
-pub fn fit(input: &FitInput, accept: &Acceptance) -> Result<Calibration, CalibrationError> {
+pub(crate) fn fit(input: &FitInput, accept: &Acceptance) -> Result<Calibration, CalibrationError> {
     let pan_span = span(input.poses.iter().map(|p| p.pan_deg));
     let tilt_span = span(input.poses.iter().map(|p| p.tilt_deg));
     if input.poses.len() < accept.min_poses
@@ -574,7 +574,7 @@ pub fn fit(input: &FitInput, accept: &Acceptance) -> Result<Calibration, Calibra
 
 impl Calibration {
     /// The `[side.NAME.camera]` keys to paste.
-    pub fn toml(&self, side: &str) -> String {
+    pub(crate) fn toml(&self, side: &str) -> String {
         let m = &self.model;
         let (i, d, r) = (&m.intrinsics, &m.distortion, &m.mount);
         format!(
@@ -600,7 +600,8 @@ impl Calibration {
 
 /// Where a model puts patch direction `d` (base frame) at pose `pose`: the observation a
 /// perfect tracker would make. For tests and the simulated shell.
-pub fn predict(model: &CameraModel, pose: &UnitPose, d: &Vector3<f64>) -> Option<[f64; 2]> {
+#[cfg(test)]
+pub(crate) fn predict(model: &CameraModel, pose: &UnitPose, d: &Vector3<f64>) -> Option<[f64; 2]> {
     let [u, v] = model.project(&(pose.base_from_unit().inverse() * d))?;
     Some([u, v])
 }

@@ -7,6 +7,6 @@
 //! tests calibrate against known truth.
 
 pub mod cli;
-pub mod fit;
-pub mod patches;
-pub mod sim;
+pub(crate) mod fit;
+pub(crate) mod patches;
+pub(crate) mod sim;

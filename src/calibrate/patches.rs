@@ -17,23 +17,23 @@
 
 /// What the detector and tracker use.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PatchSettings {
+pub(crate) struct PatchSettings {
     /// The template is (2 h + 1) pixels square.
-    pub template_half_px: usize,
+    pub(crate) template_half_px: usize,
     /// Patches closer than this are not both kept.
-    pub min_separation_px: f64,
+    pub(crate) min_separation_px: f64,
     /// No patch centre nearer the border than this.
-    pub border_px: f64,
+    pub(crate) border_px: f64,
     /// The coarse search covers +- this around the prediction.
-    pub search_half_px: usize,
+    pub(crate) search_half_px: usize,
     /// Band-pass response (grey levels) below which a spot is too faint to track.
-    pub min_response_grey: f64,
+    pub(crate) min_response_grey: f64,
     /// At most this many patches.
-    pub max_patches: usize,
+    pub(crate) max_patches: usize,
     /// Blur of the band-pass, pixels (the smaller of the two Gaussians).
-    pub blur_px: f64,
+    pub(crate) blur_px: f64,
     /// A match is kept when the RMS difference to the template is below this.
-    pub max_rms_grey: f64,
+    pub(crate) max_rms_grey: f64,
 }
 
 impl Default for PatchSettings {
@@ -53,28 +53,19 @@ impl Default for PatchSettings {
 
 /// A grey frame as floats.
 #[derive(Debug, Clone)]
-pub struct Frame {
-    pub width: usize,
-    pub height: usize,
-    pub grey: Vec<f64>,
+pub(crate) struct Frame {
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) grey: Vec<f64>,
 }
 
 impl Frame {
-    /// `None` when the pixel count is not width * height.
-    pub fn from_bytes(width: usize, height: usize, pixels: &[u8]) -> Option<Frame> {
-        (pixels.len() == width * height).then(|| Frame {
-            width,
-            height,
-            grey: pixels.iter().map(|&p| f64::from(p)).collect(),
-        })
-    }
-
     fn at(&self, u: usize, v: usize) -> f64 {
         self.grey[v * self.width + u]
     }
 
     /// Bilinear sample; `None` outside.
-    pub fn sample(&self, u: f64, v: f64) -> Option<f64> {
+    pub(crate) fn sample(&self, u: f64, v: f64) -> Option<f64> {
         if !(u >= 0.0 && v >= 0.0) {
             return None;
         }
@@ -128,7 +119,7 @@ impl Frame {
 }
 
 /// Centres of the spots worth tracking in a frame, strongest first (module doc).
-pub fn detect(frame: &Frame, s: &PatchSettings) -> Vec<[f64; 2]> {
+pub(crate) fn detect(frame: &Frame, s: &PatchSettings) -> Vec<[f64; 2]> {
     let narrow = frame.blurred(s.blur_px);
     let wide = frame.blurred(1.6 * s.blur_px);
     let band: Vec<f64> = narrow
@@ -189,7 +180,7 @@ pub fn detect(frame: &Frame, s: &PatchSettings) -> Vec<[f64; 2]> {
 
 /// A patch's template, sampled around its sub-pixel centre.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Patch {
+pub(crate) struct Patch {
     half: usize,
     values: Vec<f64>,
     weights: Vec<f64>,
@@ -197,7 +188,7 @@ pub struct Patch {
 
 impl Patch {
     /// The template centred at `at`; `None` too near the border.
-    pub fn cut(frame: &Frame, at: [f64; 2], s: &PatchSettings) -> Option<Patch> {
+    pub(crate) fn cut(frame: &Frame, at: [f64; 2], s: &PatchSettings) -> Option<Patch> {
         let half = s.template_half_px;
         let n = 2 * half + 1;
         let sigma = 0.5 * half as f64;
@@ -235,7 +226,12 @@ impl Patch {
 
     /// Where the patch is in `frame`, searched around `guess` (module doc); `None` when
     /// it is not there (left the image, occluded, or matched poorly).
-    pub fn locate(&self, frame: &Frame, guess: [f64; 2], s: &PatchSettings) -> Option<[f64; 2]> {
+    pub(crate) fn locate(
+        &self,
+        frame: &Frame,
+        guess: [f64; 2],
+        s: &PatchSettings,
+    ) -> Option<[f64; 2]> {
         // Coarse: the best whole pixel of the window.
         let r = s.search_half_px as isize;
         let mut best: Option<(f64, [f64; 2])> = None;

@@ -15,7 +15,7 @@ use super::patches::{Frame, Patch, PatchSettings, detect};
 use crate::vision::geometry::{CameraModel, GeometryError, Intrinsics, direction};
 
 /// A rotation stage with a camera on it: moves, reports where it is, takes a frame.
-pub trait Stage {
+pub(crate) trait Stage {
     /// Goes to `pose` and waits until still; returns the angles the unit reports and a
     /// frame taken there.
     fn capture(&mut self, pose: UnitPose) -> anyhow::Result<(UnitPose, Frame)>;
@@ -23,7 +23,7 @@ pub trait Stage {
 
 /// The grid of poses: `pans` at each of `tilts`, in serpentine order so that each move
 /// is one step (patches move little between frames).
-pub fn grid(pans: &[f64], tilts: &[f64]) -> Vec<UnitPose> {
+pub(crate) fn grid(pans: &[f64], tilts: &[f64]) -> Vec<UnitPose> {
     let mut out = Vec::new();
     for (row, &tilt_deg) in tilts.iter().enumerate() {
         let mut line: Vec<f64> = pans.to_vec();
@@ -39,7 +39,7 @@ pub fn grid(pans: &[f64], tilts: &[f64]) -> Vec<UnitPose> {
 }
 
 /// `count` evenly spaced values over [-half, half].
-pub fn steps(half: f64, count: usize) -> Vec<f64> {
+pub(crate) fn steps(half: f64, count: usize) -> Vec<f64> {
     if count < 2 {
         return vec![0.0];
     }
@@ -50,7 +50,7 @@ pub fn steps(half: f64, count: usize) -> Vec<f64> {
 
 /// Steps the stage through `poses`, tracking every patch from the frame it was first
 /// found in (module doc).
-pub fn collect(
+pub(crate) fn collect(
     stage: &mut dyn Stage,
     poses: &[UnitPose],
     width_px: u32,
@@ -139,7 +139,7 @@ pub fn collect(
 /// A static scene of Gaussian spots (bright and dark) on a plain background, fixed in
 /// the unit's base frame.
 #[derive(Debug, Clone)]
-pub struct SpotScene {
+pub(crate) struct SpotScene {
     /// Direction, contrast (grey levels, signed).
     spots: Vec<(Vector3<f64>, f64)>,
     /// `1 / sigma^2` of a spot, sigma in radians: `exp(-(1 - cos a) / sigma^2)` is the
@@ -151,7 +151,12 @@ pub struct SpotScene {
 impl SpotScene {
     /// `count` spots of angular size `sigma_deg`, spread over +-80 degrees of azimuth and
     /// +-60 of elevation, at least `min_separation_deg` apart; from `seed`.
-    pub fn random(count: usize, sigma_deg: f64, min_separation_deg: f64, seed: u64) -> SpotScene {
+    pub(crate) fn random(
+        count: usize,
+        sigma_deg: f64,
+        min_separation_deg: f64,
+        seed: u64,
+    ) -> SpotScene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut spots: Vec<(Vector3<f64>, f64)> = Vec::new();
         let cos_sep = min_separation_deg.to_radians().cos();
@@ -174,7 +179,8 @@ impl SpotScene {
     }
 
     /// A scene with nothing to track.
-    pub fn plain() -> SpotScene {
+    #[cfg(test)]
+    pub(crate) fn plain() -> SpotScene {
         SpotScene {
             spots: Vec::new(),
             inv_sigma2: 1.0,
@@ -186,7 +192,7 @@ impl SpotScene {
 /// The simulated stage: a camera of known model on a unit that goes exactly where it is
 /// sent, sensor noise on every frame.
 #[derive(Debug, Clone)]
-pub struct SimStage {
+pub(crate) struct SimStage {
     scene: SpotScene,
     truth: CameraModel,
     width: usize,
@@ -198,7 +204,7 @@ pub struct SimStage {
 }
 
 impl SimStage {
-    pub fn new(
+    pub(crate) fn new(
         scene: SpotScene,
         truth: &CameraModel,
         width: u32,

@@ -19,11 +19,9 @@ const NOISE_TABLE_LEN: usize = 1 << 14;
 
 #[derive(Debug, Clone)]
 pub struct Renderer {
-    pub width: u32,
-    pub height: u32,
-    pub intrinsics: Intrinsics,
-    /// The intrinsics and the lens distortion the rays were computed with.
-    model: CameraModel,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+    pub(crate) intrinsics: Intrinsics,
     rays: Vec<Vector3<f64>>,
     target_cos_radius: f64,
     target_grey: f64,
@@ -36,7 +34,7 @@ pub struct Renderer {
 }
 
 /// The target as the renderer needs it: a head-frame unit direction.
-pub type TargetDirection = Option<Vector3<f64>>;
+pub(crate) type TargetDirection = Option<Vector3<f64>>;
 
 impl Renderer {
     pub fn new(
@@ -118,7 +116,6 @@ impl Renderer {
             width,
             height,
             intrinsics: model.intrinsics,
-            model,
             rays,
             target_cos_radius: target_radius_deg.to_radians().cos(),
             target_grey: f64::from(target_grey),
@@ -126,11 +123,6 @@ impl Renderer {
             exposure_sum: Vec::new(),
             background_cache: None,
         }
-    }
-
-    /// The camera model the frames are rendered with.
-    pub fn model(&self) -> &CameraModel {
-        &self.model
     }
 
     /// Renders one frame into `out` (resized to width * height).
@@ -169,7 +161,7 @@ impl Renderer {
     /// the camera's and the target's motion during the exposure), then the
     /// sensor noise is added once. Equal consecutive instants are rendered
     /// once with their weight, so a still head costs one render.
-    pub fn render_exposure(
+    pub(crate) fn render_exposure(
         &mut self,
         instants: &[(CameraPose, TargetDirection)],
         background: &Background,

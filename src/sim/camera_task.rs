@@ -36,24 +36,24 @@ use crate::vision::frame_recording::FrameRecording;
 use crate::vision::geometry::{CameraMount, Distortion, GeometryError};
 use crate::vision::setup::camera_model;
 
-pub struct SimCameraTask {
-    pub side: SideIndex,
-    pub side_name: String,
-    pub clock: Clock,
-    pub period: Duration,
-    pub latency_frames: u32,
+pub(crate) struct SimCameraTask {
+    pub(crate) side: SideIndex,
+    pub(crate) side_name: String,
+    pub(crate) clock: Clock,
+    pub(crate) period: Duration,
+    pub(crate) latency_frames: u32,
     /// Exposure time (`sim.plant.exposure_s`): the frame timestamped at `t`
     /// was exposed over `[t - exposure, t]` (motion blur). Zero: an instant.
-    pub exposure: Duration,
-    pub renderer: Renderer,
-    pub scene: SharedScene,
-    pub seed: u64,
-    pub frames: watch::Sender<Option<Frame>>,
+    pub(crate) exposure: Duration,
+    pub(crate) renderer: Renderer,
+    pub(crate) scene: SharedScene,
+    pub(crate) seed: u64,
+    pub(crate) frames: watch::Sender<Option<Frame>>,
     /// Writes every delivered frame (`--record-frames`).
-    pub recording: Option<FrameRecording>,
+    pub(crate) recording: Option<FrameRecording>,
     /// Where the truth of every delivered frame goes.
-    pub truth: RecordSink,
-    pub cancel: CancellationToken,
+    pub(crate) truth: RecordSink,
+    pub(crate) cancel: CancellationToken,
 }
 
 /// The longest time between two instants of a blurred exposure: the plant's
@@ -75,20 +75,20 @@ fn exposure_instants(end: Duration, exposure: Duration) -> Vec<Duration> {
 }
 
 /// What a simulated camera is built from, beyond the configuration.
-pub struct SimCameraInputs {
-    pub index: SideIndex,
-    pub clock: Clock,
-    pub scene: SharedScene,
-    pub frames: watch::Sender<Option<Frame>>,
-    pub recording: Option<FrameRecording>,
-    pub truth: RecordSink,
-    pub cancel: CancellationToken,
+pub(crate) struct SimCameraInputs {
+    pub(crate) index: SideIndex,
+    pub(crate) clock: Clock,
+    pub(crate) scene: SharedScene,
+    pub(crate) frames: watch::Sender<Option<Frame>>,
+    pub(crate) recording: Option<FrameRecording>,
+    pub(crate) truth: RecordSink,
+    pub(crate) cancel: CancellationToken,
 }
 
 impl SimCameraTask {
     /// The simulated camera of side `inputs.index` (`camera.source = "sim"`):
     /// its renderer from the side's camera model and `[sim]`.
-    pub fn from_config(
+    pub(crate) fn from_config(
         config: &Config,
         inputs: SimCameraInputs,
     ) -> Result<SimCameraTask, GeometryError> {
@@ -138,7 +138,7 @@ impl SimCameraTask {
         })
     }
 
-    pub async fn run(mut self) -> CameraStats {
+    pub(crate) async fn run(mut self) -> CameraStats {
         let mut stats = CameraStats::default();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ (0x6361_6d00 + self.side as u64));
         let mut in_flight: VecDeque<(Frame, FrameTruth)> = VecDeque::new();

@@ -31,19 +31,19 @@ use crate::ptu::driver::scheduler::{ControlMode, Exchange, Scheduler, SchedulerS
 use crate::ptu::feedback::{Outcome, Reading, account};
 use crate::sim::scene::SharedScene;
 
-pub struct SimLinkTask {
-    pub side: SideIndex,
-    pub clock: Clock,
+pub(crate) struct SimLinkTask {
+    pub(crate) side: SideIndex,
+    pub(crate) clock: Clock,
     /// The unit: speed bounds, protocol and budgets.
-    pub unit: PtuConfig,
-    pub scene: SharedScene,
-    pub commands: mpsc::Receiver<PtuCommand>,
-    pub feedback: watch::Sender<PtuFeedback>,
-    pub cancel: CancellationToken,
+    pub(crate) unit: PtuConfig,
+    pub(crate) scene: SharedScene,
+    pub(crate) commands: mpsc::Receiver<PtuCommand>,
+    pub(crate) feedback: watch::Sender<PtuFeedback>,
+    pub(crate) cancel: CancellationToken,
 }
 
 impl SimLinkTask {
-    pub async fn run(mut self) -> LinkStats {
+    pub(crate) async fn run(mut self) -> LinkStats {
         let mut stats = LinkStats::default();
         let binary = self.unit.protocol != PtuProtocol::Ascii;
         let mut state = self.initial_feedback(binary);

@@ -12,9 +12,9 @@
 //! real head holds no simulated world.
 
 pub mod camera;
-pub mod camera_task;
-pub mod link;
-pub mod ptu_emulated;
-pub mod scene;
-pub mod target;
+pub(crate) mod camera_task;
+pub(crate) mod link;
+pub(crate) mod ptu_emulated;
+pub(crate) mod scene;
+pub(crate) mod target;
 pub mod world;

@@ -51,7 +51,7 @@ use crate::sim::scene::SharedScene;
 /// Homing time of the emulated unit at power-up, seconds of the emulator's
 /// own clock before the run (a real D46 takes several; the wait is what
 /// matters, not its length).
-pub const HOMING_S: f64 = 2.0;
+pub(crate) const HOMING_S: f64 = 2.0;
 
 /// How far back a pose can still be asked for exactly.
 const KEEP: Duration = Duration::from_secs(1);
@@ -59,7 +59,7 @@ const KEEP: Duration = Duration::from_secs(1);
 /// The emulated unit's pose at any run time, from the copies of its motion
 /// model the emulator kept after every change.
 #[derive(Debug, Clone)]
-pub struct MotionTrack {
+pub(crate) struct MotionTrack {
     /// Emulator time at the run's time 0.
     offset: Duration,
     /// Copies in time order (each at its `SimPtu::time`).
@@ -74,7 +74,7 @@ pub struct MotionTrack {
 impl MotionTrack {
     /// A track starting with `copies` (at least one: the unit as it is at
     /// the run's time 0, `offset` on the emulator's clock).
-    pub fn new(offset: Duration, first: SimPtu, copies: Vec<SimPtu>) -> MotionTrack {
+    pub(crate) fn new(offset: Duration, first: SimPtu, copies: Vec<SimPtu>) -> MotionTrack {
         let mut track = MotionTrack {
             offset,
             copies: VecDeque::from([first]),
@@ -86,19 +86,20 @@ impl MotionTrack {
     }
 
     /// The emulator time at the run's time 0.
-    pub fn offset(&self) -> Duration {
+    #[cfg(test)]
+    pub(crate) fn offset(&self) -> Duration {
         self.offset
     }
 
     /// Adds the copies the emulator made since the last call.
-    pub fn extend(&mut self, copies: Vec<SimPtu>) {
+    pub(crate) fn extend(&mut self, copies: Vec<SimPtu>) {
         self.copies.extend(copies);
     }
 
     /// The unit at run time `t`. Exact for any time not more than [`KEEP`]
     /// before the latest one asked (the cameras ask in time order); an older
     /// time gets the oldest copy kept.
-    pub fn at(&mut self, t: Duration) -> &SimPtu {
+    pub(crate) fn at(&mut self, t: Duration) -> &SimPtu {
         let te = t + self.offset;
         while self.copies.len() > 1 && self.copies[1].time() + KEEP <= te {
             self.copies.pop_front();
@@ -121,7 +122,7 @@ impl MotionTrack {
 }
 
 /// An emulated unit initialised through the driver session, before the run.
-pub struct EmulatedUnit {
+pub(crate) struct EmulatedUnit {
     session: Session<EmulatorLink>,
     /// Emulator time at the run's time 0.
     offset: Duration,
@@ -168,7 +169,7 @@ impl EmulatedUnit {
     ///
     /// `plant` says how the emulated motors and the host really behave apart
     /// from the unit's figures (`[sim.plant]`); `seed` draws its jitter.
-    pub fn prepare(
+    pub(crate) fn prepare(
         unit: &PtuConfig,
         start: (i32, i32),
         plant: &crate::config::PlantConfig,
@@ -222,29 +223,29 @@ impl EmulatedUnit {
     }
 
     /// What the link knows at the run's time 0.
-    pub fn feedback(&self) -> PtuFeedback {
+    pub(crate) fn feedback(&self) -> PtuFeedback {
         self.feedback
     }
 }
 
 /// The link task of a side whose unit is emulated in virtual time.
-pub struct EmulatedLinkTask {
-    pub side: SideIndex,
-    pub side_name: String,
-    pub clock: Clock,
+pub(crate) struct EmulatedLinkTask {
+    pub(crate) side: SideIndex,
+    pub(crate) side_name: String,
+    pub(crate) clock: Clock,
     /// The configured unit (soft limits, budgets, baud).
-    pub config: PtuConfig,
-    pub unit: EmulatedUnit,
+    pub(crate) config: PtuConfig,
+    pub(crate) unit: EmulatedUnit,
     /// The scene renders from the unit's motion track, extended here.
-    pub scene: SharedScene,
-    pub commands: mpsc::Receiver<PtuCommand>,
-    pub feedback: watch::Sender<PtuFeedback>,
-    pub health: watch::Sender<Option<String>>,
-    pub cancel: CancellationToken,
+    pub(crate) scene: SharedScene,
+    pub(crate) commands: mpsc::Receiver<PtuCommand>,
+    pub(crate) feedback: watch::Sender<PtuFeedback>,
+    pub(crate) health: watch::Sender<Option<String>>,
+    pub(crate) cancel: CancellationToken,
 }
 
 impl EmulatedLinkTask {
-    pub async fn run(mut self) -> LinkStats {
+    pub(crate) async fn run(mut self) -> LinkStats {
         let mut stats = LinkStats::default();
         let mut state = self.unit.feedback;
         let binary = state.protocol == LinkProtocol::Binary;

@@ -23,7 +23,7 @@ use crate::sim::world::Background;
 use crate::vision::geometry::{CameraPose, direction};
 
 /// Where a side's true pose comes from.
-pub enum ScenePtu {
+pub(crate) enum ScenePtu {
     /// The model, commanded through the simulated link.
     Model(SimPtu),
     /// An emulated unit on a pty, commanded by the serial driver.
@@ -39,7 +39,7 @@ pub enum ScenePtu {
     },
 }
 
-pub struct SimScene {
+pub(crate) struct SimScene {
     ptus: Vec<ScenePtu>,
     mounts_deg: Vec<f64>,
     /// Each unit's position on the head, metres (`mount_position_m`).
@@ -52,17 +52,17 @@ pub struct SimScene {
 
 /// A snapshot of what is true at one time for one side.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SideTruth {
-    pub pose: CameraPose,
+pub(crate) struct SideTruth {
+    pub(crate) pose: CameraPose,
     /// Head-frame (azimuth, elevation) of the target as this side's camera
     /// sees it from its unit's position, degrees.
-    pub target_deg: Option<(f64, f64)>,
+    pub(crate) target_deg: Option<(f64, f64)>,
     /// The target's position, head frame, metres (`None`: infinitely far).
-    pub target_position_m: Option<[f64; 3]>,
+    pub(crate) target_position_m: Option<[f64; 3]>,
 }
 
 impl SideTruth {
-    pub fn target_direction(&self) -> Option<Vector3<f64>> {
+    pub(crate) fn target_direction(&self) -> Option<Vector3<f64>> {
         self.target_deg.map(|(az, el)| direction(az, el))
     }
 }
@@ -70,7 +70,7 @@ impl SideTruth {
 impl SimScene {
     /// The scene with model units for every side; [`SimScene::emulate`]
     /// replaces one by an emulator.
-    pub fn new(config: &Config) -> SimScene {
+    pub(crate) fn new(config: &Config) -> SimScene {
         let mut target =
             SimTarget::new(&config.sim.target.motion, &config.regions, config.sim.seed);
         // Where each unit starts: at 0, or looking at the target's first
@@ -115,19 +115,19 @@ impl SimScene {
         }
     }
 
-    pub fn background(&self) -> &Background {
+    pub(crate) fn background(&self) -> &Background {
         &self.background
     }
 
     /// Makes `side` an emulated unit.
-    pub fn emulate(&mut self, side: SideIndex, emulator: Arc<PtyEmulator>) {
+    pub(crate) fn emulate(&mut self, side: SideIndex, emulator: Arc<PtyEmulator>) {
         if let Some(slot) = self.ptus.get_mut(side) {
             *slot = ScenePtu::Emulated(emulator);
         }
     }
 
     /// Makes `side` an emulated unit in virtual time, seen through its motion track.
-    pub fn track(&mut self, side: SideIndex, track: MotionTrack) {
+    pub(crate) fn track(&mut self, side: SideIndex, track: MotionTrack) {
         if let Some(slot) = self.ptus.get_mut(side) {
             *slot = ScenePtu::Track(track);
         }
@@ -135,14 +135,14 @@ impl SimScene {
 
     /// Adds the emulator's latest motion copies to `side`'s track (a side
     /// without one ignores them).
-    pub fn extend_track(&mut self, side: SideIndex, copies: Vec<SimPtu>) {
+    pub(crate) fn extend_track(&mut self, side: SideIndex, copies: Vec<SimPtu>) {
         if let Some(ScenePtu::Track(track)) = self.ptus.get_mut(side) {
             track.extend(copies);
         }
     }
 
     /// Makes `side` a unit known only by what its driver reports.
-    pub fn report(
+    pub(crate) fn report(
         &mut self,
         side: SideIndex,
         feedback: watch::Receiver<PtuFeedback>,
@@ -157,7 +157,7 @@ impl SimScene {
     }
 
     /// The pose of a side's camera and the target at time `t`.
-    pub fn truth(&mut self, side: SideIndex, t: Duration) -> SideTruth {
+    pub(crate) fn truth(&mut self, side: SideIndex, t: Duration) -> SideTruth {
         let (pan_deg, tilt_deg) = match &mut self.ptus[side] {
             ScenePtu::Model(ptu) => {
                 ptu.advance_to(t);
@@ -199,7 +199,7 @@ impl SimScene {
         }
     }
 
-    pub fn apply(
+    pub(crate) fn apply(
         &mut self,
         side: SideIndex,
         t: Duration,
@@ -213,7 +213,7 @@ impl SimScene {
     }
 
     /// The unit's reported (integer) positions at time `t`.
-    pub fn positions(&mut self, side: SideIndex, t: Duration) -> (i32, i32) {
+    pub(crate) fn positions(&mut self, side: SideIndex, t: Duration) -> (i32, i32) {
         use crate::messages::Axis;
         let read = |ptu: &SimPtu| {
             (
@@ -238,17 +238,17 @@ impl SimScene {
 
 /// The scene as the tasks share it.
 #[derive(Clone)]
-pub struct SharedScene(Arc<Mutex<SimScene>>);
+pub(crate) struct SharedScene(Arc<Mutex<SimScene>>);
 
 impl SharedScene {
-    pub fn new(scene: SimScene) -> SharedScene {
+    pub(crate) fn new(scene: SimScene) -> SharedScene {
         SharedScene(Arc::new(Mutex::new(scene)))
     }
 
     /// Locks the scene. A task that panicked while holding it cannot leave it
     /// half-updated (every update is a plain assignment of finished values),
     /// so a poisoned lock is simply taken over.
-    pub fn lock(&self) -> MutexGuard<'_, SimScene> {
+    pub(crate) fn lock(&self) -> MutexGuard<'_, SimScene> {
         self.0
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner())

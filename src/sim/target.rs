@@ -19,7 +19,7 @@ use crate::config::{AxisScript, MarkovTargetConfig, RangeScript, RingRegions, Ta
 use crate::vision::geometry::{azimuth_elevation, direction};
 
 /// Position of one scripted axis at time `t_s`, degrees.
-pub fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
+pub(crate) fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
     match script {
         AxisScript::Constant { deg } => *deg,
         AxisScript::Sinusoid {
@@ -41,7 +41,7 @@ pub fn axis_position_deg(script: &AxisScript, t_s: f64) -> f64 {
 }
 
 /// The target's distance from the head frame's origin at time `t_s`, metres.
-pub fn range_m(script: &RangeScript, t_s: f64) -> f64 {
+pub(crate) fn range_m(script: &RangeScript, t_s: f64) -> f64 {
     match script {
         RangeScript::Constant { m } => *m,
         RangeScript::Waypoints { points_s_m } => waypoint_position(points_s_m, t_s),
@@ -51,7 +51,7 @@ pub fn range_m(script: &RangeScript, t_s: f64) -> f64 {
 /// The head-frame (azimuth, elevation), degrees, of a target in direction
 /// `(azimuth_deg, elevation_deg)` from the head frame's origin at `range_m`,
 /// seen from `from_m`; and the target's position, metres.
-pub fn line_of_sight(
+pub(crate) fn line_of_sight(
     (azimuth_deg, elevation_deg): (f64, f64),
     range_m: f64,
     from_m: &[f64; 3],
@@ -78,7 +78,7 @@ fn waypoint_position(points: &[(f64, f64)], t_s: f64) -> f64 {
 }
 
 #[derive(Debug, Clone)]
-pub struct MarkovTarget {
+pub(crate) struct MarkovTarget {
     params: MarkovTargetConfig,
     ring: RingRegions,
     rng: ChaCha8Rng,
@@ -89,7 +89,7 @@ pub struct MarkovTarget {
 }
 
 impl MarkovTarget {
-    pub fn new(params: MarkovTargetConfig, ring: RingRegions, seed: u64) -> MarkovTarget {
+    pub(crate) fn new(params: MarkovTargetConfig, ring: RingRegions, seed: u64) -> MarkovTarget {
         // Its own stream, so that adding noise elsewhere never moves the target.
         let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7a29_6e74_5f6d_6b76);
         MarkovTarget {
@@ -103,7 +103,8 @@ impl MarkovTarget {
     }
 
     /// The region the target is in (0: absent).
-    pub fn region(&self) -> usize {
+    #[cfg(test)]
+    pub(crate) fn region(&self) -> usize {
         self.region
     }
 
@@ -152,13 +153,13 @@ impl MarkovTarget {
 
 /// The simulated target.
 #[derive(Debug, Clone)]
-pub enum SimTarget {
+pub(crate) enum SimTarget {
     Scripted { pan: AxisScript, tilt: AxisScript },
     Markov(Box<MarkovTarget>),
 }
 
 impl SimTarget {
-    pub fn new(motion: &TargetMotion, ring: &RingRegions, seed: u64) -> SimTarget {
+    pub(crate) fn new(motion: &TargetMotion, ring: &RingRegions, seed: u64) -> SimTarget {
         match motion {
             TargetMotion::Markov(params) => SimTarget::Markov(Box::new(MarkovTarget::new(
                 params.clone(),
@@ -174,7 +175,7 @@ impl SimTarget {
 
     /// Head-frame (azimuth, elevation) at `t`, or `None` when absent. Times
     /// must not go backwards for a Markov target (it is advanced, not replayed).
-    pub fn direction_at(&mut self, t: Duration) -> Option<(f64, f64)> {
+    pub(crate) fn direction_at(&mut self, t: Duration) -> Option<(f64, f64)> {
         match self {
             SimTarget::Scripted { pan, tilt } => {
                 let t_s = t.as_secs_f64();

@@ -53,7 +53,7 @@ impl Background {
     }
 
     /// Grey level of the background in head-frame unit direction `d`.
-    pub fn grey(&self, d: &Vector3<f64>) -> f64 {
+    pub(crate) fn grey(&self, d: &Vector3<f64>) -> f64 {
         let (mean, contrast) = self.region_stats[self.region_of(d.y.atan2(d.x))];
         let cell = |c: f64| (floor_i64(c * self.inv_cell) as u64) & 0x1f_ffff;
         let key = cell(d.x) << 42 | cell(d.y) << 21 | cell(d.z);
