@@ -10,14 +10,14 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Back-and-forth raster over each camera's reachable list.
-pub struct SweepScanner {
+pub(crate) struct SweepScanner {
     reachable: Vec<Vec<usize>>,
     /// Per camera: index in its list and direction (+1 or -1).
     state: Vec<(usize, bool)>,
 }
 
 impl SweepScanner {
-    pub fn new(model: &ScanModel) -> Self {
+    pub(crate) fn new(model: &ScanModel) -> Self {
         let reachable: Vec<Vec<usize>> =
             model.cameras.iter().map(|c| c.reachable.clone()).collect();
         let state = model
@@ -57,13 +57,13 @@ impl Scanner for SweepScanner {
 }
 
 /// Uniformly random reachable region per camera.
-pub struct RandomScanner {
+pub(crate) struct RandomScanner {
     reachable: Vec<Vec<usize>>,
     rng: ChaCha8Rng,
 }
 
 impl RandomScanner {
-    pub fn new(model: &ScanModel, seed: u64) -> Self {
+    pub(crate) fn new(model: &ScanModel, seed: u64) -> Self {
         RandomScanner {
             reachable: model.cameras.iter().map(|c| c.reachable.clone()).collect(),
             rng: ChaCha8Rng::seed_from_u64(seed),

@@ -58,7 +58,7 @@ fn normalise_in_place(p: &mut [f64]) -> f64 {
 /// K of (5.5) is the inverse of that actual mass, so the result sums to 1 up to rounding
 /// whatever small error the input carried. When the mass is 0 the observation is impossible
 /// and `p` is left as it is.
-pub fn no_detection_in_place(p: &mut [f64], i: usize, d: f64) -> f64 {
+pub(crate) fn no_detection_in_place(p: &mut [f64], i: usize, d: f64) -> f64 {
     if 1.0 - d * p[i] <= 0.0 {
         return 0.0;
     }
@@ -73,7 +73,11 @@ pub fn no_detection_in_place(p: &mut [f64], i: usize, d: f64) -> f64 {
 
 /// (5.9) without the prediction: applies T for every region of `inspected` (any order, with
 /// repeats) in ascending region order and returns P_f, the product of the normalisers.
-pub fn joint_no_detection_in_place(p: &mut [f64], inspected: &[usize], detection: &[f64]) -> f64 {
+pub(crate) fn joint_no_detection_in_place(
+    p: &mut [f64],
+    inspected: &[usize],
+    detection: &[f64],
+) -> f64 {
     let mut sorted = inspected.to_vec();
     sorted.sort_unstable();
     let mut pf = 1.0;
@@ -115,7 +119,7 @@ impl Belief {
     }
 
     /// Everything on region `i` (5.7).
-    pub fn certain(i: usize, size: usize) -> Self {
+    pub(crate) fn certain(i: usize, size: usize) -> Self {
         let mut p = vec![0.0; size];
         p[i.min(size - 1)] = 1.0;
         Belief { p }
@@ -125,17 +129,14 @@ impl Belief {
         &self.p
     }
 
-    pub fn len(&self) -> usize {
+    #[cfg(test)]
+    pub(crate) fn len(&self) -> usize {
         self.p.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.p.is_empty()
     }
 
     /// (5.1): `P <- A P`, renormalised by the actual sum so that A's rounding (its columns sum
     /// to 1 only up to rounding) cannot accumulate over days of steps.
-    pub fn predict(&mut self, a: &TransitionMatrix) {
+    pub(crate) fn predict(&mut self, a: &TransitionMatrix) {
         let mut next = vec![0.0; self.p.len()];
         a.predict_into(&self.p, &mut next);
         if normalise_in_place(&mut next) > 0.0 {
@@ -144,7 +145,8 @@ impl Belief {
     }
 
     /// The sum of the entries (1 up to rounding).
-    pub fn mass(&self) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn mass(&self) -> f64 {
         self.p.iter().sum()
     }
 
@@ -160,7 +162,12 @@ impl Belief {
 
     /// A camera inspected `region` with detection rate `d`: (5.7) on a detection, T_i
     /// otherwise. An impossible no-detection is an error and leaves the belief unchanged.
-    pub fn observe(&mut self, region: usize, d: f64, detected: bool) -> Result<(), BeliefError> {
+    pub(crate) fn observe(
+        &mut self,
+        region: usize,
+        d: f64,
+        detected: bool,
+    ) -> Result<(), BeliefError> {
         self.check_region(region)?;
         if detected {
             *self = Belief::certain(region, self.p.len());
@@ -176,7 +183,7 @@ impl Belief {
     /// Bayes (5.4) with a likelihood instead of yes/no: `here` = p(score | target in region),
     /// `elsewhere` = p(score | target not in region). With `here = 1 - d`, `elsewhere = 1` this
     /// is T_i; with `here = d`, `elsewhere = 0` it is (5.7).
-    pub fn observe_likelihood(
+    pub(crate) fn observe_likelihood(
         &mut self,
         region: usize,
         here: f64,

@@ -17,9 +17,11 @@ use std::time::Duration;
 
 use crate::config::{Config, DpPlannerConfig, RingRegions};
 use crate::messages::{ScanRequest, SideIndex, SideReportKind};
+#[cfg(test)]
+use crate::planner::NoDeadline;
 use crate::planner::{
-    Belief, Camera, CostKind, Deadline, InitialBelief, ModelError, NoDeadline, Observation,
-    Planner, Regions, ScanModel, TransitionError, TransitionParams,
+    Belief, Camera, CostKind, Deadline, InitialBelief, ModelError, Observation, Planner, Regions,
+    ScanModel, TransitionError, TransitionParams,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -35,7 +37,7 @@ pub enum DpScanError {
 }
 
 #[derive(Debug, Clone)]
-pub struct DpScan {
+pub(crate) struct DpScan {
     planner: Planner,
     belief: Belief,
     /// Each side's current region (the last one requested).
@@ -60,7 +62,10 @@ pub struct DpScan {
 }
 
 /// The planner's model built from the head's configuration.
-pub fn model_from_config(config: &Config, dp: &DpPlannerConfig) -> Result<ScanModel, DpScanError> {
+pub(crate) fn model_from_config(
+    config: &Config,
+    dp: &DpPlannerConfig,
+) -> Result<ScanModel, DpScanError> {
     let regions =
         Regions::ring(config.regions.count).map_err(|e| DpScanError::Regions(e.to_string()))?;
     let transition = TransitionParams {
@@ -97,7 +102,7 @@ pub fn model_from_config(config: &Config, dp: &DpPlannerConfig) -> Result<ScanMo
 }
 
 impl DpScan {
-    pub fn new(config: &Config, dp: &DpPlannerConfig) -> Result<DpScan, DpScanError> {
+    pub(crate) fn new(config: &Config, dp: &DpPlannerConfig) -> Result<DpScan, DpScanError> {
         let model = model_from_config(config, dp)?;
         let positions = model.start_positions();
         let planner = Planner::new(model);
@@ -123,32 +128,24 @@ impl DpScan {
         })
     }
 
-    pub fn belief(&self) -> &[f64] {
+    pub(crate) fn belief(&self) -> &[f64] {
         self.belief.as_slice()
     }
 
-    pub fn last_value(&self) -> Option<f64> {
-        self.last_value
-    }
-
     /// The horizon the last plan reached (`None` before the first plan).
-    pub fn last_horizon(&self) -> Option<usize> {
+    pub(crate) fn last_horizon(&self) -> Option<usize> {
         self.last_horizon
     }
 
     /// How long the search of one step may take (`planner.deadline_s`).
-    pub fn deadline(&self) -> Duration {
+    pub(crate) fn deadline(&self) -> Duration {
         self.deadline
     }
 
     /// Where each side is (the region it was last sent to).
-    pub fn positions(&self) -> &[usize] {
+    #[cfg(test)]
+    pub(crate) fn positions(&self) -> &[usize] {
         &self.positions
-    }
-
-    /// The planner the scan uses.
-    pub fn planner(&self) -> &Planner {
-        &self.planner
     }
 
     fn scanning(&self) -> Vec<usize> {
@@ -207,16 +204,20 @@ impl DpScan {
     }
 
     /// The first joint action, searched to the full horizon.
-    pub fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
+    #[cfg(test)]
+    pub(crate) fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
         self.plan(&NoDeadline)
     }
 
     /// The first joint action, the search cut short by `deadline`.
-    pub fn start_within(&mut self, deadline: &dyn Deadline) -> Vec<(SideIndex, ScanRequest)> {
+    pub(crate) fn start_within(
+        &mut self,
+        deadline: &dyn Deadline,
+    ) -> Vec<(SideIndex, ScanRequest)> {
         self.plan(deadline)
     }
 
-    pub fn report(&mut self, side: SideIndex, at: Duration, kind: SideReportKind) {
+    pub(crate) fn report(&mut self, side: SideIndex, at: Duration, kind: SideReportKind) {
         if side >= self.tracking.len() {
             return;
         }
@@ -265,13 +266,14 @@ impl DpScan {
 
     /// The requests due at `now`: a new step once every scanning side has
     /// looked and dwelt `step_s`, searched to the full horizon.
-    pub fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
+    #[cfg(test)]
+    pub(crate) fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
         self.tick_within(now, &NoDeadline)
     }
 
     /// [`DpScan::tick`], the search cut short by `deadline` (the anytime step: the answer of
     /// the deepest horizon finished).
-    pub fn tick_within(
+    pub(crate) fn tick_within(
         &mut self,
         now: Duration,
         deadline: &dyn Deadline,

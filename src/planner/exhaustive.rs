@@ -10,7 +10,7 @@ use super::joint::{JointAction, Plan, PlanError, check_inputs, choose, for_each_
 use super::model::ScanModel;
 
 /// V with `remaining` steps of the horizon left.
-pub fn value(model: &ScanModel, p: &[f64], positions: &[usize], remaining: usize) -> f64 {
+pub(crate) fn value(model: &ScanModel, p: &[f64], positions: &[usize], remaining: usize) -> f64 {
     if remaining == 0 {
         return 0.0;
     }

@@ -14,7 +14,7 @@
 use super::transition::{TransitionError, TransitionMatrix};
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct TransitionLearner {
+pub(crate) struct TransitionLearner {
     size: usize,
     /// Row-major counts.
     counts: Vec<f64>,
@@ -24,7 +24,7 @@ pub struct TransitionLearner {
 
 impl TransitionLearner {
     /// `strength` > 0 is the weight of the prior, in pseudo-transitions per column.
-    pub fn new(prior: &TransitionMatrix, strength: f64) -> Result<Self, TransitionError> {
+    pub(crate) fn new(prior: &TransitionMatrix, strength: f64) -> Result<Self, TransitionError> {
         if !(strength.is_finite() && strength > 0.0) {
             return Err(TransitionError::ParameterOutOfRange {
                 name: "learning.prior_strength",
@@ -46,7 +46,7 @@ impl TransitionLearner {
     }
 
     /// Adds the expected transitions between two consecutive filtered beliefs.
-    pub fn observe(&mut self, before: &[f64], after: &[f64]) {
+    pub(crate) fn observe(&mut self, before: &[f64], after: &[f64]) {
         let n = self.size;
         if before.len() != n || after.len() != n {
             return;
@@ -65,7 +65,7 @@ impl TransitionLearner {
     }
 
     /// The posterior-mean A.
-    pub fn learned(&self) -> Result<TransitionMatrix, TransitionError> {
+    pub(crate) fn learned(&self) -> Result<TransitionMatrix, TransitionError> {
         let n = self.size;
         let mut rows = vec![vec![0.0; n]; n];
         for j in 0..n {
@@ -78,7 +78,7 @@ impl TransitionLearner {
     }
 
     /// Uses the learned A in the smoother from now on.
-    pub fn refresh(&mut self) -> Result<(), TransitionError> {
+    pub(crate) fn refresh(&mut self) -> Result<(), TransitionError> {
         self.current = self.learned()?;
         Ok(())
     }

@@ -52,30 +52,30 @@
 //! # let _ = positions; Ok(()) }
 //! ```
 
-pub mod baselines;
-pub mod belief;
+pub(crate) mod baselines;
+pub(crate) mod belief;
 pub mod cli;
-pub mod dp_scan;
+pub(crate) mod dp_scan;
 pub mod exhaustive;
 pub mod joint;
-pub mod learning;
+pub(crate) mod learning;
 pub mod model;
 pub mod pattern_sweep;
-pub mod plot;
+pub(crate) mod plot;
 pub mod quality;
-pub mod region_sweep;
-pub mod regions;
-pub mod scenario;
-pub mod score;
+pub(crate) mod region_sweep;
+pub(crate) mod regions;
+pub(crate) mod scenario;
+pub(crate) mod score;
 pub mod search;
 pub mod simulate;
 pub mod summary;
-pub mod symmetry;
-pub mod task;
-pub mod transition;
+pub(crate) mod symmetry;
+pub(crate) mod task;
+pub(crate) mod transition;
 
 pub use belief::{Belief, BeliefError};
-pub use joint::{JointAction, Plan, PlanError};
+pub(crate) use joint::{JointAction, Plan, PlanError};
 pub use model::{Camera, CostKind, ModelError, ScanModel};
 pub use regions::{Direction, Regions};
 pub use scenario::{InitialBelief, Scenario, ScenarioError};
@@ -118,12 +118,6 @@ impl Planner {
         }
     }
 
-    /// Turns on the score likelihood for [`Observation::Score`] (off by default).
-    pub fn with_score_model(mut self, score: score::ScoreModel) -> Self {
-        self.score = Some(score);
-        self
-    }
-
     /// Bayes update for one camera's report on `region`: (5.7), T_i (after 5.5), or the score
     /// likelihood. Apply every camera's report, then [`Planner::predict`].
     pub fn observe(
@@ -145,7 +139,7 @@ impl Planner {
     }
 
     /// Plans with another A from now on (online learning); ignored if its size differs.
-    pub fn set_transition(&mut self, transition: &TransitionMatrix) {
+    pub(crate) fn set_transition(&mut self, transition: &TransitionMatrix) {
         if transition.size() == self.model.transition.size() {
             self.model.transition = transition.clone();
         }
@@ -184,25 +178,8 @@ impl Planner {
         search::plan(&model, belief.as_slice(), &sub_positions, &self.settings)
     }
 
-    /// The anytime step: the best joint action of the deepest horizon (1 up to N) the search
-    /// finished before `deadline` expired; exactly [`Planner::plan`]'s when it reached N.
-    pub fn plan_within(
-        &self,
-        belief: &Belief,
-        positions: &[usize],
-        deadline: &dyn Deadline,
-    ) -> Result<AnytimePlan, PlanError> {
-        search::plan_anytime(
-            &self.model,
-            belief.as_slice(),
-            positions,
-            &self.settings,
-            deadline,
-        )
-    }
-
     /// [`Planner::plan_for`] under a deadline, as [`Planner::plan_within`].
-    pub fn plan_for_within(
+    pub(crate) fn plan_for_within(
         &self,
         belief: &Belief,
         positions: &[usize],

@@ -75,7 +75,7 @@ pub enum CostKind {
 /// One camera: where it can look and what moving costs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Camera {
-    pub name: String,
+    pub(crate) name: String,
     /// Regions it can inspect, ascending.
     pub reachable: Vec<usize>,
     pub start: usize,
@@ -192,7 +192,8 @@ impl Camera {
     }
 
     /// c(i, j), infinite where the camera cannot go.
-    pub fn cost(&self, i: usize, j: usize) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn cost(&self, i: usize, j: usize) -> f64 {
         if i >= self.size || j >= self.size {
             return f64::INFINITY;
         }
@@ -214,7 +215,7 @@ impl Camera {
     }
 
     /// Two cameras are interchangeable when they reach the same regions at the same costs.
-    pub fn same_abilities(&self, other: &Camera) -> bool {
+    pub(crate) fn same_abilities(&self, other: &Camera) -> bool {
         self.reachable == other.reachable && self.cost == other.cost
     }
 }
@@ -222,7 +223,7 @@ impl Camera {
 /// The whole scanning problem, ready to solve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScanModel {
-    pub regions: Regions,
+    pub(crate) regions: Regions,
     pub transition: TransitionMatrix,
     /// d_i, region 0 first (always 0).
     pub detection: Vec<f64>,

@@ -45,7 +45,7 @@ pub struct SweepPoint {
 }
 
 /// Whether `pattern` holds in a run (see the module's text for the thresholds).
-pub fn holds(pattern: Pattern, figures: &SweepPoint) -> bool {
+pub(crate) fn holds(pattern: Pattern, figures: &SweepPoint) -> bool {
     match pattern {
         Pattern::NegativeCorrelation => {
             figures.forward_correlation.is_some_and(|c| c < -0.3)
@@ -60,7 +60,7 @@ pub fn holds(pattern: Pattern, figures: &SweepPoint) -> bool {
 }
 
 /// The figures of `summary` for `pattern`.
-pub fn figures(
+pub(crate) fn figures(
     pattern: Pattern,
     scenario: &Scenario,
     summary: &Summary,

@@ -15,15 +15,15 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 #[error("cannot draw plot {path}: {message}")]
-pub struct PlotError {
-    pub path: String,
-    pub message: String,
+pub(crate) struct PlotError {
+    pub(crate) path: String,
+    pub(crate) message: String,
 }
 
 const COLOURS: [RGBColor; 4] = [RED, BLUE, GREEN, MAGENTA];
 
 /// Draws the trace to `path`.
-pub fn draw(scenario: &Scenario, trace: &Trace, path: &Path) -> Result<(), PlotError> {
+pub(crate) fn draw(scenario: &Scenario, trace: &Trace, path: &Path) -> Result<(), PlotError> {
     let err = |e: &dyn std::fmt::Display| PlotError {
         path: path.display().to_string(),
         message: e.to_string(),

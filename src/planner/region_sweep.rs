@@ -22,7 +22,7 @@ struct SweepSide {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct RegionSweep {
+pub(crate) struct RegionSweep {
     sides: Vec<SweepSide>,
     step: Duration,
     ring: crate::config::RingRegions,
@@ -30,7 +30,7 @@ pub struct RegionSweep {
 }
 
 impl RegionSweep {
-    pub fn new(config: &Config) -> RegionSweep {
+    pub(crate) fn new(config: &Config) -> RegionSweep {
         let sides = config
             .sides
             .iter()
@@ -61,14 +61,14 @@ impl RegionSweep {
     }
 
     /// The first request of every side.
-    pub fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
+    pub(crate) fn start(&mut self) -> Vec<(SideIndex, ScanRequest)> {
         (0..self.sides.len())
             .map(|s| (s, self.request(s)))
             .collect()
     }
 
     /// A side's report.
-    pub fn report(&mut self, side: SideIndex, at: Duration, kind: SideReportKind) {
+    pub(crate) fn report(&mut self, side: SideIndex, at: Duration, kind: SideReportKind) {
         let Some(state) = self.sides.get_mut(side) else {
             return;
         };
@@ -95,7 +95,7 @@ impl RegionSweep {
     }
 
     /// The new requests due at `now`.
-    pub fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
+    pub(crate) fn tick(&mut self, now: Duration) -> Vec<(SideIndex, ScanRequest)> {
         let mut due = Vec::new();
         for side in 0..self.sides.len() {
             let state = &mut self.sides[side];

@@ -39,20 +39,20 @@ pub enum Regions {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Direction {
     /// Pan in (-180, 180], 0 forward, positive to the right.
-    pub pan_deg: f64,
+    pub(crate) pan_deg: f64,
     /// Tilt in [0, 90], 0 at the horizon.
-    pub tilt_deg: f64,
+    pub(crate) tilt_deg: f64,
 }
 
 impl Direction {
     /// Unit line-of-sight vector (forward, right, up).
-    pub fn unit(&self) -> [f64; 3] {
+    pub(crate) fn unit(&self) -> [f64; 3] {
         let (pan, tilt) = (self.pan_deg.to_radians(), self.tilt_deg.to_radians());
         [tilt.cos() * pan.cos(), tilt.cos() * pan.sin(), tilt.sin()]
     }
 
     /// Angle between two lines of sight, in degrees, in [0, 180].
-    pub fn angle_to(&self, other: &Direction) -> f64 {
+    pub(crate) fn angle_to(&self, other: &Direction) -> f64 {
         let (a, b) = (self.unit(), other.unit());
         let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
         dot.clamp(-1.0, 1.0).acos().to_degrees()
@@ -60,7 +60,7 @@ impl Direction {
 }
 
 /// Wraps an angle in degrees to (-180, 180].
-pub fn wrap_deg(angle: f64) -> f64 {
+pub(crate) fn wrap_deg(angle: f64) -> f64 {
     let mut a = angle % 360.0;
     if a > 180.0 {
         a -= 360.0;
@@ -78,7 +78,7 @@ impl Regions {
         Ok(Regions::Ring { count })
     }
 
-    pub fn grid(pan_cells: usize, tilt_cells: usize) -> Result<Self, RegionsError> {
+    pub(crate) fn grid(pan_cells: usize, tilt_cells: usize) -> Result<Self, RegionsError> {
         if pan_cells == 0 || tilt_cells == 0 {
             return Err(RegionsError::EmptyGrid {
                 pan_cells,
@@ -92,7 +92,7 @@ impl Regions {
     }
 
     /// M, the number of inspectable regions (region 0 not counted).
-    pub fn count(&self) -> usize {
+    pub(crate) fn count(&self) -> usize {
         match *self {
             Regions::Ring { count } => count,
             Regions::Grid {
@@ -103,7 +103,7 @@ impl Regions {
     }
 
     /// Centre direction of region `i` in `1..=M`; `None` for region 0 or out of range.
-    pub fn centre(&self, i: usize) -> Option<Direction> {
+    pub(crate) fn centre(&self, i: usize) -> Option<Direction> {
         if i == 0 || i > self.count() {
             return None;
         }
@@ -127,7 +127,7 @@ impl Regions {
 
     /// Regions next to `i` (ring: the two sides; grid: 4-connected, pan wrapping around),
     /// ascending and without duplicates.
-    pub fn neighbours(&self, i: usize) -> Vec<usize> {
+    pub(crate) fn neighbours(&self, i: usize) -> Vec<usize> {
         if i == 0 || i > self.count() {
             return Vec::new();
         }
@@ -163,7 +163,7 @@ impl Regions {
 
     /// Number of region steps between `i` and `j` (ring: around the circle; grid: pan steps
     /// around plus tilt steps). Used by the seed's cost (i - j)^2 + 1 read on the circle.
-    pub fn steps_between(&self, i: usize, j: usize) -> usize {
+    pub(crate) fn steps_between(&self, i: usize, j: usize) -> usize {
         match *self {
             Regions::Ring { count } => {
                 let d = i.abs_diff(j) % count;

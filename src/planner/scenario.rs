@@ -83,35 +83,35 @@ pub enum ScenarioError {
 /// A number or one number per region.
 #[derive(Debug, Deserialize, Clone)]
 #[serde(untagged)]
-pub enum RawPerRegion {
+pub(crate) enum RawPerRegion {
     All(f64),
     Each(Vec<f64>),
 }
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(untagged)]
-pub enum RawInitialBelief {
+pub(crate) enum RawInitialBelief {
     Named(String),
     Vector(Vec<f64>),
 }
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawRegions {
-    pub ring: Option<usize>,
-    pub pan_cells: Option<usize>,
-    pub tilt_cells: Option<usize>,
+pub(crate) struct RawRegions {
+    pub(crate) ring: Option<usize>,
+    pub(crate) pan_cells: Option<usize>,
+    pub(crate) tilt_cells: Option<usize>,
 }
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawPath {
-    pub regions: Vec<usize>,
-    pub ends: Vec<usize>,
-    pub staying: f64,
-    pub exit: f64,
+pub(crate) struct RawPath {
+    pub(crate) regions: Vec<usize>,
+    pub(crate) ends: Vec<usize>,
+    pub(crate) staying: f64,
+    pub(crate) exit: f64,
     #[serde(default = "one")]
-    pub appearance_weight: f64,
+    pub(crate) appearance_weight: f64,
 }
 
 fn one() -> f64 {
@@ -120,80 +120,80 @@ fn one() -> f64 {
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawTransition {
-    pub matrix: Option<Vec<Vec<f64>>>,
-    pub appearance: Option<f64>,
-    pub staying: Option<f64>,
-    pub exit: Option<f64>,
-    pub appearance_weights: Option<Vec<f64>>,
+pub(crate) struct RawTransition {
+    pub(crate) matrix: Option<Vec<Vec<f64>>>,
+    pub(crate) appearance: Option<f64>,
+    pub(crate) staying: Option<f64>,
+    pub(crate) exit: Option<f64>,
+    pub(crate) appearance_weights: Option<Vec<f64>>,
     #[serde(default)]
-    pub path: Vec<RawPath>,
+    pub(crate) path: Vec<RawPath>,
 }
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawCost {
-    pub kind: String,
-    pub scan: Option<f64>,
-    pub per_degree: Option<f64>,
-    pub matrix: Option<Vec<Vec<f64>>>,
+pub(crate) struct RawCost {
+    pub(crate) kind: String,
+    pub(crate) scan: Option<f64>,
+    pub(crate) per_degree: Option<f64>,
+    pub(crate) matrix: Option<Vec<Vec<f64>>>,
 }
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawCamera {
-    pub name: String,
-    pub reachable: Option<Vec<usize>>,
-    pub reachable_pan_deg: Option<[f64; 2]>,
-    pub start: usize,
-    pub cost: RawCost,
+pub(crate) struct RawCamera {
+    pub(crate) name: String,
+    pub(crate) reachable: Option<Vec<usize>>,
+    pub(crate) reachable_pan_deg: Option<[f64; 2]>,
+    pub(crate) start: usize,
+    pub(crate) cost: RawCost,
 }
 
 #[derive(Debug, Deserialize, Clone, Default)]
 #[serde(deny_unknown_fields)]
-pub struct RawSummary {
+pub(crate) struct RawSummary {
     #[serde(default)]
-    pub front: Vec<usize>,
+    pub(crate) front: Vec<usize>,
 }
 
 /// The file as written.
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawScenario {
+pub(crate) struct RawScenario {
     #[serde(default)]
-    pub name: String,
-    pub reward: f64,
-    pub horizon: usize,
-    pub detection: RawPerRegion,
-    pub initial_belief: Option<RawInitialBelief>,
-    pub regions: RawRegions,
-    pub transition: RawTransition,
-    pub camera: Vec<RawCamera>,
+    pub(crate) name: String,
+    pub(crate) reward: f64,
+    pub(crate) horizon: usize,
+    pub(crate) detection: RawPerRegion,
+    pub(crate) initial_belief: Option<RawInitialBelief>,
+    pub(crate) regions: RawRegions,
+    pub(crate) transition: RawTransition,
+    pub(crate) camera: Vec<RawCamera>,
     #[serde(default)]
-    pub summary: RawSummary,
-    pub score: Option<RawScore>,
-    pub learning: Option<RawLearning>,
+    pub(crate) summary: RawSummary,
+    pub(crate) score: Option<RawScore>,
+    pub(crate) learning: Option<RawLearning>,
 }
 
 /// `[score]`: update with the tracker's score instead of yes/no (off when absent).
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawScore {
-    pub present_mean: f64,
-    pub present_sd: f64,
-    pub absent_mean: f64,
-    pub absent_sd: f64,
+pub(crate) struct RawScore {
+    pub(crate) present_mean: f64,
+    pub(crate) present_sd: f64,
+    pub(crate) absent_mean: f64,
+    pub(crate) absent_sd: f64,
     /// A score at or above this is a detection.
-    pub found_above: f64,
+    pub(crate) found_above: f64,
 }
 
 /// `[learning]`: learn A online (off when absent).
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
-pub struct RawLearning {
-    pub prior_strength: f64,
+pub(crate) struct RawLearning {
+    pub(crate) prior_strength: f64,
     /// Steps between two refreshes of the A the planner uses.
-    pub refresh_every: usize,
+    pub(crate) refresh_every: usize,
 }
 
 /// Where the belief starts.
@@ -234,7 +234,7 @@ pub struct Scenario {
     pub model: ScanModel,
     pub initial_belief: InitialBelief,
     /// Regions counted as "the front" by the summary.
-    pub front: Vec<usize>,
+    pub(crate) front: Vec<usize>,
     /// Score likelihood and the detection threshold; None: yes/no (the default).
     pub score: Option<(ScoreModel, f64)>,
     /// Online learning of A: prior strength and refresh period; None: fixed A (the default).
@@ -269,7 +269,7 @@ impl Scenario {
         Self::from_raw(raw)
     }
 
-    pub fn from_raw(raw: RawScenario) -> Result<Self, ScenarioError> {
+    pub(crate) fn from_raw(raw: RawScenario) -> Result<Self, ScenarioError> {
         let regions = match (
             raw.regions.ring,
             raw.regions.pan_cells,

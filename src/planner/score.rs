@@ -16,7 +16,7 @@ use thiserror::Error;
 
 #[derive(Debug, Error, Clone, PartialEq)]
 #[error("score model: {0}")]
-pub struct ScoreModelError(pub &'static str);
+pub(crate) struct ScoreModelError(pub &'static str);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreModel {
@@ -32,7 +32,7 @@ fn normal(x: f64, mean: f64, sd: f64) -> f64 {
 }
 
 impl ScoreModel {
-    pub fn try_new(
+    pub(crate) fn try_new(
         present_mean: f64,
         present_sd: f64,
         absent_mean: f64,
@@ -56,7 +56,7 @@ impl ScoreModel {
     }
 
     /// `(mean, sd)` of the score of a detected target (`true`) or of an empty region.
-    pub fn distribution(&self, detected: bool) -> (f64, f64) {
+    pub(crate) fn distribution(&self, detected: bool) -> (f64, f64) {
         if detected {
             (self.present_mean, self.present_sd)
         } else {
@@ -65,7 +65,7 @@ impl ScoreModel {
     }
 
     /// `(p(s | target here), p(s | target elsewhere))` for detection rate `d`.
-    pub fn likelihoods(&self, score: f64, d: f64) -> (f64, f64) {
+    pub(crate) fn likelihoods(&self, score: f64, d: f64) -> (f64, f64) {
         let absent = normal(score, self.absent_mean, self.absent_sd);
         let present = normal(score, self.present_mean, self.present_sd);
         (d * present + (1.0 - d) * absent, absent)
@@ -74,7 +74,7 @@ impl ScoreModel {
 
 impl Belief {
     /// Bayes (5.4) with the tracker's score for an inspection of `region`.
-    pub fn observe_score(
+    pub(crate) fn observe_score(
         &mut self,
         region: usize,
         score: f64,

@@ -116,23 +116,23 @@ impl SearchSettings {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SearchStats {
     /// Interior nodes expanded (bounds computed for all their joint actions).
-    pub interior_nodes: u64,
+    pub(crate) interior_nodes: u64,
     /// Joint actions bounded.
     pub bounds: u64,
     /// Joint actions whose subtree was searched (the rest were pruned).
-    pub expanded: u64,
+    pub(crate) expanded: u64,
     /// Last-step searches (each exact over all joint actions).
     pub last_steps: u64,
     /// Interior values found in the memo.
-    pub memo_hits: u64,
+    pub(crate) memo_hits: u64,
     /// Nodes answered with a lower bound at their cutoff instead of their exact value.
-    pub cut_off: u64,
+    pub(crate) cut_off: u64,
     /// Interior nodes settled, before any bound, by the previous deepening pass's value.
-    pub floored: u64,
+    pub(crate) floored: u64,
     /// Interior nodes by steps left (index s, 2..=7; deeper horizons count at 7).
-    pub interior_by_steps_left: [u64; 8],
+    pub(crate) interior_by_steps_left: [u64; 8],
     /// Of those, answered at their cutoff.
-    pub cut_off_by_steps_left: [u64; 8],
+    pub(crate) cut_off_by_steps_left: [u64; 8],
 }
 
 impl SearchStats {
@@ -201,7 +201,7 @@ impl Deadline for CheckBudget {
 
 /// Interior nodes and last steps between two deadline checks (a last step takes microseconds,
 /// so a check every 16 keeps the overshoot far below a millisecond).
-pub const CHECK_EVERY: u64 = 16;
+pub(crate) const CHECK_EVERY: u64 = 16;
 
 /// The answer of the anytime search: the plan of the deepest horizon whose pass finished.
 #[derive(Debug, Clone, PartialEq)]
@@ -212,7 +212,7 @@ pub struct AnytimePlan {
     /// Whether the pass over the model's full horizon finished before the deadline.
     pub complete: bool,
     /// What the finished passes did, summed.
-    pub stats: SearchStats,
+    pub(crate) stats: SearchStats,
 }
 
 /// The inspected multiset of a joint action: distinct regions with `delta_j` (the mass caught).

@@ -43,7 +43,7 @@ pub trait Scanner {
 
 /// The receding-horizon planner as a scanner.
 pub struct PlannerScanner {
-    pub planner: Planner,
+    pub(crate) planner: Planner,
 }
 
 impl Scanner for PlannerScanner {
@@ -67,7 +67,7 @@ pub struct StepRecord {
     /// 1-based step number.
     pub step: usize,
     pub action: Vec<usize>,
-    pub value: Option<f64>,
+    pub(crate) value: Option<f64>,
     /// The belief the action was chosen from.
     pub belief: Vec<f64>,
     /// Where the target was during the step (with a target).

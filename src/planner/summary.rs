@@ -16,11 +16,11 @@ use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct PairFigures {
-    pub cameras: [usize; 2],
+    pub(crate) cameras: [usize; 2],
     /// None when a camera never moves (no variance).
     pub forward_correlation: Option<f64>,
     pub angle_above_90_fraction: f64,
-    pub mean_angle_deg: f64,
+    pub(crate) mean_angle_deg: f64,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -34,10 +34,10 @@ pub struct CameraFigures {
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Summary {
-    pub scenario: String,
-    pub steps: usize,
-    pub found_at_step: Option<usize>,
-    pub found_by_camera: Option<usize>,
+    pub(crate) scenario: String,
+    pub(crate) steps: usize,
+    pub(crate) found_at_step: Option<usize>,
+    pub(crate) found_by_camera: Option<usize>,
     pub pairs: Vec<PairFigures>,
     pub cameras: Vec<CameraFigures>,
     /// Fraction of steps with at least one camera on a front region (None without `front`).
@@ -65,7 +65,7 @@ fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
 }
 
 /// The direction camera `l` looks at in every step.
-pub fn directions(scenario: &Scenario, trace: &Trace, l: usize) -> Vec<Direction> {
+pub(crate) fn directions(scenario: &Scenario, trace: &Trace, l: usize) -> Vec<Direction> {
     trace
         .steps
         .iter()

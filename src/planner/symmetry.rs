@@ -16,7 +16,7 @@ use super::model::ScanModel;
 
 /// The cameras grouped by their abilities.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct CameraClasses {
+pub(crate) struct CameraClasses {
     /// For each camera, the first camera with the same abilities (itself if none before it).
     group: Vec<usize>,
     /// Whether any two cameras are interchangeable at all.
@@ -24,7 +24,7 @@ pub struct CameraClasses {
 }
 
 impl CameraClasses {
-    pub fn of(model: &ScanModel) -> Self {
+    pub(crate) fn of(model: &ScanModel) -> Self {
         let cameras = &model.cameras;
         let group: Vec<usize> = (0..cameras.len())
             .map(|l| {
@@ -38,7 +38,7 @@ impl CameraClasses {
     }
 
     /// [`CameraClasses::of`] when `symmetry`, else every camera on its own (no reduction).
-    pub fn for_search(model: &ScanModel, symmetry: bool) -> Self {
+    pub(crate) fn for_search(model: &ScanModel, symmetry: bool) -> Self {
         if symmetry {
             Self::of(model)
         } else {
@@ -50,13 +50,14 @@ impl CameraClasses {
     }
 
     /// Whether some cameras are interchangeable.
-    pub fn any(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn any(&self) -> bool {
         self.any
     }
 
     /// The pairs `(k, l)`, `k < l`, of interchangeable cameras on the same region with no camera
     /// of that class between them: a joint action is searched only if `j_k <= j_l` for each.
-    pub fn ordered_pairs(&self, positions: &[usize], out: &mut Vec<(usize, usize)>) {
+    pub(crate) fn ordered_pairs(&self, positions: &[usize], out: &mut Vec<(usize, usize)>) {
         out.clear();
         if !self.any {
             return;
@@ -72,13 +73,13 @@ impl CameraClasses {
     }
 
     /// Whether `action` is the representative of its swaps under `pairs`.
-    pub fn is_ordered(pairs: &[(usize, usize)], action: &[usize]) -> bool {
+    pub(crate) fn is_ordered(pairs: &[(usize, usize)], action: &[usize]) -> bool {
         pairs.iter().all(|&(k, l)| action[k] <= action[l])
     }
 
     /// `positions` with the positions of each group sorted, in the group's camera slots: the
     /// same for every permutation of interchangeable cameras.
-    pub fn canonical(&self, positions: &[usize], out: &mut Vec<usize>) {
+    pub(crate) fn canonical(&self, positions: &[usize], out: &mut Vec<usize>) {
         out.clear();
         out.extend_from_slice(positions);
         if !self.any {

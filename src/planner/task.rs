@@ -19,11 +19,11 @@ use crate::recorder::format::{Plan, Record};
 use crate::recorder::task::RecordSink;
 
 /// How often the planner looks at the clock between reports.
-pub const TICK: Duration = Duration::from_millis(50);
+pub(crate) const TICK: Duration = Duration::from_millis(50);
 
 /// How the sides are told where to look.
 #[derive(Debug, Clone)]
-pub enum ScanPolicy {
+pub(crate) enum ScanPolicy {
     Sweep(RegionSweep),
     MarkovDp(Box<DpScan>),
 }
@@ -77,34 +77,34 @@ impl ScanPolicy {
 
 /// What the planner believes, for the live status (`chameleon status`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct BeliefReport {
-    pub t_s: f64,
+pub(crate) struct BeliefReport {
+    pub(crate) t_s: f64,
     /// Probability of each region, 0 (outside every region) ..= M.
-    pub belief: Vec<f64>,
+    pub(crate) belief: Vec<f64>,
     /// The region each side was last sent to (`None`: not yet), in side order.
-    pub assigned: Vec<Option<usize>>,
+    pub(crate) assigned: Vec<Option<usize>>,
 }
 
-pub struct PlannerTask {
-    pub clock: Clock,
-    pub policy: ScanPolicy,
-    pub side_names: Vec<String>,
-    pub requests: Vec<watch::Sender<Option<ScanRequest>>>,
-    pub reports: mpsc::Receiver<SideReport>,
-    pub records: RecordSink,
+pub(crate) struct PlannerTask {
+    pub(crate) clock: Clock,
+    pub(crate) policy: ScanPolicy,
+    pub(crate) side_names: Vec<String>,
+    pub(crate) requests: Vec<watch::Sender<Option<ScanRequest>>>,
+    pub(crate) reports: mpsc::Receiver<SideReport>,
+    pub(crate) records: RecordSink,
     /// The belief after every step (never for the sweep, which has none).
-    pub beliefs: watch::Sender<Option<BeliefReport>>,
-    pub cancel: CancellationToken,
+    pub(crate) beliefs: watch::Sender<Option<BeliefReport>>,
+    pub(crate) cancel: CancellationToken,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PlannerStats {
     pub requests: u64,
-    pub reports: u64,
+    pub(crate) reports: u64,
 }
 
 impl PlannerTask {
-    pub async fn run(mut self) -> PlannerStats {
+    pub(crate) async fn run(mut self) -> PlannerStats {
         let mut stats = PlannerStats::default();
         let mut assigned = vec![None; self.side_names.len()];
         let first = {

@@ -14,7 +14,7 @@ use super::regions::Regions;
 use thiserror::Error;
 
 /// How far a column sum may be from 1.
-pub const COLUMN_SUM_TOLERANCE: f64 = 1e-9;
+pub(crate) const COLUMN_SUM_TOLERANCE: f64 = 1e-9;
 
 /// What is wrong with a transition matrix or its parameters.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -124,7 +124,7 @@ impl TransitionMatrix {
     }
 
     /// M + 1.
-    pub fn size(&self) -> usize {
+    pub(crate) fn size(&self) -> usize {
         self.size
     }
 
@@ -134,7 +134,8 @@ impl TransitionMatrix {
     }
 
     /// Rows, as they would be written in a scenario file.
-    pub fn rows(&self) -> Vec<Vec<f64>> {
+    #[cfg(test)]
+    pub(crate) fn rows(&self) -> Vec<Vec<f64>> {
         self.dense.chunks(self.size).map(<[f64]>::to_vec).collect()
     }
 
@@ -182,16 +183,16 @@ impl TransitionMatrix {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PreferredPath {
     /// The path in order, e.g. `[2, 1, 12, 11, 10]`.
-    pub regions: Vec<usize>,
+    pub(crate) regions: Vec<usize>,
     /// Entry and exit points, e.g. `[2, 10]`.
-    pub ends: Vec<usize>,
+    pub(crate) ends: Vec<usize>,
     /// Probability of staying put on the path.
-    pub staying: f64,
+    pub(crate) staying: f64,
     /// Probability of leaving to region 0 from an end.
-    pub exit: f64,
+    pub(crate) exit: f64,
     /// Weight of each end in the split of the appearance mass (other regions weigh their
     /// `appearance_weights`, 1 by default).
-    pub appearance_weight: f64,
+    pub(crate) appearance_weight: f64,
 }
 
 /// The seed's parametric A (section 7.2).

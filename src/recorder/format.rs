@@ -31,17 +31,19 @@
 
 use serde::Serialize;
 
-pub use crate::control::task::{Cycle, HeadState};
+pub(crate) use crate::control::task::Cycle;
+#[cfg(test)]
+pub(crate) use crate::control::task::HeadState;
 use crate::messages::FrameTruth;
 
-pub const FORMAT: &str = "chameleon-record";
-pub const VERSION: u32 = 1;
+pub(crate) const FORMAT: &str = "chameleon-record";
+pub(crate) const VERSION: u32 = 1;
 /// The MCAP topic that carries every record as its JSON line (encoding `json`, no schema).
-pub const RECORD_TOPIC: &str = "/chameleon/record";
+pub(crate) const RECORD_TOPIC: &str = "/chameleon/record";
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Record {
+pub(crate) enum Record {
     Header(Header),
     Cycle(Cycle),
     Plan(Plan),
@@ -56,84 +58,84 @@ pub enum Record {
 
 /// What the simulated camera knew of one frame it delivered.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FrameTruthRecord {
+pub(crate) struct FrameTruthRecord {
     /// The side's name, as its cycles carry it.
-    pub side: String,
-    pub frame: u64,
-    pub truth: FrameTruth,
+    pub(crate) side: String,
+    pub(crate) frame: u64,
+    pub(crate) truth: FrameTruth,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Header {
-    pub format: &'static str,
-    pub version: u32,
+pub(crate) struct Header {
+    pub(crate) format: &'static str,
+    pub(crate) version: u32,
     /// The binary's version (`CARGO_PKG_VERSION`).
-    pub chameleon_version: String,
+    pub(crate) chameleon_version: String,
     /// When the run started, seconds since the Unix epoch (`RunOptions::start_unix_s`).
-    pub start_unix_s: f64,
-    pub seed: u64,
+    pub(crate) start_unix_s: f64,
+    pub(crate) seed: u64,
     /// Where the configuration came from.
-    pub config: String,
+    pub(crate) config: String,
     /// The configuration file as read (the embedded default's text without `--config`).
-    pub config_text: String,
+    pub(crate) config_text: String,
     /// The whole validated configuration, defaults filled in (Rust debug notation).
-    pub config_resolved: String,
-    pub sides: Vec<String>,
+    pub(crate) config_resolved: String,
+    pub(crate) sides: Vec<String>,
     /// Each side's mount yaw, degrees, in `sides` order: the target's head-frame
     /// azimuth minus it is the pan that would look at it.
-    pub mount_yaw_deg: Vec<f64>,
-    pub frame_rate_hz: f64,
-    pub time: &'static str,
+    pub(crate) mount_yaw_deg: Vec<f64>,
+    pub(crate) frame_rate_hz: f64,
+    pub(crate) time: &'static str,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Plan {
-    pub t_s: f64,
-    pub side: String,
-    pub step: u64,
-    pub region: usize,
-    pub azimuth_deg: f64,
-    pub elevation_deg: f64,
+pub(crate) struct Plan {
+    pub(crate) t_s: f64,
+    pub(crate) side: String,
+    pub(crate) step: u64,
+    pub(crate) region: usize,
+    pub(crate) azimuth_deg: f64,
+    pub(crate) elevation_deg: f64,
     /// The horizon the chapter-5 planner's search reached for this plan (its
     /// configured N unless the step's deadline cut the deepening short);
     /// absent for the sweep.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub horizon: Option<usize>,
+    pub(crate) horizon: Option<usize>,
 }
 
 /// A range of the target from two sides' lines of sight of one instant.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RangeRecord {
+pub(crate) struct RangeRecord {
     /// When the range was made (the later sighting arrived).
-    pub t_s: f64,
+    pub(crate) t_s: f64,
     /// The two sides and the frames, in configuration order.
-    pub sides: [String; 2],
-    pub frames: [u64; 2],
+    pub(crate) sides: [String; 2],
+    pub(crate) frames: [u64; 2],
     /// The later of the two frames' exposures.
-    pub captured_s: f64,
+    pub(crate) captured_s: f64,
     /// Distance of the target from the midpoint of the two units, metres.
-    pub range_m: f64,
+    pub(crate) range_m: f64,
     /// One standard deviation of `range_m`, from `vision.direction_std_deg`.
-    pub range_std_m: f64,
+    pub(crate) range_std_m: f64,
     /// Two standard deviations: the range's 95 % bound.
-    pub range_uncertainty_m: f64,
+    pub(crate) range_uncertainty_m: f64,
     /// The target, head frame, metres.
-    pub point_m: [f64; 3],
+    pub(crate) point_m: [f64; 3],
     /// How far apart the two lines pass at their closest, metres.
-    pub miss_m: f64,
+    pub(crate) miss_m: f64,
     /// The angle between the two lines of sight, degrees.
-    pub vergence_deg: f64,
+    pub(crate) vergence_deg: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct End {
-    pub t_s: f64,
-    pub reason: String,
-    pub records_lost: u64,
+pub(crate) struct End {
+    pub(crate) t_s: f64,
+    pub(crate) reason: String,
+    pub(crate) records_lost: u64,
 }
 
 /// One line of the file, newline included.
-pub fn to_line(record: &Record) -> Result<String, serde_json::Error> {
+pub(crate) fn to_line(record: &Record) -> Result<String, serde_json::Error> {
     let mut line = serde_json::to_string(record)?;
     line.push('\n');
     Ok(line)

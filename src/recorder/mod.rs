@@ -3,7 +3,7 @@
 //! `format` is the versioned line format; `task` owns the file, which
 //! `rotate` rotates by size.
 
-pub mod format;
+pub(crate) mod format;
 pub mod plot;
-pub mod rotate;
-pub mod task;
+pub(crate) mod rotate;
+pub(crate) mod task;

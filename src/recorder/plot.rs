@@ -20,20 +20,20 @@ use std::process::ExitCode;
 use plotters::prelude::*;
 
 /// The seed's unit: 185.1428 arc-seconds per position (`ptu-d46.md`).
-pub const D46_ARCSEC_PER_POS: f64 = 185.1428;
+pub(crate) const D46_ARCSEC_PER_POS: f64 = 185.1428;
 
 #[derive(Debug, clap::Args)]
 pub struct PlotArgs {
     /// A recording (`chameleon run --record`: JSON lines or MCAP), or one of
     /// its rotated files.
     #[arg(long, value_name = "FILE")]
-    pub record: PathBuf,
+    pub(crate) record: PathBuf,
     /// The SVG to write.
     #[arg(long, value_name = "FILE.svg")]
-    pub out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Arc-seconds per PTU position, to turn positions into degrees.
     #[arg(long, value_name = "ARCSEC", default_value_t = D46_ARCSEC_PER_POS)]
-    pub arcsec_per_pos: f64,
+    pub(crate) arcsec_per_pos: f64,
 }
 
 /// The recording is not one (exit 2).
@@ -65,7 +65,7 @@ const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 use super::format::RECORD_TOPIC;
 
 /// A recording's JSON lines, from either format.
-pub fn recording_text(bytes: &[u8], origin: &str) -> Result<String, PlotInputError> {
+pub(crate) fn recording_text(bytes: &[u8], origin: &str) -> Result<String, PlotInputError> {
     if !bytes.starts_with(MCAP_MAGIC) {
         return String::from_utf8(bytes.to_vec()).map_err(|e| PlotInputError::BadLine {
             path: origin.to_string(),
@@ -99,29 +99,29 @@ pub fn recording_text(bytes: &[u8], origin: &str) -> Result<String, PlotInputErr
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot draw the plot {path}: {message}")]
-pub struct PlotDrawError {
-    pub path: String,
-    pub message: String,
+pub(crate) struct PlotDrawError {
+    pub(crate) path: String,
+    pub(crate) message: String,
 }
 
 /// One side's series.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SideTrace {
-    pub name: String,
+pub(crate) struct SideTrace {
+    pub(crate) name: String,
     /// (t, pan deg, tilt deg) as read by the driver.
-    pub head: Vec<(f64, f64, f64)>,
+    pub(crate) head: Vec<(f64, f64, f64)>,
     /// (t, pan deg, tilt deg) true at exposure (simulation only).
-    pub truth: Vec<(f64, f64, f64)>,
+    pub(crate) truth: Vec<(f64, f64, f64)>,
     /// (t, pan deg, tilt deg) that would look at the target (simulation only,
     /// and only if the header gives the mount yaw).
-    pub target: Vec<(f64, f64, f64)>,
-    pub mount_yaw_deg: Option<f64>,
+    pub(crate) target: Vec<(f64, f64, f64)>,
+    pub(crate) mount_yaw_deg: Option<f64>,
     /// Runs of one mode: (from, to, mode).
-    pub modes: Vec<(f64, f64, String)>,
+    pub(crate) modes: Vec<(f64, f64, String)>,
 }
 
 /// Reads a recording into per-side traces (pure but for the text it is given).
-pub fn traces(
+pub(crate) fn traces(
     text: &str,
     origin: &str,
     deg_per_pos: f64,
@@ -222,7 +222,7 @@ pub fn traces(
 }
 
 /// Every mode in order of first appearance (the legend's order).
-pub fn mode_names(sides: &[SideTrace]) -> Vec<String> {
+pub(crate) fn mode_names(sides: &[SideTrace]) -> Vec<String> {
     let mut names: Vec<String> = Vec::new();
     for side in sides {
         for (_, _, mode) in &side.modes {
@@ -246,7 +246,7 @@ const MODE_COLOURS: [RGBColor; 6] = [
 /// A series cut where it jumps by more than `max_jump` between neighbours
 /// (an angle wrapping at +-180 degrees), so the jump is drawn as a break
 /// rather than a line across the plot.
-pub fn broken_at_jumps(points: &[(f64, f64)], max_jump: f64) -> Vec<Vec<(f64, f64)>> {
+pub(crate) fn broken_at_jumps(points: &[(f64, f64)], max_jump: f64) -> Vec<Vec<(f64, f64)>> {
     let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
     for &point in points {
         match runs.last_mut() {
@@ -269,10 +269,10 @@ const TARGET_COLOUR: RGBColor = RGBColor(31, 119, 180);
 const TRUTH_COLOUR: RGBColor = RGBColor(214, 39, 40);
 
 /// Where the legend goes: a column right of the panels, never on the data.
-pub const LEGEND_WIDTH: u32 = 220;
+pub(crate) const LEGEND_WIDTH: u32 = 220;
 
 /// One entry of a legend drawn beside the panels.
-pub enum LegendEntry {
+pub(crate) enum LegendEntry {
     Swatch(String, RGBAColor),
     Line(String, RGBColor, u32),
     Dashed(String, RGBColor),
@@ -280,7 +280,7 @@ pub enum LegendEntry {
 }
 
 /// Draws `entries` top-down in `area` (a column beside the panels).
-pub fn draw_legend<DB: DrawingBackend>(
+pub(crate) fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     entries: &[LegendEntry],
@@ -320,12 +320,12 @@ pub fn draw_legend<DB: DrawingBackend>(
 }
 
 /// The colour of the `index`-th mode, as shaded behind the data.
-pub fn mode_colour(index: usize) -> RGBAColor {
+pub(crate) fn mode_colour(index: usize) -> RGBAColor {
     MODE_COLOURS[index % MODE_COLOURS.len()].mix(0.18)
 }
 
 /// Draws the traces to `path`.
-pub fn draw(sides: &[SideTrace], path: &Path) -> Result<(), PlotDrawError> {
+pub(crate) fn draw(sides: &[SideTrace], path: &Path) -> Result<(), PlotDrawError> {
     let err = |e: &dyn std::fmt::Display| PlotDrawError {
         path: path.display().to_string(),
         message: e.to_string(),

@@ -16,15 +16,16 @@ use std::path::{Path, PathBuf};
 
 /// How a recording rotates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Rotation {
+pub(crate) struct Rotation {
     /// `None`: never.
-    pub max_bytes: Option<u64>,
+    pub(crate) max_bytes: Option<u64>,
     /// Rotated files kept beside the current one.
-    pub keep_files: u32,
+    pub(crate) keep_files: u32,
 }
 
 impl Rotation {
-    pub const NEVER: Rotation = Rotation {
+    #[cfg(test)]
+    pub(crate) const NEVER: Rotation = Rotation {
         max_bytes: None,
         keep_files: 0,
     };
@@ -33,7 +34,7 @@ impl Rotation {
     /// one holding `written` bytes of which `header_len` are its header. A
     /// file never holds only its header: a line longer than `max_bytes`
     /// still goes in (alone), rather than rotating forever.
-    pub fn needs_new_file(&self, written: u64, header_len: u64, line_len: u64) -> bool {
+    pub(crate) fn needs_new_file(&self, written: u64, header_len: u64, line_len: u64) -> bool {
         match self.max_bytes {
             Some(max) => written > header_len && written + line_len > max,
             None => false,
@@ -42,7 +43,7 @@ impl Rotation {
 }
 
 /// The recording on disk.
-pub struct RotatingFile {
+pub(crate) struct RotatingFile {
     path: PathBuf,
     rotation: Rotation,
     out: BufWriter<File>,
@@ -55,7 +56,7 @@ impl RotatingFile {
     /// Creates `path`. A recording already there (the run before a restart)
     /// is rotated away first, as if it had filled up, when rotation keeps
     /// files; otherwise it is truncated.
-    pub fn create(path: &Path, rotation: Rotation) -> io::Result<RotatingFile> {
+    pub(crate) fn create(path: &Path, rotation: Rotation) -> io::Result<RotatingFile> {
         let existing = std::fs::metadata(path).map_or(0, |m| m.len());
         if existing > 0 && rotation.max_bytes.is_some() && rotation.keep_files > 0 {
             shift_old_files(path, rotation.keep_files)?;
@@ -71,17 +72,17 @@ impl RotatingFile {
     }
 
     /// Takes effect from the next line (a configuration reload).
-    pub fn set_rotation(&mut self, rotation: Rotation) {
+    pub(crate) fn set_rotation(&mut self, rotation: Rotation) {
         self.rotation = rotation;
     }
 
     /// Files started after the first.
-    pub fn rotations(&self) -> u64 {
+    pub(crate) fn rotations(&self) -> u64 {
         self.rotations
     }
 
     /// Writes one whole line (newline included).
-    pub fn write_line(&mut self, line: &str) -> io::Result<()> {
+    pub(crate) fn write_line(&mut self, line: &str) -> io::Result<()> {
         let len = line.len() as u64;
         match &self.header {
             None => self.header = Some(line.to_string()),
@@ -99,7 +100,7 @@ impl RotatingFile {
         Ok(())
     }
 
-    pub fn flush(&mut self) -> io::Result<()> {
+    pub(crate) fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
     }
 

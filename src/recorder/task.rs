@@ -32,16 +32,16 @@ use crate::recorder::rotate::{RotatingFile, Rotation};
 
 /// Sees every record as it is made, on the producer's task: must be cheap
 /// and never block.
-pub trait RecordTap: Send + Sync {
+pub(crate) trait RecordTap: Send + Sync {
     fn observe(&self, record: &Record);
 }
 
 /// Room for a few seconds of records of both sides.
-pub const QUEUE_LEN: usize = 4096;
+pub(crate) const QUEUE_LEN: usize = 4096;
 
 /// The producers' end.
 #[derive(Clone)]
-pub struct RecordSink {
+pub(crate) struct RecordSink {
     sender: Option<mpsc::Sender<Record>>,
     taps: Vec<Arc<dyn RecordTap>>,
     lost: Arc<AtomicU64>,
@@ -59,7 +59,7 @@ impl std::fmt::Debug for RecordSink {
 
 impl RecordSink {
     /// A sink that records nothing (no `--record`).
-    pub fn disabled() -> RecordSink {
+    pub(crate) fn disabled() -> RecordSink {
         RecordSink {
             sender: None,
             taps: Vec::new(),
@@ -69,18 +69,18 @@ impl RecordSink {
 
     /// The same sink, every record also shown to `tap` (after the taps
     /// already there).
-    pub fn with_tap(mut self, tap: Arc<dyn RecordTap>) -> RecordSink {
+    pub(crate) fn with_tap(mut self, tap: Arc<dyn RecordTap>) -> RecordSink {
         self.taps.push(tap);
         self
     }
 
     /// Whether records are wanted at all (a file or a tap): producers skip
     /// building them otherwise.
-    pub fn is_enabled(&self) -> bool {
+    pub(crate) fn is_enabled(&self) -> bool {
         self.sender.is_some() || !self.taps.is_empty()
     }
 
-    pub fn record(&self, record: Record) {
+    pub(crate) fn record(&self, record: Record) {
         for tap in &self.taps {
             tap.observe(&record);
         }
@@ -91,14 +91,14 @@ impl RecordSink {
         }
     }
 
-    pub fn lost(&self) -> u64 {
+    pub(crate) fn lost(&self) -> u64 {
         self.lost.load(Ordering::Relaxed)
     }
 
     /// The simulator's truth of a frame, for the recordings: the file and
     /// the taps (an MCAP recording folds it into its cycles as the file does;
     /// the live status shows what the head knows, not what the simulator knows).
-    pub fn truth(&self, record: FrameTruthRecord) {
+    pub(crate) fn truth(&self, record: FrameTruthRecord) {
         let record = Record::Truth(record);
         for tap in &self.taps {
             tap.observe(&record);
@@ -125,23 +125,23 @@ impl CycleSink for RecordSink {
 }
 
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
-pub struct RecorderStats {
-    pub lines: u64,
+pub(crate) struct RecorderStats {
+    pub(crate) lines: u64,
     /// Files started after the first (rotation by size).
-    pub rotations: u64,
+    pub(crate) rotations: u64,
     /// The first write error, if any; later lines were not written.
-    pub error: Option<String>,
+    pub(crate) error: Option<String>,
 }
 
 /// What the recorder can be told while it runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RecorderSettings {
-    pub flush_every_lines: u32,
-    pub rotation: Rotation,
+pub(crate) struct RecorderSettings {
+    pub(crate) flush_every_lines: u32,
+    pub(crate) rotation: Rotation,
 }
 
 impl RecorderSettings {
-    pub fn from_config(record: &crate::config::RecordConfig) -> RecorderSettings {
+    pub(crate) fn from_config(record: &crate::config::RecordConfig) -> RecorderSettings {
         RecorderSettings {
             flush_every_lines: record.flush_every_lines,
             rotation: Rotation {
@@ -152,17 +152,17 @@ impl RecorderSettings {
     }
 }
 
-pub struct RecorderTask {
-    pub out: RotatingFile,
-    pub records: mpsc::Receiver<Record>,
-    pub flush_every_lines: u32,
+pub(crate) struct RecorderTask {
+    pub(crate) out: RotatingFile,
+    pub(crate) records: mpsc::Receiver<Record>,
+    pub(crate) flush_every_lines: u32,
     /// New settings (a reload), applied from the next record.
-    pub settings: watch::Receiver<RecorderSettings>,
+    pub(crate) settings: watch::Receiver<RecorderSettings>,
 }
 
 /// A sink and the task that drains it into `out`; `settings` is read at once
 /// and again whenever it changes.
-pub fn recorder(
+pub(crate) fn recorder(
     out: RotatingFile,
     mut settings: watch::Receiver<RecorderSettings>,
 ) -> (RecordSink, RecorderTask) {
@@ -185,7 +185,7 @@ pub fn recorder(
 }
 
 impl RecorderTask {
-    pub async fn run(mut self) -> RecorderStats {
+    pub(crate) async fn run(mut self) -> RecorderStats {
         let mut stats = RecorderStats::default();
         let mut truths = Truths::default();
         while let Some(mut record) = self.records.recv().await {
@@ -236,12 +236,12 @@ impl RecorderTask {
 
 /// The simulator's truths of frames no cycle has used yet, per side.
 #[derive(Debug, Default)]
-pub struct Truths {
+pub(crate) struct Truths {
     by_side: HashMap<String, Vec<(u64, FrameTruth)>>,
 }
 
 impl Truths {
-    pub fn keep(&mut self, record: &FrameTruthRecord) {
+    pub(crate) fn keep(&mut self, record: &FrameTruthRecord) {
         self.by_side
             .entry(record.side.clone())
             .or_default()
@@ -250,7 +250,7 @@ impl Truths {
 
     /// The truth of `frame`, forgetting it and every earlier frame of the
     /// side (frames only go forward; vision may skip some).
-    pub fn take(&mut self, side: &str, frame: u64) -> Option<FrameTruth> {
+    pub(crate) fn take(&mut self, side: &str, frame: u64) -> Option<FrameTruth> {
         let kept = self.by_side.get_mut(side)?;
         let found = kept.iter().find(|(f, _)| *f == frame).map(|(_, t)| *t);
         kept.retain(|(f, _)| *f > frame);
