@@ -27,20 +27,20 @@ use crate::mpc::AxisState;
 
 /// Fraction of the free deceleration the braking curve plans with: the rest
 /// absorbs the estimate's error and the frame of delay.
-pub const BRAKING_MARGIN: f64 = 0.7;
+pub(crate) const BRAKING_MARGIN: f64 = 0.7;
 
 /// What the braking curve is planned with.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BrakingPlan {
+pub(crate) struct BrakingPlan {
     /// The unit's acceleration `A`, positions/s^2.
-    pub accel_pos_s2: f64,
+    pub(crate) accel_pos_s2: f64,
     /// The target acceleration the approach must be able to absorb (the
     /// pursuit's `w_max`; 0 for a law without one), positions/s^2.
-    pub disturbance_bound_pos_s2: f64,
+    pub(crate) disturbance_bound_pos_s2: f64,
 }
 
 /// The head acceleration of one step towards `e = 0`.
-pub fn braking_input(
+pub(crate) fn braking_input(
     x: &AxisState,
     target_accel_pos_s2: f64,
     plan: BrakingPlan,

@@ -25,14 +25,14 @@ const GATE_MIN_POS: f64 = 20.0;
 
 /// Tuning of the filter, in positions and seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EstimatorSettings {
+pub(crate) struct EstimatorSettings {
     /// Spectral density of the target's jerk, positions^2/s^5.
-    pub jerk_density: f64,
+    pub(crate) jerk_density: f64,
     /// Standard deviation of one angle measurement, positions.
-    pub measurement_std_pos: f64,
+    pub(crate) measurement_std_pos: f64,
     /// Initial standard deviations of speed and acceleration on acquisition.
-    pub initial_speed_std_pos_s: f64,
-    pub initial_accel_std_pos_s2: f64,
+    pub(crate) initial_speed_std_pos_s: f64,
+    pub(crate) initial_accel_std_pos_s2: f64,
 }
 
 impl Default for EstimatorSettings {
@@ -52,15 +52,15 @@ impl Default for EstimatorSettings {
 
 /// The estimate at one time.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TargetEstimate {
-    pub t_s: f64,
-    pub angle_pos: f64,
-    pub speed_pos_s: f64,
-    pub accel_pos_s2: f64,
+pub(crate) struct TargetEstimate {
+    pub(crate) t_s: f64,
+    pub(crate) angle_pos: f64,
+    pub(crate) speed_pos_s: f64,
+    pub(crate) accel_pos_s2: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct TargetEstimator {
+pub(crate) struct TargetEstimator {
     settings: EstimatorSettings,
     t_s: f64,
     x: Vector3<f64>,
@@ -70,7 +70,7 @@ pub struct TargetEstimator {
 impl TargetEstimator {
     /// Starts from one measured angle at `t_s`, speed and acceleration unknown
     /// (zero with the initial spreads), or a prior speed if known.
-    pub fn acquire(
+    pub(crate) fn acquire(
         settings: EstimatorSettings,
         t_s: f64,
         angle_pos: f64,
@@ -90,7 +90,7 @@ impl TargetEstimator {
     }
 
     /// The estimate at the filter's own time.
-    pub fn estimate(&self) -> TargetEstimate {
+    pub(crate) fn estimate(&self) -> TargetEstimate {
         TargetEstimate {
             t_s: self.t_s,
             angle_pos: self.x[0],
@@ -101,7 +101,7 @@ impl TargetEstimator {
 
     /// The prediction at `t_s` with constant acceleration (ballistic: what a
     /// saccade runs on, 6.4), the filter unchanged.
-    pub fn predict_at(&self, t_s: f64) -> TargetEstimate {
+    pub(crate) fn predict_at(&self, t_s: f64) -> TargetEstimate {
         let x = transition(t_s - self.t_s) * self.x;
         TargetEstimate {
             t_s,
@@ -113,12 +113,13 @@ impl TargetEstimator {
 
     /// Bounds the estimated acceleration to `|a| <= bound` (what a saccade
     /// predicts the target with, 6.4).
-    pub fn limit_accel(&mut self, bound_pos_s2: f64) {
+    pub(crate) fn limit_accel(&mut self, bound_pos_s2: f64) {
         self.x[2] = self.x[2].clamp(-bound_pos_s2, bound_pos_s2);
     }
 
     /// Standard deviation of the angle now, positions.
-    pub fn angle_std_pos(&self) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn angle_std_pos(&self) -> f64 {
         self.cov[(0, 0)].max(0.0).sqrt()
     }
 
@@ -130,7 +131,7 @@ impl TargetEstimator {
     /// innovation's spread) is not a manoeuvre the model can explain: a
     /// Kalman update would turn it into an absurd speed and acceleration, so
     /// the filter restarts there instead, keeping its speed. Returns false then.
-    pub fn update(&mut self, t_s: f64, angle_pos: f64) -> bool {
+    pub(crate) fn update(&mut self, t_s: f64, angle_pos: f64) -> bool {
         self.propagate(t_s);
         let r = self.settings.measurement_std_pos.powi(2);
         // H = [1 0 0]: the scalar innovation form.
@@ -153,7 +154,7 @@ impl TargetEstimator {
 
     /// Moves the filter to `t_s` without a measurement (frames without a
     /// detection).
-    pub fn propagate(&mut self, t_s: f64) {
+    pub(crate) fn propagate(&mut self, t_s: f64) {
         let dt = t_s - self.t_s;
         if dt <= 0.0 {
             return;

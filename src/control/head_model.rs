@@ -27,7 +27,7 @@ use crate::ptu::motion::axis::{AxisLimits, ramp_speed};
 
 /// One axis' position and speed over time.
 #[derive(Debug, Clone, PartialEq)]
-pub struct HeadAxis {
+pub(crate) struct HeadAxis {
     dynamics: AxisLimits,
     t_s: f64,
     p_pos: f64,
@@ -38,7 +38,7 @@ pub struct HeadAxis {
 }
 
 impl HeadAxis {
-    pub fn new(dynamics: AxisLimits, t_s: f64, p_pos: f64) -> HeadAxis {
+    pub(crate) fn new(dynamics: AxisLimits, t_s: f64, p_pos: f64) -> HeadAxis {
         let mut axis = HeadAxis {
             dynamics,
             t_s,
@@ -51,28 +51,24 @@ impl HeadAxis {
         axis
     }
 
-    pub fn position_pos(&self) -> f64 {
+    pub(crate) fn position_pos(&self) -> f64 {
         self.p_pos
     }
 
-    pub fn speed_pos_s(&self) -> f64 {
+    pub(crate) fn speed_pos_s(&self) -> f64 {
         self.v_pos_s
     }
 
-    pub fn wanted_pos_s(&self) -> f64 {
-        self.wanted_pos_s
-    }
-
-    pub fn time_s(&self) -> f64 {
+    pub(crate) fn time_s(&self) -> f64 {
         self.t_s
     }
 
-    pub fn dynamics(&self) -> &AxisLimits {
+    pub(crate) fn dynamics(&self) -> &AxisLimits {
         &self.dynamics
     }
 
     /// Runs the model forward to `t_s` (never backwards).
-    pub fn advance_to(&mut self, t_s: f64) {
+    pub(crate) fn advance_to(&mut self, t_s: f64) {
         if t_s <= self.t_s {
             return;
         }
@@ -92,7 +88,7 @@ impl HeadAxis {
     }
 
     /// The unit took the signed speed `wanted` at `t_s` (pure velocity mode).
-    pub fn commanded(&mut self, t_s: f64, wanted_pos_s: f64) {
+    pub(crate) fn commanded(&mut self, t_s: f64, wanted_pos_s: f64) {
         self.advance_to(t_s);
         self.wanted_pos_s = wanted_pos_s.clamp(
             -self.dynamics.max_speed_pos_s,
@@ -100,16 +96,9 @@ impl HeadAxis {
         );
     }
 
-    /// The unit was stopped at `t_s` (a halt, or a position move that ended).
-    pub fn stopped(&mut self, t_s: f64) {
-        self.advance_to(t_s);
-        self.wanted_pos_s = 0.0;
-        self.v_pos_s = 0.0;
-    }
-
     /// The link read `p_read` at `read_at_s` (not after the model's time):
     /// the model is moved by the difference it had from the reading then.
-    pub fn corrected(&mut self, read_at_s: f64, p_read: f64) {
+    pub(crate) fn corrected(&mut self, read_at_s: f64, p_read: f64) {
         if let Some((p_then, _)) = self.at(read_at_s) {
             let offset = p_read - p_then;
             self.p_pos += offset;
@@ -123,7 +112,7 @@ impl HeadAxis {
 
     /// Position and speed at a past time within the history, linearly
     /// interpolated; `None` when older than the history.
-    pub fn at(&self, t_s: f64) -> Option<(f64, f64)> {
+    pub(crate) fn at(&self, t_s: f64) -> Option<(f64, f64)> {
         let &(t_last, p_last, v_last) = self.history.back()?;
         if t_s >= t_last {
             let dt = t_s - t_last;

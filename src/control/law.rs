@@ -11,8 +11,8 @@ use crate::mpc::AxisState;
 /// without terminal set).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SaccadeStep {
-    pub u_pos_s2: f64,
-    pub steps_to_go: Option<usize>,
+    pub(crate) u_pos_s2: f64,
+    pub(crate) steps_to_go: Option<usize>,
 }
 
 /// A per-axis law in the state of (6.1), input = head acceleration, positions/s^2.

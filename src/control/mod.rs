@@ -2,13 +2,13 @@
 //!
 //! `scan` is the pure core; `task` is the shell (measurement in, commands out).
 
-pub mod braking;
-pub mod estimator;
-pub mod head_model;
-pub mod law;
+pub(crate) mod braking;
+pub(crate) mod estimator;
+pub(crate) mod head_model;
+pub(crate) mod law;
 pub mod law_source;
-pub mod pid;
+pub(crate) mod pid;
 pub mod scan;
 pub mod side;
-pub mod task;
+pub(crate) mod task;
 pub mod tracking;

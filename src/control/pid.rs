@@ -17,21 +17,21 @@ use crate::mpc::AxisState;
 
 /// Gains and figures of one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PidSettings {
+pub(crate) struct PidSettings {
     /// Proportional gain, 1/s (speed per position of error).
-    pub kp_per_s: f64,
+    pub(crate) kp_per_s: f64,
     /// Integral gain, 1/s^2.
-    pub ki_per_s2: f64,
+    pub(crate) ki_per_s2: f64,
     /// Derivative gain, dimensionless.
-    pub kd: f64,
-    pub window_pos: f64,
-    pub sample_time_s: f64,
-    pub accel_pos_s2: f64,
-    pub max_speed_pos_s: f64,
+    pub(crate) kd: f64,
+    pub(crate) window_pos: f64,
+    pub(crate) sample_time_s: f64,
+    pub(crate) accel_pos_s2: f64,
+    pub(crate) max_speed_pos_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct PidLaw {
+pub(crate) struct PidLaw {
     settings: PidSettings,
     integral_pos_s: f64,
     /// The saccade's goal as an error to close: the head position it aims at.
@@ -39,7 +39,7 @@ pub struct PidLaw {
 }
 
 impl PidLaw {
-    pub fn new(settings: PidSettings) -> PidLaw {
+    pub(crate) fn new(settings: PidSettings) -> PidLaw {
         PidLaw {
             settings,
             integral_pos_s: 0.0,

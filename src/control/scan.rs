@@ -20,7 +20,7 @@ use crate::messages::{
 /// The side's mode, as recorded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Mode {
+pub(crate) enum Mode {
     /// No request from the planner yet.
     Idle,
     /// Moving to the requested region.
@@ -32,10 +32,10 @@ pub enum Mode {
 }
 
 /// Positions within this many steps of the target count as arrived.
-pub const ARRIVED_TOLERANCE_POS: i32 = 4;
+pub(crate) const ARRIVED_TOLERANCE_POS: i32 = 4;
 
 /// Frames without a detection before the target counts as gone.
-pub const LOST_AFTER_FRAMES: u32 = 5;
+pub(crate) const LOST_AFTER_FRAMES: u32 = 5;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScanController {
@@ -52,10 +52,10 @@ pub struct ScanController {
 
 /// What one cycle produced.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct CycleOutput {
-    pub commands: Vec<PtuCommand>,
+pub(crate) struct CycleOutput {
+    pub(crate) commands: Vec<PtuCommand>,
     /// What to tell the planner, if anything changed.
-    pub report: Option<SideReportKind>,
+    pub(crate) report: Option<SideReportKind>,
 }
 
 impl ScanController {
@@ -71,17 +71,17 @@ impl ScanController {
         }
     }
 
-    pub fn mode(&self) -> Mode {
+    pub(crate) fn mode(&self) -> Mode {
         self.mode
     }
 
-    pub fn region(&self) -> Option<usize> {
+    pub(crate) fn region(&self) -> Option<usize> {
         self.request.map(|r| r.region)
     }
 
     /// The PTU positions that point the camera at a head-frame direction,
     /// clamped to the unit's limits (pan against pan limits, tilt against tilt).
-    pub fn positions_for(&self, azimuth_deg: f64, elevation_deg: f64) -> (i32, i32) {
+    pub(crate) fn positions_for(&self, azimuth_deg: f64, elevation_deg: f64) -> (i32, i32) {
         let per_pos = self.ptu.deg_per_pos();
         let pan = (wrap_deg(azimuth_deg - self.mount_yaw_deg) / per_pos).round() as i32;
         let tilt = (elevation_deg / per_pos).round() as i32;
@@ -93,7 +93,7 @@ impl ScanController {
 
     /// One control cycle: the planner's latest request, the driver's latest
     /// feedback, and what vision saw in the newest frame.
-    pub fn step(
+    pub(crate) fn step(
         &mut self,
         request: Option<ScanRequest>,
         feedback: &PtuFeedback,
@@ -167,7 +167,7 @@ impl ScanController {
     /// unavailable (its positions are then only the last ones known).
     /// Tracking has ended without the target: the side inspects again and
     /// waits for the planner's next request.
-    pub fn target_lost(&mut self) {
+    pub(crate) fn target_lost(&mut self) {
         self.mode = Mode::Inspect;
         self.frames_without_target = 0;
         // The unit was driven elsewhere in velocity mode: the next request must

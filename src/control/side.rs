@@ -21,7 +21,7 @@ use crate::ptu::motion::axis::AxisLimits;
 /// The side's mode, as recorded and reported.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum SideMode {
+pub(crate) enum SideMode {
     /// No request from the planner yet.
     Idle,
     /// Moving to the planner's region (the unit's own trapezoidal move).
@@ -37,7 +37,7 @@ pub enum SideMode {
 }
 
 impl SideMode {
-    pub fn is_tracking(self) -> bool {
+    pub(crate) fn is_tracking(self) -> bool {
         matches!(
             self,
             SideMode::Pursuit | SideMode::Saccade | SideMode::Reacquire
@@ -66,13 +66,13 @@ pub trait LawSource: Send + Sync {
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SideCycle {
     pub commands: Vec<PtuCommand>,
-    pub report: Option<SideReportKind>,
+    pub(crate) report: Option<SideReportKind>,
     /// The tracker's decision, while tracking.
-    pub track: Option<TrackStep>,
+    pub(crate) track: Option<TrackStep>,
 }
 
 /// Speed changes smaller than this are not sent, positions/s.
-pub const SPEED_DEADBAND_POS_S: i32 = 4;
+pub(crate) const SPEED_DEADBAND_POS_S: i32 = 4;
 
 pub struct SideController {
     scan: ScanController,
@@ -119,7 +119,7 @@ impl SideController {
         }
     }
 
-    pub fn mode(&self) -> SideMode {
+    pub(crate) fn mode(&self) -> SideMode {
         match &self.tracker {
             Some(t) => t.mode().into(),
             None => match self.scan.mode() {
@@ -131,12 +131,8 @@ impl SideController {
         }
     }
 
-    pub fn region(&self) -> Option<usize> {
+    pub(crate) fn region(&self) -> Option<usize> {
         self.scan.region()
-    }
-
-    pub fn law_name(&self) -> &'static str {
-        self.laws.name()
     }
 
     /// One cycle at `now_s` on the newest measurement.

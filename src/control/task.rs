@@ -26,7 +26,7 @@ use crate::messages::{
 };
 
 /// Where the control task's cycles go.
-pub trait CycleSink: Send + Sync {
+pub(crate) trait CycleSink: Send + Sync {
     /// Whether cycles are wanted at all: the task skips building them otherwise.
     fn wants_cycles(&self) -> bool;
     /// Takes one cycle; must be cheap and never block (it runs in the loop).
@@ -36,78 +36,78 @@ pub trait CycleSink: Send + Sync {
 /// One control cycle of one side, as the recording's `cycle` line has it
 /// (`recorder::format`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Cycle {
-    pub t_s: f64,
-    pub side: String,
-    pub frame: u64,
-    pub captured_s: f64,
-    pub mode: SideMode,
-    pub region: Option<usize>,
-    pub head: HeadState,
-    pub commands: Vec<PtuCommand>,
-    pub measurement: Option<Detection>,
-    pub frames_dropped: u64,
+pub(crate) struct Cycle {
+    pub(crate) t_s: f64,
+    pub(crate) side: String,
+    pub(crate) frame: u64,
+    pub(crate) captured_s: f64,
+    pub(crate) mode: SideMode,
+    pub(crate) region: Option<usize>,
+    pub(crate) head: HeadState,
+    pub(crate) commands: Vec<PtuCommand>,
+    pub(crate) measurement: Option<Detection>,
+    pub(crate) frames_dropped: u64,
     /// The simulator's truth of this frame: always `None` here; the recorder
     /// fills it in from the simulated camera's own report.
-    pub truth: Option<FrameTruth>,
+    pub(crate) truth: Option<FrameTruth>,
     /// While tracking: the state each axis' law saw, its input, the speeds
     /// wished, the saccade's steps to go and the mode changes with their reasons.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub track: Option<Box<TrackStep>>,
+    pub(crate) track: Option<Box<TrackStep>>,
 }
 
 /// What the PTU link last read of the unit, as a cycle saw it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct HeadState {
+pub(crate) struct HeadState {
     /// False while the PTU link is down (positions are then the last known).
-    pub available: bool,
-    pub pan_pos: i32,
-    pub tilt_pos: i32,
-    pub read_at_s: f64,
+    pub(crate) available: bool,
+    pub(crate) pan_pos: i32,
+    pub(crate) tilt_pos: i32,
+    pub(crate) read_at_s: f64,
     /// Limit events the unit reported since the start (pan, tilt); left out
     /// of the line while there are none.
     #[serde(skip_serializing_if = "no_limit_events")]
-    pub limit_events: [u64; 2],
+    pub(crate) limit_events: [u64; 2],
 }
 
 fn no_limit_events(events: &[u64; 2]) -> bool {
     *events == [0, 0]
 }
 
-pub struct ControlTask {
-    pub side: SideIndex,
-    pub side_name: String,
-    pub clock: Clock,
-    pub controller: SideController,
-    pub measurements: mpsc::Receiver<Measurement>,
-    pub requests: watch::Receiver<Option<ScanRequest>>,
-    pub feedback: watch::Receiver<PtuFeedback>,
-    pub commands: mpsc::Sender<PtuCommand>,
-    pub reports: mpsc::Sender<SideReport>,
-    pub records: std::sync::Arc<dyn CycleSink>,
+pub(crate) struct ControlTask {
+    pub(crate) side: SideIndex,
+    pub(crate) side_name: String,
+    pub(crate) clock: Clock,
+    pub(crate) controller: SideController,
+    pub(crate) measurements: mpsc::Receiver<Measurement>,
+    pub(crate) requests: watch::Receiver<Option<ScanRequest>>,
+    pub(crate) feedback: watch::Receiver<PtuFeedback>,
+    pub(crate) commands: mpsc::Sender<PtuCommand>,
+    pub(crate) reports: mpsc::Sender<SideReport>,
+    pub(crate) records: std::sync::Arc<dyn CycleSink>,
     /// Ticked once per cycle: the service's watchdog is pinged only while it moves.
-    pub liveness: LivenessTick,
-    pub cancel: CancellationToken,
+    pub(crate) liveness: LivenessTick,
+    pub(crate) cancel: CancellationToken,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ControlStats {
     pub cycles: u64,
-    pub commands_sent: u64,
+    pub(crate) commands_sent: u64,
     /// Scan saccades to the planner's regions.
     pub saccades: u64,
     /// Tracking saccades after the target (6.3).
-    pub tracking_saccades: u64,
+    pub(crate) tracking_saccades: u64,
     /// Cycles spent tracking (pursuit, saccade, reacquire).
-    pub cycles_target_in_view: u64,
-    pub cycles_pursuit: u64,
+    pub(crate) cycles_target_in_view: u64,
+    pub(crate) cycles_pursuit: u64,
     /// Times tracking handed back to scanning.
-    pub targets_lost: u64,
-    pub frames_dropped: u64,
+    pub(crate) targets_lost: u64,
+    pub(crate) frames_dropped: u64,
 }
 
 impl ControlTask {
-    pub async fn run(mut self) -> ControlStats {
+    pub(crate) async fn run(mut self) -> ControlStats {
         let mut stats = ControlStats::default();
         loop {
             let measurement = tokio::select! {

@@ -32,7 +32,7 @@ use crate::control::braking::{BrakingPlan, braking_input};
 use crate::control::estimator::{EstimatorSettings, TargetEstimator};
 use crate::control::head_model::HeadAxis;
 use crate::control::law::AxisLaw;
-use crate::messages::{Axis, Detection};
+use crate::messages::Detection;
 use crate::mpc::AxisState;
 use crate::ptu::motion::axis::AxisLimits;
 use crate::vision::geometry::{MeasuredErrors, global_from_measured};
@@ -79,7 +79,7 @@ const MAX_COMMAND_INTERVAL_FRAMES: f64 = 3.0;
 /// The tracking modes of 6.4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum TrackMode {
+pub(crate) enum TrackMode {
     /// Smooth pursuit with the pursuit table (6.2).
     Pursuit,
     /// A minimum-time saccade (6.3); no image processing.
@@ -91,16 +91,16 @@ pub enum TrackMode {
 /// Tuning of the mode logic.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackingSettings {
-    pub estimator: EstimatorSettings,
+    pub(crate) estimator: EstimatorSettings,
     /// Frames of pursuit without a detection before reacquiring.
-    pub lost_after_frames: u32,
+    pub(crate) lost_after_frames: u32,
     /// Frames spent reacquiring before handing back to scanning.
-    pub reacquire_frames: u32,
+    pub(crate) reacquire_frames: u32,
     /// A saccade that has not reached `T_set` by then ends anyway, seconds.
-    pub max_saccade_s: f64,
+    pub(crate) max_saccade_s: f64,
     /// Detections needed after acquisition or a saccade before pursuit
     /// (the estimator needs a few to know the target's speed).
-    pub settle_frames: u32,
+    pub(crate) settle_frames: u32,
 }
 
 impl Default for TrackingSettings {
@@ -134,48 +134,48 @@ impl TrackingSettings {
 
 /// A mode change and why.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Transition {
-    pub at_s: f64,
-    pub from: TrackMode,
-    pub to: TrackMode,
-    pub reason: String,
+pub(crate) struct Transition {
+    pub(crate) at_s: f64,
+    pub(crate) from: TrackMode,
+    pub(crate) to: TrackMode,
+    pub(crate) reason: String,
 }
 
 /// Why tracking ended: the target was not found again. The direction is
 /// where it is expected now (the planner starts scanning there).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct LostTarget {
-    pub pan_deg: f64,
-    pub tilt_deg: f64,
+pub(crate) struct LostTarget {
+    pub(crate) pan_deg: f64,
+    pub(crate) tilt_deg: f64,
 }
 
 /// What one cycle decided.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TrackStep {
-    pub mode: TrackMode,
+pub(crate) struct TrackStep {
+    pub(crate) mode: TrackMode,
     /// The state each axis' law saw, `[pan, tilt]`.
-    pub state: [AxisState; 2],
+    pub(crate) state: [AxisState; 2],
     /// The head acceleration each law chose.
-    pub u_pos_s2: [f64; 2],
+    pub(crate) u_pos_s2: [f64; 2],
     /// The speed to command per axis (rounded by the shell).
-    pub speed_pos_s: [f64; 2],
+    pub(crate) speed_pos_s: [f64; 2],
     /// Steps the saccade tables expect to `T_set` (6.3), per axis.
-    pub steps_to_go: [Option<usize>; 2],
+    pub(crate) steps_to_go: [Option<usize>; 2],
     /// Mode changes of this cycle, in order (a saccade can end and the
     /// target be found again in one cycle).
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub transitions: Vec<Transition>,
+    pub(crate) transitions: Vec<Transition>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lost: Option<LostTarget>,
+    pub(crate) lost: Option<LostTarget>,
 }
 
 /// What the link says the unit did on one axis since the last cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct AxisFeedback {
+pub(crate) struct AxisFeedback {
     /// The speed in force and when the unit accepted it.
-    pub applied_speed: Option<(f64, f64)>,
+    pub(crate) applied_speed: Option<(f64, f64)>,
     /// The position last read and when.
-    pub read_position: Option<(f64, f64)>,
+    pub(crate) read_position: Option<(f64, f64)>,
 }
 
 struct AxisTrack {
@@ -192,7 +192,7 @@ struct AxisTrack {
 }
 
 /// The tracking controller of one side.
-pub struct Tracker {
+pub(crate) struct Tracker {
     settings: TrackingSettings,
     deg_per_pos: f64,
     axes: [AxisTrack; 2],
@@ -206,14 +206,14 @@ pub struct Tracker {
 }
 
 /// A side's laws and axis figures.
-pub struct TrackerAxes {
-    pub pan: (Box<dyn AxisLaw + Send + Sync>, AxisLimits),
-    pub tilt: (Box<dyn AxisLaw + Send + Sync>, AxisLimits),
+pub(crate) struct TrackerAxes {
+    pub(crate) pan: (Box<dyn AxisLaw + Send + Sync>, AxisLimits),
+    pub(crate) tilt: (Box<dyn AxisLaw + Send + Sync>, AxisLimits),
 }
 
 /// The measured target angle per axis from a detection and the head at
 /// exposure, positions.
-pub fn target_angles_pos(
+pub(crate) fn target_angles_pos(
     detection: &Detection,
     head_at_exposure_pos: [f64; 2],
     deg_per_pos: f64,
@@ -235,7 +235,7 @@ pub fn target_angles_pos(
 impl Tracker {
     /// Starts tracking on a first detection at exposure `captured_s`, the head
     /// standing at `head_pos` (read by the link at `now_s`).
-    pub fn acquire(
+    pub(crate) fn acquire(
         settings: TrackingSettings,
         deg_per_pos: f64,
         axes: TrackerAxes,
@@ -269,18 +269,18 @@ impl Tracker {
         }
     }
 
-    pub fn mode(&self) -> TrackMode {
+    pub(crate) fn mode(&self) -> TrackMode {
         self.mode
     }
 
     /// The target's direction in the unit's pan and tilt, degrees, predicted at `t_s`.
-    pub fn expected_target_deg(&self, t_s: f64) -> (f64, f64) {
+    pub(crate) fn expected_target_deg(&self, t_s: f64) -> (f64, f64) {
         let at = |k: usize| self.axes[k].target.predict_at(t_s).angle_pos * self.deg_per_pos;
         (at(0), at(1))
     }
 
     /// One cycle at `now_s`; `detection` from a frame exposed at `captured_s`.
-    pub fn step(
+    pub(crate) fn step(
         &mut self,
         now_s: f64,
         captured_s: f64,
@@ -592,14 +592,6 @@ fn axis_name(k: usize) -> &'static str {
     match k {
         0 => "pan",
         _ => "tilt",
-    }
-}
-
-/// The axis of an index of `[pan, tilt]`.
-pub fn axis_of(k: usize) -> Axis {
-    match k {
-        0 => Axis::Pan,
-        _ => Axis::Tilt,
     }
 }
 

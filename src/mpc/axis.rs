@@ -36,26 +36,18 @@ pub struct AxisState {
 
 impl AxisState {
     /// As the parameter vector of the tables, in the order `[p, p', e, e']`.
-    pub fn to_array(&self) -> [f64; 4] {
+    #[cfg(test)]
+    pub(crate) fn to_array(self) -> [f64; 4] {
         [self.p_pos, self.v_pos_s, self.e_pos, self.e_rate_pos_s]
     }
 
-    pub fn from_array(x: [f64; 4]) -> Self {
-        AxisState {
-            p_pos: x[0],
-            v_pos_s: x[1],
-            e_pos: x[2],
-            e_rate_pos_s: x[3],
-        }
-    }
-
     /// The target's position t = p + e.
-    pub fn target_pos(&self) -> f64 {
+    pub(crate) fn target_pos(&self) -> f64 {
         self.p_pos + self.e_pos
     }
 
     /// The target's speed t' = p' + e'.
-    pub fn target_speed_pos_s(&self) -> f64 {
+    pub(crate) fn target_speed_pos_s(&self) -> f64 {
         self.v_pos_s + self.e_rate_pos_s
     }
 }
@@ -63,7 +55,7 @@ impl AxisState {
 /// The discrete model (6.1) of one axis at sample time `T`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisModel {
-    pub sample_time_s: f64,
+    pub(crate) sample_time_s: f64,
 }
 
 impl AxisModel {
@@ -84,7 +76,8 @@ impl AxisModel {
     }
 
     /// The matrices `(A, B, E)` of (6.1), row-major, for the generator.
-    pub fn matrices(&self) -> ([[f64; 4]; 4], [f64; 4], [f64; 4]) {
+    #[cfg(test)]
+    pub(crate) fn matrices(&self) -> ([[f64; 4]; 4], [f64; 4], [f64; 4]) {
         let t = self.sample_time_s;
         let half_t2 = 0.5 * t * t;
         let a = [

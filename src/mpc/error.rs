@@ -53,7 +53,7 @@ pub enum MpcError {
     Problem { name: String, message: String },
 }
 
-pub type Result<T> = std::result::Result<T, MpcError>;
+pub(crate) type Result<T> = std::result::Result<T, MpcError>;
 
 /// Checks that every entry is finite.
 pub(crate) fn check_finite<'a>(

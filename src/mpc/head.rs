@@ -48,7 +48,7 @@ use crate::config::{Config, MpcNorm, SideConfig};
 use crate::messages::Axis;
 
 /// The command that regenerates the head tables of a configuration.
-pub const REGENERATE: &str =
+pub(crate) const REGENERATE: &str =
     "chameleon tables generate --config <FILE> --out <DIR> (and set mpc.tables_dir = \"<DIR>\")";
 
 /// The saccades' parameter box, in windows and error-rate ranges: larger than every `K_N`
@@ -59,32 +59,32 @@ const SACCADE_RATE_BOX: f64 = 4.0;
 
 /// The problems of one axis, in normalised units (module doc), with their scales.
 #[derive(Debug, Clone)]
-pub struct AxisProblems {
-    pub pursuit: RawProblem,
+pub(crate) struct AxisProblems {
+    pub(crate) pursuit: RawProblem,
     /// `saccades[k]` has horizon `k + 1`.
-    pub saccades: Vec<RawProblem>,
-    pub fallback: RawProblem,
-    pub scales: Scales,
+    pub(crate) saccades: Vec<RawProblem>,
+    pub(crate) fallback: RawProblem,
+    pub(crate) scales: Scales,
 }
 
 /// What one unit of each normalised quantity is, in positions and seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Scales {
-    pub sample_time_s: f64,
+pub(crate) struct Scales {
+    pub(crate) sample_time_s: f64,
     /// Window half-width (pursuit and saccade `e`).
-    pub window_pos: f64,
+    pub(crate) window_pos: f64,
     /// Pursuit and saccade `e'`.
-    pub rate_pos_s: f64,
+    pub(crate) rate_pos_s: f64,
     /// Inputs and `w̄`: the unit's acceleration.
-    pub accel_pos_s2: f64,
+    pub(crate) accel_pos_s2: f64,
     /// Pursuit disturbance: `w_max`.
-    pub w_max_pos_s2: f64,
+    pub(crate) w_max_pos_s2: f64,
     /// Fallback `p'`: the unit's top speed.
-    pub speed_pos_s: f64,
+    pub(crate) speed_pos_s: f64,
     /// Fallback `e`: the axis travel.
-    pub travel_pos: f64,
+    pub(crate) travel_pos: f64,
     /// Fallback `e'`.
-    pub fallback_rate_pos_s: f64,
+    pub(crate) fallback_rate_pos_s: f64,
 }
 
 fn norm(n: MpcNorm) -> Norm {
@@ -118,7 +118,7 @@ fn diag(v: &[f64]) -> Vec<Vec<f64>> {
 }
 
 /// The problems of one axis of one side (module doc).
-pub fn axis_problems(
+pub(crate) fn axis_problems(
     config: &Config,
     side: &SideConfig,
     axis: Axis,
@@ -331,7 +331,7 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     Ok((TERMINAL_RATE_MARGIN * lo * 1e6).floor() / 1e6)
 }
 
-pub fn axis_name(axis: Axis) -> &'static str {
+pub(crate) fn axis_name(axis: Axis) -> &'static str {
     match axis {
         Axis::Pan => "pan",
         Axis::Tilt => "tilt",
@@ -474,7 +474,7 @@ impl HeadTables {
 
 impl AxisTables {
     /// From loaded tables (checked against the problems of `scales`' axis by the caller).
-    pub fn from_tables(
+    pub(crate) fn from_tables(
         scales: Scales,
         pursuit: &Table,
         saccades: &[Table],
@@ -528,18 +528,13 @@ impl AxisTables {
         self.scales.window_pos
     }
 
-    pub fn scales(&self) -> &Scales {
+    pub(crate) fn scales(&self) -> &Scales {
         &self.scales
     }
 
     /// N_max.
     pub fn max_horizon(&self) -> usize {
         self.saccades.len()
-    }
-
-    /// The laws, for tests and benchmarks: pursuit, `f_1..f_Nmax`, fallback.
-    pub fn laws(&self) -> (&ExplicitLaw, &[ExplicitLaw], &ExplicitLaw) {
-        (&self.pursuit, &self.saccades, &self.fallback)
     }
 
     /// The pursuit and saccade parameters `(e, e')` in their normalised units.
@@ -583,12 +578,6 @@ impl AxisTables {
             u[0] * a
         };
         Some(self.clamp_to_speed(x, u_pos_s2))
-    }
-
-    /// Whether the pursuit table weighs the input's rate of change (its parameter has
-    /// `u_{k−1}`).
-    pub fn pursuit_has_rate_term(&self) -> bool {
-        self.pursuit.n_theta() == 3
     }
 
     /// Saccade (6.3): u and the number of steps to T_set (Some(N) from f_N with the smallest

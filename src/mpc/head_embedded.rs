@@ -5,7 +5,7 @@
 //! file names here (the command prints them).
 
 /// `(file name, bytes)` of every default head table.
-pub static TABLES: &[(&str, &[u8])] = &[
+pub(crate) static TABLES: &[(&str, &[u8])] = &[
     (
         "pursuit-672d67d31985c733.json",
         include_bytes!("../../mpc_tables/pursuit-672d67d31985c733.json"),

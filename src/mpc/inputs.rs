@@ -18,7 +18,7 @@ use super::head::{HeadTables, distinct_problems};
 use crate::config::{Config, MpcNorm, TrackingLaw};
 
 /// The file `tables generate --config` writes beside the tables.
-pub const MANIFEST_FILE: &str = "inputs.json";
+pub(crate) const MANIFEST_FILE: &str = "inputs.json";
 
 /// Exit code of `check-config` (and `run`) when the tables do not match the configuration.
 pub const EXIT_STALE: u8 = 2;
@@ -26,7 +26,7 @@ pub const EXIT_STALE: u8 = 2;
 /// The configuration keys a table's problem is built from, with their values as text, in
 /// a fixed order. Every key here changes some table's fingerprint and no other key does
 /// (tested key by key against the default configuration).
-pub fn table_inputs(config: &Config) -> Vec<(String, String)> {
+pub(crate) fn table_inputs(config: &Config) -> Vec<(String, String)> {
     let mut out = Vec::new();
     let mut put = |key: String, value: String| out.push((key, value));
     put(
@@ -122,15 +122,15 @@ pub fn table_inputs(config: &Config) -> Vec<(String, String)> {
 
 /// What `tables generate --config` records beside the tables.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Manifest {
+pub(crate) struct Manifest {
     /// The configuration file the tables were made from.
-    pub config: String,
+    pub(crate) config: String,
     /// [`table_inputs`] of that configuration.
-    pub inputs: BTreeMap<String, String>,
+    pub(crate) inputs: BTreeMap<String, String>,
 }
 
 impl Manifest {
-    pub fn of(config: &Config, config_path: &Path) -> Manifest {
+    pub(crate) fn of(config: &Config, config_path: &Path) -> Manifest {
         Manifest {
             config: config_path.display().to_string(),
             inputs: table_inputs(config).into_iter().collect(),
@@ -140,11 +140,11 @@ impl Manifest {
 
 /// One key whose value differs between the tables and the configuration.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ChangedKey {
-    pub key: String,
+pub(crate) struct ChangedKey {
+    pub(crate) key: String,
     /// `None`: the key is not in that side (a side added or removed).
-    pub tables: Option<String>,
-    pub config: Option<String>,
+    pub(crate) tables: Option<String>,
+    pub(crate) config: Option<String>,
 }
 
 impl std::fmt::Display for ChangedKey {
@@ -161,7 +161,7 @@ impl std::fmt::Display for ChangedKey {
 }
 
 /// The keys whose values differ, in key order.
-pub fn changed_keys(
+pub(crate) fn changed_keys(
     tables: &BTreeMap<String, String>,
     config: &BTreeMap<String, String>,
 ) -> Vec<ChangedKey> {
@@ -182,13 +182,13 @@ pub fn changed_keys(
 #[derive(Debug, Clone, PartialEq)]
 pub struct StaleTables {
     /// Where they were looked for (`None`: the tables compiled into the binary).
-    pub dir: Option<PathBuf>,
+    pub(crate) dir: Option<PathBuf>,
     /// What the loader said.
-    pub reason: String,
+    pub(crate) reason: String,
     /// The keys that changed, when it is known what the tables were made from.
-    pub changed: Option<Vec<ChangedKey>>,
+    pub(crate) changed: Option<Vec<ChangedKey>>,
     /// The command that makes the right tables.
-    pub generate: String,
+    pub(crate) generate: String,
 }
 
 impl std::fmt::Display for StaleTables {
@@ -220,7 +220,7 @@ impl std::fmt::Display for StaleTables {
 
 /// The `tables generate` command for a configuration file: into its `tables_dir`, or
 /// into `mpc_tables/` beside it (and then `tables_dir` must be set).
-pub fn generate_command(config: &Config, config_path: &Path) -> String {
+pub(crate) fn generate_command(config: &Config, config_path: &Path) -> String {
     let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
     let file = absolute(config_path);
     match &config.mpc.tables_dir {

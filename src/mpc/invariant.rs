@@ -18,7 +18,7 @@ use super::polytope::Polytope;
 const MAX_ITER: usize = 200;
 
 /// `C_∞` inside `X` for `x+ = A x + B u + E d`, `u ∈ U`, `d ∈ [lo, hi]` (module doc).
-pub fn max_robust_control_invariant(
+pub(crate) fn max_robust_control_invariant(
     A: &DMatrix<f64>,
     B: &DMatrix<f64>,
     U: &Polytope,

@@ -46,19 +46,19 @@ use super::polytope::Polytope;
 
 /// Slack of the point-in-region test (unit rows): the generator's, see
 /// [`crate::mpc::polytope::tol::CONTAINS`].
-pub const CONTAINS_TOL: f64 = crate::mpc::polytope::tol::CONTAINS;
+pub(crate) const CONTAINS_TOL: f64 = crate::mpc::polytope::tol::CONTAINS;
 /// The strict test (a point inside by this margin is in the region without slack).
-pub const STRICT_TOL: f64 = 1e-12;
+pub(crate) const STRICT_TOL: f64 = 1e-12;
 /// A region is sent to both sides of a hyperplane unless it clears it by this much: larger
 /// than [`CONTAINS_TOL`], so a point on a hyperplane always reaches every region holding it
 /// (in the fallback lists).
-pub const SPLIT_TOL: f64 = 10.0 * CONTAINS_TOL;
+pub(crate) const SPLIT_TOL: f64 = 10.0 * CONTAINS_TOL;
 /// A region is primary on a side of a hyperplane when it reaches past it by more than this:
 /// below the regions' minimum width (`2 FULL_DIM`), so every region is primary on at least
 /// one side, and above the disagreement between two neighbours' copies of their shared facet
 /// (LP error, and the 1e-8 quantisation that merges them into one hyperplane), so that
 /// facet separates them. Only the fast path depends on it: the fallback lists decide.
-pub const PRIMARY_TOL: f64 = 0.5 * crate::mpc::polytope::tol::FULL_DIM;
+pub(crate) const PRIMARY_TOL: f64 = 0.5 * crate::mpc::polytope::tol::FULL_DIM;
 /// A region's row is left out of a leaf's test when the cell gives `a'θ <= b + IMPLIED_TOL`
 /// anyway: below [`CONTAINS_TOL`], so a point let through by a dropped row is one the slack
 /// test would accept too (the answer "inside" never changes), and above the disagreement of
@@ -184,20 +184,20 @@ fn dot<D: Dim>(d: D, a: &[f64], x: &[f64]) -> f64 {
 /// Depth and leaf statistics of a tree (`chameleon tables bench` prints them).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TreeStats {
-    pub regions: usize,
-    pub laws: usize,
-    pub splits: usize,
-    pub leaves: usize,
-    pub depth_max: usize,
+    pub(crate) regions: usize,
+    pub(crate) laws: usize,
+    pub(crate) splits: usize,
+    pub(crate) leaves: usize,
+    pub(crate) depth_max: usize,
     /// Over leaves, each counted once.
-    pub depth_mean: f64,
-    pub primary_max: usize,
-    pub primary_mean: f64,
+    pub(crate) depth_mean: f64,
+    pub(crate) primary_max: usize,
+    pub(crate) primary_mean: f64,
     /// Rows tested in a leaf's primary entries (what a point inside the domain costs).
-    pub primary_rows_max: usize,
-    pub primary_rows_mean: f64,
-    pub fallback_max: usize,
-    pub fallback_mean: f64,
+    pub(crate) primary_rows_max: usize,
+    pub(crate) primary_rows_mean: f64,
+    pub(crate) fallback_max: usize,
+    pub(crate) fallback_mean: f64,
 }
 
 /// A piecewise-affine law with its search tree.
@@ -553,7 +553,7 @@ impl ExplicitLaw {
     }
 
     /// Checks every index and length (done at load; see [`Self::validate`]'s callers).
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub(crate) fn validate(&self) -> std::result::Result<(), String> {
         validate_file(&self.file)
     }
 
@@ -565,7 +565,7 @@ impl ExplicitLaw {
     }
 
     /// The law index of region `i`.
-    pub fn region_law(&self, i: usize) -> usize {
+    pub(crate) fn region_law(&self, i: usize) -> usize {
         self.file.region_law[i] as usize
     }
 
@@ -593,7 +593,8 @@ impl ExplicitLaw {
     /// `theta` strictly, else the first holding it with slack (the reference for tests).
     /// The tree answers the same except within [`PRIMARY_TOL`] of a facet shared by two
     /// regions, where it may return the other one (both hold the point).
-    pub fn locate_scan(&self, theta: &[f64]) -> Option<usize> {
+    #[cfg(test)]
+    pub(crate) fn locate_scan(&self, theta: &[f64]) -> Option<usize> {
         if !theta.iter().all(|x| x.is_finite()) {
             return None;
         }

@@ -14,13 +14,18 @@ use super::polytope::Polytope;
 
 /// The solution of the DARE and the LQR gain.
 #[derive(Debug, Clone)]
-pub struct Lqr {
-    pub P: DMatrix<f64>,
-    pub K: DMatrix<f64>,
+pub(crate) struct Lqr {
+    pub(crate) P: DMatrix<f64>,
+    pub(crate) K: DMatrix<f64>,
 }
 
 /// Iterates the Riccati difference equation to its fixed point.
-pub fn dare(A: &DMatrix<f64>, B: &DMatrix<f64>, Q: &DMatrix<f64>, R: &DMatrix<f64>) -> Result<Lqr> {
+pub(crate) fn dare(
+    A: &DMatrix<f64>,
+    B: &DMatrix<f64>,
+    Q: &DMatrix<f64>,
+    R: &DMatrix<f64>,
+) -> Result<Lqr> {
     const MAX_ITER: usize = 100_000;
     let mut P = Q.clone();
     for _ in 0..MAX_ITER {
@@ -52,7 +57,7 @@ pub fn dare(A: &DMatrix<f64>, B: &DMatrix<f64>, Q: &DMatrix<f64>, R: &DMatrix<f6
 }
 
 /// The maximal positively invariant set of `x+ = A_cl x` inside `C` (module doc).
-pub fn max_invariant_set(A_cl: &DMatrix<f64>, C: &Polytope) -> Result<Polytope> {
+pub(crate) fn max_invariant_set(A_cl: &DMatrix<f64>, C: &Polytope) -> Result<Polytope> {
     const MAX_ITER: usize = 500;
     let mut O = C.minimal()?;
     for _ in 0..MAX_ITER {

@@ -62,7 +62,7 @@ fn level_offset(V: usize, k: usize) -> usize {
 }
 
 /// The mpLP of the min-max problem (module doc). `p.disturbance` is ignored in favour of `d`.
-pub fn condense(p: &MpcProblem, d: &Disturbance) -> Result<Mplp> {
+pub(crate) fn condense(p: &MpcProblem, d: &Disturbance) -> Result<Mplp> {
     let (n, m, N) = (p.n_x(), p.n_u(), p.N);
     let nt = p.n_theta();
     let verts = d.vertices();
@@ -269,7 +269,7 @@ struct Piece {
 /// Without an unknown disturbance (`d = None`) this is the nominal CFTOC (the saccades of
 /// (6.3)): one "vertex" `v = 0`, and `X_k = X ∩ Pre(X_{k+1})` the nominal controllable
 /// sets, so the domain of stage 0 is the N-step controllable set `K_N`.
-pub fn solve_dp(
+pub(crate) fn solve_dp(
     p: &MpcProblem,
     d: Option<&Disturbance>,
 ) -> Result<(Vec<super::mpqp::Region>, Mplp)> {

@@ -45,15 +45,6 @@ impl MinTime {
         Ok(Self { laws })
     }
 
-    /// From laws already built (`laws[k]` of horizon `k + 1`).
-    pub fn from_laws(laws: Vec<ExplicitLaw>) -> Self {
-        Self { laws }
-    }
-
-    pub fn n_max(&self) -> usize {
-        self.laws.len()
-    }
-
     /// The law of horizon `N` (1-based).
     pub fn law(&self, N: usize) -> Option<&ExplicitLaw> {
         N.checked_sub(1).and_then(|k| self.laws.get(k))

@@ -39,14 +39,14 @@
 
 pub mod axis;
 pub mod cli;
-pub mod error;
+pub(crate) mod error;
 pub mod head;
 mod head_embedded;
 pub mod inputs;
-pub mod invariant;
-pub mod locate;
-pub mod lqr;
-pub mod minmax;
+pub(crate) mod invariant;
+pub(crate) mod locate;
+pub(crate) mod lqr;
+pub(crate) mod minmax;
 pub mod mintime;
 pub mod mpqp;
 pub mod online;
@@ -56,7 +56,8 @@ pub mod problem;
 pub mod solve;
 pub mod table;
 
-pub use axis::{AxisModel, AxisState};
-pub use error::MpcError;
+#[cfg(test)]
+pub(crate) use axis::AxisModel;
+pub(crate) use axis::AxisState;
 pub use locate::ExplicitLaw;
 pub use polytope::Polytope;

@@ -81,20 +81,20 @@ use super::solve::{Outcome, Problem, solve};
 /// The mpQP data; see the module doc for the problem.
 #[derive(Debug, Clone)]
 pub struct Mpqp {
-    pub H: DMatrix<f64>,
-    pub f: DVector<f64>,
+    pub(crate) H: DMatrix<f64>,
+    pub(crate) f: DVector<f64>,
     /// `n_θ x n_z`: the linear term is `(f + F'θ)'z`.
-    pub F: DMatrix<f64>,
+    pub(crate) F: DMatrix<f64>,
     pub G: DMatrix<f64>,
     pub w: DVector<f64>,
     pub S: DMatrix<f64>,
     /// The parameter set (bounded: it is where the partition is computed).
-    pub Theta: Polytope,
+    pub(crate) Theta: Polytope,
     /// `H = ρ I` is the regulariser of an mpLP ([`Mplp::regularized`]): the laws are those of
     /// the limit `ρ -> 0+`, the least-norm LP optimiser, computed without `1/ρ` (see
     /// [`ActiveLaw`]). The partition is the same as for any `ρ` below the exact-regularisation
     /// threshold (Mangasarian and Meyer 1979), but no quantity of order `1/ρ` is ever formed.
-    pub lp_limit: bool,
+    pub(crate) lp_limit: bool,
 }
 
 /// One critical region and its affine optimiser.
@@ -105,8 +105,8 @@ pub struct Region {
     /// Active rows, as indices into the caller's `G`.
     pub active: Vec<usize>,
     /// `z*(θ) = Z θ + ζ`.
-    pub Z: DMatrix<f64>,
-    pub zeta: DVector<f64>,
+    pub(crate) Z: DMatrix<f64>,
+    pub(crate) zeta: DVector<f64>,
 }
 
 impl Region {
@@ -119,11 +119,11 @@ impl Region {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Stats {
     /// Rows of `G` left after removing those that can never be active.
-    pub rows_kept: usize,
+    pub(crate) rows_kept: usize,
     /// Active sets for which the feasibility LP was solved.
-    pub candidates: usize,
+    pub(crate) candidates: usize,
     /// Of those, the feasible ones.
-    pub feasible: usize,
+    pub(crate) feasible: usize,
 }
 
 /// How the critical regions are found (both exact; see the module doc).
@@ -200,10 +200,10 @@ impl Mpqp {
         })
     }
 
-    pub fn n_z(&self) -> usize {
+    pub(crate) fn n_z(&self) -> usize {
         self.f.len()
     }
-    pub fn n_theta(&self) -> usize {
+    pub(crate) fn n_theta(&self) -> usize {
         self.Theta.dim()
     }
 

@@ -17,22 +17,22 @@ use crate::mpc::table::{Header, fingerprint};
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot draw the plot {path}: {message}")]
-pub struct PlotError {
-    pub path: String,
-    pub message: String,
+pub(crate) struct PlotError {
+    pub(crate) path: String,
+    pub(crate) message: String,
 }
 
 /// One parameter as drawn: its name with unit, and how many of those units
 /// one of the table's is.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ParameterAxis {
-    pub label: String,
-    pub scale: f64,
+pub(crate) struct ParameterAxis {
+    pub(crate) label: String,
+    pub(crate) scale: f64,
 }
 
 /// The table's parameters in physical units, if it is a head table of
 /// `config` (any side and axis); else `None`.
-pub fn physical_parameters(config: &Config, header: &Header) -> Option<Vec<ParameterAxis>> {
+pub(crate) fn physical_parameters(config: &Config, header: &Header) -> Option<Vec<ParameterAxis>> {
     let axis = |label: &str, scale: f64| ParameterAxis {
         label: label.to_string(),
         scale,
@@ -74,15 +74,15 @@ pub fn physical_parameters(config: &Config, header: &Header) -> Option<Vec<Param
 
 /// What is drawn: polygons in the table's units, with their law.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PartitionCut {
-    pub title: String,
-    pub regions: Vec<(usize, Vec<[f64; 2]>)>,
-    pub laws: usize,
+pub(crate) struct PartitionCut {
+    pub(crate) title: String,
+    pub(crate) regions: Vec<(usize, Vec<[f64; 2]>)>,
+    pub(crate) laws: usize,
     /// The two free parameters.
-    pub axes: [ParameterAxis; 2],
+    pub(crate) axes: [ParameterAxis; 2],
     /// The parameter box of the problem on the two free axes (table units):
     /// what is not covered by a region in it is infeasible.
-    pub domain: [[f64; 2]; 2],
+    pub(crate) domain: [[f64; 2]; 2],
 }
 
 /// Tableau 20, the ten strong colours first: twenty laws a reader can tell
@@ -117,7 +117,7 @@ pub fn legend_by_law(laws: usize) -> bool {
     laws <= LAW_COLOURS.len()
 }
 
-pub fn draw(cut: &PartitionCut, path: &Path) -> Result<(), PlotError> {
+pub(crate) fn draw(cut: &PartitionCut, path: &Path) -> Result<(), PlotError> {
     let err = |e: &dyn std::fmt::Display| PlotError {
         path: path.display().to_string(),
         message: e.to_string(),

@@ -14,21 +14,21 @@ use super::error::{MpcError, Result, check_dim, check_finite};
 use super::solve::{Outcome, lp};
 
 /// Tolerances of the geometric tests, in the units of `b` for unit-norm rows.
-pub mod tol {
+pub(crate) mod tol {
     /// A row is redundant when dropping it lets `a'x` grow by at most this much.
-    pub const REDUNDANT: f64 = 1e-9;
+    pub(crate) const REDUNDANT: f64 = 1e-9;
     /// Chebyshev radius above which a polytope counts as full-dimensional. Regions thinner
     /// than this are discarded as lower-dimensional; it is far below any physical resolution
     /// of the head (positions of 0.05 deg) yet well above clarabel's 1e-10 accuracy.
-    pub const FULL_DIM: f64 = 1e-7;
+    pub(crate) const FULL_DIM: f64 = 1e-7;
     /// Membership slack for points: twice [`FULL_DIM`]. Discarding regions thinner than
     /// `FULL_DIM` leaves slivers up to `2 FULL_DIM` wide between kept regions (seen with the
     /// regulariser of 1-norm problems: bands of width O(ρ)); with this slack every point of
     /// such a sliver is in a neighbouring region, whose law is continuous with the dropped
     /// one, so no hole opens. The price: the domain is enlarged by this distance at most.
-    pub const CONTAINS: f64 = 2.0 * FULL_DIM;
+    pub(crate) const CONTAINS: f64 = 2.0 * FULL_DIM;
     /// Coefficients below this (relative to the row norm) are zero in Fourier-Motzkin.
-    pub const ZERO_COEFF: f64 = 1e-12;
+    pub(crate) const ZERO_COEFF: f64 = 1e-12;
 }
 
 /// Result of the Chebyshev-ball LP.
@@ -59,7 +59,7 @@ impl Polytope {
     }
 
     /// `R^n` (no rows).
-    pub fn universe(n: usize) -> Self {
+    pub(crate) fn universe(n: usize) -> Self {
         Self {
             A: DMatrix::zeros(0, n),
             b: DVector::zeros(0),
@@ -67,7 +67,7 @@ impl Polytope {
     }
 
     /// A canonical empty set: `0'x <= -1`.
-    pub fn empty(n: usize) -> Self {
+    pub(crate) fn empty(n: usize) -> Self {
         Self {
             A: DMatrix::zeros(1, n),
             b: DVector::from_element(1, -1.0),
@@ -75,7 +75,7 @@ impl Polytope {
     }
 
     /// The half-space `a'x <= c`.
-    pub fn halfspace(a: &DVector<f64>, c: f64) -> Result<Self> {
+    pub(crate) fn halfspace(a: &DVector<f64>, c: f64) -> Result<Self> {
         Self::new(
             DMatrix::from_row_slice(1, a.len(), a.as_slice()),
             DVector::from_element(1, c),
@@ -97,7 +97,7 @@ impl Polytope {
         Self::new(A, b)
     }
 
-    pub fn dim(&self) -> usize {
+    pub(crate) fn dim(&self) -> usize {
         self.A.ncols()
     }
     pub fn n_rows(&self) -> usize {
@@ -123,7 +123,7 @@ impl Polytope {
     }
 
     /// `P ∩ Q`: the rows stacked (not minimal).
-    pub fn intersect(&self, other: &Polytope) -> Result<Polytope> {
+    pub(crate) fn intersect(&self, other: &Polytope) -> Result<Polytope> {
         check_dim("intersected polytopes", self.dim(), other.dim())?;
         let (m1, m2) = (self.n_rows(), other.n_rows());
         let mut A = DMatrix::zeros(m1 + m2, self.dim());
@@ -134,7 +134,7 @@ impl Polytope {
     }
 
     /// The Cartesian product `P × Q = { (x, y) : x ∈ P, y ∈ Q }`.
-    pub fn product(&self, other: &Polytope) -> Result<Polytope> {
+    pub(crate) fn product(&self, other: &Polytope) -> Result<Polytope> {
         let (m1, n1, m2, n2) = (self.n_rows(), self.dim(), other.n_rows(), other.dim());
         let mut A = DMatrix::zeros(m1 + m2, n1 + n2);
         A.view_mut((0, 0), (m1, n1)).copy_from(&self.A);
@@ -144,7 +144,7 @@ impl Polytope {
     }
 
     /// The pre-image under `x -> M x + c`: `{ x : A (M x + c) <= b }`.
-    pub fn preimage(&self, M: &DMatrix<f64>, c: Option<&DVector<f64>>) -> Result<Polytope> {
+    pub(crate) fn preimage(&self, M: &DMatrix<f64>, c: Option<&DVector<f64>>) -> Result<Polytope> {
         check_dim("pre-image map rows", self.dim(), M.nrows())?;
         let A = &self.A * M;
         let b = match c {
@@ -159,7 +159,7 @@ impl Polytope {
 
     /// Rows scaled to unit Euclidean norm; zero rows that hold (`0 <= b_i`) dropped, zero rows
     /// that fail kept (so the set stays empty).
-    pub fn normalized(&self) -> Polytope {
+    pub(crate) fn normalized(&self) -> Polytope {
         let mut rows = Vec::with_capacity(self.n_rows());
         let mut bs = Vec::with_capacity(self.n_rows());
         for i in 0..self.n_rows() {
@@ -217,7 +217,7 @@ impl Polytope {
     }
 
     /// Is there no point at all? (Feasibility LP.)
-    pub fn is_empty(&self) -> Result<bool> {
+    pub(crate) fn is_empty(&self) -> Result<bool> {
         if self.n_rows() == 0 {
             return Ok(false);
         }
@@ -232,7 +232,7 @@ impl Polytope {
     }
 
     /// Does the set contain a ball of radius [`tol::FULL_DIM`]?
-    pub fn is_full_dimensional(&self) -> Result<bool> {
+    pub(crate) fn is_full_dimensional(&self) -> Result<bool> {
         Ok(match self.chebyshev()? {
             Chebyshev::Ball { radius, .. } => radius > tol::FULL_DIM,
             Chebyshev::Empty => false,
@@ -241,7 +241,7 @@ impl Polytope {
     }
 
     /// `max a'x` over the set (`None`: unbounded; `Err` if empty or the LP fails).
-    pub fn support(&self, a: &DVector<f64>) -> Result<Option<f64>> {
+    pub(crate) fn support(&self, a: &DVector<f64>) -> Result<Option<f64>> {
         match lp(&(-a), &self.A, &self.b)? {
             Outcome::Optimal { objective, .. } => Ok(Some(-objective)),
             Outcome::Unbounded => Ok(None),
@@ -283,7 +283,7 @@ impl Polytope {
     /// `None` if some row fails everywhere on the box (so `self ∩ box` is empty), otherwise
     /// `self` without the rows that hold everywhere on the box. Exact, and it removes the
     /// badly scaled rows (huge `b`) that otherwise stall the LPs.
-    pub fn screen_with_box(&self, lo: &[f64], hi: &[f64]) -> Option<Polytope> {
+    pub(crate) fn screen_with_box(&self, lo: &[f64], hi: &[f64]) -> Option<Polytope> {
         let mut keep = Vec::with_capacity(self.n_rows());
         for i in 0..self.n_rows() {
             let (mut min, mut max) = (0.0, 0.0);
@@ -311,7 +311,7 @@ impl Polytope {
     /// removal does not enlarge the set dropped (one LP per row:
     /// `max a_i'x s.t. the other kept rows, a_i'x <= b_i + 1`; redundant when the maximum is
     /// at most `b_i + tol::REDUNDANT`). An empty set comes back as [`Polytope::empty`].
-    pub fn minimal(&self) -> Result<Polytope> {
+    pub(crate) fn minimal(&self) -> Result<Polytope> {
         let p = self.normalized();
         if p.n_rows() == 0 {
             return Ok(p);
@@ -357,7 +357,7 @@ impl Polytope {
     }
 
     /// Is `self ⊆ other`? (One support LP per row of `other`.)
-    pub fn is_subset_of(&self, other: &Polytope) -> Result<bool> {
+    pub(crate) fn is_subset_of(&self, other: &Polytope) -> Result<bool> {
         check_dim("subset test", self.dim(), other.dim())?;
         if self.is_empty()? {
             return Ok(true);
@@ -376,7 +376,7 @@ impl Polytope {
     /// `W = { lo <= w <= hi }` (`E = None` is the identity). Exact row by row:
     /// `a_i'x <= b_i - h_{EW}(a_i)` with the support function of the box
     /// `h_{EW}(a) = (E'a)'c + |E'a|'r` (centre `c`, half-widths `r`).
-    pub fn pontryagin_diff_box(
+    pub(crate) fn pontryagin_diff_box(
         &self,
         E: Option<&DMatrix<f64>>,
         lo: &[f64],
@@ -410,7 +410,7 @@ impl Polytope {
     /// last `n - k` ones, one at a time, each followed by [`Polytope::minimal`] (without it
     /// the row count grows doubly exponentially; with it this is practical for the few
     /// eliminated coordinates of one-step sets).
-    pub fn project(&self, k: usize) -> Result<Polytope> {
+    pub(crate) fn project(&self, k: usize) -> Result<Polytope> {
         if k > self.dim() {
             return Err(MpcError::Dimension {
                 what: "projection target",
@@ -465,7 +465,7 @@ impl Polytope {
     /// `       = proj_x { (x, u) : H_Ω (A x + B u) <= h_Ω - h_{EW}(H_Ω),  u ∈ U }`
     /// with `W` a box (`disturbance = None` is the nominal `Pre`). Exact: the Pontryagin
     /// difference is row-wise exact for a box and the projection is Fourier-Motzkin.
-    pub fn pre(
+    pub(crate) fn pre(
         &self,
         A: &DMatrix<f64>,
         B: &DMatrix<f64>,

@@ -45,7 +45,7 @@ pub enum Norm {
 /// The terminal ingredients.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
-pub enum TerminalKind {
+pub(crate) enum TerminalKind {
     /// No terminal set; penalty `P` as given (default `Q`).
     None,
     /// The maximal LQR-invariant set under the constraints, with the Riccati penalty.
@@ -63,23 +63,23 @@ pub enum TerminalKind {
 /// An unknown disturbance `x+ = A x + B u + E d` with `d` in the box `[min, max]`.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawDisturbance {
-    pub E: Vec<Vec<f64>>,
-    pub min: Vec<f64>,
-    pub max: Vec<f64>,
+pub(crate) struct RawDisturbance {
+    pub(crate) E: Vec<Vec<f64>>,
+    pub(crate) min: Vec<f64>,
+    pub(crate) max: Vec<f64>,
 }
 
 /// A validated [`RawDisturbance`]: `E` is `n x n_d`, `lo <= hi` entry by entry.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Disturbance {
-    pub E: DMatrix<f64>,
-    pub lo: Vec<f64>,
-    pub hi: Vec<f64>,
+pub(crate) struct Disturbance {
+    pub(crate) E: DMatrix<f64>,
+    pub(crate) lo: Vec<f64>,
+    pub(crate) hi: Vec<f64>,
 }
 
 impl Disturbance {
     /// The corners of the box, in a fixed order (bit `j` of the index picks `hi[j]`).
-    pub fn vertices(&self) -> Vec<DVector<f64>> {
+    pub(crate) fn vertices(&self) -> Vec<DVector<f64>> {
         let nd = self.lo.len();
         (0..1usize << nd)
             .map(|k| {
@@ -98,11 +98,11 @@ impl Disturbance {
 /// A set of the file: a box (`min`, `max`), half-spaces (`A x <= b`), or both (intersected).
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawSet {
-    pub min: Option<Vec<f64>>,
-    pub max: Option<Vec<f64>>,
-    pub A: Option<Vec<Vec<f64>>>,
-    pub b: Option<Vec<f64>>,
+pub(crate) struct RawSet {
+    pub(crate) min: Option<Vec<f64>>,
+    pub(crate) max: Option<Vec<f64>>,
+    pub(crate) A: Option<Vec<Vec<f64>>>,
+    pub(crate) b: Option<Vec<f64>>,
 }
 
 /// A problem file as written (first stage: close to the file).
@@ -110,45 +110,45 @@ pub struct RawSet {
 #[serde(deny_unknown_fields)]
 pub struct RawProblem {
     pub name: String,
-    pub A: Vec<Vec<f64>>,
-    pub B: Vec<Vec<f64>>,
+    pub(crate) A: Vec<Vec<f64>>,
+    pub(crate) B: Vec<Vec<f64>>,
     pub horizon: usize,
-    pub norm: Norm,
-    pub Q: Vec<Vec<f64>>,
-    pub R: Vec<Vec<f64>>,
+    pub(crate) norm: Norm,
+    pub(crate) Q: Vec<Vec<f64>>,
+    pub(crate) R: Vec<Vec<f64>>,
     /// Terminal penalty; default `Q` (ignored with `terminal = "lqr"`, which uses Riccati's).
-    pub P: Option<Vec<Vec<f64>>>,
-    pub terminal: TerminalKind,
-    pub x: RawSet,
-    pub u: RawSet,
-    pub terminal_set: Option<RawSet>,
+    pub(crate) P: Option<Vec<Vec<f64>>>,
+    pub(crate) terminal: TerminalKind,
+    pub(crate) x: RawSet,
+    pub(crate) u: RawSet,
+    pub(crate) terminal_set: Option<RawSet>,
     /// Regulariser `ρ` of the 1-/∞-norm mpLP (default [`DEFAULT_RHO`]).
-    pub regularization: Option<f64>,
+    pub(crate) regularization: Option<f64>,
     /// Known constant disturbance `x+ = A x + B u + E w̄` (the saccade model of (6.3)):
     /// `w̄` becomes part of the parameter, `θ = (x_0, w̄)`, over the set `[w]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub E: Option<Vec<Vec<f64>>>,
+    pub(crate) E: Option<Vec<Vec<f64>>>,
     /// The values of `w̄` the table covers (bounded); needed with `E`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub w: Option<RawSet>,
+    pub(crate) w: Option<RawSet>,
     /// Unknown bounded disturbance: the problem becomes the closed-loop min-max MPC of the
     /// seed's smooth pursuit (6.2): constraints for every disturbance sequence, worst-case
     /// cost, inputs that may react to the disturbances seen so far (norm 1 or ∞ only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub disturbance: Option<RawDisturbance>,
+    pub(crate) disturbance: Option<RawDisturbance>,
     /// The disturbance of `terminal = "robust_invariant"` when it is not `[disturbance]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub invariant_disturbance: Option<RawDisturbance>,
+    pub(crate) invariant_disturbance: Option<RawDisturbance>,
     /// How the explicit solution is computed (default: [`Method::Batch`] for a nominal
     /// problem, [`Method::Dp`] for the min-max problem, whose batch form is its oracle).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub method: Option<Method>,
+    pub(crate) method: Option<Method>,
 }
 
 /// How a problem is solved explicitly; both are exact and give an optimal first input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Method {
+pub(crate) enum Method {
     /// One mpQP / mpLP over the whole input sequence (condensed, BBM 2017 ch. 10-11).
     Batch,
     /// Dynamic programming, one small mpLP per stage with the convex piecewise-affine
@@ -160,12 +160,12 @@ pub enum Method {
 
 /// Default regulariser of the 1-/∞-norm problems: small enough that the LP cost moves by
 /// far less than 1e-6 relative on problems scaled to units of order one.
-pub const DEFAULT_RHO: f64 = 1e-7;
+pub(crate) const DEFAULT_RHO: f64 = 1e-7;
 
 /// A validated MPC problem (second stage: what the generator uses).
 #[derive(Debug, Clone)]
 pub struct MpcProblem {
-    pub name: String,
+    pub(crate) name: String,
     pub A: DMatrix<f64>,
     pub B: DMatrix<f64>,
     pub N: usize,
@@ -180,11 +180,11 @@ pub struct MpcProblem {
     /// `n x n_w` (`n_w = 0` without a disturbance parameter).
     pub E: DMatrix<f64>,
     /// The set of `w̄` (dimension `n_w`).
-    pub W: Polytope,
+    pub(crate) W: Polytope,
     /// The unknown disturbance of the min-max problem, if any.
-    pub disturbance: Option<Disturbance>,
+    pub(crate) disturbance: Option<Disturbance>,
     /// How the explicit solution is computed (resolved default of [`RawProblem::method`]).
-    pub method: Method,
+    pub(crate) method: Method,
 }
 
 /// The multi-parametric program of a problem.
@@ -500,11 +500,11 @@ impl MpcProblem {
         self.B.ncols()
     }
     /// Number of constant-disturbance parameters.
-    pub fn n_w(&self) -> usize {
+    pub(crate) fn n_w(&self) -> usize {
         self.E.ncols()
     }
     /// Parameter dimension: `θ = (x_0, w̄)`.
-    pub fn n_theta(&self) -> usize {
+    pub(crate) fn n_theta(&self) -> usize {
         self.n_x() + self.n_w()
     }
     /// The parameter set `Θ = X × W`.
@@ -514,7 +514,7 @@ impl MpcProblem {
 
     /// `(Φ_k, Γ_k)` for k = 0..N: `x_k = Φ_k θ + Γ_k U` with `θ = (x_0, w̄)`, so
     /// `Φ_k = [A^k, Σ_{j<k} A^j E]`.
-    pub fn prediction(&self) -> Vec<(DMatrix<f64>, DMatrix<f64>)> {
+    pub(crate) fn prediction(&self) -> Vec<(DMatrix<f64>, DMatrix<f64>)> {
         let (n, m, N) = (self.n_x(), self.n_u(), self.N);
         let nt = self.n_theta();
         let mut out = Vec::with_capacity(N + 1);

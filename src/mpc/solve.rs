@@ -35,16 +35,6 @@ pub enum Outcome {
     Failed(SolverStatus),
 }
 
-impl Outcome {
-    /// The optimal point, if any.
-    pub fn optimal(&self) -> Option<(&DVector<f64>, f64)> {
-        match self {
-            Outcome::Optimal { x, objective, .. } => Some((x, *objective)),
-            _ => None,
-        }
-    }
-}
-
 /// A dense problem for [`solve`]. `P = None` is an LP.
 #[derive(Debug, Clone, Copy)]
 pub struct Problem<'a> {
@@ -159,7 +149,7 @@ fn solve_once(p: Problem<'_>) -> Result<Outcome> {
 }
 
 /// Margins below this count as infeasible in [`solve`]'s fallback.
-pub const MARGIN_TOL: f64 = 1e-9;
+pub(crate) const MARGIN_TOL: f64 = 1e-9;
 
 /// The feasibility margin `max r s.t. A_in x + ||a_i|| r <= b_in, A_eq x = b_eq, r <= 1`: the
 /// radius (capped at 1) of the largest ball around a feasible point inside every half-space.

@@ -27,7 +27,7 @@ use thiserror::Error;
 use super::locate::ExplicitLaw;
 use super::problem::{Method, MpcProblem, RawProblem};
 
-pub const FORMAT: &str = "chameleon-mpc-table";
+pub(crate) const FORMAT: &str = "chameleon-mpc-table";
 /// 2: the search tree with primary and fallback leaf lists, leaf rows by index (locate.rs).
 pub const VERSION: u32 = 2;
 
@@ -35,26 +35,26 @@ pub const VERSION: u32 = 2;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Header {
-    pub format: String,
-    pub version: u32,
+    pub(crate) format: String,
+    pub(crate) version: u32,
     /// `chameleon` version that wrote the file.
-    pub generator: String,
-    pub problem: RawProblem,
+    pub(crate) generator: String,
+    pub(crate) problem: RawProblem,
     /// FNV-1a 64 of the problem's canonical JSON, hex.
-    pub fingerprint: String,
+    pub(crate) fingerprint: String,
     pub regions: usize,
     pub laws: usize,
-    pub body_bytes: usize,
+    pub(crate) body_bytes: usize,
     /// FNV-1a 64 of line 2, hex.
-    pub checksum: String,
+    pub(crate) checksum: String,
 }
 
 /// A polytope `A x <= b` in a file (rows of `A`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct HalfSpaces {
-    pub A: Vec<Vec<f64>>,
-    pub b: Vec<f64>,
+pub(crate) struct HalfSpaces {
+    pub(crate) A: Vec<Vec<f64>>,
+    pub(crate) b: Vec<f64>,
 }
 
 /// Line 2 of a table file.
@@ -65,11 +65,11 @@ pub struct Body {
     /// the known constant disturbance).
     pub parameters: Vec<String>,
     /// The terminal set actually used (for `terminal = "lqr"`, the computed set).
-    pub terminal_set: Option<HalfSpaces>,
+    pub(crate) terminal_set: Option<HalfSpaces>,
     /// The terminal penalty actually used.
-    pub P: Vec<Vec<f64>>,
+    pub(crate) P: Vec<Vec<f64>>,
     /// Output: the first input `u_0`.
-    pub law: ExplicitLaw,
+    pub(crate) law: ExplicitLaw,
 }
 
 /// A loaded or generated table.
@@ -99,7 +99,7 @@ pub enum TableError {
 }
 
 /// FNV-1a 64: tiny, dependency-free, and enough to catch corruption (not an attacker).
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
+pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= u64::from(b);
@@ -109,7 +109,7 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
 }
 
 /// The fingerprint of a problem: FNV-1a 64 of its canonical JSON.
-pub fn fingerprint(problem: &RawProblem) -> String {
+pub(crate) fn fingerprint(problem: &RawProblem) -> String {
     // Serialising plain data to a string cannot fail.
     let json = serde_json::to_string(problem).unwrap_or_default();
     format!("{:016x}", fnv1a64(json.as_bytes()))
