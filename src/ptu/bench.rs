@@ -20,14 +20,14 @@ use crate::ptu::driver::link::Link;
 use crate::ptu::driver::session::{AxisInfo, DriverError, Session, SessionSettings, UnitInfo};
 
 /// Attempts of a bench command (and of the initialisation) before it is given up.
-pub const ATTEMPTS: u32 = 5;
+pub(crate) const ATTEMPTS: u32 = 5;
 
 /// How long the barrier is repeated after a failed command: a unit that
 /// rebooted ignores input while it homes (the manual: 30 s or more).
 pub const ANSWER_WAIT: Duration = Duration::from_secs(40);
 
 /// How often `monitor` reads the positions.
-pub const MONITOR_PERIOD: Duration = Duration::from_millis(200);
+pub(crate) const MONITOR_PERIOD: Duration = Duration::from_millis(200);
 
 /// An angle the tool refuses before sending anything that moves the unit.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -52,15 +52,15 @@ pub enum BadMove {
 #[derive(Debug, thiserror::Error)]
 #[error("`{what}` failed after {} attempt(s): {}", .history.len(), .history.join("; then "))]
 pub struct Failed {
-    pub what: String,
+    pub(crate) what: String,
     /// What went wrong at each attempt (and in the recovery after it).
-    pub history: Vec<String>,
+    pub(crate) history: Vec<String>,
     /// The last attempt's error (its kind: refusal, lost link...).
-    pub last: DriverError,
+    pub(crate) last: DriverError,
 }
 
 /// Refuses angles that are not numbers, before the port is opened.
-pub fn check_angles(pan_deg: f64, tilt_deg: f64) -> Result<(), BadMove> {
+pub(crate) fn check_angles(pan_deg: f64, tilt_deg: f64) -> Result<(), BadMove> {
     for (axis, value) in [("pan", pan_deg), ("tilt", tilt_deg)] {
         if !value.is_finite() {
             return Err(BadMove::NotAnAngle { axis, value });
@@ -71,7 +71,11 @@ pub fn check_angles(pan_deg: f64, tilt_deg: f64) -> Result<(), BadMove> {
 
 /// Degrees to the unit's positions, refused when not a number or outside
 /// the unit's limits (read from it).
-pub fn move_positions(pan_deg: f64, tilt_deg: f64, info: &UnitInfo) -> Result<(i32, i32), BadMove> {
+pub(crate) fn move_positions(
+    pan_deg: f64,
+    tilt_deg: f64,
+    info: &UnitInfo,
+) -> Result<(i32, i32), BadMove> {
     check_angles(pan_deg, tilt_deg)?;
     let to_position = |axis: &'static str, deg: f64, unit: &AxisInfo| {
         let position = (deg * 3600.0 / unit.resolution_arcsec).round();
@@ -102,7 +106,7 @@ pub fn move_positions(pan_deg: f64, tilt_deg: f64, info: &UnitInfo) -> Result<(i
 /// the unit's speeds and acceleration, never sets them.
 pub struct Bench<L: Link> {
     pub session: Session<L>,
-    pub info: UnitInfo,
+    pub(crate) info: UnitInfo,
 }
 
 impl<L: Link> Bench<L> {
@@ -175,7 +179,7 @@ impl<L: Link> Bench<L> {
     /// Runs `command` with retries (see the module's comment). A refusal
     /// (the unit's `!`, or the driver's limits), a configuration error and a
     /// lost link are final.
-    pub fn with_retries<T>(
+    pub(crate) fn with_retries<T>(
         &mut self,
         what: &str,
         notes: &mut dyn Write,
@@ -233,7 +237,11 @@ impl<L: Link> Bench<L> {
     }
 
     /// `info`: what the unit is, and its health (`O`).
-    pub fn info(&mut self, out: &mut dyn Write, notes: &mut dyn Write) -> anyhow::Result<()> {
+    pub(crate) fn info(
+        &mut self,
+        out: &mut dyn Write,
+        notes: &mut dyn Write,
+    ) -> anyhow::Result<()> {
         let health = self.with_retries("O", notes, |s| {
             s.execute(Command::Unit(UnitCommand::Health))
         })?;
@@ -287,12 +295,12 @@ impl<L: Link> Bench<L> {
     }
 
     /// `halt`.
-    pub fn halt(&mut self, notes: &mut dyn Write) -> Result<(), Failed> {
+    pub(crate) fn halt(&mut self, notes: &mut dyn Write) -> Result<(), Failed> {
         self.with_retries("H", notes, |s| s.halt())
     }
 
     /// `reset`: homing, the reply when it is done.
-    pub fn reset(&mut self, notes: &mut dyn Write) -> Result<(), Failed> {
+    pub(crate) fn reset(&mut self, notes: &mut dyn Write) -> Result<(), Failed> {
         self.with_retries("R", notes, |s| {
             s.execute(Command::Unit(UnitCommand::Reset)).map(|_| ())
         })
@@ -375,7 +383,7 @@ impl<L: Link> Bench<L> {
 }
 
 /// The unit's keys of `[side.NAME.ptu]` as read from it.
-pub fn unit_toml(info: &UnitInfo, baud: u32) -> String {
+pub(crate) fn unit_toml(info: &UnitInfo, baud: u32) -> String {
     let (pan, tilt) = (&info.pan, &info.tilt);
     let mut text = format!(
         "# Read from the unit ({}). Paste under [side.NAME.ptu].\n",

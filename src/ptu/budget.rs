@@ -30,12 +30,8 @@ impl CommandBudget {
         }
     }
 
-    pub fn interval(&self) -> Duration {
-        self.interval
-    }
-
     /// The earliest time, not before `now`, at which the next command may go.
-    pub fn next_slot(&self, now: Duration) -> Duration {
+    pub(crate) fn next_slot(&self, now: Duration) -> Duration {
         match self.last {
             Some(last) => now.max(last + self.interval),
             None => now,
@@ -43,13 +39,14 @@ impl CommandBudget {
     }
 
     /// Records that a command went at `at` (which must be a slot).
-    pub fn use_slot(&mut self, at: Duration) {
+    #[cfg(test)]
+    pub(crate) fn use_slot(&mut self, at: Duration) {
         self.use_slots(at, 1);
     }
 
     /// Records that an exchange of `n` commands (at least one) began at
     /// `at`: the next may go `n` intervals later.
-    pub fn use_slots(&mut self, at: Duration, n: u32) {
+    pub(crate) fn use_slots(&mut self, at: Duration, n: u32) {
         if let Some(last) = self.last {
             let gap = at.saturating_sub(last).as_secs_f64() / f64::from(n.max(1));
             // Idle gaps (nothing to send) are not the link's rate.
@@ -64,11 +61,6 @@ impl CommandBudget {
         self.used += u64::from(n.max(1));
     }
 
-    /// Commands per second.
-    pub fn per_s(&self) -> f64 {
-        1.0 / self.interval.as_secs_f64()
-    }
-
     /// Commands per second the link really sustains while busy (a moving
     /// average over about the last ten), `None` before two commands.
     pub fn measured_per_s(&self) -> Option<f64> {
@@ -77,7 +69,8 @@ impl CommandBudget {
             .map(|m| 1.0 / m)
     }
 
-    pub fn used(&self) -> u64 {
+    #[cfg(test)]
+    pub(crate) fn used(&self) -> u64 {
         self.used
     }
 }

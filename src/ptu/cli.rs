@@ -17,15 +17,15 @@ use crate::ptu::emulator::pty::PtyEmulator;
 pub struct PtuArgs {
     /// Serial device of the unit, e.g. /dev/ttyUSB0.
     #[arg(long, value_name = "PATH")]
-    pub port: String,
+    pub(crate) port: String,
     #[arg(long, default_value_t = 9600)]
-    pub baud: u32,
+    pub(crate) baud: u32,
     #[command(subcommand)]
-    pub command: PtuCommandArg,
+    pub(crate) command: PtuCommandArg,
 }
 
 #[derive(Debug, Clone, clap::Subcommand)]
-pub enum PtuCommandArg {
+pub(crate) enum PtuCommandArg {
     /// Version, resolution, limits, speed bounds, acceleration, voltage and temperature.
     Info {
         /// Print the unit's `[side.NAME.ptu]` keys as read from it, ready to
@@ -66,21 +66,21 @@ fn positive_seconds(text: &str) -> Result<f64, String> {
 pub struct EmulatorArgs {
     /// Create this symlink to the pseudo-terminal (like socat's link=).
     #[arg(long, value_name = "PATH")]
-    pub link: Option<PathBuf>,
+    pub(crate) link: Option<PathBuf>,
     #[arg(long, default_value_t = 9600)]
-    pub baud: u32,
+    pub(crate) baud: u32,
     /// Homing time at power-up and reset, seconds.
     #[arg(long, default_value_t = 8.0)]
-    pub homing_s: f64,
+    pub(crate) homing_s: f64,
     /// ASCII commands the emulated unit processes per second.
     #[arg(long, default_value_t = 10.0)]
-    pub commands_per_s: f64,
+    pub(crate) commands_per_s: f64,
     /// Binary commands the emulated unit processes per second.
     #[arg(long, default_value_t = 30.0)]
-    pub binary_commands_per_s: f64,
+    pub(crate) binary_commands_per_s: f64,
     /// Emulate a firmware without the binary protocol.
     #[arg(long)]
-    pub no_binary: bool,
+    pub(crate) no_binary: bool,
 }
 
 pub fn run(args: &PtuArgs) -> anyhow::Result<ExitCode> {

@@ -49,7 +49,7 @@ fn commands(exchange: Exchange) -> Vec<PtuCommand> {
 
 /// Limit events the unit reported: counted in the feedback (so the status,
 /// the event stream and the recording see each one) and the statistics.
-pub fn note_limit_events(axes: &[Axis], state: &mut PtuFeedback, stats: &mut LinkStats) {
+pub(crate) fn note_limit_events(axes: &[Axis], state: &mut PtuFeedback, stats: &mut LinkStats) {
     for axis in axes {
         stats.limit_events += 1;
         state.limit_events[usize::from(*axis == Axis::Tilt)] += 1;

@@ -24,7 +24,7 @@ pub struct LinkStats {
     /// `CI` / `CV` switches the unit accepted.
     pub mode_switches: u64,
     /// Limit events (`!P`, `!T`) the unit reported.
-    pub limit_events: u64,
+    pub(crate) limit_events: u64,
     /// Times the link was lost and the driver reconnected.
     pub reconnects: u64,
     /// Failed attempts to open the port or initialise the unit.
@@ -35,7 +35,7 @@ pub struct LinkStats {
     /// the run exits 2.
     pub configuration_refused: bool,
     /// Times the unit answered nothing for longer than the silence bound.
-    pub silences: u64,
+    pub(crate) silences: u64,
     /// Position readings not used (ambiguous, or implausible for the motion).
-    pub rejected_readings: u64,
+    pub(crate) rejected_readings: u64,
 }

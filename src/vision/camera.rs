@@ -31,19 +31,19 @@ use crate::vision::image_file::{ImageFileError, encode_pgm, read_grey};
 
 /// A frame as a camera delivers it.
 #[derive(Debug, Clone, PartialEq)]
-pub struct CapturedFrame {
+pub(crate) struct CapturedFrame {
     /// Counts frames from 0 at the camera; a gap is a dropped frame.
-    pub index: u64,
+    pub(crate) index: u64,
     /// Exposure time, since the start of the run (or recording).
-    pub captured: Duration,
-    pub image: OwnedGreyImage,
+    pub(crate) captured: Duration,
+    pub(crate) image: OwnedGreyImage,
     /// The unit's (pan, tilt) at exposure, degrees, if known.
-    pub head_pose_deg: Option<[f64; 2]>,
+    pub(crate) head_pose_deg: Option<[f64; 2]>,
 }
 
 /// What a poll found.
 #[derive(Debug)]
-pub enum CameraPoll {
+pub(crate) enum CameraPoll {
     Frame(CapturedFrame),
     /// No new frame yet.
     Pending,
@@ -78,7 +78,7 @@ pub enum CameraError {
 }
 
 /// The interface the vision task polls.
-pub trait Camera {
+pub(crate) trait Camera {
     /// Returns at once: the next frame if one is due at `now`.
     fn poll(&mut self, now: Duration) -> CameraPoll;
     /// Counts so far.
@@ -92,17 +92,17 @@ pub trait Camera {
 
 /// Late and dropped frames, counted from indices and capture times.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct FrameStats {
-    pub frames: u64,
+pub(crate) struct FrameStats {
+    pub(crate) frames: u64,
     /// Indices skipped between two delivered frames.
-    pub dropped: u64,
+    pub(crate) dropped: u64,
     /// Frames captured later than `late_after` past the frame period.
-    pub late: u64,
+    pub(crate) late: u64,
 }
 
 /// Counts late and dropped frames. Pure: fed with what each frame says.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameCounter {
+pub(crate) struct FrameCounter {
     period: Duration,
     late_after: Duration,
     last: Option<(u64, Duration)>,
@@ -112,7 +112,7 @@ pub struct FrameCounter {
 impl FrameCounter {
     /// `period` is the nominal frame period; a frame captured more than
     /// `late_after` after its slot (last capture + period per index step) is late.
-    pub fn new(period: Duration, late_after: Duration) -> FrameCounter {
+    pub(crate) fn new(period: Duration, late_after: Duration) -> FrameCounter {
         FrameCounter {
             period,
             late_after,
@@ -121,7 +121,7 @@ impl FrameCounter {
         }
     }
 
-    pub fn observe(&mut self, index: u64, captured: Duration) {
+    pub(crate) fn observe(&mut self, index: u64, captured: Duration) {
         self.stats.frames += 1;
         if let Some((last_index, last_captured)) = self.last {
             let step = index.saturating_sub(last_index);
@@ -134,21 +134,23 @@ impl FrameCounter {
         self.last = Some((index, captured));
     }
 
-    pub fn stats(&self) -> FrameStats {
+    pub(crate) fn stats(&self) -> FrameStats {
         self.stats
     }
 }
 
+#[cfg(any(test, feature = "camera"))]
 /// Notices a camera that stopped delivering. Pure.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StallWatch {
-    pub stall_after: Duration,
+pub(crate) struct StallWatch {
+    pub(crate) stall_after: Duration,
     last_frame: Option<Duration>,
     started: Duration,
 }
 
+#[cfg(any(test, feature = "camera"))]
 impl StallWatch {
-    pub fn new(stall_after: Duration, started: Duration) -> StallWatch {
+    pub(crate) fn new(stall_after: Duration, started: Duration) -> StallWatch {
         StallWatch {
             stall_after,
             last_frame: None,
@@ -156,12 +158,12 @@ impl StallWatch {
         }
     }
 
-    pub fn frame_at(&mut self, now: Duration) {
+    pub(crate) fn frame_at(&mut self, now: Duration) {
         self.last_frame = Some(now);
     }
 
     /// `Err(Stalled)` if nothing arrived for longer than `stall_after`.
-    pub fn check(&self, now: Duration) -> Result<(), CameraError> {
+    pub(crate) fn check(&self, now: Duration) -> Result<(), CameraError> {
         let since = self.last_frame.unwrap_or(self.started);
         let silent = now.saturating_sub(since);
         if silent > self.stall_after {
@@ -175,17 +177,19 @@ impl StallWatch {
     }
 }
 
+#[cfg(any(test, feature = "camera"))]
 /// Exponential backoff between reconnection attempts: `initial`, doubling
 /// up to `max`, back to `initial` after a success. Pure.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Backoff {
-    pub initial: Duration,
-    pub max: Duration,
+pub(crate) struct Backoff {
+    pub(crate) initial: Duration,
+    pub(crate) max: Duration,
     next: Duration,
 }
 
+#[cfg(any(test, feature = "camera"))]
 impl Backoff {
-    pub fn new(initial: Duration, max: Duration) -> Backoff {
+    pub(crate) fn new(initial: Duration, max: Duration) -> Backoff {
         Backoff {
             initial,
             max,
@@ -194,23 +198,23 @@ impl Backoff {
     }
 
     /// The time of the next attempt after a failure at `now`.
-    pub fn failed(&mut self, now: Duration) -> Duration {
+    pub(crate) fn failed(&mut self, now: Duration) -> Duration {
         let at = now + self.next;
         self.next = (self.next * 2).min(self.max);
         at
     }
 
-    pub fn succeeded(&mut self) {
+    pub(crate) fn succeeded(&mut self) {
         self.next = self.initial;
     }
 }
 
 /// The name of the timestamp file in a recording folder.
-pub const TIMESTAMPS_FILE: &str = "timestamps.txt";
+pub(crate) const TIMESTAMPS_FILE: &str = "timestamps.txt";
 
 /// Writes a recording: one PGM per frame and a line in `timestamps.txt`.
 #[derive(Debug)]
-pub struct RecordingWriter {
+pub(crate) struct RecordingWriter {
     dir: PathBuf,
     timestamps: std::io::BufWriter<std::fs::File>,
 }
@@ -218,7 +222,7 @@ pub struct RecordingWriter {
 impl RecordingWriter {
     /// Creates `dir` (and parents) and its timestamp file; an existing
     /// recording there is overwritten frame by frame.
-    pub fn create(dir: &Path) -> Result<RecordingWriter, CameraError> {
+    pub(crate) fn create(dir: &Path) -> Result<RecordingWriter, CameraError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
             move |source| CameraError::Io { path, source }
@@ -236,7 +240,7 @@ impl RecordingWriter {
 
     /// Writes one frame; `head_pose_deg` is the unit's (pan, tilt) at
     /// exposure, if known.
-    pub fn write(
+    pub(crate) fn write(
         &mut self,
         index: u64,
         captured: Duration,
@@ -272,7 +276,7 @@ impl RecordingWriter {
     }
 
     /// Flushes the timestamp file (also done on drop, without the error).
-    pub fn finish(mut self) -> Result<(), CameraError> {
+    pub(crate) fn finish(mut self) -> Result<(), CameraError> {
         self.timestamps.flush().map_err(|source| CameraError::Io {
             path: self.dir.join(TIMESTAMPS_FILE),
             source,
@@ -293,7 +297,7 @@ struct RecordedEntry {
 /// capture time, so a replay runs at the pace of the caller's clock (a
 /// virtual clock replays as fast as the CPU allows).
 #[derive(Debug)]
-pub struct RecordedCamera {
+pub(crate) struct RecordedCamera {
     entries: Vec<RecordedEntry>,
     next: usize,
     counter: FrameCounter,
@@ -302,7 +306,7 @@ pub struct RecordedCamera {
 impl RecordedCamera {
     /// Reads and checks the timestamp file (frames are read when polled).
     /// `period` is the nominal frame period, for the late-frame count.
-    pub fn open(dir: &Path, period: Duration) -> Result<RecordedCamera, CameraError> {
+    pub(crate) fn open(dir: &Path, period: Duration) -> Result<RecordedCamera, CameraError> {
         let path = dir.join(TIMESTAMPS_FILE);
         let text = std::fs::read_to_string(&path).map_err(|source| CameraError::Io {
             path: path.clone(),
@@ -316,12 +320,8 @@ impl RecordedCamera {
         })
     }
 
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.entries.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.entries.is_empty()
     }
 }
 

@@ -37,7 +37,7 @@ use crate::vision::camera::{
 use crate::vision::image::OwnedGreyImage;
 
 /// An open device streaming frames; used on the capture thread only.
-pub trait CaptureDevice {
+pub(crate) trait CaptureDevice {
     /// Blocks until the driver delivers the next frame: the instant it
     /// returned it and the frame in grey; an error (as text) ends the stream.
     fn next_frame(&mut self) -> Result<(Instant, OwnedGreyImage), String>;
@@ -47,24 +47,24 @@ pub trait CaptureDevice {
 }
 
 /// Opens the device, on the capture thread, as often as it fails.
-pub trait DeviceOpener: Send + 'static {
+pub(crate) trait DeviceOpener: Send + 'static {
     fn open(&mut self) -> Result<Box<dyn CaptureDevice>, String>;
 }
 
 /// The capture thread's timing.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CaptureTiming {
+pub(crate) struct CaptureTiming {
     /// The device's frame period (late frames are counted against it).
-    pub frame_period: Duration,
+    pub(crate) frame_period: Duration,
     /// No frame for this long is a stall.
-    pub stall_after: Duration,
+    pub(crate) stall_after: Duration,
     /// First reconnection delay, doubling up to `retry_max`.
-    pub retry_initial: Duration,
-    pub retry_max: Duration,
+    pub(crate) retry_initial: Duration,
+    pub(crate) retry_max: Duration,
 }
 
 /// How long dropping a camera waits for its capture thread to end.
-pub const JOIN_WAIT: Duration = Duration::from_secs(2);
+pub(crate) const JOIN_WAIT: Duration = Duration::from_secs(2);
 
 enum Event {
     Frame(CapturedFrame),
@@ -90,7 +90,7 @@ impl Drop for EndedFlag {
 
 /// A camera whose device runs on its own thread, polled without blocking
 /// (see the module doc).
-pub struct ThreadedCamera {
+pub(crate) struct ThreadedCamera {
     /// Names the camera in its errors (`"v4l2"`).
     name: String,
     events: Receiver<Event>,
@@ -98,6 +98,7 @@ pub struct ThreadedCamera {
     stop: Option<SyncSender<()>>,
     thread: Option<JoinHandle<()>>,
     /// Set by the thread as it ends.
+    #[cfg(test)]
     ended: Arc<AtomicBool>,
     counter: FrameCounter,
     stall: StallWatch,
@@ -108,7 +109,7 @@ pub struct ThreadedCamera {
 impl ThreadedCamera {
     /// Starts the capture thread. `origin` is the instant the caller's
     /// timeline starts (frames are stamped and `poll`'s `now` measured from it).
-    pub fn start(
+    pub(crate) fn start(
         name: &str,
         opener: impl DeviceOpener,
         timing: CaptureTiming,
@@ -134,6 +135,7 @@ impl ThreadedCamera {
             events,
             stop: Some(stop),
             thread: Some(thread),
+            #[cfg(test)]
             ended,
             counter: FrameCounter::new(timing.frame_period, timing.frame_period / 2),
             stall: StallWatch::new(timing.stall_after, origin.elapsed()),
@@ -143,7 +145,8 @@ impl ThreadedCamera {
 
     /// Whether the capture thread has ended (after a drop it has, unless the
     /// driver held it longer than [`JOIN_WAIT`]).
-    pub fn ended_flag(&self) -> Arc<AtomicBool> {
+    #[cfg(test)]
+    pub(crate) fn ended_flag(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.ended)
     }
 

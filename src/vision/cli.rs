@@ -65,20 +65,20 @@ pub enum VisionCommand {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MatchReport {
     /// False if every patch of the window is flat.
-    pub matched: bool,
+    pub(crate) matched: bool,
     pub x: Option<f64>,
     pub y: Option<f64>,
     pub score: Option<f64>,
     /// Median of the warm searches (the cold one's time if there were none).
-    pub micros: u64,
+    pub(crate) micros: u64,
     /// Median of the same searches' score map and peak, without the sub-pixel
     /// refinement.
-    pub search_micros: u64,
-    pub cold_micros: u64,
+    pub(crate) search_micros: u64,
+    pub(crate) cold_micros: u64,
     /// Warm searches behind `micros`.
-    pub repeat: u32,
+    pub(crate) repeat: u32,
     /// How the score map's cross term was computed: "kernel" or "fft".
-    pub cross_term: &'static str,
+    pub(crate) cross_term: &'static str,
 }
 
 /// What `vision match` refuses to start on.
@@ -136,7 +136,7 @@ pub enum WindowError {
 }
 
 /// Parses `X,Y,W,H`.
-pub fn parse_window(text: &str) -> Result<Rect, WindowError> {
+pub(crate) fn parse_window(text: &str) -> Result<Rect, WindowError> {
     let syntax = || WindowError::Syntax {
         text: text.to_string(),
     };

@@ -8,20 +8,20 @@ use crate::vision::camera::{CameraError, RecordingWriter};
 /// Writes the frames a camera delivers; the first failure is logged and
 /// stops the recording (the run goes on: frames are a by-product).
 #[derive(Debug)]
-pub struct FrameRecording {
+pub(crate) struct FrameRecording {
     writer: Option<RecordingWriter>,
     side_name: String,
 }
 
 impl FrameRecording {
-    pub fn new(writer: RecordingWriter, side_name: &str) -> FrameRecording {
+    pub(crate) fn new(writer: RecordingWriter, side_name: &str) -> FrameRecording {
         FrameRecording {
             writer: Some(writer),
             side_name: side_name.to_string(),
         }
     }
 
-    pub fn write(&mut self, frame: &Frame) {
+    pub(crate) fn write(&mut self, frame: &Frame) {
         let Some(writer) = self.writer.as_mut() else {
             return;
         };
@@ -39,7 +39,7 @@ impl FrameRecording {
     }
 
     /// Flushes the timestamp file.
-    pub fn finish(&mut self) {
+    pub(crate) fn finish(&mut self) {
         if let Some(writer) = self.writer.take() {
             if let Err(e) = writer.finish() {
                 tracing::error!(side = %self.side_name, "frame recording: {e}");

@@ -74,7 +74,7 @@ pub struct Intrinsics {
 
 impl Intrinsics {
     /// The camera-frame ray through pixel (u, v), not normalised (x = 1).
-    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+    pub(crate) fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
         Vector3::new(
             1.0,
             -(u - self.cx_px) / self.fx_px,
@@ -116,7 +116,7 @@ pub struct CameraPose {
 
 impl CameraPose {
     /// Rotation taking camera-frame vectors to the head frame.
-    pub fn head_from_camera(&self) -> Rotation3<f64> {
+    pub(crate) fn head_from_camera(&self) -> Rotation3<f64> {
         let yaw = Rotation3::from_axis_angle(
             &Vector3::z_axis(),
             (self.mount_yaw_deg + self.pan_deg).to_radians(),
@@ -137,7 +137,7 @@ impl CameraPose {
 }
 
 /// The measured errors (delta-psi, delta-theta) of a camera-frame ray, degrees.
-pub fn measured_errors(ray: &Vector3<f64>) -> (f64, f64) {
+pub(crate) fn measured_errors(ray: &Vector3<f64>) -> (f64, f64) {
     azimuth_elevation(ray)
 }
 
@@ -172,12 +172,12 @@ pub enum GeometryError {
 
 impl Distortion {
     /// True when every coefficient is zero (the pinhole model).
-    pub fn is_none(&self) -> bool {
+    pub(crate) fn is_none(&self) -> bool {
         *self == Distortion::default()
     }
 
     /// Distorted normalised coordinates of undistorted ones (module doc).
-    pub fn distort(&self, x: f64, y: f64) -> [f64; 2] {
+    pub(crate) fn distort(&self, x: f64, y: f64) -> [f64; 2] {
         let r2 = x * x + y * y;
         let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
         [
@@ -207,7 +207,7 @@ impl Distortion {
 
     /// Undistorted normalised coordinates of distorted ones, by Newton
     /// iteration from the distorted point (module doc).
-    pub fn undistort(&self, x_d: f64, y_d: f64) -> Result<[f64; 2], GeometryError> {
+    pub(crate) fn undistort(&self, x_d: f64, y_d: f64) -> Result<[f64; 2], GeometryError> {
         if self.is_none() {
             return Ok([x_d, y_d]);
         }
@@ -249,18 +249,18 @@ impl Distortion {
 /// them. The default is the perfect mount.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CameraMount {
-    pub roll_deg: f64,
-    pub pitch_deg: f64,
-    pub yaw_deg: f64,
+    pub(crate) roll_deg: f64,
+    pub(crate) pitch_deg: f64,
+    pub(crate) yaw_deg: f64,
 }
 
 impl CameraMount {
-    pub fn is_identity(&self) -> bool {
+    pub(crate) fn is_identity(&self) -> bool {
         *self == CameraMount::default()
     }
 
     /// Rotation taking camera-frame vectors to the unit frame.
-    pub fn unit_from_camera(&self) -> Rotation3<f64> {
+    pub(crate) fn unit_from_camera(&self) -> Rotation3<f64> {
         Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw_deg.to_radians())
             * Rotation3::from_axis_angle(&Vector3::y_axis(), -self.pitch_deg.to_radians())
             * Rotation3::from_axis_angle(&Vector3::x_axis(), self.roll_deg.to_radians())
@@ -290,7 +290,7 @@ impl CameraModel {
 
     /// The unit-frame ray seen at pixel (u, v) of the distorted image (x = 1
     /// for a perfectly mounted camera; not normalised).
-    pub fn ray(&self, u: f64, v: f64) -> Result<Vector3<f64>, GeometryError> {
+    pub(crate) fn ray(&self, u: f64, v: f64) -> Result<Vector3<f64>, GeometryError> {
         let i = &self.intrinsics;
         let [x, y] = self
             .distortion
@@ -324,12 +324,6 @@ impl CameraModel {
             delta_psi_deg,
             delta_theta_deg,
         })
-    }
-
-    /// The pixel where a ray of the given measured errors lands; `None` if
-    /// it is behind the camera.
-    pub fn pixel_of(&self, measured: MeasuredErrors) -> Option<[f64; 2]> {
-        self.project(&direction(measured.delta_psi_deg, measured.delta_theta_deg))
     }
 }
 
@@ -370,7 +364,8 @@ pub fn global_from_measured(measured: MeasuredErrors, tilt_deg: f64) -> GlobalEr
 /// The forward model `Kim` of thesis Fig. 6.2: the measured errors of a
 /// target at the given global errors from a head tilted by `tilt_deg`.
 /// It is the inverse of [`global_from_measured`] for |tilt + Delta-theta| < 90.
-pub fn measured_from_global(global: GlobalErrors, tilt_deg: f64) -> MeasuredErrors {
+#[cfg(test)]
+pub(crate) fn measured_from_global(global: GlobalErrors, tilt_deg: f64) -> MeasuredErrors {
     // The target's head-frame direction relative to the pan, then the tilt
     // undone: c_T = Ry(tilt) * direction(Delta-psi, tilt + Delta-theta).
     let w = direction(global.delta_pan_deg, tilt_deg + global.delta_tilt_deg);

@@ -19,10 +19,10 @@ pub struct GreyImage<'a> {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("a {width}x{height} image needs {expected} pixels, found {found}")]
 pub struct ImageSizeError {
-    pub width: usize,
-    pub height: usize,
-    pub expected: usize,
-    pub found: usize,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) expected: usize,
+    pub(crate) found: usize,
 }
 
 impl<'a> GreyImage<'a> {
@@ -43,24 +43,24 @@ impl<'a> GreyImage<'a> {
         })
     }
 
-    pub fn width(&self) -> usize {
+    pub(crate) fn width(&self) -> usize {
         self.width
     }
 
-    pub fn height(&self) -> usize {
+    pub(crate) fn height(&self) -> usize {
         self.height
     }
 
-    pub fn pixels(&self) -> &'a [u8] {
+    pub(crate) fn pixels(&self) -> &'a [u8] {
         self.pixels
     }
 
     /// Row `v` (must be < height).
-    pub fn row(&self, v: usize) -> &'a [u8] {
+    pub(crate) fn row(&self, v: usize) -> &'a [u8] {
         &self.pixels[v * self.width..(v + 1) * self.width]
     }
 
-    pub fn at(&self, u: usize, v: usize) -> u8 {
+    pub(crate) fn at(&self, u: usize, v: usize) -> u8 {
         self.pixels[v * self.width + u]
     }
 
@@ -77,14 +77,18 @@ impl<'a> GreyImage<'a> {
 
 /// An owned grey-scale image (same invariant as [`GreyImage`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct OwnedGreyImage {
+pub(crate) struct OwnedGreyImage {
     width: usize,
     height: usize,
     pixels: Vec<u8>,
 }
 
 impl OwnedGreyImage {
-    pub fn new(width: usize, height: usize, pixels: Vec<u8>) -> Result<Self, ImageSizeError> {
+    pub(crate) fn new(
+        width: usize,
+        height: usize,
+        pixels: Vec<u8>,
+    ) -> Result<Self, ImageSizeError> {
         GreyImage::new(width, height, &pixels)?;
         Ok(OwnedGreyImage {
             width,
@@ -93,7 +97,7 @@ impl OwnedGreyImage {
         })
     }
 
-    pub fn view(&self) -> GreyImage<'_> {
+    pub(crate) fn view(&self) -> GreyImage<'_> {
         GreyImage {
             width: self.width,
             height: self.height,
@@ -101,7 +105,7 @@ impl OwnedGreyImage {
         }
     }
 
-    pub fn into_pixels(self) -> Vec<u8> {
+    pub(crate) fn into_pixels(self) -> Vec<u8> {
         self.pixels
     }
 }
@@ -117,7 +121,7 @@ pub struct Rect {
 
 impl Rect {
     /// The part of `self` inside `other`; `None` if they do not overlap.
-    pub fn intersect(&self, other: &Rect) -> Option<Rect> {
+    pub(crate) fn intersect(&self, other: &Rect) -> Option<Rect> {
         let x0 = self.x.max(other.x);
         let y0 = self.y.max(other.y);
         let x1 = (self.x + self.width).min(other.x + other.width);
@@ -132,7 +136,7 @@ impl Rect {
 
     /// The rectangle of pixels within `half_width` (columns) and
     /// `half_height` (rows) of a real-valued centre, clipped to `bounds`.
-    pub fn around(
+    pub(crate) fn around(
         centre: [f64; 2],
         half_width: f64,
         half_height: f64,
@@ -162,7 +166,7 @@ impl Rect {
 /// last row or column is dropped). Level-k pixel i covers level-0 pixels
 /// 2^k i .. 2^k (i + 1), so its centre is at level-0 coordinate
 /// 2^k i + (2^k - 1) / 2 ([`to_level0`]).
-pub fn half_size(image: GreyImage<'_>) -> OwnedGreyImage {
+pub(crate) fn half_size(image: GreyImage<'_>) -> OwnedGreyImage {
     let (w, h) = (image.width / 2, image.height / 2);
     let mut pixels = Vec::with_capacity(w * h);
     for v in 0..h {
@@ -183,7 +187,7 @@ pub fn half_size(image: GreyImage<'_>) -> OwnedGreyImage {
 }
 
 /// A copy of the pixels of `rect`, which must lie inside the image.
-pub fn crop(image: GreyImage<'_>, rect: &Rect) -> Option<OwnedGreyImage> {
+pub(crate) fn crop(image: GreyImage<'_>, rect: &Rect) -> Option<OwnedGreyImage> {
     let inside = rect.intersect(&image.bounds())? == *rect;
     inside.then(|| OwnedGreyImage {
         width: rect.width,
@@ -195,13 +199,14 @@ pub fn crop(image: GreyImage<'_>, rect: &Rect) -> Option<OwnedGreyImage> {
 }
 
 /// Level-0 coordinate of a coordinate on pyramid level `level`.
-pub fn to_level0(c: f64, level: u32) -> f64 {
+#[cfg(test)]
+pub(crate) fn to_level0(c: f64, level: u32) -> f64 {
     let scale = f64::from(1u32 << level);
     c * scale + (scale - 1.0) / 2.0
 }
 
 /// Coordinate on pyramid level `level` of a level-0 coordinate.
-pub fn from_level0(c: f64, level: u32) -> f64 {
+pub(crate) fn from_level0(c: f64, level: u32) -> f64 {
     let scale = f64::from(1u32 << level);
     (c - (scale - 1.0) / 2.0) / scale
 }

@@ -34,16 +34,19 @@ pub enum ImageFileError {
 }
 
 /// Images wider or taller than this are refused rather than decoded.
-pub const MAX_IMAGE_SIDE_PX: u32 = 16_384;
+pub(crate) const MAX_IMAGE_SIDE_PX: u32 = 16_384;
 
 /// Reads an image file as 8-bit grey.
-pub fn read_grey(path: &Path) -> Result<OwnedGreyImage, ImageFileError> {
+pub(crate) fn read_grey(path: &Path) -> Result<OwnedGreyImage, ImageFileError> {
     read_grey_bounded(path, u64::MAX)
 }
 
 /// [`read_grey`], refusing an image of more than `max_pixels` pixels before
 /// decoding it (from the size in its header).
-pub fn read_grey_bounded(path: &Path, max_pixels: u64) -> Result<OwnedGreyImage, ImageFileError> {
+pub(crate) fn read_grey_bounded(
+    path: &Path,
+    max_pixels: u64,
+) -> Result<OwnedGreyImage, ImageFileError> {
     let bytes = std::fs::read(path).map_err(|source| ImageFileError::Read {
         path: path.to_path_buf(),
         source,
@@ -53,12 +56,13 @@ pub fn read_grey_bounded(path: &Path, max_pixels: u64) -> Result<OwnedGreyImage,
 
 /// Decodes image bytes (PNG or PNM, told apart by their content) as 8-bit grey;
 /// `path` only names the source in errors.
-pub fn decode_grey(bytes: &[u8], path: &Path) -> Result<OwnedGreyImage, ImageFileError> {
+#[cfg(test)]
+pub(crate) fn decode_grey(bytes: &[u8], path: &Path) -> Result<OwnedGreyImage, ImageFileError> {
     decode_grey_bounded(bytes, path, u64::MAX)
 }
 
 /// [`decode_grey`], refusing more than `max_pixels` pixels before decoding.
-pub fn decode_grey_bounded(
+pub(crate) fn decode_grey_bounded(
     bytes: &[u8],
     path: &Path,
     max_pixels: u64,

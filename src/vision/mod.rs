@@ -13,24 +13,25 @@
 //! `side.NAME.camera` and `[vision]`, `image_file` reads
 //! frames from files, `cli` is `chameleon vision ...`.
 
-pub mod camera;
-pub mod capture_thread;
+pub(crate) mod camera;
+#[cfg(any(test, feature = "camera"))]
+pub(crate) mod capture_thread;
 pub mod cli;
 pub mod detector;
-pub mod frame_recording;
+pub(crate) mod frame_recording;
 pub mod geometry;
 pub mod image;
 pub mod image_file;
 pub mod ncc;
-pub mod ncc_fft;
+pub(crate) mod ncc_fft;
 pub mod ncc_kernels;
-pub mod polled;
+pub(crate) mod polled;
 pub mod scan_detector;
 pub mod setup;
-pub mod subpixel;
+pub(crate) mod subpixel;
 pub mod target;
-pub mod task;
+pub(crate) mod task;
 pub mod tracker;
-pub mod triangulate;
+pub(crate) mod triangulate;
 #[cfg(feature = "camera")]
-pub mod v4l2;
+pub(crate) mod v4l2;

@@ -73,7 +73,7 @@ pub enum TemplateError {
 impl Template {
     /// A template from row-major pixels, with its reference point at `centre`
     /// (template coordinates).
-    pub fn new(
+    pub(crate) fn new(
         width: usize,
         height: usize,
         pixels: Vec<u8>,
@@ -124,7 +124,11 @@ impl Template {
     }
 
     /// A template centred at the middle of its pixels.
-    pub fn centred(width: usize, height: usize, pixels: Vec<u8>) -> Result<Self, TemplateError> {
+    pub(crate) fn centred(
+        width: usize,
+        height: usize,
+        pixels: Vec<u8>,
+    ) -> Result<Self, TemplateError> {
         let centre = [(width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0];
         Template::new(width, height, pixels, centre)
     }
@@ -218,7 +222,7 @@ impl Template {
     /// The `width` x `height` part of the template whose top-left pixel is
     /// (x, y) of this one, its reference point the same scene point (so a
     /// match of the part reports where the whole template's centre is).
-    pub fn crop(
+    pub(crate) fn crop(
         &self,
         x: usize,
         y: usize,
@@ -245,15 +249,15 @@ impl Template {
         )
     }
 
-    pub fn width(&self) -> usize {
+    pub(crate) fn width(&self) -> usize {
         self.width
     }
 
-    pub fn height(&self) -> usize {
+    pub(crate) fn height(&self) -> usize {
         self.height
     }
 
-    pub fn pixels(&self) -> &[u8] {
+    pub(crate) fn pixels(&self) -> &[u8] {
         &self.pixels
     }
 
@@ -289,23 +293,24 @@ impl Template {
 /// NCC scores over a rectangle of top-left positions, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScoreMap {
-    pub positions: Rect,
-    pub scores: Vec<f64>,
+    pub(crate) positions: Rect,
+    pub(crate) scores: Vec<f64>,
     /// Positions whose image patch is flat (score 0 by definition: no
     /// evidence either way).
-    pub flat_positions: usize,
+    pub(crate) flat_positions: usize,
 }
 
 /// The best position in a score map, top-left coordinates, and its score.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Peak {
-    pub x: usize,
-    pub y: usize,
-    pub score: f64,
+    pub(crate) x: usize,
+    pub(crate) y: usize,
+    pub(crate) score: f64,
 }
 
 impl ScoreMap {
-    pub fn at(&self, x: usize, y: usize) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn at(&self, x: usize, y: usize) -> f64 {
         let p = &self.positions;
         self.scores[(y - p.y) * p.width + (x - p.x)]
     }
@@ -328,7 +333,12 @@ impl ScoreMap {
     /// Local maxima (strictly higher than every other score within
     /// `suppress_px` in x and y, ties to the first) scoring at least
     /// `min_score`, best first, at most `count` of them.
-    pub fn local_maxima(&self, min_score: f64, suppress_px: usize, count: usize) -> Vec<Peak> {
+    pub(crate) fn local_maxima(
+        &self,
+        min_score: f64,
+        suppress_px: usize,
+        count: usize,
+    ) -> Vec<Peak> {
         let p = &self.positions;
         let mut peaks = Vec::new();
         for j in 0..p.height {
@@ -434,7 +444,7 @@ fn fits(image: GreyImage<'_>, template: &Template, positions: &Rect) -> bool {
 
 /// The oracle: R(x, y) from its definition, in f64, one position at a time.
 /// Returns `None` if a position puts the template outside the image.
-pub fn score_map_direct(
+pub(crate) fn score_map_direct(
     image: GreyImage<'_>,
     template: &Template,
     positions: Rect,
@@ -568,7 +578,7 @@ impl NccScratch {
     }
 
     /// The kernel this scratch's searches run.
-    pub fn kernel(&self) -> Kernel {
+    pub(crate) fn kernel(&self) -> Kernel {
         self.kernel.unwrap_or_else(Kernel::best)
     }
 
@@ -882,7 +892,7 @@ fn score_row_portable<X: CrossTermSum>(
 }
 
 /// [`NccScratch::score_map`], the map copied out (one allocation).
-pub fn score_map(
+pub(crate) fn score_map(
     image: GreyImage<'_>,
     template: &Template,
     positions: Rect,
@@ -894,7 +904,7 @@ pub fn score_map(
 /// The most pixels a template may have: 255 x 128 per product summed over
 /// the template stays within i32 (the kernels accumulate in i32 lanes), and
 /// 255^2 per pixel within u32 (the window sums).
-pub const MAX_TEMPLATE_PX: usize = (i32::MAX / (255 * 255)) as usize;
+pub(crate) const MAX_TEMPLATE_PX: usize = (i32::MAX / (255 * 255)) as usize;
 
 #[cfg(test)]
 mod tests {

@@ -36,11 +36,12 @@ use crate::vision::ncc_kernels::Kernel;
 
 /// How far the FFT path's scores may be from the direct definition's, on
 /// patches whose grey levels are not all equal (flat ones are 0 on both paths).
-pub const FFT_SCORE_TOLERANCE: f64 = 1e-9;
+#[cfg(test)]
+pub(crate) const FFT_SCORE_TOLERANCE: f64 = 1e-9;
 
 /// The smallest 2^a 3^b 5^c at least `n`, even if `even` (the real
 /// transform's fast path).
-pub fn fast_size(n: usize, even: bool) -> usize {
+pub(crate) fn fast_size(n: usize, even: bool) -> usize {
     let mut best = usize::MAX;
     let mut p2 = 1usize;
     while p2 < 2 * n.max(1) {
@@ -69,7 +70,7 @@ pub fn fast_size(n: usize, even: bool) -> usize {
 /// least-squares fits to `cargo bench --bench vision_track -- ncc_fft`
 /// (templates 16, 32, 64 over the six areas of benches/opencv_compare.py;
 /// docs/vision.md, "Frequency domain").
-pub fn prefers_fft(kernel: Kernel, tw: usize, th: usize, pw: usize, ph: usize) -> bool {
+pub(crate) fn prefers_fft(kernel: Kernel, tw: usize, th: usize, pw: usize, ph: usize) -> bool {
     direct_cost_ns(kernel, tw, th, pw, ph) > fft_cost_ns(tw, th, pw, ph)
 }
 
@@ -106,7 +107,7 @@ const FFT_NS_PER_POINT_LOG: f64 = 0.59;
 /// The plans and buffers of the frequency-domain cross term; once grown to a
 /// search's size (and its template's spectrum made), a search allocates
 /// nothing.
-pub struct FftCorrelation {
+pub(crate) struct FftCorrelation {
     real: RealFftPlanner<f64>,
     complex: FftPlanner<f64>,
     plans: Option<Plans>,
@@ -171,17 +172,17 @@ struct TemplateKey {
 }
 
 /// A region of an image: `width` x `height` pixels, row `v` given by `row(v)`.
-pub struct Region<'a> {
-    pub width: usize,
-    pub height: usize,
-    pub row: &'a dyn Fn(usize) -> &'a [u8],
+pub(crate) struct Region<'a> {
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) row: &'a dyn Fn(usize) -> &'a [u8],
 }
 
 impl FftCorrelation {
     /// Forgets the kept template spectrum: the next search transforms its
     /// template again, as a search that is handed a new template each time
     /// must (benches: the comparison with OpenCV's `matchTemplate`).
-    pub fn forget_template(&mut self) {
+    pub(crate) fn forget_template(&mut self) {
         self.template_key = None;
     }
 
@@ -189,7 +190,7 @@ impl FftCorrelation {
     /// the `pw` x `ph` top-left positions of a `tw` x `th` template (row-major
     /// pixels) over `region` (`pw + tw - 1` x `ph + th - 1`). `None` if the
     /// sizes do not agree (or a transform refuses its buffers).
-    pub fn cross_terms(
+    pub(crate) fn cross_terms(
         &mut self,
         region: &Region<'_>,
         template: (usize, usize, &[u8]),

@@ -30,10 +30,10 @@
 
 /// Positions of a row every kernel computes together (one 512-bit vector of
 /// i32 sums); rows of positions are padded to a multiple of it.
-pub const GROUP: usize = 16;
+pub(crate) const GROUP: usize = 16;
 /// Output rows every kernel computes together; the rows of positions are
 /// padded to a multiple of it.
-pub const ROWS: usize = 4;
+pub(crate) const ROWS: usize = 4;
 
 /// One implementation of the cross-term kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,7 +59,7 @@ impl Kernel {
     }
 
     /// The fastest kernel this CPU can run.
-    pub fn best() -> Kernel {
+    pub(crate) fn best() -> Kernel {
         // is_x86_feature_detected! caches the CPUID answer: a relaxed load each.
         [Kernel::Avx512Vnni, Kernel::AvxVnni, Kernel::Avx2]
             .into_iter()
@@ -68,7 +68,7 @@ impl Kernel {
     }
 
     /// Whether this CPU can run the kernel.
-    pub fn is_supported(self) -> bool {
+    pub(crate) fn is_supported(self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::is_x86_feature_detected as has;
@@ -97,28 +97,28 @@ impl Kernel {
 
 /// The shape of one cross-term computation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Shape {
+pub(crate) struct Shape {
     /// Quads per template row (template width / 4, rounded up).
-    pub quads_per_row: usize,
+    pub(crate) quads_per_row: usize,
     /// Template rows.
-    pub template_rows: usize,
+    pub(crate) template_rows: usize,
     /// Groups of [`GROUP`] positions per output row.
-    pub groups: usize,
+    pub(crate) groups: usize,
     /// Output rows, a multiple of [`ROWS`].
-    pub rows: usize,
+    pub(crate) rows: usize,
     /// Quads per row of the region buffer, at least
     /// `groups * GROUP + 4 * quads_per_row`.
-    pub quad_stride: usize,
+    pub(crate) quad_stride: usize,
 }
 
 impl Shape {
     /// Length the region quad buffer must have.
-    pub fn quads_len(&self) -> usize {
+    pub(crate) fn quads_len(&self) -> usize {
         (self.rows + self.template_rows - 1) * self.quad_stride
     }
 
     /// Length of the output: `rows` rows of `groups * GROUP` sums.
-    pub fn out_len(&self) -> usize {
+    pub(crate) fn out_len(&self) -> usize {
         self.rows * self.groups * GROUP
     }
 
@@ -136,7 +136,7 @@ impl Shape {
 /// the region pixel under it, for the template's top-left corner at (x, j).
 /// Returns false (and computes nothing) if the buffers do not fit `shape`,
 /// or the kernel is not supported on this CPU.
-pub fn cross_sums(
+pub(crate) fn cross_sums(
     kernel: Kernel,
     shape: &Shape,
     quads: &[u32],

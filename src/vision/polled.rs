@@ -39,9 +39,9 @@ fn failure_kind(error: &CameraError) -> String {
 }
 
 /// The unit's feedback and its degrees per position, for the frames' pose.
-pub struct PoseSource {
-    pub feedback: watch::Receiver<PtuFeedback>,
-    pub deg_per_pos: f64,
+pub(crate) struct PoseSource {
+    pub(crate) feedback: watch::Receiver<PtuFeedback>,
+    pub(crate) deg_per_pos: f64,
 }
 
 impl PoseSource {
@@ -56,24 +56,24 @@ impl PoseSource {
     }
 }
 
-pub struct PolledCameraTask {
-    pub side: SideIndex,
-    pub side_name: String,
-    pub clock: Clock,
-    pub camera: Box<dyn Camera + Send>,
+pub(crate) struct PolledCameraTask {
+    pub(crate) side: SideIndex,
+    pub(crate) side_name: String,
+    pub(crate) clock: Clock,
+    pub(crate) camera: Box<dyn Camera + Send>,
     /// Polling interval of a backend that cannot say when its next frame is due.
-    pub poll_every: Duration,
-    pub pose: PoseSource,
-    pub frames: watch::Sender<Option<Frame>>,
-    pub recording: Option<FrameRecording>,
+    pub(crate) poll_every: Duration,
+    pub(crate) pose: PoseSource,
+    pub(crate) frames: watch::Sender<Option<Frame>>,
+    pub(crate) recording: Option<FrameRecording>,
     /// The configured image size (`side.NAME.camera.width_px`, `height_px`):
     /// the intrinsics hold for it only, so frames of another size are refused.
-    pub expected_size: (usize, usize),
-    pub cancel: CancellationToken,
+    pub(crate) expected_size: (usize, usize),
+    pub(crate) cancel: CancellationToken,
 }
 
 impl PolledCameraTask {
-    pub async fn run(mut self) -> CameraStats {
+    pub(crate) async fn run(mut self) -> CameraStats {
         let mut stats = CameraStats::default();
         let mut wake_at = Duration::ZERO;
         let mut last_failure: Option<String> = None;

@@ -129,7 +129,7 @@ pub struct ScanOutcome {
     /// template or nothing passed the coarse level.
     pub best: Option<Match>,
     /// The grey-level contrast of `best` (see the module doc).
-    pub best_contrast_grey: f64,
+    pub(crate) best_contrast_grey: f64,
 }
 
 /// The whole template or a part of it, on every pyramid level it survives.
@@ -164,21 +164,21 @@ impl Part {
 /// One of a template's four occlusion parts (the module doc): the template
 /// with a strip on one side left out, and that strip.
 #[derive(Debug, Clone)]
-pub struct OcclusionPart {
+pub(crate) struct OcclusionPart {
     /// The part, its reference point the whole template's.
-    pub part: Template,
+    pub(crate) part: Template,
     /// Top-left of the part in the whole template.
-    pub offset: [usize; 2],
+    pub(crate) offset: [usize; 2],
     /// The strip left out, its reference point the whole template's too
     /// (`None` if it is flat: it cannot be scored).
-    pub strip: Option<Template>,
+    pub(crate) strip: Option<Template>,
 }
 
 /// The four occlusion parts of `template` (left, right, top and bottom strip
 /// left out), each strip `strip_fraction` of the side rounded to a multiple
 /// of `unit_px` (so that the parts halve exactly `log2 unit_px` times); parts
 /// that would be empty or flat are skipped.
-pub fn occlusion_parts(
+pub(crate) fn occlusion_parts(
     template: &Template,
     strip_fraction: f64,
     unit_px: usize,
@@ -314,10 +314,6 @@ impl ScanDetector {
         &self.levels[0]
     }
 
-    pub fn settings(&self) -> &DetectorSettings {
-        &self.settings
-    }
-
     /// Scans a frame of a sequence: as [`ScanDetector::detect`], except that
     /// a frame whose coarsest pyramid level differs nowhere by more than
     /// `unchanged_below_grey` from that of the last frame searched without
@@ -326,7 +322,7 @@ impl ScanDetector {
     /// (most of a scanning step) that is every frame after the first; the
     /// comparison is with the last frame *searched*, so slow changes add up
     /// until they trigger a search.
-    pub fn scan(&mut self, image: GreyImage<'_>) -> (ScanOutcome, bool) {
+    pub(crate) fn scan(&mut self, image: GreyImage<'_>) -> (ScanOutcome, bool) {
         let pyramid = self.pyramid(image);
         let coarse = pyramid.last().map_or(image, |p| p.view());
         if let Some((last, outcome)) = &self.last_empty
@@ -343,7 +339,7 @@ impl ScanDetector {
     }
 
     /// Forgets the last empty frame: the next [`ScanDetector::scan`] searches.
-    pub fn forget(&mut self) {
+    pub(crate) fn forget(&mut self) {
         self.last_empty = None;
     }
 
@@ -540,7 +536,7 @@ fn unchanged(a: GreyImage<'_>, b: GreyImage<'_>, below: u8) -> bool {
 /// fit `patch = a + b template` at the match's integer position, times the
 /// template's range (max - min). For a dark disc template that is the
 /// surround's grey minus the disc's.
-pub fn fitted_contrast(image: GreyImage<'_>, template: &Template, m: &Match) -> f64 {
+pub(crate) fn fitted_contrast(image: GreyImage<'_>, template: &Template, m: &Match) -> f64 {
     let x0 = (m.x_px - template.centre()[0]).round();
     let y0 = (m.y_px - template.centre()[1]).round();
     let (tw, th) = (template.width(), template.height());

@@ -57,7 +57,7 @@ pub enum SetupError {
 }
 
 /// The camera model of a configured camera: its intrinsics and distortion.
-pub fn camera_model(camera: &CameraConfig) -> CameraModel {
+pub(crate) fn camera_model(camera: &CameraConfig) -> CameraModel {
     CameraModel {
         intrinsics: Intrinsics {
             fx_px: camera.fx_px,
@@ -81,7 +81,10 @@ pub fn camera_model(camera: &CameraConfig) -> CameraModel {
 }
 
 /// The vision a side runs on every frame.
-pub fn frame_vision(vision: &VisionConfig, model: CameraModel) -> Result<FrameVision, SetupError> {
+pub(crate) fn frame_vision(
+    vision: &VisionConfig,
+    model: CameraModel,
+) -> Result<FrameVision, SetupError> {
     Ok(match vision.detector {
         VisionDetector::DarkDisc {
             dark_threshold_grey,
@@ -119,23 +122,23 @@ pub fn frame_vision(vision: &VisionConfig, model: CameraModel) -> Result<FrameVi
 }
 
 /// A camera task, whichever its source.
-pub type CameraFuture = Pin<Box<dyn Future<Output = CameraStats> + Send>>;
+pub(crate) type CameraFuture = Pin<Box<dyn Future<Output = CameraStats> + Send>>;
 
 /// What a side's camera task is built from.
-pub struct CameraInputs<'a> {
-    pub config: &'a Config,
-    pub index: SideIndex,
-    pub clock: Clock,
+pub(crate) struct CameraInputs<'a> {
+    pub(crate) config: &'a Config,
+    pub(crate) index: SideIndex,
+    pub(crate) clock: Clock,
     /// The side's PTU feedback (the pose a real camera's frames carry).
-    pub feedback: watch::Receiver<PtuFeedback>,
-    pub frames: watch::Sender<Option<Frame>>,
+    pub(crate) feedback: watch::Receiver<PtuFeedback>,
+    pub(crate) frames: watch::Sender<Option<Frame>>,
     /// The side's frame recording ([`frame_recording`]).
-    pub recording: Option<FrameRecording>,
-    pub cancel: CancellationToken,
+    pub(crate) recording: Option<FrameRecording>,
+    pub(crate) cancel: CancellationToken,
 }
 
 /// `--record-frames DIR`: side `side_name`'s frames go to `DIR/NAME/`.
-pub fn frame_recording(
+pub(crate) fn frame_recording(
     side_name: &str,
     record_frames: Option<&Path>,
 ) -> Result<Option<FrameRecording>, SetupError> {
@@ -156,7 +159,7 @@ const V4L2_POLLS_PER_FRAME: f64 = 8.0;
 
 /// Builds the camera task of side `inputs.index` from its `camera.source`
 /// (a real camera: a recording or a V4L2 device).
-pub fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError> {
+pub(crate) fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, SetupError> {
     let config = inputs.config;
     let side = &config.sides[inputs.index];
     let recording = inputs.recording;
@@ -254,7 +257,7 @@ fn v4l2_task(
 }
 
 /// Whether a side's camera needs the wall clock (a real device does).
-pub fn needs_wall_clock(config: &Config) -> bool {
+pub(crate) fn needs_wall_clock(config: &Config) -> bool {
     config
         .sides
         .iter()

@@ -110,7 +110,7 @@ fn blur_valid(
 /// image is band-limited enough for the cubic interpolation to be nearly
 /// exact at every fraction, and the blur is the same on both sides, so it
 /// moves no maximum.
-pub fn refine_by_correlation(
+pub(crate) fn refine_by_correlation(
     image: GreyImage<'_>,
     template: &Template,
     start: [f64; 2],

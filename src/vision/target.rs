@@ -185,14 +185,8 @@ impl TargetVision {
         })
     }
 
-    /// Where the target should be in the next frame (image coordinates),
-    /// instead of the constant-velocity guess.
-    pub fn predict(&mut self, at: [f64; 2]) {
-        self.prediction = Some(at);
-    }
-
     /// Forgets the target: the next frame is scanned whole.
-    pub fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         self.detector.forget();
         self.track = None;
         self.prediction = None;

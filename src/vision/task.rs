@@ -15,7 +15,7 @@ use crate::vision::target::{HeadMotion, TargetVision, VisionMode};
 
 /// What a side's vision runs on every frame.
 #[derive(Debug, Clone)]
-pub enum FrameVision {
+pub(crate) enum FrameVision {
     DarkDisc(DarkDiscDetector),
     Ncc(Box<TargetVision>),
 }
@@ -61,27 +61,27 @@ struct Look {
     best_score: Option<f64>,
 }
 
-pub struct VisionTask {
-    pub side: SideIndex,
-    pub detector: FrameVision,
-    pub frames: watch::Receiver<Option<Frame>>,
-    pub measurements: mpsc::Sender<Measurement>,
+pub(crate) struct VisionTask {
+    pub(crate) side: SideIndex,
+    pub(crate) detector: FrameVision,
+    pub(crate) frames: watch::Receiver<Option<Frame>>,
+    pub(crate) measurements: mpsc::Sender<Measurement>,
     /// Every frame's line of sight, for the range (`vision::range_task`);
     /// never dropped, like the measurements (the range task keeps up: it
     /// does a few dozen flops per frame).
-    pub sightings: Option<mpsc::Sender<Sighting>>,
-    pub cancel: CancellationToken,
+    pub(crate) sightings: Option<mpsc::Sender<Sighting>>,
+    pub(crate) cancel: CancellationToken,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct VisionStats {
-    pub frames_processed: u64,
+    pub(crate) frames_processed: u64,
     pub frames_dropped: u64,
-    pub detections: u64,
+    pub(crate) detections: u64,
 }
 
 impl VisionTask {
-    pub async fn run(mut self) -> VisionStats {
+    pub(crate) async fn run(mut self) -> VisionStats {
         let mut stats = VisionStats::default();
         let mut next_index = 0u64;
         let mut motion = HeadMotion::default();

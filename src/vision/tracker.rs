@@ -162,7 +162,7 @@ pub enum TrackerSettingsError {
 }
 
 impl TrackerSettings {
-    pub fn validate(&self) -> Result<(), TrackerSettingsError> {
+    pub(crate) fn validate(&self) -> Result<(), TrackerSettingsError> {
         let (lost, update, refresh) = (
             self.ncc_lost_below,
             self.ncc_update_above,
@@ -328,11 +328,8 @@ impl Tracker {
         })
     }
 
-    pub fn settings(&self) -> &TrackerSettings {
-        &self.settings
-    }
-
-    pub fn template(&self) -> Option<&Template> {
+    #[cfg(test)]
+    pub(crate) fn template(&self) -> Option<&Template> {
         self.template.as_ref()
     }
 
@@ -379,7 +376,7 @@ impl Tracker {
 
     /// Uses a given template, as anchor and current (for instance the
     /// detector's synthetic disc).
-    pub fn set_template(&mut self, template: Template) {
+    pub(crate) fn set_template(&mut self, template: Template) {
         self.anchor = Some(Anchor::new(
             template.clone(),
             self.settings.occlusion_strip_fraction,
@@ -393,7 +390,7 @@ impl Tracker {
     }
 
     /// Forgets the templates.
-    pub fn release(&mut self) {
+    pub(crate) fn release(&mut self) {
         self.anchor = None;
         self.template = None;
         self.coarse = None;
@@ -484,21 +481,9 @@ pub fn match_in_window(
     best_match_in(image, template, positions, scratch)
 }
 
-/// The best sub-pixel match of a template lying wholly inside `area` of the
-/// image (exhaustive, fast path); `None` if it does not fit there.
-pub fn match_in_area(
-    image: GreyImage<'_>,
-    template: &Template,
-    area: &Rect,
-    scratch: &mut NccScratch,
-) -> Option<Match> {
-    let positions = template.valid_positions(&area.intersect(&image.bounds())?)?;
-    best_match_in(image, template, positions, scratch)
-}
-
 /// The best sub-pixel match over a rectangle of top-left positions
 /// (exhaustive, fast path); `None` if a position puts the template outside.
-pub fn match_in_area_positions(
+pub(crate) fn match_in_area_positions(
     image: GreyImage<'_>,
     template: &Template,
     positions: Rect,

@@ -18,20 +18,20 @@ use nalgebra::Vector3;
 
 /// A triangulated target.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Range {
+pub(crate) struct Range {
     /// The target, head frame, metres.
-    pub point_m: Vector3<f64>,
+    pub(crate) point_m: Vector3<f64>,
     /// Its distance from the midpoint of the two units, metres.
-    pub range_m: f64,
+    pub(crate) range_m: f64,
     /// One standard deviation of `range_m`, from the angle noise.
-    pub range_std_m: f64,
+    pub(crate) range_std_m: f64,
     /// Distance between the two lines at their closest, metres (0 when they meet).
-    pub miss_m: f64,
+    pub(crate) miss_m: f64,
 }
 
 /// Why there is no range.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum TriangulationError {
+pub(crate) enum TriangulationError {
     #[error("the lines of sight are parallel (vergence {vergence_deg:.4} degrees): no range")]
     Parallel { vergence_deg: f64 },
     #[error("the lines of sight meet behind a camera: the cameras hold different things")]
@@ -76,7 +76,7 @@ fn across(d: &Vector3<f64>) -> [Vector3<f64>; 2] {
 
 /// The target from two lines of sight (module doc); `angle_std_rad` is one direction's
 /// angular noise (the vision's and the unit's together).
-pub fn triangulate(
+pub(crate) fn triangulate(
     p1: &Vector3<f64>,
     d1: &Vector3<f64>,
     p2: &Vector3<f64>,

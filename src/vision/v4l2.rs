@@ -7,7 +7,9 @@
 //! this module opens it through nokhwa, asks for the configured format and
 //! converts every frame to 8-bit grey.
 
+#[cfg(test)]
 use std::sync::Arc;
+#[cfg(test)]
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
@@ -17,13 +19,12 @@ use nokhwa::utils::{
 };
 
 use crate::vision::camera::{Camera, CameraError, CameraPoll, FrameStats};
-pub use crate::vision::capture_thread::JOIN_WAIT;
 use crate::vision::capture_thread::{CaptureDevice, CaptureTiming, DeviceOpener, ThreadedCamera};
 use crate::vision::image::OwnedGreyImage;
 
 /// Which device.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum V4l2Device {
+pub(crate) enum V4l2Device {
     /// `/dev/videoN`.
     Index(u32),
     /// A device path or name as nokhwa takes it.
@@ -32,7 +33,7 @@ pub enum V4l2Device {
 
 /// The pixel format asked of the driver (frames are converted to grey).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum V4l2PixelFormat {
+pub(crate) enum V4l2PixelFormat {
     Mjpeg,
     Yuyv,
     Grey,
@@ -40,21 +41,21 @@ pub enum V4l2PixelFormat {
 
 /// V4L2 settings, with their defaults.
 #[derive(Debug, Clone, PartialEq)]
-pub struct V4l2Settings {
+pub(crate) struct V4l2Settings {
     /// Default `/dev/video0`.
-    pub device: V4l2Device,
+    pub(crate) device: V4l2Device,
     /// Default 640 x 480.
-    pub width_px: u32,
-    pub height_px: u32,
+    pub(crate) width_px: u32,
+    pub(crate) height_px: u32,
     /// Default 30.
-    pub frame_rate_hz: u32,
+    pub(crate) frame_rate_hz: u32,
     /// Default YUYV (uncompressed: no JPEG decoding per frame).
-    pub pixel_format: V4l2PixelFormat,
+    pub(crate) pixel_format: V4l2PixelFormat,
     /// No frame for this long is a stall (default 0.5 s, 15 frame periods).
-    pub stall_after_s: f64,
+    pub(crate) stall_after_s: f64,
     /// First reconnection delay, doubling up to the maximum (defaults 0.2 s, 5 s).
-    pub retry_initial_s: f64,
-    pub retry_max_s: f64,
+    pub(crate) retry_initial_s: f64,
+    pub(crate) retry_max_s: f64,
 }
 
 impl Default for V4l2Settings {
@@ -73,12 +74,15 @@ impl Default for V4l2Settings {
 }
 
 /// A V4L2 camera polled without blocking (see the module doc).
-pub struct V4l2Camera(ThreadedCamera);
+pub(crate) struct V4l2Camera(ThreadedCamera);
 
 impl V4l2Camera {
     /// Starts the capture thread. `origin` is the instant the caller's
     /// timeline starts (frames are stamped and `poll`'s `now` measured from it).
-    pub fn start(settings: V4l2Settings, origin: Instant) -> Result<V4l2Camera, CameraError> {
+    pub(crate) fn start(
+        settings: V4l2Settings,
+        origin: Instant,
+    ) -> Result<V4l2Camera, CameraError> {
         let timing = CaptureTiming {
             frame_period: Duration::from_secs_f64(1.0 / f64::from(settings.frame_rate_hz.max(1))),
             stall_after: Duration::from_secs_f64(settings.stall_after_s.max(0.0)),
@@ -89,8 +93,10 @@ impl V4l2Camera {
     }
 
     /// Whether the capture thread has ended (after a drop it has, unless the
-    /// driver held it longer than [`JOIN_WAIT`]).
-    pub fn ended_flag(&self) -> Arc<AtomicBool> {
+    /// driver held it longer than
+    /// [`JOIN_WAIT`](crate::vision::capture_thread::JOIN_WAIT)).
+    #[cfg(test)]
+    pub(crate) fn ended_flag(&self) -> Arc<AtomicBool> {
         self.0.ended_flag()
     }
 }

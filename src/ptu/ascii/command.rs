@@ -51,7 +51,7 @@ impl AxisItem {
         AxisItem::Resolution,
     ];
 
-    pub fn letter(self) -> char {
+    pub(crate) fn letter(self) -> char {
         match self {
             AxisItem::Position => 'P',
             AxisItem::Offset => 'O',
@@ -67,14 +67,14 @@ impl AxisItem {
         }
     }
 
-    pub fn from_letter(letter: char) -> Option<AxisItem> {
+    pub(crate) fn from_letter(letter: char) -> Option<AxisItem> {
         AxisItem::ALL
             .into_iter()
             .find(|item| item.letter() == letter.to_ascii_uppercase())
     }
 
     /// Whether the unit accepts a value for this item.
-    pub fn settable(self) -> bool {
+    pub(crate) fn settable(self) -> bool {
         !matches!(
             self,
             AxisItem::CurrentSpeed
@@ -155,7 +155,7 @@ impl UnitCommand {
         UnitCommand::FactoryDefaults,
     ];
 
-    pub fn text(self) -> &'static str {
+    pub(crate) fn text(self) -> &'static str {
         match self {
             UnitCommand::EchoDisable => "ED",
             UnitCommand::EchoEnable => "EE",
@@ -184,7 +184,7 @@ impl UnitCommand {
         }
     }
 
-    pub fn from_text(text: &str) -> Option<UnitCommand> {
+    pub(crate) fn from_text(text: &str) -> Option<UnitCommand> {
         UnitCommand::ALL
             .into_iter()
             .find(|c| c.text().eq_ignore_ascii_case(text))
@@ -203,7 +203,7 @@ pub enum StepMode {
 }
 
 impl StepMode {
-    pub const ALL: [StepMode; 5] = [
+    pub(crate) const ALL: [StepMode; 5] = [
         StepMode::Full,
         StepMode::Half,
         StepMode::Quarter,
@@ -211,7 +211,7 @@ impl StepMode {
         StepMode::Auto,
     ];
 
-    pub fn letter(self) -> char {
+    pub(crate) fn letter(self) -> char {
         match self {
             StepMode::Full => 'F',
             StepMode::Half => 'H',
@@ -222,7 +222,7 @@ impl StepMode {
     }
 
     /// Resolution relative to half-step mode (the seed's unit's mode).
-    pub fn relative_to_half(self) -> f64 {
+    pub(crate) fn relative_to_half(self) -> f64 {
         match self {
             StepMode::Full => 2.0,
             StepMode::Half | StepMode::Auto => 1.0,
@@ -281,7 +281,7 @@ impl fmt::Display for Command {
 
 impl Command {
     /// The bytes on the wire, delimiter included.
-    pub fn encode(&self) -> Vec<u8> {
+    pub(crate) fn encode(&self) -> Vec<u8> {
         let mut bytes = self.to_string().into_bytes();
         bytes.push(b' ');
         bytes
@@ -289,7 +289,7 @@ impl Command {
 
     /// Parses one command as the unit does (case-insensitive, no delimiter);
     /// `None` for anything it would call an illegal command.
-    pub fn parse(text: &str) -> Option<Command> {
+    pub(crate) fn parse(text: &str) -> Option<Command> {
         let upper = text.trim().to_ascii_uppercase();
         if let Some(unit) = UnitCommand::from_text(&upper) {
             return Some(Command::Unit(unit));
@@ -340,7 +340,7 @@ impl Command {
 
     /// Whether the reply carries a value (`* <value>`); the others answer a
     /// bare `*`. A reply of the wrong kind is a stale reply.
-    pub fn expects_value(&self) -> bool {
+    pub(crate) fn expects_value(&self) -> bool {
         match self {
             Command::Query(..) => true,
             Command::Unit(unit) => matches!(
@@ -357,7 +357,7 @@ impl Command {
     }
 
     /// Commands whose reply comes only after the motion or homing ends.
-    pub fn is_long(&self) -> bool {
+    pub(crate) fn is_long(&self) -> bool {
         matches!(self, Command::Unit(UnitCommand::Reset | UnitCommand::Await))
     }
 }

@@ -20,7 +20,7 @@ pub enum UnitError {
     Other(String),
 }
 
-pub fn axis_word(axis: Axis) -> &'static str {
+pub(crate) fn axis_word(axis: Axis) -> &'static str {
     match axis {
         Axis::Pan => "Pan",
         Axis::Tilt => "Tilt",
@@ -48,7 +48,7 @@ fn axis_in(message: &str) -> Option<Axis> {
 
 impl UnitError {
     /// Reads a message (the text after `!`).
-    pub fn from_message(message: &str) -> UnitError {
+    pub(crate) fn from_message(message: &str) -> UnitError {
         let lower = message.to_ascii_lowercase();
         let limit = last_integer(message);
         let axis = axis_in(message);

@@ -3,4 +3,4 @@
 
 pub mod command;
 pub mod error;
-pub mod reply;
+pub(crate) mod reply;

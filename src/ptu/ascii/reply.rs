@@ -18,18 +18,18 @@ use crate::messages::Axis;
 use crate::ptu::ascii::error::UnitError;
 
 /// The longest line kept; beyond it the line is delivered as `Other`.
-pub const MAX_LINE: usize = 256;
+pub(crate) const MAX_LINE: usize = 256;
 
 /// What one line from the unit said.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Line {
+pub(crate) struct Line {
     /// Limit events found in the line, in order.
-    pub events: Vec<Axis>,
-    pub reply: LineReply,
+    pub(crate) events: Vec<Axis>,
+    pub(crate) reply: LineReply,
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub enum LineReply {
+pub(crate) enum LineReply {
     /// `*` with the text after it (trimmed; empty for a bare `*`).
     Ok(String),
     /// `! <message>`.
@@ -39,17 +39,17 @@ pub enum LineReply {
 }
 
 #[derive(Debug, Clone, Default)]
-pub struct ReplyParser {
+pub(crate) struct ReplyParser {
     buffer: Vec<u8>,
 }
 
 impl ReplyParser {
-    pub fn new() -> ReplyParser {
+    pub(crate) fn new() -> ReplyParser {
         ReplyParser::default()
     }
 
     /// Feeds one byte; returns a line when one is complete.
-    pub fn push(&mut self, byte: u8) -> Option<Line> {
+    pub(crate) fn push(&mut self, byte: u8) -> Option<Line> {
         match byte {
             b'\n' => Some(self.take_line()),
             b'\r' => None,
@@ -61,12 +61,12 @@ impl ReplyParser {
     }
 
     /// Whether a partial line is pending.
-    pub fn is_mid_line(&self) -> bool {
+    pub(crate) fn is_mid_line(&self) -> bool {
         !self.buffer.is_empty()
     }
 
     /// Forgets a partial line (after a resynchronisation).
-    pub fn clear(&mut self) {
+    pub(crate) fn clear(&mut self) {
         self.buffer.clear();
     }
 
@@ -78,7 +78,7 @@ impl ReplyParser {
 }
 
 /// Classifies one line (without its line ending).
-pub fn classify(text: &str) -> Line {
+pub(crate) fn classify(text: &str) -> Line {
     let mut events = Vec::new();
     let bytes = text.as_bytes();
     let mut i = 0;
@@ -144,7 +144,7 @@ fn strip_events(text: &str, events: &mut Vec<Axis>) -> String {
 
 /// The value of a query reply: the terse form is the number itself; the
 /// verbose form ends with it ("Current pan position is 1234").
-pub fn integer_value(text: &str) -> Option<i64> {
+pub(crate) fn integer_value(text: &str) -> Option<i64> {
     text.split_whitespace()
         .last()?
         .trim_end_matches('.')
@@ -153,7 +153,7 @@ pub fn integer_value(text: &str) -> Option<i64> {
 }
 
 /// A decimal value (resolution: "185.1428"; verbose: "... is 185.1428 seconds arc per position").
-pub fn decimal_value(text: &str) -> Option<f64> {
+pub(crate) fn decimal_value(text: &str) -> Option<f64> {
     text.split_whitespace()
         .filter_map(|word| word.trim_end_matches(['.', ',']).parse::<f64>().ok())
         .find(|v| v.is_finite())

@@ -7,20 +7,20 @@
 use crate::messages::Axis;
 
 /// Opcodes (decimal, as in the note).
-pub mod opcode {
-    pub const PAN_POSITION: u8 = 129;
-    pub const TILT_POSITION: u8 = 130;
-    pub const PAN_SPEED: u8 = 135;
-    pub const TILT_SPEED: u8 = 136;
-    pub const QUERY_PAN_POSITION: u8 = 145;
-    pub const QUERY_TILT_POSITION: u8 = 146;
-    pub const HALT: u8 = 168;
-    pub const VERSION: u8 = 196;
-    pub const INDEPENDENT: u8 = 204;
-    pub const PURE_VELOCITY: u8 = 205;
-    pub const POSITIONS_AND_SPEEDS: u8 = 222;
-    pub const QUERY_POSITIONS_AND_SPEEDS: u8 = 223;
-    pub const SPEEDS_WITH_CHECKSUM: u8 = 234;
+pub(crate) mod opcode {
+    pub(crate) const PAN_POSITION: u8 = 129;
+    pub(crate) const TILT_POSITION: u8 = 130;
+    pub(crate) const PAN_SPEED: u8 = 135;
+    pub(crate) const TILT_SPEED: u8 = 136;
+    pub(crate) const QUERY_PAN_POSITION: u8 = 145;
+    pub(crate) const QUERY_TILT_POSITION: u8 = 146;
+    pub(crate) const HALT: u8 = 168;
+    pub(crate) const VERSION: u8 = 196;
+    pub(crate) const INDEPENDENT: u8 = 204;
+    pub(crate) const PURE_VELOCITY: u8 = 205;
+    pub(crate) const POSITIONS_AND_SPEEDS: u8 = 222;
+    pub(crate) const QUERY_POSITIONS_AND_SPEEDS: u8 = 223;
+    pub(crate) const SPEEDS_WITH_CHECKSUM: u8 = 234;
 }
 
 /// A binary command.
@@ -57,7 +57,7 @@ pub enum BinaryCommand {
 
 /// What a command answers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ReplyKind {
+pub(crate) enum ReplyKind {
     /// One status byte.
     Status,
     /// This many raw 16-bit values, no status byte.
@@ -68,12 +68,12 @@ pub enum ReplyKind {
 
 /// The checksum of 234: the 8-bit sum of the four argument bytes (the
 /// vendor's comment calls it XOR; the code sums).
-pub fn checksum(args: &[u8]) -> u8 {
+pub(crate) fn checksum(args: &[u8]) -> u8 {
     args.iter().fold(0u8, |sum, b| sum.wrapping_add(*b))
 }
 
 /// Argument bytes after `opcode`, if the opcode is one of ours.
-pub fn argument_len(opcode: u8) -> Option<usize> {
+pub(crate) fn argument_len(opcode: u8) -> Option<usize> {
     use opcode::*;
     Some(match opcode {
         PAN_POSITION | TILT_POSITION | PAN_SPEED | TILT_SPEED => 2,
@@ -103,7 +103,7 @@ fn axis_opcode(axis: Axis, pan: u8, tilt: u8) -> u8 {
 
 /// Why argument bytes do not make a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-pub enum DecodeError {
+pub(crate) enum DecodeError {
     #[error("unknown opcode {0}")]
     UnknownOpcode(u8),
     #[error("opcode {opcode} takes {expected} argument bytes, got {got}")]
@@ -117,7 +117,7 @@ pub enum DecodeError {
 }
 
 impl BinaryCommand {
-    pub fn opcode(&self) -> u8 {
+    pub(crate) fn opcode(&self) -> u8 {
         use opcode::*;
         match *self {
             BinaryCommand::Position(axis, _) => axis_opcode(axis, PAN_POSITION, TILT_POSITION),
@@ -165,7 +165,7 @@ impl BinaryCommand {
     }
 
     /// The command an opcode and its arguments make (the emulator's side).
-    pub fn decode(opcode: u8, args: &[u8]) -> Result<BinaryCommand, DecodeError> {
+    pub(crate) fn decode(opcode: u8, args: &[u8]) -> Result<BinaryCommand, DecodeError> {
         use opcode::*;
         let expected = argument_len(opcode).ok_or(DecodeError::UnknownOpcode(opcode))?;
         if args.len() != expected {
@@ -211,7 +211,7 @@ impl BinaryCommand {
         })
     }
 
-    pub fn reply_kind(&self) -> ReplyKind {
+    pub(crate) fn reply_kind(&self) -> ReplyKind {
         match self {
             BinaryCommand::QueryPosition(_) => ReplyKind::Values(1),
             BinaryCommand::QueryPositionsAndSpeeds => ReplyKind::Values(4),

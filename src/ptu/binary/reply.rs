@@ -29,7 +29,7 @@ use crate::ptu::binary::status::{Event, Status, is_event};
 
 /// One field of a reply.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Field {
+pub(crate) enum Field {
     Status,
     /// A signed 16-bit value known to lie in `min..=max`.
     Value {
@@ -39,15 +39,11 @@ pub enum Field {
 }
 
 impl Field {
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         match self {
             Field::Status => 1,
             Field::Value { .. } => 2,
         }
-    }
-
-    pub fn is_empty(&self) -> bool {
-        false
     }
 }
 
@@ -59,13 +55,13 @@ pub enum Datum {
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Decoded {
-    pub data: Vec<Datum>,
-    pub events: Vec<Event>,
+pub(crate) struct Decoded {
+    pub(crate) data: Vec<Datum>,
+    pub(crate) events: Vec<Event>,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Decode {
+pub(crate) enum Decode {
     /// More bytes are needed (or quiet, to be sure no more come).
     Incomplete,
     Done(Decoded),
@@ -100,7 +96,7 @@ fn high_fits(high: u8, min: i16, max: i16) -> bool {
 }
 
 /// Decodes `bytes` (everything received since the command went) as `shape`.
-pub fn decode(shape: &[Field], bytes: &[u8], quiet: bool) -> Decode {
+pub(crate) fn decode(shape: &[Field], bytes: &[u8], quiet: bool) -> Decode {
     let expected: usize = shape.iter().map(Field::len).sum();
     // More bytes than data and every one of them an event is the most a
     // reply can hold; anything longer is out of step.

@@ -40,7 +40,7 @@ pub enum Status {
 }
 
 impl Status {
-    pub fn from_byte(byte: u8) -> Status {
+    pub(crate) fn from_byte(byte: u8) -> Status {
         match byte {
             0 => Status::Ok,
             2 => Status::IllegalCommand,
@@ -61,7 +61,7 @@ impl Status {
         }
     }
 
-    pub fn byte(self) -> u8 {
+    pub(crate) fn byte(self) -> u8 {
         match self {
             Status::Ok => 0,
             Status::IllegalCommand => 2,
@@ -86,7 +86,7 @@ impl Status {
 /// An asynchronous event byte (220-239).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Event {
+pub(crate) enum Event {
     /// 220 / 221: a limit hit on the axis.
     Limit(Axis),
     /// 222.
@@ -98,15 +98,15 @@ pub enum Event {
 }
 
 /// Bytes 220-239 are events wherever they come.
-pub const EVENT_BYTES: std::ops::RangeInclusive<u8> = 220..=239;
+pub(crate) const EVENT_BYTES: std::ops::RangeInclusive<u8> = 220..=239;
 
-pub fn is_event(byte: u8) -> bool {
+pub(crate) fn is_event(byte: u8) -> bool {
     EVENT_BYTES.contains(&byte)
 }
 
 impl Event {
     /// The event a byte stands for, if it is one.
-    pub fn from_byte(byte: u8) -> Option<Event> {
+    pub(crate) fn from_byte(byte: u8) -> Option<Event> {
         Some(match byte {
             220 => Event::Limit(Axis::Pan),
             221 => Event::Limit(Axis::Tilt),
@@ -117,7 +117,8 @@ impl Event {
         })
     }
 
-    pub fn byte(self) -> u8 {
+    #[cfg(test)]
+    pub(crate) fn byte(self) -> u8 {
         match self {
             Event::Limit(Axis::Pan) => 220,
             Event::Limit(Axis::Tilt) => 221,

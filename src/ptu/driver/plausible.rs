@@ -49,18 +49,18 @@ struct AxisEnvelope {
 
 /// Why a reading was not believed.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Implausible {
-    pub axis: Axis,
-    pub position: i32,
+pub(crate) struct Implausible {
+    pub(crate) axis: Axis,
+    pub(crate) position: i32,
     /// The last accepted reading.
-    pub last: i32,
+    pub(crate) last: i32,
     /// How far from it the unit could have moved.
-    pub allowed_pos: f64,
+    pub(crate) allowed_pos: f64,
 }
 
 /// The speed envelopes of both axes.
 #[derive(Debug, Clone, PartialEq)]
-pub struct MotionEnvelope {
+pub(crate) struct MotionEnvelope {
     axes: [AxisEnvelope; 2],
     move_speed_pos_s: f64,
 }
@@ -86,7 +86,11 @@ impl AxisEnvelope {
 impl MotionEnvelope {
     /// Nothing known yet: the axes may be moving at `move_speed_pos_s`
     /// (another program may have left a move running).
-    pub fn new(move_speed_pos_s: f64, accel_pos_s2: [f64; 2], at: Duration) -> MotionEnvelope {
+    pub(crate) fn new(
+        move_speed_pos_s: f64,
+        accel_pos_s2: [f64; 2],
+        at: Duration,
+    ) -> MotionEnvelope {
         let unknown = |accel: f64| AxisEnvelope {
             last: None,
             bound_pos_s: move_speed_pos_s,
@@ -125,14 +129,14 @@ impl MotionEnvelope {
 
     /// A signed speed is about to be sent (`CV`). Until it is known to be
     /// taken, the old one may still be in force: both bound the axis.
-    pub fn speed_sent(&mut self, axis: Axis, speed_pos_s: i32, at: Duration) {
+    pub(crate) fn speed_sent(&mut self, axis: Axis, speed_pos_s: i32, at: Duration) {
         let speed = f64::from(speed_pos_s.unsigned_abs());
         let target = self.axes[index(axis)].target_pos_s.max(speed);
         self.set(axis, speed, target, at);
     }
 
     /// The unit took the speed: the envelope comes down to it.
-    pub fn speed_taken(&mut self, axis: Axis, speed_pos_s: i32, at: Duration) {
+    pub(crate) fn speed_taken(&mut self, axis: Axis, speed_pos_s: i32, at: Duration) {
         let speed = f64::from(speed_pos_s.unsigned_abs());
         self.set(axis, speed, speed, at);
     }
@@ -140,7 +144,7 @@ impl MotionEnvelope {
     /// A position target (`CI`): the axis may run at the move speed until
     /// the move must have ended (unknown without a reading: until the next
     /// command).
-    pub fn target_sent(&mut self, axis: Axis, target: i32, at: Duration) {
+    pub(crate) fn target_sent(&mut self, axis: Axis, target: i32, at: Duration) {
         let speed = self.move_speed_pos_s;
         let ends = self
             .allowed(axis, at)
@@ -152,7 +156,7 @@ impl MotionEnvelope {
 
     /// A halt (or a switch to `CI`, which stops a speed-driven axis) was
     /// taken: the axes come down to 0 at the acceleration.
-    pub fn halted(&mut self, at: Duration) {
+    pub(crate) fn halted(&mut self, at: Duration) {
         for axis in [Axis::Pan, Axis::Tilt] {
             self.set(axis, 0.0, 0.0, at);
         }
@@ -160,7 +164,7 @@ impl MotionEnvelope {
 
     /// How far from the last accepted reading the axis can be at `at`
     /// (`None`: no reading accepted yet, anything goes).
-    pub fn allowed(&self, axis: Axis, at: Duration) -> Option<(i32, f64)> {
+    pub(crate) fn allowed(&self, axis: Axis, at: Duration) -> Option<(i32, f64)> {
         let a = &self.axes[index(axis)];
         let (last, last_at) = a.last?;
         let dt = at.abs_diff(last_at);
@@ -169,7 +173,7 @@ impl MotionEnvelope {
     }
 
     /// Whether `position` read at `at` can be true.
-    pub fn check(&self, axis: Axis, position: i32, at: Duration) -> Result<(), Implausible> {
+    pub(crate) fn check(&self, axis: Axis, position: i32, at: Duration) -> Result<(), Implausible> {
         match self.allowed(axis, at) {
             Some((last, allowed_pos)) if f64::from(position.abs_diff(last)) > allowed_pos => {
                 Err(Implausible {
@@ -185,14 +189,14 @@ impl MotionEnvelope {
 
     /// Whether two readings of the same axis agree with each other (the
     /// unit really is there, whatever the last accepted reading said).
-    pub fn agree(&self, a: (i32, Duration), b: (i32, Duration)) -> bool {
+    pub(crate) fn agree(&self, a: (i32, Duration), b: (i32, Duration)) -> bool {
         let dt = a.1.abs_diff(b.1);
         let allowed = self.move_speed_pos_s * (dt.as_secs_f64() + TIMING_S) + MARGIN_POS;
         f64::from(a.0.abs_diff(b.0)) <= allowed
     }
 
     /// `position` read at `at` is believed.
-    pub fn accept(&mut self, axis: Axis, position: i32, at: Duration) {
+    pub(crate) fn accept(&mut self, axis: Axis, position: i32, at: Duration) {
         // A move whose start was unknown ends, at the latest, as if it
         // started from here now.
         if let Some(target) = self.axes[index(axis)].move_target {
@@ -211,7 +215,7 @@ impl MotionEnvelope {
     }
 
     /// The last accepted reading of an axis.
-    pub fn last(&self, axis: Axis) -> Option<(i32, Duration)> {
+    pub(crate) fn last(&self, axis: Axis) -> Option<(i32, Duration)> {
         self.axes[index(axis)].last
     }
 }

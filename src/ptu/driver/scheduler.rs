@@ -70,7 +70,7 @@ impl Exchange {
 
 /// What an axis should do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Wish {
+pub(crate) enum Wish {
     Position(i32),
     Velocity(i32),
 }
@@ -88,19 +88,19 @@ impl Wish {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SchedulerSettings {
     /// Positions a target must change by to be sent again.
-    pub deadband_pos: i32,
+    pub(crate) deadband_pos: i32,
     /// Positions/s a speed must change by to be sent again (a change to 0
     /// always goes).
-    pub deadband_speed_pos_s: i32,
+    pub(crate) deadband_speed_pos_s: i32,
     /// With nothing to send, positions are polled this often.
-    pub poll_interval: Duration,
+    pub(crate) poll_interval: Duration,
     /// At most this many commands go between two polls.
-    pub poll_every_commands: u32,
+    pub(crate) poll_every_commands: u32,
     /// Combined binary commands (234, 223) are available.
-    pub combined: bool,
+    pub(crate) combined: bool,
     /// The unit's upper and lower speed bounds, positions/s.
-    pub max_speed_pos_s: i32,
-    pub min_speed_pos_s: i32,
+    pub(crate) max_speed_pos_s: i32,
+    pub(crate) min_speed_pos_s: i32,
 }
 
 impl SchedulerSettings {
@@ -122,10 +122,10 @@ impl SchedulerSettings {
 }
 
 /// Positions a target must change by to be sent again.
-pub const DEADBAND_POS: i32 = 2;
+pub(crate) const DEADBAND_POS: i32 = 2;
 /// Positions/s a speed must change by to be sent again: 2 pos/s is 0.1
 /// deg/s on the seed's unit, below what a frame's error can tell.
-pub const DEADBAND_SPEED_POS_S: i32 = 2;
+pub(crate) const DEADBAND_SPEED_POS_S: i32 = 2;
 /// A poll after at most ten commands: in binary at 30 commands/s that is
 /// speeds for both axes at 27 Hz and all positions and speeds at 3 Hz. The
 /// controller integrates the speeds the unit accepted (`control::head_model`),
@@ -188,13 +188,9 @@ impl Scheduler {
     }
 
     /// A new link (another protocol, another budget): wishes are kept.
-    pub fn set_link(&mut self, budget: CommandBudget, settings: SchedulerSettings) {
+    pub(crate) fn set_link(&mut self, budget: CommandBudget, settings: SchedulerSettings) {
         self.budget = budget;
         self.settings = settings;
-    }
-
-    pub fn settings(&self) -> &SchedulerSettings {
-        &self.settings
     }
 
     /// What the controller wants now.
@@ -245,7 +241,7 @@ impl Scheduler {
     /// unit that could not be heard must not drive it when it comes back
     /// (the tracking controller wishes again every frame); a position
     /// target is inside the soft limits, and the scan controller waits for it.
-    pub fn drop_speed_wishes(&mut self) {
+    pub(crate) fn drop_speed_wishes(&mut self) {
         for wish in &mut self.wanted {
             if matches!(wish, Some(Wish::Velocity(_))) {
                 *wish = None;
@@ -255,14 +251,9 @@ impl Scheduler {
 
     /// Forgets what the unit was sent: after a reconnection or a reboot the
     /// unit has been initialised again (in `CI`), so wanted targets go again.
-    pub fn forget_sent(&mut self) {
+    pub(crate) fn forget_sent(&mut self) {
         self.sent = [None; 2];
         self.mode = Some(ControlMode::Independent);
-    }
-
-    /// The unit's control mode as far as the scheduler knows.
-    pub fn mode(&self) -> Option<ControlMode> {
-        self.mode
     }
 
     /// Whether `axis` has a wish the unit has not been sent yet, and how far

@@ -65,18 +65,16 @@ use crate::ptu::feedback::Reading;
 mod binary;
 mod stop;
 
-pub use stop::HaltReport;
-
 /// A stop asked for, as seen at a time on the link's clock (the serial
 /// driver's flag ignores the time; a test in virtual time uses it).
-pub type Interrupt = Arc<dyn Fn(Duration) -> bool + Send + Sync>;
+pub(crate) type Interrupt = Arc<dyn Fn(Duration) -> bool + Send + Sync>;
 
 /// With an interrupt set, no wait on the link is longer than this.
-pub const INTERRUPT_POLL: Duration = Duration::from_millis(10);
+pub(crate) const INTERRUPT_POLL: Duration = Duration::from_millis(10);
 
 /// Times a position is read before the reading is given up (an ambiguous
 /// or implausible reading is asked again).
-pub const READ_ATTEMPTS: usize = 3;
+pub(crate) const READ_ATTEMPTS: usize = 3;
 
 /// Timing of a session.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,21 +82,21 @@ pub struct SessionSettings {
     /// Wait for a reply to an ordinary command.
     pub command_timeout: Duration,
     /// Wait for `R` (homing) and `A` (end of motion).
-    pub long_timeout: Duration,
+    pub(crate) long_timeout: Duration,
     /// How long start-up waits for a unit that is booting or homing.
-    pub ready_timeout: Duration,
+    pub(crate) ready_timeout: Duration,
     /// Input quiet for this long ends a resynchronisation; before one after
     /// a binary exchange the driver also pauses this long, so that a
     /// half-received binary command is dropped by the unit.
-    pub quiet: Duration,
+    pub(crate) quiet: Duration,
     /// A binary reply that more bytes could still change (an event-like
     /// byte where a value's low byte is due) is read once the line has been
     /// quiet this long. USB serial adapters deliver in chunks up to 16 ms apart.
-    pub binary_quiet: Duration,
+    pub(crate) binary_quiet: Duration,
     /// Set the unit's speed bounds, base speed and acceleration to the
     /// configured ones at initialisation (the daemon); the bench tool only
     /// reads them.
-    pub set_motion: bool,
+    pub(crate) set_motion: bool,
 }
 
 impl Default for SessionSettings {
@@ -136,7 +134,7 @@ pub struct AxisInfo {
 }
 
 impl UnitInfo {
-    pub fn axis(&self, axis: Axis) -> &AxisInfo {
+    pub(crate) fn axis(&self, axis: Axis) -> &AxisInfo {
         match axis {
             Axis::Pan => &self.pan,
             Axis::Tilt => &self.tilt,
@@ -422,16 +420,8 @@ impl<L: Link> Session<L> {
         self.link
     }
 
-    pub fn info(&self) -> Option<&UnitInfo> {
-        self.info.as_ref()
-    }
-
     pub fn exchanges(&self) -> u64 {
         self.exchanges
-    }
-
-    pub fn resyncs(&self) -> u64 {
-        self.resyncs
     }
 
     /// When the unit processed the last command that was answered, on the
@@ -440,7 +430,7 @@ impl<L: Link> Session<L> {
     /// unit's state at that time, not when the reply was complete: a 223
     /// reply is 8 bytes, 8 ms at 9600 baud, in which the head moves up to 0.4
     /// degrees at 800 positions/s. `None` before any reply.
-    pub fn last_processed(&self) -> Option<Duration> {
+    pub(crate) fn last_processed(&self) -> Option<Duration> {
         self.processed
     }
 
@@ -598,7 +588,7 @@ impl<L: Link> Session<L> {
 
     /// Repeats the barrier until the unit answers it or `bound` passes
     /// (a unit that is homing ignores input for seconds).
-    pub fn wait_answering(&mut self, bound: Duration) -> Result<(), DriverError> {
+    pub(crate) fn wait_answering(&mut self, bound: Duration) -> Result<(), DriverError> {
         let start = self.link.now();
         loop {
             match self.resync() {
@@ -670,12 +660,12 @@ impl<L: Link> Session<L> {
     }
 
     /// Replaces the soft limits (checked against the unit at the next initialisation).
-    pub fn set_soft_limits(&mut self, soft: PtuConfig) {
+    pub(crate) fn set_soft_limits(&mut self, soft: PtuConfig) {
         self.soft = soft;
     }
 
     /// The soft limits of an axis.
-    pub fn soft_limits(&self, axis: Axis) -> (i32, i32) {
+    pub(crate) fn soft_limits(&self, axis: Axis) -> (i32, i32) {
         self.soft.limits_pos(axis)
     }
 
@@ -708,7 +698,7 @@ impl<L: Link> Session<L> {
 
     /// Sends a desired speed (`PS<n>` / `TS<n>`; signed in `CV`), refusing
     /// one above the configured upper speed.
-    pub fn set_speed(&mut self, axis: Axis, speed: i32) -> Result<(), DriverError> {
+    pub(crate) fn set_speed(&mut self, axis: Axis, speed: i32) -> Result<(), DriverError> {
         self.check_speed(axis, speed)?;
         self.execute(Command::Set(axis, AxisItem::Speed, speed))
             .map(|_| ())
@@ -717,7 +707,7 @@ impl<L: Link> Session<L> {
     /// `CI` or `CV`. Going to `CI` also writes the configured upper speed
     /// back as both axes' move speed: in `CV` the desired-speed register
     /// held the signed speeds (three commands in all).
-    pub fn set_control_mode(&mut self, mode: ControlMode) -> Result<(), DriverError> {
+    pub(crate) fn set_control_mode(&mut self, mode: ControlMode) -> Result<(), DriverError> {
         match mode {
             ControlMode::Velocity => {
                 self.execute(Command::Unit(UnitCommand::ControlVelocity))?;
@@ -1124,7 +1114,7 @@ impl<L: Link> Session<L> {
 
     /// The barrier: ends any half-parsed command, then sends `V` and
     /// discards every line until the version string comes back.
-    pub fn resync(&mut self) -> Result<(), DriverError> {
+    pub(crate) fn resync(&mut self) -> Result<(), DriverError> {
         self.resyncs += 1;
         self.send(b"   ")?;
         self.parser.clear();

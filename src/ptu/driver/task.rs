@@ -62,7 +62,7 @@ pub struct DriverTask {
 
 /// How often the unit's health (`O`) is read again: it changes slowly, and
 /// each read takes one of the link's few command slots.
-pub const HEALTH_PERIOD: Duration = Duration::from_secs(60);
+pub(crate) const HEALTH_PERIOD: Duration = Duration::from_secs(60);
 
 impl DriverTask {
     pub async fn run(mut self) -> LinkStats {
@@ -113,7 +113,7 @@ impl DriverTask {
 }
 
 /// How long a stop waits for a worker that is still initialising the unit.
-pub const STOP_WHILE_INITIALISING: Duration = Duration::from_millis(100);
+pub(crate) const STOP_WHILE_INITIALISING: Duration = Duration::from_millis(100);
 
 /// How long the stop repeats the halt waiting for an acknowledgement: the
 /// daemon must exit within 200 ms whatever the link does (systemd's

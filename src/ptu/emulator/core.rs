@@ -110,7 +110,7 @@ impl EmulatorSettings {
     }
 
     /// Time one byte takes on the wire (8N1: 10 bits).
-    pub fn byte_time(&self) -> Duration {
+    pub(crate) fn byte_time(&self) -> Duration {
         Duration::from_secs_f64(10.0 / f64::from(self.baud))
     }
 }
@@ -207,7 +207,7 @@ pub struct EmulatorCore {
     /// Half-step resolution scaled by each axis' step mode (pan, tilt).
     step_scale: [f64; 2],
     /// Times `DS` wrote the EEPROM (it wears out: a driver must not loop on it).
-    pub eeprom_writes: u64,
+    pub(crate) eeprom_writes: u64,
     /// Copies of the motion model after every change (a processed command,
     /// power-up, the end of a homing), when asked for with
     /// [`EmulatorCore::record_motion`]. A driver in virtual time runs each
@@ -219,7 +219,7 @@ pub struct EmulatorCore {
 
 impl EmulatorCore {
     /// A unit powered up at time `at`.
-    pub fn new(settings: EmulatorSettings, at: Duration) -> EmulatorCore {
+    pub(crate) fn new(settings: EmulatorSettings, at: Duration) -> EmulatorCore {
         let ptu = SimPtu::new(&settings.unit).with_true_motion(settings.true_motion);
         let mut core = EmulatorCore {
             modes: Modes {
@@ -255,10 +255,6 @@ impl EmulatorCore {
         };
         core.power_up(at);
         core
-    }
-
-    pub fn settings(&self) -> &EmulatorSettings {
-        &self.settings
     }
 
     /// The motion model (for ground truth and tests).
@@ -327,7 +323,7 @@ impl EmulatorCore {
 
     /// Bytes the host starts sending at time `t`; each takes one byte time
     /// on the wire, so the last arrives `bytes.len()` byte times later.
-    pub fn receive(&mut self, t: Duration, bytes: &[u8]) {
+    pub(crate) fn receive(&mut self, t: Duration, bytes: &[u8]) {
         self.advance(t);
         if self.off.is_some() || matches!(self.busy, Some(Busy::Homing { .. })) {
             return; // the unit does not listen while it homes
@@ -389,7 +385,7 @@ impl EmulatorCore {
         true
     }
 
-    pub fn inject(&mut self, t: Duration, fault: Fault) {
+    pub(crate) fn inject(&mut self, t: Duration, fault: Fault) {
         self.advance(t);
         match fault {
             Fault::DropBytes(n) => self.drop_bytes += n,
@@ -427,7 +423,7 @@ impl EmulatorCore {
     }
 
     /// Output bytes that have left the unit by time `t`.
-    pub fn take_output(&mut self, t: Duration) -> Vec<u8> {
+    pub(crate) fn take_output(&mut self, t: Duration) -> Vec<u8> {
         self.advance(t);
         let mut bytes = Vec::new();
         while self.out.front().is_some_and(|&(at, _)| at <= t) {
@@ -440,7 +436,7 @@ impl EmulatorCore {
 
     /// When something next happens without new input: a byte leaves, or a
     /// pending command or wait ends. `None` when idle.
-    pub fn next_event(&self) -> Option<Duration> {
+    pub(crate) fn next_event(&self) -> Option<Duration> {
         let output = self.out.front().map(|&(at, _)| at);
         if let Some((on, _)) = self.off {
             return Some(on);
@@ -457,7 +453,7 @@ impl EmulatorCore {
     }
 
     /// Runs the unit up to time `t`.
-    pub fn advance(&mut self, t: Duration) {
+    pub(crate) fn advance(&mut self, t: Duration) {
         if let Some((on, homing)) = self.off {
             if on > t {
                 self.ptu.advance_to(t);

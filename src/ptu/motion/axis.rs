@@ -15,7 +15,7 @@
 //! the commands and their times, never on how often somebody looked.
 
 /// Fixed integration step, seconds.
-pub const STEP_S: f64 = 0.001;
+pub(crate) const STEP_S: f64 = 0.001;
 
 /// The speed after one step `dt_s` of pure velocity mode, from speed `v`
 /// towards the signed desired speed `wanted` (positions/s): the one ramp rule
@@ -23,7 +23,7 @@ pub const STEP_S: f64 = 0.001;
 /// model of the head (`control::head_model`) all run. Within the base speed a
 /// stepper starts, stops and reverses at once; above it the speed ramps at
 /// `accel` (ptu-d46.md), and a reversal from below the base speed stops first.
-pub fn ramp_speed(v: f64, wanted: f64, base: f64, accel: f64, dt_s: f64) -> f64 {
+pub(crate) fn ramp_speed(v: f64, wanted: f64, base: f64, accel: f64, dt_s: f64) -> f64 {
     let dv = accel * dt_s;
     if (wanted - v).abs() <= dv || (v.abs() <= base && wanted.abs() <= base) {
         wanted
@@ -62,13 +62,13 @@ pub enum AxisRefusal {
 /// and reports (`[sim.plant]`: model mismatch). `None`: the set figure.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TrueMotion {
-    pub accel_pos_s2: Option<f64>,
-    pub base_speed_pos_s: Option<f64>,
+    pub(crate) accel_pos_s2: Option<f64>,
+    pub(crate) base_speed_pos_s: Option<f64>,
 }
 
 impl TrueMotion {
     /// The simulated motors' figures where `[sim.plant]` sets them.
-    pub fn of_plant(plant: &crate::config::PlantConfig) -> Self {
+    pub(crate) fn of_plant(plant: &crate::config::PlantConfig) -> Self {
         Self {
             accel_pos_s2: plant.accel_pos_s2,
             base_speed_pos_s: plant.base_speed_pos_s,
@@ -115,7 +115,7 @@ impl SimAxis {
 
     /// Makes the motors move with `motion` where it gives a figure, whatever
     /// `PA` / `PB` say (the unit still reports the set figures).
-    pub fn set_true_motion(&mut self, motion: TrueMotion) {
+    pub(crate) fn set_true_motion(&mut self, motion: TrueMotion) {
         self.true_motion = motion;
     }
 
@@ -142,7 +142,7 @@ impl SimAxis {
     }
 
     /// Current signed speed (`PD`, signed), positions per second.
-    pub fn speed(&self) -> f64 {
+    pub(crate) fn speed(&self) -> f64 {
         self.speed
     }
 
@@ -177,13 +177,13 @@ impl SimAxis {
     }
 
     /// Whether a signed speed drives the axis (pure velocity mode).
-    pub fn is_velocity_driven(&self) -> bool {
+    pub(crate) fn is_velocity_driven(&self) -> bool {
         matches!(self.mode, Mode::Velocity { .. })
     }
 
     /// `PS<n>` in pure velocity mode, checked: a speed above the upper speed
     /// is refused with the unit's message, as the unit does.
-    pub fn command_velocity(&mut self, speed_pos_s: i32) -> Result<(), AxisRefusal> {
+    pub(crate) fn command_velocity(&mut self, speed_pos_s: i32) -> Result<(), AxisRefusal> {
         let limit = self.limits.max_speed_pos_s.round() as i32;
         if speed_pos_s.unsigned_abs() > limit.unsigned_abs() {
             return Err(AxisRefusal::SpeedAboveMaximum {
@@ -196,17 +196,17 @@ impl SimAxis {
     }
 
     /// `PS<n>` in independent mode: the speed moves are made at.
-    pub fn set_max_speed(&mut self, speed_pos_s: f64) {
+    pub(crate) fn set_max_speed(&mut self, speed_pos_s: f64) {
         self.limits.max_speed_pos_s = speed_pos_s;
     }
 
     /// `PA<n>`.
-    pub fn set_accel(&mut self, accel_pos_s2: f64) {
+    pub(crate) fn set_accel(&mut self, accel_pos_s2: f64) {
         self.limits.accel_pos_s2 = accel_pos_s2;
     }
 
     /// `PB<n>`.
-    pub fn set_base_speed(&mut self, speed_pos_s: f64) {
+    pub(crate) fn set_base_speed(&mut self, speed_pos_s: f64) {
         self.limits.base_speed_pos_s = speed_pos_s;
     }
 
@@ -241,7 +241,7 @@ impl SimAxis {
     }
 
     /// `H`: decelerate and stop where the deceleration ends.
-    pub fn halt(&mut self) {
+    pub(crate) fn halt(&mut self) {
         let (a, base) = self.motion_figures();
         let v = self.speed.abs();
         let stop = if v > base {

@@ -24,7 +24,7 @@ pub struct SimPtu {
 
 impl SimPtu {
     /// A unit with the configured limits, both axes at 0.
-    pub fn new(config: &PtuConfig) -> SimPtu {
+    pub(crate) fn new(config: &PtuConfig) -> SimPtu {
         SimPtu::starting_at(config, 0, 0)
     }
 
@@ -58,7 +58,7 @@ impl SimPtu {
     }
 
     /// The unit with motors that really move with `motion` (`[sim.plant]`).
-    pub fn with_true_motion(mut self, motion: TrueMotion) -> SimPtu {
+    pub(crate) fn with_true_motion(mut self, motion: TrueMotion) -> SimPtu {
         self.pan.set_true_motion(motion);
         self.tilt.set_true_motion(motion);
         self
@@ -76,7 +76,7 @@ impl SimPtu {
     }
 
     /// Applies a command at time `t`.
-    pub fn apply(&mut self, t: Duration, command: &PtuCommand) -> Result<(), AxisRefusal> {
+    pub(crate) fn apply(&mut self, t: Duration, command: &PtuCommand) -> Result<(), AxisRefusal> {
         self.advance_to(t);
         match *command {
             PtuCommand::Position { axis, position_pos } => {
@@ -96,7 +96,7 @@ impl SimPtu {
     }
 
     /// `CV` (true) or `CI` (false); leaving `CV` halts velocity-driven axes.
-    pub fn set_velocity_mode(&mut self, velocity: bool) {
+    pub(crate) fn set_velocity_mode(&mut self, velocity: bool) {
         if self.velocity_mode && !velocity {
             for axis in [&mut self.pan, &mut self.tilt] {
                 if axis.is_velocity_driven() {
@@ -107,7 +107,8 @@ impl SimPtu {
         self.velocity_mode = velocity;
     }
 
-    pub fn velocity_mode(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn velocity_mode(&self) -> bool {
         self.velocity_mode
     }
 

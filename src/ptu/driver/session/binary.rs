@@ -38,10 +38,10 @@ const PROBE_TOLERANCE_POS: i32 = 50;
 
 /// Times the probe (`PP`, then 145) is tried before the unit is said not
 /// to have the binary protocol: one noise hit must not decide the session.
-pub const PROBE_ATTEMPTS: usize = 3;
+pub(crate) const PROBE_ATTEMPTS: usize = 3;
 
 /// The major version in a firmware string like `Pan-Tilt Controller v2.12.1d1(C14/E), ...`.
-pub fn firmware_major(version: &str) -> Option<u32> {
+pub(crate) fn firmware_major(version: &str) -> Option<u32> {
     let start = version.find(" v").map(|i| i + 2)?;
     let digits: String = version[start..]
         .chars()
@@ -51,11 +51,6 @@ pub fn firmware_major(version: &str) -> Option<u32> {
 }
 
 impl<L: Link> Session<L> {
-    /// Event bytes other than limit events seen so far (cable, triggers).
-    pub fn binary_events(&self) -> u64 {
-        self.binary_events
-    }
-
     /// Decides the protocol of the exchanges (see the module's comment).
     pub(super) fn choose_protocol(
         &mut self,

@@ -27,15 +27,15 @@ pub struct HaltReport {
     /// The unit acknowledged a halt (it is decelerating to a stop).
     pub acknowledged: bool,
     /// Halts sent.
-    pub sent: u32,
+    pub(crate) sent: u32,
     /// From the stop to the acknowledgement, or to the bound.
-    pub took: Duration,
+    pub(crate) took: Duration,
 }
 
 /// A halt not acknowledged after this goes again: one command slot of the
 /// protocol (the unit may still be busy with the abandoned command) and a
 /// fifth for the reply.
-pub fn repeat_after(commands_per_s: f64) -> Duration {
+pub(crate) fn repeat_after(commands_per_s: f64) -> Duration {
     Duration::from_secs_f64(1.2 / commands_per_s.max(1.0))
 }
 
