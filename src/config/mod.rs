@@ -9,14 +9,14 @@
 //! (`frame_rate_hz`, `mount_yaw_deg`, `accel_pos_s2`: positions per second
 //! squared, a "position" being one step of the PTU).
 
-pub mod camera_info;
-pub mod reader;
+pub(crate) mod camera_info;
+pub(crate) mod reader;
 mod schema;
 
 use std::fmt;
 use std::path::Path;
 
-pub use reader::Problem;
+pub(crate) use reader::Problem;
 
 /// The configuration compiled into the binary (also shipped as `config/default.toml`).
 pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
@@ -34,7 +34,7 @@ pub struct Config {
     /// The head's sides (one camera on one PTU each), in file order.
     pub sides: Vec<SideConfig>,
     pub vision: VisionConfig,
-    pub record: RecordConfig,
+    pub(crate) record: RecordConfig,
     pub control: ControlConfig,
     /// Running as a service: the status socket (`[service]`, optional).
     pub service: ServiceConfig,
@@ -55,25 +55,25 @@ pub enum TrackingLaw {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlConfig {
     pub law: TrackingLaw,
-    pub lost_after_frames: u32,
-    pub reacquire_frames: u32,
-    pub max_saccade_s: f64,
-    pub settle_frames: u32,
-    pub target_jerk_density_pos2_s5: f64,
-    pub measurement_std_pos: f64,
+    pub(crate) lost_after_frames: u32,
+    pub(crate) reacquire_frames: u32,
+    pub(crate) max_saccade_s: f64,
+    pub(crate) settle_frames: u32,
+    pub(crate) target_jerk_density_pos2_s5: f64,
+    pub(crate) measurement_std_pos: f64,
     pub pid: PidConfig,
 }
 
 /// Gains of the PID baseline (velocity command per error).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PidConfig {
-    pub kp_per_s: f64,
-    pub ki_per_s2: f64,
-    pub kd: f64,
+    pub(crate) kp_per_s: f64,
+    pub(crate) ki_per_s2: f64,
+    pub(crate) kd: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Backend {
+pub(crate) enum Backend {
     /// The simulated world: a target, a background, rendered cameras and
     /// modelled or emulated units (any side may still use a serial unit or a
     /// recorded camera).
@@ -85,43 +85,43 @@ pub enum Backend {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeadConfig {
-    pub backend: Backend,
+    pub(crate) backend: Backend,
     pub frame_rate_hz: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     pub seed: u64,
-    pub realtime: bool,
-    pub camera: SimCameraConfig,
+    pub(crate) realtime: bool,
+    pub(crate) camera: SimCameraConfig,
     pub world: WorldConfig,
-    pub target: TargetConfig,
-    pub start_pointing: StartPointing,
+    pub(crate) target: TargetConfig,
+    pub(crate) start_pointing: StartPointing,
     /// `[sim.plant]`: how the simulated head differs from the controller's model.
-    pub plant: PlantConfig,
+    pub(crate) plant: PlantConfig,
 }
 
 /// `[sim.plant]`: the simulated head as it really is, apart from the figures
 /// the controller, its tables and the driver are given (model mismatch). Every
 /// key is optional; absent, the plant is the model.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlantConfig {
+pub(crate) struct PlantConfig {
     /// The acceleration the simulated motors really reach, positions/s^2,
     /// whatever the unit was told (`PA`) and reports.
-    pub accel_pos_s2: Option<f64>,
+    pub(crate) accel_pos_s2: Option<f64>,
     /// The base (start) speed they really have, positions/s.
-    pub base_speed_pos_s: Option<f64>,
+    pub(crate) base_speed_pos_s: Option<f64>,
     /// Exposure time of the simulated camera, seconds: frames are the mean of
     /// the scene over it (motion blur). 0: an instantaneous exposure.
-    pub exposure_s: f64,
+    pub(crate) exposure_s: f64,
     /// Each command the host sends to an emulated unit goes out late by up to
     /// this, seconds (uniform, from the run's seed): the host's scheduling jitter.
-    pub command_jitter_s: f64,
+    pub(crate) command_jitter_s: f64,
 }
 
 /// Where the simulated units point at t = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StartPointing {
+pub(crate) enum StartPointing {
     /// Pan and tilt at position 0.
     Zero,
     /// At the target's starting direction (the seed's tracking experiments
@@ -130,9 +130,9 @@ pub enum StartPointing {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct SimCameraConfig {
-    pub latency_frames: u32,
-    pub noise_std_grey: f64,
+pub(crate) struct SimCameraConfig {
+    pub(crate) latency_frames: u32,
+    pub(crate) noise_std_grey: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -141,19 +141,19 @@ pub struct WorldConfig {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct TargetConfig {
-    pub radius_deg: f64,
-    pub grey: u8,
-    pub motion: TargetMotion,
+pub(crate) struct TargetConfig {
+    pub(crate) radius_deg: f64,
+    pub(crate) grey: u8,
+    pub(crate) motion: TargetMotion,
     /// `range_m` or `range_points_s_m`: the target's distance from the head
     /// frame's origin, metres; `None`: infinitely far (a direction only, the
     /// same for every camera).
-    pub range: Option<RangeScript>,
+    pub(crate) range: Option<RangeScript>,
 }
 
 /// The simulated target's distance from the head frame's origin.
 #[derive(Debug, Clone, PartialEq)]
-pub enum RangeScript {
+pub(crate) enum RangeScript {
     /// `range_m`: always this far.
     Constant { m: f64 },
     /// `range_points_s_m`: piecewise-linear through `(time_s, m)` points, held after the last.
@@ -161,7 +161,7 @@ pub enum RangeScript {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub enum TargetMotion {
+pub(crate) enum TargetMotion {
     /// Hops between the ring regions (and region 0, absent) as a Markov chain.
     Markov(MarkovTargetConfig),
     /// Each axis follows its own script, in head-frame azimuth and elevation.
@@ -169,16 +169,16 @@ pub enum TargetMotion {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct MarkovTargetConfig {
-    pub step_s: f64,
-    pub appear_prob: f64,
-    pub stay_prob: f64,
-    pub exit_prob: f64,
+pub(crate) struct MarkovTargetConfig {
+    pub(crate) step_s: f64,
+    pub(crate) appear_prob: f64,
+    pub(crate) stay_prob: f64,
+    pub(crate) exit_prob: f64,
 }
 
 /// The motion of the target along one axis.
 #[derive(Debug, Clone, PartialEq)]
-pub enum AxisScript {
+pub(crate) enum AxisScript {
     Constant {
         deg: f64,
     },
@@ -218,7 +218,7 @@ impl RingRegions {
 
 impl RingRegions {
     /// The region whose centre is nearest to a head-frame azimuth.
-    pub fn nearest(&self, azimuth_deg: f64) -> usize {
+    pub(crate) fn nearest(&self, azimuth_deg: f64) -> usize {
         let step = 360.0 / self.count as f64;
         // Region i sits at -(i - 1) step (see `azimuth_deg`).
         let index = (-wrap_deg(azimuth_deg) / step).round() as i64;
@@ -226,7 +226,7 @@ impl RingRegions {
     }
 
     /// The planner's order to inspect `region`, aimed at its centre.
-    pub fn scan_request(&self, step: u64, region: usize) -> crate::messages::ScanRequest {
+    pub(crate) fn scan_request(&self, step: u64, region: usize) -> crate::messages::ScanRequest {
         crate::messages::ScanRequest {
             step,
             region,
@@ -249,11 +249,11 @@ pub fn wrap_deg(angle: f64) -> f64 {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlannerConfig {
     pub step_s: f64,
-    pub kind: PlannerKind,
+    pub(crate) kind: PlannerKind,
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub enum PlannerKind {
+pub(crate) enum PlannerKind {
     /// Each side sweeps its regions in order (a raster scan, the baseline).
     Sweep,
     /// The Markov / dynamic-programming planner of chapter 5 over all sides.
@@ -263,29 +263,29 @@ pub enum PlannerKind {
 /// The share of `planner.step_s` one planning step may take when
 /// `deadline_s` is not given: the cameras move on when the step ends, so the
 /// plan must be ready well before.
-pub const DEFAULT_DEADLINE_FRACTION: f64 = 0.25;
+pub(crate) const DEFAULT_DEADLINE_FRACTION: f64 = 0.25;
 
 /// `vision.direction_std_deg` when absent (docs/bring-up.md says how it was measured).
-pub const DEFAULT_DIRECTION_STD_DEG: f64 = 0.03;
+pub(crate) const DEFAULT_DIRECTION_STD_DEG: f64 = 0.03;
 
 /// The chapter-5 planner's model: a ring target model as in thesis 7.2
 /// (case 1), the reward R for a capture and the horizon N of (5.10).
 #[derive(Debug, Clone, PartialEq)]
-pub struct DpPlannerConfig {
+pub(crate) struct DpPlannerConfig {
     /// When one side has the target in view: the others keep scanning, or
     /// those that can reach its region go and look at it too.
-    pub others_look_at_target: bool,
-    pub horizon: usize,
+    pub(crate) others_look_at_target: bool,
+    pub(crate) horizon: usize,
     /// Seconds the search of one step may take (`deadline_s`; default
     /// [`DEFAULT_DEADLINE_FRACTION`] of `step_s`): the planner deepens N = 1,
     /// 2, ... up to `horizon` and sends the answer of the deepest horizon it
     /// finished in that time.
-    pub deadline_s: f64,
-    pub reward: f64,
-    pub detection: f64,
-    pub appear_prob: f64,
-    pub stay_prob: f64,
-    pub exit_prob: f64,
+    pub(crate) deadline_s: f64,
+    pub(crate) reward: f64,
+    pub(crate) detection: f64,
+    pub(crate) appear_prob: f64,
+    pub(crate) stay_prob: f64,
+    pub(crate) exit_prob: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -297,7 +297,7 @@ pub struct SideConfig {
     /// by default. Two sides' positions are the baseline of the range.
     pub mount_position_m: [f64; 3],
     pub regions: Vec<usize>,
-    pub start_region: usize,
+    pub(crate) start_region: usize,
     pub camera: CameraConfig,
     pub ptu: PtuConfig,
 }
@@ -321,13 +321,13 @@ pub struct CameraConfig {
     pub p2: f64,
     /// The camera's rotation on its unit (`roll_deg`, `pitch_deg`, `yaw_deg`;
     /// `vision::geometry::CameraMount`), 0 by default.
-    pub roll_deg: f64,
-    pub pitch_deg: f64,
-    pub yaw_deg: f64,
+    pub(crate) roll_deg: f64,
+    pub(crate) pitch_deg: f64,
+    pub(crate) yaw_deg: f64,
     /// `sim_roll_deg`, `sim_pitch_deg`, `sim_yaw_deg`: how the simulated
     /// camera really sits on its unit, when it differs from the configured
     /// rotation (an uncalibrated head); `None`: as configured.
-    pub sim_mount_deg: Option<[f64; 3]>,
+    pub(crate) sim_mount_deg: Option<[f64; 3]>,
 }
 
 /// `side.NAME.camera.source`.
@@ -448,34 +448,34 @@ impl PtuConfig {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisionConfig {
-    pub detector: VisionDetector,
+    pub(crate) detector: VisionDetector,
     /// The windowed tracker's keys (`ncc` only).
     pub tracker: VisionTrackerConfig,
     /// `vision.occlusion_strip_fraction`: the scanning detector's occlusion
     /// parts (0: none).
-    pub occlusion_strip_fraction: f64,
+    pub(crate) occlusion_strip_fraction: f64,
     /// `vision.scan_max_head_speed_deg_s`: frames exposed while the head
     /// turned faster than this are not searched whole.
-    pub scan_max_head_speed_deg_s: f64,
+    pub(crate) scan_max_head_speed_deg_s: f64,
     /// `vision.direction_std_deg`: one standard deviation of a line of sight's
     /// direction (the detection's pixel and the unit's angles together),
     /// per axis across it; the range's uncertainty is carried from it.
-    pub direction_std_deg: f64,
+    pub(crate) direction_std_deg: f64,
 }
 
 /// `[vision]` keys of the windowed NCC tracker (thesis 7.3).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VisionTrackerConfig {
     pub search_half_window_px: u32,
-    pub template_size_px: u32,
+    pub(crate) template_size_px: u32,
     pub ncc_lost_below: f64,
-    pub anchor_lost_below: f64,
-    pub ncc_update_above: f64,
-    pub ncc_refresh_below: f64,
+    pub(crate) anchor_lost_below: f64,
+    pub(crate) ncc_update_above: f64,
+    pub(crate) ncc_refresh_below: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub enum VisionDetector {
+pub(crate) enum VisionDetector {
     /// Zero-mean NCC: the scanning detector, then the windowed tracker
     /// (thesis 7.3), for a dark disc of this angular radius.
     Ncc { target_radius_deg: f64 },
@@ -487,19 +487,19 @@ pub enum VisionDetector {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub struct RecordConfig {
-    pub flush_every_lines: u32,
+pub(crate) struct RecordConfig {
+    pub(crate) flush_every_lines: u32,
     /// Start a new file once the current one would pass this size; `None`
     /// (`max_bytes = 0` or absent): one file, never rotated.
-    pub max_bytes: Option<u64>,
+    pub(crate) max_bytes: Option<u64>,
     /// Rotated files kept beside the current one (`FILE.1` newest).
-    pub keep_files: u32,
+    pub(crate) keep_files: u32,
 }
 
 /// `[service]`: what the daemon needs when it runs under systemd.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServiceConfig {
-    pub status_socket: StatusSocket,
+    pub(crate) status_socket: StatusSocket,
     /// Where the Foxglove live view listens (`live_view = "127.0.0.1:8765"`);
     /// `None` (the default, or `"off"`): no live view.
     pub live_view: Option<std::net::SocketAddr>,
@@ -507,7 +507,7 @@ pub struct ServiceConfig {
 
 /// Where `chameleon status` finds the running head.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum StatusSocket {
+pub(crate) enum StatusSocket {
     /// `$RUNTIME_DIRECTORY/status.sock` when systemd gives a runtime
     /// directory (`RuntimeDirectory=` in the unit), else no socket.
     Auto,
@@ -519,7 +519,7 @@ pub enum StatusSocket {
 
 /// The cost norm of an explicit MPC table (the thesis' p = 1 or p = ∞).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MpcNorm {
+pub(crate) enum MpcNorm {
     One,
     Inf,
 }
@@ -529,7 +529,7 @@ pub enum MpcNorm {
 #[derive(Debug, Clone, PartialEq)]
 pub struct MpcConfig {
     /// Where the head tables are read from; `None`: the default tables compiled in.
-    pub tables_dir: Option<std::path::PathBuf>,
+    pub(crate) tables_dir: Option<std::path::PathBuf>,
     pub pursuit: PursuitConfig,
     pub saccade: SaccadeConfig,
 }
@@ -537,48 +537,48 @@ pub struct MpcConfig {
 /// `[mpc.pursuit]`: the closed-loop min-max MPC (6.2) on the error state (e, e').
 #[derive(Debug, Clone, PartialEq)]
 pub struct PursuitConfig {
-    pub horizon: usize,
-    pub norm: MpcNorm,
+    pub(crate) horizon: usize,
+    pub(crate) norm: MpcNorm,
     /// Half-width of the tracking window, |e| <= window.
     pub window_pos: f64,
     /// |e'| <= this (the partition's vertical range, Fig. 6.3).
-    pub error_rate_range_pos_s: f64,
+    pub(crate) error_rate_range_pos_s: f64,
     /// w_max: the target acceleration pursuit must withstand, |w| <= w_max.
     pub target_accel_max_pos_s2: f64,
     /// Weights of |e| / window, |e'| / error-rate range and |u| / unit acceleration.
-    pub weight_error: f64,
-    pub weight_error_rate: f64,
-    pub weight_input: f64,
+    pub(crate) weight_error: f64,
+    pub(crate) weight_error_rate: f64,
+    pub(crate) weight_input: f64,
     /// Weight of `|u_k - u_{k-1}|` / accel (0: no rate term, the table's
     /// parameter is `(e, e')`; above 0 it is `(e, e', u_{k-1})`).
-    pub weight_input_rate: f64,
+    pub(crate) weight_input_rate: f64,
 }
 
 /// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3) and its fallback.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SaccadeConfig {
-    pub max_horizon: usize,
-    pub norm: MpcNorm,
+    pub(crate) max_horizon: usize,
+    pub(crate) norm: MpcNorm,
     /// |w̄| <= this: the known target accelerations the tables cover.
     pub target_accel_range_pos_s2: f64,
     /// T_set: the pursuit's robust invariant set computed inside this fraction of the
     /// pursuit window (1: the largest; smaller ends saccades nearer the centre).
-    pub terminal_window_fraction: f64,
-    pub weight_error: f64,
-    pub weight_error_rate: f64,
-    pub weight_input: f64,
-    pub fallback: FallbackConfig,
+    pub(crate) terminal_window_fraction: f64,
+    pub(crate) weight_error: f64,
+    pub(crate) weight_error_rate: f64,
+    pub(crate) weight_input: f64,
+    pub(crate) fallback: FallbackConfig,
 }
 
 /// `[mpc.saccade.fallback]`: (6.3) without terminal set, high weight on e.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FallbackConfig {
-    pub horizon: usize,
+pub(crate) struct FallbackConfig {
+    pub(crate) horizon: usize,
     /// |e'| <= this in the fallback's domain (|e| is bounded by the axis' travel).
-    pub error_rate_range_pos_s: f64,
-    pub weight_error: f64,
-    pub weight_error_rate: f64,
-    pub weight_input: f64,
+    pub(crate) error_rate_range_pos_s: f64,
+    pub(crate) weight_error: f64,
+    pub(crate) weight_error_rate: f64,
+    pub(crate) weight_input: f64,
 }
 
 /// Why a configuration could not be had.
@@ -613,7 +613,7 @@ impl fmt::Display for ProblemList<'_> {
 impl Config {
     /// The tracking window, positions: the pursuit table's (`mpc.pursuit.window_pos`,
     /// Fig. 6.3: +-30), which the PID baseline shares so that both are judged alike.
-    pub fn tracking_window_pos(&self) -> f64 {
+    pub(crate) fn tracking_window_pos(&self) -> f64 {
         self.mpc.pursuit.window_pos
     }
 

@@ -20,16 +20,16 @@ use toml::de::{DeTable, DeValue};
 #[derive(Debug, Clone, PartialEq)]
 pub struct Problem {
     /// The file (or `<embedded default>`).
-    pub origin: String,
+    pub(crate) origin: String,
     /// 1-based line and column of the offending text.
-    pub line: usize,
-    pub column: usize,
+    pub(crate) line: usize,
+    pub(crate) column: usize,
     /// Dotted key, e.g. `side.left.ptu.baud`.
-    pub key: String,
+    pub(crate) key: String,
     /// What the program expected there.
-    pub expected: String,
+    pub(crate) expected: String,
     /// What it found instead.
-    pub found: String,
+    pub(crate) found: String,
 }
 
 impl fmt::Display for Problem {
@@ -44,7 +44,7 @@ impl fmt::Display for Problem {
 
 /// Where problems go while a document is read, and how byte offsets become
 /// line and column.
-pub struct Problems<'s> {
+pub(crate) struct Problems<'s> {
     origin: String,
     source: &'s str,
     list: Vec<Problem>,
@@ -54,10 +54,10 @@ pub struct Problems<'s> {
 
 /// Reads a file a configuration names, by the path written in it; the error
 /// says why it could not.
-pub type ReadFile<'s> = &'s dyn Fn(&str) -> Result<String, String>;
+pub(crate) type ReadFile<'s> = &'s dyn Fn(&str) -> Result<String, String>;
 
 impl<'s> Problems<'s> {
-    pub fn new(origin: &str, source: &'s str) -> Self {
+    pub(crate) fn new(origin: &str, source: &'s str) -> Self {
         Problems {
             origin: origin.to_string(),
             source,
@@ -67,13 +67,13 @@ impl<'s> Problems<'s> {
     }
 
     /// Problems of a document that may name other files, read by `files`.
-    pub fn with_files(mut self, files: ReadFile<'s>) -> Self {
+    pub(crate) fn with_files(mut self, files: ReadFile<'s>) -> Self {
         self.files = Some(files);
         self
     }
 
     /// The text of the file at `path` (as written in the document).
-    pub fn read_file(&self, path: &str) -> Result<String, String> {
+    pub(crate) fn read_file(&self, path: &str) -> Result<String, String> {
         match self.files {
             Some(files) => files(path),
             None => Err(
@@ -84,7 +84,7 @@ impl<'s> Problems<'s> {
         }
     }
 
-    pub fn push(&mut self, span: Range<usize>, key: &str, expected: &str, found: String) {
+    pub(crate) fn push(&mut self, span: Range<usize>, key: &str, expected: &str, found: String) {
         let (line, column) = line_column(self.source, span.start);
         self.list.push(Problem {
             origin: self.origin.clone(),
@@ -96,17 +96,17 @@ impl<'s> Problems<'s> {
         });
     }
 
-    pub fn is_empty(&self) -> bool {
+    pub(crate) fn is_empty(&self) -> bool {
         self.list.is_empty()
     }
 
-    pub fn into_vec(self) -> Vec<Problem> {
+    pub(crate) fn into_vec(self) -> Vec<Problem> {
         self.list
     }
 }
 
 /// 1-based line and column (in characters) of a byte offset.
-pub fn line_column(source: &str, offset: usize) -> (usize, usize) {
+pub(crate) fn line_column(source: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(source.len());
     let before = source.get(..offset).unwrap_or(source);
     let line = before.matches('\n').count() + 1;
@@ -117,7 +117,10 @@ pub fn line_column(source: &str, offset: usize) -> (usize, usize) {
 
 /// Parses a document; syntax errors become problems (all of them that toml's
 /// recovering parser finds).
-pub fn parse_document<'s>(source: &'s str, problems: &mut Problems<'s>) -> Spanned<DeTable<'s>> {
+pub(crate) fn parse_document<'s>(
+    source: &'s str,
+    problems: &mut Problems<'s>,
+) -> Spanned<DeTable<'s>> {
     let (table, errors) = DeTable::parse_recoverable(source);
     for error in errors {
         let span = error.span().unwrap_or(0..0);
@@ -128,7 +131,7 @@ pub fn parse_document<'s>(source: &'s str, problems: &mut Problems<'s>) -> Spann
 }
 
 /// Short description of a TOML value for "found ..." messages.
-pub fn describe(value: &DeValue<'_>) -> String {
+pub(crate) fn describe(value: &DeValue<'_>) -> String {
     match value {
         DeValue::String(s) => format!("the string {s:?}"),
         DeValue::Integer(i) => format!("the integer {i}"),
@@ -158,7 +161,7 @@ fn as_i64(value: &DeValue<'_>) -> Option<i64> {
 }
 
 /// One table of the document being read.
-pub struct Section<'a, 's> {
+pub(crate) struct Section<'a, 's> {
     path: String,
     table: &'a DeTable<'s>,
     span: Range<usize>,
@@ -166,7 +169,7 @@ pub struct Section<'a, 's> {
 }
 
 impl<'a, 's> Section<'a, 's> {
-    pub fn root(document: &'a Spanned<DeTable<'s>>) -> Self {
+    pub(crate) fn root(document: &'a Spanned<DeTable<'s>>) -> Self {
         Section {
             path: String::new(),
             table: document.get_ref(),
@@ -176,7 +179,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// Dotted path of a key of this section.
-    pub fn key_path(&self, key: &str) -> String {
+    pub(crate) fn key_path(&self, key: &str) -> String {
         if self.path.is_empty() {
             key.to_string()
         } else {
@@ -184,11 +187,11 @@ impl<'a, 's> Section<'a, 's> {
         }
     }
 
-    pub fn path(&self) -> &str {
+    pub(crate) fn path(&self) -> &str {
         &self.path
     }
 
-    pub fn span(&self) -> Range<usize> {
+    pub(crate) fn span(&self) -> Range<usize> {
         self.span.clone()
     }
 
@@ -198,12 +201,12 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// Span of a key's value, or of the section when the key is absent.
-    pub fn span_of(&self, key: &str) -> Range<usize> {
+    pub(crate) fn span_of(&self, key: &str) -> Range<usize> {
         self.table.get(key).map_or(self.span.clone(), |v| v.span())
     }
 
     /// Whether the key is present (without taking it).
-    pub fn has(&self, key: &str) -> bool {
+    pub(crate) fn has(&self, key: &str) -> bool {
         self.table.contains_key(key)
     }
 
@@ -218,7 +221,7 @@ impl<'a, 's> Section<'a, 's> {
 
     /// A required value read by `convert`, which returns `None` when the value
     /// has the wrong type or range; `expected` words the message.
-    pub fn required<T>(
+    pub(crate) fn required<T>(
         &mut self,
         key: &str,
         expected: &str,
@@ -246,7 +249,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// An optional value: absent gives `default`.
-    pub fn optional<T>(
+    pub(crate) fn optional<T>(
         &mut self,
         key: &str,
         default: T,
@@ -263,7 +266,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// A number in `[min, max]` (integers are accepted where a number is).
-    pub fn number(
+    pub(crate) fn number(
         &mut self,
         key: &str,
         min: f64,
@@ -277,7 +280,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// An integer in `[min, max]`.
-    pub fn integer(
+    pub(crate) fn integer(
         &mut self,
         key: &str,
         min: i64,
@@ -290,14 +293,14 @@ impl<'a, 's> Section<'a, 's> {
         })
     }
 
-    pub fn boolean(&mut self, key: &str, problems: &mut Problems<'_>) -> Option<bool> {
+    pub(crate) fn boolean(&mut self, key: &str, problems: &mut Problems<'_>) -> Option<bool> {
         self.required(key, "true or false", problems, |v| match v {
             DeValue::Boolean(b) => Some(*b),
             _ => None,
         })
     }
 
-    pub fn string(&mut self, key: &str, problems: &mut Problems<'_>) -> Option<String> {
+    pub(crate) fn string(&mut self, key: &str, problems: &mut Problems<'_>) -> Option<String> {
         self.required(key, "a string", problems, |v| match v {
             DeValue::String(s) => Some(s.to_string()),
             _ => None,
@@ -305,7 +308,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// One of a fixed set of words.
-    pub fn choice(
+    pub(crate) fn choice(
         &mut self,
         key: &str,
         choices: &[&str],
@@ -319,7 +322,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// An array of integers, each in `[min, max]`, at least one.
-    pub fn integer_list(
+    pub(crate) fn integer_list(
         &mut self,
         key: &str,
         min: i64,
@@ -336,44 +339,12 @@ impl<'a, 's> Section<'a, 's> {
         })
     }
 
-    /// An array of tables, for `[[name]]` entries; each gets its own section.
-    pub fn table_array(
+    /// A sub-table; missing gives a problem and `None`.
+    pub(crate) fn table(
         &mut self,
         key: &str,
         problems: &mut Problems<'_>,
-    ) -> Option<Vec<Section<'a, 's>>> {
-        let path = self.key_path(key);
-        let value = self.take(key);
-        let Some(value) = value else {
-            self.missing(key, "an array of tables", problems);
-            return None;
-        };
-        let DeValue::Array(items) = value.get_ref() else {
-            problems.push(
-                value.span(),
-                &path,
-                "an array of tables",
-                describe(value.get_ref()),
-            );
-            return None;
-        };
-        let mut sections = Vec::new();
-        for (index, item) in items.iter().enumerate() {
-            match item.get_ref() {
-                DeValue::Table(table) => sections.push(Section {
-                    path: format!("{path}[{index}]"),
-                    table,
-                    span: item.span(),
-                    taken: Vec::new(),
-                }),
-                other => problems.push(item.span(), &path, "a table", describe(other)),
-            }
-        }
-        Some(sections)
-    }
-
-    /// A sub-table; missing gives a problem and `None`.
-    pub fn table(&mut self, key: &str, problems: &mut Problems<'_>) -> Option<Section<'a, 's>> {
+    ) -> Option<Section<'a, 's>> {
         let path = self.key_path(key);
         match self.take(key) {
             None => {
@@ -396,7 +367,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// An optional sub-table.
-    pub fn optional_table(
+    pub(crate) fn optional_table(
         &mut self,
         key: &str,
         problems: &mut Problems<'_>,
@@ -411,7 +382,10 @@ impl<'a, 's> Section<'a, 's> {
 
     /// The sub-tables of this section in file order, each with its name; for
     /// sections whose keys are names chosen by the user (`[side.left]`).
-    pub fn named_tables(&mut self, problems: &mut Problems<'_>) -> Vec<(String, Section<'a, 's>)> {
+    pub(crate) fn named_tables(
+        &mut self,
+        problems: &mut Problems<'_>,
+    ) -> Vec<(String, Section<'a, 's>)> {
         let mut out = Vec::new();
         for (name, value) in self.table.iter() {
             let name: &Cow<'_, str> = name.get_ref();
@@ -434,7 +408,7 @@ impl<'a, 's> Section<'a, 's> {
     }
 
     /// Reports every key of this section that was never taken.
-    pub fn finish(self, problems: &mut Problems<'_>) {
+    pub(crate) fn finish(self, problems: &mut Problems<'_>) {
         for (key, value) in self.table.iter() {
             let name: &str = key.get_ref();
             if !self.taken.iter().any(|t| t == name) {

@@ -8,26 +8,26 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The control loops' cycle counters, one per side.
 #[derive(Debug, Clone)]
-pub struct Liveness {
+pub(crate) struct Liveness {
     ticks: Arc<Vec<AtomicU64>>,
 }
 
 /// What one control task ticks once per cycle.
 #[derive(Debug, Clone)]
-pub struct LivenessTick {
+pub(crate) struct LivenessTick {
     ticks: Arc<Vec<AtomicU64>>,
     side: usize,
 }
 
 impl Liveness {
-    pub fn new(sides: usize) -> Liveness {
+    pub(crate) fn new(sides: usize) -> Liveness {
         Liveness {
             ticks: Arc::new((0..sides).map(|_| AtomicU64::new(0)).collect()),
         }
     }
 
     /// The handle of side `side` (an index of `Config::sides`).
-    pub fn tick_handle(&self, side: usize) -> LivenessTick {
+    pub(crate) fn tick_handle(&self, side: usize) -> LivenessTick {
         LivenessTick {
             ticks: self.ticks.clone(),
             side,
@@ -35,7 +35,7 @@ impl Liveness {
     }
 
     /// Every side's count, in side order.
-    pub fn counts(&self) -> Vec<u64> {
+    pub(crate) fn counts(&self) -> Vec<u64> {
         self.ticks
             .iter()
             .map(|t| t.load(Ordering::Relaxed))
@@ -45,7 +45,7 @@ impl Liveness {
 
 impl LivenessTick {
     /// One control cycle done.
-    pub fn tick(&self) {
+    pub(crate) fn tick(&self) {
         if let Some(count) = self.ticks.get(self.side) {
             count.fetch_add(1, Ordering::Relaxed);
         }

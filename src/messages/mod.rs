@@ -10,7 +10,7 @@
 
 mod liveness;
 
-pub use liveness::{Liveness, LivenessTick};
+pub(crate) use liveness::{Liveness, LivenessTick};
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -18,25 +18,25 @@ use std::time::Duration;
 use serde::Serialize;
 
 /// Index of a head side in `Config::sides`.
-pub type SideIndex = usize;
+pub(crate) type SideIndex = usize;
 
 /// A grey-scale frame from a camera.
 #[derive(Debug, Clone)]
-pub struct Frame {
-    pub side: SideIndex,
+pub(crate) struct Frame {
+    pub(crate) side: SideIndex,
     /// Counts frames captured by this camera from 0; gaps seen downstream are
     /// frames that were overwritten before anyone took them.
-    pub index: u64,
+    pub(crate) index: u64,
     /// Exposure time.
-    pub captured: Duration,
-    pub width: u32,
-    pub height: u32,
+    pub(crate) captured: Duration,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
     /// Row-major, one byte per pixel.
-    pub pixels: Arc<[u8]>,
+    pub(crate) pixels: Arc<[u8]>,
     /// The unit's (pan, tilt) at exposure as the camera side knows it, degrees:
     /// the simulator's pose, a real unit's last feedback, a recording's
     /// column; `None` if unknown. Vision measures the head's speed from it.
-    pub head_pose_deg: Option<[f64; 2]>,
+    pub(crate) head_pose_deg: Option<[f64; 2]>,
 }
 
 /// What the simulator knows to be true when a frame was exposed. It never
@@ -44,24 +44,24 @@ pub struct Frame {
 /// (keyed by side and frame), so vision and control only ever see what a
 /// real head would.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct FrameTruth {
+pub(crate) struct FrameTruth {
     /// The head's true pan and tilt at exposure, degrees.
-    pub pan_deg: f64,
-    pub tilt_deg: f64,
+    pub(crate) pan_deg: f64,
+    pub(crate) tilt_deg: f64,
     /// The target's head-frame direction, if it is in the world at all.
-    pub target: Option<TargetTruth>,
+    pub(crate) target: Option<TargetTruth>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TargetTruth {
-    pub azimuth_deg: f64,
-    pub elevation_deg: f64,
+pub(crate) struct TargetTruth {
+    pub(crate) azimuth_deg: f64,
+    pub(crate) elevation_deg: f64,
     /// Where its centre projects in the image, if in front of the camera and inside the frame.
-    pub pixel: Option<[f64; 2]>,
+    pub(crate) pixel: Option<[f64; 2]>,
     /// Its position, head frame, metres, when it is at a range
     /// (`sim.target.range_m`); absent when infinitely far.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub position_m: Option<[f64; 3]>,
+    pub(crate) position_m: Option<[f64; 3]>,
 }
 
 /// What vision made of one frame.
@@ -84,15 +84,15 @@ pub struct Measurement {
 /// What one frame said of the target's line of sight, for the range
 /// (`vision::range_task`): every frame sends one, seen or not.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sighting {
-    pub side: SideIndex,
-    pub frame_index: u64,
-    pub captured: Duration,
+pub(crate) struct Sighting {
+    pub(crate) side: SideIndex,
+    pub(crate) frame_index: u64,
+    pub(crate) captured: Duration,
     /// The unit's (pan, tilt) at exposure, degrees, if known (the frame's).
-    pub head_pose_deg: Option<[f64; 2]>,
+    pub(crate) head_pose_deg: Option<[f64; 2]>,
     /// The detection's measured errors (delta-psi, delta-theta, thesis Fig.
     /// 6.1b) in the unit frame, degrees; `None`: no target in this frame.
-    pub measured_deg: Option<[f64; 2]>,
+    pub(crate) measured_deg: Option<[f64; 2]>,
 }
 
 /// A target seen in a frame.
@@ -102,13 +102,13 @@ pub struct Detection {
     pub x_px: f64,
     pub y_px: f64,
     /// How much of the image the detector attributed to the target.
-    pub area_px: u32,
+    pub(crate) area_px: u32,
     /// The measured errors in the camera frame (thesis Fig. 6.1b), degrees.
     pub delta_psi_deg: f64,
     pub delta_theta_deg: f64,
     /// The detector's confidence (zero-mean NCC in [-1, 1]); `None` for a
     /// detector without one (the dark-disc detector).
-    pub score: Option<f64>,
+    pub(crate) score: Option<f64>,
 }
 
 /// One axis of a pan-tilt unit.
@@ -211,7 +211,7 @@ impl PtuFeedback {
     }
 
     /// Records that the unit accepted `speed_pos_s` on `axis` at `at_s`.
-    pub fn set_speed(&mut self, axis: Axis, speed_pos_s: i32, at_s: f64) {
+    pub(crate) fn set_speed(&mut self, axis: Axis, speed_pos_s: i32, at_s: f64) {
         match axis {
             Axis::Pan => {
                 self.pan_speed_pos_s = speed_pos_s;
@@ -230,30 +230,30 @@ impl PtuFeedback {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AppliedCommand {
     pub command: PtuCommand,
-    pub at_s: f64,
+    pub(crate) at_s: f64,
 }
 
 /// The planner's order to one side: inspect this region.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ScanRequest {
     /// Counts the planner's steps from 0.
-    pub step: u64,
-    pub region: usize,
+    pub(crate) step: u64,
+    pub(crate) region: usize,
     /// Head-frame direction of the region's centre.
-    pub azimuth_deg: f64,
-    pub elevation_deg: f64,
+    pub(crate) azimuth_deg: f64,
+    pub(crate) elevation_deg: f64,
 }
 
 /// What a side tells the planner after looking.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SideReport {
-    pub side: SideIndex,
-    pub at: Duration,
-    pub kind: SideReportKind,
+pub(crate) struct SideReport {
+    pub(crate) side: SideIndex,
+    pub(crate) at: Duration,
+    pub(crate) kind: SideReportKind,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SideReportKind {
+pub(crate) enum SideReportKind {
     /// The camera is on `region` and the target is not in view; `score` is
     /// the best match vision found there, if its detector scores.
     Inspected { region: usize, score: Option<f64> },
@@ -269,11 +269,11 @@ pub enum SideReportKind {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CameraStats {
     pub frames_captured: u64,
-    pub frames_delivered: u64,
+    pub(crate) frames_delivered: u64,
     /// Frames of another size than the configured one (polled cameras).
-    pub frames_refused: u64,
+    pub(crate) frames_refused: u64,
     /// Polls that found the camera failing (polled cameras).
-    pub failures: u64,
+    pub(crate) failures: u64,
     /// Delivered frames that truly showed the target (simulated cameras only).
-    pub frames_target_truly_in_frame: u64,
+    pub(crate) frames_target_truly_in_frame: u64,
 }
