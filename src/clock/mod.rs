@@ -22,7 +22,7 @@ use tokio::time::Instant;
 
 /// Which kind of time the runtime provides.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TimeMode {
+pub(crate) enum TimeMode {
     /// Paused tokio clock: deterministic, as fast as the CPU allows.
     Virtual,
     /// Wall-clock speed.
@@ -33,37 +33,31 @@ pub enum TimeMode {
 #[derive(Debug, Clone, Copy)]
 pub struct Clock {
     start: Instant,
-    mode: TimeMode,
 }
 
 impl Clock {
     /// Starts a clock now. Must be called inside the runtime that will run the
     /// tasks (for virtual time, after the clock was paused).
-    pub fn start(mode: TimeMode) -> Clock {
+    pub fn start() -> Clock {
         Clock {
             start: Instant::now(),
-            mode,
         }
     }
 
-    pub fn mode(&self) -> TimeMode {
-        self.mode
-    }
-
     /// Time since the run started.
-    pub fn now(&self) -> Duration {
+    pub(crate) fn now(&self) -> Duration {
         Instant::now().saturating_duration_since(self.start)
     }
 
     /// Sleeps until `at` (time since the start); returns at once if it passed.
     ///
     /// Cancellation: dropping the future cancels the sleep and nothing else.
-    pub async fn sleep_until(&self, at: Duration) {
+    pub(crate) async fn sleep_until(&self, at: Duration) {
         tokio::time::sleep_until(self.start + at).await;
     }
 }
 
 /// Seconds as the recording writes them.
-pub fn seconds(t: Duration) -> f64 {
+pub(crate) fn seconds(t: Duration) -> f64 {
     t.as_secs_f64()
 }

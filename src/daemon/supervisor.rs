@@ -211,7 +211,7 @@ async fn supervise(
     let loading = tables_unless_stopped(config, &mut signals).await;
     // The run's time starts once the tables are there: `--duration` and the
     // recording's times count the head's run, not its start-up.
-    let clock = Clock::start(mode);
+    let clock = Clock::start();
     let (graph, live_task, stopped) = match loading {
         Loading::Stopped(name) => (None, None, Some(StopReason::Signal(name))),
         Loading::Loaded(tables) => {

@@ -172,7 +172,6 @@ const RECHECK_MAX: Duration = Duration::from_secs(1);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::clock::TimeMode;
     use crate::vision::camera::FrameStats;
     use crate::vision::image::OwnedGreyImage;
 
@@ -218,7 +217,7 @@ mod tests {
             .build()
             .expect("a runtime");
         runtime.block_on(async {
-            let clock = Clock::start(TimeMode::Virtual);
+            let clock = Clock::start();
             let (frames, mut received) = watch::channel(None);
             let (_feedback_tx, feedback) = watch::channel(PtuFeedback::initial(true));
             let cancel = CancellationToken::new();
@@ -269,7 +268,7 @@ mod tests {
             .build()
             .expect("a runtime");
         runtime.block_on(async {
-            let clock = Clock::start(TimeMode::Virtual);
+            let clock = Clock::start();
             let (frames, received) = watch::channel(None);
             let (_feedback_tx, feedback) = watch::channel(PtuFeedback::initial(true));
             let cancel = CancellationToken::new();

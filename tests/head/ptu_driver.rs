@@ -326,7 +326,7 @@ mod over_a_pseudo_terminal {
 mod driver_task {
     //! The driver task (thread, scheduler, reconnection) against the pty emulator.
     use super::*;
-    use chameleon::clock::{Clock, TimeMode};
+    use chameleon::clock::Clock;
     use chameleon::messages::{PtuCommand, PtuFeedback};
     use chameleon::ptu::driver::task::DriverTask;
     use chameleon::ptu::emulator::pty::PtyEmulator;
@@ -360,7 +360,7 @@ mod driver_task {
         let cancel = CancellationToken::new();
         let mut unit = unit();
         unit.command_budget_per_s = 30.0;
-        let task = runtime.block_on(async { Clock::start(TimeMode::Wall) });
+        let task = runtime.block_on(async { Clock::start() });
         let driver = DriverTask {
             side: 0,
             side_name: "test".into(),
