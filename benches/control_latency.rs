@@ -52,10 +52,10 @@ fn config() -> Config {
 
 fn intrinsics(side: &SideConfig) -> Intrinsics {
     Intrinsics {
-        fx_px: side.camera.fx_px,
-        fy_px: side.camera.fy_px,
-        cx_px: side.camera.cx_px,
-        cy_px: side.camera.cy_px,
+        fx_px: side.camera.lens.fx_px,
+        fy_px: side.camera.lens.fy_px,
+        cx_px: side.camera.lens.cx_px,
+        cy_px: side.camera.lens.cy_px,
     }
 }
 
@@ -123,7 +123,7 @@ fn record(config: &Config, tables: &HeadTables) -> Vec<Cycle> {
     let start = (44.0 / deg_per_pos).round() as i32;
     let mut pan = SimAxis::new("pan", limits(chameleon::messages::Axis::Pan), start);
     let mut tilt = SimAxis::new("tilt", limits(chameleon::messages::Axis::Tilt), 0);
-    let (w, h) = (side.camera.width_px, side.camera.height_px);
+    let (w, h) = (side.camera.lens.width_px, side.camera.lens.height_px);
     let mut renderer = Renderer::new(w, h, intrinsics(side), 1.5, 15, 3.0, 1);
     let background = Background::new(1, config.sim.world.texture_cell_deg, &config.regions);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -264,7 +264,7 @@ impl<'a> Replay<'a> {
         let cycle = &self.cycles[self.next];
         self.next += 1;
         let side = &self.config.sides[0];
-        let (w, h) = (side.camera.width_px, side.camera.height_px);
+        let (w, h) = (side.camera.lens.width_px, side.camera.lens.height_px);
         let start = Instant::now();
         let mode = if self.vision_only {
             match GreyImage::new(w as usize, h as usize, &cycle.pixels) {

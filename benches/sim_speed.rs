@@ -41,14 +41,14 @@ fn frame_pieces(c: &mut Criterion) {
     let config = Config::embedded_default().expect("the embedded default is valid");
     let side = &config.sides[0];
     let intrinsics = Intrinsics {
-        fx_px: side.camera.fx_px,
-        fy_px: side.camera.fy_px,
-        cx_px: side.camera.cx_px,
-        cy_px: side.camera.cy_px,
+        fx_px: side.camera.lens.fx_px,
+        fy_px: side.camera.lens.fy_px,
+        cx_px: side.camera.lens.cx_px,
+        cy_px: side.camera.lens.cy_px,
     };
     let mut renderer = Renderer::new(
-        side.camera.width_px,
-        side.camera.height_px,
+        side.camera.lens.width_px,
+        side.camera.lens.height_px,
         intrinsics,
         1.5,
         15,
@@ -66,7 +66,7 @@ fn frame_pieces(c: &mut Criterion) {
     let mut frame = Vec::new();
     let mut group = c.benchmark_group("frame");
     group.throughput(Throughput::Elements(
-        u64::from(side.camera.width_px) * u64::from(side.camera.height_px),
+        u64::from(side.camera.lens.width_px) * u64::from(side.camera.lens.height_px),
     ));
     // A head on the move: every frame from a new pose (no cached background).
     let mut pan_deg = 0.0;
@@ -86,7 +86,13 @@ fn frame_pieces(c: &mut Criterion) {
         intrinsics,
     };
     group.bench_function("detect_320x240", |b| {
-        b.iter(|| detector.detect(side.camera.width_px, side.camera.height_px, &frame))
+        b.iter(|| {
+            detector.detect(
+                side.camera.lens.width_px,
+                side.camera.lens.height_px,
+                &frame,
+            )
+        })
     });
     group.finish();
 }

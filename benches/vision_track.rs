@@ -262,10 +262,10 @@ fn scanning_step() -> (Vec<Vec<u8>>, Poses, CameraModel) {
     let side = &config.sides[0];
     let camera = &side.camera;
     let intrinsics = Intrinsics {
-        fx_px: camera.fx_px,
-        fy_px: camera.fy_px,
-        cx_px: camera.cx_px,
-        cy_px: camera.cy_px,
+        fx_px: camera.lens.fx_px,
+        fy_px: camera.lens.fy_px,
+        cx_px: camera.lens.cx_px,
+        cy_px: camera.lens.cy_px,
     };
     let period = Duration::from_secs_f64(1.0 / config.head.frame_rate_hz);
     let deg_per_pos = side.ptu.deg_per_pos();
@@ -277,8 +277,8 @@ fn scanning_step() -> (Vec<Vec<u8>>, Poses, CameraModel) {
         .set_target((to_deg / deg_per_pos).round() as i32)
         .expect("inside the limits");
     let mut renderer = Renderer::new(
-        camera.width_px,
-        camera.height_px,
+        camera.lens.width_px,
+        camera.lens.height_px,
         intrinsics,
         1.5,
         15,

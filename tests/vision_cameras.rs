@@ -108,8 +108,8 @@ fn distortion_and_tracker_keys_are_read_and_checked() {
         1,
     );
     let config = Config::from_toml(&text, "t.toml").expect("valid");
-    assert_eq!(config.sides[0].camera.k1, -0.21);
-    assert_eq!(config.sides[1].camera.k1, 0.0);
+    assert_eq!(config.sides[0].camera.lens.k1, -0.21);
+    assert_eq!(config.sides[1].camera.lens.k1, 0.0);
     assert_eq!(config.vision.tracker.search_half_window_px, 30);
     // Contradictory thresholds, and a score out of range.
     let e = refused(&with("ncc_update_above = 0.85", "ncc_update_above = 0.5"));
@@ -129,7 +129,7 @@ fn distortion_and_tracker_keys_are_read_and_checked() {
         .map(|l| format!("{l}\n"))
         .collect();
     let config = Config::from_toml(&text, "t.toml").expect("valid");
-    assert_eq!(config.sides[0].camera.k1, 0.0);
+    assert_eq!(config.sides[0].camera.lens.k1, 0.0);
     assert_eq!(config.vision.tracker.ncc_lost_below, 0.6);
 }
 

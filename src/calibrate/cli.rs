@@ -43,11 +43,11 @@ pub struct CalibrateArgs {
 fn poses_for(side: &SideConfig, args: &CalibrateArgs) -> Vec<super::fit::UnitPose> {
     let c = &side.camera;
     let hfov = 2.0
-        * (f64::from(c.width_px) / (2.0 * c.fx_px))
+        * (f64::from(c.lens.width_px) / (2.0 * c.lens.fx_px))
             .atan()
             .to_degrees();
     let vfov = 2.0
-        * (f64::from(c.height_px) / (2.0 * c.fy_px))
+        * (f64::from(c.lens.height_px) / (2.0 * c.lens.fy_px))
             .atan()
             .to_degrees();
     let deg = side.ptu.deg_per_pos();
@@ -76,7 +76,7 @@ fn stage_for(config: &Config, side: &SideConfig) -> anyhow::Result<Box<dyn Stage
             }
             // Spots about a fortieth of the view across, a few dozen in any view.
             let fov_deg = 2.0
-                * (f64::from(side.camera.width_px) / (2.0 * side.camera.fx_px))
+                * (f64::from(side.camera.lens.width_px) / (2.0 * side.camera.lens.fx_px))
                     .atan()
                     .to_degrees();
             let sigma = fov_deg / 90.0;
@@ -84,8 +84,8 @@ fn stage_for(config: &Config, side: &SideConfig) -> anyhow::Result<Box<dyn Stage
             let stage = SimStage::new(
                 scene,
                 &truth,
-                side.camera.width_px,
-                side.camera.height_px,
+                side.camera.lens.width_px,
+                side.camera.lens.height_px,
                 config.sim.camera.noise_std_grey,
                 config.sim.seed,
             )
@@ -116,8 +116,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
     let mut input = collect(
         stage.as_mut(),
         &poses,
-        side.camera.width_px,
-        side.camera.height_px,
+        side.camera.lens.width_px,
+        side.camera.lens.height_px,
         initial,
         &PatchSettings {
             // The spots' size scales with the view; so does the band-pass.

@@ -16,21 +16,22 @@
 
 use yaml_rust2::{Yaml, YamlLoader};
 
-/// What the file says of the camera.
+/// A camera's image size, intrinsics and lens distortion: what a calibration
+/// file says of it, and what `side.NAME.camera` holds (`CameraConfig::lens`).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct CameraInfo {
-    pub(crate) width_px: u32,
-    pub(crate) height_px: u32,
-    pub(crate) fx_px: f64,
-    pub(crate) fy_px: f64,
-    pub(crate) cx_px: f64,
-    pub(crate) cy_px: f64,
+pub struct CameraInfo {
+    pub width_px: u32,
+    pub height_px: u32,
+    pub fx_px: f64,
+    pub fy_px: f64,
+    pub cx_px: f64,
+    pub cy_px: f64,
     /// Brown-Conrady, OpenCV's order and meaning (as `vision::geometry`).
-    pub(crate) k1: f64,
-    pub(crate) k2: f64,
-    pub(crate) p1: f64,
-    pub(crate) p2: f64,
-    pub(crate) k3: f64,
+    pub k1: f64,
+    pub k2: f64,
+    pub p1: f64,
+    pub p2: f64,
+    pub k3: f64,
 }
 
 /// Why a file is not a usable calibration; the message names the field.

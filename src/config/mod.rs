@@ -10,6 +10,7 @@
 //! squared, a "position" being one step of the PTU).
 
 pub(crate) mod camera_info;
+pub use camera_info::CameraInfo;
 pub(crate) mod reader;
 mod schema;
 
@@ -306,19 +307,11 @@ pub struct SideConfig {
 pub struct CameraConfig {
     /// `side.NAME.camera.source`: where the frames come from.
     pub source: CameraSource,
-    pub width_px: u32,
-    pub height_px: u32,
-    pub fx_px: f64,
-    pub fy_px: f64,
-    pub cx_px: f64,
-    pub cy_px: f64,
-    /// Brown-Conrady lens distortion (`k1`, `k2`, `k3` radial, `p1`, `p2`
-    /// tangential; all 0 by default: an ideal lens).
-    pub k1: f64,
-    pub k2: f64,
-    pub k3: f64,
-    pub p1: f64,
-    pub p2: f64,
+    /// The image size, intrinsics and Brown-Conrady distortion: the keys
+    /// `width_px`, `height_px`, `fx_px`, `fy_px`, `cx_px`, `cy_px`, `k1`, `k2`,
+    /// `k3`, `p1`, `p2` (distortion 0 by default: an ideal lens), or the file
+    /// `camera_info` names, which reads into the same type.
+    pub lens: CameraInfo,
     /// The camera's rotation on its unit (`roll_deg`, `pitch_deg`, `yaw_deg`;
     /// `vision::geometry::CameraMount`), 0 by default.
     pub(crate) roll_deg: f64,

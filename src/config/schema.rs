@@ -594,17 +594,7 @@ fn read_camera(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<CameraCon
         yaw_deg: yaw_deg?,
         sim_mount_deg: sim_mount?,
         source: source?,
-        k1: lens.k1,
-        k2: lens.k2,
-        k3: lens.k3,
-        p1: lens.p1,
-        p2: lens.p2,
-        width_px: width_px?,
-        height_px: height_px?,
-        fx_px: lens.fx_px,
-        fy_px: lens.fy_px,
-        cx_px: lens.cx_px,
-        cy_px: lens.cy_px,
+        lens,
     })
 }
 

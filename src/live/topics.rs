@@ -225,13 +225,13 @@ impl SideGeometry {
             mount_yaw_deg: side.mount_yaw_deg,
             deg_per_pos: side.ptu.deg_per_pos(),
             intrinsics: Intrinsics {
-                fx_px: side.camera.fx_px,
-                fy_px: side.camera.fy_px,
-                cx_px: side.camera.cx_px,
-                cy_px: side.camera.cy_px,
+                fx_px: side.camera.lens.fx_px,
+                fy_px: side.camera.lens.fy_px,
+                cx_px: side.camera.lens.cx_px,
+                cy_px: side.camera.lens.cy_px,
             },
-            width_px: side.camera.width_px,
-            height_px: side.camera.height_px,
+            width_px: side.camera.lens.width_px,
+            height_px: side.camera.lens.height_px,
             window_pos,
         }
     }

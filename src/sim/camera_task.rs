@@ -94,7 +94,7 @@ impl SimCameraTask {
     ) -> Result<SimCameraTask, GeometryError> {
         let side = &config.sides[inputs.index];
         let mut model = camera_model(&side.camera);
-        let (w, h) = (side.camera.width_px, side.camera.height_px);
+        let (w, h) = (side.camera.lens.width_px, side.camera.lens.height_px);
         let target = &config.sim.target;
         let noise = config.sim.camera.noise_std_grey;
         let seed = config.sim.seed;

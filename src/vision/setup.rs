@@ -60,17 +60,17 @@ pub enum SetupError {
 pub(crate) fn camera_model(camera: &CameraConfig) -> CameraModel {
     CameraModel {
         intrinsics: Intrinsics {
-            fx_px: camera.fx_px,
-            fy_px: camera.fy_px,
-            cx_px: camera.cx_px,
-            cy_px: camera.cy_px,
+            fx_px: camera.lens.fx_px,
+            fy_px: camera.lens.fy_px,
+            cx_px: camera.lens.cx_px,
+            cy_px: camera.lens.cy_px,
         },
         distortion: Distortion {
-            k1: camera.k1,
-            k2: camera.k2,
-            k3: camera.k3,
-            p1: camera.p1,
-            p2: camera.p2,
+            k1: camera.lens.k1,
+            k2: camera.lens.k2,
+            k3: camera.lens.k3,
+            p1: camera.lens.p1,
+            p2: camera.lens.p2,
         },
         mount: crate::vision::geometry::CameraMount {
             roll_deg: camera.roll_deg,
@@ -179,8 +179,8 @@ pub(crate) fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, Setu
         frames: inputs.frames.clone(),
         recording,
         expected_size: (
-            side.camera.width_px as usize,
-            side.camera.height_px as usize,
+            side.camera.lens.width_px as usize,
+            side.camera.lens.height_px as usize,
         ),
         cancel: inputs.cancel.clone(),
     };
@@ -220,8 +220,8 @@ fn v4l2_task(
             V4l2DeviceName::Index(i) => V4l2Device::Index(*i),
             V4l2DeviceName::Path(p) => V4l2Device::Path(p.clone()),
         },
-        width_px: side.camera.width_px,
-        height_px: side.camera.height_px,
+        width_px: side.camera.lens.width_px,
+        height_px: side.camera.lens.height_px,
         frame_rate_hz: source.frame_rate_hz,
         pixel_format: match source.pixel_format {
             V4l2Format::Yuyv => V4l2PixelFormat::Yuyv,

@@ -338,15 +338,26 @@ mod camera_info {
         let right = &config.sides[0].camera;
         assert_eq!(config.sides[0].name, "right");
         assert_eq!(
-            (right.fx_px, right.fy_px, right.cx_px, right.cy_px),
+            (
+                right.lens.fx_px,
+                right.lens.fy_px,
+                right.lens.cx_px,
+                right.lens.cy_px
+            ),
             (441.2, 440.7, 158.3, 121.9)
         );
         assert_eq!(
-            (right.k1, right.k2, right.p1, right.p2, right.k3),
+            (
+                right.lens.k1,
+                right.lens.k2,
+                right.lens.p1,
+                right.lens.p2,
+                right.lens.k3
+            ),
             (-0.12, 0.03, 0.0004, -0.0007, 0.0)
         );
         // The other side keeps its keys.
-        assert_eq!(config.sides[1].camera.fx_px, 439.6);
+        assert_eq!(config.sides[1].camera.lens.fx_px, 439.6);
         let output = binary()
             .arg("check-config")
             .arg(&path)

@@ -241,8 +241,8 @@ fn a_foxglove_client_gets_frames_transforms_and_status_at_the_frame_rate() {
     }
     // A whole 320 x 240 grey frame in every image message.
     let (w, h) = (
-        config.sides[0].camera.width_px,
-        config.sides[0].camera.height_px,
+        config.sides[0].camera.lens.width_px,
+        config.sides[0].camera.lens.height_px,
     );
     assert!(
         image_bytes > (w * h) as usize,
