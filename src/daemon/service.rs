@@ -2,7 +2,7 @@
 //! STOPPING) and the liveness of the control loops behind the watchdog.
 //!
 //! The watchdog is only pinged while every side's control loop is alive: each
-//! control task holds a [`LivenessTick`] and ticks it once per cycle (a relaxed
+//! control task holds a [`LivenessTick`](crate::messages::LivenessTick) and ticks it once per cycle (a relaxed
 //! atomic add, nothing else), and [`WatchdogCore`] lets a ping through only if
 //! every side's count moved since the previous check. A stalled loop (a task
 //! stuck in a computation, a lost camera that starves the loop of frames)

@@ -88,7 +88,8 @@ pub enum Observation {
     Detected,
     NotDetected,
     /// The tracker's score, turned into a likelihood by the planner's [`score::ScoreModel`]
-    /// (needs [`Planner::with_score_model`]).
+    /// when it has one; without one (as the planner is built) a score counts as not
+    /// detected.
     Score(f64),
 }
 

@@ -57,7 +57,7 @@
 //! thesis' printed `arcsin`/`arctan` pair and its `Ry(theta) Rz(psi)` order
 //! cannot be right: tilt must act first on the camera-frame ray). At zero tilt
 //! `Delta-psi = delta-psi` exactly, and `Delta-theta = delta-theta`. The
-//! forward model `Kim` ([`measured_from_global`]) and this IK
+//! forward model `Kim` (`measured_from_global`, in the tests) and this IK
 //! ([`global_from_measured`]) are each other's inverse for |elevation| < 90
 //! degrees, which the property tests check.
 

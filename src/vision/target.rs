@@ -9,8 +9,7 @@
 //! through the camera model with its distortion) or none.
 //!
 //! The tracker's window is centred on a constant-velocity prediction from the
-//! last two positions, unless the caller gives one ([`TargetVision::predict`]:
-//! the controller knows where the head moved). [`TargetVision::reset`]
+//! last two positions. [`TargetVision::reset`]
 //! forgets the target (after a saccade, when the image has jumped).
 //!
 //! Frames exposed while the head turns fast are not searched whole
