@@ -45,7 +45,7 @@ impl Clock {
     }
 
     /// Time since the run started.
-    pub(crate) fn now(&self) -> Duration {
+    pub fn now(&self) -> Duration {
         Instant::now().saturating_duration_since(self.start)
     }
 
@@ -58,6 +58,6 @@ impl Clock {
 }
 
 /// Seconds as the recording writes them.
-pub(crate) fn seconds(t: Duration) -> f64 {
+pub fn seconds(t: Duration) -> f64 {
     t.as_secs_f64()
 }

@@ -289,7 +289,7 @@ impl Command {
 
     /// Parses one command as the unit does (case-insensitive, no delimiter);
     /// `None` for anything it would call an illegal command.
-    pub(crate) fn parse(text: &str) -> Option<Command> {
+    pub fn parse(text: &str) -> Option<Command> {
         let upper = text.trim().to_ascii_uppercase();
         if let Some(unit) = UnitCommand::from_text(&upper) {
             return Some(Command::Unit(unit));

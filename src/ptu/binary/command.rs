@@ -73,7 +73,7 @@ pub(crate) fn checksum(args: &[u8]) -> u8 {
 }
 
 /// Argument bytes after `opcode`, if the opcode is one of ours.
-pub(crate) fn argument_len(opcode: u8) -> Option<usize> {
+pub fn argument_len(opcode: u8) -> Option<usize> {
     use opcode::*;
     Some(match opcode {
         PAN_POSITION | TILT_POSITION | PAN_SPEED | TILT_SPEED => 2,
@@ -103,7 +103,7 @@ fn axis_opcode(axis: Axis, pan: u8, tilt: u8) -> u8 {
 
 /// Why argument bytes do not make a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-pub(crate) enum DecodeError {
+pub enum DecodeError {
     #[error("unknown opcode {0}")]
     UnknownOpcode(u8),
     #[error("opcode {opcode} takes {expected} argument bytes, got {got}")]
@@ -165,7 +165,7 @@ impl BinaryCommand {
     }
 
     /// The command an opcode and its arguments make (the emulator's side).
-    pub(crate) fn decode(opcode: u8, args: &[u8]) -> Result<BinaryCommand, DecodeError> {
+    pub fn decode(opcode: u8, args: &[u8]) -> Result<BinaryCommand, DecodeError> {
         use opcode::*;
         let expected = argument_len(opcode).ok_or(DecodeError::UnknownOpcode(opcode))?;
         if args.len() != expected {
