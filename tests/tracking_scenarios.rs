@@ -270,14 +270,19 @@ fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
             "{name}: mpc {mpc:#?} pid {pid:#?}"
         );
     }
-    for name in [
+    the_mpc_is_at_least_as_long_in_the_window_on(&[
         "sinusoid_0.7hz",
         "sinusoid_0.8hz",
         "sinusoid_1.0hz",
         "constant_accel_60",
         "constant_accel_200",
         "constant_accel_300",
-    ] {
+    ]);
+}
+
+/// The MPC at least as long in the window as the tuned PID on each scenario.
+fn the_mpc_is_at_least_as_long_in_the_window_on(names: &[&str]) {
+    for name in names {
         let mpc = run(name, TrackingLaw::Mpc);
         let pid = run(name, TrackingLaw::Pid);
         assert!(
@@ -290,14 +295,8 @@ fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
 #[test]
 #[ignore = "issue 15 open: the tuned PID is longer in the window at 0.9 Hz (33.4 against 30.6 %) and under 105 to 150 deg/s^2 (70.3 against 59.5 % at 105); docs/tracking.md"]
 fn the_mpc_is_at_least_as_long_in_the_window_as_the_tuned_pid_on_every_shipped_scenario() {
-    for name in SINUSOIDS.iter().chain(&ACCELERATIONS) {
-        let mpc = run(name, TrackingLaw::Mpc);
-        let pid = run(name, TrackingLaw::Pid);
-        assert!(
-            mpc.in_window >= pid.in_window,
-            "{name}: mpc {mpc:#?} pid {pid:#?}"
-        );
-    }
+    let every: Vec<&str> = SINUSOIDS.iter().chain(&ACCELERATIONS).copied().collect();
+    the_mpc_is_at_least_as_long_in_the_window_on(&every);
 }
 
 #[test]

@@ -689,6 +689,24 @@ fn a_stalled_control_loop_stops_the_watchdog_pings_while_the_process_lives() {
 /// adapter still there (the emulator process stopped, its pty open) is a lost
 /// link in the status and the event stream within a few seconds, the control
 /// side sends it nothing meanwhile, and it is back once it answers again.
+/// The daemon of `config` running, a JSON events client subscribed, and a
+/// status snapshot 1.5 s in with the first side's unit available.
+fn running_with_events(config: &Path, socket: &Path) -> (Child, Child, serde_json::Value) {
+    let mut child = start(config, &[]);
+    wait_running(socket, &mut child, Duration::from_secs(60));
+    let events = binary()
+        .args(["status", "--events", "--json", "--socket"])
+        .arg(socket)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the events client starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    let before = status(socket).expect("a snapshot");
+    assert_eq!(before["sides"][0]["ptu"]["available"], true, "{before}");
+    (child, events, before)
+}
+
 #[test]
 fn a_silent_unit_is_unavailable_in_the_status_and_commanded_nothing_until_it_answers() {
     let dir = tempfile::tempdir().expect("a temporary directory");
@@ -700,19 +718,8 @@ fn a_silent_unit_is_unavailable_in_the_status_and_commanded_nothing_until_it_ans
         "head.toml",
         &config_text(&[&pty.display().to_string(), "emulator"], &socket),
     );
-    let mut child = start(&config, &[]);
-    wait_running(&socket, &mut child, Duration::from_secs(60));
-    let mut events = binary()
-        .args(["status", "--events", "--json", "--socket"])
-        .arg(&socket)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("the events client starts");
-    std::thread::sleep(Duration::from_millis(1500));
+    let (mut child, mut events, before) = running_with_events(&config, &socket);
     let right = |s: &serde_json::Value| s["sides"][0].clone();
-    let before = status(&socket).expect("a snapshot");
-    assert_eq!(right(&before)["ptu"]["available"], true, "{before}");
     // The unit goes silent: its process stopped, the pty still open.
     let pid = unit.child.id().to_string();
     let stopped = Command::new("kill").args(["-STOP", &pid]).status();
@@ -893,19 +900,8 @@ fn a_unit_that_power_cycles_is_unavailable_while_it_homes_and_commanded_again_af
         "head.toml",
         &config_text(&[&relay.link.display().to_string(), "emulator"], &socket),
     );
-    let mut child = start(&config, &[]);
-    wait_running(&socket, &mut child, Duration::from_secs(60));
-    let mut events = binary()
-        .args(["status", "--events", "--json", "--socket"])
-        .arg(&socket)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("the events client starts");
-    std::thread::sleep(Duration::from_millis(1500));
+    let (mut child, mut events, before) = running_with_events(&config, &socket);
     let right = |s: &serde_json::Value| s["sides"][0].clone();
-    let before = status(&socket).expect("a snapshot");
-    assert_eq!(right(&before)["ptu"]["available"], true, "{before}");
     let losses_before = right(&before)["ptu"]["link_losses"].as_u64();
     // The power cycle.
     let pid = unit.child.id().to_string();
