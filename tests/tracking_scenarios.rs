@@ -270,14 +270,19 @@ fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
             "{name}: mpc {mpc:#?} pid {pid:#?}"
         );
     }
-    for name in [
+    the_mpc_is_at_least_as_long_in_the_window_on(&[
         "sinusoid_0.7hz",
         "sinusoid_0.8hz",
         "sinusoid_1.0hz",
         "constant_accel_60",
         "constant_accel_200",
         "constant_accel_300",
-    ] {
+    ]);
+}
+
+/// The MPC at least as long in the window as the tuned PID on each scenario.
+fn the_mpc_is_at_least_as_long_in_the_window_on(names: &[&str]) {
+    for name in names {
         let mpc = run(name, TrackingLaw::Mpc);
         let pid = run(name, TrackingLaw::Pid);
         assert!(
@@ -290,14 +295,8 @@ fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
 #[test]
 #[ignore = "issue 15 open: the tuned PID is longer in the window at 0.9 Hz (33.4 against 30.6 %) and under 105 to 150 deg/s^2 (70.3 against 59.5 % at 105); docs/tracking.md"]
 fn the_mpc_is_at_least_as_long_in_the_window_as_the_tuned_pid_on_every_shipped_scenario() {
-    for name in SINUSOIDS.iter().chain(&ACCELERATIONS) {
-        let mpc = run(name, TrackingLaw::Mpc);
-        let pid = run(name, TrackingLaw::Pid);
-        assert!(
-            mpc.in_window >= pid.in_window,
-            "{name}: mpc {mpc:#?} pid {pid:#?}"
-        );
-    }
+    let every: Vec<&str> = SINUSOIDS.iter().chain(&ACCELERATIONS).copied().collect();
+    the_mpc_is_at_least_as_long_in_the_window_on(&every);
 }
 
 #[test]
@@ -477,13 +476,11 @@ fn every_held_out_scenario_loads_with_its_own_motion() {
         let path = entry.unwrap_or_else(|e| panic!("{e}")).path();
         let scenario = TrackingScenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
         assert!(scenario.duration_s >= 8.0, "{}", path.display());
-        let chameleon::config::TargetMotion::Scripted { pan, .. } =
-            scenario.config.sim.target.motion
-        else {
-            panic!("{}: not scripted", path.display());
-        };
-        assert!(!motions.contains(&pan), "{}: a copy", path.display());
-        motions.push(pan);
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{e}"));
+        let file: toml::Table = text.parse().unwrap_or_else(|e| panic!("{e}"));
+        let motion = file.get("target").cloned();
+        assert!(!motions.contains(&motion), "{}: a copy", path.display());
+        motions.push(motion);
     }
     assert_eq!(motions.len(), 11, "the suite's eleven scenarios");
 }

@@ -16,7 +16,8 @@
 
 use yaml_rust2::{Yaml, YamlLoader};
 
-/// What the file says of the camera.
+/// A camera's image size, intrinsics and lens distortion: what a calibration
+/// file says of it, and what `side.NAME.camera` holds (`CameraConfig::lens`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraInfo {
     pub width_px: u32,
@@ -36,14 +37,14 @@ pub struct CameraInfo {
 /// Why a file is not a usable calibration; the message names the field.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]
-pub struct CameraInfoError(String);
+pub(crate) struct CameraInfoError(String);
 
 fn error(message: impl Into<String>) -> CameraInfoError {
     CameraInfoError(message.into())
 }
 
 /// Reads a ROS `camera_info` or OpenCV `FileStorage` YAML text.
-pub fn parse(text: &str) -> Result<CameraInfo, CameraInfoError> {
+pub(crate) fn parse(text: &str) -> Result<CameraInfo, CameraInfoError> {
     let text = match text.strip_prefix("%YAML:") {
         Some(rest) => format!("%YAML {rest}"),
         None => text.to_string(),

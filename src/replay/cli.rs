@@ -18,28 +18,28 @@ use crate::daemon::{self, RunOptions};
 pub struct SimArgs {
     /// The tracking scenario (TOML; see the README).
     #[arg(long, value_name = "FILE")]
-    pub scenario: PathBuf,
+    pub(crate) scenario: PathBuf,
     /// Keep the recording here (JSON lines).
     #[arg(long, value_name = "FILE")]
-    pub record: Option<PathBuf>,
+    pub(crate) record: Option<PathBuf>,
     /// Draw target and camera angle against time, saccades shaded (Fig. 7.5, 7.6).
     #[arg(long, value_name = "FILE.svg")]
-    pub plot: Option<PathBuf>,
+    pub(crate) plot: Option<PathBuf>,
     /// Print the figures as JSON.
     #[arg(long)]
-    pub json: bool,
+    pub(crate) json: bool,
     /// A configuration key over the scenario's own, as TOML: `control.law="pid"`
     /// runs the baseline, `sim.plant.accel_pos_s2=1800` a weaker unit,
     /// `control.pid.kp_per_s=6`. Repeatable; the last of a key wins.
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_setting)]
-    pub set: Vec<Setting>,
+    pub(crate) set: Vec<Setting>,
 }
 
 /// One `--set KEY=VALUE`: the key's path and its TOML value.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Setting {
-    pub path: Vec<String>,
-    pub value: toml::Value,
+pub(crate) struct Setting {
+    pub(crate) path: Vec<String>,
+    pub(crate) value: toml::Value,
 }
 
 /// Parses `a.b.c=VALUE`, VALUE a TOML value (`6`, `0.5`, `"pid"`, `[1, 2]`).
@@ -68,7 +68,7 @@ fn parse_setting(text: &str) -> Result<Setting, String> {
 }
 
 /// The settings as one `[config]` table of overrides.
-pub fn settings_table(settings: &[Setting]) -> toml::Table {
+pub(crate) fn settings_table(settings: &[Setting]) -> toml::Table {
     let mut table = toml::Table::new();
     for s in settings {
         insert_at(&mut table, &s.path, s.value.clone());
@@ -99,15 +99,15 @@ fn insert_at(table: &mut toml::Table, path: &[String], value: toml::Value) {
 /// The figures of one run.
 #[derive(Debug, Clone, Serialize)]
 pub struct SimReport {
-    pub scenario: String,
-    pub controller: &'static str,
-    pub duration_s: f64,
+    pub(crate) scenario: String,
+    pub(crate) controller: &'static str,
+    pub(crate) duration_s: f64,
     pub sides: Vec<SideReport>,
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SideReport {
-    pub side: String,
+    pub(crate) side: String,
     #[serde(flatten)]
     pub metrics: TrackingMetrics,
     /// What the PTU link did (the run's own counts, not the recording's).
@@ -122,7 +122,7 @@ pub struct LinkFigures {
     /// control rate.
     pub commands_per_s: f64,
     /// Position polls answered per second.
-    pub polls_per_s: f64,
+    pub(crate) polls_per_s: f64,
 }
 
 /// Runs a scenario and returns its figures; the recording is written to
@@ -208,7 +208,7 @@ pub fn simulate(
 }
 
 /// The tracking window in degrees (the first side's unit).
-pub fn tracking_window_deg(config: &crate::config::Config) -> f64 {
+pub(crate) fn tracking_window_deg(config: &crate::config::Config) -> f64 {
     let per_pos = config.sides.first().map_or(0.0514, |s| s.ptu.deg_per_pos());
     config.tracking_window_pos() * per_pos
 }

@@ -9,8 +9,7 @@
 //! through the camera model with its distortion) or none.
 //!
 //! The tracker's window is centred on a constant-velocity prediction from the
-//! last two positions, unless the caller gives one ([`TargetVision::predict`]:
-//! the controller knows where the head moved). [`TargetVision::reset`]
+//! last two positions. [`TargetVision::reset`]
 //! forgets the target (after a saccade, when the image has jumped).
 //!
 //! Frames exposed while the head turns fast are not searched whole
@@ -185,14 +184,8 @@ impl TargetVision {
         })
     }
 
-    /// Where the target should be in the next frame (image coordinates),
-    /// instead of the constant-velocity guess.
-    pub fn predict(&mut self, at: [f64; 2]) {
-        self.prediction = Some(at);
-    }
-
     /// Forgets the target: the next frame is scanned whole.
-    pub fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         self.detector.forget();
         self.track = None;
         self.prediction = None;
