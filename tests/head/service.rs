@@ -718,7 +718,7 @@ fn a_silent_unit_is_unavailable_in_the_status_and_commanded_nothing_until_it_ans
         "head.toml",
         &config_text(&[&pty.display().to_string(), "emulator"], &socket),
     );
-    let (mut child, mut events, before) = running_with_events(&config, &socket);
+    let (child, mut events, _before) = running_with_events(&config, &socket);
     let right = |s: &serde_json::Value| s["sides"][0].clone();
     // The unit goes silent: its process stopped, the pty still open.
     let pid = unit.child.id().to_string();
@@ -900,7 +900,7 @@ fn a_unit_that_power_cycles_is_unavailable_while_it_homes_and_commanded_again_af
         "head.toml",
         &config_text(&[&relay.link.display().to_string(), "emulator"], &socket),
     );
-    let (mut child, mut events, before) = running_with_events(&config, &socket);
+    let (child, mut events, before) = running_with_events(&config, &socket);
     let right = |s: &serde_json::Value| s["sides"][0].clone();
     let losses_before = right(&before)["ptu"]["link_losses"].as_u64();
     // The power cycle.
