@@ -163,8 +163,8 @@ fn no_shipped_scenario_hands_back_and_the_target_stays_in_view() {
 #[test]
 fn at_0_7_hz_the_mpc_holds_the_target_in_the_window_on_every_plant() {
     // Peak target acceleration 77 deg/s^2, 75 % of the unit's 103. Measured:
-    // 97 % in the window nominal, 98 % blurred, 90 % with jitter, 89 % two
-    // frames late (docs/tracking.md); the PID 26 to 56 %.
+    // 98 % in the window nominal and blurred, 90 % with jitter, 93 % two
+    // frames late (docs/tracking.md); the tuned PID 83 to 93 %.
     for plant in GRID {
         let m = run_on("sinusoid_0.7hz", TrackingLaw::Mpc, plant);
         assert!(m.in_window > 0.85, "{plant:?}: {m:#?}");

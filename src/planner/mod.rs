@@ -179,7 +179,8 @@ impl Planner {
         search::plan(&model, belief.as_slice(), &sub_positions, &self.settings)
     }
 
-    /// [`Planner::plan_for`] under a deadline, as [`Planner::plan_within`].
+    /// [`Planner::plan_for`] under a deadline: the anytime search, deepening
+    /// until `deadline` says stop.
     pub(crate) fn plan_for_within(
         &self,
         belief: &Belief,
