@@ -4,6 +4,13 @@
 //! independently and track a target once found. Every algorithm is a pure core
 //! (no I/O, no clock, no tokio) in the folder of the part it belongs to; the
 //! `daemon` wires the cores into a tokio task graph.
+//!
+//! The library exists for the binary, the integration tests and the benches:
+//! its items are `pub(crate)` unless one of them uses them. Its documentation
+//! is read with `cargo doc --document-private-items`, where the links of the
+//! public items to crate-private ones resolve.
+
+#![allow(rustdoc::private_intra_doc_links)]
 
 pub mod calibrate;
 pub mod clock;

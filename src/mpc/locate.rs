@@ -15,7 +15,7 @@
 //! - the **fallback** regions: every region that comes within [`SPLIT_TOL`] of the cell
 //!   (primary ones included, in region order), tested only when no primary region holds
 //!   the point strictly, so that the slack [`CONTAINS_TOL`] closes the slivers left by
-//!   discarded thin regions exactly as [`ExplicitLaw::locate_scan`] does.
+//!   discarded thin regions exactly as `ExplicitLaw::locate_scan` (the tests' reference) does.
 //!
 //! Layout, and why (issue 3 asks for under 100 ns): every inner node is one stride of a
 //! flat `f64` array, `(h, c, children)`, the two child indices packed into the bits of the

@@ -271,7 +271,7 @@ impl DpScan {
         self.tick_within(now, &NoDeadline)
     }
 
-    /// [`DpScan::tick`], the search cut short by `deadline` (the anytime step: the answer of
+    /// `DpScan::tick`, the search cut short by `deadline` (the anytime step: the answer of
     /// the deepest horizon finished).
     pub(crate) fn tick_within(
         &mut self,

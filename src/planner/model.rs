@@ -81,7 +81,7 @@ pub struct Camera {
     pub start: usize,
     size: usize,
     cost: Vec<f64>,
-    /// moves[i] = finite (j, c(i, j)), ascending j.
+    /// `moves[i]` = finite (j, c(i, j)), ascending j.
     moves: Vec<Vec<(usize, f64)>>,
 }
 

@@ -8,7 +8,7 @@
 //! - recorded: [`RecordedCamera`] replays a folder written by
 //!   [`RecordingWriter`]: `timestamps.txt` and one binary PGM per frame;
 //! - V4L2 through nokhwa behind the `camera` feature:
-//!   `vision::v4l2::V4l2Camera`, built on [`StallWatch`] and [`Backoff`].
+//!   `vision::v4l2::V4l2Camera`, built on `StallWatch` and `Backoff`.
 //!
 //! Polling never blocks: [`Camera::poll`] returns at once with a frame,
 //! `Pending`, or why there is none. Time is injected (`now`, since the start

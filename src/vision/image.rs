@@ -165,7 +165,7 @@ impl Rect {
 /// The next pyramid level: each pixel the rounded mean of a 2x2 block (an odd
 /// last row or column is dropped). Level-k pixel i covers level-0 pixels
 /// 2^k i .. 2^k (i + 1), so its centre is at level-0 coordinate
-/// 2^k i + (2^k - 1) / 2 ([`to_level0`]).
+/// 2^k i + (2^k - 1) / 2 (`to_level0`).
 pub(crate) fn half_size(image: GreyImage<'_>) -> OwnedGreyImage {
     let (w, h) = (image.width / 2, image.height / 2);
     let mut pixels = Vec::with_capacity(w * h);

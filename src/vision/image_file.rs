@@ -61,7 +61,7 @@ pub(crate) fn decode_grey(bytes: &[u8], path: &Path) -> Result<OwnedGreyImage, I
     decode_grey_bounded(bytes, path, u64::MAX)
 }
 
-/// [`decode_grey`], refusing more than `max_pixels` pixels before decoding.
+/// `decode_grey`, refusing more than `max_pixels` pixels before decoding.
 pub(crate) fn decode_grey_bounded(
     bytes: &[u8],
     path: &Path,

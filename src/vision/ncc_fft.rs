@@ -23,7 +23,7 @@
 //! f64. Rounding: the image region has its mean taken off first (which the
 //! zero-mean template ignores), so the error scales with the region's
 //! contrast, not its brightness; against the direct f64 definition the
-//! scores agree to [`FFT_SCORE_TOLERANCE`] (tests below and in `ncc`).
+//! scores agree to `FFT_SCORE_TOLERANCE` (tests below and in `ncc`).
 //! Grid sides are the next products of 2, 3 and 5 (rustfft's fast radices).
 
 use std::sync::Arc;

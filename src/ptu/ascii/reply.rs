@@ -9,7 +9,7 @@
 //! - the reply itself: `*` (success), `* <value>` (a query, terse or verbose),
 //!   `! <message>` (failure).
 //!
-//! A line with none of these (the power-up banner, noise) is [`Line::Other`].
+//! A line with none of these (the power-up banner, noise) is [`LineReply::Other`].
 //! It is an invariant that [`ReplyParser::push`] never fails and never holds
 //! more than [`MAX_LINE`] bytes: a flood of garbage without a newline is cut
 //! into `Other` lines instead of growing a buffer.
