@@ -71,29 +71,10 @@ fn parse_setting(text: &str) -> Result<Setting, String> {
 pub(crate) fn settings_table(settings: &[Setting]) -> toml::Table {
     let mut table = toml::Table::new();
     for s in settings {
-        insert_at(&mut table, &s.path, s.value.clone());
+        let path: Vec<&str> = s.path.iter().map(String::as_str).collect();
+        super::scenario::set(&mut table, &path, s.value.clone());
     }
     table
-}
-
-fn insert_at(table: &mut toml::Table, path: &[String], value: toml::Value) {
-    match path {
-        [] => {}
-        [last] => {
-            table.insert(last.clone(), value);
-        }
-        [first, rest @ ..] => {
-            let entry = table
-                .entry(first.clone())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            if !entry.is_table() {
-                *entry = toml::Value::Table(toml::Table::new());
-            }
-            if let toml::Value::Table(next) = entry {
-                insert_at(next, rest, value);
-            }
-        }
-    }
 }
 
 /// The figures of one run.

@@ -309,7 +309,9 @@ fn merge(into: &mut Table, from: &Table) {
     }
 }
 
-fn set(document: &mut Table, path: &[&str], value: Value) {
+/// Sets `path` (a dotted key, split) in `document` to `value`, making the
+/// tables on the way (a value in the way is replaced by a table).
+pub(crate) fn set(document: &mut Table, path: &[&str], value: Value) {
     let Some((last, parents)) = path.split_last() else {
         return;
     };
