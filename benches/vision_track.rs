@@ -63,6 +63,26 @@ use chameleon::vision::tracker::{
 const W: usize = 640;
 const H: usize = 480;
 
+/// The search areas of the OpenCV comparison (benches/opencv_compare.py).
+const COMPARISON_AREAS: [(usize, usize); 6] = [
+    (64, 64),
+    (96, 96),
+    (128, 128),
+    (192, 192),
+    (320, 240),
+    (640, 480),
+];
+
+/// A `w` x `h` area in the middle of the frame.
+fn centred_area(w: usize, h: usize) -> Rect {
+    Rect {
+        x: (W - w) / 2,
+        y: (H - h) / 2,
+        width: w,
+        height: h,
+    }
+}
+
 /// A rendered 640x480 frame with the target about 40 px right of and 25 px
 /// above the centre, and where it projects.
 fn frame() -> (Vec<u8>, [f64; 2]) {
@@ -380,20 +400,8 @@ fn ncc_search(c: &mut Criterion) {
     let image = GreyImage::new(W, H, &pixels).expect("sized");
     let template = Template::cut(image, at, 32, 32).expect("inside");
     let mut group = c.benchmark_group("ncc_search_t32");
-    for (w, h) in [
-        (64, 64),
-        (96, 96),
-        (128, 128),
-        (192, 192),
-        (320, 240),
-        (640, 480),
-    ] {
-        let area = Rect {
-            x: (W - w) / 2,
-            y: (H - h) / 2,
-            width: w,
-            height: h,
-        };
+    for (w, h) in COMPARISON_AREAS {
+        let area = centred_area(w, h);
         let positions = template.valid_positions(&area).expect("fits");
         for kernel in Kernel::available() {
             let mut scratch = NccScratch::with_kernel(kernel);
@@ -419,20 +427,8 @@ fn ncc_fft(c: &mut Criterion) {
     group.measurement_time(Duration::from_secs(2));
     for t in [16usize, 32, 64] {
         let template = Template::cut(image, at, t, t).expect("inside");
-        for (w, h) in [
-            (64, 64),
-            (96, 96),
-            (128, 128),
-            (192, 192),
-            (320, 240),
-            (640, 480),
-        ] {
-            let area = Rect {
-                x: (W - w) / 2,
-                y: (H - h) / 2,
-                width: w,
-                height: h,
-            };
+        for (w, h) in COMPARISON_AREAS {
+            let area = centred_area(w, h);
             let Some(positions) = template.valid_positions(&area) else {
                 continue;
             };

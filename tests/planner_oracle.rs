@@ -1,6 +1,6 @@
 //! The fast solver against the plain exhaustive recursion, on small random instances.
 
-use chameleon::planner::joint::TIE_TOLERANCE;
+use chameleon::planner::joint::{Plan, TIE_TOLERANCE};
 use chameleon::planner::{
     Camera, CheckBudget, CostKind, NoDeadline, Regions, ScanModel, SearchSettings,
     TransitionMatrix, exhaustive, search,
@@ -87,25 +87,44 @@ fn tie_threshold_is_ambiguous(values: &[f64]) -> bool {
         .any(|&v| ((v - best) - TIE_TOLERANCE).abs() < 1e-9 * (1.0 + best.abs()))
 }
 
+/// The exhaustive recursion's value of every first joint action.
+fn first_action_values(model: &ScanModel, belief: &[f64], positions: &[usize]) -> Vec<f64> {
+    exhaustive::first_action_values(model, belief, positions)
+        .unwrap()
+        .into_iter()
+        .map(|(_, v)| v)
+        .collect()
+}
+
+/// `got` is `reference`'s plan: the same value to 1e-9 (relative) and, unless
+/// the tie rule is ambiguous on the first actions' `values`, the same action.
+fn same_plan(got: &Plan, reference: &Plan, values: &[f64]) -> Result<(), TestCaseError> {
+    prop_assert!(
+        (got.value - reference.value).abs() <= 1e-9 * (1.0 + reference.value.abs()),
+        "value {} vs reference {}",
+        got.value,
+        reference.value
+    );
+    if !tie_threshold_is_ambiguous(values) {
+        prop_assert_eq!(&got.action, &reference.action);
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 400, failure_persistence: None, .. ProptestConfig::default() })]
 
     #[test]
     fn fast_solver_equals_exhaustive_recursion(inst in instance()) {
         let oracle = exhaustive::plan(&inst.model, &inst.belief, &inst.positions).unwrap();
-        let values: Vec<f64> = exhaustive::first_action_values(&inst.model, &inst.belief, &inst.positions)
-            .unwrap().into_iter().map(|(_, v)| v).collect();
+        let values = first_action_values(&inst.model, &inst.belief, &inst.positions);
         for settings in [
             SearchSettings { memoise: false, ..SearchSettings::serial() },
             // Threads forced on, whatever the size of the root.
             SearchSettings { threads: 2, parallel_min_actions: 0, parallel_min_open: 0, ..SearchSettings::default() },
         ] {
             let fast = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
-            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
-                "value {} vs oracle {}", fast.value, oracle.value);
-            if !tie_threshold_is_ambiguous(&values) {
-                prop_assert_eq!(&fast.action, &oracle.action);
-            }
+            same_plan(&fast, &oracle, &values)?;
         }
     }
 }
@@ -134,13 +153,8 @@ proptest! {
             prop_assert_eq!(cut.complete, cut.horizon == inst.model.horizon);
             let shorter = inst.model.with_horizon(cut.horizon).unwrap();
             let oracle = exhaustive::plan(&shorter, &inst.belief, &inst.positions).unwrap();
-            prop_assert!((cut.plan.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
-                "horizon {}: value {} vs oracle {}", cut.horizon, cut.plan.value, oracle.value);
-            let values: Vec<f64> = exhaustive::first_action_values(&shorter, &inst.belief, &inst.positions)
-                .unwrap().into_iter().map(|(_, v)| v).collect();
-            if !tie_threshold_is_ambiguous(&values) {
-                prop_assert_eq!(&cut.plan.action, &oracle.action);
-            }
+            let values = first_action_values(&shorter, &inst.belief, &inst.positions);
+            same_plan(&cut.plan, &oracle, &values)?;
         }
     }
 }
@@ -267,12 +281,8 @@ proptest! {
             let fast = planner.plan(&belief, &positions).unwrap();
             let fast_threaded = threaded.plan(&belief, &positions).unwrap();
             prop_assert_eq!(&fast_threaded, &fast);
-            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()));
-            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
-                .unwrap().into_iter().map(|(_, v)| v).collect();
-            if !tie_threshold_is_ambiguous(&values) {
-                prop_assert_eq!(&fast.action, &oracle.action);
-            }
+            let values = first_action_values(&inst.model, belief.as_slice(), &positions);
+            same_plan(&fast, &oracle, &values)?;
             planner.advance_without_detection(&mut belief, &oracle.action).unwrap();
             positions = oracle.action.0.clone();
         }
@@ -410,8 +420,7 @@ proptest! {
         let planner = chameleon::planner::Planner::new(inst.model.clone());
         for _ in 0..=steps {
             let oracle = exhaustive::plan(&inst.model, belief.as_slice(), &positions).unwrap();
-            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
-                .unwrap().into_iter().map(|(_, v)| v).collect();
+            let values = first_action_values(&inst.model, belief.as_slice(), &positions);
             for settings in [
                 SearchSettings::serial(),
                 SearchSettings { memoise: false, ..SearchSettings::serial() },
@@ -420,11 +429,7 @@ proptest! {
                 let fast = search::plan(&inst.model, belief.as_slice(), &positions, &settings).unwrap();
                 let deepened = search::plan_anytime(&inst.model, belief.as_slice(), &positions, &settings, &NoDeadline).unwrap();
                 for got in [&fast, &deepened.plan] {
-                    prop_assert!((got.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
-                        "value {} vs oracle {}", got.value, oracle.value);
-                    if !tie_threshold_is_ambiguous(&values) {
-                        prop_assert_eq!(&got.action, &oracle.action);
-                    }
+                    same_plan(got, &oracle, &values)?;
                 }
             }
             // A certain capture leaves no belief to go on with.
@@ -445,8 +450,7 @@ proptest! {
         for _ in 0..=steps {
             let full_settings = SearchSettings { symmetry: false, ..SearchSettings::serial() };
             let full = search::plan(&inst.model, belief.as_slice(), &positions, &full_settings).unwrap();
-            let values: Vec<f64> = exhaustive::first_action_values(&inst.model, belief.as_slice(), &positions)
-                .unwrap().into_iter().map(|(_, v)| v).collect();
+            let values = first_action_values(&inst.model, belief.as_slice(), &positions);
             for settings in [
                 SearchSettings::serial(),
                 SearchSettings { memoise: false, ..SearchSettings::serial() },
@@ -454,11 +458,7 @@ proptest! {
                 let sym = search::plan(&inst.model, belief.as_slice(), &positions, &settings).unwrap();
                 let deepened = search::plan_anytime(&inst.model, belief.as_slice(), &positions, &settings, &NoDeadline).unwrap();
                 for got in [&sym, &deepened.plan] {
-                    prop_assert!((got.value - full.value).abs() <= 1e-9 * (1.0 + full.value.abs()),
-                        "value {} vs full search {}", got.value, full.value);
-                    if !tie_threshold_is_ambiguous(&values) {
-                        prop_assert_eq!(&got.action, &full.action);
-                    }
+                    same_plan(got, &full, &values)?;
                 }
             }
             if planner.advance_without_detection(&mut belief, &full.action).is_err() {
@@ -614,8 +614,7 @@ proptest! {
         prop_assume!(leaves(&inst, horizon) <= 400_000.0);
         let inst = Instance { model: inst.model.with_horizon(horizon).unwrap(), ..inst };
         let oracle = exhaustive::plan(&inst.model, &inst.belief, &inst.positions).unwrap();
-        let values: Vec<f64> = exhaustive::first_action_values(&inst.model, &inst.belief, &inst.positions)
-            .unwrap().into_iter().map(|(_, v)| v).collect();
+        let values = first_action_values(&inst.model, &inst.belief, &inst.positions);
         for settings in [
             SearchSettings::serial(),
             SearchSettings { memoise: false, ..SearchSettings::serial() },
@@ -624,11 +623,7 @@ proptest! {
             let fast = search::plan(&inst.model, &inst.belief, &inst.positions, &settings).unwrap();
             let deepened = search::plan_anytime(&inst.model, &inst.belief, &inst.positions, &settings, &NoDeadline).unwrap();
             for got in [&fast, &deepened.plan] {
-                prop_assert!((got.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()),
-                    "value {} vs oracle {}", got.value, oracle.value);
-                if !tie_threshold_is_ambiguous(&values) {
-                    prop_assert_eq!(&got.action, &oracle.action);
-                }
+                same_plan(got, &oracle, &values)?;
             }
         }
     }
@@ -648,12 +643,8 @@ proptest! {
         for _ in 0..=steps_before.min(2) {
             let oracle = planner.plan_exhaustive(&belief, &positions).unwrap();
             let fast = planner.plan(&belief, &positions).unwrap();
-            prop_assert!((fast.value - oracle.value).abs() <= 1e-9 * (1.0 + oracle.value.abs()));
-            let values: Vec<f64> = exhaustive::first_action_values(&model, belief.as_slice(), &positions)
-                .unwrap().into_iter().map(|(_, v)| v).collect();
-            if !tie_threshold_is_ambiguous(&values) {
-                prop_assert_eq!(&fast.action, &oracle.action);
-            }
+            let values = first_action_values(&model, belief.as_slice(), &positions);
+            same_plan(&fast, &oracle, &values)?;
             planner.advance_without_detection(&mut belief, &oracle.action).unwrap();
             positions = oracle.action.0.clone();
         }

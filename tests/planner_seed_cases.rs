@@ -217,20 +217,7 @@ fn sweep_r_and_the_horizon_and_draw_the_docs_plots() {
     for (scenario, pattern, label, horizons, steps) in cases {
         let points = sweep(&scenario, pattern, &rewards, &horizons, steps).unwrap();
         println!("{label} ({}):", scenario.name);
-        for p in &points {
-            println!(
-                "  N={} R={:8.2} corr={:>6} above90={:.2} one_front={:.2} side={:.2} handovers={} holds={}",
-                p.horizon,
-                p.reward,
-                p.forward_correlation
-                    .map_or("-".to_string(), |c| format!("{c:.2}")),
-                p.angle_above_90_fraction,
-                p.one_on_front_fraction,
-                p.side_coverage,
-                p.front_handovers,
-                p.holds
-            );
-        }
+        print_points(&points);
         for &n in &horizons {
             println!("  N={n}: holds for R in {:?}", holding_range(&points, n));
         }
@@ -278,7 +265,19 @@ fn sweep_a_scenario_file() {
     let rewards: Vec<f64> = (0..=24).map(|k| 10.0 * 2f64.powf(k as f64 / 4.0)).collect();
     let scenario = Scenario::from_file(std::path::Path::new(&file)).unwrap();
     let points = sweep(&scenario, pattern, &rewards, &horizons, steps).unwrap();
-    for p in &points {
+    print_points(&points);
+    for &n in &horizons {
+        println!(
+            "{file} N={n}: holds for R in {:?}",
+            holding_range(&points, n)
+        );
+    }
+}
+
+/// The shipped scenario `file` with its cameras started on `starts` instead of `shipped`.
+/// One line per point of a sweep: the pattern figures and whether it holds.
+fn print_points(points: &[chameleon::planner::pattern_sweep::SweepPoint]) {
+    for p in points {
         println!(
             "  N={} R={:8.2} corr={:>6} above90={:.2} one_front={:.2} side={:.2} handovers={} holds={}",
             p.horizon,
@@ -292,15 +291,8 @@ fn sweep_a_scenario_file() {
             p.holds
         );
     }
-    for &n in &horizons {
-        println!(
-            "{file} N={n}: holds for R in {:?}",
-            holding_range(&points, n)
-        );
-    }
 }
 
-/// The shipped scenario `file` with its cameras started on `starts` instead of `shipped`.
 fn started_on(file: &str, shipped: &[usize], starts: &[usize]) -> chameleon::planner::Scenario {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("config")
