@@ -4,6 +4,7 @@ and the byte-level emulator in virtual time).
 
   scripts/tracking-suite.py search   [--jobs N]  PID gain search on the training set
   scripts/tracking-suite.py compare  [--jobs N]  held-out suite x plant grid, MPC against PID
+  scripts/tracking-suite.py saccades [--jobs N]  where the MPC's saccades start and whether they arrive
 
 The training set is the seed's runs of 7.3 (config/tracking/*.toml: the
 sinusoids and constant accelerations); the held-out suite
@@ -113,14 +114,35 @@ def compare(jobs):
     print(f"\nMPC at least as long in the window on {wins} of {len(names) * len(PLANTS)} runs")
 
 
+def saccades(jobs):
+    """Every shipped scenario (the seed's runs and the suite) on every plant
+    with the MPC: how many saccades start inside K_Nmax (the saccade tables'
+    domain) and how many of those reach T_set within N_max + 1 frames; how
+    many reach T_set at all."""
+    suite = os.path.join(ROOT, "config/tracking/suite")
+    paths = [training_path(f[:-5]) for f in sorted(os.listdir(os.path.join(ROOT, "config/tracking")))
+             if f.endswith(".toml")]
+    paths += [os.path.join(suite, f) for f in sorted(os.listdir(suite)) if f.endswith(".toml")]
+    keys = ["saccades", "saccades_from_k", "saccades_from_k_arrived", "saccades_arrived"]
+    with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
+        tasks = {(path, plant): pool.submit(run, path, settings + ['control.law="mpc"'])
+                 for path, (plant, settings) in itertools.product(paths, PLANTS.items())}
+        results = {key: f.result() for key, f in tasks.items()}
+    print("| plant | saccades | from K_Nmax | of those in T_set within N_max + 1 frames | in T_set at all |")
+    print("|---|---|---|---|---|")
+    for plant in PLANTS:
+        n = [sum(results[(path, plant)][k] for path in paths) for k in keys]
+        print(f"| {plant} | {n[0]} | {n[1]} | {n[2]} | {n[3]} |")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["search", "compare"])
+    parser.add_argument("what", choices=["search", "compare", "saccades"])
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     if not os.path.exists(BIN):
         sys.exit(f"no binary at {BIN}: cargo build --release first (or set CHAMELEON)")
-    search(args.jobs) if args.what == "search" else compare(args.jobs)
+    {"search": search, "compare": compare, "saccades": saccades}[args.what](args.jobs)
 
 
 if __name__ == "__main__":

@@ -71,6 +71,10 @@ fn holds_still(x: &AxisState) -> bool {
         && x.e_rate_pos_s.abs() <= HOLD_ERROR_RATE_POS_S
 }
 
+/// How the reason of a saccade's end begins when the state reached `T_set`
+/// (the recording's readers count arrivals by it).
+pub(crate) const REACHED_T_SET: &str = "saccade reached T_set";
+
 /// The running mean of the intervals between accepted speeds: its gain, and
 /// the longest interval (in frames) that counts as the link's rate.
 const COMMAND_INTERVAL_GAIN: f64 = 0.2;
@@ -508,7 +512,7 @@ impl Tracker {
         });
         let elapsed = now_s - self.mode_since_s;
         if in_set {
-            let reason = format!("saccade reached T_set in {:.0} ms", elapsed * 1e3);
+            let reason = format!("{REACHED_T_SET} in {:.0} ms", elapsed * 1e3);
             Some(self.enter(now_s, TrackMode::Reacquire, reason))
         } else if elapsed >= self.settings.max_saccade_s {
             let reason = format!("saccade not in T_set after {:.0} ms", elapsed * 1e3);

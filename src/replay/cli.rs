@@ -173,7 +173,11 @@ pub fn simulate(
         let link = summary.sides.get(index).map(|s| s.link).unwrap_or_default();
         sides.push(SideReport {
             side: side.name.clone(),
-            metrics: tracking_metrics(&samples, window_deg),
+            metrics: tracking_metrics(
+                &samples,
+                window_deg,
+                scenario.config.mpc.saccade.max_horizon,
+            ),
             link: LinkFigures {
                 commands_per_s: per_s(link.commands_applied),
                 polls_per_s: per_s(link.polls),

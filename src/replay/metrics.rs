@@ -10,6 +10,7 @@
 use serde::Serialize;
 
 use crate::config::wrap_deg;
+use crate::control::tracking::REACHED_T_SET;
 
 /// One cycle of one side, as the metrics and the plots need it.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,6 +29,11 @@ pub(crate) struct CycleSample {
     pub(crate) pan_input_pos_s2: Option<f64>,
     /// The pan speed command sent this cycle, positions/s, if one was.
     pub(crate) pan_command_pos_s: Option<f64>,
+    /// Steps to `T_set` the saccade tables gave each axis this cycle
+    /// (`Some(0)`: in `T_set`; `None`: outside every `K_N`, or no saccade).
+    pub(crate) steps_to_go: [Option<usize>; 2],
+    /// Whether a saccade ended in `T_set` this cycle (its transition says so).
+    pub(crate) saccade_reached_t_set: bool,
 }
 
 impl CycleSample {
@@ -103,7 +109,22 @@ pub(crate) fn samples_from_recording(
                 .filter(|c| c["kind"] == "velocity" && c["axis"] == "pan")
                 .find_map(|c| c["speed_pos_s"].as_f64())
         });
+        let steps = |k: usize| {
+            value["track"]["steps_to_go"][k]
+                .as_u64()
+                .and_then(|n| usize::try_from(n).ok())
+        };
+        let saccade_reached_t_set = value["track"]["transitions"].as_array().is_some_and(|ts| {
+            ts.iter().any(|t| {
+                t["from"] == "saccade"
+                    && t["reason"]
+                        .as_str()
+                        .is_some_and(|r| r.starts_with(REACHED_T_SET))
+            })
+        });
         samples.push(CycleSample {
+            steps_to_go: [steps(0), steps(1)],
+            saccade_reached_t_set,
             pan_input_pos_s2,
             pan_command_pos_s,
             t_s: number(&value["captured_s"], "captured_s")?,
@@ -139,6 +160,14 @@ pub struct TrackingMetrics {
     pub saccade_starts_s: Vec<f64>,
     /// Each saccade's duration, seconds.
     pub(crate) saccade_durations_s: Vec<f64>,
+    /// Saccades whose first step found every axis not yet in `T_set` inside
+    /// some `K_N`, `N <= N_max` (6.3: minimum time to `T_set` from there).
+    pub saccades_from_k: usize,
+    /// Of those, the ones in `T_set` within `N_max + 1` frames of their start.
+    pub saccades_from_k_arrived: usize,
+    /// Saccades that ended in `T_set` at all (the rest were cut by
+    /// `control.max_saccade_s`).
+    pub saccades_arrived: usize,
     /// Times the target was lost: an end of pursuit (for want of the target
     /// or into a saccade) not back in pursuit within [`LOSS_GRACE_S`], and
     /// every hand-back to scanning.
@@ -169,7 +198,13 @@ pub struct TrackingMetrics {
 pub(crate) const LOSS_GRACE_S: f64 = 0.5;
 
 /// The figures of one side's samples, in time order.
-pub(crate) fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> TrackingMetrics {
+///
+/// `max_horizon` is the saccade tables' `N_max` (`mpc.saccade.max_horizon`).
+pub(crate) fn tracking_metrics(
+    samples: &[CycleSample],
+    window_deg: f64,
+    max_horizon: usize,
+) -> TrackingMetrics {
     let first = samples.iter().position(CycleSample::is_tracking);
     let tracked = first.map_or(&samples[..0], |i| &samples[i..]);
     let mut m = TrackingMetrics {
@@ -184,6 +219,9 @@ pub(crate) fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> Trac
         saccades: 0,
         saccade_starts_s: Vec::new(),
         saccade_durations_s: Vec::new(),
+        saccades_from_k: 0,
+        saccades_from_k_arrived: 0,
+        saccades_arrived: 0,
         losses: 0,
         reacquisition_s: Vec::new(),
         handed_back: 0,
@@ -247,7 +285,35 @@ pub(crate) fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> Trac
         m.rms_pursuit_error_deg = (sum_sq / pursuit_cycles as f64).sqrt();
     }
     count_episodes(tracked, &mut m);
+    count_arrivals(tracked, max_horizon, &mut m);
     m
+}
+
+/// Which saccades started inside `K_Nmax` and which reached `T_set` (the
+/// saccade figures of issue 15): a saccade's steps are the cycles from its
+/// first to the one that finds the state in `T_set`.
+fn count_arrivals(tracked: &[CycleSample], max_horizon: usize, m: &mut TrackingMetrics) {
+    let mut start: Option<(usize, bool)> = None;
+    for (index, s) in tracked.iter().enumerate() {
+        let begins = s.mode == "saccade" && (index == 0 || tracked[index - 1].mode != "saccade");
+        if begins {
+            let from_k = s
+                .steps_to_go
+                .iter()
+                .all(|n| n.is_some_and(|n| n <= max_horizon));
+            m.saccades_from_k += usize::from(from_k);
+            start = Some((index, from_k));
+        }
+        if s.saccade_reached_t_set {
+            if let Some((first, from_k)) = start.take() {
+                m.saccades_arrived += 1;
+                let in_time = index - first <= max_horizon + 1;
+                m.saccades_from_k_arrived += usize::from(from_k && in_time);
+            }
+        } else if s.mode != "saccade" {
+            start = None;
+        }
+    }
 }
 
 /// Saccades, losses, reacquisitions and hand-backs from the mode sequence.
@@ -315,6 +381,8 @@ mod tests {
             in_fov: (target - camera).abs() < 20.0,
             pan_input_pos_s2: None,
             pan_command_pos_s: None,
+            steps_to_go: [None; 2],
+            saccade_reached_t_set: false,
         }
     }
 
@@ -331,7 +399,7 @@ mod tests {
             sample(0.7, "reacquire", 5.0, 30.0),
             sample(0.8, "inspect", 5.0, 30.0),
         ];
-        let m = tracking_metrics(&samples, 1.5);
+        let m = tracking_metrics(&samples, 1.5, 4);
         assert_eq!(m.acquired_after_s, Some(0.1));
         assert_eq!(m.saccades, 1);
         assert!((m.saccade_durations_s[0] - 0.2).abs() < 1e-12);
@@ -344,6 +412,42 @@ mod tests {
         // In the window: 0.1, 0.2, 0.5, 0.6 of 8 tracked samples.
         assert!((m.in_window - 4.0 / 8.0).abs() < 1e-12);
         assert!(!m.tracking_at_end);
+    }
+
+    #[test]
+    fn saccades_from_k_count_as_arrived_only_in_t_set_within_n_max_plus_one_frames() {
+        let saccade = |t: f64, steps: [Option<usize>; 2]| CycleSample {
+            steps_to_go: steps,
+            ..sample(t, "saccade", 0.0, 1.0)
+        };
+        let arrived = |t: f64| CycleSample {
+            saccade_reached_t_set: true,
+            ..sample(t, "reacquire", 0.0, 1.0)
+        };
+        let mut samples = vec![sample(0.0, "pursuit", 0.0, 1.0)];
+        // From K_2 (tilt already in T_set), in T_set two steps later.
+        samples.push(saccade(0.1, [Some(2), Some(0)]));
+        samples.push(saccade(0.2, [Some(1), Some(0)]));
+        samples.push(arrived(0.3));
+        samples.push(sample(0.4, "pursuit", 0.0, 1.0));
+        // Outside every K_N on pan: arrives, but not from K.
+        samples.push(saccade(0.5, [None, Some(0)]));
+        samples.push(arrived(0.6));
+        samples.push(sample(0.7, "pursuit", 0.0, 1.0));
+        // From K_4, but six steps: arrived late.
+        for k in 0..6 {
+            samples.push(saccade(0.8 + 0.1 * f64::from(k), [Some(4), Some(0)]));
+        }
+        samples.push(arrived(1.4));
+        samples.push(sample(1.5, "pursuit", 0.0, 1.0));
+        // From K_1, cut before T_set.
+        samples.push(saccade(1.6, [Some(1), Some(0)]));
+        samples.push(sample(1.7, "reacquire", 0.0, 1.0));
+        let m = tracking_metrics(&samples, 1.5, 4);
+        assert_eq!(m.saccades, 4);
+        assert_eq!(m.saccades_from_k, 3);
+        assert_eq!(m.saccades_arrived, 3);
+        assert_eq!(m.saccades_from_k_arrived, 1);
     }
 
     #[test]
@@ -360,7 +464,7 @@ mod tests {
         }
         samples.push(sample(0.9, "pursuit", 3.0, 3.0));
         samples.push(sample(1.0, "reacquire", 3.0, 14.0));
-        let m = tracking_metrics(&samples, 1.5);
+        let m = tracking_metrics(&samples, 1.5, 4);
         assert_eq!((m.losses, m.handed_back), (1, 0), "{m:#?}");
         assert!(!m.tracking_at_end);
         // Back within 0.5 s: no loss; ending in reacquisition inside the
@@ -373,7 +477,7 @@ mod tests {
             sample(0.4, "pursuit", 3.0, 3.0),
             sample(0.5, "reacquire", 3.0, 3.5),
         ];
-        let m = tracking_metrics(&samples, 1.5);
+        let m = tracking_metrics(&samples, 1.5, 4);
         assert_eq!((m.losses, m.handed_back), (0, 0), "{m:#?}");
         assert!(m.tracking_at_end, "{m:#?}");
     }
