@@ -227,6 +227,15 @@ impl SideController {
             self.tracker = None;
         } else {
             cycle.commands = self.speed_commands(&step.speed_pos_s);
+            // The tracker's head model runs on what was sent before the link
+            // confirms it (control::head_model).
+            if let Some(tracker) = self.tracker.as_mut() {
+                for c in &cycle.commands {
+                    if let PtuCommand::Velocity { axis, speed_pos_s } = *c {
+                        tracker.sent(now_s, axis, f64::from(speed_pos_s));
+                    }
+                }
+            }
         }
         cycle.track = Some(step);
         cycle

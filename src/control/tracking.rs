@@ -32,7 +32,7 @@ use crate::control::braking::{BrakingPlan, braking_input};
 use crate::control::estimator::{EstimatorSettings, TargetEstimator};
 use crate::control::head_model::HeadAxis;
 use crate::control::law::AxisLaw;
-use crate::messages::Detection;
+use crate::messages::{Axis, Detection};
 use crate::mpc::AxisState;
 use crate::ptu::motion::axis::AxisLimits;
 use crate::vision::geometry::{MeasuredErrors, global_from_measured};
@@ -193,6 +193,9 @@ struct AxisTrack {
     last_read_at_s: Option<f64>,
     /// The saccade's target acceleration w̄ (6.3), fixed at its start.
     saccade_accel_pos_s2: f64,
+    /// The speed last sent, until the link reports the unit took it: the
+    /// next speed is stepped from it (`speed_wish`).
+    unconfirmed_speed_pos_s: Option<f64>,
 }
 
 /// The tracking controller of one side.
@@ -258,6 +261,7 @@ impl Tracker {
                 last_applied_at_s: None,
                 last_read_at_s: None,
                 saccade_accel_pos_s2: 0.0,
+                unconfirmed_speed_pos_s: None,
             };
         Tracker {
             settings,
@@ -271,6 +275,17 @@ impl Tracker {
             sightings: 1,
             images_from_s: captured_s,
         }
+    }
+
+    /// The shell sent `speed_pos_s` on `axis` at `now_s` (the head model
+    /// takes it before the link confirms it, `control::head_model`).
+    pub(crate) fn sent(&mut self, now_s: f64, axis: Axis, speed_pos_s: f64) {
+        let k = match axis {
+            Axis::Pan => 0,
+            Axis::Tilt => 1,
+        };
+        let _ = now_s;
+        self.axes[k].unconfirmed_speed_pos_s = Some(speed_pos_s);
     }
 
     pub(crate) fn mode(&self) -> TrackMode {
@@ -535,7 +550,14 @@ impl Tracker {
         let axis = &self.axes[k];
         let d = axis.head.dynamics();
         let t = axis.command_interval_s;
-        let wish = (axis.head.speed_pos_s() + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
+        // From the speed last sent if the link has not yet said the unit took
+        // it: from the model's, the wish repeated the last one until then and
+        // the shell's deadband held it back, so the unit kept a speed for a
+        // frame more in the middle of a saccade.
+        let base = axis
+            .unconfirmed_speed_pos_s
+            .unwrap_or(axis.head.speed_pos_s());
+        let wish = (base + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
         let p = axis.head.position_pos();
         let room_up = (f64::from(d.max_pos) - p).max(0.0);
         let room_down = (p - f64::from(d.min_pos)).max(0.0);
@@ -574,6 +596,12 @@ impl AxisTrack {
                 }
                 self.last_applied_at_s = Some(at_s);
                 self.head.commanded(at_s.max(self.head.time_s()), speed);
+                if self
+                    .unconfirmed_speed_pos_s
+                    .is_some_and(|sent| (sent - speed).abs() < 0.5)
+                {
+                    self.unconfirmed_speed_pos_s = None;
+                }
             }
         }
         self.head.advance_to(now_s);
@@ -770,6 +798,46 @@ mod tests {
         assert!(transitions[2].reason.contains("T_set"));
         assert!(transitions[3].reason.contains("seen in 3 frames"));
         assert!(errors.last().is_some_and(|e| e.abs() < 3.0), "{errors:?}");
+    }
+
+    #[test]
+    fn a_speed_the_link_has_not_confirmed_is_where_the_next_one_steps_from() {
+        // A jump far outside the pursuit's domain: a saccade at the unit's
+        // full acceleration. The link confirms nothing for three frames; the
+        // wishes must still climb by T u a frame (from the model's speed they
+        // repeated the first, which the shell's deadband then held back).
+        let mut tracker = acquired_at_rest(0.0);
+        let (still, far) = (
+            detection([0.0, 0.0], [0.0, 0.0]),
+            detection([400.0, 0.0], [0.0, 0.0]),
+        );
+        let mut wishes = Vec::new();
+        for k in 1..=8 {
+            let now = k as f64 * T;
+            let seen = if k < 4 { &still } else { &far };
+            let step = tracker.step(now, now - T, Some(seen), Default::default());
+            if step.mode == TrackMode::Saccade {
+                wishes.push((step.speed_pos_s[0], step.u_pos_s2[0]));
+                tracker.sent(now, Axis::Pan, step.speed_pos_s[0].round());
+            }
+        }
+        assert!(wishes.len() >= 3, "{wishes:?}");
+        for pair in wishes.windows(2) {
+            let ((before, _), (after, u)) = (pair[0], pair[1]);
+            assert!(
+                (after - (before.round() + T * u)).abs() < 1e-6,
+                "{wishes:?}"
+            );
+        }
+        // Once the link reports the unit took the last one, the model's speed
+        // is the base again.
+        let (last, _) = wishes[wishes.len() - 1];
+        let fb = AxisFeedback {
+            applied_speed: Some((last.round(), 8.0 * T)),
+            read_position: None,
+        };
+        tracker.step(9.0 * T, 8.0 * T, None, [fb, AxisFeedback::default()]);
+        assert_eq!(tracker.axes[0].unconfirmed_speed_pos_s, None);
     }
 
     #[test]
