@@ -34,8 +34,12 @@
 //! `fft_new_template` the FFT with the template's spectrum made again every
 //! search (the library keeps it while the template stays the same).
 //!
+//! `subpixel`: the search of the OpenCV comparison's 64x64 and 96x96 areas
+//! alone, with the sub-pixel refinement `vision match` adds
+//! (`best_of_refined`), and the refinement alone on the search's map.
+//!
 //! `cargo bench --bench vision_track`, or with a filter: `-- track`, `-- detect`,
-//! `-- scan_30hz`, `-- scan_moving`, `-- ncc_search`, `-- ncc_fft`.
+//! `-- scan_30hz`, `-- scan_moving`, `-- ncc_search`, `-- ncc_fft`, `-- subpixel`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -56,7 +60,7 @@ use chameleon::vision::ncc_kernels::Kernel;
 use chameleon::vision::scan_detector::{DetectorSettings, ScanDetector};
 use chameleon::vision::target::{HeadMotion, TargetVision, TargetVisionSettings};
 use chameleon::vision::tracker::{
-    Tracker, TrackerSettings, match_in_window, match_in_window_coarse_to_fine,
+    Tracker, TrackerSettings, best_of_refined, match_in_window, match_in_window_coarse_to_fine,
     match_in_window_direct,
 };
 
@@ -461,6 +465,53 @@ fn ncc_fft(c: &mut Criterion) {
     group.finish();
 }
 
+/// What the sub-pixel refinement adds to a search: the OpenCV comparison's
+/// 64x64 area (benches/opencv_compare.py: the template cut 5 px right of and
+/// 3 px above the area's middle), the search alone and the search with the
+/// refinement `vision match` reports, the same scratch kept warm.
+fn subpixel(c: &mut Criterion) {
+    let (pixels, _) = frame();
+    let image = GreyImage::new(W, H, &pixels).expect("sized");
+    let mut group = c.benchmark_group("subpixel");
+    for (w, h) in [(64usize, 64usize), (96, 96)] {
+        let area = centred_area(w, h);
+        let t = 32;
+        let top_left = [area.x + (w - t) / 2 + 5, area.y + (h - t) / 2 - 3];
+        let centre = [
+            top_left[0] as f64 + (t as f64 - 1.0) / 2.0,
+            top_left[1] as f64 + (t as f64 - 1.0) / 2.0,
+        ];
+        let template = Template::cut(image, centre, t, t).expect("inside");
+        let positions = template.valid_positions(&area).expect("fits");
+        let mut scratch = NccScratch::default();
+        group.bench_function(format!("{w}x{h}/search"), |b| {
+            b.iter(|| {
+                scratch
+                    .score_map(black_box(image), &template, positions)
+                    .and_then(|m| m.peak())
+            })
+        });
+        group.bench_function(format!("{w}x{h}/search_and_subpixel"), |b| {
+            b.iter(|| {
+                let (map, subpixel) = scratch
+                    .score_map_and_subpixel(black_box(image), &template, positions)
+                    .expect("fits");
+                best_of_refined(image, map, &template, subpixel)
+            })
+        });
+        // The refinement alone (with the peak and the quadratic fit it
+        // starts from) on a copy of the last map, its scratch warm.
+        let (map, subpixel) = scratch
+            .score_map_and_subpixel(image, &template, positions)
+            .expect("fits");
+        let (map, mut subpixel) = (map.clone(), subpixel.clone());
+        group.bench_function(format!("{w}x{h}/subpixel_alone"), |b| {
+            b.iter(|| best_of_refined(black_box(image), &map, &template, &mut subpixel))
+        });
+    }
+    group.finish();
+}
+
 criterion_group!(
     benches,
     track,
@@ -468,6 +519,7 @@ criterion_group!(
     scan_30hz,
     scan_moving,
     ncc_search,
-    ncc_fft
+    ncc_fft,
+    subpixel
 );
 criterion_main!(benches);

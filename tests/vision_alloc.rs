@@ -7,6 +7,7 @@ use std::cell::Cell;
 
 use chameleon::vision::image::GreyImage;
 use chameleon::vision::ncc::{CrossTerm, NccScratch, Template};
+use chameleon::vision::tracker::best_of_refined;
 
 struct Counting;
 
@@ -83,4 +84,43 @@ fn a_warm_search_allocates_nothing_by_either_cross_term() {
         });
         assert_eq!(warm, 0, "{cross_term:?}");
     }
+}
+
+/// The same for the sub-pixel refinement `vision match` adds: once its
+/// template's data are made (the first call), a refinement allocates nothing.
+#[test]
+fn a_warm_sub_pixel_refinement_allocates_nothing() {
+    let (w, h) = (96, 96);
+    let pixels: Vec<u8> = (0..w * h)
+        .map(|k| {
+            let (u, v) = ((k % w) as f64, (k / w) as f64);
+            (128.0 + 60.0 * (u * 0.3).sin() * (v * 0.2).cos()) as u8
+        })
+        .collect();
+    let image = GreyImage::new(w, h, &pixels).unwrap();
+    let template = Template::cut(image, [47.3, 45.6], 32, 32).unwrap();
+    let positions = template
+        .positions_around(&image.bounds(), [48.0, 45.0], 8.0)
+        .unwrap();
+    let mut scratch = NccScratch::default();
+    let mut refine = || {
+        let (map, subpixel) = scratch
+            .score_map_and_subpixel(image, &template, positions)
+            .unwrap();
+        best_of_refined(image, map, &template, subpixel).unwrap()
+    };
+    let cold = allocations_of(|| {
+        refine();
+    });
+    assert!(cold > 0, "the counter counts");
+    let warm = allocations_of(|| {
+        for _ in 0..3 {
+            let m = refine();
+            assert!(
+                (m.x_px - 47.3).abs() < 0.05 && (m.y_px - 45.6).abs() < 0.05,
+                "{m:?}"
+            );
+        }
+    });
+    assert_eq!(warm, 0);
 }

@@ -18,22 +18,127 @@
 //! A translation is one fractional shift for every pixel, so the
 //! interpolation is a separable 4-tap filter with the same weights
 //! everywhere: the horizontal pass per image row, the vertical pass per
-//! template pixel, about 30 flops a pixel and iteration.
+//! template pixel, about 60 flops a pixel and iteration with the sums.
+//!
+//! Cost: what depends only on the template (its blur, less its mean) is
+//! made once and kept in [`SubpixelScratch`] while the template stays the
+//! same (the tracker and `vision match` keep theirs for many frames). The
+//! blur is exact (integers: the binomial weights are sixteenths), the
+//! interpolation and the per-column sums are f32 in lanes of [`LANES`]
+//! columns (compiled for AVX2 where the CPU has it; the same operations in
+//! the same order as the portable build, so both give identical results),
+//! each column's sums added in f64 and the 2x2 step solved in f64. The
+//! image values have the region's mean taken off first, so the f32 sums
+//! hold the contrast, not the brightness. A warm call allocates nothing.
+//!
+//! It is an invariant of the kept template data that it is the blur of the
+//! template whose pixels it keeps beside it.
 
 use crate::vision::image::GreyImage;
 use crate::vision::ncc::Template;
 
-/// Reusable buffers of [`refine_by_correlation`].
+/// Columns processed together: one AVX2 vector of f32. Rows of the f32
+/// buffers are padded to a multiple of it; the padding columns are computed
+/// and never summed.
+const LANES: usize = 8;
+
+/// Reusable buffers of [`refine_by_correlation`], and the template data it
+/// keeps across calls.
 #[derive(Debug, Clone, Default)]
 pub struct SubpixelScratch {
-    /// The blurred template and image region.
-    template: Vec<f32>,
+    /// The last template's blurred inside, made once per template.
+    template: Option<PreparedTemplate>,
+    /// The blurred image region, less its mean, rows of `region_stride`.
     image: Vec<f32>,
-    /// The blur's horizontal pass.
-    rows_tmp: Vec<f32>,
-    /// Horizontally interpolated rows: values and x-derivatives.
+    /// The blur's horizontal pass (exact integers).
+    rows_tmp: Vec<u16>,
+    /// Horizontally interpolated rows: values and x-derivatives, rows of the
+    /// template's `stride`.
     value: Vec<f32>,
     dx: Vec<f32>,
+    /// Test only: run the portable lanes even where the CPU has AVX2.
+    portable: bool,
+}
+
+/// What the refinement needs of a template, made once: its blurred inside
+/// less its mean.
+#[derive(Debug, Clone)]
+struct PreparedTemplate {
+    /// The template it is made from (width, height, pixels).
+    width: usize,
+    height: usize,
+    pixels: Vec<u8>,
+    /// The blurred inside is `bw` x `bh`, rows of `stride` (a multiple of
+    /// [`LANES`], zero past `bw`).
+    bw: usize,
+    bh: usize,
+    stride: usize,
+    zero_mean: Vec<f32>,
+    /// The mean of `zero_mean` as stored (its rounding to f32, ~1e-6).
+    residual_mean: f64,
+}
+
+impl PreparedTemplate {
+    fn is_of(&self, template: &Template) -> bool {
+        self.width == template.width()
+            && self.height == template.height()
+            && self.pixels == template.pixels()
+    }
+
+    /// `None` if the template is under 8 pixels a side.
+    fn new(template: &Template, rows_tmp: &mut Vec<u16>) -> Option<PreparedTemplate> {
+        let (tw, th) = (template.width(), template.height());
+        if tw < 8 || th < 8 {
+            return None;
+        }
+        let (bw, bh) = (tw - 2 * BLUR_REACH, th - 2 * BLUR_REACH);
+        let stride = bw.div_ceil(LANES) * LANES;
+        let view = GreyImage::new(tw, th, template.pixels()).ok()?;
+        let mut blurred = vec![0.0; bh * stride];
+        blur(view, [0, 0], [bw, bh], 0.0, rows_tmp, &mut blurred, stride);
+        // The blurred values are exact (multiples of 1/256 below 256), so
+        // their sum in f64 is too.
+        let n = (bw * bh) as f64;
+        let mean = blurred.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+        for row in blurred.chunks_exact_mut(stride) {
+            for p in &mut row[..bw] {
+                *p = (f64::from(*p) - mean) as f32;
+            }
+        }
+        let residual_mean = blurred.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+        Some(PreparedTemplate {
+            width: tw,
+            height: th,
+            pixels: template.pixels().to_vec(),
+            bw,
+            bh,
+            stride,
+            zero_mean: blurred,
+            residual_mean,
+        })
+    }
+}
+
+impl SubpixelScratch {
+    /// The template's kept data, made if it is not this template's.
+    fn prepare(&mut self, template: &Template) -> Option<&PreparedTemplate> {
+        if !self.template.as_ref().is_some_and(|p| p.is_of(template)) {
+            self.template = PreparedTemplate::new(template, &mut self.rows_tmp);
+        }
+        self.template.as_ref()
+    }
+
+    /// Whether this CPU runs the AVX2 lanes (and the scratch may).
+    fn avx2(&self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            !self.portable && std::arch::is_x86_feature_detected!("avx2")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
 }
 
 /// Iterations at most; each usually shrinks the step tenfold or more.
@@ -64,33 +169,54 @@ fn cubic_weights(f: f64) -> ([f64; 4], [f64; 4]) {
     (w, d)
 }
 
-/// The binomial filter (1 4 6 4 1) / 16, a Gaussian of sigma 1 pixel.
-const BLUR: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
-/// Pixels the blur takes from each side.
+/// Pixels the blur, the binomial filter (1 4 6 4 1) / 16 (a Gaussian of
+/// sigma 1 pixel) along each axis, takes from each side.
 const BLUR_REACH: usize = 2;
 
-/// `out` (w x h) = the 5x5 binomial blur of the `w + 4` x `h + 4` pixels of
-/// `source(col, row)` ("valid" convolution: no border is invented).
-fn blur_valid(
-    w: usize,
-    h: usize,
-    source: impl Fn(usize, usize) -> f32,
-    rows_tmp: &mut Vec<f32>,
-    out: &mut Vec<f32>,
+/// `out` (`size[0]` x `size[1]`, rows of `stride`) = the 5x5 binomial blur
+/// of the image pixels from `from` on ("valid": no border is invented),
+/// less `offset`. The sums are exact integers (at most 16 x 255 after the
+/// horizontal pass, 256 x 255 after the vertical one: u16), scaled by 1/256
+/// exactly; only the offset rounds.
+fn blur(
+    image: GreyImage<'_>,
+    from: [usize; 2],
+    size: [usize; 2],
+    offset: f32,
+    rows_tmp: &mut Vec<u16>,
+    out: &mut [f32],
+    stride: usize,
 ) {
+    let ([x0, y0], [w, h]) = (from, size);
     let full_h = h + 2 * BLUR_REACH;
     rows_tmp.clear();
-    rows_tmp.resize(w * full_h, 0.0);
-    for r in 0..full_h {
-        for u in 0..w {
-            rows_tmp[r * w + u] = (0..5).map(|k| BLUR[k] * source(u + k, r)).sum();
+    rows_tmp.resize(w * full_h, 0);
+    for (r, dst) in rows_tmp.chunks_exact_mut(w).enumerate() {
+        let src = &image.row(y0 + r)[x0..x0 + w + 2 * BLUR_REACH];
+        let tap = |k: usize| src[k..k + w].iter().map(|&p| u16::from(p));
+        for (((((d, a), b), c), e), f) in dst
+            .iter_mut()
+            .zip(tap(0))
+            .zip(tap(1))
+            .zip(tap(2))
+            .zip(tap(3))
+            .zip(tap(4))
+        {
+            *d = a + 4 * b + 6 * c + 4 * e + f;
         }
     }
-    out.clear();
-    out.resize(w * h, 0.0);
     for v in 0..h {
-        for u in 0..w {
-            out[v * w + u] = (0..5).map(|k| BLUR[k] * rows_tmp[(v + k) * w + u]).sum();
+        let row = |k: usize| &rows_tmp[(v + k) * w..(v + k + 1) * w];
+        let dst = &mut out[v * stride..v * stride + w];
+        for (((((d, &a), &b), &c), &e), &f) in dst
+            .iter_mut()
+            .zip(row(0))
+            .zip(row(1))
+            .zip(row(2))
+            .zip(row(3))
+            .zip(row(4))
+        {
+            *d = f32::from(a + 4 * b + 6 * c + 4 * e + f) * (1.0 / 256.0) - offset;
         }
     }
 }
@@ -116,22 +242,24 @@ pub(crate) fn refine_by_correlation(
     start: [f64; 2],
     scratch: &mut SubpixelScratch,
 ) -> Option<[f64; 2]> {
-    let (tw, th) = (template.width(), template.height());
-    if tw < 8 || th < 8 || !(start[0].is_finite() && start[1].is_finite()) {
+    if !(start[0].is_finite() && start[1].is_finite()) {
         return None;
     }
-    // The blurred template: its inside, (tw - 4) x (th - 4), at offset 2.
-    let (bw, bh) = (tw - 2 * BLUR_REACH, th - 2 * BLUR_REACH);
-    let t = template.pixels();
-    blur_valid(
-        bw,
-        bh,
-        |u, v| f32::from(t[v * tw + u]),
-        &mut scratch.rows_tmp,
-        &mut scratch.template,
-    );
-    let n = (bw * bh) as f64;
-    let t_mean = scratch.template.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+    let avx2 = scratch.avx2();
+    scratch.prepare(template)?;
+    let SubpixelScratch {
+        template: Some(t),
+        image: region,
+        rows_tmp,
+        value,
+        dx,
+        ..
+    } = scratch
+    else {
+        return None;
+    };
+    let (tw, th) = (template.width(), template.height());
+    let (bw, bh, stride) = (t.bw, t.bh, t.stride);
     // The blurred image over the columns and rows the cubic taps can reach
     // while the position stays within a pixel of the start: from
     // floor(start) - 1 to floor(start) + size + 2.
@@ -146,13 +274,38 @@ pub(crate) fn refine_by_correlation(
         return None;
     }
     let (x0, y0) = (x0 as usize, y0 as usize);
-    blur_valid(
-        region_w,
-        region_h,
-        |u, v| f32::from(image.at(x0 + u, y0 + v)),
-        &mut scratch.rows_tmp,
-        &mut scratch.image,
+    // Rows of the region padded so that the interpolation's last lanes (the
+    // template's padding columns) read inside the buffer (zeros).
+    let region_stride = region_w + (stride - bw);
+    region.clear();
+    region.resize(region_h * region_stride, 0.0);
+    // The mean of the pixels the blur reads, an exact integer sum: taken off
+    // so that the f32 sums hold the contrast (the correlation ignores it).
+    let total: u64 = (y0..y0 + region_h + 2 * BLUR_REACH)
+        .map(|v| {
+            image.row(v)[x0..x0 + region_w + 2 * BLUR_REACH]
+                .iter()
+                .map(|&p| u64::from(p))
+                .sum::<u64>()
+        })
+        .sum();
+    let offset =
+        (total as f64 / ((region_w + 2 * BLUR_REACH) * (region_h + 2 * BLUR_REACH)) as f64) as f32;
+    blur(
+        image,
+        [x0, y0],
+        [region_w, region_h],
+        offset,
+        rows_tmp,
+        region,
+        region_stride,
     );
+    let rows = bh + 3;
+    value.clear();
+    value.resize(rows * stride, 0.0);
+    dx.clear();
+    dx.resize(rows * stride, 0.0);
+    let n = (bw * bh) as f64;
     // Blurred-region coordinates of image column/row c: c - (x0 + 2).
     let origin = [(x0 + BLUR_REACH) as f64, (y0 + BLUR_REACH) as f64];
     let mut p = start;
@@ -177,47 +330,21 @@ pub(crate) fn refine_by_correlation(
         let (ix, iy) = (ix as usize, iy as usize);
         let (wx, dwx) = cubic_weights(q[0] - ix as f64);
         let (wy, dwy) = cubic_weights(q[1] - iy as f64);
-        let (wx, dwx) = (wx.map(|w| w as f32), dwx.map(|w| w as f32));
-        // Horizontal pass over region rows iy - 1 .. iy + bh + 2.
-        let rows = bh + 3;
-        scratch.value.clear();
-        scratch.value.resize(rows * bw, 0.0);
-        scratch.dx.clear();
-        scratch.dx.resize(rows * bw, 0.0);
-        for r in 0..rows {
-            let start_px = (iy + r - 1) * region_w + ix - 1;
-            let row = &scratch.image[start_px..start_px + bw + 3];
-            let (vals, ders) = (
-                &mut scratch.value[r * bw..(r + 1) * bw],
-                &mut scratch.dx[r * bw..(r + 1) * bw],
-            );
-            for (u, (v, d)) in vals.iter_mut().zip(ders.iter_mut()).enumerate() {
-                let px = [row[u], row[u + 1], row[u + 2], row[u + 3]];
-                *v = wx[0] * px[0] + wx[1] * px[1] + wx[2] * px[2] + wx[3] * px[3];
-                *d = dwx[0] * px[0] + dwx[1] * px[1] + dwx[2] * px[2] + dwx[3] * px[3];
-            }
-        }
-        // Vertical pass and the sums of the ECC step, in one sweep.
-        let (wy, dwy) = (wy.map(|w| w as f32), dwy.map(|w| w as f32));
-        let mut s = Sums::default();
-        for v in 0..bh {
-            let tap = |buf: &[f32], w: &[f32; 4], u: usize| {
-                w[0] * buf[v * bw + u]
-                    + w[1] * buf[(v + 1) * bw + u]
-                    + w[2] * buf[(v + 2) * bw + u]
-                    + w[3] * buf[(v + 3) * bw + u]
-            };
-            let mut row = Sums::default();
-            for u in 0..bw {
-                let val = f64::from(tap(&scratch.value, &wy, u));
-                let gx = f64::from(tap(&scratch.dx, &wy, u));
-                let gy = f64::from(tap(&scratch.value, &dwy, u));
-                let tv = f64::from(scratch.template[v * bw + u]);
-                row.add(val, gx, gy, tv);
-            }
-            s.merge(&row);
-        }
-        let step = s.ecc_step(n, t_mean)?;
+        let pass = Pass {
+            region: &region[(iy - 1) * region_stride + ix - 1..],
+            region_stride,
+            rows,
+            stride,
+            bw,
+            bh,
+            wx: wx.map(|w| w as f32),
+            dwx: dwx.map(|w| w as f32),
+            wy: wy.map(|w| w as f32),
+            dwy: dwy.map(|w| w as f32),
+            template: &t.zero_mean,
+        };
+        let s = pass.run(avx2, value, dx);
+        let step = s.ecc_step(n, t.residual_mean)?;
         p = [p[0] + step[0], p[1] + step[1]];
         if (p[0] - start[0]).abs() > MAX_MOVE_PX || (p[1] - start[1]).abs() > MAX_MOVE_PX {
             return None;
@@ -227,6 +354,128 @@ pub(crate) fn refine_by_correlation(
         }
     }
     None
+}
+
+/// One iteration's interpolation and sums at one sub-pixel position.
+struct Pass<'a> {
+    /// The blurred region from the first row and column the taps read.
+    region: &'a [f32],
+    region_stride: usize,
+    /// Interpolated rows (bh + 3), the template's row stride, its inside.
+    rows: usize,
+    stride: usize,
+    bw: usize,
+    bh: usize,
+    wx: [f32; 4],
+    dwx: [f32; 4],
+    wy: [f32; 4],
+    dwy: [f32; 4],
+    template: &'a [f32],
+}
+
+type Lanes = [f32; LANES];
+
+#[inline(always)]
+fn lanes(s: &[f32], at: usize) -> Lanes {
+    let mut l = [0.0; LANES];
+    l.copy_from_slice(&s[at..at + LANES]);
+    l
+}
+
+/// `w[0] a + w[1] b + w[2] c + w[3] d`, lane by lane.
+#[inline(always)]
+fn taps(w: &[f32; 4], a: &Lanes, b: &Lanes, c: &Lanes, d: &Lanes) -> Lanes {
+    std::array::from_fn(|l| w[0] * a[l] + w[1] * b[l] + w[2] * c[l] + w[3] * d[l])
+}
+
+/// The per-lane sums of one block of columns (the [`Sums`] fields, in order).
+const SUMS: usize = 12;
+
+impl Pass<'_> {
+    /// The sums of the ECC step, with `value` and `dx` as buffers.
+    fn run(&self, avx2: bool, value: &mut [f32], dx: &mut [f32]) -> Sums {
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: avx2 is only true where the CPU has AVX2
+            // (SubpixelScratch::avx2).
+            return unsafe { self.run_avx2(value, dx) };
+        }
+        let _ = avx2;
+        self.run_portable(value, dx)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&self, value: &mut [f32], dx: &mut [f32]) -> Sums {
+        self.run_portable(value, dx)
+    }
+
+    /// Elementwise f32 in lanes of [`LANES`] columns (no reassociation: the
+    /// vector build computes exactly what this does), each lane's sums over
+    /// the rows added in f64 in column order.
+    #[inline(always)]
+    fn run_portable(&self, value: &mut [f32], dx: &mut [f32]) -> Sums {
+        let (stride, rs) = (self.stride, self.region_stride);
+        // Horizontal pass: rows 0 .. rows of the region from its first tap.
+        for r in 0..self.rows {
+            let src = &self.region[r * rs..r * rs + stride + 3];
+            for c in (0..stride).step_by(LANES) {
+                let px = [
+                    lanes(src, c),
+                    lanes(src, c + 1),
+                    lanes(src, c + 2),
+                    lanes(src, c + 3),
+                ];
+                let v = taps(&self.wx, &px[0], &px[1], &px[2], &px[3]);
+                let d = taps(&self.dwx, &px[0], &px[1], &px[2], &px[3]);
+                value[r * stride + c..r * stride + c + LANES].copy_from_slice(&v);
+                dx[r * stride + c..r * stride + c + LANES].copy_from_slice(&d);
+            }
+        }
+        // Vertical pass and the sums, a block of columns at a time.
+        let mut s = Sums::default();
+        for c in (0..stride).step_by(LANES) {
+            let mut acc = [[0.0f32; LANES]; SUMS];
+            for v in 0..self.bh {
+                let at = |k: usize| (v + k) * stride + c;
+                let vr = [
+                    lanes(value, at(0)),
+                    lanes(value, at(1)),
+                    lanes(value, at(2)),
+                    lanes(value, at(3)),
+                ];
+                let dr = [
+                    lanes(dx, at(0)),
+                    lanes(dx, at(1)),
+                    lanes(dx, at(2)),
+                    lanes(dx, at(3)),
+                ];
+                let val = taps(&self.wy, &vr[0], &vr[1], &vr[2], &vr[3]);
+                let gx = taps(&self.wy, &dr[0], &dr[1], &dr[2], &dr[3]);
+                let gy = taps(&self.dwy, &vr[0], &vr[1], &vr[2], &vr[3]);
+                let t = lanes(self.template, v * stride + c);
+                for l in 0..LANES {
+                    let (i, gx, gy, t) = (val[l], gx[l], gy[l], t[l]);
+                    acc[0][l] += i;
+                    acc[1][l] += i * i;
+                    acc[2][l] += gx;
+                    acc[3][l] += gy;
+                    acc[4][l] += gx * gx;
+                    acc[5][l] += gx * gy;
+                    acc[6][l] += gy * gy;
+                    acc[7][l] += gx * i;
+                    acc[8][l] += gy * i;
+                    acc[9][l] += gx * t;
+                    acc[10][l] += gy * t;
+                    acc[11][l] += t * i;
+                }
+            }
+            for l in 0..LANES.min(self.bw.saturating_sub(c)) {
+                s.add_column(std::array::from_fn(|k| f64::from(acc[k][l])));
+            }
+        }
+        s
+    }
 }
 
 /// The sums one ECC step needs (image value i, its gradient g, template t).
@@ -247,35 +496,20 @@ struct Sums {
 }
 
 impl Sums {
-    #[inline(always)]
-    fn add(&mut self, i: f64, gx: f64, gy: f64, t: f64) {
-        self.i += i;
-        self.ii += i * i;
-        self.gx += gx;
-        self.gy += gy;
-        self.gxx += gx * gx;
-        self.gxy += gx * gy;
-        self.gyy += gy * gy;
-        self.gx_i += gx * i;
-        self.gy_i += gy * i;
-        self.gx_t += gx * t;
-        self.gy_t += gy * t;
-        self.t_i += t * i;
-    }
-
-    fn merge(&mut self, o: &Sums) {
-        self.i += o.i;
-        self.ii += o.ii;
-        self.gx += o.gx;
-        self.gy += o.gy;
-        self.gxx += o.gxx;
-        self.gxy += o.gxy;
-        self.gyy += o.gyy;
-        self.gx_i += o.gx_i;
-        self.gy_i += o.gy_i;
-        self.gx_t += o.gx_t;
-        self.gy_t += o.gy_t;
-        self.t_i += o.t_i;
+    /// Adds one column's sums, in the order of the fields.
+    fn add_column(&mut self, c: [f64; SUMS]) {
+        self.i += c[0];
+        self.ii += c[1];
+        self.gx += c[2];
+        self.gy += c[3];
+        self.gxx += c[4];
+        self.gxy += c[5];
+        self.gyy += c[6];
+        self.gx_i += c[7];
+        self.gy_i += c[8];
+        self.gx_t += c[9];
+        self.gy_t += c[10];
+        self.t_i += c[11];
     }
 
     /// The ECC update of the translation (Evangelidis and Psarakis 2008,
@@ -331,6 +565,224 @@ mod tests {
             let at: f64 = w.iter().zip(&ramp).map(|(a, b)| a * b).sum();
             let slope: f64 = d.iter().zip(&ramp).map(|(a, b)| a * b).sum();
             assert!((at - f).abs() < 1e-12 && (slope - 1.0).abs() < 1e-12);
+        }
+    }
+
+    /// The 5x5 binomial blur of every pixel of `image` two pixels or more
+    /// from its border (0 on that ring), from its definition in f64.
+    fn blurred(image: GreyImage<'_>) -> Vec<f64> {
+        const K: [f64; 5] = [1.0, 4.0, 6.0, 4.0, 1.0];
+        let (w, h) = (image.width(), image.height());
+        let mut out = vec![0.0; w * h];
+        for y in 2..h - 2 {
+            for x in 2..w - 2 {
+                let mut s = 0.0;
+                for (b, kb) in K.iter().enumerate() {
+                    for (a, ka) in K.iter().enumerate() {
+                        s += ka * kb * f64::from(image.at(x + a - 2, y + b - 2));
+                    }
+                }
+                out[y * w + x] = s / 256.0;
+            }
+        }
+        out
+    }
+
+    /// The oracle: the correlation coefficient of the blurred template's
+    /// inside with the blurred image, cubic-interpolated with the template's
+    /// top-left at `p`, from the definitions in f64 (the 2-D 5x5 binomial,
+    /// the 4x4 interpolation taps, Pearson's coefficient), none of the
+    /// refinement's passes, lanes or sums.
+    fn correlation_of_blurred(
+        t_blur: &[f64],
+        tw: usize,
+        th: usize,
+        i_blur: &[f64],
+        iw: usize,
+        p: [f64; 2],
+    ) -> f64 {
+        let (mut t, mut i) = (Vec::new(), Vec::new());
+        for v in 2..th - 2 {
+            for u in 2..tw - 2 {
+                t.push(t_blur[v * tw + u]);
+                let (x, y) = (p[0] + u as f64, p[1] + v as f64);
+                let (ix, iy) = (x.floor(), y.floor());
+                let (wx, _) = cubic_weights(x - ix);
+                let (wy, _) = cubic_weights(y - iy);
+                let mut sum = 0.0;
+                for (b, wb) in wy.iter().enumerate() {
+                    for (a, wa) in wx.iter().enumerate() {
+                        let (px, py) = (ix as usize + a - 1, iy as usize + b - 1);
+                        sum += wa * wb * i_blur[py * iw + px];
+                    }
+                }
+                i.push(sum);
+            }
+        }
+        let n = t.len() as f64;
+        let (mt, mi) = (t.iter().sum::<f64>() / n, i.iter().sum::<f64>() / n);
+        let (mut ti, mut tt, mut ii) = (0.0, 0.0, 0.0);
+        for (a, b) in t.iter().zip(&i) {
+            ti += (a - mt) * (b - mi);
+            tt += (a - mt) * (a - mt);
+            ii += (b - mi) * (b - mi);
+        }
+        ti / (tt * ii).sqrt()
+    }
+
+    /// The oracle's maximum within `reach` px of `around`: nested grid
+    /// searches of steps 0.05, 0.005 and 0.0005 px.
+    fn oracle_maximum(
+        image: GreyImage<'_>,
+        template: &Template,
+        around: [f64; 2],
+        reach: f64,
+    ) -> [f64; 2] {
+        let (tw, th) = (template.width(), template.height());
+        let t_view = GreyImage::new(tw, th, template.pixels()).unwrap();
+        let (t_blur, i_blur) = (blurred(t_view), blurred(image));
+        let mut best = around;
+        let mut half = reach;
+        for step in [0.05, 0.005, 0.0005] {
+            let centre = best;
+            let steps = (half / step).round() as i32;
+            let mut best_score = f64::NEG_INFINITY;
+            for j in -steps..=steps {
+                for i in -steps..=steps {
+                    let p = [
+                        centre[0] + f64::from(i) * step,
+                        centre[1] + f64::from(j) * step,
+                    ];
+                    let score = correlation_of_blurred(&t_blur, tw, th, &i_blur, image.width(), p);
+                    if score > best_score {
+                        (best, best_score) = (p, score);
+                    }
+                }
+            }
+            half = step;
+        }
+        best
+    }
+
+    /// A dark disc of radius 9.3 px by area coverage (8x8 samples a pixel)
+    /// on a shaded background with +-2 grey noise, centred at `centre`.
+    fn disc_scene(w: usize, h: usize, centre: [f64; 2], seed: u64) -> Vec<u8> {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+        let mut noise = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) % 5) as f64 - 2.0
+        };
+        (0..w * h)
+            .map(|k| {
+                let (x, y) = ((k % w) as f64, (k / w) as f64);
+                let mut inside = 0u32;
+                for sy in 0..8 {
+                    for sx in 0..8 {
+                        let dx = x - 0.5 + (f64::from(sx) + 0.5) / 8.0 - centre[0];
+                        let dy = y - 0.5 + (f64::from(sy) + 0.5) / 8.0 - centre[1];
+                        inside += u32::from(dx * dx + dy * dy <= 9.3 * 9.3);
+                    }
+                }
+                let cover = f64::from(inside) / 64.0;
+                let light = 180.0 + 0.3 * x - 0.2 * y;
+                (light * (1.0 - cover) + 25.0 * cover + noise()).round() as u8
+            })
+            .collect()
+    }
+
+    /// Against the oracle's maximum of the correlation coefficient, on a
+    /// rendered disc at fractions 0.1 to 0.9 (the template the disc at a
+    /// whole pixel), on a smooth pattern with a gain and an offset, and on
+    /// a template cut from the image itself: the refinement's position is
+    /// the oracle's within 2e-3 px (its own stopping step is 1e-3 px, the
+    /// oracle's grid 5e-4 px).
+    #[test]
+    fn finds_the_oracle_maximum_of_the_correlation() {
+        let (w, h) = (60, 56);
+        let t_pixels = disc_scene(32, 32, [15.5, 15.5], 1);
+        let template = Template::new(32, 32, t_pixels, [15.5, 15.5]).unwrap();
+        let mut scratch = SubpixelScratch::default();
+        let mut cases = Vec::new();
+        for (k, f) in [0.1, 0.3, 0.5, 0.7, 0.9].into_iter().enumerate() {
+            let centre = [29.0 + f, 27.0 + 0.8 * f];
+            cases.push((disc_scene(w, h, centre, 10 + k as u64), centre));
+        }
+        let mut worst = 0.0f64;
+        for (pixels, centre) in &cases {
+            let image = GreyImage::new(w, h, pixels).unwrap();
+            let truth = [centre[0] - 15.5, centre[1] - 15.5];
+            let start = [truth[0].round() + 0.2, truth[1].round() - 0.3];
+            let got = refine_by_correlation(image, &template, start, &mut scratch).unwrap();
+            let want = oracle_maximum(image, &template, start, 0.8);
+            for a in 0..2 {
+                worst = worst.max((got[a] - want[a]).abs());
+                assert!((got[a] - want[a]).abs() < 2e-3, "{got:?} {want:?}");
+            }
+        }
+        // A texture, the template cut from it: the maximum is where it was
+        // cut (correlation 1), from a start off by a third of a pixel.
+        let texture: Vec<u8> = (0..w * h)
+            .map(|k| {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                (120.0
+                    + 50.0 * (u * 0.41).sin() * (v * 0.23 + 1.0).cos()
+                    + 20.0 * (u * v * 0.01).sin())
+                .round() as u8
+            })
+            .collect();
+        let image = GreyImage::new(w, h, &texture).unwrap();
+        let cut = Template::cut(image, [30.5, 27.5], 24, 20).unwrap();
+        let top_left = [30.5 - cut.centre()[0], 27.5 - cut.centre()[1]];
+        let start = [top_left[0] + 0.33, top_left[1] - 0.31];
+        let got = refine_by_correlation(image, &cut, start, &mut scratch).unwrap();
+        let want = oracle_maximum(image, &cut, start, 0.8);
+        for a in 0..2 {
+            worst = worst.max((got[a] - want[a]).abs());
+            assert!((got[a] - want[a]).abs() < 2e-3, "{got:?} {want:?}");
+            assert!(
+                (want[a] - top_left[a]).abs() < 1e-3,
+                "{want:?} {top_left:?}"
+            );
+        }
+        println!("largest distance from the oracle's maximum: {worst:.5} px");
+    }
+
+    /// The AVX2 build of the lanes computes exactly what the portable one
+    /// does (the same f32 operations in the same order), and a scratch that
+    /// is handed another template makes that template's data again: the
+    /// same answers, bit for bit, as fresh scratch.
+    #[test]
+    fn the_portable_and_avx2_lanes_agree_and_the_kept_template_follows_the_template() {
+        let (w, h) = (60, 56);
+        let pixels = disc_scene(w, h, [29.37, 27.71], 3);
+        let image = GreyImage::new(w, h, &pixels).unwrap();
+        let disc =
+            Template::new(32, 32, disc_scene(32, 32, [15.5, 15.5], 1), [15.5, 15.5]).unwrap();
+        let cut = Template::cut(image, [30.0, 28.0], 20, 18).unwrap();
+        let start_disc = [14.0, 12.0];
+        let start_cut = [30.0 - cut.centre()[0] + 0.3, 28.0 - cut.centre()[1] - 0.2];
+        let fresh = |t: &Template, start: [f64; 2], portable: bool| {
+            let mut s = SubpixelScratch {
+                portable,
+                ..SubpixelScratch::default()
+            };
+            refine_by_correlation(image, t, start, &mut s).unwrap()
+        };
+        let mut kept = SubpixelScratch::default();
+        for _ in 0..2 {
+            for (t, start) in [(&disc, start_disc), (&cut, start_cut)] {
+                let p = refine_by_correlation(image, t, start, &mut kept).unwrap();
+                assert_eq!(p, fresh(t, start, false));
+            }
+        }
+        if !SubpixelScratch::default().avx2() {
+            println!("skipped the AVX2 comparison: this CPU (or target) has no AVX2");
+            return;
+        }
+        for (t, start) in [(&disc, start_disc), (&cut, start_cut)] {
+            assert_eq!(fresh(t, start, true), fresh(t, start, false));
         }
     }
 
