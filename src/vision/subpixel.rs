@@ -554,6 +554,238 @@ impl Sums {
 mod tests {
     use super::*;
 
+    /// The refinement as it was written before the kept template data and
+    /// the lanes, the oracle of [`matches_the_straightforward_refinement`]:
+    /// the template and the region blurred every call by the 5-tap filter
+    /// in f32, the interpolation pixel by pixel in f32, every sum in f64.
+    fn refine_straightforward(
+        image: GreyImage<'_>,
+        template: &Template,
+        start: [f64; 2],
+    ) -> Option<[f64; 2]> {
+        const BLUR: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+        fn blur_valid(w: usize, h: usize, source: impl Fn(usize, usize) -> f32) -> Vec<f32> {
+            let full_h = h + 2 * BLUR_REACH;
+            let mut rows_tmp = vec![0.0f32; w * full_h];
+            for r in 0..full_h {
+                for u in 0..w {
+                    rows_tmp[r * w + u] = (0..5).map(|k| BLUR[k] * source(u + k, r)).sum();
+                }
+            }
+            let mut out = vec![0.0f32; w * h];
+            for v in 0..h {
+                for u in 0..w {
+                    out[v * w + u] = (0..5).map(|k| BLUR[k] * rows_tmp[(v + k) * w + u]).sum();
+                }
+            }
+            out
+        }
+        let (tw, th) = (template.width(), template.height());
+        if tw < 8 || th < 8 || !(start[0].is_finite() && start[1].is_finite()) {
+            return None;
+        }
+        let (bw, bh) = (tw - 2 * BLUR_REACH, th - 2 * BLUR_REACH);
+        let t = template.pixels();
+        let t_blur = blur_valid(bw, bh, |u, v| f32::from(t[v * tw + u]));
+        let n = (bw * bh) as f64;
+        let t_mean = t_blur.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+        let (sx, sy) = (start[0].floor(), start[1].floor());
+        let (x0, y0) = (sx - 1.0 - BLUR_REACH as f64, sy - 1.0 - BLUR_REACH as f64);
+        let (region_w, region_h) = (tw + 3, th + 3);
+        if x0 < 0.0
+            || y0 < 0.0
+            || x0 + (region_w + 2 * BLUR_REACH) as f64 > image.width() as f64
+            || y0 + (region_h + 2 * BLUR_REACH) as f64 > image.height() as f64
+        {
+            return None;
+        }
+        let (x0, y0) = (x0 as usize, y0 as usize);
+        let region = blur_valid(region_w, region_h, |u, v| {
+            f32::from(image.at(x0 + u, y0 + v))
+        });
+        let origin = [(x0 + BLUR_REACH) as f64, (y0 + BLUR_REACH) as f64];
+        let mut p = start;
+        for _ in 0..MAX_ITERATIONS {
+            let q = [
+                p[0] + BLUR_REACH as f64 - origin[0],
+                p[1] + BLUR_REACH as f64 - origin[1],
+            ];
+            let (ix, iy) = (q[0].floor(), q[1].floor());
+            if ix < 1.0
+                || iy < 1.0
+                || ix as usize + bw + 2 > region_w
+                || iy as usize + bh + 2 > region_h
+            {
+                return None;
+            }
+            let (ix, iy) = (ix as usize, iy as usize);
+            let (wx, dwx) = cubic_weights(q[0] - ix as f64);
+            let (wy, dwy) = cubic_weights(q[1] - iy as f64);
+            let (wx, dwx) = (wx.map(|w| w as f32), dwx.map(|w| w as f32));
+            let (wy, dwy) = (wy.map(|w| w as f32), dwy.map(|w| w as f32));
+            let rows = bh + 3;
+            let (mut value, mut dx) = (vec![0.0f32; rows * bw], vec![0.0f32; rows * bw]);
+            for r in 0..rows {
+                let row = &region[(iy + r - 1) * region_w + ix - 1..];
+                for u in 0..bw {
+                    let px = [row[u], row[u + 1], row[u + 2], row[u + 3]];
+                    value[r * bw + u] =
+                        wx[0] * px[0] + wx[1] * px[1] + wx[2] * px[2] + wx[3] * px[3];
+                    dx[r * bw + u] =
+                        dwx[0] * px[0] + dwx[1] * px[1] + dwx[2] * px[2] + dwx[3] * px[3];
+                }
+            }
+            let mut s = Sums::default();
+            for v in 0..bh {
+                let tap = |buf: &[f32], w: &[f32; 4], u: usize| {
+                    w[0] * buf[v * bw + u]
+                        + w[1] * buf[(v + 1) * bw + u]
+                        + w[2] * buf[(v + 2) * bw + u]
+                        + w[3] * buf[(v + 3) * bw + u]
+                };
+                for u in 0..bw {
+                    let i = f64::from(tap(&value, &wy, u));
+                    let gx = f64::from(tap(&dx, &wy, u));
+                    let gy = f64::from(tap(&value, &dwy, u));
+                    let t = f64::from(t_blur[v * bw + u]);
+                    s.add_column([
+                        i,
+                        i * i,
+                        gx,
+                        gy,
+                        gx * gx,
+                        gx * gy,
+                        gy * gy,
+                        gx * i,
+                        gy * i,
+                        gx * t,
+                        gy * t,
+                        t * i,
+                    ]);
+                }
+            }
+            let step = s.ecc_step(n, t_mean)?;
+            p = [p[0] + step[0], p[1] + step[1]];
+            if (p[0] - start[0]).abs() > MAX_MOVE_PX || (p[1] - start[1]).abs() > MAX_MOVE_PX {
+                return None;
+            }
+            if step[0].abs() < CONVERGED_PX && step[1].abs() < CONVERGED_PX {
+                return Some(p);
+            }
+        }
+        None
+    }
+
+    /// Against the refinement as it was written first
+    /// ([`refine_straightforward`]), on 120 seeded scenes: a disc (sampled at
+    /// 4x4 points a pixel) or a smooth texture, moved by up to 3 px in each
+    /// axis, under a gain and an offset (dark, middle and bright up to
+    /// clipping at 255), with +-1 grey noise; templates of 8 to 40 px a
+    /// side, not all square, cut from the unmoved pattern; starts up to half
+    /// a pixel off. Both give a position and the two are within
+    /// `TOLERANCE_PX` (the largest difference measured is 1.1e-5 px: the f32
+    /// lanes and the kept data change the sums by rounding only, and both
+    /// stop at the same step under `CONVERGED_PX`); both refuse a start
+    /// too near the border.
+    #[test]
+    fn matches_the_straightforward_refinement() {
+        const TOLERANCE_PX: f64 = 1e-4;
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut scratch = SubpixelScratch::default();
+        let mut worst = 0.0f64;
+        for case in 0..120 {
+            let (w, h) = (72usize, 64usize);
+            let (tw, th) = match case % 5 {
+                0 => (32, 32),
+                1 => (8, 8),
+                2 => (40, 24),
+                3 => (17, 29),
+                _ => (24, 20),
+            };
+            let shift = [uniform() * 6.0 - 3.0, uniform() * 6.0 - 3.0];
+            let (gain, offset) = match case % 3 {
+                0 => (1.0, 0.0),
+                1 => (0.3, 3.0),
+                _ => (0.6, 120.0),
+            };
+            // A disc of about the tracker's proportion to its template.
+            let radius = 0.35 * tw.min(th) as f64 + 0.5;
+            let pattern = |x: f64, y: f64| {
+                if case % 2 == 0 {
+                    let (dx, dy) = (x - 35.3, y - 31.7);
+                    if dx * dx + dy * dy < radius * radius {
+                        30.0
+                    } else {
+                        200.0 + 0.2 * x
+                    }
+                } else {
+                    120.0
+                        + 50.0 * (x * 0.41).sin() * (y * 0.23 + 1.0).cos()
+                        + 30.0 * (x * y * 0.013).sin()
+                }
+            };
+            // The template from the unshifted pattern (a disc sampled at
+            // 4x4 points a pixel: smooth enough to interpolate), the image
+            // the pattern moved by `shift`, with +-1 grey noise.
+            let sample = |x: f64, y: f64| {
+                let mut s = 0.0;
+                for b in 0..4 {
+                    for a in 0..4 {
+                        s += pattern(
+                            x - 0.375 + 0.25 * f64::from(a),
+                            y - 0.375 + 0.25 * f64::from(b),
+                        );
+                    }
+                }
+                s / 16.0
+            };
+            let (tx, ty) = (35 - tw / 2, 32 - th / 2);
+            let t: Vec<u8> = (0..tw * th)
+                .map(|k| sample((tx + k % tw) as f64, (ty + k / tw) as f64).round() as u8)
+                .collect();
+            let pixels: Vec<u8> = (0..w * h)
+                .map(|k| {
+                    let (x, y) = ((k % w) as f64, (k / w) as f64);
+                    let noise = (uniform() * 3.0).floor() - 1.0;
+                    (gain * sample(x - shift[0], y - shift[1]) + offset + noise)
+                        .round()
+                        .clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            let image = GreyImage::new(w, h, &pixels).unwrap();
+            let template = Template::new(tw, th, t, [0.0, 0.0]).unwrap();
+            let truth = [tx as f64 + shift[0], ty as f64 + shift[1]];
+            let start = [truth[0] + uniform() - 0.5, truth[1] + uniform() - 0.5];
+            let got = refine_by_correlation(image, &template, start, &mut scratch);
+            let want = refine_straightforward(image, &template, start);
+            match (got, want) {
+                (Some(g), Some(o)) => {
+                    for a in 0..2 {
+                        worst = worst.max((g[a] - o[a]).abs());
+                        assert!(
+                            (g[a] - o[a]).abs() < TOLERANCE_PX,
+                            "case {case}: {g:?} against {o:?}"
+                        );
+                    }
+                }
+                _ => panic!("case {case}: {got:?} against {want:?}"),
+            }
+            let near_border = [1.5, h as f64 - th as f64 - 1.5];
+            assert_eq!(
+                refine_by_correlation(image, &template, near_border, &mut scratch),
+                None
+            );
+            assert_eq!(refine_straightforward(image, &template, near_border), None);
+        }
+        println!("largest difference from the straightforward refinement: {worst:.2e} px");
+    }
+
     #[test]
     fn cubic_weights_sum_to_one_and_interpolate() {
         for f in [0.0, 0.25, 0.5, 0.9] {
