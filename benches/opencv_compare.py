@@ -146,6 +146,7 @@ def main():
                 median_of(lambda o, r: r["cold_micros"]),
                 median_of(lambda o, r: o),
                 max(r["search_micros"] / o for o, r in rounds),
+                max(r["micros"] / o for o, r in rounds),
                 same, report["score"], best, report["cross_term"],
             ))
     load_after = os.getloadavg()
@@ -156,12 +157,12 @@ def main():
           f"{load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} after")
     print()
     print("| search area | OpenCV | project, search | ratio | worst round | cross term "
-          "| project, search + sub-pixel | ratio | (cold) | same peak |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for (w, h, search, ratio, ours, ours_ratio, cold, theirs, worst, same, s_ours, s_cv,
-         cross) in rows:
+          "| project, search + sub-pixel | ratio | worst round | (cold) | same peak |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for (w, h, search, ratio, ours, ours_ratio, cold, theirs, worst, ours_worst, same, s_ours,
+         s_cv, cross) in rows:
         print(f"| {w}x{h} | {theirs:,.0f} us | {search:,.0f} us | {ratio:.2f} | {worst:.2f} "
-              f"| {cross} | {ours:,.0f} us | {ours_ratio:.2f} | {cold:,.0f} us "
+              f"| {cross} | {ours:,.0f} us | {ours_ratio:.2f} | {ours_worst:.2f} | {cold:,.0f} us "
               f"| {'yes' if same else 'NO'} ({s_ours:.4f} / {s_cv:.4f}) |")
 
 

@@ -582,9 +582,10 @@ pub(crate) fn best_of(map: &crate::vision::ncc::ScoreMap, template: &Template) -
 ///
 /// Not the tracker's: on the simulator's frames, whose disc is sampled at
 /// pixel centres only (aliased), tests/vision_truth.rs measured with it an
-/// unoccluded tracking median of 0.144 px (the fit: 0.106 px in the README)
-/// though detection medians of 0.10 px (the fit: 0.11 to 0.13); the
-/// tracker and the detector keep the fit.
+/// unoccluded tracking median of 0.163 px (the fit: 0.106 px) though an
+/// occluded one of 0.179 px (the fit: 0.232), and a detection median of
+/// 0.173 px (the fit: 0.124; docs/vision.md); the tracker and the detector
+/// keep the fit.
 pub fn best_of_refined(
     image: GreyImage<'_>,
     map: &crate::vision::ncc::ScoreMap,
