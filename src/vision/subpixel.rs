@@ -470,9 +470,8 @@ impl Pass<'_> {
                     acc[11][l] += t * i;
                 }
             }
-            for l in 0..LANES.min(self.bw.saturating_sub(c)) {
-                s.add_column(std::array::from_fn(|k| f64::from(acc[k][l])));
-            }
+            (0..LANES.min(self.bw.saturating_sub(c)))
+                .for_each(|l| s.add_column(std::array::from_fn(|k| f64::from(acc[k][l]))));
         }
         s
     }
