@@ -21,7 +21,8 @@ const NOISE_TABLE_LEN: usize = 1 << 14;
 pub struct Renderer {
     pub(crate) width: u32,
     pub(crate) height: u32,
-    pub(crate) intrinsics: Intrinsics,
+    /// The camera as it really is (lens and mount): the rays are its.
+    model: CameraModel,
     rays: Vec<Vector3<f64>>,
     target_cos_radius: f64,
     target_grey: f64,
@@ -115,7 +116,7 @@ impl Renderer {
         Renderer {
             width,
             height,
-            intrinsics: model.intrinsics,
+            model,
             rays,
             target_cos_radius: target_radius_deg.to_radians().cos(),
             target_grey: f64::from(target_grey),
@@ -123,6 +124,19 @@ impl Renderer {
             exposure_sum: Vec::new(),
             background_cache: None,
         }
+    }
+
+    /// The pixel a head-frame direction is drawn at from `pose` (distorted
+    /// and rotated as the rays are: what the truth of a frame must say);
+    /// `None` behind the camera.
+    pub(crate) fn pixel_of(&self, pose: &CameraPose, direction: &Vector3<f64>) -> Option<[f64; 2]> {
+        let ray = pose.to_camera(direction);
+        if self.model.distortion.is_none() && self.model.mount.is_identity() {
+            // The pinhole's own arithmetic: the truth of configurations
+            // without distortion or mount stays byte-identical.
+            return self.model.intrinsics.project(&ray);
+        }
+        self.model.project(&ray)
     }
 
     /// Renders one frame into `out` (resized to width * height).
@@ -246,7 +260,7 @@ fn noise_index(frame_key: u64, pixel: usize) -> usize {
 mod tests {
     use super::*;
     use crate::config::RingRegions;
-    use crate::vision::geometry::direction;
+    use crate::vision::geometry::{CameraMount, direction};
 
     fn renderer(noise: f64) -> Renderer {
         let intrinsics = Intrinsics {
@@ -280,7 +294,7 @@ mod tests {
             &mut ChaCha8Rng::seed_from_u64(0),
             &mut frame,
         );
-        let expected = r.intrinsics.project(&pose.to_camera(&target)).unwrap();
+        let expected = r.pixel_of(&pose, &target).unwrap();
         let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
         for (i, &g) in frame.iter().enumerate() {
             if g < 40 {
@@ -358,6 +372,196 @@ mod tests {
             &mut again,
         );
         assert_eq!(same, again);
+    }
+
+    /// The camera of `config/bring-up/`: the default lens, rotated on its
+    /// unit by roll 2.0, pitch -1.5 and yaw 2.5 degrees.
+    fn rotated_camera() -> CameraModel {
+        CameraModel {
+            mount: CameraMount {
+                roll_deg: 2.0,
+                pitch_deg: -1.5,
+                yaw_deg: 2.5,
+            },
+            ..CameraModel::pinhole(INTRINSICS)
+        }
+    }
+
+    const INTRINSICS: Intrinsics = Intrinsics {
+        fx_px: 439.6,
+        fy_px: 439.6,
+        cx_px: 159.5,
+        cy_px: 119.5,
+    };
+    /// The manual's unit: 185.1428 arc-seconds per position.
+    const DEG_PER_POS: f64 = 185.1428 / 3600.0;
+    const MOUNT_YAW_DEG: f64 = -90.0;
+
+    /// Unit poses (pan, tilt, degrees) and target directions relative to
+    /// them (azimuth, elevation offsets, degrees) spread over the view.
+    const POSES: [(f64, f64); 5] = [
+        (44.0, 0.0),
+        (47.5, 0.3),
+        (30.0, -12.0),
+        (52.0, 18.0),
+        (-20.0, 28.0),
+    ];
+    const OFFSETS: [(f64, f64); 5] = [
+        (0.0, 0.0),
+        (3.0, -1.0),
+        (-8.0, 5.0),
+        (12.0, 9.0),
+        (-15.0, -10.0),
+    ];
+
+    /// The target's angles the tracker takes from a detection at `pixel` of a
+    /// frame exposed at `pose`, positions (the conversion `control::tracking`
+    /// runs on every detection).
+    fn tracker_angles_pos(model: &CameraModel, pose: &CameraPose, pixel: [f64; 2]) -> [f64; 2] {
+        let m = model.measured_errors(pixel[0], pixel[1]).unwrap();
+        let detection = crate::messages::Detection {
+            x_px: pixel[0],
+            y_px: pixel[1],
+            area_px: 0,
+            delta_psi_deg: m.delta_psi_deg,
+            delta_theta_deg: m.delta_theta_deg,
+            score: None,
+        };
+        let head_pos = [pose.pan_deg / DEG_PER_POS, pose.tilt_deg / DEG_PER_POS];
+        crate::control::tracking::target_angles_pos(&detection, head_pos, DEG_PER_POS)
+    }
+
+    /// The unit's angles that centre a head-frame direction, degrees.
+    fn truth_deg(target: &Vector3<f64>) -> [f64; 2] {
+        let (az, el) = crate::vision::geometry::azimuth_elevation(target);
+        [crate::config::wrap_deg(az - MOUNT_YAW_DEG), el]
+    }
+
+    fn pose(pan_deg: f64, tilt_deg: f64) -> CameraPose {
+        CameraPose {
+            mount_yaw_deg: MOUNT_YAW_DEG,
+            pan_deg,
+            tilt_deg,
+        }
+    }
+
+    #[test]
+    fn a_calibrated_rotated_camera_gives_the_tracker_the_true_target_angles() {
+        // Where the rotated camera draws a target, the calibrated model and
+        // the tracker's conversion turn back into the unit's angles of the
+        // target: the renderer and the tracker agree on the rotation.
+        let (truth, calibrated) = (rotated_camera(), rotated_camera());
+        let r = Renderer::with_model(320, 240, truth, 1.5, 15, 0.0, 1).unwrap();
+        let mut worst = 0.0f64;
+        for (pan, tilt) in POSES {
+            let pose = pose(pan, tilt);
+            for (daz, del) in OFFSETS {
+                let target = pose.to_head(&direction(daz, del));
+                let pixel = r.pixel_of(&pose, &target).unwrap();
+                let angles = tracker_angles_pos(&calibrated, &pose, pixel);
+                let want = truth_deg(&target);
+                for k in 0..2 {
+                    worst = worst.max((angles[k] * DEG_PER_POS - want[k]).abs());
+                }
+            }
+        }
+        assert!(worst < 1e-9, "worst {worst:e} deg");
+        // Read as a straight camera's, the same pixel is off by about the
+        // mount's angles (the camera turned left and down sees the unit's
+        // line of sight right and up): the mount does enter the conversion.
+        let pose = pose(44.0, 0.0);
+        let target = pose.to_head(&direction(0.0, 0.0));
+        let pixel = r.pixel_of(&pose, &target).unwrap();
+        let straight = tracker_angles_pos(&CameraModel::pinhole(INTRINSICS), &pose, pixel);
+        let off = [straight[0] * DEG_PER_POS - 44.0, straight[1] * DEG_PER_POS];
+        assert!(
+            (off[0] + 2.5).abs() < 0.1 && (off[1] - 1.5).abs() < 0.1,
+            "{off:?}"
+        );
+    }
+
+    #[test]
+    fn the_tracker_reads_a_rotated_cameras_frames_as_well_as_a_straight_ones() {
+        // Rendered (sensor noise 3 grey levels) and found by the tracker's
+        // vision: the rotated, calibrated camera's angles are as close to the
+        // truth as a straight camera's, within the vision's sub-pixel error.
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        let bg = Background::new(1, 1.5, &ring);
+        let worst = |model: CameraModel| {
+            let mut r = Renderer::with_model(320, 240, model, 1.5, 15, 3.0, 1).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let mut frame = Vec::new();
+            let mut worst = 0.0f64;
+            for (pan, tilt) in POSES {
+                let pose = pose(pan, tilt);
+                for (daz, del) in &OFFSETS[..3] {
+                    let target = pose.to_head(&direction(*daz, *del));
+                    r.render(&pose, Some(target), &bg, &mut rng, &mut frame);
+                    let mut vision = crate::vision::target::TargetVision::new(
+                        model,
+                        crate::vision::target::TargetVisionSettings::default(),
+                    )
+                    .unwrap();
+                    let image = crate::vision::image::GreyImage::new(320, 240, &frame).unwrap();
+                    let found = vision.step(image).detection.unwrap();
+                    let angles = tracker_angles_pos(&model, &pose, [found.x_px, found.y_px]);
+                    let want = truth_deg(&target);
+                    for k in 0..2 {
+                        worst = worst.max((angles[k] * DEG_PER_POS - want[k]).abs());
+                    }
+                }
+            }
+            worst
+        };
+        let (rotated, straight) = (
+            worst(rotated_camera()),
+            worst(CameraModel::pinhole(INTRINSICS)),
+        );
+        assert!(
+            rotated < 0.03 && straight < 0.03,
+            "rotated {rotated} deg, straight {straight} deg"
+        );
+    }
+
+    #[test]
+    fn the_truth_pixel_of_a_rotated_camera_is_where_it_draws_the_target() {
+        let mut r = Renderer::with_model(320, 240, rotated_camera(), 1.5, 15, 0.0, 1).unwrap();
+        let ring = RingRegions {
+            count: 10,
+            elevation_deg: 0.0,
+        };
+        let bg = Background::new(1, 1.5, &ring);
+        let pose = pose(44.0, 0.0);
+        let target = pose.to_head(&direction(0.0, 0.0));
+        let mut frame = Vec::new();
+        r.render(
+            &pose,
+            Some(target),
+            &bg,
+            &mut ChaCha8Rng::seed_from_u64(0),
+            &mut frame,
+        );
+        let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
+        for (i, &g) in frame.iter().enumerate() {
+            if g < 40 {
+                n += 1.0;
+                su += (i % 320) as f64;
+                sv += (i / 320) as f64;
+            }
+        }
+        let [u, v] = r.pixel_of(&pose, &target).unwrap();
+        assert!(n > 100.0);
+        assert!(
+            (su / n - u).abs() < 0.5 && (sv / n - v).abs() < 0.5,
+            "{} {} vs {u} {v}",
+            su / n,
+            sv / n
+        );
+        // 2.5 degrees of yaw and 1.5 of pitch from the image centre.
+        assert!(u > 159.5 + 15.0 && v < 119.5 - 8.0, "{u} {v}");
     }
 
     #[test]

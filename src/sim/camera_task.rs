@@ -213,7 +213,7 @@ impl SimCameraTask {
         let target = truth.target_deg.map(|(azimuth_deg, elevation_deg)| {
             let pixel = truth
                 .target_direction()
-                .and_then(|d| self.renderer.intrinsics.project(&truth.pose.to_camera(&d)))
+                .and_then(|d| self.renderer.pixel_of(&truth.pose, &d))
                 .filter(|p| {
                     p[0] >= 0.0
                         && p[1] >= 0.0
