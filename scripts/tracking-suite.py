@@ -4,6 +4,8 @@ and the byte-level emulator in virtual time).
 
   scripts/tracking-suite.py search   [--jobs N]  PID gain search on the training set
   scripts/tracking-suite.py compare  [--jobs N]  held-out suite x plant grid, MPC against PID
+  scripts/tracking-suite.py seeds    [--jobs N] [--seeds N] SCENARIO...
+                                                 one scenario's figures over seeds 1..N
 
 The training set is the seed's runs of 7.3 (config/tracking/*.toml: the
 sinusoids and constant accelerations); the held-out suite
@@ -13,6 +15,10 @@ nominal plant (ties: the lower mean RMS pursuit error) and prints the ranking;
 `compare` runs both laws with the gains of config/default.toml on every
 held-out scenario and plant, and prints a Markdown table.
 
+`seeds` runs each scenario as it is but for its `seed` (the sensor noise): a
+scenario near the edge of what the unit can follow turns on the noise, and one
+seed's figure says little about a change (docs/bring-up.md).
+
 Set CHAMELEON to the binary (default target/release/chameleon).
 """
 
@@ -21,8 +27,11 @@ import concurrent.futures
 import itertools
 import json
 import os
+import re
+import statistics
 import subprocess
 import sys
+import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.environ.get("CHAMELEON", os.path.join(ROOT, "target/release/chameleon"))
@@ -113,14 +122,49 @@ def compare(jobs):
     print(f"\nMPC at least as long in the window on {wins} of {len(names) * len(PLANTS)} runs")
 
 
+def seeds(jobs, count, scenarios):
+    print(f"seeds 1..{count}, each scenario as it is but for its seed")
+    print("| scenario | seed 1 in window | mean in window | median | range | losses (all runs) "
+          "| mean RMS pursuit error deg |")
+    print("|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for scenario in scenarios:
+            with open(scenario) as f:
+                text = f.read()
+            if not re.search(r"^seed = \d+$", text, flags=re.M):
+                sys.exit(f"{scenario}: no `seed = N` line to vary")
+            paths = []
+            for seed in range(1, count + 1):
+                path = os.path.join(tmp, f"{os.path.basename(scenario)}.{seed}.toml")
+                with open(path, "w") as f:
+                    f.write(re.sub(r"^seed = \d+$", f"seed = {seed}", text, flags=re.M))
+                paths.append(path)
+            with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
+                runs = list(pool.map(lambda p: run(p, []), paths))
+            window = [r["in_window"] for r in runs]
+            print(f"| {os.path.relpath(os.path.abspath(scenario), ROOT)} | {window[0]:.1%} "
+                  f"| {statistics.mean(window):.1%} | {statistics.median(window):.1%} "
+                  f"| {min(window):.1%} .. {max(window):.1%} | {sum(r['losses'] for r in runs)} "
+                  f"| {statistics.mean(r['rms_pursuit_error_deg'] for r in runs):.3f} |")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["search", "compare"])
+    parser.add_argument("what", choices=["search", "compare", "seeds"])
     parser.add_argument("--jobs", type=int, default=2)
-    args = parser.parse_args()
+    parser.add_argument("--seeds", type=int, default=40, help="seeds")
+    parser.add_argument("scenarios", nargs="*", help="seeds: the scenario files")
+    args = parser.parse_intermixed_args()
     if not os.path.exists(BIN):
         sys.exit(f"no binary at {BIN}: cargo build --release first (or set CHAMELEON)")
-    search(args.jobs) if args.what == "search" else compare(args.jobs)
+    if args.what == "seeds":
+        if not args.scenarios or args.seeds < 1:
+            sys.exit("seeds: name at least one scenario file, and --seeds 1 or more")
+        seeds(args.jobs, args.seeds, args.scenarios)
+    elif args.scenarios:
+        sys.exit(f"{args.what} takes no scenario files")
+    else:
+        search(args.jobs) if args.what == "search" else compare(args.jobs)
 
 
 if __name__ == "__main__":

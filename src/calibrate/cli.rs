@@ -1,19 +1,27 @@
 //! `chameleon calibrate --config FILE --side NAME`: the shell around the fit.
 //!
 //! It builds the grid of poses from the side's camera and unit (steps small enough that a
-//! patch stays in view over several poses, within the unit's tilt limits), drives the
-//! stage through it, fits, and prints the residuals, the parameters with their standard
-//! errors and the TOML to paste, or the reason the fit is refused (exit 1).
+//! patch stays in view over several poses, within the unit's limits), drives the stage
+//! through it (the simulated head, or a unit behind the serial driver: `unit`), fits, and
+//! prints the residuals, the parameters with their standard errors and the TOML to paste,
+//! or the reason the fit is refused (exit 1).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
 use super::fit::{Acceptance, Calibration, fit};
 use super::patches::PatchSettings;
 use super::sim::{SimStage, SpotScene, Stage, collect, grid, steps};
+use super::unit::{PolledCamera, RenderedCamera, RenderedPose, StageCamera, UnitStage};
 use crate::config::{CameraSource, Config, PtuPort, SideConfig};
+use crate::ptu::driver::link::SerialLink;
+use crate::ptu::driver::session::SessionSettings;
+use crate::ptu::emulator::core::EmulatorSettings;
+use crate::ptu::emulator::pty::PtyEmulator;
 use crate::vision::geometry::CameraMount;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -24,7 +32,7 @@ pub struct CalibrateArgs {
     /// The side to calibrate.
     #[arg(long, value_name = "NAME")]
     pub(crate) side: String,
-    /// Half-range of the pan grid, degrees.
+    /// Half-range of the pan grid, degrees (clipped to the unit's limits).
     #[arg(long, default_value_t = 30.0)]
     pub(crate) pan_half_deg: f64,
     /// Half-range of the tilt grid, degrees (clipped to the unit's limits).
@@ -51,53 +59,127 @@ fn poses_for(side: &SideConfig, args: &CalibrateArgs) -> Vec<super::fit::UnitPos
             .atan()
             .to_degrees();
     let deg = side.ptu.deg_per_pos();
-    let tilt_room =
-        (f64::from(-side.ptu.tilt_min_pos) * deg).min(f64::from(side.ptu.tilt_max_pos) * deg) - 1.0;
-    let tilt_half = args.tilt_half_deg.min(tilt_room).max(0.0);
+    // A degree inside the soft limits, which the driver enforces.
+    let room = |min: i32, max: i32| (f64::from(-min) * deg).min(f64::from(max) * deg) - 1.0;
+    let pan_half = args
+        .pan_half_deg
+        .min(room(side.ptu.pan_min_pos, side.ptu.pan_max_pos))
+        .max(0.0);
+    let tilt_half = args
+        .tilt_half_deg
+        .min(room(side.ptu.tilt_min_pos, side.ptu.tilt_max_pos))
+        .max(0.0);
     let count = |half: f64, fov: f64| ((2.0 * half / (fov / 5.0)).ceil() as usize + 1).max(2);
     grid(
-        &steps(args.pan_half_deg, count(args.pan_half_deg, hfov)),
+        &steps(pan_half, count(pan_half, hfov)),
         &steps(tilt_half, count(tilt_half, vfov)),
     )
 }
 
-/// The stage of a side: the simulated camera on the simulated unit. Driving a real unit
-/// and camera is not in this build (docs/bring-up.md says how to calibrate one meanwhile).
-fn stage_for(config: &Config, side: &SideConfig) -> anyhow::Result<Box<dyn Stage>> {
-    match (&side.camera.source, &side.ptu.port) {
-        (CameraSource::Sim, PtuPort::Sim | PtuPort::VirtualEmulator) => {
-            let mut truth = crate::vision::setup::camera_model(&side.camera);
-            if let Some([roll_deg, pitch_deg, yaw_deg]) = side.camera.sim_mount_deg {
-                truth.mount = CameraMount {
-                    roll_deg,
-                    pitch_deg,
-                    yaw_deg,
-                };
-            }
-            // Spots about a fortieth of the view across, a few dozen in any view.
-            let fov_deg = 2.0
-                * (f64::from(side.camera.lens.width_px) / (2.0 * side.camera.lens.fx_px))
-                    .atan()
-                    .to_degrees();
-            let sigma = fov_deg / 90.0;
-            let scene = SpotScene::random(3000, sigma, 8.0 * sigma, config.sim.seed);
-            let stage = SimStage::new(
-                scene,
-                &truth,
-                side.camera.lens.width_px,
-                side.camera.lens.height_px,
-                config.sim.camera.noise_std_grey,
-                config.sim.seed,
-            )
-            .with_context(|| format!("side.{}.camera: the lens cannot be simulated", side.name))?;
-            Ok(Box::new(stage))
-        }
-        _ => bail!(
-            "side.{}: calibrate drives the simulated head only in this build (camera source \
-             \"sim\", ptu port \"sim\"); for a real camera see docs/bring-up.md",
-            side.name
-        ),
+/// The simulated camera of a side (`camera.source = "sim"`): its configured lens, mounted
+/// as `sim_*_deg` say, in front of a static scene of spots.
+fn sim_camera(config: &Config, side: &SideConfig) -> anyhow::Result<SimStage> {
+    let mut truth = crate::vision::setup::camera_model(&side.camera);
+    if let Some([roll_deg, pitch_deg, yaw_deg]) = side.camera.sim_mount_deg {
+        truth.mount = CameraMount {
+            roll_deg,
+            pitch_deg,
+            yaw_deg,
+        };
     }
+    // Spots about a fortieth of the view across, a few dozen in any view.
+    let fov_deg = 2.0
+        * (f64::from(side.camera.lens.width_px) / (2.0 * side.camera.lens.fx_px))
+            .atan()
+            .to_degrees();
+    let sigma = fov_deg / 90.0;
+    let scene = SpotScene::random(3000, sigma, 8.0 * sigma, config.sim.seed);
+    SimStage::new(
+        scene,
+        &truth,
+        side.camera.lens.width_px,
+        side.camera.lens.height_px,
+        config.sim.camera.noise_std_grey,
+        config.sim.seed,
+    )
+    .with_context(|| format!("side.{}.camera: the lens cannot be simulated", side.name))
+}
+
+/// How long the unit stands still at a pose before its frame is taken: a camera on a
+/// stepper rings for a moment after the stop.
+const DWELL: Duration = Duration::from_millis(200);
+
+/// No frame from the camera within this after the unit stood still is an error.
+const FRAME_WAIT: Duration = Duration::from_secs(3);
+
+/// The stage of a side. The simulated unit (`ptu.port = "sim"`) with the simulated camera
+/// is a perfect rotation stage; any other unit is driven through the serial driver
+/// session (a device, or `"emulator"`: the emulated unit on a pty, in wall time), and its
+/// frames are the side's camera's: V4L2, or the simulated one rendered where the unit
+/// stands (the emulator's own angles, or the angles a unit on a device reports).
+fn stage_for(config: &Config, side: &SideConfig) -> anyhow::Result<Box<dyn Stage>> {
+    let name = &side.name;
+    let (port, emulator) = match &side.ptu.port {
+        PtuPort::Sim | PtuPort::VirtualEmulator => {
+            return match &side.camera.source {
+                CameraSource::Sim => Ok(Box::new(sim_camera(config, side)?)),
+                _ => bail!(
+                    "side.{name}: ptu.port is \"sim\": a real camera on the simulated unit would \
+                     not turn; set side.{name}.ptu.port to the unit's serial device"
+                ),
+            };
+        }
+        PtuPort::Emulator => {
+            let settings = EmulatorSettings {
+                baud: side.ptu.baud,
+                commands_per_s: side.ptu.command_budget_per_s,
+                homing_s: crate::daemon::graph::EMULATOR_HOMING_S,
+                ..EmulatorSettings::d46(side.ptu.clone())
+            };
+            let emulator = PtyEmulator::spawn(settings, None)
+                .with_context(|| format!("side.{name}.ptu.port \"emulator\""))?;
+            (
+                emulator.path().display().to_string(),
+                Some(Arc::new(emulator)),
+            )
+        }
+        PtuPort::Serial(path) => (path.clone(), None),
+    };
+    let camera: Box<dyn StageCamera> = match &side.camera.source {
+        CameraSource::Sim => Box::new(RenderedCamera {
+            stage: sim_camera(config, side)?,
+            pose: match &emulator {
+                Some(e) => RenderedPose::Emulator(e.clone()),
+                None => RenderedPose::Reported,
+            },
+        }),
+        CameraSource::V4l2(source) => {
+            let origin = Instant::now();
+            Box::new(PolledCamera {
+                camera: crate::vision::setup::v4l2_camera(side, source, origin)?,
+                origin,
+                frame_period: Duration::from_secs_f64(1.0 / f64::from(source.frame_rate_hz.max(1))),
+                name: format!("side.{name}.camera ({:?})", source.device),
+                wait: FRAME_WAIT,
+            })
+        }
+        CameraSource::Recorded { .. } => bail!(
+            "side.{name}.camera.source is \"recorded\": a recording cannot follow the unit's \
+             moves; calibrate with the live camera (source = \"v4l2\")"
+        ),
+    };
+    let link = SerialLink::open(&port, side.ptu.baud)
+        .with_context(|| format!("side.{name}.ptu.port {port}"))?;
+    let stage = UnitStage::open(
+        link,
+        &port,
+        &side.ptu,
+        SessionSettings::default(),
+        DWELL,
+        camera,
+    )?;
+    // The emulator lives as long as the stage that renders from it.
+    Ok(Box::new(stage))
 }
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {

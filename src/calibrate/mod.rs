@@ -10,3 +10,4 @@ pub mod cli;
 pub(crate) mod fit;
 pub(crate) mod patches;
 pub(crate) mod sim;
+pub(crate) mod unit;

@@ -236,6 +236,13 @@ impl SimStage {
 
 impl Stage for SimStage {
     fn capture(&mut self, pose: UnitPose) -> anyhow::Result<(UnitPose, Frame)> {
+        Ok((pose, self.render(pose)))
+    }
+}
+
+impl SimStage {
+    /// The frame the camera takes with its unit standing at `pose`.
+    pub(crate) fn render(&mut self, pose: UnitPose) -> Frame {
         let rotation = pose.base_from_unit();
         let axis = rotation * Vector3::x();
         // Only the spots within 80 degrees of the optical axis can be in a 90-degree view.
@@ -279,14 +286,11 @@ impl Stage for SimStage {
             let noisy = *g + self.noise_std_grey * self.normal();
             *g = (noisy + 0.5).floor().clamp(0.0, 255.0);
         }
-        Ok((
-            pose,
-            Frame {
-                width: self.width,
-                height: self.height,
-                grey,
-            },
-        ))
+        Frame {
+            width: self.width,
+            height: self.height,
+            grey,
+        }
     }
 }
 

@@ -206,13 +206,29 @@ pub(crate) fn camera_task(inputs: CameraInputs<'_>) -> Result<CameraFuture, Setu
     }
 }
 
-#[cfg(feature = "camera")]
 fn v4l2_task(
     side: &crate::config::SideConfig,
     source: &crate::config::V4l2Source,
     clock: Clock,
     task: impl FnOnce(Box<dyn Camera + Send>) -> PolledCameraTask,
 ) -> Result<CameraFuture, SetupError> {
+    // The capture thread stamps frames on the std clock: the run's origin
+    // on it (the wall clock: a V4L2 side makes the run go at wall speed).
+    let origin = std::time::Instant::now()
+        .checked_sub(clock.now())
+        .unwrap_or_else(std::time::Instant::now);
+    let camera = v4l2_camera(side, source, origin)?;
+    Ok(Box::pin(task(camera).run()))
+}
+
+/// Opens side `side`'s V4L2 camera (`camera.source = "v4l2"`), its frames stamped
+/// since `origin`; the daemon's camera task and `chameleon calibrate` take it.
+#[cfg(feature = "camera")]
+pub(crate) fn v4l2_camera(
+    side: &crate::config::SideConfig,
+    source: &crate::config::V4l2Source,
+    origin: std::time::Instant,
+) -> Result<Box<dyn Camera + Send>, SetupError> {
     use crate::config::{V4l2DeviceName, V4l2Format};
     use crate::vision::v4l2::{V4l2Camera, V4l2Device, V4l2PixelFormat, V4l2Settings};
     let settings = V4l2Settings {
@@ -230,25 +246,19 @@ fn v4l2_task(
         },
         ..V4l2Settings::default()
     };
-    // The capture thread stamps frames on the std clock: the run's origin
-    // on it (the wall clock: a V4L2 side makes the run go at wall speed).
-    let origin = std::time::Instant::now()
-        .checked_sub(clock.now())
-        .unwrap_or_else(std::time::Instant::now);
     let camera = V4l2Camera::start(settings, origin).map_err(|source| SetupError::V4l2 {
         side: side.name.clone(),
         source,
     })?;
-    Ok(Box::pin(task(Box::new(camera)).run()))
+    Ok(Box::new(camera))
 }
 
 #[cfg(not(feature = "camera"))]
-fn v4l2_task(
+pub(crate) fn v4l2_camera(
     side: &crate::config::SideConfig,
     _source: &crate::config::V4l2Source,
-    _clock: Clock,
-    _task: impl FnOnce(Box<dyn Camera + Send>) -> PolledCameraTask,
-) -> Result<CameraFuture, SetupError> {
+    _origin: std::time::Instant,
+) -> Result<Box<dyn Camera + Send>, SetupError> {
     // The configuration refuses "v4l2" in such a binary already; this is for
     // a `Config` built in code.
     Err(SetupError::NoCameraFeature {
