@@ -130,6 +130,12 @@ fn stage_for(config: &Config, side: &SideConfig) -> anyhow::Result<Box<dyn Stage
             };
         }
         PtuPort::Emulator => {
+            if !matches!(side.camera.source, CameraSource::Sim) {
+                bail!(
+                    "side.{name}: ptu.port is \"emulator\": a real camera on the emulated unit \
+                     would not turn; set side.{name}.ptu.port to the unit's serial device"
+                );
+            }
             let settings = EmulatorSettings {
                 baud: side.ptu.baud,
                 commands_per_s: side.ptu.command_budget_per_s,

@@ -349,6 +349,7 @@ mod tests {
     use crate::config::Config;
     use crate::ptu::driver::link::SerialLink;
     use crate::ptu::emulator::core::{EmulatorSettings, Fault};
+    use crate::ptu::motion::axis::TrueMotion;
     use crate::vision::camera::{CameraError, CapturedFrame, FrameStats};
     use crate::vision::geometry::Intrinsics;
     use crate::vision::image::OwnedGreyImage;
@@ -473,6 +474,44 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("not a pose"), "{e}");
+    }
+
+    #[test]
+    fn a_unit_that_does_not_get_there_is_an_error_with_the_port_and_where_it_stands() {
+        // Motors far slower than the unit's figures say (a jammed axis, a supply too
+        // weak): the move takes seconds where the figures give it half of one.
+        let settings = EmulatorSettings {
+            homing_s: 0.5,
+            true_motion: TrueMotion {
+                accel_pos_s2: Some(10.0),
+                base_speed_pos_s: Some(10.0),
+            },
+            ..EmulatorSettings::d46(unit())
+        };
+        let emulator = Arc::new(PtyEmulator::spawn(settings, None).expect("a pty"));
+        let port = emulator.path().display().to_string();
+        let mut stage = open(&emulator, SessionSettings::default()).unwrap();
+        let e = stage
+            .capture(UnitPose {
+                pan_deg: 5.0,
+                tilt_deg: 0.0,
+            })
+            .unwrap_err();
+        let reached = e.downcast_ref::<UnitStageError>();
+        assert!(
+            matches!(
+                reached,
+                Some(UnitStageError::NotReached {
+                    pan_pos: 97,
+                    tilt_pos: 0,
+                    reported: (Some(p), Some(0)),
+                    ..
+                }) if (1..97).contains(p)
+            ),
+            "{e:?}"
+        );
+        let e = e.to_string();
+        assert!(e.contains(&port) && e.contains("did not reach"), "{e}");
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Integration tests of the daemon, one binary with a module per topic.
 
+mod calibrate;
 mod config_errors;
 mod determinism;
 mod emulated_link;
