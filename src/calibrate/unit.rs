@@ -156,9 +156,12 @@ impl<L: Link> UnitStage<L> {
     /// time of a trapezoidal (or triangular) speed profile at the unit's figures.
     fn move_bound(&self, goal: [i32; 2]) -> Duration {
         let mut longest = 0.0f64;
-        for k in 0..2 {
-            let distance = f64::from((goal[k] - self.at[k]).unsigned_abs());
-            let (v, a) = (self.speed_pos_s[k], self.accel_pos_s2[k]);
+        let axes = goal
+            .iter()
+            .zip(&self.at)
+            .zip(self.speed_pos_s.iter().zip(&self.accel_pos_s2));
+        for ((&to, &from), (&v, &a)) in axes {
+            let distance = (f64::from(to) - f64::from(from)).abs();
             let time = if distance < v * v / a {
                 2.0 * (distance / a).sqrt()
             } else {
