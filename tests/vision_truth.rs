@@ -760,6 +760,115 @@ fn reacquisition_errors(settings: TrackerSettings, anchor: AnchorFrom) -> Reacqu
     }
 }
 
+/// A still target acquired near the edge of the default camera's view (12
+/// to 18 deg off its axis): the head holds still for 10 frames, turns at
+/// 0.6 deg a frame until the target is on the axis in pan, then holds it
+/// there for 75 frames with the small corrections pursuit makes (+-0.15 deg,
+/// 1.6 px). Perspective stretches the disc radially by 1/cos^2 of its angle
+/// off the axis (10 percent at 18 deg), so the anchor cut at acquisition no
+/// longer looks like the target at the centre; while it was kept, its
+/// occlusion parts, weighed on a target in plain view, each aligned one
+/// edge of the narrower disc, and the reported position flipped between
+/// them from frame to frame (the tracking controller's filter read the
+/// flips as target speed). Over the frames held, every position is within
+/// half a pixel of the truth and moves by less than half a pixel from one
+/// frame to the next beyond what the truth does.
+#[test]
+fn a_still_target_acquired_near_the_edge_of_the_view_is_held_without_jumps() {
+    const BOUND_PX: f64 = 0.5;
+    let (mut renderer, model) = default_camera();
+    let ring = RingRegions {
+        count: 10,
+        elevation_deg: 0.0,
+    };
+    let background = Background::new(71, 1.5, &ring);
+    let mut rng = ChaCha8Rng::seed_from_u64(79);
+    let mut frame = Vec::new();
+    // Camera-frame angles of the target at acquisition, degrees.
+    for (dpsi, dtheta) in [
+        (-18.0, 0.0),
+        (15.0, 0.0),
+        (-15.0, 4.0),
+        (16.0, 3.0),
+        (-12.0, 0.0),
+    ] {
+        let start = CameraPose {
+            mount_yaw_deg: -90.0,
+            pan_deg: 30.0,
+            tilt_deg: 0.0,
+        };
+        let target = target_at(&start, dpsi, dtheta);
+        let goal_pan_deg = start.pan_deg + dpsi;
+        let mut vision = TargetVision::new(model, TargetVisionSettings::default()).unwrap();
+        let mut pan_deg = start.pan_deg;
+        // (frame, error x, error y) of the frames held, pixels.
+        let mut held: Vec<(u32, [f64; 2])> = Vec::new();
+        let mut worst_turning = 0.0f64;
+        for k in 0..120u32 {
+            if k >= 10 {
+                pan_deg += (goal_pan_deg - pan_deg).clamp(-0.6, 0.6);
+            }
+            let centred = (pan_deg - goal_pan_deg).abs() < 1e-9;
+            let pose = CameraPose {
+                pan_deg: if centred {
+                    goal_pan_deg + 0.15 * (1.3 * f64::from(k)).sin()
+                } else {
+                    pan_deg
+                },
+                ..start
+            };
+            let truth = model
+                .project(&pose.to_camera(&target))
+                .expect("the target is in front");
+            renderer.render(&pose, Some(target), &background, &mut rng, &mut frame);
+            let step = vision.step(GreyImage::new(320, 240, &frame).unwrap());
+            let Some(d) = step.detection else {
+                panic!("target at {dpsi}, {dtheta} deg, frame {k}: not found ({step:?})");
+            };
+            if k > 0 {
+                assert_eq!(
+                    step.mode,
+                    VisionMode::Tracking,
+                    "{dpsi}, {dtheta} deg, frame {k}"
+                );
+            }
+            let error = [d.x_px - truth[0], d.y_px - truth[1]];
+            if centred {
+                held.push((k, error));
+            } else if k > 0 {
+                worst_turning = worst_turning.max(error[0].hypot(error[1]));
+            }
+        }
+        let worst = held
+            .iter()
+            .map(|(_, e)| e[0].hypot(e[1]))
+            .fold(0.0, f64::max);
+        let worst_jump = held
+            .windows(2)
+            .map(|w| (w[1].1[0] - w[0].1[0]).hypot(w[1].1[1] - w[0].1[1]))
+            .fold(0.0, f64::max);
+        eprintln!(
+            "still target acquired at {dpsi}, {dtheta} deg: turning, worst error \
+             {worst_turning:.2} px; {} frames held, worst error {worst:.2} px, largest \
+             change of the error between frames {worst_jump:.2} px",
+            held.len()
+        );
+        assert!(
+            held.len() >= 75,
+            "{dpsi}, {dtheta} deg: {} frames held",
+            held.len()
+        );
+        assert!(
+            worst < BOUND_PX,
+            "{dpsi}, {dtheta} deg: worst error {worst} px"
+        );
+        assert!(
+            worst_jump < BOUND_PX,
+            "{dpsi}, {dtheta} deg: the error changed by {worst_jump} px between frames"
+        );
+    }
+}
+
 /// The fraction of the pixel (x, y) (a unit square around its centre) inside
 /// the disc of `radius` around (u, v), from `SUB` x `SUB` samples; pixels
 /// wholly inside or outside (their farthest point, at most sqrt(1/2) from

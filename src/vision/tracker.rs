@@ -26,6 +26,19 @@
 //! template re-cut at its own match on every good frame would random-walk away
 //! from the target by the sub-pixel error of each match (the classic drift).
 //!
+//! Where the target's appearance is known, the model is kept beside the
+//! anchor and the anchor is re-cut from it: an anchor cut far off the image
+//! centre holds the disc stretched radially by perspective (1/cos^2 of its
+//! angle off the axis, 10 percent at 18 deg), and once the target is near
+//! the centre it no longer looks like the target there. Its whole then
+//! scores below `parts_below_whole` on a target in plain view, its occlusion
+//! parts each align one edge of the narrower disc, and the reported position
+//! flipped between them from frame to frame. So when the whole anchor scores
+//! below `parts_below_whole`, the model is aligned too, and if it scores at
+//! least that (the target is in plain view, as the model sees it) and above
+//! the anchor, the anchor is cut again centred where the model puts the
+//! target: the model is exact-centred, so re-anchoring on it adds no drift.
+//!
 //! Partial occlusion: as the scanning detector does
 //! ([`scan_detector`](crate::vision::scan_detector), module doc), the anchor
 //! is aligned by the whole template and by four parts of it that each leave a
@@ -307,8 +320,11 @@ fn strip_score(
 #[derive(Debug, Clone)]
 pub struct Tracker {
     settings: TrackerSettings,
-    /// The drift-free model, never changed until the next acquisition.
+    /// The drift-free template the positions come from; changed only at an
+    /// acquisition and when the model re-anchors it (module doc).
     anchor: Option<Anchor>,
+    /// The target's known appearance (`acquire_with_model`), exact-centred.
+    model: Option<Anchor>,
     template: Option<Template>,
     /// The current template at half resolution, for the coarse search
     /// (`None` if it is flat at that level: the search is exhaustive then).
@@ -322,6 +338,7 @@ impl Tracker {
         Ok(Tracker {
             settings,
             anchor: None,
+            model: None,
             template: None,
             coarse: None,
             scratch: NccScratch::default(),
@@ -362,7 +379,8 @@ impl Tracker {
         model: &Template,
     ) -> Result<(), TemplateError> {
         let s = self.settings;
-        let refined = Anchor::new(model.clone(), s.occlusion_strip_fraction)
+        let model = Anchor::new(model.clone(), s.occlusion_strip_fraction);
+        let refined = model
             .align(
                 image,
                 at,
@@ -371,12 +389,15 @@ impl Tracker {
                 &mut self.scratch,
             )
             .map_or(at, |a| [a.located.x_px, a.located.y_px]);
-        self.acquire(image, refined)
+        self.acquire(image, refined)?;
+        self.model = Some(model);
+        Ok(())
     }
 
     /// Uses a given template, as anchor and current (for instance the
     /// detector's synthetic disc).
     pub(crate) fn set_template(&mut self, template: Template) {
+        self.model = None;
         self.anchor = Some(Anchor::new(
             template.clone(),
             self.settings.occlusion_strip_fraction,
@@ -392,8 +413,33 @@ impl Tracker {
     /// Forgets the templates.
     pub(crate) fn release(&mut self) {
         self.anchor = None;
+        self.model = None;
         self.template = None;
         self.coarse = None;
+    }
+
+    /// Aligns the model (if there is one) around `at` and, where it sees the
+    /// target in plain view (whole score at least `parts_below_whole`) better
+    /// than the anchor, cuts the anchor again centred on the model's match
+    /// (module doc); the model's match is then the anchor's. `None`: the
+    /// anchor stays.
+    fn reanchored(&mut self, image: GreyImage<'_>, at: [f64; 2]) -> Option<AnchorMatch> {
+        let s = self.settings;
+        let model = self.model.as_ref()?;
+        let half = f64::from(s.anchor_half_window_px);
+        let m = model.align(image, at, half, &s, &mut self.scratch)?;
+        if m.whole.score < s.parts_below_whole {
+            return None;
+        }
+        let size = s.template_size_px as usize;
+        let centre = [m.whole.x_px, m.whole.y_px];
+        // Near the border the cut fails: the old anchor stays then.
+        let whole = Template::cut(image, centre, size, size).ok()?;
+        self.anchor = Some(Anchor::new(whole, s.occlusion_strip_fraction));
+        Some(AnchorMatch {
+            whole: m.whole,
+            located: m.whole,
+        })
     }
 
     /// Matches the templates around `predicted` (image coordinates).
@@ -440,6 +486,13 @@ impl Tracker {
                 best: Some(current),
             };
         }
+        let anchor_match = match anchor_match {
+            Some(a) if a.whole.score < s.parts_below_whole => Some(
+                self.reanchored(image, [current.x_px, current.y_px])
+                    .unwrap_or(a),
+            ),
+            other => other,
+        };
         let anchored = anchor_match.filter(|a| {
             (a.located.x_px - current.x_px).hypot(a.located.y_px - current.y_px) <= s.drift_max_px
         });
