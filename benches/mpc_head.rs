@@ -1,5 +1,5 @@
 //! The default head's tables (issue 3): evaluation time of every committed
-//! table (the pursuit of 6.2, the saccades f_1..f_N of 6.3, the fallbacks)
+//! table (the pursuit of 6.2, the saccades f_1..f_N of 6.3)
 //! next to clarabel solving the same problem online at the same states, and
 //! the time to generate them all from `config/default.toml`.
 //!

@@ -36,7 +36,7 @@ for scenario in scan_1d_two_cameras scan_1d_four_cameras scan_2d_hemisphere; do
     png "plan-$scenario"
 done
 
-# chameleon tables plot: Fig. 6.3 (the pursuit partition), a saccade and the fallback.
+# chameleon tables plot: Fig. 6.3 (the pursuit partition) and a saccade table.
 "$bin" tables plot --table mpc_tables/pursuit-*.json --fix 2=0 --out "$work/tables-pursuit.svg" >/dev/null
 png tables-pursuit
 "$bin" tables plot --table mpc_tables/saccade_n2-*.json --fix 2=0 --out "$work/tables-saccade-n2.svg" >/dev/null

@@ -1,6 +1,6 @@
 //! The seed head's tables through the API the tracking controller uses
-//! (`chameleon::mpc::head`): robust invariance of pursuit, minimum-time saccades, the
-//! fallback's coverage of large errors.
+//! (`chameleon::mpc::head`): robust invariance of pursuit, minimum-time saccades, no
+//! saccade input outside every `K_N`.
 
 use chameleon::config::Config;
 use chameleon::messages::Axis;
@@ -93,9 +93,9 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
         );
         let w = rng.random_range(-range..range);
         let Some(step) = t.saccade(&x, w) else {
-            panic!("no command at {x:?}, w = {w}");
+            continue;
         };
-        let Some(n) = step.steps_to_go else { continue };
+        let n = step.steps_to_go;
         found += 1;
         per_n[n] += 1;
         let mut y = x;
@@ -105,7 +105,7 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
             y.v_pos_s = 0.0;
             if k + 1 < n {
                 let s = t.saccade(&y, w).expect("still in some K_N");
-                assert_eq!(s.steps_to_go, Some(n - k - 1));
+                assert_eq!(s.steps_to_go, n - k - 1);
                 u = s.u_pos_s2;
             }
         }
@@ -125,23 +125,29 @@ fn saccade_reaches_the_terminal_set_in_its_steps() {
     }
 }
 
-/// A saccade to a scanning region (a virtual target tens of degrees away, at rest) gets a
-/// command from the fallback, towards the target.
+/// Outside every K_N the tables answer nothing (the tracker's braking curve takes over,
+/// `control::braking`): a virtual target 5 to 70 deg away, at rest, is in no K_N (four
+/// frames at the unit's acceleration move the head 18 positions); 20 positions, just
+/// outside T_set, is.
 #[test]
-fn large_errors_get_a_fallback_command() {
+fn outside_every_k_n_the_tables_answer_nothing() {
     let (_, tables) = tables();
     for axis in [Axis::Pan, Axis::Tilt] {
         let t = tables.axis("left", axis).expect("left");
-        for e in [-1400.0, -700.0, 700.0, 1400.0] {
-            let step = t
-                .saccade(&error_state(e, 0.0), 0.0)
-                .unwrap_or_else(|| panic!("{axis:?}: no command at e = {e}"));
-            assert_eq!(step.steps_to_go, None);
-            assert!(
-                step.u_pos_s2 * e > 0.0,
-                "{axis:?}: accelerates away at e = {e}"
-            );
+        for e in [-1400.0, -700.0, -100.0, 100.0, 700.0, 1400.0] {
+            for w in [-1000.0, 0.0, 1000.0] {
+                assert_eq!(
+                    t.saccade(&error_state(e, 0.0), w),
+                    None,
+                    "{axis:?}: a table answers at e = {e}, w = {w}"
+                );
+            }
         }
+        let step = t
+            .saccade(&error_state(20.0, 0.0), 0.0)
+            .unwrap_or_else(|| panic!("{axis:?}: 20 positions at rest is in no K_N"));
+        assert!(step.steps_to_go >= 1 && step.steps_to_go <= t.max_horizon());
+        assert!(step.u_pos_s2 > 0.0, "{axis:?}: accelerates away");
     }
 }
 

@@ -558,7 +558,7 @@ pub struct PursuitConfig {
     pub(crate) weight_input_rate: f64,
 }
 
-/// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3) and its fallback.
+/// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SaccadeConfig {
     pub(crate) max_horizon: usize,
@@ -568,18 +568,6 @@ pub struct SaccadeConfig {
     /// T_set: the pursuit's robust invariant set computed inside this fraction of the
     /// pursuit window (1: the largest; smaller ends saccades nearer the centre).
     pub(crate) terminal_window_fraction: f64,
-    pub(crate) weight_error: f64,
-    pub(crate) weight_error_rate: f64,
-    pub(crate) weight_input: f64,
-    pub(crate) fallback: FallbackConfig,
-}
-
-/// `[mpc.saccade.fallback]`: (6.3) without terminal set, high weight on e.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct FallbackConfig {
-    pub(crate) horizon: usize,
-    /// |e'| <= this in the fallback's domain (|e| is bounded by the axis' travel).
-    pub(crate) error_rate_range_pos_s: f64,
     pub(crate) weight_error: f64,
     pub(crate) weight_error_rate: f64,
     pub(crate) weight_input: f64,

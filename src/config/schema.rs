@@ -1193,30 +1193,12 @@ fn read_saccade(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<SaccadeC
     let weight_error = s.number("weight_error", 0.0, 1e6, p);
     let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
     let weight_input = s.number("weight_input", 0.0, 1e6, p);
-    let fallback = s.table("fallback", p).and_then(|t| read_fallback(t, p));
     s.finish(p);
     Some(SaccadeConfig {
         max_horizon: max_horizon?,
         norm: norm?,
         target_accel_range_pos_s2: target_accel_range_pos_s2?,
         terminal_window_fraction: terminal_window_fraction?,
-        weight_error: weight_error?,
-        weight_error_rate: weight_error_rate?,
-        weight_input: weight_input?,
-        fallback: fallback?,
-    })
-}
-
-fn read_fallback(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<FallbackConfig> {
-    let horizon = s.integer("horizon", 1, 6, p).map(|v| v as usize);
-    let error_rate_range_pos_s = s.number("error_rate_range_pos_s", 1.0, 100_000.0, p);
-    let weight_error = s.number("weight_error", 0.0, 1e6, p);
-    let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
-    let weight_input = s.number("weight_input", 0.0, 1e6, p);
-    s.finish(p);
-    Some(FallbackConfig {
-        horizon: horizon?,
-        error_rate_range_pos_s: error_rate_range_pos_s?,
         weight_error: weight_error?,
         weight_error_rate: weight_error_rate?,
         weight_input: weight_input?,

@@ -18,10 +18,13 @@
 //! curve reaches the pursuit's robust domain, where any admissible target
 //! acceleration is held.
 //!
-//! Why not the fallback table: it has a horizon of one step (the saccade
-//! tables reach `N_max = 4`, see `mpc::head`), so it is greedy and overshoots
-//! by hundreds of positions on large errors; the braking curve is the
-//! minimum-time solution's switching curve and does not.
+//! This is the saccade outside every `K_N` (and reacquisition's approach
+//! outside the pursuit's domain). A one-step table of (6.3) without terminal
+//! set and a high weight on `e` was measured against it on the training set
+//! and the held-out suite, every plant of the grid (docs/tracking.md, "The
+//! saccade outside every K_N"): where the two differ the curve is longer in
+//! the window on 20 of 23 runs, because the one-step law is greedy and
+//! overshoots.
 
 use crate::mpc::AxisState;
 

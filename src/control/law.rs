@@ -7,8 +7,8 @@
 use crate::mpc::AxisState;
 
 /// One saccade step (6.3): the head acceleration and, when it comes from
-/// `f_N`, the number of steps left to `T_set` (`None`: from the fallback
-/// without terminal set).
+/// `f_N`, the number of steps left to `T_set` (`None`: a law without a
+/// minimum-time family, the PID's).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SaccadeStep {
     pub(crate) u_pos_s2: f64,

@@ -114,16 +114,14 @@ impl AxisLaw for TableLaw {
     }
 
     /// `f_N` with the smallest `N` whose domain holds the state (minimum
-    /// time, 6.3); outside every `K_N` none, so that the tracker takes the
-    /// braking approach (`control::braking`) rather than the one-step
-    /// fallback table, which overshoots.
+    /// time, 6.3); outside every `K_N` none: the tracker's braking approach
+    /// (`control::braking`) is the saccade there.
     fn saccade(&mut self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep> {
         self.tables
             .saccade(x, target_accel_pos_s2)
-            .filter(|s| s.steps_to_go.is_some())
             .map(|s| SaccadeStep {
                 u_pos_s2: s.u_pos_s2,
-                steps_to_go: s.steps_to_go,
+                steps_to_go: Some(s.steps_to_go),
             })
     }
 

@@ -177,9 +177,9 @@ mod tests {
         let config = Config::from_toml(&text, "t.toml").unwrap();
         let list = required(&config);
         // One file per distinct table of the default head (the sides share
-        // theirs): pursuit, f_1..f_N_max and a fallback per axis.
+        // theirs, and so do the axes): pursuit and f_1..f_N_max.
         let tables = crate::mpc::head::distinct_problems(&config).unwrap().len();
-        assert_eq!(tables, config.mpc.saccade.max_horizon + 3);
+        assert_eq!(tables, config.mpc.saccade.max_horizon + 1);
         assert_eq!(list.len(), tables);
         let problems = missing(&list);
         assert_eq!(problems.len(), tables);

@@ -14,23 +14,25 @@
 //!   acceleration `w̄` as a parameter, terminal set `T_set` = the largest box of half-width
 //!   `terminal_window_fraction` of the window inside the pursuit's `C_∞` (so pursuit is
 //!   feasible when a saccade ends);
-//! - **fallback**: (6.3) without terminal set on `(p', e, e')` and `w̄`, a high weight on
-//!   `e` and the unit's speed bound, over the axis' whole travel.
+//!
+//! Outside every `K_N` the tables give no saccade input: the tracker approaches on the
+//! braking curve of [`crate::control::braking`] (thesis 6.3's controller without terminal
+//! set, chosen over a one-step table by closed-loop measurement, docs/tracking.md).
 //!
 //! Reduced states, and why: the head position `p` is in none of the tables (the travel,
 //! thousands of positions, is far from a ±30-position window, and the driver never sends a
-//! target outside the soft limits); the head speed `p'` is not in the pursuit and `f_N`
-//! tables, whose errors are small, and their output is clamped to the unit's speed bound
-//! instead (where the clamp acts the table's guarantees do not hold: that is only at top
-//! speed). The fallback keeps `p'`, because long saccades do reach top speed. A robust
-//! invariant set with the speed bound in it would be empty: a target accelerating at
-//! `w_max` forever outruns any unit.
+//! target outside the soft limits); the head speed `p'` is in none either, and every
+//! table's output is clamped to the unit's speed bound instead ([`AxisTables::pursuit`],
+//! [`AxisTables::saccade`]; where the clamp acts the table's guarantees do not hold, which
+//! is only within a frame's acceleration of top speed). A robust invariant set with the
+//! speed bound in it would be empty: a target accelerating at `w_max` forever outruns any
+//! unit.
 //!
 //! Units: each table works in normalised units (errors over the window and the error-rate
-//! range, accelerations over the unit's acceleration; the fallback: speed over top speed,
-//! error over the travel) so that every number the LPs see is of order one (the generator's
-//! tolerances and regulariser assume it). The scale of each parameter is in the table's
-//! problem name table below and [`AxisTables`] converts; `chameleon tables describe` shows it.
+//! range, accelerations over the unit's acceleration) so that every number the LPs see is
+//! of order one (the generator's tolerances and regulariser assume it). The scale of each
+//! parameter is in [`Scales`] and [`AxisTables`] converts; `chameleon tables describe`
+//! shows it.
 //!
 //! Table files are `<name>-<fingerprint>.json`: a configuration that changes a table's
 //! problem changes its file name, so stale tables are never picked up, and equal problems
@@ -52,8 +54,7 @@ pub(crate) const REGENERATE: &str =
     "chameleon tables generate --config <FILE> --out <DIR> (and set mpc.tables_dir = \"<DIR>\")";
 
 /// The saccades' parameter box, in windows and error-rate ranges: larger than every `K_N`
-/// of the default (N <= 4 steps of 1/30 s cannot close more than a few windows); outside it
-/// the fallback answers.
+/// of the default (N <= 4 steps of 1/30 s cannot close more than a few windows).
 const SACCADE_ERROR_BOX: f64 = 10.0;
 const SACCADE_RATE_BOX: f64 = 4.0;
 
@@ -63,7 +64,6 @@ pub(crate) struct AxisProblems {
     pub(crate) pursuit: RawProblem,
     /// `saccades[k]` has horizon `k + 1`.
     pub(crate) saccades: Vec<RawProblem>,
-    pub(crate) fallback: RawProblem,
     pub(crate) scales: Scales,
 }
 
@@ -79,12 +79,8 @@ pub(crate) struct Scales {
     pub(crate) accel_pos_s2: f64,
     /// Pursuit disturbance: `w_max`.
     pub(crate) w_max_pos_s2: f64,
-    /// Fallback `p'`: the unit's top speed.
+    /// The unit's top speed (the clamp of every table's output).
     pub(crate) speed_pos_s: f64,
-    /// Fallback `e`: the axis travel.
-    pub(crate) travel_pos: f64,
-    /// Fallback `e'`.
-    pub(crate) fallback_rate_pos_s: f64,
 }
 
 fn norm(n: MpcNorm) -> Norm {
@@ -117,17 +113,13 @@ fn diag(v: &[f64]) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The problems of one axis of one side (module doc).
-pub(crate) fn axis_problems(
-    config: &Config,
-    side: &SideConfig,
-    axis: Axis,
-) -> Result<AxisProblems, MpcError> {
+/// The problems of each axis of one side (module doc). Pan and tilt share them: the model,
+/// the window and the unit's acceleration and top speed are the side's.
+pub(crate) fn axis_problems(config: &Config, side: &SideConfig) -> Result<AxisProblems, MpcError> {
     let mpc = &config.mpc;
-    let (pc, sc, fc) = (&mpc.pursuit, &mpc.saccade, &mpc.saccade.fallback);
+    let (pc, sc) = (&mpc.pursuit, &mpc.saccade);
     let t = 1.0 / config.head.frame_rate_hz;
     let h = 0.5 * t * t;
-    let (lo, hi) = side.ptu.limits_pos(axis);
     let s = Scales {
         sample_time_s: t,
         window_pos: pc.window_pos,
@@ -135,8 +127,6 @@ pub(crate) fn axis_problems(
         accel_pos_s2: f64::from(side.ptu.accel_pos_s2),
         w_max_pos_s2: pc.target_accel_max_pos_s2,
         speed_pos_s: f64::from(side.ptu.max_speed_pos_s),
-        travel_pos: f64::from(hi - lo),
-        fallback_rate_pos_s: fc.error_rate_range_pos_s,
     };
     let (we, wr, a) = (s.window_pos, s.rate_pos_s, s.accel_pos_s2);
     // (6.1) on (e, e') in units of (window, rate): e+ = e + T e' + T²/2 (w - u).
@@ -176,8 +166,8 @@ pub(crate) fn axis_problems(
     let w_range = sc.target_accel_range_pos_s2 / a;
     let f = sc.terminal_window_fraction;
     let r_f = terminal_rate(&pursuit, f)?;
-    // The saccades' errors may be anything the fallback hands over; their domains K_N are
-    // far smaller, this only bounds the parameter set.
+    // The saccades' errors may be anything; their domains K_N are far smaller, this only
+    // bounds the parameter set.
     let (e_box, r_box) = (SACCADE_ERROR_BOX, SACCADE_RATE_BOX);
     let saccades = (1..=sc.max_horizon)
         .map(|n| RawProblem {
@@ -203,33 +193,9 @@ pub(crate) fn axis_problems(
             method: Some(Method::Dp),
         })
         .collect();
-    // Fallback on (e, e') in units of (travel, fallback rate).
-    let (es, rs) = (s.travel_pos, s.fallback_rate_pos_s);
-    let fallback = RawProblem {
-        name: format!("saccade_fallback_{}", axis_name(axis)),
-        A: vec![vec![1.0, t * rs / es], vec![0.0, 1.0]],
-        B: column(&[-h * a / es, -t * a / rs]),
-        horizon: fc.horizon,
-        norm: norm(sc.norm),
-        Q: diag(&[fc.weight_error, fc.weight_error_rate]),
-        R: vec![vec![fc.weight_input]],
-        P: None,
-        terminal: TerminalKind::None,
-        // |e| up to twice the travel: a target beyond the limits still gets a command.
-        x: boxed(&[-2.0, -1.0], &[2.0, 1.0]),
-        u: unit_input,
-        terminal_set: None,
-        regularization: None,
-        E: Some(column(&[h * a / es, t * a / rs])),
-        w: Some(boxed(&[-w_range], &[w_range])),
-        disturbance: None,
-        invariant_disturbance: None,
-        method: None,
-    };
     Ok(AxisProblems {
         pursuit,
         saccades,
-        fallback,
         scales: s,
     })
 }
@@ -331,32 +297,20 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     Ok((TERMINAL_RATE_MARGIN * lo * 1e6).floor() / 1e6)
 }
 
-pub(crate) fn axis_name(axis: Axis) -> &'static str {
-    match axis {
-        Axis::Pan => "pan",
-        Axis::Tilt => "tilt",
-    }
-}
-
 /// The file name of a problem's table: `<name>-<fingerprint>.json`.
 pub fn file_name(raw: &RawProblem) -> String {
     format!("{}-{}.json", raw.name, fingerprint(raw))
 }
 
 /// Every distinct table problem of a configuration, in a fixed order (sides in file order,
-/// pan then tilt, pursuit, saccades by horizon, fallback), each once.
+/// pursuit, saccades by horizon), each once.
 pub fn distinct_problems(config: &Config) -> Result<Vec<RawProblem>, MpcError> {
     let mut out: Vec<RawProblem> = Vec::new();
     for side in &config.sides {
-        for axis in [Axis::Pan, Axis::Tilt] {
-            let p = axis_problems(config, side, axis)?;
-            for raw in std::iter::once(p.pursuit)
-                .chain(p.saccades)
-                .chain(std::iter::once(p.fallback))
-            {
-                if !out.iter().any(|q| file_name(q) == file_name(&raw)) {
-                    out.push(raw);
-                }
+        let p = axis_problems(config, side)?;
+        for raw in std::iter::once(p.pursuit).chain(p.saccades) {
+            if !out.iter().any(|q| file_name(q) == file_name(&raw)) {
+                out.push(raw);
             }
         }
     }
@@ -384,18 +338,17 @@ pub struct AxisTables {
     pursuit: ExplicitLaw,
     /// `saccades[k]`: `f_{k+1}`.
     saccades: Vec<ExplicitLaw>,
-    fallback: ExplicitLaw,
     /// `T_set` in the saccades' normalised `(e, e')`: rows `a` (2 per row) and `b`.
     terminal_a: Vec<f64>,
     terminal_b: Vec<f64>,
 }
 
-/// One saccade step: the head acceleration and, from `f_N`, the steps left to `T_set`.
+/// One saccade step of `f_N` (minimum time, 6.3): the head acceleration and `N`, the steps
+/// left to `T_set`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SaccadeStep {
     pub u_pos_s2: f64,
-    /// `Some(N)` from `f_N` (minimum time, 6.3); `None` from the fallback.
-    pub steps_to_go: Option<usize>,
+    pub steps_to_go: usize,
 }
 
 fn load_table(raw: &RawProblem, dir: Option<&Path>) -> Result<Table, TableError> {
@@ -446,18 +399,17 @@ impl HeadTables {
         let mut axes = Vec::new();
         for side in &config.sides {
             for axis in [Axis::Pan, Axis::Tilt] {
-                let p = axis_problems(config, side, axis)?;
+                let p = axis_problems(config, side)?;
                 let pursuit = load_table(&p.pursuit, dir)?;
                 let saccades = p
                     .saccades
                     .iter()
                     .map(|r| load_table(r, dir))
                     .collect::<Result<Vec<_>, _>>()?;
-                let fallback = load_table(&p.fallback, dir)?;
                 axes.push((
                     side.name.clone(),
                     axis,
-                    AxisTables::from_tables(p.scales, &pursuit, &saccades, &fallback)?,
+                    AxisTables::from_tables(p.scales, &pursuit, &saccades)?,
                 ));
             }
         }
@@ -478,7 +430,6 @@ impl AxisTables {
         scales: Scales,
         pursuit: &Table,
         saccades: &[Table],
-        fallback: &Table,
     ) -> Result<AxisTables, TableError> {
         let bad = |t: &Table, reason: &str| TableError::Invalid {
             path: PathBuf::from(format!("<table {}>", t.header.problem.name)),
@@ -502,11 +453,8 @@ impl AxisTables {
                 "the pursuit is not in (e, e') or (e, e', u_prev)",
             ));
         }
-        for (t, n) in [(fallback, 3)]
-            .into_iter()
-            .chain(saccades.iter().map(|t| (t, 3)))
-        {
-            if t.law().n_theta() != n || t.law().n_out() != 1 {
+        for t in saccades {
+            if t.law().n_theta() != 3 || t.law().n_out() != 1 {
                 return Err(bad(t, "unexpected parameter or output dimension"));
             }
         }
@@ -514,7 +462,6 @@ impl AxisTables {
             scales,
             pursuit: pursuit.law().clone(),
             saccades: saccades.iter().map(|t| t.law().clone()).collect(),
-            fallback: fallback.law().clone(),
             terminal_a: ts.A.iter().flatten().copied().collect(),
             terminal_b: ts.b.clone(),
         })
@@ -580,9 +527,9 @@ impl AxisTables {
         Some(self.clamp_to_speed(x, u_pos_s2))
     }
 
-    /// Saccade (6.3): u and the number of steps to T_set (Some(N) from f_N with the smallest
-    /// N whose domain holds (x, w̄); None from the fallback); None overall only outside the
-    /// fallback's domain too. No allocation.
+    /// Saccade (6.3): u and the number of steps `N` to T_set from `f_N` with the smallest `N`
+    /// whose domain `K_N` holds (x, w̄); None outside every `K_N` (the tracker's braking
+    /// approach then, module doc). No allocation.
     pub fn saccade(&self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep> {
         let s = &self.scales;
         let [e, r] = self.error_params(x);
@@ -592,20 +539,11 @@ impl AxisTables {
             if law.evaluate(&[e, r, w], &mut u).is_some() {
                 return Some(SaccadeStep {
                     u_pos_s2: self.clamp_to_speed(x, u[0] * s.accel_pos_s2),
-                    steps_to_go: Some(k + 1),
+                    steps_to_go: k + 1,
                 });
             }
         }
-        let theta = [
-            x.e_pos / s.travel_pos,
-            x.e_rate_pos_s / s.fallback_rate_pos_s,
-            w,
-        ];
-        self.fallback.evaluate(&theta, &mut u)?;
-        Some(SaccadeStep {
-            u_pos_s2: self.clamp_to_speed(x, u[0] * s.accel_pos_s2),
-            steps_to_go: None,
-        })
+        None
     }
 
     /// Whether (x, w̄) is in T_set (the saccade is done). `T_set` does not depend on `w̄`:

@@ -11,14 +11,6 @@ pub(crate) static TABLES: &[(&str, &[u8])] = &[
         include_bytes!("../../mpc_tables/pursuit-672d67d31985c733.json"),
     ),
     (
-        "saccade_fallback_pan-df8b1ed4b8eb7c2d.json",
-        include_bytes!("../../mpc_tables/saccade_fallback_pan-df8b1ed4b8eb7c2d.json"),
-    ),
-    (
-        "saccade_fallback_tilt-4c2e512cff437097.json",
-        include_bytes!("../../mpc_tables/saccade_fallback_tilt-4c2e512cff437097.json"),
-    ),
-    (
         "saccade_n1-2cbcce6bb78efefe.json",
         include_bytes!("../../mpc_tables/saccade_n1-2cbcce6bb78efefe.json"),
     ),

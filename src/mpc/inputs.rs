@@ -3,8 +3,7 @@
 //!
 //! A table file's name carries the fingerprint of its problem ([`super::head::file_name`]),
 //! and the problem is built from a handful of configuration keys ([`table_inputs`]: the
-//! frame rate, each side's PTU limits, speed and acceleration, every `[mpc]` weight and
-//! range). `chameleon tables generate --config` writes those keys beside the tables
+//! frame rate, each side's PTU acceleration, every `[mpc]` weight and range). `chameleon tables generate --config` writes those keys beside the tables
 //! ([`MANIFEST_FILE`]) so that [`check`] can say *which* keys changed when the tables no
 //! longer match, and give the exact command that makes new ones. `check-config` and `run`
 //! both go through [`check`]: a stale table never reaches the controller.
@@ -36,12 +35,8 @@ pub(crate) fn table_inputs(config: &Config) -> Vec<(String, String)> {
     for side in &config.sides {
         let ptu = &side.ptu;
         let key = |k: &str| format!("side.{}.ptu.{k}", side.name);
-        put(key("pan_min_pos"), ptu.pan_min_pos.to_string());
-        put(key("pan_max_pos"), ptu.pan_max_pos.to_string());
-        put(key("tilt_min_pos"), ptu.tilt_min_pos.to_string());
-        put(key("tilt_max_pos"), ptu.tilt_max_pos.to_string());
-        // max_speed_pos_s is not here: the tables' outputs are clamped to it at run time
-        // (head.rs), it is in no problem.
+        // Neither the travel nor max_speed_pos_s is here: the tables' outputs are clamped
+        // to the speed at run time (head.rs), and neither is in a problem.
         put(key("accel_pos_s2"), ptu.accel_pos_s2.to_string());
     }
     let norm = |n: MpcNorm| match n {
@@ -98,24 +93,6 @@ pub(crate) fn table_inputs(config: &Config) -> Vec<(String, String)> {
     put(
         "mpc.saccade.weight_input".into(),
         s.weight_input.to_string(),
-    );
-    let f = &s.fallback;
-    put("mpc.saccade.fallback.horizon".into(), f.horizon.to_string());
-    put(
-        "mpc.saccade.fallback.error_rate_range_pos_s".into(),
-        f.error_rate_range_pos_s.to_string(),
-    );
-    put(
-        "mpc.saccade.fallback.weight_error".into(),
-        f.weight_error.to_string(),
-    );
-    put(
-        "mpc.saccade.fallback.weight_error_rate".into(),
-        f.weight_error_rate.to_string(),
-    );
-    put(
-        "mpc.saccade.fallback.weight_input".into(),
-        f.weight_input.to_string(),
     );
     out
 }
@@ -295,11 +272,8 @@ mod tests {
         let mut out = Vec::new();
         for side in &config.sides {
             for axis in [Axis::Pan, Axis::Tilt] {
-                let p = crate::mpc::head::axis_problems(config, side, axis).unwrap();
-                for raw in std::iter::once(&p.pursuit)
-                    .chain(&p.saccades)
-                    .chain(std::iter::once(&p.fallback))
-                {
+                let p = crate::mpc::head::axis_problems(config, side).unwrap();
+                for raw in std::iter::once(&p.pursuit).chain(&p.saccades) {
                     out.push(format!(
                         "{} {:?} {}",
                         side.name,

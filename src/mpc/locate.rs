@@ -29,7 +29,7 @@
 //! faces (`±θ_j <= c`, the parameter box of most tables) are not stored in the leaf; one
 //! comparison per coordinate against that box, before the leaf, decides them for every
 //! region at once (a point outside it goes to the exact fallback test). For the small
-//! tables that is most of the leaf's work (the fallbacks: 3.4 rows of 3 products).
+//! tables that is most of the leaf's work.
 //!
 //! The file stores the regions, the laws, the tree by index and the leaves' row lists as
 //! indices into the regions' rows (not copies): the in-memory layout is rebuilt from it at

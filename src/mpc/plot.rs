@@ -11,7 +11,6 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::config::Config;
-use crate::messages::Axis;
 use crate::mpc::head::axis_problems;
 use crate::mpc::table::{Header, fingerprint};
 
@@ -38,35 +37,26 @@ pub(crate) fn physical_parameters(config: &Config, header: &Header) -> Option<Ve
         scale,
     };
     for side in &config.sides {
-        for which in [Axis::Pan, Axis::Tilt] {
-            let Ok(problems) = axis_problems(config, side, which) else {
-                continue;
-            };
-            let s = problems.scales;
-            let error = "tracking error (positions)";
-            let rate = "tracking error speed (positions/s)";
-            let accel = "target acceleration (positions/s^2)";
-            if fingerprint(&problems.pursuit) == header.fingerprint {
-                return Some(vec![axis(error, s.window_pos), axis(rate, s.rate_pos_s)]);
-            }
-            if problems
-                .saccades
-                .iter()
-                .any(|p| fingerprint(p) == header.fingerprint)
-            {
-                return Some(vec![
-                    axis(error, s.window_pos),
-                    axis(rate, s.rate_pos_s),
-                    axis(accel, s.accel_pos_s2),
-                ]);
-            }
-            if fingerprint(&problems.fallback) == header.fingerprint {
-                return Some(vec![
-                    axis(error, s.travel_pos),
-                    axis(rate, s.fallback_rate_pos_s),
-                    axis(accel, s.accel_pos_s2),
-                ]);
-            }
+        let Ok(problems) = axis_problems(config, side) else {
+            continue;
+        };
+        let s = problems.scales;
+        let error = "tracking error (positions)";
+        let rate = "tracking error speed (positions/s)";
+        let accel = "target acceleration (positions/s^2)";
+        if fingerprint(&problems.pursuit) == header.fingerprint {
+            return Some(vec![axis(error, s.window_pos), axis(rate, s.rate_pos_s)]);
+        }
+        if problems
+            .saccades
+            .iter()
+            .any(|p| fingerprint(p) == header.fingerprint)
+        {
+            return Some(vec![
+                axis(error, s.window_pos),
+                axis(rate, s.rate_pos_s),
+                axis(accel, s.accel_pos_s2),
+            ]);
         }
     }
     None
@@ -226,7 +216,7 @@ mod tests {
     fn the_default_pursuit_table_is_in_positions_and_positions_per_second() {
         let config = Config::embedded_default().unwrap();
         let side = &config.sides[0];
-        let problems = axis_problems(&config, side, Axis::Pan).unwrap();
+        let problems = axis_problems(&config, side).unwrap();
         let header = Header {
             fingerprint: fingerprint(&problems.pursuit),
             ..header_stub(&problems.pursuit)
