@@ -215,3 +215,103 @@ fn saccade_coverage_of_the_tracking_window() {
         assert!(w[1] > w[0], "coverage did not grow: {held:?}");
     }
 }
+
+/// `T_set`'s half-widths `(e, e')` in positions and positions/s, found through
+/// `in_terminal_set` alone (a box centred on 0).
+fn terminal_half_widths(t: &chameleon::mpc::head::AxisTables) -> (f64, f64) {
+    let edge = |inside: &dyn Fn(f64) -> bool, hi: f64| {
+        let (mut lo, mut hi) = (0.0, hi);
+        assert!(inside(lo) && !inside(hi), "T_set is not a box around 0");
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if inside(mid) { lo = mid } else { hi = mid }
+        }
+        lo
+    };
+    let e = edge(
+        &|e| t.in_terminal_set(&error_state(e, 0.0), 0.0),
+        10.0 * t.window_pos(),
+    );
+    let r = edge(
+        &|r| t.in_terminal_set(&error_state(0.0, r), 0.0),
+        10.0 * t.error_rate_range_pos_s(),
+    );
+    (e, r)
+}
+
+/// `T_set` lies a tenth of the window (in `e`) and of the error-rate range (in `e'`) inside
+/// the pursuit's invariant set `C_∞` (`mpc::head::TERMINAL_MARGIN`): every corner of `T_set`
+/// moved out by that much is feasible for the pursuit, for the previous inputs -a, 0 and a.
+/// Two oracles, neither the polytope the generator sizes `T_set` with: the pursuit table's
+/// domain (the dynamic programming's regions) and clarabel on the pursuit's vertex scenario
+/// tree (`minmax::condense`). With the largest box (margin 6e-7) this fails.
+#[test]
+fn terminal_set_lies_a_tenth_inside_the_pursuits_invariant_set() {
+    use chameleon::mpc::head::{TERMINAL_MARGIN, distinct_problems};
+    use chameleon::mpc::problem::{Condensed, MpcProblem};
+    use chameleon::mpc::solve::Outcome;
+    const MARGIN: f64 = 0.1;
+    assert_eq!(TERMINAL_MARGIN, MARGIN, "the margin the docs state");
+    let (config, tables) = tables();
+    let raw = distinct_problems(&config)
+        .expect("problems")
+        .into_iter()
+        .find(|p| p.name == "pursuit")
+        .expect("a pursuit problem");
+    let p = MpcProblem::from_raw(&raw).expect("pursuit problem");
+    let Condensed::Lp(online) = p.condense().expect("condense") else {
+        panic!("the pursuit is an LP")
+    };
+    let accel = f64::from(config.sides[0].ptu.accel_pos_s2);
+    for side in ["left", "right"] {
+        for axis in [Axis::Pan, Axis::Tilt] {
+            let t = tables.axis(side, axis).expect("tables");
+            let (window, range) = (t.window_pos(), t.error_rate_range_pos_s());
+            let (e_half, r_half) = terminal_half_widths(t);
+            assert!(
+                r_half > 0.05 * range,
+                "{side} {axis:?}: T_set is {r_half} pos/s high"
+            );
+            // Grown by the margin (less 1e-5 of the ranges: the largest such box touches
+            // `C_∞`, and `in_terminal_set` admits 1e-7 more) every corner is feasible;
+            // grown by 0.02 more, some is not: `T_set` is the largest box with the margin.
+            let feasible = |grow: f64, se: f64, sr: f64, before: f64| {
+                let out = error_state(se * (e_half + grow * window), sr * (r_half + grow * range));
+                let table = t.pursuit(&out, before).is_some();
+                let mut theta = vec![out.e_pos / window, out.e_rate_pos_s / range];
+                if online.S.ncols() == 3 {
+                    theta.push(before / accel);
+                }
+                let theta = nalgebra::DVector::from_vec(theta);
+                let clarabel = matches!(online.solve_at(&theta), Ok(Outcome::Optimal { .. }));
+                (table, clarabel, out)
+            };
+            let corners = [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)];
+            let mut beyond = false;
+            for (se, sr) in corners {
+                let corner = error_state(se * e_half, sr * r_half);
+                assert!(
+                    t.in_terminal_set(&corner, 0.0),
+                    "{corner:?} is a corner of T_set"
+                );
+                for before in [-accel, 0.0, accel] {
+                    let (table, clarabel, out) = feasible(MARGIN - 1e-5, se, sr, before);
+                    assert!(
+                        table,
+                        "{side} {axis:?}: {out:?} (u_prev {before}) outside the pursuit table"
+                    );
+                    assert!(
+                        clarabel,
+                        "{side} {axis:?}: clarabel finds the pursuit infeasible at {out:?} (u_prev {before})"
+                    );
+                    let (table, clarabel, _) = feasible(MARGIN + 0.02, se, sr, before);
+                    beyond |= !table && !clarabel;
+                }
+            }
+            assert!(
+                beyond,
+                "{side} {axis:?}: T_set could be larger with the margin"
+            );
+        }
+    }
+}
