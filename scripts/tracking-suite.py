@@ -4,6 +4,9 @@ and the byte-level emulator in virtual time).
 
   scripts/tracking-suite.py search   [--jobs N]  PID gain search on the training set
   scripts/tracking-suite.py compare  [--jobs N]  held-out suite x plant grid, MPC against PID
+  scripts/tracking-suite.py mpc      [--jobs N] [--set KEY=VALUE ...] [--plant NAME ...] [--json]
+                                                the MPC alone on the training set and the
+                                                held-out suite, with settings (a table variant)
 
 The training set is the seed's runs of 7.3 (config/tracking/*.toml: the
 sinusoids and constant accelerations); the held-out suite
@@ -11,7 +14,13 @@ sinusoids and constant accelerations); the held-out suite
 scores a gain set by its mean time in the window over the training set on the
 nominal plant (ties: the lower mean RMS pursuit error) and prints the ranking;
 `compare` runs both laws with the gains of config/default.toml on every
-held-out scenario and plant, and prints a Markdown table.
+held-out scenario and plant, and prints a Markdown table. `mpc` runs the MPC
+with extra `--set` settings (for instance `mpc.tables_dir` and
+`mpc.pursuit.horizon`, to measure a table variant) on both sets and the given
+plants (default: nominal), and prints per scenario and per set the time in the
+window, RMS pursuit error, losses, RMS commanded acceleration in pursuit and the
+cycles where the unit's top speed cut the law's input; a choice made with it
+is made on the training set, the held-out figures only check it.
 
 Set CHAMELEON to the binary (default target/release/chameleon).
 """
@@ -113,14 +122,63 @@ def compare(jobs):
     print(f"\nMPC at least as long in the window on {wins} of {len(names) * len(PLANTS)} runs")
 
 
+def mpc(jobs, settings, plants, as_json):
+    suite = os.path.join(ROOT, "config/tracking/suite")
+    held_out = sorted(f[:-5] for f in os.listdir(suite) if f.endswith(".toml"))
+    sets = {"training": [(n, training_path(n)) for n in TRAINING],
+            "held-out": [(n, os.path.join(suite, n + ".toml")) for n in held_out]}
+    tasks = {}
+    with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
+        for which, scenarios in sets.items():
+            for (name, path), plant in itertools.product(scenarios, plants):
+                extra = PLANTS[plant] + ['control.law="mpc"'] + settings
+                tasks[(which, name, plant)] = pool.submit(run, path, extra)
+        results = {key: f.result() for key, f in tasks.items()}
+    if as_json:
+        print(json.dumps([{"set": k[0], "scenario": k[1], "plant": k[2], **v}
+                          for k, v in results.items()], indent=1))
+        return
+    clamp = lambda r, mode: r.get("speed_bound_cycles", {}).get(mode, "-")
+    print("settings: " + (" ".join(settings) or "(none)"))
+    print("| set | scenario | plant | in window | RMS deg | losses | saccades "
+          "| RMS input pos/s^2 | speed bound: pursuit / f_N / braking cycles |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (which, name, plant), r in results.items():
+        mark = "" if r["tracking_at_end"] else " (failed)"
+        print(f"| {which} | {name} | {plant} | {r['in_window']:.1%}{mark} "
+              f"| {r['rms_pursuit_error_deg']:.3f} | {r['losses']} | {r['saccades']} "
+              f"| {r['rms_pursuit_input_pos_s2']:.0f} "
+              f"| {clamp(r, 'pursuit')} / {clamp(r, 'saccade_table')} / {clamp(r, 'braking')} |")
+    print()
+    print("| set | runs | mean in window | mean RMS deg | losses | mean RMS input pos/s^2 |")
+    print("|---|---|---|---|---|---|")
+    for which in sets:
+        runs = [r for k, r in results.items() if k[0] == which]
+        n = len(runs)
+        print(f"| {which} | {n} | {sum(r['in_window'] for r in runs) / n:.1%} "
+              f"| {sum(r['rms_pursuit_error_deg'] for r in runs) / n:.3f} "
+              f"| {sum(r['losses'] for r in runs)} "
+              f"| {sum(r['rms_pursuit_input_pos_s2'] for r in runs) / n:.0f} |")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["search", "compare"])
+    parser.add_argument("what", choices=["search", "compare", "mpc"])
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="mpc: a setting for every run (repeatable)")
+    parser.add_argument("--plant", action="append", choices=list(PLANTS),
+                        help="mpc: a plant of the grid (repeatable; default nominal)")
+    parser.add_argument("--json", action="store_true", help="mpc: every run's summary as JSON")
     args = parser.parse_args()
     if not os.path.exists(BIN):
         sys.exit(f"no binary at {BIN}: cargo build --release first (or set CHAMELEON)")
-    search(args.jobs) if args.what == "search" else compare(args.jobs)
+    if args.what == "search":
+        search(args.jobs)
+    elif args.what == "compare":
+        compare(args.jobs)
+    else:
+        mpc(args.jobs, args.set, args.plant or ["nominal"], args.json)
 
 
 if __name__ == "__main__":

@@ -161,6 +161,10 @@ pub(crate) struct TrackStep {
     pub(crate) speed_pos_s: [f64; 2],
     /// Steps the saccade tables expect to `T_set` (6.3), per axis.
     pub(crate) steps_to_go: [Option<usize>; 2],
+    /// Per axis, whether the unit's top speed bound this cycle's input: the
+    /// input takes the head to the top speed within a frame (the tables clamp
+    /// their output there, `mpc::head`, and their guarantees do not hold).
+    pub(crate) at_top_speed: [bool; 2],
     /// Mode changes of this cycle, in order (a saccade can end and the
     /// target be found again in one cycle).
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -405,12 +409,22 @@ impl Tracker {
             axis.law.input_applied(uk);
         }
         let speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
+        let at_top_speed = [0, 1].map(|k| {
+            let axis = &self.axes[k];
+            reaches_top_speed(
+                &state[k],
+                u[k],
+                axis.law.sample_time_s(),
+                axis.head.dynamics().max_speed_pos_s,
+            )
+        });
         TrackStep {
             mode: self.mode,
             state,
             u_pos_s2: u,
             speed_pos_s,
             steps_to_go,
+            at_top_speed,
             transitions,
             lost,
         }
@@ -540,6 +554,14 @@ impl Tracker {
     }
 }
 
+/// Whether input `u` takes the head from the state's speed to the top speed
+/// `max_speed` or beyond within one frame `t`. A table's output clamped to the
+/// speed bound (`mpc::head`) lands on it exactly; the relative tolerance only
+/// absorbs the clamp's rounding.
+pub(crate) fn reaches_top_speed(x: &AxisState, u: f64, t: f64, max_speed: f64) -> bool {
+    (x.v_pos_s + t * u).abs() >= max_speed * (1.0 - 1e-9)
+}
+
 impl AxisTrack {
     /// One more interval between accepted speeds. Intervals beyond
     /// `MAX_COMMAND_INTERVAL_FRAMES` frames are not the link's rate but a
@@ -630,6 +652,35 @@ mod tests {
         fn in_terminal_set(&self, x: &AxisState, _w: f64) -> bool {
             x.e_pos.abs() <= 10.0 && x.e_rate_pos_s.abs() <= 150.0
         }
+    }
+
+    /// The tables' output clamped to the speed bound is seen at the top
+    /// speed; the same state at rest is not.
+    #[test]
+    fn a_table_output_clamped_to_the_speed_bound_is_at_top_speed() {
+        let config = crate::config::Config::embedded_default().unwrap();
+        let tables = crate::mpc::head::HeadTables::load(&config).unwrap();
+        let t = tables.axis("left", crate::messages::Axis::Pan).unwrap();
+        let max_speed = f64::from(config.sides[0].ptu.max_speed_pos_s);
+        let (dt, accel) = (
+            t.sample_time_s(),
+            f64::from(config.sides[0].ptu.accel_pos_s2),
+        );
+        // Ahead of the target and falling further ahead: the law accelerates.
+        let x = |v: f64| AxisState {
+            p_pos: 0.0,
+            v_pos_s: v,
+            e_pos: 10.0,
+            e_rate_pos_s: 100.0,
+        };
+        let free = t.pursuit(&x(0.0), accel).unwrap();
+        assert!(free > 0.0, "{free}");
+        assert!(!reaches_top_speed(&x(0.0), free, dt, max_speed));
+        // Half of that input's frame of speed is left below the bound.
+        let near = max_speed - 0.5 * free * dt;
+        let cut = t.pursuit(&x(near), accel).unwrap();
+        assert!(cut < free, "{cut} not cut from {free}");
+        assert!(reaches_top_speed(&x(near), cut, dt, max_speed));
     }
 
     fn dynamics() -> AxisLimits {

@@ -24,7 +24,8 @@
 //! target outside the soft limits); the head speed `p'` is in none either, and every
 //! table's output is clamped to the unit's speed bound instead ([`AxisTables::pursuit`],
 //! [`AxisTables::saccade`]; where the clamp acts the table's guarantees do not hold, which
-//! is only within a frame's acceleration of top speed). A robust invariant set with the
+//! is only within a frame's acceleration of top speed: never on the shipped scenarios,
+//! docs/tracking.md, "The head's speed bound"). A robust invariant set with the
 //! speed bound in it would be empty: a target accelerating at `w_max` forever outruns any
 //! unit.
 //!

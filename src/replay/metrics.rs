@@ -28,6 +28,11 @@ pub(crate) struct CycleSample {
     pub(crate) pan_input_pos_s2: Option<f64>,
     /// The pan speed command sent this cycle, positions/s, if one was.
     pub(crate) pan_command_pos_s: Option<f64>,
+    /// Per axis: the saccade's steps to `T_set` (`Some(0)`: the axis is in
+    /// it, on pursuit; `None`: the braking curve) and whether the unit's top
+    /// speed bound the law's input (`track` of the recording).
+    pub(crate) steps_to_go: [Option<usize>; 2],
+    pub(crate) at_top_speed: [bool; 2],
 }
 
 impl CycleSample {
@@ -103,9 +108,14 @@ pub(crate) fn samples_from_recording(
                 .filter(|c| c["kind"] == "velocity" && c["axis"] == "pan")
                 .find_map(|c| c["speed_pos_s"].as_f64())
         });
+        let track = &value["track"];
+        let steps_to_go = [0, 1].map(|k| track["steps_to_go"][k].as_u64().map(|n| n as usize));
+        let at_top_speed = [0, 1].map(|k| track["at_top_speed"][k].as_bool() == Some(true));
         samples.push(CycleSample {
             pan_input_pos_s2,
             pan_command_pos_s,
+            steps_to_go,
+            at_top_speed,
             t_s: number(&value["captured_s"], "captured_s")?,
             mode: value["mode"].as_str().unwrap_or("unknown").to_string(),
             camera_deg: [
@@ -163,6 +173,37 @@ pub struct TrackingMetrics {
     /// Seconds after the last change of mode (a transient's end) until the
     /// last pan speed command of the run; None without a command after it.
     pub(crate) commanding_after_last_transient_s: Option<f64>,
+    /// How often the unit's top speed bound the law's input, per law, in
+    /// axis-cycles (pan and tilt each count) while tracking.
+    pub speed_bound: SpeedBound,
+}
+
+/// Axis-cycles at the unit's top speed (the input takes the head to it within
+/// a frame, `control::tracking::reaches_top_speed`) against all axis-cycles,
+/// by the law that chose the input.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct SpeedBound {
+    /// The pursuit table: pursuit, and an axis already in `T_set` during a saccade.
+    pub pursuit: BoundCount,
+    /// A saccade step of some `f_N` (`N >= 1`).
+    pub saccade_table: BoundCount,
+    /// A saccade step outside every `K_N`: the braking curve.
+    pub braking: BoundCount,
+    /// Reacquisition (the pursuit table where it holds the state, else the braking curve).
+    pub reacquire: BoundCount,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct BoundCount {
+    pub at_top_speed: usize,
+    pub axis_cycles: usize,
+}
+
+impl BoundCount {
+    fn add(&mut self, at_top_speed: bool) {
+        self.axis_cycles += 1;
+        self.at_top_speed += usize::from(at_top_speed);
+    }
 }
 
 /// An end of pursuit that comes back to pursuit within this is not a loss.
@@ -193,6 +234,7 @@ pub(crate) fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> Trac
         rms_pursuit_input_pos_s2: 0.0,
         pursuit_commands_per_s: 0.0,
         commanding_after_last_transient_s: None,
+        speed_bound: SpeedBound::default(),
     };
     m.tracking_at_end = samples.last().is_some_and(|s| {
         s.mode == "pursuit"
@@ -223,6 +265,17 @@ pub(crate) fn tracking_metrics(samples: &[CycleSample], window_deg: f64) -> Trac
         if s.mode == "pursuit" {
             input_sq += s.pan_input_pos_s2.map_or(0.0, |u| u * u);
             pursuit_commands += usize::from(s.pan_command_pos_s.is_some());
+        }
+        for k in 0..2 {
+            let b = &mut m.speed_bound;
+            let count = match (s.mode.as_str(), s.steps_to_go[k]) {
+                ("pursuit", _) | ("saccade", Some(0)) => &mut b.pursuit,
+                ("saccade", Some(_)) => &mut b.saccade_table,
+                ("saccade", None) => &mut b.braking,
+                ("reacquire", _) => &mut b.reacquire,
+                _ => continue,
+            };
+            count.add(s.at_top_speed[k]);
         }
     }
     let pursuit_all = tracked.iter().filter(|s| s.mode == "pursuit").count();
@@ -315,6 +368,8 @@ mod tests {
             in_fov: (target - camera).abs() < 20.0,
             pan_input_pos_s2: None,
             pan_command_pos_s: None,
+            steps_to_go: [None; 2],
+            at_top_speed: [false; 2],
         }
     }
 
@@ -344,6 +399,34 @@ mod tests {
         // In the window: 0.1, 0.2, 0.5, 0.6 of 8 tracked samples.
         assert!((m.in_window - 4.0 / 8.0).abs() < 1e-12);
         assert!(!m.tracking_at_end);
+    }
+
+    /// Each axis-cycle at the top speed is counted under the law that chose
+    /// its input: pursuit (and an axis done in a saccade), f_N, braking.
+    #[test]
+    fn top_speed_cycles_are_counted_per_law() {
+        let with = |mode: &str, steps: [Option<usize>; 2], top: [bool; 2]| CycleSample {
+            steps_to_go: steps,
+            at_top_speed: top,
+            ..sample(0.0, mode, 0.0, 0.0)
+        };
+        let samples = vec![
+            with("inspect", [None; 2], [true, true]),
+            with("pursuit", [None; 2], [true, false]),
+            with("pursuit", [None; 2], [false, false]),
+            with("saccade", [Some(2), None], [true, true]),
+            with("saccade", [Some(0), Some(1)], [false, false]),
+            with("reacquire", [None; 2], [false, true]),
+        ];
+        let b = tracking_metrics(&samples, 1.5).speed_bound;
+        let c = |at_top_speed, axis_cycles| BoundCount {
+            at_top_speed,
+            axis_cycles,
+        };
+        assert_eq!(b.pursuit, c(1, 5));
+        assert_eq!(b.saccade_table, c(1, 2));
+        assert_eq!(b.braking, c(1, 1));
+        assert_eq!(b.reacquire, c(1, 2));
     }
 
     #[test]

@@ -268,6 +268,8 @@ mod tests {
             in_fov: true,
             pan_input_pos_s2: None,
             pan_command_pos_s: None,
+            steps_to_go: [None; 2],
+            at_top_speed: [false; 2],
         }
     }
 
