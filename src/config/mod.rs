@@ -558,28 +558,16 @@ pub struct PursuitConfig {
     pub(crate) weight_input_rate: f64,
 }
 
-/// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3) and its fallback.
+/// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SaccadeConfig {
     pub(crate) max_horizon: usize,
     pub(crate) norm: MpcNorm,
     /// |w̄| <= this: the known target accelerations the tables cover.
     pub target_accel_range_pos_s2: f64,
-    /// T_set: the pursuit's robust invariant set computed inside this fraction of the
-    /// pursuit window (1: the largest; smaller ends saccades nearer the centre).
+    /// T_set's half-width in `e`, in pursuit windows; its half-width in `e'` is the largest
+    /// that keeps it `mpc::head::TERMINAL_MARGIN` inside the pursuit's invariant set.
     pub(crate) terminal_window_fraction: f64,
-    pub(crate) weight_error: f64,
-    pub(crate) weight_error_rate: f64,
-    pub(crate) weight_input: f64,
-    pub(crate) fallback: FallbackConfig,
-}
-
-/// `[mpc.saccade.fallback]`: (6.3) without terminal set, high weight on e.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct FallbackConfig {
-    pub(crate) horizon: usize,
-    /// |e'| <= this in the fallback's domain (|e| is bounded by the axis' travel).
-    pub(crate) error_rate_range_pos_s: f64,
     pub(crate) weight_error: f64,
     pub(crate) weight_error_rate: f64,
     pub(crate) weight_input: f64,

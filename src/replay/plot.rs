@@ -270,6 +270,7 @@ mod tests {
             pan_command_pos_s: None,
             steps_to_go: [None; 2],
             saccade_reached_t_set: false,
+            at_top_speed: [false; 2],
         }
     }
 
