@@ -209,6 +209,9 @@ pub(crate) struct Tracker {
     axes: [AxisTrack; 2],
     mode: TrackMode,
     mode_since_s: f64,
+    /// The time a saccade that started inside some `K_N` on every axis is
+    /// given to arrive: its `N` steps (6.3), even past `max_saccade_s`.
+    saccade_promise_s: f64,
     frames_without_target: u32,
     /// Detections since reacquisition began.
     sightings: u32,
@@ -275,6 +278,7 @@ impl Tracker {
             // has settled (`settle_frames` detections).
             mode: TrackMode::Reacquire,
             mode_since_s: now_s,
+            saccade_promise_s: 0.0,
             frames_without_target: 0,
             sightings: 1,
             images_from_s: captured_s,
@@ -423,6 +427,9 @@ impl Tracker {
                 u[k] = uk;
                 steps_to_go[k] = steps;
             }
+            if now_s == self.mode_since_s {
+                self.saccade_promise_s = self.promised_time_s(&steps_to_go);
+            }
         }
         for (axis, uk) in self.axes.iter_mut().zip(u) {
             axis.law.input_applied(uk);
@@ -534,6 +541,23 @@ impl Tracker {
         }
     }
 
+    /// A saccade whose every axis starts in some `K_N` (or `T_set`) is given
+    /// its largest `N` steps to arrive ("long enough to arrive", 6.3: `f_N`
+    /// reaches `T_set` in `N` steps); one from outside every `K_N` none
+    /// beyond `max_saccade_s`.
+    fn promised_time_s(&self, steps_to_go: &[Option<usize>; 2]) -> f64 {
+        match steps_to_go {
+            [Some(a), Some(b)] => {
+                let n = (*a).max(*b) as f64;
+                // Half a frame of margin: the cycle that finds the state in
+                // `T_set` comes N frames after the first, give or take the
+                // frame clock's rounding.
+                (n + 0.5) * self.axes[0].law.sample_time_s()
+            }
+            _ => 0.0,
+        }
+    }
+
     fn saccade_done(&mut self, now_s: f64, state: &[AxisState; 2]) -> Option<Transition> {
         let in_set = (0..2).all(|k| {
             let w = self.axes[k].saccade_accel_pos_s2;
@@ -543,7 +567,7 @@ impl Tracker {
         if in_set {
             let reason = format!("{REACHED_T_SET} in {:.0} ms", elapsed * 1e3);
             Some(self.enter(now_s, TrackMode::Reacquire, reason))
-        } else if elapsed >= self.settings.max_saccade_s {
+        } else if elapsed >= self.settings.max_saccade_s.max(self.saccade_promise_s) {
             let reason = format!("saccade not in T_set after {:.0} ms", elapsed * 1e3);
             Some(self.enter(now_s, TrackMode::Reacquire, reason))
         } else {

@@ -7,8 +7,8 @@
 /// `(file name, bytes)` of every default head table.
 pub(crate) static TABLES: &[(&str, &[u8])] = &[
     (
-        "pursuit-0c2036d1767873f4.json",
-        include_bytes!("../../mpc_tables/pursuit-0c2036d1767873f4.json"),
+        "pursuit-672d67d31985c733.json",
+        include_bytes!("../../mpc_tables/pursuit-672d67d31985c733.json"),
     ),
     (
         "saccade_n1-0f55d441a6876b3a.json",
