@@ -565,8 +565,8 @@ pub struct SaccadeConfig {
     pub(crate) norm: MpcNorm,
     /// |w̄| <= this: the known target accelerations the tables cover.
     pub target_accel_range_pos_s2: f64,
-    /// T_set's half-width in `e`, in pursuit windows; its half-width in `e'` is the largest
-    /// that keeps it `mpc::head::TERMINAL_MARGIN` inside the pursuit's invariant set.
+    /// T_set: the pursuit's robust invariant set computed inside this fraction of the
+    /// pursuit window (1: the largest; smaller ends saccades nearer the centre).
     pub(crate) terminal_window_fraction: f64,
     pub(crate) weight_error: f64,
     pub(crate) weight_error_rate: f64,

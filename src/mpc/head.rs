@@ -12,8 +12,8 @@
 //!   the cost weighs the input's rate of change ([`pursuit_with_rate`]);
 //! - **saccades** `f_1..f_Nmax`: the CFTOC (6.3) on `(e, e')` with the known target
 //!   acceleration `w̄` as a parameter, terminal set `T_set` = the largest box of half-width
-//!   `terminal_window_fraction` of the window, [`TERMINAL_MARGIN`] inside the pursuit's
-//!   `C_∞` (so pursuit is feasible, with room, when a saccade ends);
+//!   `terminal_window_fraction` of the window inside the pursuit's `C_∞` (so pursuit is
+//!   feasible when a saccade ends);
 //!
 //! Outside every `K_N` the tables give no saccade input: the tracker approaches on the
 //! braking curve of [`crate::control::braking`] (thesis 6.3's controller without terminal
@@ -253,21 +253,18 @@ fn pursuit_with_rate(
     }
 }
 
-/// How far inside the pursuit's `C_∞` `T_set` lies, in the pursuit's normalised units: every
-/// state within this fraction of the window in `e` and of the error-rate range in `e'` of
-/// `T_set` (3 positions and 50 positions/s by default) is in `C_∞` too, for every previous
-/// input. A saccade ends on the predicted state; the state pursuit then sees differs from it
-/// by the estimate's correction when images resume (6.4) and by the target's acceleration
-/// beyond `w̄`. On `C_∞`'s boundary (the largest box, margin 6e-7) the smallest such error
-/// lands outside the pursuit's domain and the next frame starts another saccade.
-pub const TERMINAL_MARGIN: f64 = 0.1;
+/// How far inside `C_∞` `T_set`'s corners lie: its half-height is this fraction of the
+/// largest that fits. On the boundary itself (the largest box, margin 6e-7) a saccade that
+/// arrives with the smallest estimation error lands outside the pursuit's domain, and the
+/// next frame starts another saccade; 0.8 leaves a fifth of the error-rate room.
+const TERMINAL_RATE_MARGIN: f64 = 0.8;
 
-/// The half-height `r` of `T_set = { |e| <= f, |e'| <= r }` (normalised units): the largest
-/// such that the box grown by [`TERMINAL_MARGIN`] in both coordinates lies inside the
-/// pursuit's robust control invariant set `C_∞`, so that pursuit is feasible, with room, and
-/// stays so, when a saccade ends there. A box rather than `C_∞` itself: its 4 rows instead
-/// of `C_∞`'s 20 keep the saccade partitions small. Rounded down to 1e-6 so the problem (and
-/// the tables' fingerprints) do not depend on the last bits of the LPs.
+/// The half-height `r` of `T_set = { |e| <= f, |e'| <= r }` (normalised units):
+/// [`TERMINAL_RATE_MARGIN`] of the largest with the box inside the pursuit's robust control
+/// invariant set `C_∞`, so that pursuit is feasible, with room, and stays so, when a saccade
+/// ends there. A box rather than `C_∞` itself: its 4 rows instead of `C_∞`'s 20 keep the
+/// saccade partitions small. Rounded down to 1e-6 so the problem (and the tables'
+/// fingerprints) do not depend on the last bits of the LPs.
 fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     let p = MpcProblem::from_raw(pursuit)?;
     let c = p.X_f.ok_or(MpcError::Empty {
@@ -276,10 +273,8 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     // With the rate term `C_∞` is in `(e, e', u_{k−1})`: the box must lie inside it for
     // every previous input, i.e. at `u_{k−1} = ±1` (convexity).
     let extra: &[f64] = if c.dim() == 3 { &[-1.0, 1.0] } else { &[0.0] };
-    let m = TERMINAL_MARGIN;
     let inside = |r: f64| {
-        let (e, q) = (f + m, r + m);
-        [(e, q), (e, -q), (-e, q), (-e, -q)].iter().all(|&(e, q)| {
+        [(f, r), (f, -r), (-f, r), (-f, -r)].iter().all(|&(e, q)| {
             extra.iter().all(|&u| {
                 let point: Vec<f64> = if c.dim() == 3 {
                     vec![e, q, u]
@@ -292,8 +287,7 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
     };
     if !inside(0.0) {
         return Err(MpcError::Empty {
-            what: "terminal box (the pursuit's invariant set does not reach this window \
-                   fraction with the terminal margin)",
+            what: "terminal box (the pursuit's invariant set does not reach this window fraction)",
         });
     }
     let (mut lo, mut hi) = (0.0, 1.0);
@@ -301,7 +295,7 @@ fn terminal_rate(pursuit: &RawProblem, f: f64) -> Result<f64, MpcError> {
         let mid = 0.5 * (lo + hi);
         if inside(mid) { lo = mid } else { hi = mid }
     }
-    Ok((lo * 1e6).floor() / 1e6)
+    Ok((TERMINAL_RATE_MARGIN * lo * 1e6).floor() / 1e6)
 }
 
 /// The file name of a problem's table: `<name>-<fingerprint>.json`.
@@ -480,11 +474,6 @@ impl AxisTables {
 
     pub fn window_pos(&self) -> f64 {
         self.scales.window_pos
-    }
-
-    /// The pursuit's error-rate range, positions/s (its normalised `e'` is over this).
-    pub fn error_rate_range_pos_s(&self) -> f64 {
-        self.scales.rate_pos_s
     }
 
     pub(crate) fn scales(&self) -> &Scales {

@@ -11,19 +11,19 @@ pub(crate) static TABLES: &[(&str, &[u8])] = &[
         include_bytes!("../../mpc_tables/pursuit-672d67d31985c733.json"),
     ),
     (
-        "saccade_n1-0f55d441a6876b3a.json",
-        include_bytes!("../../mpc_tables/saccade_n1-0f55d441a6876b3a.json"),
+        "saccade_n1-2cbcce6bb78efefe.json",
+        include_bytes!("../../mpc_tables/saccade_n1-2cbcce6bb78efefe.json"),
     ),
     (
-        "saccade_n2-47478017ee2b2bda.json",
-        include_bytes!("../../mpc_tables/saccade_n2-47478017ee2b2bda.json"),
+        "saccade_n2-f4217857f5aaeb9e.json",
+        include_bytes!("../../mpc_tables/saccade_n2-f4217857f5aaeb9e.json"),
     ),
     (
-        "saccade_n3-bf4857629453d666.json",
-        include_bytes!("../../mpc_tables/saccade_n3-bf4857629453d666.json"),
+        "saccade_n3-c2aad16fc0cbb05a.json",
+        include_bytes!("../../mpc_tables/saccade_n3-c2aad16fc0cbb05a.json"),
     ),
     (
-        "saccade_n4-7c26282aab538d5e.json",
-        include_bytes!("../../mpc_tables/saccade_n4-7c26282aab538d5e.json"),
+        "saccade_n4-3587d277beeb03b2.json",
+        include_bytes!("../../mpc_tables/saccade_n4-3587d277beeb03b2.json"),
     ),
 ];
