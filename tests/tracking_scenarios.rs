@@ -192,16 +192,16 @@ fn the_plant_variations_change_the_run() {
 }
 
 #[test]
-#[ignore = "issue 15 open: on the 10 ms blur plant the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.3 %, the MPC closer: 0.431 against 0.465 deg); docs/tracking.md"]
+#[ignore = "issue 15 open: on the nominal plant the tuned PID is longer in the window at 0.7 Hz (98.7 against 98.4 %; the MPC closer, 0.319 against 0.476 deg); docs/tracking.md"]
 fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
     for plant in GRID {
         let mpc = run_on("sinusoid_0.7hz", TrackingLaw::Mpc, plant);
         let pid = run_on("sinusoid_0.7hz", TrackingLaw::Pid, plant);
         assert!(
             // The PID with its searched gains (feed-forward of the estimated
-            // speed) is as long in the window on the nominal plant (98.7 %
-            // both) with the larger pursuit error (0.476 against 0.368 deg,
-            // docs/tracking.md): at least as long, and closer.
+            // speed) is as long in the window on the nominal plant or longer
+            // (98.7 against 98.4 %), with the larger pursuit error (0.476
+            // against 0.319 deg, docs/tracking.md).
             mpc.in_window >= pid.in_window && mpc.rms_pursuit_error_deg < pid.rms_pursuit_error_deg,
             "{plant:?}: mpc {mpc:#?} pid {pid:#?}"
         );
@@ -209,7 +209,7 @@ fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
 }
 
 #[test]
-#[ignore = "issue 15 open: on the manual's unit 0.8 Hz is 84.1 % in the window (13 saccades, 3 losses); docs/tracking.md"]
+#[ignore = "issue 15 open: on the manual's unit 0.8 Hz is 90.0 % in the window (7 saccades, 1 loss); docs/tracking.md"]
 fn from_0_7_to_0_8_hz_pursuit_alone_holds_the_target_after_the_start() {
     // Below the unit's acceleration (0.8 Hz: 101 of 103 deg/s^2).
     for name in &SINUSOIDS[..2] {
@@ -223,7 +223,7 @@ fn from_0_7_to_0_8_hz_pursuit_alone_holds_the_target_after_the_start() {
 }
 
 #[test]
-#[ignore = "issue 15 open: 1.0 Hz is 29.9 % in the window (4 saccades, 3 losses); docs/tracking.md"]
+#[ignore = "issue 15 open: 1.0 Hz is 29.9 % in the window (3 saccades, 2 losses); docs/tracking.md"]
 fn at_1_0_hz_saccades_fire_at_the_direction_changes_and_bring_the_target_back() {
     let m = run("sinusoid_1.0hz", TrackingLaw::Mpc);
     let later: Vec<f64> = m
@@ -259,7 +259,7 @@ fn constant_accelerations_to_150_deg_s2_lose_nothing() {
 }
 
 #[test]
-#[ignore = "issue 15 open: the tuned PID's largest error is smaller at 0.8 Hz (2.50 against 2.95 deg) and at 105 deg/s^2 (5.65 against 6.57); docs/tracking.md"]
+#[ignore = "issue 15 open: the tuned PID's largest error is smaller at 0.8 Hz (2.50 against 3.61 deg), 0.9 Hz (5.87 against 6.28) and 105 deg/s^2 (5.65 against 6.57); docs/tracking.md"]
 fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
     // Against the PID with feed-forward and searched gains (config/default.toml,
     // `scripts/tracking-suite.py search`): the largest error is never larger,
@@ -296,7 +296,7 @@ fn the_mpc_is_at_least_as_long_in_the_window_on(names: &[&str]) {
 }
 
 #[test]
-#[ignore = "issue 15 open: the tuned PID is longer in the window at 0.8 Hz (93.6 against 84.1 %), 1.0 Hz (33.4 against 29.9 %) and 105 deg/s^2 (75.7 against 70.3 %); docs/tracking.md"]
+#[ignore = "issue 15 open: the tuned PID is longer in the window at 0.7 Hz (98.7 against 98.4 %), 0.8 Hz (93.6 against 90.0 %), 1.0 Hz (33.4 against 29.9 %) and 105 deg/s^2 (75.7 against 70.3 %); docs/tracking.md"]
 fn the_mpc_is_at_least_as_long_in_the_window_as_the_tuned_pid_on_every_shipped_scenario() {
     let every: Vec<&str> = SINUSOIDS.iter().chain(&ACCELERATIONS).copied().collect();
     the_mpc_is_at_least_as_long_in_the_window_on(&every);
