@@ -232,7 +232,7 @@ impl SideController {
             if let Some(tracker) = self.tracker.as_mut() {
                 for c in &cycle.commands {
                     if let PtuCommand::Velocity { axis, speed_pos_s } = *c {
-                        tracker.sent(now_s, axis, f64::from(speed_pos_s));
+                        tracker.sent(axis, f64::from(speed_pos_s));
                     }
                 }
             }

@@ -285,15 +285,10 @@ impl Tracker {
         }
     }
 
-    /// The shell sent `speed_pos_s` on `axis` at `now_s` (the head model
+    /// The shell sent `speed_pos_s` on `axis` (the head model
     /// takes it before the link confirms it, `control::head_model`).
-    pub(crate) fn sent(&mut self, now_s: f64, axis: Axis, speed_pos_s: f64) {
-        let k = match axis {
-            Axis::Pan => 0,
-            Axis::Tilt => 1,
-        };
-        let _ = now_s;
-        self.axes[k].unconfirmed_speed_pos_s = Some(speed_pos_s);
+    pub(crate) fn sent(&mut self, axis: Axis, speed_pos_s: f64) {
+        self.axes[axis.index()].unconfirmed_speed_pos_s = Some(speed_pos_s);
     }
 
     pub(crate) fn mode(&self) -> TrackMode {
@@ -893,7 +888,7 @@ mod tests {
             let step = tracker.step(now, now - T, Some(seen), Default::default());
             if step.mode == TrackMode::Saccade {
                 wishes.push((step.speed_pos_s[0], step.u_pos_s2[0]));
-                tracker.sent(now, Axis::Pan, step.speed_pos_s[0].round());
+                tracker.sent(Axis::Pan, step.speed_pos_s[0].round());
             }
         }
         assert!(wishes.len() >= 3, "{wishes:?}");

@@ -119,6 +119,16 @@ pub enum Axis {
     Tilt,
 }
 
+impl Axis {
+    /// The axis' place in `[pan, tilt]` arrays.
+    pub(crate) fn index(self) -> usize {
+        match self {
+            Axis::Pan => 0,
+            Axis::Tilt => 1,
+        }
+    }
+}
+
 /// A command for a PTU, in the unit's own positions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]

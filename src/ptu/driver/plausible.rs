@@ -65,13 +65,6 @@ pub(crate) struct MotionEnvelope {
     move_speed_pos_s: f64,
 }
 
-fn index(axis: Axis) -> usize {
-    match axis {
-        Axis::Pan => 0,
-        Axis::Tilt => 1,
-    }
-}
-
 impl AxisEnvelope {
     fn bound_at(&self, at: Duration) -> f64 {
         let since = at.saturating_sub(self.since).as_secs_f64();
@@ -108,7 +101,7 @@ impl MotionEnvelope {
     }
 
     fn set(&mut self, axis: Axis, speed_pos_s: f64, target_pos_s: f64, at: Duration) {
-        let a = &mut self.axes[index(axis)];
+        let a = &mut self.axes[axis.index()];
         let now = a.bound_at(at);
         a.bound_pos_s = now.max(speed_pos_s);
         a.target_pos_s = target_pos_s;
@@ -122,7 +115,7 @@ impl MotionEnvelope {
     /// started at `at` must have ended.
     fn move_end(&self, axis: Axis, from: i32, slack: f64, target: i32, at: Duration) -> Duration {
         let speed = self.move_speed_pos_s.max(1.0);
-        let a = self.axes[index(axis)].accel_pos_s2;
+        let a = self.axes[axis.index()].accel_pos_s2;
         let distance = f64::from(target.abs_diff(from)) + slack;
         at + Duration::from_secs_f64(distance / speed + 2.0 * speed / a)
     }
@@ -131,7 +124,7 @@ impl MotionEnvelope {
     /// taken, the old one may still be in force: both bound the axis.
     pub(crate) fn speed_sent(&mut self, axis: Axis, speed_pos_s: i32, at: Duration) {
         let speed = f64::from(speed_pos_s.unsigned_abs());
-        let target = self.axes[index(axis)].target_pos_s.max(speed);
+        let target = self.axes[axis.index()].target_pos_s.max(speed);
         self.set(axis, speed, target, at);
     }
 
@@ -150,8 +143,8 @@ impl MotionEnvelope {
             .allowed(axis, at)
             .map(|(last, allowed)| self.move_end(axis, last, allowed, target, at));
         self.set(axis, speed, speed, at);
-        self.axes[index(axis)].move_ends = ends;
-        self.axes[index(axis)].move_target = Some(target);
+        self.axes[axis.index()].move_ends = ends;
+        self.axes[axis.index()].move_target = Some(target);
     }
 
     /// A halt (or a switch to `CI`, which stops a speed-driven axis) was
@@ -165,7 +158,7 @@ impl MotionEnvelope {
     /// How far from the last accepted reading the axis can be at `at`
     /// (`None`: no reading accepted yet, anything goes).
     pub(crate) fn allowed(&self, axis: Axis, at: Duration) -> Option<(i32, f64)> {
-        let a = &self.axes[index(axis)];
+        let a = &self.axes[axis.index()];
         let (last, last_at) = a.last?;
         let dt = at.abs_diff(last_at);
         let speed = a.peak_pos_s.max(a.bound_at(at));
@@ -199,24 +192,24 @@ impl MotionEnvelope {
     pub(crate) fn accept(&mut self, axis: Axis, position: i32, at: Duration) {
         // A move whose start was unknown ends, at the latest, as if it
         // started from here now.
-        if let Some(target) = self.axes[index(axis)].move_target {
+        if let Some(target) = self.axes[axis.index()].move_target {
             // On the target the move has ended (a trapezoid does not overshoot).
             let ends = if position.abs_diff(target) <= 1 {
                 at
             } else {
                 self.move_end(axis, position, 0.0, target, at)
             };
-            let a = &mut self.axes[index(axis)];
+            let a = &mut self.axes[axis.index()];
             a.move_ends = Some(a.move_ends.map_or(ends, |e| e.min(ends)));
         }
-        let a = &mut self.axes[index(axis)];
+        let a = &mut self.axes[axis.index()];
         a.last = Some((position, at));
         a.peak_pos_s = a.bound_at(at);
     }
 
     /// The last accepted reading of an axis.
     pub(crate) fn last(&self, axis: Axis) -> Option<(i32, Duration)> {
-        self.axes[index(axis)].last
+        self.axes[axis.index()].last
     }
 }
 

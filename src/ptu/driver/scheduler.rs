@@ -153,13 +153,6 @@ pub struct Scheduler {
     pub bounded: u64,
 }
 
-fn index(axis: Axis) -> usize {
-    match axis {
-        Axis::Pan => 0,
-        Axis::Tilt => 1,
-    }
-}
-
 fn other(axis: Axis) -> Axis {
     match axis {
         Axis::Pan => Axis::Tilt,
@@ -206,13 +199,13 @@ impl Scheduler {
                 (axis, Wish::Velocity(self.bound_speed(speed_pos_s)))
             }
         };
-        let mine = index(axis);
+        let mine = axis.index();
         if self.wanted[mine].is_some_and(|w| w != wish && self.sent[mine] != Some(w)) {
             self.superseded += 1;
         }
         self.wanted[mine] = Some(wish);
         // One mode for both axes: the other axis' wish of the other kind is moot.
-        let theirs = index(other(axis));
+        let theirs = other(axis).index();
         if self.wanted[theirs].is_some_and(|w| w.mode() != wish.mode()) {
             if self.wanted[theirs] != self.sent[theirs] {
                 self.superseded += 1;
@@ -259,11 +252,11 @@ impl Scheduler {
     /// Whether `axis` has a wish the unit has not been sent yet, and how far
     /// it is from what was sent (`u64::MAX`: nothing comparable was sent).
     fn change(&self, axis: Axis) -> Option<(u64, Wish)> {
-        let wanted = self.wanted[index(axis)]?;
+        let wanted = self.wanted[axis.index()]?;
         if wanted.mode() != self.mode? {
             return None;
         }
-        let sent = self.sent[index(axis)];
+        let sent = self.sent[axis.index()];
         let change = match (wanted, sent) {
             (Wish::Position(w), Some(Wish::Position(s))) => {
                 let d = u64::from(w.abs_diff(s));
@@ -313,7 +306,8 @@ impl Scheduler {
         let changes = AXES.map(|axis| self.change(axis));
         if self.settings.combined && self.mode == Some(ControlMode::Velocity) {
             if changes.iter().any(Option::is_some) {
-                let speed = |axis: Axis| match self.wanted[index(axis)].or(self.sent[index(axis)]) {
+                let speed = |axis: Axis| match self.wanted[axis.index()].or(self.sent[axis.index()])
+                {
                     Some(Wish::Velocity(v)) => v,
                     _ => 0,
                 };
@@ -332,8 +326,8 @@ impl Scheduler {
             .max_by_key(|(d, axis, _)| {
                 (
                     *d,
-                    std::cmp::Reverse(self.sent_at[index(*axis)]),
-                    std::cmp::Reverse(index(*axis)),
+                    std::cmp::Reverse(self.sent_at[axis.index()]),
+                    std::cmp::Reverse(axis.index()),
                 )
             })?;
         Some(match wish {
@@ -347,7 +341,7 @@ impl Scheduler {
             return Exchange::PollAll;
         }
         // None (never polled) sorts first.
-        match AXES.into_iter().min_by_key(|a| self.last_poll[index(*a)]) {
+        match AXES.into_iter().min_by_key(|a| self.last_poll[a.index()]) {
             Some(axis) => Exchange::Poll(axis),
             None => Exchange::Poll(Axis::Pan),
         }
@@ -357,7 +351,7 @@ impl Scheduler {
     pub fn done(&mut self, exchange: Exchange, at: Duration, accepted: bool) {
         self.budget.use_slots(at, exchange.cost());
         let sent = |s: &mut Scheduler, axis: Axis, wish: Wish| {
-            let i = index(axis);
+            let i = axis.index();
             if accepted {
                 s.sent[i] = Some(wish);
                 s.sent_at[i] = Some(at);
@@ -392,7 +386,7 @@ impl Scheduler {
                 sent(self, Axis::Pan, Wish::Velocity(pan_pos_s));
                 sent(self, Axis::Tilt, Wish::Velocity(tilt_pos_s));
             }
-            Exchange::Poll(axis) => self.last_poll[index(axis)] = Some(at),
+            Exchange::Poll(axis) => self.last_poll[axis.index()] = Some(at),
             Exchange::PollAll => self.last_poll = [Some(at); 2],
         }
         if matches!(exchange, Exchange::Poll(_) | Exchange::PollAll) {
