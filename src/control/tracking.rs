@@ -49,26 +49,23 @@ use crate::vision::geometry::{MeasuredErrors, global_from_measured};
 /// the approach with images (`Reacquire`).
 const MAX_SACCADE_ACCEL_FRACTION: f64 = 0.5;
 
-/// Hold-when-small: in pursuit, an axis whose head stands (the unit runs no
-/// speed below its lower speed bound, 31 positions/s on the manual's unit, so
-/// a small error is closed in steps) and whose error state is inside this box
-/// is left standing. Inside it the pursuit's answer is the estimate's noise
-/// (the target's estimated speed scatters by about 20 positions/s from frame
-/// to frame, its angle by about 0.7 positions) and the unit's lower speed
-/// bound: on a still target the law otherwise runs a limit cycle of +-3
-/// positions with full accelerations (docs/tracking.md, chatter). 1.5
-/// positions is 0.08 deg, a twentieth of the tracking window; a target moving
-/// at more than 40 positions/s (2 deg/s) leaves the box within a frame or two.
+/// Hold-when-small: in pursuit, an axis whose error is inside this box and
+/// whose target stands (its estimated speed `p' + e'` within the noise) is
+/// stopped and left standing. Inside it the pursuit's answer is the
+/// estimate's noise (the target's estimated speed scatters by about 20
+/// positions/s from frame to frame, its angle by about 0.7 positions) and the
+/// unit's whole positions: on a still target the law otherwise runs a limit
+/// cycle of +-2 positions at up to 100 positions/s for as long as the target
+/// stands (docs/tracking.md, chatter). The head need not stand already: a
+/// rule that asked for that never caught the cycle, whose speed never falls
+/// to zero. 1.5 positions is 0.08 deg, a twentieth of the tracking window; a
+/// target moving at more than 40 positions/s (2 deg/s) leaves the box.
 const HOLD_ERROR_POS: f64 = 1.5;
-const HOLD_ERROR_RATE_POS_S: f64 = 40.0;
-/// The head counts as standing below this speed, positions/s.
-const STANDING_SPEED_POS_S: f64 = 1.0;
+const HOLD_TARGET_SPEED_POS_S: f64 = 40.0;
 
-/// Whether an axis in pursuit is left standing (see [`HOLD_ERROR_POS`]).
+/// Whether an axis in pursuit is stopped and left standing (see [`HOLD_ERROR_POS`]).
 fn holds_still(x: &AxisState) -> bool {
-    x.v_pos_s.abs() < STANDING_SPEED_POS_S
-        && x.e_pos.abs() <= HOLD_ERROR_POS
-        && x.e_rate_pos_s.abs() <= HOLD_ERROR_RATE_POS_S
+    x.e_pos.abs() <= HOLD_ERROR_POS && (x.v_pos_s + x.e_rate_pos_s).abs() <= HOLD_TARGET_SPEED_POS_S
 }
 
 /// How the reason of a saccade's end begins when the state reached `T_set`
@@ -360,6 +357,7 @@ impl Tracker {
             transitions.extend(self.saccade_done(now_s, &state));
         }
         let mut u = [0.0; 2];
+        let mut held = [false; 2];
         let mut steps_to_go = [None; 2];
         if self.mode == TrackMode::Reacquire {
             // Looking for the target where it is expected while the estimate
@@ -382,7 +380,10 @@ impl Tracker {
                     u = inputs;
                     for k in 0..2 {
                         if holds_still(&state[k]) {
-                            u[k] = 0.0;
+                            // To a stop within the speed's interval; the law's
+                            // plan from here is no input at all.
+                            u[k] = -state[k].v_pos_s / self.axes[k].command_interval_s;
+                            held[k] = true;
                         }
                     }
                 }
@@ -426,8 +427,8 @@ impl Tracker {
                 self.saccade_promise_s = self.promised_time_s(&steps_to_go);
             }
         }
-        for (axis, uk) in self.axes.iter_mut().zip(u) {
-            axis.law.input_applied(uk);
+        for ((axis, uk), held) in self.axes.iter_mut().zip(u).zip(held) {
+            axis.law.input_applied(if held { 0.0 } else { uk });
         }
         let speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
         let at_top_speed = [0, 1].map(|k| {
@@ -497,7 +498,14 @@ impl Tracker {
     fn state(&self, k: usize, now_s: f64) -> AxisState {
         let axis = &self.axes[k];
         let target = axis.target.predict_at(now_s);
-        let (p, v) = (axis.head.position_pos(), axis.head.speed_pos_s());
+        // The speed the next one steps from (`speed_wish`): the last one sent
+        // until the link confirms it. A law that saw the model's older speed
+        // would ask again for the step already sent, and the two together
+        // double the acceleration (a limit cycle once the link confirms late).
+        let v = axis
+            .unconfirmed_speed_pos_s
+            .unwrap_or(axis.head.speed_pos_s());
+        let p = axis.head.position_pos();
         AxisState {
             p_pos: p,
             v_pos_s: v,
@@ -908,6 +916,56 @@ mod tests {
         };
         tracker.step(9.0 * T, 8.0 * T, None, [fb, AxisFeedback::default()]);
         assert_eq!(tracker.axes[0].unconfirmed_speed_pos_s, None);
+    }
+
+    /// The pursuit of a target that moves at 60 positions/s for half a
+    /// second and then stands still, through a link that reports each speed the unit took `lag`
+    /// frames late (the unit takes it at once): the speeds sent.
+    fn speeds_with_late_confirmation(lag: usize) -> Vec<f64> {
+        let target = |t: f64| 60.0 * (t - 0.5).clamp(0.0, 0.5);
+        let mut pan = unit();
+        let mut tracker = acquired_at_rest(0.0);
+        let mut taken: Vec<(f64, f64)> = Vec::new();
+        let mut exposed = (0.0, pan.exact_position());
+        let mut speeds = Vec::new();
+        for k in 1..=120 {
+            pan.advance(33);
+            let now = k as f64 * T;
+            let (t_exp, head_exp) = exposed;
+            let d = detection([target(t_exp), 0.0], [head_exp, 0.0]);
+            let applied = (taken.len() > lag).then(|| taken[taken.len() - 1 - lag]);
+            let feedback = [
+                AxisFeedback {
+                    applied_speed: applied,
+                    read_position: Some((pan.exact_position(), now)),
+                },
+                AxisFeedback::default(),
+            ];
+            let step = tracker.step(now, t_exp, Some(&d), feedback);
+            let speed = step.speed_pos_s[0].round();
+            pan.set_velocity(speed);
+            tracker.sent(Axis::Pan, speed);
+            taken.push((speed, now));
+            exposed = (now, pan.exact_position());
+            speeds.push(speed);
+        }
+        speeds
+    }
+
+    #[test]
+    fn speeds_confirmed_late_do_not_double_the_step_into_a_limit_cycle() {
+        // The state the law sees carries the speed it steps from: with the
+        // model's older speed it asked again for the step already sent, so a
+        // link two frames late doubled the loop's gain into a cycle that
+        // never settled (the 10 ms command jitter plant: saccades 6 to 30
+        // times the nominal plant's).
+        for lag in [0, 1, 2] {
+            let speeds = speeds_with_late_confirmation(lag);
+            // The last second: the target has stood still for 2.5 s.
+            let last = &speeds[90..];
+            let worst = last.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+            assert!(worst <= 5.0, "lag {lag}: {last:?}");
+        }
     }
 
     #[test]
