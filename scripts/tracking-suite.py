@@ -118,18 +118,28 @@ def compare(jobs):
             tasks[(name, plant, law)] = pool.submit(run, path, settings + [f'control.law="{law}"'])
         results = {key: f.result() for key, f in tasks.items()}
     print("| scenario | plant | MPC in window | PID in window | MPC RMS deg | PID RMS deg "
-          "| MPC worst deg | PID worst deg | MPC saccades / losses | PID saccades / losses |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| MPC worst deg | PID worst deg | standing still worst deg "
+          "| MPC saccades / losses | PID saccades / losses |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     wins = 0
+    # Graceful beyond capacity: never further from the target than a camera
+    # left where it pointed at acquisition.
+    worse_than_still = {"mpc": 0, "pid": 0}
     for name, plant in itertools.product(names, PLANTS):
         m, p = results[(name, plant, "mpc")], results[(name, plant, "pid")]
         mark = lambda r: "" if r["tracking_at_end"] else " (failed)"
         wins += m["in_window"] >= p["in_window"]
+        for law, r in (("mpc", m), ("pid", p)):
+            worse_than_still[law] += r["max_error_deg"] > r["standing_still_max_error_deg"]
         print(f"| {name} | {plant} | {m['in_window']:.1%}{mark(m)} | {p['in_window']:.1%}{mark(p)} "
               f"| {m['rms_pursuit_error_deg']:.3f} | {p['rms_pursuit_error_deg']:.3f} "
               f"| {m['max_error_deg']:.2f} | {p['max_error_deg']:.2f} "
+              f"| {m['standing_still_max_error_deg']:.2f} "
               f"| {m['saccades']} / {m['losses']} | {p['saccades']} / {p['losses']} |")
-    print(f"\nMPC at least as long in the window on {wins} of {len(names) * len(PLANTS)} runs")
+    runs = len(names) * len(PLANTS)
+    print(f"\nMPC at least as long in the window on {wins} of {runs} runs")
+    print(f"Further from the target than standing still: MPC on {worse_than_still['mpc']}, "
+          f"PID on {worse_than_still['pid']} of {runs} runs")
 
 
 def saccades(jobs):

@@ -163,8 +163,8 @@ fn no_shipped_scenario_hands_back_and_the_target_stays_in_view() {
 #[test]
 fn at_0_7_hz_the_mpc_holds_the_target_in_the_window_on_every_plant() {
     // Peak target acceleration 77 deg/s^2, 75 % of the unit's 103. Measured:
-    // 98 % in the window nominal and blurred, 90 % with jitter, 93 % two
-    // frames late (docs/tracking.md); the tuned PID 83 to 93 %.
+    // 97.6 % in the window nominal, 97.8 % blurred, 98.0 % with jitter, 98.2 %
+    // two frames late (docs/tracking.md, "The grid").
     for plant in GRID {
         let m = run_on("sinusoid_0.7hz", TrackingLaw::Mpc, plant);
         assert!(m.in_window > 0.85, "{plant:?}: {m:#?}");
@@ -192,16 +192,16 @@ fn the_plant_variations_change_the_run() {
 }
 
 #[test]
-#[ignore = "issue 15 open: on the nominal plant the tuned PID is longer in the window at 0.7 Hz (98.7 against 98.4 %; the MPC closer, 0.319 against 0.476 deg); docs/tracking.md"]
+#[ignore = "issue 15 open: on the nominal plant the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.6 %: the MPC misses only in the acquisition, the first 0.7 s; the MPC closer, 0.261 against 0.472 deg); docs/tracking.md"]
 fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
     for plant in GRID {
         let mpc = run_on("sinusoid_0.7hz", TrackingLaw::Mpc, plant);
         let pid = run_on("sinusoid_0.7hz", TrackingLaw::Pid, plant);
         assert!(
             // The PID with its searched gains (feed-forward of the estimated
-            // speed) is as long in the window on the nominal plant or longer
-            // (98.7 against 98.4 %), with the larger pursuit error (0.476
-            // against 0.319 deg, docs/tracking.md).
+            // speed) is longer in the window on the nominal plant (98.7
+            // against 97.6 %), with the larger pursuit error (0.472 against
+            // 0.261 deg, docs/tracking.md).
             mpc.in_window >= pid.in_window && mpc.rms_pursuit_error_deg < pid.rms_pursuit_error_deg,
             "{plant:?}: mpc {mpc:#?} pid {pid:#?}"
         );
@@ -209,7 +209,7 @@ fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
 }
 
 #[test]
-#[ignore = "issue 15 open: on the manual's unit 0.8 Hz is 90.0 % in the window (7 saccades, 1 loss); docs/tracking.md"]
+#[ignore = "issue 15 open: on the manual's unit 0.8 Hz is 94.9 % in the window (2 saccades, no loss) against the bound of 95 %; docs/tracking.md"]
 fn from_0_7_to_0_8_hz_pursuit_alone_holds_the_target_after_the_start() {
     // Below the unit's acceleration (0.8 Hz: 101 of 103 deg/s^2).
     for name in &SINUSOIDS[..2] {
@@ -223,7 +223,7 @@ fn from_0_7_to_0_8_hz_pursuit_alone_holds_the_target_after_the_start() {
 }
 
 #[test]
-#[ignore = "issue 15 open: 1.0 Hz is 29.9 % in the window (3 saccades, 2 losses); docs/tracking.md"]
+#[ignore = "issue 15 open: 1.0 Hz is 26.8 % in the window (2 saccades, 1 loss); docs/tracking.md"]
 fn at_1_0_hz_saccades_fire_at_the_direction_changes_and_bring_the_target_back() {
     let m = run("sinusoid_1.0hz", TrackingLaw::Mpc);
     let later: Vec<f64> = m
@@ -259,7 +259,7 @@ fn constant_accelerations_to_150_deg_s2_lose_nothing() {
 }
 
 #[test]
-#[ignore = "issue 15 open: the tuned PID's largest error is smaller at 0.8 Hz (2.50 against 3.61 deg), 0.9 Hz (5.87 against 6.28) and 105 deg/s^2 (5.65 against 6.57); docs/tracking.md"]
+#[ignore = "issue 15 open: the tuned PID's largest error is smaller at 105 deg/s^2 (7.47 against 8.48 deg; the MPC's is smaller or equal on every other run), and it is longer in the window at 0.7 Hz (98.7 against 97.6 %) and 1.0 Hz (33.4 against 26.8 %); docs/tracking.md"]
 fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
     // Against the PID with feed-forward and searched gains (config/default.toml,
     // `scripts/tracking-suite.py search`): the largest error is never larger,
@@ -296,7 +296,7 @@ fn the_mpc_is_at_least_as_long_in_the_window_on(names: &[&str]) {
 }
 
 #[test]
-#[ignore = "issue 15 open: the tuned PID is longer in the window at 0.7 Hz (98.7 against 98.4 %), 0.8 Hz (93.6 against 90.0 %), 1.0 Hz (33.4 against 29.9 %) and 105 deg/s^2 (75.7 against 70.3 %); docs/tracking.md"]
+#[ignore = "issue 15 open: the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.6 %), 1.0 Hz (33.4 against 26.8 %) and 105 deg/s^2 (78.4 against 67.6 %); the MPC is longer at 0.8 Hz (94.9 against 92.0 %), 0.9 Hz and 120 deg/s^2; docs/tracking.md"]
 fn the_mpc_is_at_least_as_long_in_the_window_as_the_tuned_pid_on_every_shipped_scenario() {
     let every: Vec<&str> = SINUSOIDS.iter().chain(&ACCELERATIONS).copied().collect();
     the_mpc_is_at_least_as_long_in_the_window_on(&every);
@@ -321,12 +321,12 @@ fn no_chatter_the_commanded_acceleration_stays_near_the_targets() {
 }
 
 #[test]
-#[ignore = "issue 15 open: the last pan command comes at 2.03 s, 1.03 s after the target stops (0.43 s after the last transient, commanding_after_last_transient_s); docs/tracking.md"]
 fn on_a_still_target_the_commands_stop_within_a_second_of_its_stop() {
     // The target moves 2 deg from 0.5 s to 1.0 s and then stands still.
     let m = run("still_target", TrackingLaw::Mpc);
     assert!(m.tracking_at_end && m.losses == 0, "{m:#?}");
-    // Measured: the last pan command at 1.70 s (3.70 s without the rate term).
+    // Measured: the last pan command at 1.27 s (3.7 s with a hold rule that
+    // asked for a standing head, docs/tracking.md).
     let last = last_command_s(&path("still_target"));
     assert!(
         last.is_some_and(|t| t <= 2.0),

@@ -186,6 +186,12 @@ pub struct TrackingMetrics {
     pub rms_pursuit_error_deg: f64,
     /// Largest true error's norm while tracking, degrees.
     pub max_error_deg: f64,
+    /// The largest error a camera that stood still where it pointed at
+    /// acquisition would have had over the same time, degrees: a loop that
+    /// ends further from the target than this has made things worse than
+    /// doing nothing (graceful beyond the unit's capacity: `max_error_deg`
+    /// at most this).
+    pub standing_still_max_error_deg: f64,
     /// Whether the run ended tracking: in pursuit, or in a saccade or
     /// reacquisition with the target inside the window. Ending in
     /// reacquisition with the target outside the window is a failure.
@@ -264,6 +270,7 @@ pub(crate) fn tracking_metrics(
         handed_back: 0,
         rms_pursuit_error_deg: 0.0,
         max_error_deg: 0.0,
+        standing_still_max_error_deg: 0.0,
         tracking_at_end: false,
         rms_pursuit_input_pos_s2: 0.0,
         pursuit_commands_per_s: 0.0,
@@ -282,7 +289,12 @@ pub(crate) fn tracking_metrics(
     let (mut in_window, mut in_view, mut sum_sq, mut pursuit_cycles) =
         (0usize, 0usize, 0.0, 0usize);
     let (mut input_sq, mut pursuit_commands) = (0.0, 0usize);
+    let standing = tracked[0].camera_deg;
     for s in tracked {
+        if let Some(t) = s.target_deg {
+            let still = wrap_deg(t[0] - standing[0]).hypot(t[1] - standing[1]);
+            m.standing_still_max_error_deg = m.standing_still_max_error_deg.max(still);
+        }
         let error = s.error_deg();
         if error.is_some_and(|e| e[0].abs() <= window_deg && e[1].abs() <= window_deg) {
             in_window += 1;
@@ -462,6 +474,25 @@ mod tests {
         // In the window: 0.1, 0.2, 0.5, 0.6 of 8 tracked samples.
         assert!((m.in_window - 4.0 / 8.0).abs() < 1e-12);
         assert!(!m.tracking_at_end);
+        // A camera left at 0 deg (its pointing at acquisition, 0.1 s):
+        // the target at 30 deg at most.
+        assert_eq!(m.standing_still_max_error_deg, 30.0);
+    }
+
+    #[test]
+    fn a_camera_that_swings_past_the_target_is_worse_than_standing_still() {
+        // A target oscillating by 2 deg; the camera, late by half a period,
+        // swings by 2 deg too: errors of 4 deg where standing still had 2.
+        let samples: Vec<_> = (0..40)
+            .map(|k| {
+                let t = k as f64 * 0.05;
+                let target = 2.0 * (std::f64::consts::TAU * t).sin();
+                sample(t, "reacquire", -target, target)
+            })
+            .collect();
+        let m = tracking_metrics(&samples, 1.5, 4);
+        assert!((m.standing_still_max_error_deg - 2.0).abs() < 1e-9);
+        assert!((m.max_error_deg - 4.0).abs() < 1e-9);
     }
 
     /// Each axis-cycle at the top speed is counted under the law that chose
