@@ -16,7 +16,12 @@
 //! towards its turning points), and a curve planned on the acceleration of
 //! the moment overshoots when it grows during the approach. With `w_max` the
 //! curve reaches the pursuit's robust domain, where any admissible target
-//! acceleration is held.
+//! acceleration is held. A target that stands (its estimated speed `p' + e'`
+//! near zero, its acceleration too) gives no such reason: the bound is
+//! scaled by its speed up to [`STILL_TARGET_SPEED_POS_S`]. A sinusoid's
+//! acceleration is small only near its peak speed, and where its speed is
+//! small its acceleration is large, so `max(|w̄|, ...)` still plans against
+//! the larger one there.
 //!
 //! This is the saccade outside every `K_N` (and reacquisition's approach
 //! outside the pursuit's domain). A one-step table of (6.3) without terminal
@@ -31,6 +36,14 @@ use crate::mpc::AxisState;
 /// Fraction of the free deceleration the braking curve plans with: the rest
 /// absorbs the estimate's error and the frame of delay.
 pub(crate) const BRAKING_MARGIN: f64 = 0.7;
+
+/// Below this estimated target speed the braking curve plans against the
+/// share `|p' + e'| / STILL_TARGET_SPEED_POS_S` of the disturbance bound,
+/// positions/s (100: 5 deg/s, five times the frame-to-frame scatter of the
+/// speed estimate). Measured on every shipped scenario and plant
+/// (docs/tracking.md, "The braking curve for a target that stands"): the
+/// off-centre starts gain 2 to 4 points in the window, and no run loses.
+pub(crate) const STILL_TARGET_SPEED_POS_S: f64 = 100.0;
 
 /// What the braking curve is planned with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,7 +63,11 @@ pub(crate) fn braking_input(
     sample_time_s: f64,
 ) -> f64 {
     let accel_pos_s2 = plan.accel_pos_s2;
-    let against = target_accel_pos_s2.abs().max(plan.disturbance_bound_pos_s2);
+    let target_speed = (x.v_pos_s + x.e_rate_pos_s).abs();
+    let share = (target_speed / STILL_TARGET_SPEED_POS_S).min(1.0);
+    let against = target_accel_pos_s2
+        .abs()
+        .max(share * plan.disturbance_bound_pos_s2);
     let a_b = BRAKING_MARGIN * (accel_pos_s2 - against).max(0.1 * accel_pos_s2);
     // The linear zone spans two frames of approach.
     let tau = 2.0 * sample_time_s;
@@ -137,6 +154,33 @@ mod tests {
             naive > 2.0 * robust.max(1.0),
             "naive {naive}, robust {robust}"
         );
+    }
+
+    #[test]
+    fn a_target_that_stands_is_approached_faster_than_one_that_moves() {
+        // The same error of 300 positions and error rate 0; the target
+        // stands, or moves at 200 pos/s (the head with it). The moving one is
+        // planned against the whole bound, the standing one against none.
+        let settle_from = |head_speed: f64| {
+            let x = AxisState {
+                p_pos: 0.0,
+                v_pos_s: head_speed,
+                e_pos: 300.0,
+                e_rate_pos_s: 0.0,
+            };
+            let t = 1.0 / 30.0;
+            let model = AxisModel::new(t);
+            let mut x = x;
+            (0..120)
+                .position(|_| {
+                    let u = braking_input(&x, 0.0, plan(2600.0), t);
+                    x = model.step(&x, u, 0.0);
+                    x.e_pos.abs() < 2.0 && x.e_rate_pos_s.abs() < 30.0
+                })
+                .unwrap_or(usize::MAX)
+        };
+        let (still, moving) = (settle_from(0.0), settle_from(200.0));
+        assert!(still + 5 <= moving, "still {still} steps, moving {moving}");
     }
 
     #[test]
