@@ -68,6 +68,25 @@ fn holds_still(x: &AxisState) -> bool {
     x.e_pos.abs() <= HOLD_ERROR_POS && (x.v_pos_s + x.e_rate_pos_s).abs() <= HOLD_TARGET_SPEED_POS_S
 }
 
+/// Outside pursuit (a saccade, reacquisition), an axis whose error is
+/// beyond this fraction of the tracking window is never sent a speed that
+/// takes the head away from the target: it is stopped instead (below the
+/// unit's base speed a stop is immediate). The braking curve and the
+/// saccade's blind prediction plan with an estimated target acceleration,
+/// and beyond the unit's capacity (a sinusoid that turns faster than the
+/// head can, a sudden reversal) the head still ran the old way after the
+/// target had turned and passed it, swinging further from it than standing
+/// still would have left it (10 deg at 1.0 Hz: 17 deg against 10).
+/// Measured on every shipped scenario and plant (docs/tracking.md, "Never
+/// away from the target"): 0.2 against 0.5 and 1.
+const AWAY_STOP_FRACTION_OF_WINDOW: f64 = 0.2;
+
+/// Whether `speed` would take the head away from the target of state `x`
+/// (see [`AWAY_STOP_FRACTION_OF_WINDOW`]).
+fn moves_away(x: &AxisState, speed_pos_s: f64, window_pos: f64) -> bool {
+    x.e_pos.abs() > AWAY_STOP_FRACTION_OF_WINDOW * window_pos && speed_pos_s * x.e_pos < 0.0
+}
+
 /// How the reason of a saccade's end begins when the state reached `T_set`
 /// (the recording's readers count arrivals by it).
 pub(crate) const REACHED_T_SET: &str = "saccade reached T_set";
@@ -427,10 +446,20 @@ impl Tracker {
                 self.saccade_promise_s = self.promised_time_s(&steps_to_go);
             }
         }
+        let mut speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
+        if self.mode != TrackMode::Pursuit {
+            for k in 0..2 {
+                let window = self.axes[k].law.window_pos();
+                if moves_away(&state[k], speed_pos_s[k], window) {
+                    // Stopped instead, and the input says so.
+                    speed_pos_s[k] = 0.0;
+                    u[k] = -state[k].v_pos_s / self.axes[k].command_interval_s;
+                }
+            }
+        }
         for ((axis, uk), held) in self.axes.iter_mut().zip(u).zip(held) {
             axis.law.input_applied(if held { 0.0 } else { uk });
         }
-        let speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
         let at_top_speed = [0, 1].map(|k| {
             let axis = &self.axes[k];
             reaches_top_speed(
@@ -966,6 +995,28 @@ mod tests {
             let worst = last.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
             assert!(worst <= 5.0, "lag {lag}: {last:?}");
         }
+    }
+
+    #[test]
+    fn outside_pursuit_the_head_is_stopped_rather_than_sent_away_from_the_target() {
+        // Reacquiring (just acquired): the target 40 positions ahead in +,
+        // the head running at -300 pos/s. The braking approach turns the head
+        // round at the unit's acceleration, which leaves it moving away for a
+        // few frames more; it is stopped instead.
+        let mut tracker = acquired_at_rest(0.0);
+        let seen = detection([40.0, 0.0], [0.0, 0.0]);
+        let running = AxisFeedback {
+            applied_speed: Some((-300.0, 0.5 * T)),
+            read_position: None,
+        };
+        let step = tracker.step(T, 0.0, Some(&seen), [running, AxisFeedback::default()]);
+        assert_eq!(step.mode, TrackMode::Reacquire);
+        assert!(step.state[0].e_pos > 6.0, "{:?}", step.state[0]);
+        assert!(step.state[0].v_pos_s < -200.0, "{:?}", step.state[0]);
+        assert_eq!(step.speed_pos_s[0], 0.0, "{step:?}");
+        // The input reported is the one that stops it within the interval.
+        let realised = step.state[0].v_pos_s + T * step.u_pos_s2[0];
+        assert!(realised.abs() < 1e-6, "{step:?}");
     }
 
     #[test]
