@@ -163,7 +163,7 @@ fn no_shipped_scenario_hands_back_and_the_target_stays_in_view() {
 #[test]
 fn at_0_7_hz_the_mpc_holds_the_target_in_the_window_on_every_plant() {
     // Peak target acceleration 77 deg/s^2, 75 % of the unit's 103. Measured:
-    // 97.6 % in the window nominal, 97.8 % blurred, 98.0 % with jitter, 98.2 %
+    // 97.8 % in the window nominal and blurred, 98.0 % with jitter, 98.2 %
     // two frames late (docs/tracking.md, "The grid").
     for plant in GRID {
         let m = run_on("sinusoid_0.7hz", TrackingLaw::Mpc, plant);
@@ -192,7 +192,7 @@ fn the_plant_variations_change_the_run() {
 }
 
 #[test]
-#[ignore = "issue 15 open: on the nominal plant the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.6 %: the MPC misses only in the acquisition, the first 0.7 s; the MPC closer, 0.261 against 0.472 deg); docs/tracking.md"]
+#[ignore = "issue 15 open: on the nominal plant the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.8 %: the MPC misses only in the acquisition, the first 0.7 s; the MPC closer, 0.251 against 0.472 deg); docs/tracking.md"]
 fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
     for plant in GRID {
         let mpc = run_on("sinusoid_0.7hz", TrackingLaw::Mpc, plant);
@@ -200,8 +200,8 @@ fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
         assert!(
             // The PID with its searched gains (feed-forward of the estimated
             // speed) is longer in the window on the nominal plant (98.7
-            // against 97.6 %), with the larger pursuit error (0.472 against
-            // 0.261 deg, docs/tracking.md).
+            // against 97.8 %), with the larger pursuit error (0.472 against
+            // 0.251 deg, docs/tracking.md).
             mpc.in_window >= pid.in_window && mpc.rms_pursuit_error_deg < pid.rms_pursuit_error_deg,
             "{plant:?}: mpc {mpc:#?} pid {pid:#?}"
         );
@@ -209,7 +209,6 @@ fn at_0_7_hz_the_mpc_beats_the_pid_on_every_plant() {
 }
 
 #[test]
-#[ignore = "issue 15 open: on the manual's unit 0.8 Hz is 94.9 % in the window (2 saccades, no loss) against the bound of 95 %; docs/tracking.md"]
 fn from_0_7_to_0_8_hz_pursuit_alone_holds_the_target_after_the_start() {
     // Below the unit's acceleration (0.8 Hz: 101 of 103 deg/s^2).
     for name in &SINUSOIDS[..2] {
@@ -223,7 +222,17 @@ fn from_0_7_to_0_8_hz_pursuit_alone_holds_the_target_after_the_start() {
 }
 
 #[test]
-#[ignore = "issue 15 open: 1.0 Hz is 26.8 % in the window (2 saccades, 1 loss); docs/tracking.md"]
+fn at_0_9_hz_saccades_at_the_turns_keep_the_target_in_the_window() {
+    // 128 deg/s^2 at the turns against the unit's 103: pursuit alone cannot
+    // hold it there, the saccades at the turns bring it back. Measured: 90.3 %
+    // in the window, 8 saccades, no loss (the tuned PID 31.8 %).
+    let m = run("sinusoid_0.9hz", TrackingLaw::Mpc);
+    assert!(m.in_window > 0.85 && m.losses == 0, "{m:#?}");
+    assert!(m.saccades >= 2 && m.tracking_at_end, "{m:#?}");
+}
+
+#[test]
+#[ignore = "issue 15 open: 1.0 Hz is 35.7 % in the window (10 saccades, 4 losses; the tuned PID 31.5 %); docs/tracking.md"]
 fn at_1_0_hz_saccades_fire_at_the_direction_changes_and_bring_the_target_back() {
     let m = run("sinusoid_1.0hz", TrackingLaw::Mpc);
     let later: Vec<f64> = m
@@ -259,7 +268,7 @@ fn constant_accelerations_to_150_deg_s2_lose_nothing() {
 }
 
 #[test]
-#[ignore = "issue 15 open: the tuned PID's largest error is smaller at 105 deg/s^2 (7.47 against 8.48 deg; the MPC's is smaller or equal on every other run), and it is longer in the window at 0.7 Hz (98.7 against 97.6 %) and 1.0 Hz (33.4 against 26.8 %); docs/tracking.md"]
+#[ignore = "issue 15 open: the tuned PID's largest error is smaller at 105 deg/s^2 (7.47 against 8.48 deg; the MPC's is smaller or equal on every other run), and it is longer in the window at 0.7 Hz (98.7 against 97.8 %); docs/tracking.md"]
 fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
     // Against the PID with feed-forward and searched gains (config/default.toml,
     // `scripts/tracking-suite.py search`): the largest error is never larger,
@@ -283,6 +292,20 @@ fn the_mpc_never_strays_further_than_the_tuned_pid_on_a_shipped_scenario() {
     ]);
 }
 
+#[test]
+#[ignore = "issue 15 open: at 1.0 Hz the largest error is 4.55 deg, against the 4.0 deg a camera standing still would have had (every other seed's run is within it); docs/tracking.md"]
+fn beyond_the_unit_the_camera_never_strays_further_than_standing_still() {
+    // Graceful beyond capacity: never further from the target than a camera
+    // left where it pointed at acquisition.
+    for name in SINUSOIDS.iter().chain(&ACCELERATIONS) {
+        let m = run(name, TrackingLaw::Mpc);
+        assert!(
+            m.max_error_deg <= m.standing_still_max_error_deg,
+            "{name}: {m:#?}"
+        );
+    }
+}
+
 /// The MPC at least as long in the window as the tuned PID on each scenario.
 fn the_mpc_is_at_least_as_long_in_the_window_on(names: &[&str]) {
     for name in names {
@@ -296,7 +319,7 @@ fn the_mpc_is_at_least_as_long_in_the_window_on(names: &[&str]) {
 }
 
 #[test]
-#[ignore = "issue 15 open: the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.6 %), 1.0 Hz (33.4 against 26.8 %) and 105 deg/s^2 (78.4 against 67.6 %); the MPC is longer at 0.8 Hz (94.9 against 92.0 %), 0.9 Hz and 120 deg/s^2; docs/tracking.md"]
+#[ignore = "issue 15 open: the tuned PID is longer in the window at 0.7 Hz (98.7 against 97.8 %) and 105 deg/s^2 (78.4 against 67.6 %); the MPC is longer at 0.8 Hz (97.2 against 92.0 %), 0.9 Hz (90.3 against 31.8 %), 1.0 Hz (35.7 against 31.5 %) and 120 deg/s^2; docs/tracking.md"]
 fn the_mpc_is_at_least_as_long_in_the_window_as_the_tuned_pid_on_every_shipped_scenario() {
     let every: Vec<&str> = SINUSOIDS.iter().chain(&ACCELERATIONS).copied().collect();
     the_mpc_is_at_least_as_long_in_the_window_on(&every);
