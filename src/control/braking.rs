@@ -98,22 +98,31 @@ mod tests {
         settle_with(e0, rate0, |_| w, plan(0.0))
     }
 
-    /// Steps to settle and overshoot on the model of (6.1), the target's
-    /// acceleration given per step.
+    /// The head at rest, the error `e0` changing at `rate0`.
+    fn at_rest(e0: f64, rate0: f64) -> AxisState {
+        AxisState {
+            p_pos: 0.0,
+            v_pos_s: 0.0,
+            e_pos: e0,
+            e_rate_pos_s: rate0,
+        }
+    }
+
     fn settle_with(
         e0: f64,
         rate0: f64,
         w: impl Fn(usize) -> f64,
         plan: BrakingPlan,
     ) -> (usize, f64) {
+        settle_from(at_rest(e0, rate0), w, plan)
+    }
+
+    /// Steps to settle and overshoot on the model of (6.1) from `x`, the
+    /// target's acceleration given per step.
+    fn settle_from(mut x: AxisState, w: impl Fn(usize) -> f64, plan: BrakingPlan) -> (usize, f64) {
         let t = 1.0 / 30.0;
         let model = AxisModel::new(t);
-        let mut x = AxisState {
-            p_pos: 0.0,
-            v_pos_s: 0.0,
-            e_pos: e0,
-            e_rate_pos_s: rate0,
-        };
+        let e0 = x.e_pos;
         let mut overshoot: f64 = 0.0;
         for k in 0..120 {
             if x.e_pos.abs() < 2.0 && x.e_rate_pos_s.abs() < 30.0 {
@@ -161,25 +170,14 @@ mod tests {
         // The same error of 300 positions and error rate 0; the target
         // stands, or moves at 200 pos/s (the head with it). The moving one is
         // planned against the whole bound, the standing one against none.
-        let settle_from = |head_speed: f64| {
+        let steps = |head_speed: f64| {
             let x = AxisState {
-                p_pos: 0.0,
                 v_pos_s: head_speed,
-                e_pos: 300.0,
-                e_rate_pos_s: 0.0,
+                ..at_rest(300.0, 0.0)
             };
-            let t = 1.0 / 30.0;
-            let model = AxisModel::new(t);
-            let mut x = x;
-            (0..120)
-                .position(|_| {
-                    let u = braking_input(&x, 0.0, plan(2600.0), t);
-                    x = model.step(&x, u, 0.0);
-                    x.e_pos.abs() < 2.0 && x.e_rate_pos_s.abs() < 30.0
-                })
-                .unwrap_or(usize::MAX)
+            settle_from(x, |_| 0.0, plan(2600.0)).0
         };
-        let (still, moving) = (settle_from(0.0), settle_from(200.0));
+        let (still, moving) = (steps(0.0), steps(200.0));
         assert!(still + 5 <= moving, "still {still} steps, moving {moving}");
     }
 
