@@ -401,7 +401,7 @@ impl Tracker {
                         if holds_still(&state[k]) {
                             // To a stop within the speed's interval; the law's
                             // plan from here is no input at all.
-                            u[k] = -state[k].v_pos_s / self.axes[k].command_interval_s;
+                            u[k] = self.axes[k].stopping_input(&state[k]);
                             held[k] = true;
                         }
                     }
@@ -453,7 +453,7 @@ impl Tracker {
                 if moves_away(&state[k], speed_pos_s[k], window) {
                     // Stopped instead, and the input says so.
                     speed_pos_s[k] = 0.0;
-                    u[k] = -state[k].v_pos_s / self.axes[k].command_interval_s;
+                    u[k] = self.axes[k].stopping_input(&state[k]);
                 }
             }
         }
@@ -527,13 +527,11 @@ impl Tracker {
     fn state(&self, k: usize, now_s: f64) -> AxisState {
         let axis = &self.axes[k];
         let target = axis.target.predict_at(now_s);
-        // The speed the next one steps from (`speed_wish`): the last one sent
-        // until the link confirms it. A law that saw the model's older speed
-        // would ask again for the step already sent, and the two together
-        // double the acceleration (a limit cycle once the link confirms late).
-        let v = axis
-            .unconfirmed_speed_pos_s
-            .unwrap_or(axis.head.speed_pos_s());
+        // The speed the next one steps from (`speed_wish`). A law that saw
+        // the model's older speed would ask again for the step already sent,
+        // and the two together double the acceleration (a limit cycle once
+        // the link confirms late).
+        let v = axis.stepped_from_pos_s();
         let p = axis.head.position_pos();
         AxisState {
             p_pos: p,
@@ -620,14 +618,7 @@ impl Tracker {
         let axis = &self.axes[k];
         let d = axis.head.dynamics();
         let t = axis.command_interval_s;
-        // From the speed last sent if the link has not yet said the unit took
-        // it: from the model's, the wish repeated the last one until then and
-        // the shell's deadband held it back, so the unit kept a speed for a
-        // frame more in the middle of a saccade.
-        let base = axis
-            .unconfirmed_speed_pos_s
-            .unwrap_or(axis.head.speed_pos_s());
-        let wish = (base + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
+        let wish = (axis.stepped_from_pos_s() + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
         let p = axis.head.position_pos();
         let room_up = (f64::from(d.max_pos) - p).max(0.0);
         let room_down = (p - f64::from(d.min_pos)).max(0.0);
@@ -645,6 +636,22 @@ pub(crate) fn reaches_top_speed(x: &AxisState, u: f64, t: f64, max_speed: f64) -
 }
 
 impl AxisTrack {
+    /// The speed the next one is stepped from: the last one sent until the
+    /// link says the unit took it, else the model's. From the model's, the
+    /// wish repeated the last one until then and the shell's deadband held it
+    /// back, so the unit kept a speed for a frame more in the middle of a
+    /// saccade.
+    fn stepped_from_pos_s(&self) -> f64 {
+        self.unconfirmed_speed_pos_s
+            .unwrap_or(self.head.speed_pos_s())
+    }
+
+    /// The input that takes the axis from the state `x` (whose speed is
+    /// [`Self::stepped_from_pos_s`]) to a stop within the speed's interval.
+    fn stopping_input(&self, x: &AxisState) -> f64 {
+        -x.v_pos_s / self.command_interval_s
+    }
+
     /// One more interval between accepted speeds. Intervals beyond
     /// `MAX_COMMAND_INTERVAL_FRAMES` frames are not the link's rate but a
     /// wish that did not change (the shell's deadband) or a mode change.
