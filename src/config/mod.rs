@@ -73,6 +73,9 @@ pub struct PidConfig {
     pub(crate) kd: f64,
     /// Gain on the estimated target speed `p' + e'`, dimensionless.
     pub(crate) feed_forward: f64,
+    /// Realise the velocity command with the unit's base speed (any speed
+    /// within it at once) instead of its acceleration alone.
+    pub(crate) base_speed_jumps: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1121,12 +1121,14 @@ fn read_pid(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PidConfig> {
     let ki_per_s2 = s.number("ki_per_s2", 0.0, 10_000.0, p);
     let kd = s.number("kd", 0.0, 100.0, p);
     let feed_forward = s.number("feed_forward", 0.0, 2.0, p);
+    let base_speed_jumps = s.boolean("base_speed_jumps", p);
     s.finish(p);
     Some(PidConfig {
         kp_per_s: kp_per_s?,
         ki_per_s2: ki_per_s2?,
         kd: kd?,
         feed_forward: feed_forward?,
+        base_speed_jumps: base_speed_jumps?,
     })
 }
 

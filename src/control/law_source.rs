@@ -29,6 +29,9 @@ impl PidSource {
                 sample_time_s,
                 accel_pos_s2: f64::from(ptu.accel_pos_s2),
                 max_speed_pos_s: f64::from(ptu.max_speed_pos_s),
+                base_speed_pos_s: pid
+                    .base_speed_jumps
+                    .then(|| f64::from(ptu.base_speed_pos_s)),
             },
         }
     }

@@ -6,7 +6,9 @@
 //! - Pursuit: a velocity command `v = Kff (p' + e') + Kp e + Ki ∫e + Kd e'`:
 //!   the estimated target speed `p' + e'` fed forward (the same estimate the
 //!   MPC is given), plus PID on the error; realised as the head acceleration
-//!   `u = (v - p') / T` bounded by the unit's acceleration. No model of the
+//!   `u = (v - p') / T` bounded by the unit's acceleration (with
+//!   `control.pid.base_speed_jumps`, by what the unit realises in one frame:
+//!   within its base speed any speed at once, `input_range_pos_s2`). No model of the
 //!   unit and no look ahead: that is what the MPC adds. The gains of
 //!   `config/default.toml` come from a search on a training set of scenarios
 //!   (`scripts/tracking-suite.py search`, docs/tracking.md). Defined while the
@@ -18,6 +20,7 @@
 
 use crate::control::law::{AxisLaw, SaccadeStep};
 use crate::mpc::AxisState;
+use crate::ptu::motion::axis::input_range_pos_s2;
 
 /// Gains and figures of one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,6 +37,9 @@ pub(crate) struct PidSettings {
     pub(crate) sample_time_s: f64,
     pub(crate) accel_pos_s2: f64,
     pub(crate) max_speed_pos_s: f64,
+    /// The unit's base speed when the command may use it (`base_speed_jumps`):
+    /// within it any speed at once, [`input_range_pos_s2`].
+    pub(crate) base_speed_pos_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -56,7 +62,11 @@ impl PidLaw {
     fn input_for_speed(&self, v_wanted: f64, v_now: f64) -> f64 {
         let s = &self.settings;
         let v = v_wanted.clamp(-s.max_speed_pos_s, s.max_speed_pos_s);
-        ((v - v_now) / s.sample_time_s).clamp(-s.accel_pos_s2, s.accel_pos_s2)
+        let (lo, hi) = match s.base_speed_pos_s {
+            Some(base) => input_range_pos_s2(v_now, base, s.accel_pos_s2, s.sample_time_s),
+            None => (-s.accel_pos_s2, s.accel_pos_s2),
+        };
+        ((v - v_now) / s.sample_time_s).clamp(lo, hi)
     }
 }
 
@@ -127,6 +137,7 @@ mod tests {
             sample_time_s: 1.0 / 30.0,
             accel_pos_s2: 2000.0,
             max_speed_pos_s: 2902.0,
+            base_speed_pos_s: None,
         })
     }
 
@@ -162,6 +173,29 @@ mod tests {
             .pursuit(&state(0.0, 300.0, 0.0, 30.0))
             .unwrap_or(f64::NAN);
         assert!((u - 36.0 * 30.0).abs() < 1e-9, "{u}");
+    }
+
+    #[test]
+    fn with_the_base_speed_a_reversal_within_it_is_one_command_and_beyond_it_a_ramp() {
+        let with_base = |base| {
+            PidLaw::new(PidSettings {
+                feed_forward: 1.0,
+                base_speed_pos_s: base,
+                ..law().settings
+            })
+        };
+        let t = 1.0 / 30.0;
+        // The head at 500 pos/s, the target at -500 on it: v = -500 - 0.2 * 1000 = -700.
+        let reversal = state(0.0, 500.0, 0.0, -1000.0);
+        let jumped = with_base(Some(1000.0))
+            .pursuit(&reversal)
+            .unwrap_or(f64::NAN);
+        assert!((500.0 + t * jumped + 700.0).abs() < 1e-6, "{jumped}");
+        let ramped = with_base(None).pursuit(&reversal).unwrap_or(f64::NAN);
+        assert_eq!(ramped, -2000.0);
+        // From above the base speed only the ramp, with or without.
+        let fast = state(0.0, 1500.0, 0.0, -1000.0);
+        assert_eq!(with_base(Some(1000.0)).pursuit(&fast), Some(-2000.0));
     }
 
     #[test]

@@ -36,6 +36,23 @@ pub(crate) fn ramp_speed(v: f64, wanted: f64, base: f64, accel: f64, dt_s: f64) 
     }
 }
 
+/// The head accelerations one speed command can realise over `dt_s` from
+/// speed `v` (positions/s^2, low and high), by the ramp rule of
+/// [`ramp_speed`]: from within the base speed any speed within it at once
+/// (the step `(±base − v) / dt`), or the ramp at `accel`; from above the base
+/// speed only the ramp. The interval holds 0 and `±accel` always. It leaves
+/// out the ramp beyond the base speed that follows a jump to it within the
+/// same interval (at most `accel` more): what it holds is realised.
+pub(crate) fn input_range_pos_s2(v: f64, base: f64, accel: f64, dt_s: f64) -> (f64, f64) {
+    if v.abs() > base || dt_s <= 0.0 {
+        return (-accel, accel);
+    }
+    (
+        (-accel).min((-base - v) / dt_s),
+        accel.max((base - v) / dt_s),
+    )
+}
+
 /// The limits and speed figures of one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisLimits {
@@ -340,6 +357,46 @@ mod tests {
         base_speed_pos_s: 1000.0,
         accel_pos_s2: 2000.0,
     };
+
+    /// The speed `ramp_speed` reaches from `v` towards `wanted` in `dt`.
+    fn ramped(v: f64, wanted: f64, dt: f64) -> f64 {
+        let (base, accel) = (PAN.base_speed_pos_s, PAN.accel_pos_s2);
+        let mut speed = v;
+        for _ in 0..steps(dt) {
+            speed = ramp_speed(speed, wanted, base, accel, STEP_S);
+        }
+        speed
+    }
+
+    #[test]
+    fn every_input_of_the_range_is_realised_and_beyond_it_none() {
+        let (base, accel) = (PAN.base_speed_pos_s, PAN.accel_pos_s2);
+        // A whole number of the integration's steps.
+        let dt = 0.033;
+        for v in [
+            -2500.0, -1000.0, -600.0, -40.0, 0.0, 300.0, 999.0, 1000.0, 1400.0,
+        ] {
+            let (lo, hi) = input_range_pos_s2(v, base, accel, dt);
+            assert!(lo <= -accel && hi >= accel, "v {v}: {lo}..{hi}");
+            for u in [lo, 0.5 * lo, 0.0, 0.5 * hi, hi] {
+                let wanted = v + dt * u;
+                let reached = ramped(v, wanted, dt);
+                assert!(
+                    (reached - wanted).abs() < 1e-6,
+                    "v {v} u {u}: {reached} for {wanted}"
+                );
+            }
+            // Beyond either end (and the ramp the range leaves out) the
+            // unit falls short of the wish.
+            for u in [lo - accel - 300.0, hi + accel + 300.0] {
+                let wanted = v + dt * u;
+                assert!((ramped(v, wanted, dt) - wanted).abs() > 1.0, "v {v} u {u}");
+            }
+        }
+        // Within the base speed a reversal is one command: 600 to -600.
+        let (lo, _) = input_range_pos_s2(600.0, base, accel, dt);
+        assert!(600.0 + dt * lo <= -600.0);
+    }
 
     fn steps(seconds: f64) -> u64 {
         (seconds / STEP_S).round() as u64
