@@ -215,3 +215,101 @@ fn saccade_coverage_of_the_tracking_window() {
         assert!(w[1] > w[0], "coverage did not grow: {held:?}");
     }
 }
+
+/// Tables of the default configuration with the base-speed pursuit
+/// (`mpc.pursuit.base_speed_target_accel_max_pos_s2`): the committed tables and the
+/// base-speed one generated into a temporary directory.
+fn tables_with_base_speed() -> (tempfile::TempDir, HeadTables) {
+    let text = chameleon::config::DEFAULT_TOML.replacen(
+        "base_speed_target_accel_max_pos_s2 = 0.0\n",
+        "base_speed_target_accel_max_pos_s2 = 8000.0\n",
+        1,
+    );
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let committed = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mpc_tables");
+    let text = text.replacen(
+        "[mpc]\n",
+        &format!(
+            "[mpc]\ntables_dir = {:?}\n",
+            dir.path().display().to_string()
+        ),
+        1,
+    );
+    let config = Config::from_toml(&text, "base-speed test").expect("configuration");
+    for raw in chameleon::mpc::head::distinct_problems(&config).expect("problems") {
+        let name = chameleon::mpc::head::file_name(&raw);
+        let to = dir.path().join(&name);
+        if raw.name == "pursuit_base" {
+            let g = chameleon::mpc::table::Table::generate(&raw).expect("generated");
+            g.table.write(&to).expect("written");
+        } else {
+            std::fs::copy(committed.join(&name), &to).expect("committed table");
+        }
+    }
+    let tables = HeadTables::load(&config).expect("tables with the base-speed pursuit");
+    (dir, tables)
+}
+
+/// A 4 deg sinusoid at 1.2 Hz (peak acceleration 4400 positions/s^2, more than twice the
+/// unit's 2000; peak speed 590 positions/s, within the base speed of 1000) on the unit's
+/// behaviour below its base speed (a speed step at once, `e+ = e + T e' - T^2 u + T^2/2 w`):
+/// with the base-speed pursuit the error stays in the window for ten periods with speed
+/// steps beyond the unit's acceleration and every speed within the base speed; the pursuit
+/// of (6.1) alone leaves its domain.
+#[test]
+fn below_the_base_speed_the_pursuit_steps_the_speed_and_holds_what_outruns_the_ramp() {
+    let (_dir, with_base) = tables_with_base_speed();
+    let (_, plain) = tables();
+    let run = |tables: &HeadTables| -> Result<(f64, f64), usize> {
+        let t = tables.axis("right", Axis::Pan).expect("tables");
+        let dt = t.sample_time_s();
+        let (amp, omega) = (4.0 / 0.051_43, 2.0 * std::f64::consts::PI * 1.2);
+        let (mut p, mut v, mut before) = (0.0_f64, amp * omega, 0.0);
+        let (mut largest_step, mut fastest) = (0.0_f64, 0.0_f64);
+        for k in 0..(10.0 / 1.2 / dt) as usize {
+            let time = k as f64 * dt;
+            let x = AxisState {
+                p_pos: p,
+                v_pos_s: v,
+                e_pos: amp * (omega * time).sin() - p,
+                e_rate_pos_s: amp * omega * (omega * time).cos() - v,
+            };
+            assert!(x.e_pos.abs() <= t.window_pos(), "step {k}: {x:?}");
+            let u = t.pursuit(&x, before).ok_or(k)?;
+            largest_step = largest_step.max(u.abs());
+            v += dt * u;
+            fastest = fastest.max(v.abs());
+            p += dt * v;
+            before = u;
+        }
+        Ok((largest_step, fastest))
+    };
+    let (largest_step, fastest) = run(&with_base).unwrap_or_else(|k| panic!("left at step {k}"));
+    assert!(largest_step > 2000.0, "{largest_step}");
+    assert!(fastest <= 1000.0 + 1e-6, "{fastest}");
+    assert!(
+        run(&plain).is_err(),
+        "the pursuit of (6.1) held a target beyond its model"
+    );
+}
+
+/// A base-speed pursuit that cannot exist (its target acceleration above what a speed step
+/// per frame can answer) is refused with the keys named, not generated.
+#[test]
+fn an_impossible_base_speed_pursuit_names_its_keys() {
+    let text = chameleon::config::DEFAULT_TOML.replacen(
+        "base_speed_target_accel_max_pos_s2 = 0.0\n",
+        "base_speed_target_accel_max_pos_s2 = 40000.0\n",
+        1,
+    );
+    let config = Config::from_toml(&text, "base-speed test").expect("configuration");
+    let message = match chameleon::mpc::head::distinct_problems(&config) {
+        Ok(_) => panic!("a base-speed pursuit beyond base speed x frame rate was accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        message.contains("mpc.pursuit.base_speed_target_accel_max_pos_s2 = 40000")
+            && message.contains("ptu.base_speed_pos_s = 1000"),
+        "{message}"
+    );
+}

@@ -71,15 +71,40 @@ fn distance_to_feasible(lp_: &Mplp, theta: &DVector<f64>) -> f64 {
 fn every_head_table_agrees_with_clarabel_online() {
     let config = Config::embedded_default().expect("default configuration");
     for raw in distinct_problems(&config).expect("problems") {
-        let p = MpcProblem::from_raw(&raw).expect("problem");
-        let Condensed::Lp(online) = p.condense().expect("condense") else {
-            panic!("{}: the head tables are LPs", raw.name)
-        };
         // The committed file (tests/mpc_tables_fresh.rs checks it is what the generator makes).
         let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("mpc_tables")
             .join(file_name(&raw));
         let table = Table::load(&file, Some(&raw)).expect("committed table");
+        agrees_with_clarabel(&raw, &table);
+    }
+}
+
+/// The pursuit below the base speed (`mpc.pursuit.base_speed_target_accel_max_pos_s2`, not
+/// in the default configuration, so generated here).
+#[test]
+fn the_base_speed_pursuit_agrees_with_clarabel_online() {
+    let text = chameleon::config::DEFAULT_TOML.replacen(
+        "base_speed_target_accel_max_pos_s2 = 0.0\n",
+        "base_speed_target_accel_max_pos_s2 = 8000.0\n",
+        1,
+    );
+    let config = Config::from_toml(&text, "base-speed test").expect("configuration");
+    let problems = distinct_problems(&config).expect("problems");
+    let raw = problems
+        .iter()
+        .find(|r| r.name == "pursuit_base")
+        .expect("a base-speed pursuit");
+    let table = Table::generate(raw).expect("generated").table;
+    agrees_with_clarabel(raw, &table);
+}
+
+fn agrees_with_clarabel(raw: &chameleon::mpc::problem::RawProblem, table: &Table) {
+    {
+        let p = MpcProblem::from_raw(raw).expect("problem");
+        let Condensed::Lp(online) = p.condense().expect("condense") else {
+            panic!("{}: the head tables are LPs", raw.name)
+        };
         let law = table.law();
         let (lo, hi) = p.parameter_set().unwrap().bounding_box().unwrap();
         // The domains are far smaller than the saccade boxes: sample around the domain.

@@ -559,6 +559,11 @@ pub struct PursuitConfig {
     /// Weight of `|u_k - u_{k-1}|` / accel (0: no rate term, the table's
     /// parameter is `(e, e')`; above 0 it is `(e, e', u_{k-1})`).
     pub(crate) weight_input_rate: f64,
+    /// The pursuit below the unit's base speed (`mpc::head`, "pursuit_base"):
+    /// the target acceleration it withstands, 0 for no such table.
+    pub(crate) base_speed_target_accel_max_pos_s2: f64,
+    /// Its `|e'|` range.
+    pub(crate) base_speed_error_rate_range_pos_s: f64,
 }
 
 /// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3).

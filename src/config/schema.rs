@@ -1121,7 +1121,12 @@ fn read_pid(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PidConfig> {
     let ki_per_s2 = s.number("ki_per_s2", 0.0, 10_000.0, p);
     let kd = s.number("kd", 0.0, 100.0, p);
     let feed_forward = s.number("feed_forward", 0.0, 2.0, p);
-    let base_speed_jumps = s.boolean("base_speed_jumps", p);
+    // Optional (false): configurations written before the key keep their meaning.
+    let base_speed_jumps = if s.has("base_speed_jumps") {
+        s.boolean("base_speed_jumps", p)
+    } else {
+        Some(false)
+    };
     s.finish(p);
     Some(PidConfig {
         kp_per_s: kp_per_s?,
@@ -1173,6 +1178,22 @@ fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitC
     let weight_error_rate = s.number("weight_error_rate", 0.0, 1e6, p);
     let weight_input = s.number("weight_input", 0.0, 1e6, p);
     let weight_input_rate = optional_number(&mut s, "weight_input_rate", 0.0, 0.0, 1e6, p);
+    let base_accel = optional_number(
+        &mut s,
+        "base_speed_target_accel_max_pos_s2",
+        0.0,
+        0.0,
+        1e6,
+        p,
+    );
+    let base_rate = optional_number(
+        &mut s,
+        "base_speed_error_rate_range_pos_s",
+        1000.0,
+        1.0,
+        100_000.0,
+        p,
+    );
     s.finish(p);
     Some(PursuitConfig {
         horizon: horizon?,
@@ -1184,6 +1205,8 @@ fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitC
         weight_error_rate: weight_error_rate?,
         weight_input: weight_input?,
         weight_input_rate: weight_input_rate?,
+        base_speed_target_accel_max_pos_s2: base_accel?,
+        base_speed_error_rate_range_pos_s: base_rate?,
     })
 }
 

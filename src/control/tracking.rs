@@ -446,7 +446,13 @@ impl Tracker {
                 self.saccade_promise_s = self.promised_time_s(&steps_to_go);
             }
         }
-        let mut speed_pos_s = [self.speed_wish(0, u[0]), self.speed_wish(1, u[1])];
+        let mut speed_pos_s = [0, 1].map(|k| {
+            if held[k] {
+                0.0
+            } else {
+                self.speed_wish(k, u[k])
+            }
+        });
         if self.mode != TrackMode::Pursuit {
             for k in 0..2 {
                 let window = self.axes[k].law.window_pos();
@@ -617,7 +623,14 @@ impl Tracker {
     fn speed_wish(&self, k: usize, u: f64) -> f64 {
         let axis = &self.axes[k];
         let d = axis.head.dynamics();
-        let t = axis.command_interval_s;
+        // An input beyond the unit's acceleration is a step of the speed below the base
+        // speed (`input_range_pos_s2`): the law's step, over its frame, not a ramp that
+        // lasts as long as the speed interval.
+        let t = if u.abs() > d.accel_pos_s2 {
+            axis.law.sample_time_s()
+        } else {
+            axis.command_interval_s
+        };
         let wish = (axis.stepped_from_pos_s() + t * u).clamp(-d.max_speed_pos_s, d.max_speed_pos_s);
         let p = axis.head.position_pos();
         let room_up = (f64::from(d.max_pos) - p).max(0.0);

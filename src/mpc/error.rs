@@ -35,6 +35,9 @@ pub enum MpcError {
     /// A set that must be non-empty is empty.
     #[error("{what} is empty")]
     Empty { what: &'static str },
+    /// Configuration values that make no table problem, with the keys and why.
+    #[error("{keys}: {why}")]
+    Settings { keys: String, why: String },
     /// An iteration that must converge did not.
     #[error("{what} did not converge in {iterations} iterations")]
     NoConvergence {

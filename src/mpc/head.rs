@@ -66,6 +66,17 @@ pub(crate) struct AxisProblems {
     /// `saccades[k]` has horizon `k + 1`.
     pub(crate) saccades: Vec<RawProblem>,
     pub(crate) scales: Scales,
+    /// The pursuit below the unit's base speed ([`base_speed_pursuit`]), with its scales.
+    pub(crate) pursuit_base: Option<(RawProblem, Scales)>,
+}
+
+impl AxisProblems {
+    /// Every problem, in a fixed order: pursuit, saccades by horizon, the base-speed pursuit.
+    pub(crate) fn all(&self) -> impl Iterator<Item = &RawProblem> {
+        std::iter::once(&self.pursuit)
+            .chain(&self.saccades)
+            .chain(self.pursuit_base.as_ref().map(|(raw, _)| raw))
+    }
 }
 
 /// What one unit of each normalised quantity is, in positions and seconds.
@@ -136,34 +147,7 @@ pub(crate) fn axis_problems(config: &Config, side: &SideConfig) -> Result<AxisPr
     let E_accel = column(&[h * a / we, t * a / wr]);
     let E_wmax = column(&[h * s.w_max_pos_s2 / we, t * s.w_max_pos_s2 / wr]);
     let unit_input = boxed(&[-1.0], &[1.0]);
-    let pursuit = if pc.weight_input_rate > 0.0 {
-        pursuit_with_rate(pc, &A2, &B2, &E_wmax)
-    } else {
-        RawProblem {
-            name: "pursuit".into(),
-            A: A2.clone(),
-            B: B2.clone(),
-            horizon: pc.horizon,
-            norm: norm(pc.norm),
-            Q: diag(&[pc.weight_error, pc.weight_error_rate]),
-            R: vec![vec![pc.weight_input]],
-            P: None,
-            terminal: TerminalKind::RobustInvariant,
-            x: boxed(&[-1.0, -1.0], &[1.0, 1.0]),
-            u: unit_input.clone(),
-            terminal_set: None,
-            regularization: None,
-            E: None,
-            w: None,
-            disturbance: Some(RawDisturbance {
-                E: E_wmax.clone(),
-                min: vec![-1.0],
-                max: vec![1.0],
-            }),
-            invariant_disturbance: None,
-            method: None,
-        }
-    };
+    let pursuit = pursuit_problem("pursuit", pc, &A2, &B2, &E_wmax);
     let w_range = sc.target_accel_range_pos_s2 / a;
     let f = sc.terminal_window_fraction;
     let r_f = terminal_rate(&pursuit, f)?;
@@ -194,11 +178,108 @@ pub(crate) fn axis_problems(config: &Config, side: &SideConfig) -> Result<AxisPr
             method: Some(Method::Dp),
         })
         .collect();
+    let pursuit_base = base_speed_pursuit(pc, side, t)?;
     Ok(AxisProblems {
         pursuit,
         saccades,
         scales: s,
+        pursuit_base,
     })
+}
+
+/// The pursuit (6.2) below the unit's base speed `b`, where the unit takes any speed at once
+/// (`ptu::motion::axis::ramp_speed`): the input is a step of the speed per frame, `Δp' = T u`
+/// with `|u| <= b / T`, in effect from the frame's start, so (6.1) becomes
+///
+/// ```text
+/// e+ = e + T e' - T² u + T²/2 w,    e'+ = e' - T u + T w
+/// ```
+///
+/// for every `|w| <= mpc.pursuit.base_speed_target_accel_max_pos_s2`. The same window,
+/// horizon, weights and rate term as the pursuit; its own `e'` range. The speed bound `b`
+/// itself is outside the table, as the top speed is outside the pursuit's: the tracker uses
+/// this table only while the head and the target are within it, and clamps its output to it
+/// ([`AxisTables::pursuit`]). None when the key is 0.
+fn base_speed_pursuit(
+    pc: &crate::config::PursuitConfig,
+    side: &SideConfig,
+    t: f64,
+) -> Result<Option<(RawProblem, Scales)>, MpcError> {
+    let w = pc.base_speed_target_accel_max_pos_s2;
+    if w <= 0.0 {
+        return Ok(None);
+    }
+    let base = f64::from(side.ptu.base_speed_pos_s);
+    let s = Scales {
+        sample_time_s: t,
+        window_pos: pc.window_pos,
+        rate_pos_s: pc.base_speed_error_rate_range_pos_s,
+        accel_pos_s2: base / t,
+        w_max_pos_s2: w,
+        speed_pos_s: base,
+    };
+    if base <= 0.0 || w >= s.accel_pos_s2 {
+        return Err(MpcError::Settings {
+            keys: format!(
+                "side.{}.ptu.base_speed_pos_s = {base}, mpc.pursuit.base_speed_target_accel_max_pos_s2 = {w}",
+                side.name
+            ),
+            why: format!(
+                "the base-speed pursuit needs a base speed above 0 and a target acceleration below base speed x frame rate ({} positions/s^2)",
+                s.accel_pos_s2
+            ),
+        });
+    }
+    let (we, wr, a) = (s.window_pos, s.rate_pos_s, s.accel_pos_s2);
+    let h = 0.5 * t * t;
+    let A2 = vec![vec![1.0, t * wr / we], vec![0.0, 1.0]];
+    // The step in effect from the frame's start: T² u on e, not T²/2 u.
+    let B2 = column(&[-t * t * a / we, -t * a / wr]);
+    let E_w = column(&[h * w / we, t * w / wr]);
+    let raw = pursuit_problem("pursuit_base", pc, &A2, &B2, &E_w);
+    Ok(Some((raw, s)))
+}
+
+/// The pursuit (6.2) on `(e, e')` with the dynamics `A2`, `B2` and the disturbance `E2`
+/// (normalised units, `|u| <= 1`, `|w| <= 1`): with the configured rate term
+/// ([`pursuit_with_rate`]) or without.
+fn pursuit_problem(
+    name: &str,
+    pc: &crate::config::PursuitConfig,
+    A2: &[Vec<f64>],
+    B2: &[Vec<f64>],
+    E2: &[Vec<f64>],
+) -> RawProblem {
+    let mut raw = if pc.weight_input_rate > 0.0 {
+        pursuit_with_rate(pc, A2, B2, E2)
+    } else {
+        RawProblem {
+            name: String::new(),
+            A: A2.to_vec(),
+            B: B2.to_vec(),
+            horizon: pc.horizon,
+            norm: norm(pc.norm),
+            Q: diag(&[pc.weight_error, pc.weight_error_rate]),
+            R: vec![vec![pc.weight_input]],
+            P: None,
+            terminal: TerminalKind::RobustInvariant,
+            x: boxed(&[-1.0, -1.0], &[1.0, 1.0]),
+            u: boxed(&[-1.0], &[1.0]),
+            terminal_set: None,
+            regularization: None,
+            E: None,
+            w: None,
+            disturbance: Some(RawDisturbance {
+                E: E2.to_vec(),
+                min: vec![-1.0],
+                max: vec![1.0],
+            }),
+            invariant_disturbance: None,
+            method: None,
+        }
+    };
+    raw.name = name.into();
+    raw
 }
 
 /// The pursuit (6.2) with a rate-of-change term: the previous input is a state, the table's
@@ -309,9 +390,9 @@ pub fn distinct_problems(config: &Config) -> Result<Vec<RawProblem>, MpcError> {
     let mut out: Vec<RawProblem> = Vec::new();
     for side in &config.sides {
         let p = axis_problems(config, side)?;
-        for raw in std::iter::once(p.pursuit).chain(p.saccades) {
-            if !out.iter().any(|q| file_name(q) == file_name(&raw)) {
-                out.push(raw);
+        for raw in p.all() {
+            if !out.iter().any(|q| file_name(q) == file_name(raw)) {
+                out.push(raw.clone());
             }
         }
     }
@@ -342,6 +423,55 @@ pub struct AxisTables {
     /// `T_set` in the saccades' normalised `(e, e')`: rows `a` (2 per row) and `b`.
     terminal_a: Vec<f64>,
     terminal_b: Vec<f64>,
+    /// The pursuit below the unit's base speed, if configured ([`base_speed_pursuit`]).
+    pursuit_base: Option<(Scales, ExplicitLaw)>,
+}
+
+/// The share of the base speed below which the base-speed pursuit is used, for the head and
+/// the target: a fifth of it (200 positions/s on the manual's unit) is left for a frame of
+/// target acceleration and the estimate's error before the unit's ramp applies again.
+const BASE_SPEED_SHARE: f64 = 0.8;
+
+/// The pursuit parameters `(e, e')` in `scales`' normalised units.
+fn error_params(scales: &Scales, x: &AxisState) -> [f64; 2] {
+    [
+        x.e_pos / scales.window_pos,
+        x.e_rate_pos_s / scales.rate_pos_s,
+    ]
+}
+
+/// `u` limited so that the next speed stays within `scales`' speed (module doc).
+fn clamp_to_speed(scales: &Scales, x: &AxisState, u: f64) -> f64 {
+    let (t, v) = (scales.sample_time_s, scales.speed_pos_s);
+    let a = scales.accel_pos_s2;
+    let lo = ((-v - x.v_pos_s) / t).max(-a);
+    let hi = ((v - x.v_pos_s) / t).min(a);
+    if lo > hi {
+        u.clamp(-a, a)
+    } else {
+        u.clamp(lo, hi)
+    }
+}
+
+/// A pursuit table's input at `x` (positions/s^2), None outside its domain. With a rate
+/// term ([`pursuit_with_rate`]) the table answers `Δu` from `u_{k−1}`.
+fn evaluate_pursuit(
+    law: &ExplicitLaw,
+    scales: &Scales,
+    x: &AxisState,
+    previous_input_pos_s2: f64,
+) -> Option<f64> {
+    let a = scales.accel_pos_s2;
+    let [e, r] = error_params(scales, x);
+    let mut u = [0.0];
+    if law.n_theta() == 3 {
+        let before = (previous_input_pos_s2 / a).clamp(-1.0, 1.0);
+        law.evaluate(&[e, r, before], &mut u)?;
+        Some(((before + u[0]) * a).clamp(-a, a))
+    } else {
+        law.evaluate(&[e, r], &mut u)?;
+        Some(u[0] * a)
+    }
 }
 
 /// One saccade step of `f_N` (minimum time, 6.3): the head acceleration and `N`, the steps
@@ -407,11 +537,11 @@ impl HeadTables {
                     .iter()
                     .map(|r| load_table(r, dir))
                     .collect::<Result<Vec<_>, _>>()?;
-                axes.push((
-                    side.name.clone(),
-                    axis,
-                    AxisTables::from_tables(p.scales, &pursuit, &saccades)?,
-                ));
+                let mut tables = AxisTables::from_tables(p.scales, &pursuit, &saccades)?;
+                if let Some((raw, scales)) = &p.pursuit_base {
+                    tables.pursuit_base = Some((*scales, load_table(raw, dir)?.law().clone()));
+                }
+                axes.push((side.name.clone(), axis, tables));
             }
         }
         Ok(HeadTables { axes })
@@ -465,6 +595,7 @@ impl AxisTables {
             saccades: saccades.iter().map(|t| t.law().clone()).collect(),
             terminal_a: ts.A.iter().flatten().copied().collect(),
             terminal_b: ts.b.clone(),
+            pursuit_base: None,
         })
     }
 
@@ -487,23 +618,21 @@ impl AxisTables {
 
     /// The pursuit and saccade parameters `(e, e')` in their normalised units.
     fn error_params(&self, x: &AxisState) -> [f64; 2] {
-        [
-            x.e_pos / self.scales.window_pos,
-            x.e_rate_pos_s / self.scales.rate_pos_s,
-        ]
+        error_params(&self.scales, x)
     }
 
     /// `u` limited so that the next speed stays within the unit's top speed (module doc).
     fn clamp_to_speed(&self, x: &AxisState, u: f64) -> f64 {
-        let (t, v) = (self.scales.sample_time_s, self.scales.speed_pos_s);
-        let a = self.scales.accel_pos_s2;
-        let lo = ((-v - x.v_pos_s) / t).max(-a);
-        let hi = ((v - x.v_pos_s) / t).min(a);
-        if lo > hi {
-            u.clamp(-a, a)
-        } else {
-            u.clamp(lo, hi)
-        }
+        clamp_to_speed(&self.scales, x, u)
+    }
+
+    /// Whether the base-speed pursuit is the one for `x`: the head and the target within
+    /// [`BASE_SPEED_SHARE`] of the base speed.
+    fn below_base_speed(&self, x: &AxisState) -> Option<&(Scales, ExplicitLaw)> {
+        self.pursuit_base.as_ref().filter(|(s, _)| {
+            let b = BASE_SPEED_SHARE * s.speed_pos_s;
+            x.v_pos_s.abs() <= b && x.target_speed_pos_s().abs() <= b
+        })
     }
 
     /// Pursuit (6.2): the head acceleration u (positions/s^2), or None when x is outside the
@@ -513,19 +642,18 @@ impl AxisTables {
     /// `previous_input_pos_s2` is the input applied in the last cycle, `u_{k−1}`: the table
     /// with a rate term ([`pursuit_with_rate`]) answers `Δu`, and `u = u_{k−1} + Δu`; a table
     /// without one ignores it.
+    ///
+    /// Below the base speed (head and target within [`BASE_SPEED_SHARE`] of it) the
+    /// base-speed pursuit answers if configured and its domain holds the state, its output
+    /// kept within the base speed; else the pursuit of (6.2).
     pub fn pursuit(&self, x: &AxisState, previous_input_pos_s2: f64) -> Option<f64> {
-        let a = self.scales.accel_pos_s2;
-        let [e, r] = self.error_params(x);
-        let mut u = [0.0];
-        let u_pos_s2 = if self.pursuit.n_theta() == 3 {
-            let before = (previous_input_pos_s2 / a).clamp(-1.0, 1.0);
-            self.pursuit.evaluate(&[e, r, before], &mut u)?;
-            ((before + u[0]) * a).clamp(-a, a)
-        } else {
-            self.pursuit.evaluate(&[e, r], &mut u)?;
-            u[0] * a
-        };
-        Some(self.clamp_to_speed(x, u_pos_s2))
+        if let Some((scales, law)) = self.below_base_speed(x) {
+            if let Some(u) = evaluate_pursuit(law, scales, x, previous_input_pos_s2) {
+                return Some(clamp_to_speed(scales, x, u));
+            }
+        }
+        let u = evaluate_pursuit(&self.pursuit, &self.scales, x, previous_input_pos_s2)?;
+        Some(self.clamp_to_speed(x, u))
     }
 
     /// Saccade (6.3): u and the number of steps `N` to T_set from `f_N` with the smallest `N`

@@ -38,6 +38,10 @@ pub(crate) fn table_inputs(config: &Config) -> Vec<(String, String)> {
         // Neither the travel nor max_speed_pos_s is here: the tables' outputs are clamped
         // to the speed at run time (head.rs), and neither is in a problem.
         put(key("accel_pos_s2"), ptu.accel_pos_s2.to_string());
+        if config.mpc.pursuit.base_speed_target_accel_max_pos_s2 > 0.0 {
+            // The base-speed pursuit's input bound is this speed per frame.
+            put(key("base_speed_pos_s"), ptu.base_speed_pos_s.to_string());
+        }
     }
     let norm = |n: MpcNorm| match n {
         MpcNorm::One => "1".to_string(),
@@ -71,6 +75,16 @@ pub(crate) fn table_inputs(config: &Config) -> Vec<(String, String)> {
         "mpc.pursuit.weight_input_rate".into(),
         p.weight_input_rate.to_string(),
     );
+    put(
+        "mpc.pursuit.base_speed_target_accel_max_pos_s2".into(),
+        p.base_speed_target_accel_max_pos_s2.to_string(),
+    );
+    if p.base_speed_target_accel_max_pos_s2 > 0.0 {
+        put(
+            "mpc.pursuit.base_speed_error_rate_range_pos_s".into(),
+            p.base_speed_error_rate_range_pos_s.to_string(),
+        );
+    }
     let s = &config.mpc.saccade;
     put("mpc.saccade.max_horizon".into(), s.max_horizon.to_string());
     put("mpc.saccade.norm".into(), norm(s.norm));
@@ -273,7 +287,7 @@ mod tests {
         for side in &config.sides {
             for axis in [Axis::Pan, Axis::Tilt] {
                 let p = crate::mpc::head::axis_problems(config, side).unwrap();
-                for raw in std::iter::once(&p.pursuit).chain(&p.saccades) {
+                for raw in p.all() {
                     out.push(format!(
                         "{} {:?} {}",
                         side.name,
@@ -365,8 +379,14 @@ mod tests {
             if listed {
                 let now: BTreeMap<_, _> = table_inputs(&config).into_iter().collect();
                 let changed = changed_keys(&base_inputs, &now);
+                // A key that switches a table on (the base-speed pursuit) also lists
+                // that table's own inputs, absent before.
                 assert_eq!(
-                    changed.iter().map(|c| c.key.as_str()).collect::<Vec<_>>(),
+                    changed
+                        .iter()
+                        .filter(|c| base_inputs.contains_key(&c.key))
+                        .map(|c| c.key.as_str())
+                        .collect::<Vec<_>>(),
                     [key.as_str()]
                 );
                 covered.push(key);
