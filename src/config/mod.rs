@@ -564,6 +564,8 @@ pub struct PursuitConfig {
     pub(crate) base_speed_target_accel_max_pos_s2: f64,
     /// Its `|e'|` range.
     pub(crate) base_speed_error_rate_range_pos_s: f64,
+    /// Its weight of `|u_k - u_{k-1}|` / (base speed x frame rate).
+    pub(crate) base_speed_weight_input_rate: f64,
 }
 
 /// `[mpc.saccade]`: the minimum-time family f_1..f_Nmax of (6.3).

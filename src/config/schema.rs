@@ -1194,6 +1194,8 @@ fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitC
         100_000.0,
         p,
     );
+    let base_rate_weight =
+        optional_number(&mut s, "base_speed_weight_input_rate", 1.0, 0.0, 1e6, p);
     s.finish(p);
     Some(PursuitConfig {
         horizon: horizon?,
@@ -1207,6 +1209,7 @@ fn read_pursuit(mut s: Section<'_, '_>, p: &mut Problems<'_>) -> Option<PursuitC
         weight_input_rate: weight_input_rate?,
         base_speed_target_accel_max_pos_s2: base_accel?,
         base_speed_error_rate_range_pos_s: base_rate?,
+        base_speed_weight_input_rate: base_rate_weight?,
     })
 }
 

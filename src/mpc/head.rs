@@ -236,7 +236,14 @@ fn base_speed_pursuit(
     // The step in effect from the frame's start: T² u on e, not T²/2 u.
     let B2 = column(&[-t * t * a / we, -t * a / wr]);
     let E_w = column(&[h * w / we, t * w / wr]);
-    let raw = pursuit_problem("pursuit_base", pc, &A2, &B2, &E_w);
+    // Its own weight on the input's rate of change: the step's scale is the base speed per
+    // frame, fifteen times the unit's acceleration, and at the pursuit's weight the table
+    // answers the estimate's noise with a speed step every frame (docs/tracking.md).
+    let with_its_rate = crate::config::PursuitConfig {
+        weight_input_rate: pc.base_speed_weight_input_rate,
+        ..pc.clone()
+    };
+    let raw = pursuit_problem("pursuit_base", &with_its_rate, &A2, &B2, &E_w);
     Ok(Some((raw, s)))
 }
 

@@ -84,6 +84,10 @@ pub(crate) fn table_inputs(config: &Config) -> Vec<(String, String)> {
             "mpc.pursuit.base_speed_error_rate_range_pos_s".into(),
             p.base_speed_error_rate_range_pos_s.to_string(),
         );
+        put(
+            "mpc.pursuit.base_speed_weight_input_rate".into(),
+            p.base_speed_weight_input_rate.to_string(),
+        );
     }
     let s = &config.mpc.saccade;
     put("mpc.saccade.max_horizon".into(), s.max_horizon.to_string());
