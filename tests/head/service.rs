@@ -523,7 +523,19 @@ fn a_rotated_recording_loses_no_line_and_every_file_plots() {
             .expect("plot runs");
         assert_eq!(plot.status.code(), Some(0), "{:?}", text_of(&plot));
         let svg = std::fs::read_to_string(&out).expect("the plot");
-        assert!(svg.contains("right: pan") && svg.contains("left: tilt"));
+        // Every side the file has cycles of is drawn (a run may end just after a
+        // rotation, with one cycle of one side in the last file).
+        for side in ["right", "left"] {
+            let has_cycles = text.lines().any(|l| {
+                l.contains("\"kind\":\"cycle\"") && l.contains(&format!("\"side\":\"{side}\""))
+            });
+            if has_cycles {
+                assert!(
+                    svg.contains(&format!("{side}: pan")) && svg.contains(&format!("{side}: tilt")),
+                    "{file:?}: {side} not drawn"
+                );
+            }
+        }
     }
     // Every cycle the summary counted is in exactly one file.
     let counted: usize = stdout
