@@ -220,11 +220,7 @@ fn saccade_coverage_of_the_tracking_window() {
 /// (`mpc.pursuit.base_speed_target_accel_max_pos_s2`): the committed tables and the
 /// base-speed one generated into a temporary directory.
 fn tables_with_base_speed() -> (tempfile::TempDir, HeadTables) {
-    let text = chameleon::config::DEFAULT_TOML.replacen(
-        "base_speed_target_accel_max_pos_s2 = 0.0\n",
-        "base_speed_target_accel_max_pos_s2 = 8000.0\n",
-        1,
-    );
+    let text = crate::support::default_with_base_speed_pursuit(8000.0);
     let dir = tempfile::tempdir().expect("temporary directory");
     let committed = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("mpc_tables");
     let text = text.replacen(
@@ -297,11 +293,7 @@ fn below_the_base_speed_the_pursuit_steps_the_speed_and_holds_what_outruns_the_r
 /// per frame can answer) is refused with the keys named, not generated.
 #[test]
 fn an_impossible_base_speed_pursuit_names_its_keys() {
-    let text = chameleon::config::DEFAULT_TOML.replacen(
-        "base_speed_target_accel_max_pos_s2 = 0.0\n",
-        "base_speed_target_accel_max_pos_s2 = 40000.0\n",
-        1,
-    );
+    let text = crate::support::default_with_base_speed_pursuit(40000.0);
     let config = Config::from_toml(&text, "base-speed test").expect("configuration");
     let message = match chameleon::mpc::head::distinct_problems(&config) {
         Ok(_) => panic!("a base-speed pursuit beyond base speed x frame rate was accepted"),

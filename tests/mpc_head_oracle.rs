@@ -84,11 +84,7 @@ fn every_head_table_agrees_with_clarabel_online() {
 /// in the default configuration, so generated here).
 #[test]
 fn the_base_speed_pursuit_agrees_with_clarabel_online() {
-    let text = chameleon::config::DEFAULT_TOML.replacen(
-        "base_speed_target_accel_max_pos_s2 = 0.0\n",
-        "base_speed_target_accel_max_pos_s2 = 8000.0\n",
-        1,
-    );
+    let text = crate::support::default_with_base_speed_pursuit(8000.0);
     let config = Config::from_toml(&text, "base-speed test").expect("configuration");
     let problems = distinct_problems(&config).expect("problems");
     let raw = problems

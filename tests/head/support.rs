@@ -15,6 +15,15 @@ pub fn default_with(from: &str, to: &str) -> String {
     DEFAULT.replacen(from, to, 1)
 }
 
+/// The default configuration with the base-speed pursuit on, withstanding
+/// `target_accel_max_pos_s2` (`mpc.pursuit.base_speed_target_accel_max_pos_s2`).
+pub fn default_with_base_speed_pursuit(target_accel_max_pos_s2: f64) -> String {
+    default_with(
+        "base_speed_target_accel_max_pos_s2 = 0.0\n",
+        &format!("base_speed_target_accel_max_pos_s2 = {target_accel_max_pos_s2:?}\n"),
+    )
+}
+
 pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).expect("the temporary directory is writable");
