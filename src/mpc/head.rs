@@ -623,16 +623,6 @@ impl AxisTables {
         self.saccades.len()
     }
 
-    /// The pursuit and saccade parameters `(e, e')` in their normalised units.
-    fn error_params(&self, x: &AxisState) -> [f64; 2] {
-        error_params(&self.scales, x)
-    }
-
-    /// `u` limited so that the next speed stays within the unit's top speed (module doc).
-    fn clamp_to_speed(&self, x: &AxisState, u: f64) -> f64 {
-        clamp_to_speed(&self.scales, x, u)
-    }
-
     /// Whether the base-speed pursuit is the one for `x`: the head and the target within
     /// [`BASE_SPEED_SHARE`] of the base speed.
     fn below_base_speed(&self, x: &AxisState) -> Option<&(Scales, ExplicitLaw)> {
@@ -660,7 +650,7 @@ impl AxisTables {
             }
         }
         let u = evaluate_pursuit(&self.pursuit, &self.scales, x, previous_input_pos_s2)?;
-        Some(self.clamp_to_speed(x, u))
+        Some(clamp_to_speed(&self.scales, x, u))
     }
 
     /// Saccade (6.3): u and the number of steps `N` to T_set from `f_N` with the smallest `N`
@@ -668,13 +658,13 @@ impl AxisTables {
     /// approach then, module doc). No allocation.
     pub fn saccade(&self, x: &AxisState, target_accel_pos_s2: f64) -> Option<SaccadeStep> {
         let s = &self.scales;
-        let [e, r] = self.error_params(x);
+        let [e, r] = error_params(s, x);
         let w = target_accel_pos_s2 / s.accel_pos_s2;
         let mut u = [0.0];
         for (k, law) in self.saccades.iter().enumerate() {
             if law.evaluate(&[e, r, w], &mut u).is_some() {
                 return Some(SaccadeStep {
-                    u_pos_s2: self.clamp_to_speed(x, u[0] * s.accel_pos_s2),
+                    u_pos_s2: clamp_to_speed(s, x, u[0] * s.accel_pos_s2),
                     steps_to_go: k + 1,
                 });
             }
@@ -685,7 +675,7 @@ impl AxisTables {
     /// Whether (x, w̄) is in T_set (the saccade is done). `T_set` does not depend on `w̄`:
     /// it is a robust invariant set of the pursuit, for every `|w| <= w_max`.
     pub fn in_terminal_set(&self, x: &AxisState, _target_accel_pos_s2: f64) -> bool {
-        let [e, r] = self.error_params(x);
+        let [e, r] = error_params(&self.scales, x);
         self.terminal_b.iter().enumerate().all(|(i, b)| {
             self.terminal_a[2 * i] * e + self.terminal_a[2 * i + 1] * r
                 <= b + super::locate::CONTAINS_TOL
